@@ -1,0 +1,134 @@
+//! Distance matrices of float descriptors (for sequence matching on learned features).
+
+use crate::error::{Error, Result};
+use crate::sad::sad_f32;
+use crate::simd::SimdLevel;
+use crate::threads::for_row_chunks;
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+
+/// Distance between two descriptors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Metric {
+    /// `1 - cos(angle)`, in `[0, 2]`.
+    Cosine,
+    /// L2 distance.
+    Euclidean,
+    /// Mean absolute difference per dimension.
+    Sad,
+}
+
+impl Metric {
+    /// Parses `"cosine"`, `"euclidean"` or `"sad"`.
+    pub fn parse(text: &str) -> Result<Metric> {
+        match text {
+            "cosine" => Ok(Metric::Cosine),
+            "euclidean" => Ok(Metric::Euclidean),
+            "sad" => Ok(Metric::Sad),
+            other => Err(Error::invalid(
+                "metric",
+                format!("'cosine', 'euclidean' or 'sad', got {other:?}"),
+            )),
+        }
+    }
+}
+
+fn squared_norms(set: &[f32], dim: usize) -> Vec<f64> {
+    set.chunks(dim)
+        .map(|v| v.iter().map(|&x| (x as f64) * (x as f64)).sum())
+        .collect()
+}
+
+/// Distances `[n_rows, n_cols]` (row-major) between descriptors `rows` `[n_rows, dim]` and
+/// `cols` `[n_cols, dim]`; the pipeline passes queries as rows, references as columns.
+/// Cosine needs non-zero descriptors; inputs must be finite.
+pub fn distance_matrix(
+    rows: &[f32],
+    cols: &[f32],
+    dim: usize,
+    metric: Metric,
+    level: SimdLevel,
+    n_threads: usize,
+) -> Result<Vec<f32>> {
+    if dim == 0
+        || rows.is_empty()
+        || cols.is_empty()
+        || rows.len() % dim != 0
+        || cols.len() % dim != 0
+    {
+        return Err(Error::invalid(
+            "descriptors",
+            format!("non-empty [N, {dim}] arrays with dim >= 1"),
+        ));
+    }
+    if metric == Metric::Sad {
+        return sad_f32(rows, cols, dim, dim as f32, level, n_threads);
+    }
+    let (n_rows, n_cols) = (rows.len() / dim, cols.len() / dim);
+    let (rn, cn) = (squared_norms(rows, dim), squared_norms(cols, dim));
+    if metric == Metric::Cosine {
+        for (name, norms) in [("query", &rn), ("reference", &cn)] {
+            if let Some(i) = norms.iter().position(|&n| n == 0.0) {
+                return Err(Error::invalid(
+                    name,
+                    format!(
+                        "non-zero descriptors for the cosine metric, descriptor {i} is all zeros"
+                    ),
+                ));
+            }
+        }
+    }
+    let colm = MatRef::from_row_major_slice(cols, n_cols, dim);
+    let mut out = vec![0f32; n_rows * n_cols];
+    for_row_chunks(&mut out, n_cols, n_threads, |first, chunk| {
+        let nr = chunk.len() / n_cols;
+        let lhs = MatRef::from_row_major_slice(&rows[first * dim..(first + nr) * dim], nr, dim);
+        matmul(
+            MatMut::from_row_major_slice_mut(chunk, nr, n_cols),
+            Accum::Replace,
+            lhs,
+            colm.transpose(),
+            1.0f32,
+            Par::Seq,
+        );
+        for (i, row) in chunk.chunks_mut(n_cols).enumerate() {
+            let a = rn[first + i];
+            for (x, &b) in row.iter_mut().zip(&cn) {
+                let g = *x as f64;
+                *x = match metric {
+                    Metric::Cosine => (1.0 - g / (a * b).sqrt()) as f32,
+                    _ => (a + b - 2.0 * g).max(0.0).sqrt() as f32,
+                };
+            }
+        }
+    });
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metrics_on_known_vectors() {
+        let q = [1.0f32, 0.0, 0.0, 2.0];
+        let r = [0.0f32, 3.0, 1.0, 0.0];
+        let cos = distance_matrix(&q, &r, 2, Metric::Cosine, SimdLevel::Scalar, 1).unwrap();
+        assert!(
+            (cos[0] - 1.0).abs() < 1e-6
+                && cos[1].abs() < 1e-6
+                && cos[2].abs() < 1e-6
+                && (cos[3] - 1.0).abs() < 1e-6
+        );
+        let l2 = distance_matrix(&q, &r, 2, Metric::Euclidean, SimdLevel::Scalar, 2).unwrap();
+        assert!((l2[0] - 10f32.sqrt()).abs() < 1e-5 && l2[1].abs() < 1e-6);
+        let sad = distance_matrix(&q, &r, 2, Metric::Sad, SimdLevel::Scalar, 1).unwrap();
+        assert_eq!(sad, vec![2.0, 0.0, 0.5, 1.5]);
+        assert_eq!(
+            distance_matrix(&[0.0, 0.0], &r, 2, Metric::Cosine, SimdLevel::Scalar, 1)
+                .unwrap_err()
+                .name,
+            "query"
+        );
+    }
+}

@@ -1,0 +1,137 @@
+//! Local neighbourhood normalisation of difference vectors along the reference axis
+//! (eq. 5-6), in place on a query-major `[n_query, n_ref]` buffer.
+
+use crate::error::{Error, Result};
+use crate::threads::for_row_chunks;
+
+/// Which definition to apply (see `docs/algorithm.md`, section 3).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EnhanceMode {
+    /// `(x - mean) / (std + eps)` with the population std, running sums in float64.
+    Paper {
+        /// Added to the std; a constant window gives 0.
+        eps: f64,
+    },
+    /// OpenSeqSLAM: sample std, constant window -> `+inf`, then shift by the global minimum.
+    OpenSeqSlam,
+}
+
+/// The inclusive window of rows `[i - h, i + h]` clipped to `[0, n)`.
+fn window(i: usize, h: usize, n: usize) -> (usize, usize) {
+    (i.saturating_sub(h), (i + h).min(n - 1))
+}
+
+fn paper_row(row: &mut [f32], h: usize, eps: f64, s1: &mut Vec<f64>, s2: &mut Vec<f64>) {
+    let n = row.len();
+    s1.clear();
+    s2.clear();
+    s1.push(0.0);
+    s2.push(0.0);
+    let (mut a, mut b) = (0.0f64, 0.0f64);
+    for &x in row.iter() {
+        a += x as f64;
+        b += (x as f64) * (x as f64);
+        s1.push(a);
+        s2.push(b);
+    }
+    for (i, x) in row.iter_mut().enumerate() {
+        let (lo, hi) = window(i, h, n);
+        let cnt = (hi - lo + 1) as f64;
+        let mean = (s1[hi + 1] - s1[lo]) / cnt;
+        let var = ((s2[hi + 1] - s2[lo]) / cnt - mean * mean).max(0.0);
+        *x = ((*x as f64 - mean) / (var.sqrt() + eps)) as f32;
+    }
+}
+
+fn openseqslam_row(row: &mut [f32], h: usize, orig: &mut Vec<f64>) {
+    let n = row.len();
+    orig.clear();
+    orig.extend(row.iter().map(|&x| x as f64));
+    for (i, x) in row.iter_mut().enumerate() {
+        let (lo, hi) = window(i, h, n);
+        let w = &orig[lo..=hi];
+        let first = w[0];
+        if w.iter().all(|&v| v == first) {
+            // MATLAB: std = 0 gives NaN, which its min() skips: never the best trajectory.
+            *x = f32::INFINITY;
+            continue;
+        }
+        let mean = w.iter().sum::<f64>() / w.len() as f64;
+        let ss: f64 = w.iter().map(|v| (v - mean) * (v - mean)).sum();
+        let std = (ss / (w.len() - 1) as f64).sqrt();
+        *x = ((orig[i] - mean) / std) as f32;
+    }
+}
+
+/// Normalises every query row of `dt` (`[n_query, n_ref]`, row-major) over the window of
+/// `r_window // 2` references on each side. Input must be finite.
+pub fn normalise_neighbourhood(
+    dt: &mut [f32],
+    n_ref: usize,
+    r_window: usize,
+    mode: EnhanceMode,
+    n_threads: usize,
+) -> Result<()> {
+    if r_window < 1 {
+        return Err(Error::invalid("r_window", "an integer >= 1, got 0"));
+    }
+    if n_ref == 0 || dt.is_empty() || dt.len() % n_ref != 0 {
+        return Err(Error::invalid(
+            "matrix",
+            format!("a non-empty matrix with {n_ref} references per query"),
+        ));
+    }
+    let h = r_window / 2;
+    for_row_chunks(dt, n_ref, n_threads, |_, chunk| {
+        let (mut s1, mut s2) = (Vec::new(), Vec::new());
+        for row in chunk.chunks_mut(n_ref) {
+            match mode {
+                EnhanceMode::Paper { eps } => paper_row(row, h, eps, &mut s1, &mut s2),
+                EnhanceMode::OpenSeqSlam => openseqslam_row(row, h, &mut s1),
+            }
+        }
+    });
+    if mode == EnhanceMode::OpenSeqSlam {
+        let min = dt
+            .iter()
+            .copied()
+            .filter(|v| v.is_finite())
+            .fold(f32::INFINITY, f32::min);
+        if min.is_finite() {
+            for_row_chunks(dt, n_ref, n_threads, |_, chunk| {
+                chunk.iter_mut().for_each(|v| *v -= min)
+            });
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_matches_two_pass() {
+        let row: Vec<f32> = (0..37).map(|i| ((i * 7919) % 101) as f32 / 10.0).collect();
+        let mut got = row.clone();
+        normalise_neighbourhood(&mut got, 37, 10, EnhanceMode::Paper { eps: 1e-6 }, 1).unwrap();
+        for i in 0..37 {
+            let (lo, hi) = window(i, 5, 37);
+            let w: Vec<f64> = row[lo..=hi].iter().map(|&v| v as f64).collect();
+            let m = w.iter().sum::<f64>() / w.len() as f64;
+            let s = (w.iter().map(|v| (v - m).powi(2)).sum::<f64>() / w.len() as f64).sqrt();
+            let want = (row[i] as f64 - m) / (s + 1e-6);
+            assert!((got[i] as f64 - want).abs() < 1e-5, "{i}");
+        }
+    }
+
+    #[test]
+    fn openseqslam_constant_window_is_inf_and_min_is_zero() {
+        let mut m = vec![1.0f32; 20];
+        m.extend((0..20).map(|i| i as f32));
+        normalise_neighbourhood(&mut m, 20, 10, EnhanceMode::OpenSeqSlam, 2).unwrap();
+        assert!(m[..20].iter().all(|v| v.is_infinite()));
+        let min = m[20..].iter().copied().fold(f32::INFINITY, f32::min);
+        assert_eq!(min, 0.0);
+    }
+}

@@ -1,0 +1,24 @@
+//! SeqSLAM visual place recognition, the pure-Rust core of `seqslam_rs`.
+//!
+//! Every stage works on plain slices with explicit shapes and knows nothing of Python.
+//! The exact definition of each stage is in `docs/algorithm.md`; indices are 0-based.
+//!
+//! Layout convention: difference matrices are stored **query-major**, `[n_query, n_ref]`
+//! row-major (one contiguous row of reference distances per query), because the
+//! neighbourhood normalisation and the sequence search both walk along the reference axis.
+//! The user-facing `[n_ref, n_query]` matrix is the transpose of this buffer.
+
+pub mod descriptors;
+pub mod enhance;
+pub mod error;
+pub mod params;
+pub mod patch;
+pub mod pipeline;
+pub mod sad;
+pub mod search;
+pub mod select;
+pub mod simd;
+pub mod threads;
+
+pub use error::{Error, Result};
+pub use simd::SimdLevel;

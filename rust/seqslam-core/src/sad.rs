@@ -1,0 +1,330 @@
+//! Sum of absolute differences between two sets of templates (eq. 1), register- and
+//! cache-blocked, multithreaded, with the instruction set chosen at run time.
+//!
+//! Output `[n_rows, n_cols]` row-major: `out[r * n_cols + c] = SAD(rows[r], cols[c]) / divisor`.
+//! The pipeline passes queries as `rows` and references as `cols` (query-major layout).
+
+use crate::error::{Error, Result};
+use crate::simd::SimdLevel;
+use crate::threads::for_row_chunks;
+
+/// Templates per side of the register tile.
+const TILE: usize = 4;
+/// Columns (templates) per cache block: 128 templates of 2048 bytes = 256 KiB, L2-resident.
+const COL_BLOCK: usize = 128;
+
+type Tile<'a, T> = [&'a [T]; TILE];
+
+fn check_sets(rows: usize, cols: usize, d: usize) -> Result<()> {
+    if d == 0 {
+        return Err(Error::invalid(
+            "templates",
+            "templates with at least one pixel, got 0",
+        ));
+    }
+    if rows % d != 0 || cols % d != 0 {
+        return Err(Error::invalid(
+            "templates",
+            format!("whole templates of {d} values"),
+        ));
+    }
+    if rows == 0 || cols == 0 {
+        return Err(Error::invalid(
+            "templates",
+            "at least one template on each side, got 0",
+        ));
+    }
+    Ok(())
+}
+
+fn template<T>(set: &[T], d: usize, i: usize) -> &[T] {
+    &set[i * d..(i + 1) * d]
+}
+
+/// Runs `tile` over every 4 x 4 block of (row, column) templates, cache-blocked over
+/// columns, rows split across threads; pads partial tiles with repeated templates.
+fn drive<T: Sync>(
+    rows: &[T],
+    cols: &[T],
+    d: usize,
+    divisor: f32,
+    n_threads: usize,
+    tile: impl Fn(&Tile<T>, &Tile<T>) -> [[f32; TILE]; TILE] + Sync,
+) -> Vec<f32> {
+    let (n_rows, n_cols) = (rows.len() / d, cols.len() / d);
+    let mut out = vec![0f32; n_rows * n_cols];
+    for_row_chunks(&mut out, n_cols, n_threads, |first_row, chunk| {
+        let chunk_rows = chunk.len() / n_cols;
+        for c0 in (0..n_cols).step_by(COL_BLOCK) {
+            let c_end = (c0 + COL_BLOCK).min(n_cols);
+            for r0 in (0..chunk_rows).step_by(TILE) {
+                let nr = TILE.min(chunk_rows - r0);
+                let rt: Tile<T> =
+                    std::array::from_fn(|i| template(rows, d, first_row + r0 + i.min(nr - 1)));
+                for ct0 in (c0..c_end).step_by(TILE) {
+                    let nc = TILE.min(c_end - ct0);
+                    let ctile: Tile<T> =
+                        std::array::from_fn(|i| template(cols, d, ct0 + i.min(nc - 1)));
+                    let sums = tile(&rt, &ctile);
+                    for (i, row_sums) in sums.iter().enumerate().take(nr) {
+                        let dst = &mut chunk[(r0 + i) * n_cols + ct0..][..nc];
+                        for (o, s) in dst.iter_mut().zip(row_sums) {
+                            *o = s / divisor;
+                        }
+                    }
+                }
+            }
+        }
+    });
+    out
+}
+
+fn sad_u8_scalar(a: &[u8], b: &[u8]) -> u64 {
+    a.iter().zip(b).map(|(&x, &y)| x.abs_diff(y) as u64).sum()
+}
+
+fn tile_u8_scalar(r: &Tile<u8>, c: &Tile<u8>) -> [[f32; TILE]; TILE] {
+    std::array::from_fn(|i| std::array::from_fn(|j| sad_u8_scalar(r[i], c[j]) as f32))
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::{sad_u8_scalar, Tile, TILE};
+    use std::arch::x86_64::*;
+
+    /// 4 x 4 tile with vpsadbw on 64-byte vectors: 16 accumulators + 8 loads fit in the
+    /// 32 zmm registers.
+    #[target_feature(enable = "avx512f,avx512bw")]
+    pub fn tile_u8_avx512(r: &Tile<u8>, c: &Tile<u8>) -> [[f32; TILE]; TILE] {
+        let d = r[0].len();
+        let chunks = d / 64;
+        let mut acc = [[_mm512_setzero_si512(); TILE]; TILE];
+        for k in 0..chunks {
+            // SAFETY: k * 64 + 64 <= d, the length of every template in the tile.
+            let cv: [__m512i; TILE] = std::array::from_fn(|j| unsafe {
+                _mm512_loadu_si512(c[j].as_ptr().add(k * 64).cast())
+            });
+            for i in 0..TILE {
+                // SAFETY: as above.
+                let rv = unsafe { _mm512_loadu_si512(r[i].as_ptr().add(k * 64).cast()) };
+                for j in 0..TILE {
+                    acc[i][j] = _mm512_add_epi64(acc[i][j], _mm512_sad_epu8(rv, cv[j]));
+                }
+            }
+        }
+        let tail = chunks * 64;
+        std::array::from_fn(|i| {
+            std::array::from_fn(|j| {
+                (_mm512_reduce_add_epi64(acc[i][j]) as u64
+                    + sad_u8_scalar(&r[i][tail..], &c[j][tail..])) as f32
+            })
+        })
+    }
+
+    /// Two 2 x 4 passes with vpsadbw on 32-byte vectors (8 accumulators + 6 loads of the
+    /// 16 ymm registers).
+    #[target_feature(enable = "avx2")]
+    pub fn tile_u8_avx2(r: &Tile<u8>, c: &Tile<u8>) -> [[f32; TILE]; TILE] {
+        let d = r[0].len();
+        let chunks = d / 32;
+        let tail = chunks * 32;
+        let mut out = [[0f32; TILE]; TILE];
+        for half in 0..2 {
+            let rows = [r[2 * half], r[2 * half + 1]];
+            let mut acc = [[_mm256_setzero_si256(); TILE]; 2];
+            for k in 0..chunks {
+                // SAFETY: k * 32 + 32 <= d, the length of every template in the tile.
+                let cv: [__m256i; TILE] = std::array::from_fn(|j| unsafe {
+                    _mm256_loadu_si256(c[j].as_ptr().add(k * 32).cast())
+                });
+                for i in 0..2 {
+                    // SAFETY: as above.
+                    let rv = unsafe { _mm256_loadu_si256(rows[i].as_ptr().add(k * 32).cast()) };
+                    for j in 0..TILE {
+                        acc[i][j] = _mm256_add_epi64(acc[i][j], _mm256_sad_epu8(rv, cv[j]));
+                    }
+                }
+            }
+            for i in 0..2 {
+                for j in 0..TILE {
+                    let mut lanes = [0u64; 4];
+                    // SAFETY: `lanes` is 32 bytes.
+                    unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast(), acc[i][j]) };
+                    let s: u64 =
+                        lanes.iter().sum::<u64>() + sad_u8_scalar(&rows[i][tail..], &c[j][tail..]);
+                    out[2 * half + i][j] = s as f32;
+                }
+            }
+        }
+        out
+    }
+
+    #[target_feature(enable = "avx512f")]
+    pub fn tile_f32_avx512(r: &Tile<f32>, c: &Tile<f32>) -> [[f32; TILE]; TILE] {
+        super::tile_f32_body(r, c)
+    }
+
+    #[target_feature(enable = "avx2")]
+    pub fn tile_f32_avx2(r: &Tile<f32>, c: &Tile<f32>) -> [[f32; TILE]; TILE] {
+        super::tile_f32_body(r, c)
+    }
+}
+
+/// Lanes of the float32 accumulators. The same lane split at every instruction set makes
+/// the float32 results bitwise identical across `SimdLevel`s (adds only, no FMA).
+const F32_LANES: usize = 16;
+
+#[inline(always)]
+fn tile_f32_body(r: &Tile<f32>, c: &Tile<f32>) -> [[f32; TILE]; TILE] {
+    let d = r[0].len();
+    let tail = d - d % F32_LANES;
+    let mut out = [[0f32; TILE]; TILE];
+    for i in 0..TILE {
+        let mut acc = [[0f32; F32_LANES]; TILE];
+        for k in (0..tail).step_by(F32_LANES) {
+            let rv = &r[i][k..k + F32_LANES];
+            for j in 0..TILE {
+                let cv = &c[j][k..k + F32_LANES];
+                for l in 0..F32_LANES {
+                    acc[j][l] += (rv[l] - cv[l]).abs();
+                }
+            }
+        }
+        for j in 0..TILE {
+            let mut lanes = acc[j];
+            let mut width = F32_LANES;
+            while width > 1 {
+                width /= 2;
+                for l in 0..width {
+                    lanes[l] += lanes[l + width];
+                }
+            }
+            let rest: f32 = r[i][tail..]
+                .iter()
+                .zip(&c[j][tail..])
+                .map(|(a, b)| (a - b).abs())
+                .sum();
+            out[i][j] = lanes[0] + rest;
+        }
+    }
+    out
+}
+
+fn tile_f32_scalar(r: &Tile<f32>, c: &Tile<f32>) -> [[f32; TILE]; TILE] {
+    tile_f32_body(r, c)
+}
+
+/// SAD of uint8 templates: `rows` `[n_rows, d]` against `cols` `[n_cols, d]`, row-major.
+/// Returns float32 `[n_rows, n_cols]`; sums are exact integers before the division.
+pub fn sad_u8(
+    rows: &[u8],
+    cols: &[u8],
+    d: usize,
+    divisor: f32,
+    level: SimdLevel,
+    n_threads: usize,
+) -> Result<Vec<f32>> {
+    check_sets(rows.len(), cols.len(), d)?;
+    let level = SimdLevel::resolve(Some(level))?;
+    Ok(match level {
+        SimdLevel::Scalar => drive(rows, cols, d, divisor, n_threads, tile_u8_scalar),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `resolve` checked that the CPU supports the level.
+        SimdLevel::Avx2 => drive(rows, cols, d, divisor, n_threads, |r, c| unsafe {
+            x86::tile_u8_avx2(r, c)
+        }),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        SimdLevel::Avx512 => drive(rows, cols, d, divisor, n_threads, |r, c| unsafe {
+            x86::tile_u8_avx512(r, c)
+        }),
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => unreachable!("resolve rejects x86 levels elsewhere"),
+    })
+}
+
+/// SAD of float32 templates, as [`sad_u8`]; accumulated in float32 lanes.
+pub fn sad_f32(
+    rows: &[f32],
+    cols: &[f32],
+    d: usize,
+    divisor: f32,
+    level: SimdLevel,
+    n_threads: usize,
+) -> Result<Vec<f32>> {
+    check_sets(rows.len(), cols.len(), d)?;
+    let level = SimdLevel::resolve(Some(level))?;
+    Ok(match level {
+        SimdLevel::Scalar => drive(rows, cols, d, divisor, n_threads, tile_f32_scalar),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `resolve` checked that the CPU supports the level.
+        SimdLevel::Avx2 => drive(rows, cols, d, divisor, n_threads, |r, c| unsafe {
+            x86::tile_f32_avx2(r, c)
+        }),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        SimdLevel::Avx512 => drive(rows, cols, d, divisor, n_threads, |r, c| unsafe {
+            x86::tile_f32_avx512(r, c)
+        }),
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => unreachable!("resolve rejects x86 levels elsewhere"),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(n: usize, seed: u64) -> Vec<u8> {
+        let mut s = seed;
+        (0..n)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (s >> 56) as u8
+            })
+            .collect()
+    }
+
+    #[test]
+    fn every_level_matches_the_naive_sum() {
+        for &(nr, nc, d) in &[(1, 1, 1), (5, 7, 100), (9, 130, 2048), (3, 2, 65)] {
+            let rows = lcg(nr * d, 1);
+            let cols = lcg(nc * d, 2);
+            let naive: Vec<f32> = (0..nr)
+                .flat_map(|i| {
+                    let rows = &rows;
+                    let cols = &cols;
+                    (0..nc).map(move |j| {
+                        sad_u8_scalar(&rows[i * d..][..d], &cols[j * d..][..d]) as f32 / 2.0
+                    })
+                })
+                .collect();
+            let rf: Vec<f32> = rows.iter().map(|&v| v as f32).collect();
+            let cf: Vec<f32> = cols.iter().map(|&v| v as f32).collect();
+            let f32_scalar = sad_f32(&rf, &cf, d, 2.0, SimdLevel::Scalar, 1).unwrap();
+            for level in SimdLevel::available() {
+                for threads in [1, 3] {
+                    assert_eq!(
+                        sad_u8(&rows, &cols, d, 2.0, level, threads).unwrap(),
+                        naive,
+                        "{level:?}"
+                    );
+                    assert_eq!(
+                        sad_f32(&rf, &cf, d, 2.0, level, threads).unwrap(),
+                        f32_scalar,
+                        "{level:?}"
+                    );
+                }
+            }
+            assert_eq!(f32_scalar, naive);
+        }
+    }
+
+    #[test]
+    fn bad_sets_are_errors() {
+        assert!(sad_u8(&[], &[1], 1, 1.0, SimdLevel::Scalar, 1).is_err());
+        assert!(sad_u8(&[1, 2, 3], &[1, 2], 2, 1.0, SimdLevel::Scalar, 1).is_err());
+    }
+}

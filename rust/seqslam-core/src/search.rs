@@ -1,0 +1,445 @@
+//! Sequence search: for each query, the best straight trajectory through the normalised
+//! difference matrix for every anchor reference (see `docs/algorithm.md`, section 4).
+//!
+//! Works on the query-major buffer: the trajectory sum for all anchors at one velocity is a
+//! sum of `L` shifted slices of `L` query rows, so each query touches `L` rows that stay in
+//! cache (and that the next query mostly reuses), never one pass over the whole matrix per
+//! (velocity, step). Anchors are processed in blocks so that the `L` row slices of a block
+//! stay in L1/L2 even for long reference traverses.
+
+use crate::error::{Error, Result};
+use crate::select::{select, Criterion, Selection};
+use crate::simd::SimdLevel;
+use crate::threads::for_row_chunks;
+
+/// Where the window of query frames lies relative to the reported query.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Window {
+    /// The `ds` most recent queries, ending at the reported one (the paper, online).
+    Trailing,
+    /// `ds` queries centred on the reported one.
+    Centred,
+    /// OpenSeqSLAM: `ds` forced even, `ds + 1` queries centred, `floor(k v)` offsets,
+    /// index reported as trajectory start + `ds / 2`.
+    OpenSeqSlam,
+}
+
+/// How the cells along a trajectory are combined.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Score {
+    /// Mean of the visited cells (the paper).
+    Mean,
+    /// Sum of the visited cells (OpenSeqSLAM).
+    Sum,
+}
+
+/// The set of straight trajectories searched, relative to an anchor `(a, j)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectories {
+    /// Query offsets `t_k` of the `L` visited query frames.
+    pub query_offsets: Vec<isize>,
+    /// The realised velocities (reference frames per query frame).
+    pub velocities: Vec<f64>,
+    /// Reference offsets `o_k(v)`, one `L`-vector per velocity.
+    pub ref_offsets: Vec<Vec<isize>>,
+    /// Added to the anchor to give the reported reference index.
+    pub report_offset: usize,
+}
+
+impl Trajectories {
+    /// Builds the trajectories of `window` for sequence length `ds` and the velocity range
+    /// `vmin ..= vmax` in steps of `vstep`, all scaled by `v_av` (ignored, like `vstep`, by
+    /// `OpenSeqSlam`, whose step is `1 / ds`).
+    pub fn new(
+        window: Window,
+        ds: usize,
+        vmin: f64,
+        vmax: f64,
+        vstep: f64,
+        v_av: f64,
+    ) -> Result<Self> {
+        if ds < 2 {
+            return Err(Error::invalid("ds", format!("an integer >= 2, got {ds}")));
+        }
+        if !(vmin.is_finite() && vmin > 0.0) {
+            return Err(Error::invalid(
+                "vmin",
+                format!("a finite number > 0, got {vmin}"),
+            ));
+        }
+        if !(vmax.is_finite() && vmax >= vmin) {
+            return Err(Error::invalid(
+                "vmax",
+                format!("a finite number >= vmin = {vmin}, got {vmax}"),
+            ));
+        }
+        if !(vstep.is_finite() && vstep > 0.0) {
+            return Err(Error::invalid(
+                "vstep",
+                format!("a finite number > 0, got {vstep}"),
+            ));
+        }
+        if !(v_av.is_finite() && v_av > 0.0) {
+            return Err(Error::invalid(
+                "v_av",
+                format!("a finite number > 0, got {v_av}"),
+            ));
+        }
+        let (query_offsets, velocities, report_offset): (Vec<isize>, Vec<f64>, usize) = match window
+        {
+            Window::OpenSeqSlam => {
+                let ds = ds + ds % 2;
+                let (lo, hi) = (vmin * ds as f64, vmax * ds as f64);
+                let n = ((hi - lo) + 1e-9).floor() as usize + 1;
+                let vs = (0..n).map(|i| (lo + i as f64) / ds as f64).collect();
+                let half = (ds / 2) as isize;
+                ((-half..=half).collect(), vs, ds / 2)
+            }
+            Window::Trailing | Window::Centred => {
+                let n = ((vmax - vmin) / vstep + 1e-9).floor() as usize + 1;
+                let vs = (0..n).map(|i| v_av * (vmin + i as f64 * vstep)).collect();
+                let first = match window {
+                    Window::Trailing => -(ds as isize - 1),
+                    _ => -((ds as isize - 1) / 2),
+                };
+                ((first..first + ds as isize).collect(), vs, 0)
+            }
+        };
+        let ref_offsets = velocities
+            .iter()
+            .map(|&v| {
+                query_offsets
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &t)| match window {
+                        Window::OpenSeqSlam => (k as f64 * v).floor() as isize,
+                        _ => (v * t as f64).round() as isize,
+                    })
+                    .collect()
+            })
+            .collect();
+        Ok(Trajectories {
+            query_offsets,
+            velocities,
+            ref_offsets,
+            report_offset,
+        })
+    }
+
+    /// Number of visited cells `L`.
+    pub fn len(&self) -> usize {
+        self.query_offsets.len()
+    }
+
+    /// Always false: a trajectory visits at least two cells.
+    pub fn is_empty(&self) -> bool {
+        self.query_offsets.is_empty()
+    }
+
+    /// The valid anchors `lo ..= hi` at velocity `vi` for `n_ref` references, if any.
+    fn anchor_range(&self, vi: usize, n_ref: usize) -> Option<(usize, usize)> {
+        let offs = &self.ref_offsets[vi];
+        let lo = (-offs.iter().copied().min().unwrap_or(0)).max(0) as usize;
+        let top = *offs.iter().max().unwrap_or(&0);
+        let hi = n_ref as isize - 1 - top.max(0);
+        (hi >= lo as isize).then_some((lo, hi as usize))
+    }
+
+    /// Checks that at least one full sequence fits in traverses of these lengths.
+    pub fn check_fits(&self, n_ref: usize, n_query: usize) -> Result<()> {
+        if n_query < self.len() {
+            return Err(Error::invalid(
+                "query",
+                format!(
+                    "at least {} frames for one full sequence, got {n_query}",
+                    self.len()
+                ),
+            ));
+        }
+        if (0..self.velocities.len()).all(|vi| self.anchor_range(vi, n_ref).is_none()) {
+            let need = self
+                .ref_offsets
+                .iter()
+                .map(|o| o.iter().max().unwrap() - o.iter().min().unwrap() + 1)
+                .min();
+            return Err(Error::invalid(
+                "reference",
+                format!(
+                    "at least {} frames for one full sequence, got {n_ref}",
+                    need.unwrap_or(0)
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Options of the search and selection.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SearchOptions {
+    /// Mean or sum along a trajectory.
+    pub score: Score,
+    /// Anchors within this distance of the best are excluded from the second best.
+    pub exclusion_half: usize,
+    /// Lowest possible value of one normalised cell (see `docs/algorithm.md`, section 5).
+    pub floor_cell: f32,
+    /// Match decision.
+    pub criterion: Criterion,
+}
+
+/// Per-query results, one entry per query (0-based), `reference_index = -1` where no
+/// valid trajectory exists.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Matches {
+    /// Reported reference index, or -1.
+    pub reference_index: Vec<i64>,
+    /// Velocity of the best trajectory (NaN where index is -1).
+    pub velocity: Vec<f32>,
+    /// Score of the best trajectory (NaN where index is -1).
+    pub score: Vec<f32>,
+    /// Uniqueness ratio in `[0, 1]` (NaN where index is -1).
+    pub ratio: Vec<f32>,
+    /// Whether the criterion accepts the match.
+    pub matched: Vec<bool>,
+}
+
+/// One query's result.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QueryMatch {
+    /// Reported reference index, or -1.
+    pub reference_index: i64,
+    /// Velocity (NaN if none).
+    pub velocity: f32,
+    /// Score (NaN if none).
+    pub score: f32,
+    /// Ratio (NaN if none).
+    pub ratio: f32,
+    /// Accepted by the criterion.
+    pub matched: bool,
+}
+
+const NO_MATCH: QueryMatch = QueryMatch {
+    reference_index: -1,
+    velocity: f32::NAN,
+    score: f32::NAN,
+    ratio: f32::NAN,
+    matched: false,
+};
+
+/// Anchors per block: with `L` rows of 2048 floats (8 KiB each) the block stays in L2.
+const ANCHOR_BLOCK: usize = 2048;
+
+/// Scratch space of one thread.
+struct Scratch {
+    best: Vec<f32>,
+    best_v: Vec<u32>,
+    acc: Vec<f32>,
+}
+
+#[inline(always)]
+fn best_over_velocities_body(rows: &[&[f32]], n_ref: usize, traj: &Trajectories, s: &mut Scratch) {
+    s.best.clear();
+    s.best.resize(n_ref, f32::INFINITY);
+    s.best_v.clear();
+    s.best_v.resize(n_ref, 0);
+    let ranges: Vec<Option<(usize, usize)>> = (0..traj.velocities.len())
+        .map(|vi| traj.anchor_range(vi, n_ref))
+        .collect();
+    for b0 in (0..n_ref).step_by(ANCHOR_BLOCK) {
+        let b1 = (b0 + ANCHOR_BLOCK).min(n_ref);
+        for (vi, range) in ranges.iter().enumerate() {
+            let Some((lo, hi)) = *range else { continue };
+            let (a0, a1) = (lo.max(b0), (hi + 1).min(b1));
+            if a0 >= a1 {
+                continue;
+            }
+            let len = a1 - a0;
+            let offs = &traj.ref_offsets[vi];
+            let acc = &mut s.acc[..len];
+            let start = |k: usize| (a0 as isize + offs[k]) as usize;
+            acc.copy_from_slice(&rows[0][start(0)..start(0) + len]);
+            for k in 1..rows.len() {
+                for (x, &y) in acc.iter_mut().zip(&rows[k][start(k)..start(k) + len]) {
+                    *x += y;
+                }
+            }
+            for ((b, bv), &x) in s.best[a0..a1]
+                .iter_mut()
+                .zip(&mut s.best_v[a0..a1])
+                .zip(acc.iter())
+            {
+                let better = x < *b;
+                *b = if better { x } else { *b };
+                *bv = if better { vi as u32 } else { *bv };
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn best_avx512(rows: &[&[f32]], n_ref: usize, traj: &Trajectories, s: &mut Scratch) {
+    best_over_velocities_body(rows, n_ref, traj, s)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn best_avx2(rows: &[&[f32]], n_ref: usize, traj: &Trajectories, s: &mut Scratch) {
+    best_over_velocities_body(rows, n_ref, traj, s)
+}
+
+fn best_scalar(rows: &[&[f32]], n_ref: usize, traj: &Trajectories, s: &mut Scratch) {
+    best_over_velocities_body(rows, n_ref, traj, s)
+}
+
+/// Searches and selects for every query of the normalised query-major matrix `dd`
+/// (`[n_query, n_ref]`, row-major, `+inf` cells never chosen).
+pub fn search(
+    dd: &[f32],
+    n_ref: usize,
+    traj: &Trajectories,
+    opts: &SearchOptions,
+    level: SimdLevel,
+    n_threads: usize,
+) -> Result<Matches> {
+    if n_ref == 0 || dd.is_empty() || dd.len() % n_ref != 0 {
+        return Err(Error::invalid(
+            "matrix",
+            format!("a non-empty matrix with {n_ref} references per query"),
+        ));
+    }
+    let n_query = dd.len() / n_ref;
+    traj.check_fits(n_ref, n_query)?;
+    let level = SimdLevel::resolve(Some(level))?;
+    let kernel = |rows: &[&[f32]], s: &mut Scratch| match level {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `resolve` checked that the CPU supports the level.
+        SimdLevel::Avx512 => unsafe { best_avx512(rows, n_ref, traj, s) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        SimdLevel::Avx2 => unsafe { best_avx2(rows, n_ref, traj, s) },
+        _ => best_scalar(rows, n_ref, traj, s),
+    };
+    let l = traj.len();
+    let (scale, floor) = match opts.score {
+        Score::Mean => (1.0 / l as f32, opts.floor_cell),
+        Score::Sum => (1.0, opts.floor_cell * l as f32),
+    };
+    let mut out = vec![NO_MATCH; n_query];
+    for_row_chunks(&mut out, 1, n_threads, |first, chunk| {
+        let mut s = Scratch {
+            best: Vec::new(),
+            best_v: Vec::new(),
+            acc: vec![0.0; ANCHOR_BLOCK.min(n_ref)],
+        };
+        let mut rows: Vec<&[f32]> = Vec::with_capacity(l);
+        for (i, result) in chunk.iter_mut().enumerate() {
+            let j = (first + i) as isize;
+            if traj
+                .query_offsets
+                .iter()
+                .any(|&t| j + t < 0 || j + t >= n_query as isize)
+            {
+                continue;
+            }
+            rows.clear();
+            rows.extend(traj.query_offsets.iter().map(|&t| {
+                let q = (j + t) as usize;
+                &dd[q * n_ref..(q + 1) * n_ref]
+            }));
+            kernel(&rows, &mut s);
+            for b in s.best.iter_mut() {
+                *b *= scale;
+            }
+            if let Some(Selection {
+                anchor,
+                score,
+                ratio,
+            }) = select(&s.best, opts.exclusion_half, floor)
+            {
+                *result = QueryMatch {
+                    reference_index: (anchor + traj.report_offset) as i64,
+                    velocity: traj.velocities[s.best_v[anchor] as usize] as f32,
+                    score,
+                    ratio,
+                    matched: opts.criterion.accepts(score, ratio),
+                };
+            }
+        }
+    });
+    Ok(Matches {
+        reference_index: out.iter().map(|m| m.reference_index).collect(),
+        velocity: out.iter().map(|m| m.velocity).collect(),
+        score: out.iter().map(|m| m.score).collect(),
+        ratio: out.iter().map(|m| m.ratio).collect(),
+        matched: out.iter().map(|m| m.matched).collect(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn openseqslam_offsets_match_the_documented_examples() {
+        let t = Trajectories::new(Window::OpenSeqSlam, 10, 0.8, 1.2, 0.1, 1.0).unwrap();
+        assert_eq!(t.velocities, vec![0.8, 0.9, 1.0, 1.1, 1.2]);
+        assert_eq!(t.ref_offsets[0], vec![0, 0, 1, 2, 3, 4, 4, 5, 6, 7, 8]);
+        assert_eq!(t.ref_offsets[4], vec![0, 1, 2, 3, 4, 6, 7, 8, 9, 10, 12]);
+        assert_eq!(t.query_offsets.len(), 11);
+        let p = Trajectories::new(Window::Trailing, 10, 0.84, 1.19, 0.04, 1.0).unwrap();
+        assert_eq!(p.velocities.len(), 9);
+        assert_eq!(*p.query_offsets.last().unwrap(), 0);
+        assert_eq!(p.ref_offsets[0][0], -8); // round(0.84 * 9) = 8
+    }
+
+    #[test]
+    fn finds_a_diagonal_in_every_window_and_level() {
+        let (n, m) = (40usize, 30usize);
+        let mut dd = vec![1.0f32; n * m];
+        for j in 0..m {
+            dd[j * n + j + 5] = 0.0; // query j sees reference j + 5
+        }
+        let opts = SearchOptions {
+            score: Score::Mean,
+            exclusion_half: 5,
+            floor_cell: -1.0,
+            criterion: Criterion::Score(0.5),
+        };
+        for window in [Window::Trailing, Window::Centred, Window::OpenSeqSlam] {
+            let t = Trajectories::new(window, 10, 0.8, 1.2, 0.1, 1.0).unwrap();
+            for level in SimdLevel::available() {
+                let r = search(&dd, n, &t, &opts, level, 2).unwrap();
+                for j in 0..m {
+                    if r.reference_index[j] >= 0 {
+                        assert_eq!(r.reference_index[j], j as i64 + 5, "{window:?} {j}");
+                        // Velocities with the same offsets as v = 1 tie; the first wins.
+                        let vi = t
+                            .velocities
+                            .iter()
+                            .position(|&v| v as f32 == r.velocity[j])
+                            .unwrap();
+                        let unit = t
+                            .velocities
+                            .iter()
+                            .position(|&v| (v - 1.0).abs() < 1e-9)
+                            .unwrap();
+                        assert_eq!(t.ref_offsets[vi], t.ref_offsets[unit]);
+                        assert!(r.matched[j]);
+                    }
+                }
+                assert!(r.reference_index.iter().filter(|&&i| i >= 0).count() >= m - 15);
+            }
+        }
+    }
+
+    #[test]
+    fn too_short_traverses_are_errors() {
+        let t = Trajectories::new(Window::Trailing, 10, 0.8, 1.2, 0.1, 1.0).unwrap();
+        assert_eq!(t.check_fits(100, 9).unwrap_err().name, "query");
+        assert_eq!(t.check_fits(5, 100).unwrap_err().name, "reference");
+        assert!(Trajectories::new(Window::Trailing, 1, 0.8, 1.2, 0.1, 1.0).is_err());
+        assert!(Trajectories::new(Window::Trailing, 5, 1.2, 0.8, 0.1, 1.0).is_err());
+        assert!(Trajectories::new(Window::Trailing, 5, 0.8, 1.2, 0.0, 1.0).is_err());
+    }
+}

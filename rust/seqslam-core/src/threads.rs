@@ -1,0 +1,36 @@
+//! Work splitting over scoped std threads with an explicit thread count (no global pool).
+
+use crate::error::{Error, Result};
+
+/// Checks a thread count given by the caller.
+pub fn check_threads(n_threads: usize) -> Result<usize> {
+    if n_threads == 0 {
+        return Err(Error::invalid("n_threads", "an integer >= 1, got 0"));
+    }
+    Ok(n_threads)
+}
+
+/// Splits `data` into at most `n_threads` contiguous chunks of whole rows of `row_len`
+/// elements and runs `work(first_row, chunk)` on each, in parallel when more than one.
+pub fn for_row_chunks<T: Send, F>(data: &mut [T], row_len: usize, n_threads: usize, work: F)
+where
+    F: Fn(usize, &mut [T]) + Sync,
+{
+    let n_rows = if row_len == 0 {
+        0
+    } else {
+        data.len() / row_len
+    };
+    let n_threads = n_threads.clamp(1, n_rows.max(1));
+    if n_threads == 1 {
+        work(0, data);
+        return;
+    }
+    let rows_per = n_rows.div_ceil(n_threads);
+    std::thread::scope(|scope| {
+        for (i, chunk) in data.chunks_mut(rows_per * row_len).enumerate() {
+            let work = &work;
+            scope.spawn(move || work(i * rows_per, chunk));
+        }
+    });
+}
