@@ -16,6 +16,18 @@ pub enum EnhanceMode {
     OpenSeqSlam,
 }
 
+impl EnhanceMode {
+    /// The lowest value a normalised cell can take for this window (the floor of the
+    /// uniqueness ratio): a population z-score over `n <= 2h + 1` values is
+    /// `>= -sqrt(2h)`; OpenSeqSLAM's min-shift makes every cell `>= 0`.
+    pub fn cell_floor(self, r_window: usize) -> f32 {
+        match self {
+            EnhanceMode::Paper { .. } => -(((r_window / 2) * 2) as f32).sqrt(),
+            EnhanceMode::OpenSeqSlam => 0.0,
+        }
+    }
+}
+
 /// The inclusive window of rows `[i - h, i + h]` clipped to `[0, n)`.
 fn window(i: usize, h: usize, n: usize) -> (usize, usize) {
     (i.saturating_sub(h), (i + h).min(n - 1))

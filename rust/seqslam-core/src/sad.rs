@@ -159,59 +159,101 @@ mod x86 {
         out
     }
 
+    /// Sums the 16 lanes in the fixed tree order of [`super::reduce_lanes`].
     #[target_feature(enable = "avx512f")]
-    pub fn tile_f32_avx512(r: &Tile<f32>, c: &Tile<f32>) -> [[f32; TILE]; TILE] {
-        super::tile_f32_body(r, c)
+    fn lanes512(v: __m512) -> [f32; 16] {
+        let mut out = [0f32; 16];
+        // SAFETY: `out` is 64 bytes.
+        unsafe { _mm512_storeu_ps(out.as_mut_ptr(), v) };
+        out
     }
 
+    /// 4 x 4 float32 tile: lane `l` of pair `(i, j)` sums `|r_i[k + l] - c_j[k + l]|` over
+    /// 16-value chunks `k`, as the scalar kernel does.
+    #[target_feature(enable = "avx512f")]
+    pub fn tile_f32_avx512(r: &Tile<f32>, c: &Tile<f32>) -> [[f32; TILE]; TILE] {
+        let d = r[0].len();
+        let tail = d - d % 16;
+        let mut acc = [[_mm512_setzero_ps(); TILE]; TILE];
+        for k in (0..tail).step_by(16) {
+            // SAFETY: k + 16 <= tail <= d, the length of every template in the tile.
+            let cv: [__m512; TILE] = std::array::from_fn(|j| unsafe { _mm512_loadu_ps(c[j].as_ptr().add(k)) });
+            for i in 0..TILE {
+                // SAFETY: as above.
+                let rv = unsafe { _mm512_loadu_ps(r[i].as_ptr().add(k)) };
+                for j in 0..TILE {
+                    acc[i][j] = _mm512_add_ps(acc[i][j], _mm512_abs_ps(_mm512_sub_ps(rv, cv[j])));
+                }
+            }
+        }
+        std::array::from_fn(|i| std::array::from_fn(|j| super::finish_f32(lanes512(acc[i][j]), &r[i][tail..], &c[j][tail..])))
+    }
+
+    /// As [`tile_f32_avx512`] with each 16-lane accumulator held as two ymm halves.
     #[target_feature(enable = "avx2")]
     pub fn tile_f32_avx2(r: &Tile<f32>, c: &Tile<f32>) -> [[f32; TILE]; TILE] {
-        super::tile_f32_body(r, c)
+        let d = r[0].len();
+        let tail = d - d % 16;
+        let sign = _mm256_set1_ps(-0.0);
+        let mut out = [[0f32; TILE]; TILE];
+        for i in 0..TILE {
+            let mut acc = [[_mm256_setzero_ps(); 2]; TILE];
+            for k in (0..tail).step_by(16) {
+                // SAFETY: k + 16 <= tail <= d, the length of every template in the tile.
+                let rv = unsafe { [_mm256_loadu_ps(r[i].as_ptr().add(k)), _mm256_loadu_ps(r[i].as_ptr().add(k + 8))] };
+                for j in 0..TILE {
+                    for h in 0..2 {
+                        // SAFETY: as above.
+                        let cv = unsafe { _mm256_loadu_ps(c[j].as_ptr().add(k + 8 * h)) };
+                        let diff = _mm256_andnot_ps(sign, _mm256_sub_ps(rv[h], cv));
+                        acc[j][h] = _mm256_add_ps(acc[j][h], diff);
+                    }
+                }
+            }
+            for j in 0..TILE {
+                let mut lanes = [0f32; 16];
+                // SAFETY: `lanes` is 64 bytes.
+                unsafe {
+                    _mm256_storeu_ps(lanes.as_mut_ptr(), acc[j][0]);
+                    _mm256_storeu_ps(lanes.as_mut_ptr().add(8), acc[j][1]);
+                }
+                out[i][j] = super::finish_f32(lanes, &r[i][tail..], &c[j][tail..]);
+            }
+        }
+        out
     }
 }
 
-/// Lanes of the float32 accumulators. The same lane split at every instruction set makes
-/// the float32 results bitwise identical across `SimdLevel`s (adds only, no FMA).
+/// Lanes of the float32 accumulators. The same lane split and reduction order at every
+/// instruction set make the float32 results bitwise identical across `SimdLevel`s.
 const F32_LANES: usize = 16;
 
-#[inline(always)]
-fn tile_f32_body(r: &Tile<f32>, c: &Tile<f32>) -> [[f32; TILE]; TILE] {
-    let d = r[0].len();
-    let tail = d - d % F32_LANES;
-    let mut out = [[0f32; TILE]; TILE];
-    for i in 0..TILE {
-        let mut acc = [[0f32; F32_LANES]; TILE];
-        for k in (0..tail).step_by(F32_LANES) {
-            let rv = &r[i][k..k + F32_LANES];
-            for j in 0..TILE {
-                let cv = &c[j][k..k + F32_LANES];
-                for l in 0..F32_LANES {
-                    acc[j][l] += (rv[l] - cv[l]).abs();
-                }
-            }
-        }
-        for j in 0..TILE {
-            let mut lanes = acc[j];
-            let mut width = F32_LANES;
-            while width > 1 {
-                width /= 2;
-                for l in 0..width {
-                    lanes[l] += lanes[l + width];
-                }
-            }
-            let rest: f32 = r[i][tail..]
-                .iter()
-                .zip(&c[j][tail..])
-                .map(|(a, b)| (a - b).abs())
-                .sum();
-            out[i][j] = lanes[0] + rest;
+/// Reduces the lanes in a fixed tree order and adds the tail of the templates.
+fn finish_f32(mut lanes: [f32; F32_LANES], r_tail: &[f32], c_tail: &[f32]) -> f32 {
+    let mut width = F32_LANES;
+    while width > 1 {
+        width /= 2;
+        for l in 0..width {
+            lanes[l] += lanes[l + width];
         }
     }
-    out
+    lanes[0] + r_tail.iter().zip(c_tail).map(|(a, b)| (a - b).abs()).sum::<f32>()
 }
 
 fn tile_f32_scalar(r: &Tile<f32>, c: &Tile<f32>) -> [[f32; TILE]; TILE] {
-    tile_f32_body(r, c)
+    let d = r[0].len();
+    let tail = d - d % F32_LANES;
+    std::array::from_fn(|i| {
+        std::array::from_fn(|j| {
+            let mut lanes = [0f32; F32_LANES];
+            for (rc, cc) in r[i][..tail].chunks_exact(F32_LANES).zip(c[j][..tail].chunks_exact(F32_LANES)) {
+                for l in 0..F32_LANES {
+                    lanes[l] += (rc[l] - cc[l]).abs();
+                }
+            }
+            finish_f32(lanes, &r[i][tail..], &c[j][tail..])
+        })
+    })
 }
 
 /// SAD of uint8 templates: `rows` `[n_rows, d]` against `cols` `[n_cols, d]`, row-major.

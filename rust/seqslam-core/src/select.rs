@@ -6,7 +6,7 @@
 pub enum Criterion {
     /// Accept when `score < threshold` (the paper's `s_m`).
     Score(f32),
-    /// Accept when `ratio < threshold` (OpenSeqSLAM's uniqueness test).
+    /// Accept when `ratio <= threshold` (OpenSeqSLAM's demo drops `ratio > thresh`).
     Ratio(f32),
 }
 
@@ -60,7 +60,7 @@ impl Criterion {
     pub fn accepts(self, score: f32, ratio: f32) -> bool {
         match self {
             Criterion::Score(t) => score < t,
-            Criterion::Ratio(t) => ratio < t,
+            Criterion::Ratio(t) => ratio <= t,
         }
     }
 }

@@ -1,1 +1,495 @@
+//! Thin pyo3 adapter over `seqslam-core`: checks dtypes and shapes, borrows numpy arrays,
+//! releases the GIL while the core computes, and turns core errors into `ValueError`.
+//! No algorithm lives here.
 
+use numpy::ndarray::{ArrayView2, ArrayView3};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyDictMethods};
+use seqslam_core::enhance::EnhanceMode;
+use seqslam_core::params::{Params, SadScale, TemplateType};
+use seqslam_core::patch::{FrameShape, PatchMode};
+use seqslam_core::pipeline::{self, Templates};
+use seqslam_core::search::{Score, SearchOptions, Trajectories, Window};
+use seqslam_core::select::Criterion;
+use seqslam_core::{Error, SimdLevel};
+use std::borrow::Cow;
+
+/// A core error as a Python `ValueError` (the orphan rule forbids `From<Error> for PyErr`).
+struct CoreError(Error);
+
+impl From<CoreError> for PyErr {
+    fn from(e: CoreError) -> PyErr {
+        PyValueError::new_err(e.0.to_string())
+    }
+}
+
+/// Runs `f` without the GIL; a core error becomes `ValueError`, a panic `RuntimeError`.
+fn compute<T: Send>(py: Python<'_>, f: impl FnOnce() -> Result<T, Error> + Send) -> PyResult<T> {
+    let out = py.detach(|| std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
+    match out {
+        Ok(r) => r.map_err(|e| CoreError(e).into()),
+        Err(_) => Err(PyRuntimeError::new_err("internal error in the seqslam_rs core (please report it)")),
+    }
+}
+
+fn simd(level: &str) -> PyResult<SimdLevel> {
+    let parsed = SimdLevel::parse(level).map_err(CoreError)?;
+    Ok(SimdLevel::resolve(parsed).map_err(CoreError)?)
+}
+
+fn threads(n: usize) -> PyResult<usize> {
+    Ok(seqslam_core::threads::check_threads(n).map_err(CoreError)?)
+}
+
+/// A contiguous row-major copy of a view, or the view itself when it already is one.
+fn contiguous2<'a, T: Clone>(a: &'a ArrayView2<'a, T>) -> Cow<'a, [T]> {
+    match a.as_slice() {
+        Some(s) => Cow::Borrowed(s),
+        None => Cow::Owned(a.iter().cloned().collect()),
+    }
+}
+
+fn contiguous3<'a, T: Clone>(a: &'a ArrayView3<'a, T>) -> Cow<'a, [T]> {
+    match a.as_slice() {
+        Some(s) => Cow::Borrowed(s),
+        None => Cow::Owned(a.iter().cloned().collect()),
+    }
+}
+
+/// The transpose of a user `[n_ref, n_query]` matrix as an owned query-major buffer.
+fn query_major(a: ArrayView2<'_, f32>) -> Vec<f32> {
+    let t = a.t();
+    match t.as_slice() {
+        Some(s) => s.to_vec(),
+        None => t.iter().copied().collect(),
+    }
+}
+
+fn check_finite(values: &[f32], name: &str) -> PyResult<()> {
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected finite values, found {} at flat index {i}",
+            values[i]
+        )));
+    }
+    Ok(())
+}
+
+/// A float matrix as float32 (float64 is converted), any memory order.
+fn float_matrix<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<PyReadonlyArray2<'py, f32>> {
+    if let Ok(a) = obj.extract::<PyReadonlyArray2<'py, f32>>() {
+        return Ok(a);
+    }
+    if obj.extract::<PyReadonlyArray2<'py, f64>>().is_ok() {
+        let a = obj.call_method1("astype", ("float32",))?;
+        return Ok(a.extract::<PyReadonlyArray2<'py, f32>>()?);
+    }
+    Err(PyTypeError::new_err(format!(
+        "{name}: expected a 2-D float32 or float64 numpy array, got {}",
+        describe(obj)
+    )))
+}
+
+fn describe(obj: &Bound<'_, PyAny>) -> String {
+    match (obj.getattr("dtype"), obj.getattr("ndim")) {
+        (Ok(d), Ok(n)) => format!("a {n}-D array of {d}"),
+        _ => format!("{}", obj.get_type().name().map(|n| n.to_string()).unwrap_or_default()),
+    }
+}
+
+fn matrix_to_py<'py>(py: Python<'py>, qmajor: Vec<f32>, n_query: usize, n_ref: usize) -> PyResult<Bound<'py, PyAny>> {
+    // The buffer is [n_query, n_ref]; its transpose is the user's [n_ref, n_query] view.
+    let a = PyArray1::from_vec(py, qmajor).reshape([n_query, n_ref])?;
+    Ok(a.transpose()?.into_any())
+}
+
+fn get<'py, T>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<T>
+where
+    T: for<'a> FromPyObject<'a, 'py>,
+    for<'a> <T as FromPyObject<'a, 'py>>::Error: Into<PyErr>,
+{
+    d.get_item(key)?
+        .ok_or_else(|| PyValueError::new_err(format!("params: missing key {key:?}")))?
+        .extract::<T>()
+        .map_err(|e| PyTypeError::new_err(format!("params.{key}: {}", Into::<PyErr>::into(e))))
+}
+
+fn choice<'a>(key: &str, value: &str, options: &[&'a str]) -> PyResult<&'a str> {
+    options.iter().copied().find(|o| *o == value).ok_or_else(|| {
+        PyValueError::new_err(format!("{key}: expected one of {options:?}, got {value:?}"))
+    })
+}
+
+/// Converts the Python parameter dictionary (see `seqslam_rs.Params.to_core`).
+fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
+    let patch_mode = match choice("patch_mode", &get::<String>(d, "patch_mode")?, &["paper", "openseqslam"])? {
+        "paper" => PatchMode::Paper,
+        _ => PatchMode::OpenSeqSlam,
+    };
+    let template_type = match choice("template_dtype", &get::<String>(d, "template_dtype")?, &["uint8", "float32"])? {
+        "uint8" => TemplateType::U8,
+        _ => TemplateType::F32,
+    };
+    let sad_scale = match choice("sad_scale", &get::<String>(d, "sad_scale")?, &["pixel", "reference"])? {
+        "pixel" => SadScale::PerPixel,
+        _ => SadScale::PerReference,
+    };
+    let r_window: usize = get(d, "r_window")?;
+    let enhance = match choice("enhance", &get::<String>(d, "enhance")?, &["paper", "openseqslam"])? {
+        "paper" => EnhanceMode::Paper { eps: get(d, "eps")? },
+        _ => EnhanceMode::OpenSeqSlam,
+    };
+    let window = match choice("window", &get::<String>(d, "window")?, &["trailing", "centred", "openseqslam"])? {
+        "trailing" => Window::Trailing,
+        "centred" => Window::Centred,
+        _ => Window::OpenSeqSlam,
+    };
+    let trajectories = Trajectories::new(
+        window,
+        get(d, "ds")?,
+        get(d, "vmin")?,
+        get(d, "vmax")?,
+        get(d, "vstep")?,
+        get(d, "v_av")?,
+    )
+    .map_err(CoreError)?;
+    let score = match choice("score", &get::<String>(d, "score")?, &["mean", "sum"])? {
+        "mean" => Score::Mean,
+        _ => Score::Sum,
+    };
+    let threshold: f32 = get(d, "threshold")?;
+    let criterion = match choice("criterion", &get::<String>(d, "criterion")?, &["score", "ratio"])? {
+        "score" => Criterion::Score(threshold),
+        _ => Criterion::Ratio(threshold),
+    };
+    let r_exclude: usize = get(d, "r_exclude")?;
+    let params = Params {
+        patch_size: get(d, "patch_size")?,
+        patch_mode,
+        template_type,
+        sad_scale,
+        r_window,
+        enhance,
+        trajectories,
+        search: SearchOptions {
+            score,
+            exclusion_half: r_exclude / 2,
+            floor_cell: enhance.cell_floor(r_window),
+            criterion,
+        },
+    };
+    params.validate().map_err(CoreError)?;
+    Ok(params)
+}
+
+fn matches_to_py<'py>(py: Python<'py>, out: pipeline::Output, n_query: usize, n_ref: usize) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let m = out.matches;
+    d.set_item("reference_index", PyArray1::from_vec(py, m.reference_index))?;
+    d.set_item("velocity", PyArray1::from_vec(py, m.velocity))?;
+    d.set_item("score", PyArray1::from_vec(py, m.score))?;
+    d.set_item("ratio", PyArray1::from_vec(py, m.ratio))?;
+    d.set_item("matched", PyArray1::from_vec(py, m.matched))?;
+    if let Some(raw) = out.difference {
+        d.set_item("difference", matrix_to_py(py, raw, n_query, n_ref)?)?;
+    }
+    if let Some(dd) = out.normalised {
+        d.set_item("normalised", matrix_to_py(py, dd, n_query, n_ref)?)?;
+    }
+    Ok(d)
+}
+
+fn frames_u8<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<PyReadonlyArray3<'py, u8>> {
+    obj.extract::<PyReadonlyArray3<'py, u8>>().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "{name}: expected a 3-D uint8 numpy array [N, H, W] of grey frames, got {}",
+            describe(obj)
+        ))
+    })
+}
+
+fn shape3(dims: &[usize]) -> FrameShape {
+    FrameShape { n: dims[0], height: dims[1], width: dims[2] }
+}
+
+fn templates_of(py: Python<'_>, frames: &PyReadonlyArray3<'_, u8>, params: &Params, n_threads: usize) -> PyResult<Templates> {
+    let view = frames.as_array();
+    let data = contiguous3(&view);
+    let shape = shape3(frames.shape());
+    compute(py, || pipeline::make_templates(&data, shape, params, n_threads))
+}
+
+#[pymodule]
+mod _core {
+    use super::*;
+
+    /// Instruction sets this CPU can run, slowest first (e.g. ``["scalar", "avx2", "avx512"]``).
+    #[pyfunction]
+    fn simd_levels() -> Vec<&'static str> {
+        SimdLevel::available().into_iter().map(|l| l.name()).collect()
+    }
+
+    /// patch_normalise(frames, patch_size, mode, template_dtype, n_threads)
+    /// --
+    ///
+    /// Patch-normalises frames ``[N, H, W]`` (uint8, float32 or float64) into templates
+    /// ``[N, H*W]`` (row-major flatten): uint8 for ``template_dtype="uint8"``, float32 z-scores
+    /// for ``"float32"`` (``mode="paper"`` only). See docs/algorithm.md, section 1.
+    #[pyfunction]
+    fn patch_normalise<'py>(
+        py: Python<'py>,
+        frames: &Bound<'py, PyAny>,
+        patch_size: usize,
+        mode: &str,
+        template_dtype: &str,
+        n_threads: usize,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let n_threads = threads(n_threads)?;
+        let mode = match choice("mode", mode, &["paper", "openseqslam"])? {
+            "paper" => PatchMode::Paper,
+            _ => PatchMode::OpenSeqSlam,
+        };
+        let dtype = choice("template_dtype", template_dtype, &["uint8", "float32"])?;
+        if mode == PatchMode::OpenSeqSlam && dtype == "float32" {
+            return Err(PyValueError::new_err("template_dtype: expected 'uint8' with mode='openseqslam'"));
+        }
+        macro_rules! run {
+            ($t:ty) => {
+                if let Ok(a) = frames.extract::<PyReadonlyArray3<'py, $t>>() {
+                    let shape = shape3(a.shape());
+                    let view = a.as_array();
+                    let data = contiguous3(&view);
+                    let d = shape.height * shape.width;
+                    return if dtype == "uint8" {
+                        let out = compute(py, || seqslam_core::patch::normalise_u8(&data, shape, patch_size, mode, n_threads))?;
+                        Ok(PyArray1::from_vec(py, out).reshape([shape.n, d])?.into_any())
+                    } else {
+                        let out = compute(py, || seqslam_core::patch::normalise_f32(&data, shape, patch_size, n_threads))?;
+                        Ok(PyArray1::from_vec(py, out).reshape([shape.n, d])?.into_any())
+                    };
+                }
+            };
+        }
+        run!(u8);
+        run!(f32);
+        run!(f64);
+        Err(PyTypeError::new_err(format!(
+            "frames: expected a 3-D uint8, float32 or float64 numpy array [N, H, W], got {}",
+            describe(frames)
+        )))
+    }
+
+    /// difference_matrix(reference, query, divisor, simd, n_threads)
+    /// --
+    ///
+    /// SAD between templates ``reference [N, D]`` and ``query [M, D]`` (both uint8 or both
+    /// float32) divided by ``divisor``: float32 ``[N, M]``, rows = reference.
+    #[pyfunction]
+    fn difference_matrix<'py>(
+        py: Python<'py>,
+        reference: &Bound<'py, PyAny>,
+        query: &Bound<'py, PyAny>,
+        divisor: f32,
+        simd: &str,
+        n_threads: usize,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
+        if !(divisor.is_finite() && divisor > 0.0) {
+            return Err(PyValueError::new_err(format!("divisor: expected a finite number > 0, got {divisor}")));
+        }
+        macro_rules! run {
+            ($t:ty, $f:path) => {
+                if let (Ok(r), Ok(q)) = (reference.extract::<PyReadonlyArray2<'py, $t>>(), query.extract::<PyReadonlyArray2<'py, $t>>()) {
+                    let (n, d) = (r.shape()[0], r.shape()[1]);
+                    let m = q.shape()[0];
+                    if q.shape()[1] != d {
+                        return Err(PyValueError::new_err(format!(
+                            "query: expected templates of {d} values like the reference, got {}",
+                            q.shape()[1]
+                        )));
+                    }
+                    let (rv, qv) = (r.as_array(), q.as_array());
+                    let (rs, qs) = (contiguous2(&rv), contiguous2(&qv));
+                    let out = compute(py, || $f(&qs, &rs, d, divisor, level, n_threads))?;
+                    return matrix_to_py(py, out, m, n);
+                }
+            };
+        }
+        run!(u8, seqslam_core::sad::sad_u8);
+        run!(f32, seqslam_core::sad::sad_f32);
+        Err(PyTypeError::new_err(format!(
+            "reference, query: expected two 2-D numpy arrays [N, D] of the same dtype, uint8 or float32; got {} and {}",
+            describe(reference),
+            describe(query)
+        )))
+    }
+
+    /// normalise_neighbourhood(matrix, r_window, mode, eps, n_threads)
+    /// --
+    ///
+    /// Local neighbourhood normalisation of a difference matrix ``[N, M]`` (rows = reference)
+    /// along the reference axis. Returns float32 ``[N, M]``. See docs/algorithm.md, section 3.
+    #[pyfunction]
+    fn normalise_neighbourhood<'py>(
+        py: Python<'py>,
+        matrix: &Bound<'py, PyAny>,
+        r_window: usize,
+        mode: &str,
+        eps: f64,
+        n_threads: usize,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let n_threads = threads(n_threads)?;
+        let mode = match choice("mode", mode, &["paper", "openseqslam"])? {
+            "paper" => EnhanceMode::Paper { eps },
+            _ => EnhanceMode::OpenSeqSlam,
+        };
+        let a = float_matrix(matrix, "matrix")?;
+        let (n, m) = (a.shape()[0], a.shape()[1]);
+        let mut qm = query_major(a.as_array());
+        check_finite(&qm, "matrix")?;
+        compute(py, || seqslam_core::enhance::normalise_neighbourhood(&mut qm, n, r_window, mode, n_threads))?;
+        matrix_to_py(py, qm, m, n)
+    }
+
+    /// search(matrix, params, simd, n_threads)
+    /// --
+    ///
+    /// Sequence search and match selection on an already normalised matrix ``[N, M]``
+    /// (rows = reference; ``+inf`` cells are never chosen). Returns a dict of per-query arrays.
+    #[pyfunction]
+    fn search<'py>(py: Python<'py>, matrix: &Bound<'py, PyAny>, params: &Bound<'py, PyDict>, simd: &str, n_threads: usize) -> PyResult<Bound<'py, PyDict>> {
+        let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
+        let p = parse_params(params)?;
+        let a = float_matrix(matrix, "matrix")?;
+        let (n, m) = (a.shape()[0], a.shape()[1]);
+        let qm = query_major(a.as_array());
+        if qm.iter().any(|v| v.is_nan()) {
+            return Err(PyValueError::new_err("matrix: expected no NaN (use +inf for cells never to be matched)"));
+        }
+        let matches = compute(py, || seqslam_core::search::search(&qm, n, &p.trajectories, &p.search, level, n_threads))?;
+        matches_to_py(py, pipeline::Output { matches, ..Default::default() }, m, n)
+    }
+
+    /// match_frames(reference, query, params, keep_matrices, simd, n_threads)
+    /// --
+    ///
+    /// The whole pipeline on uint8 grey frames ``reference [N, H, W]`` and ``query [M, H, W]``.
+    /// Returns a dict of per-query arrays (and ``difference``/``normalised`` ``[N, M]`` views when
+    /// ``keep_matrices``).
+    #[pyfunction]
+    fn match_frames<'py>(
+        py: Python<'py>,
+        reference: &Bound<'py, PyAny>,
+        query: &Bound<'py, PyAny>,
+        params: &Bound<'py, PyDict>,
+        keep_matrices: bool,
+        simd: &str,
+        n_threads: usize,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
+        let p = parse_params(params)?;
+        let (r, q) = (frames_u8(reference, "reference")?, frames_u8(query, "query")?);
+        let (rs, qs) = (r.shape().to_vec(), q.shape().to_vec());
+        for (name, s) in [("reference", &rs), ("query", &qs)] {
+            if s.contains(&0) {
+                return Err(PyValueError::new_err(format!("{name}: expected a non-empty [N, H, W] array, got shape {s:?}")));
+            }
+        }
+        if rs[1..] != qs[1..] {
+            return Err(PyValueError::new_err(format!(
+                "query: expected frames of the reference's size {}x{} (H x W), got {}x{}",
+                rs[1], rs[2], qs[1], qs[2]
+            )));
+        }
+        p.trajectories.check_fits(rs[0], qs[0]).map_err(CoreError)?;
+        let rt = templates_of(py, &r, &p, n_threads)?;
+        let qt = templates_of(py, &q, &p, n_threads)?;
+        let d = rs[1] * rs[2];
+        let out = compute(py, || pipeline::match_templates(&rt, &qt, d, &p, keep_matrices, level, n_threads))?;
+        matches_to_py(py, out, qs[0], rs[0])
+    }
+
+    /// match_matrix(matrix, params, keep_matrices, simd, n_threads)
+    /// --
+    ///
+    /// Normalisation, search and selection on a user difference matrix ``[N, M]``
+    /// (rows = reference, finite float32/float64, lower = more similar).
+    #[pyfunction]
+    fn match_matrix<'py>(
+        py: Python<'py>,
+        matrix: &Bound<'py, PyAny>,
+        params: &Bound<'py, PyDict>,
+        keep_matrices: bool,
+        simd: &str,
+        n_threads: usize,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
+        let p = parse_params(params)?;
+        let a = float_matrix(matrix, "matrix")?;
+        let (n, m) = (a.shape()[0], a.shape()[1]);
+        if n == 0 || m == 0 {
+            return Err(PyValueError::new_err(format!("matrix: expected a non-empty [N, M] matrix, got shape [{n}, {m}]")));
+        }
+        let qm = query_major(a.as_array());
+        check_finite(&qm, "matrix")?;
+        let out = compute(py, || pipeline::match_difference(qm, n, &p, keep_matrices, level, n_threads))?;
+        matches_to_py(py, out, m, n)
+    }
+
+    /// distance_matrix(reference, query, metric, simd, n_threads)
+    /// --
+    ///
+    /// Distances between float descriptors ``reference [N, K]`` and ``query [M, K]``:
+    /// ``metric`` is ``"cosine"`` (1 - cos), ``"euclidean"`` or ``"sad"`` (mean |a - b|).
+    /// Returns float32 ``[N, M]``, rows = reference.
+    #[pyfunction]
+    fn distance_matrix<'py>(
+        py: Python<'py>,
+        reference: &Bound<'py, PyAny>,
+        query: &Bound<'py, PyAny>,
+        metric: &str,
+        simd: &str,
+        n_threads: usize,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
+        let metric = seqslam_core::descriptors::Metric::parse(metric).map_err(CoreError)?;
+        let (r, q) = (float_matrix(reference, "reference")?, float_matrix(query, "query")?);
+        let (n, k) = (r.shape()[0], r.shape()[1]);
+        let m = q.shape()[0];
+        if q.shape()[1] != k {
+            return Err(PyValueError::new_err(format!("query: expected descriptors of dimension {k} like the reference, got {}", q.shape()[1])));
+        }
+        let (rv, qv) = (r.as_array(), q.as_array());
+        let (rs, qs) = (contiguous2(&rv), contiguous2(&qv));
+        check_finite(&rs, "reference")?;
+        check_finite(&qs, "query")?;
+        let out = compute(py, || seqslam_core::descriptors::distance_matrix(&qs, &rs, k, metric, level, n_threads))?;
+        matrix_to_py(py, out, m, n)
+    }
+
+    /// trajectories(params)
+    /// --
+    ///
+    /// The realised trajectory set: a dict with ``velocities`` (list of float),
+    /// ``query_offsets`` (list of int), ``reference_offsets`` (one list per velocity) and
+    /// ``report_offset`` (added to the anchor to give the reported index).
+    #[pyfunction]
+    fn trajectories<'py>(py: Python<'py>, params: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
+        let p = parse_params(params)?;
+        let t = p.trajectories;
+        let d = PyDict::new(py);
+        d.set_item("velocities", t.velocities)?;
+        d.set_item("query_offsets", t.query_offsets)?;
+        d.set_item("reference_offsets", t.ref_offsets)?;
+        d.set_item("report_offset", t.report_offset)?;
+        Ok(d)
+    }
+
+    #[pymodule_init]
+    fn init(m: &Bound<'_, PyModule>) -> PyResult<()> {
+        m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+        Ok(())
+    }
+}

@@ -1,0 +1,49 @@
+"""Type stubs of the compiled Rust extension (checked by ``mypy.stubtest``)."""
+
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "difference_matrix",
+    "distance_matrix",
+    "match_frames",
+    "match_matrix",
+    "normalise_neighbourhood",
+    "patch_normalise",
+    "search",
+    "simd_levels",
+    "trajectories",
+    "__version__",
+]
+
+__version__: str
+
+def simd_levels() -> list[str]: ...
+def patch_normalise(
+    frames: np.ndarray, patch_size: int, mode: str, template_dtype: str, n_threads: int
+) -> np.ndarray: ...
+def difference_matrix(
+    reference: np.ndarray, query: np.ndarray, divisor: float, simd: str, n_threads: int
+) -> np.ndarray: ...
+def normalise_neighbourhood(
+    matrix: np.ndarray, r_window: int, mode: str, eps: float, n_threads: int
+) -> np.ndarray: ...
+def search(
+    matrix: np.ndarray, params: dict[str, Any], simd: str, n_threads: int
+) -> dict[str, np.ndarray]: ...
+def match_frames(
+    reference: np.ndarray,
+    query: np.ndarray,
+    params: dict[str, Any],
+    keep_matrices: bool,
+    simd: str,
+    n_threads: int,
+) -> dict[str, np.ndarray]: ...
+def match_matrix(
+    matrix: np.ndarray, params: dict[str, Any], keep_matrices: bool, simd: str, n_threads: int
+) -> dict[str, np.ndarray]: ...
+def distance_matrix(
+    reference: np.ndarray, query: np.ndarray, metric: str, simd: str, n_threads: int
+) -> np.ndarray: ...
+def trajectories(params: dict[str, Any]) -> dict[str, Any]: ...

@@ -1,0 +1,213 @@
+"""The one validated parameter type of seqslam_rs, its presets and its TOML round trip."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, fields
+from typing import Any
+
+__all__ = ["Params", "PRESETS", "resolve_threads", "resolve_simd"]
+
+_CHOICES: dict[str, tuple[str, ...]] = {
+    "patch_mode": ("paper", "openseqslam"),
+    "template_dtype": ("uint8", "float32"),
+    "sad_scale": ("pixel", "reference"),
+    "enhance": ("paper", "openseqslam"),
+    "window": ("trailing", "centred", "openseqslam"),
+    "score": ("mean", "sum"),
+    "criterion": ("score", "ratio"),
+    "simd": ("auto", "scalar", "avx2", "avx512"),
+}
+
+
+@dataclass(frozen=True)
+class Params:
+    """Every parameter of SeqSLAM, validated on construction (``ValueError`` naming the field).
+
+    The defaults are the ``paper`` preset (Milford, Turner and Corke, ICRA 2013, Table II).
+    The exact meaning of every field is defined in ``docs/algorithm.md``.
+
+    Attributes:
+        patch_size: side P of the square patches of the patch normalisation, pixels.
+        patch_mode: ``"paper"`` (population std, flat patch -> 0, remainder strip as a
+            smaller patch) or ``"openseqslam"`` (sample std, ``127 + round(z)``, flat -> 0,
+            remainder strip untouched).
+        template_dtype: ``"uint8"`` (paper z-scores quantised as ``round(16 z) + 128``, SAD
+            by vpsadbw) or ``"float32"`` (exact z-scores).
+        sad_scale: ``"pixel"`` (mean absolute difference per pixel in z units, eq. 1) or
+            ``"reference"`` (OpenSeqSLAM's division by the number of reference images).
+        r_window: R_window, the neighbourhood of the local normalisation: reference rows
+            ``i - r_window//2 ..= i + r_window//2`` (11 rows for 10), clipped at the ends.
+        enhance: ``"paper"`` (population std + ``eps``) or ``"openseqslam"`` (sample std,
+            constant window -> never matched, global min-shift).
+        eps: added to the neighbourhood std in ``enhance="paper"``.
+        window: query frames of a sequence: ``"trailing"`` (the ``ds`` most recent, online),
+            ``"centred"`` (``ds`` frames centred on the query) or ``"openseqslam"``
+            (``ds`` forced even, ``ds + 1`` centred frames, index = start + ds/2).
+        ds: sequence length in query frames (>= 2).
+        vmin, vmax, vstep: speed ratios searched, reference frames per query frame, before
+            scaling by ``v_av`` (``openseqslam`` steps by ``1/ds`` and ignores ``vstep``).
+        v_av: average speed ratio from the frame rates (see ``camera.velocity_ratio``).
+        score: ``"mean"`` (the paper) or ``"sum"`` (OpenSeqSLAM) of the cells along a trajectory.
+        r_exclude: anchors within ``r_exclude//2`` of the best are excluded from the second
+            best of the uniqueness ratio.
+        criterion: ``"score"`` (match if ``score < threshold``, the paper's s_m) or
+            ``"ratio"`` (match if ``ratio <= threshold``, OpenSeqSLAM's test).
+        threshold: s_m for ``criterion="score"`` (mean z units), ratio limit otherwise.
+        n_threads: worker threads; ``None`` = ``$SEQSLAM_RS_THREADS`` or all cores.
+        simd: ``"auto"`` (``$SEQSLAM_RS_SIMD`` or the best the CPU has), ``"scalar"``,
+            ``"avx2"`` or ``"avx512"``.
+    """
+
+    patch_size: int = 8
+    patch_mode: str = "paper"
+    template_dtype: str = "uint8"
+    sad_scale: str = "pixel"
+    r_window: int = 10
+    enhance: str = "paper"
+    eps: float = 1e-6
+    window: str = "trailing"
+    ds: int = 10
+    vmin: float = 0.84
+    vmax: float = 1.19
+    vstep: float = 0.04
+    v_av: float = 1.0
+    score: str = "mean"
+    r_exclude: int = 10
+    criterion: str = "score"
+    threshold: float = -0.6
+    n_threads: int | None = None
+    simd: str = "auto"
+
+    def __post_init__(self) -> None:
+        for name, options in _CHOICES.items():
+            value = getattr(self, name)
+            if value not in options:
+                raise ValueError(f"{name}: expected one of {list(options)}, got {value!r}")
+        _int(self, "patch_size", 1)
+        _int(self, "r_window", 1)
+        _int(self, "ds", 2)
+        _int(self, "r_exclude", 0)
+        if self.n_threads is not None:
+            _int(self, "n_threads", 1)
+        _num(self, "vmin", lo=0.0, strict=True)
+        _num(self, "vmax", lo=self.vmin, strict=False, lo_name="vmin")
+        _num(self, "vstep", lo=0.0, strict=True)
+        _num(self, "v_av", lo=0.0, strict=True)
+        _num(self, "eps", lo=0.0, strict=False)
+        _num(self, "threshold")
+        if self.patch_mode == "openseqslam" and self.template_dtype != "uint8":
+            raise ValueError("template_dtype: expected 'uint8' with patch_mode='openseqslam'")
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> Params:
+        """The named preset (``"paper"`` or ``"openseqslam"``) with ``overrides`` applied."""
+        if name not in PRESETS:
+            raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {name!r}")
+        return dataclasses.replace(PRESETS[name], **_known(overrides, "override"))
+
+    def replace(self, **changes: Any) -> Params:
+        """A copy with ``changes`` applied (validated)."""
+        return dataclasses.replace(self, **_known(changes, "override"))
+
+    def to_dict(self) -> dict[str, Any]:
+        """All fields as a plain dict (``n_threads`` omitted when ``None``, as TOML has no null)."""
+        d = dataclasses.asdict(self)
+        if d["n_threads"] is None:
+            del d["n_threads"]
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], base: Params | None = None) -> Params:
+        """Parameters from a dict such as a parsed TOML file; unknown keys are an error.
+
+        A ``preset`` key selects the base preset; the other keys override it.
+        """
+        data = dict(data)
+        preset = data.pop("preset", None)
+        start = cls.preset(preset) if preset is not None else (base or cls())
+        return start.replace(**_known(data, "key"))
+
+    def to_core(self) -> dict[str, Any]:
+        """The dict the Rust core takes (everything but the execution settings)."""
+        d = dataclasses.asdict(self)
+        del d["n_threads"], d["simd"]
+        return d
+
+
+def _known(values: dict[str, Any], what: str) -> dict[str, Any]:
+    names = {f.name for f in fields(Params)}
+    for key in values:
+        if key not in names:
+            raise ValueError(f"{key}: unknown parameter {what}; expected one of {sorted(names)}")
+    return values
+
+
+def _int(p: Params, name: str, lo: int) -> None:
+    value = getattr(p, name)
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        raise ValueError(f"{name}: expected an integer >= {lo}, got {value!r}")
+
+
+def _num(
+    p: Params,
+    name: str,
+    lo: float | None = None,
+    strict: bool = False,
+    lo_name: str | None = None,
+) -> None:
+    value = getattr(p, name)
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if ok and lo is not None:
+        ok = value > lo if strict else value >= lo
+    if not ok:
+        bound = "" if lo is None else f" {'>' if strict else '>='} {lo_name or lo}"
+        raise ValueError(f"{name}: expected a finite number{bound}, got {value!r}")
+
+
+PRESETS: dict[str, Params] = {
+    # Milford, Turner and Corke 2013, Table II: P = 8, R_window = 10, V 0.84-1.19 step 0.04,
+    # the trailing window of the online system, mean score, match if below s_m.
+    "paper": Params(),
+    # OpenSeqSLAM (MATLAB, 2013) exactly as docs/algorithm.md and prior-art section 1 describe.
+    "openseqslam": Params(
+        patch_mode="openseqslam",
+        template_dtype="uint8",
+        sad_scale="reference",
+        enhance="openseqslam",
+        window="openseqslam",
+        vmin=0.8,
+        vmax=1.2,
+        vstep=0.1,
+        score="sum",
+        criterion="ratio",
+        threshold=0.9,
+    ),
+}
+
+
+def resolve_threads(n_threads: int | None) -> int:
+    """The thread count to use: ``n_threads``, else ``$SEQSLAM_RS_THREADS``, else all cores."""
+    if n_threads is not None:
+        return n_threads
+    env = os.environ.get("SEQSLAM_RS_THREADS")
+    if env is not None:
+        if not env.strip().isdigit() or int(env) < 1:
+            raise ValueError(f"SEQSLAM_RS_THREADS: expected an integer >= 1, got {env!r}")
+        return int(env)
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def resolve_simd(simd: str) -> str:
+    """The instruction set to ask the core for: ``simd``, or ``$SEQSLAM_RS_SIMD`` for ``auto``."""
+    if simd == "auto":
+        env = os.environ.get("SEQSLAM_RS_SIMD", "auto")
+        if env not in _CHOICES["simd"]:
+            raise ValueError(f"SEQSLAM_RS_SIMD: expected one of {list(_CHOICES['simd'])}, got {env!r}")
+        return env
+    return simd

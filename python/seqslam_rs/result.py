@@ -1,0 +1,136 @@
+"""The result of a SeqSLAM run, with a lossless save/load."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .params import Params
+
+__all__ = ["MatchResult"]
+
+_FORMAT = "seqslam_rs.MatchResult"
+_VERSION = 1
+
+
+@dataclass
+class MatchResult:
+    """Per-query matches of a query traverse against a reference traverse.
+
+    Every array has one entry per query frame ``j`` (0-based, in traverse order).
+
+    Attributes:
+        reference_index: int64 ``[M]``, the reference frame (0-based) matched to query ``j``
+            at that query frame (velocity-corrected; the ``openseqslam`` preset reports
+            OpenSeqSLAM's trajectory start + ds/2 instead); ``-1`` where no full sequence
+            exists (too close to the traverse ends, or every trajectory leaves the reference).
+        velocity: float32 ``[M]``, speed ratio of the best trajectory, reference frames per
+            query frame (NaN where ``reference_index == -1``).
+        score: float32 ``[M]``, the best trajectory's score, lower = better: mean normalised
+            difference (paper) or sum (openseqslam). NaN where no sequence.
+        ratio: float32 ``[M]`` in ``[0, 1]``, uniqueness: best score over the best score of
+            anchors farther than ``r_exclude//2`` from it, both measured from the lowest possible
+            score (0 = unique, 1 = ambiguous). NaN where no sequence.
+        matched: bool ``[M]``, accepted by ``params.criterion``/``params.threshold``.
+        params: the parameters used.
+        difference: float32 ``[N, M]`` raw difference matrix (rows = reference, columns =
+            query) when ``keep_matrices=True``, else ``None``.
+        normalised: float32 ``[N, M]`` neighbourhood-normalised matrix, or ``None``.
+        n_reference: number of reference frames N.
+    """
+
+    reference_index: np.ndarray
+    velocity: np.ndarray
+    score: np.ndarray
+    ratio: np.ndarray
+    matched: np.ndarray
+    params: Params
+    n_reference: int
+    difference: np.ndarray | None = None
+    normalised: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.reference_index.shape[0])
+
+    @property
+    def n_query(self) -> int:
+        """Number of query frames M."""
+        return len(self)
+
+    @classmethod
+    def from_core(cls, d: dict, params: Params, n_reference: int) -> MatchResult:
+        """Wraps the dict returned by the Rust core."""
+        return cls(
+            reference_index=d["reference_index"],
+            velocity=d["velocity"],
+            score=d["score"],
+            ratio=d["ratio"],
+            matched=d["matched"],
+            params=params,
+            n_reference=n_reference,
+            difference=d.get("difference"),
+            normalised=d.get("normalised"),
+        )
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Writes the result as a ``.npz`` file (atomically: a temporary file renamed).
+
+        Every array, the parameters and ``extra`` (JSON-serialisable) are stored, so
+        :meth:`load` gives back an equal result.
+        """
+        path = Path(path)
+        meta = {
+            "format": _FORMAT,
+            "version": _VERSION,
+            "params": self.params.to_dict(),
+            "n_reference": self.n_reference,
+            "extra": self.extra,
+        }
+        arrays = {
+            k: getattr(self, k)
+            for k in ("reference_index", "velocity", "score", "ratio", "matched")
+        }
+        for k in ("difference", "normalised"):
+            if getattr(self, k) is not None:
+                arrays[k] = np.asarray(getattr(self, k))
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> MatchResult:
+        """Reads a file written by :meth:`save`; a foreign or newer file is a ``ValueError``."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                data = {k: z[k] for k in z.files if k != "meta"}
+        except (OSError, KeyError, ValueError) as e:
+            raise ValueError(f"{path}: not a seqslam_rs result file ({e})") from e
+        if meta.get("format") != _FORMAT:
+            raise ValueError(f"{path}: not a seqslam_rs result file")
+        if meta.get("version", 0) > _VERSION:
+            raise ValueError(
+                f"{path}: result format version {meta['version']} is newer than this "
+                f"seqslam_rs reads ({_VERSION})"
+            )
+        return cls(
+            params=Params.from_dict(meta["params"]),
+            n_reference=int(meta["n_reference"]),
+            extra=meta.get("extra", {}),
+            difference=data.pop("difference", None),
+            normalised=data.pop("normalised", None),
+            **data,
+        )
