@@ -1,0 +1,180 @@
+"""The public Python API: parameters, results, bad input, threads and the GIL."""
+
+from __future__ import annotations
+
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+import seqslam_rs as s
+from seqslam_rs import MatchResult, Params, match, match_descriptors, match_matrix
+
+
+def _route(n=60, seed=0, h=16, w=32):
+    rng = np.random.default_rng(seed)
+    return rng.integers(0, 256, (n, h, w), dtype=np.uint8)
+
+
+def test_match_result_fields_and_conventions():
+    ref = _route()
+    r = match(ref, ref)
+    assert isinstance(r, MatchResult) and len(r) == 60 and r.n_reference == 60
+    assert r.reference_index.dtype == np.int64
+    assert r.velocity.dtype == r.score.dtype == r.ratio.dtype == np.float32
+    assert r.matched.dtype == np.bool_
+    # Trailing window: the first ds - 1 queries have no full sequence.
+    assert (r.reference_index[:9] == -1).all() and np.isnan(r.score[:9]).all()
+    assert (r.reference_index[9:] == np.arange(9, 60)).all()
+    assert ((r.ratio[9:] >= 0) & (r.ratio[9:] <= 1)).all()
+    assert r.difference is None and r.params == Params()
+
+
+def test_keep_matrices_gives_reference_by_query_views():
+    ref, qry = _route(40), _route(30, seed=1)
+    r = match(ref, qry, keep_matrices=True)
+    assert r.difference.shape == r.normalised.shape == (40, 30)
+    want = s.difference_matrix(s.patch_normalise(ref), s.patch_normalise(qry))
+    np.testing.assert_array_equal(r.difference, want)
+
+
+def test_presets_and_overrides():
+    p = Params.preset("openseqslam", ds=12)
+    assert p.window == "openseqslam" and p.ds == 12 and p.criterion == "ratio"
+    t = s.trajectories(p)
+    assert len(t["query_offsets"]) == 13 and t["report_offset"] == 6
+    assert s.trajectories(Params())["velocities"] == pytest.approx(
+        [0.84 + 0.04 * i for i in range(9)])
+    with pytest.raises(ValueError, match="preset"):
+        Params.preset("nope")
+    with pytest.raises(ValueError, match="dss: unknown parameter"):
+        match(_route(), _route(), dss=3)
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("ds", 1), ("ds", 2.5), ("vmin", 0.0), ("vmax", 0.5), ("vstep", 0.0), ("vstep", -1.0),
+     ("r_window", 0), ("n_threads", 0), ("patch_size", 0), ("window", "middle"),
+     ("threshold", float("nan")), ("simd", "sse9"), ("ds", True)],
+)
+def test_bad_parameters_name_the_field(field, value):
+    with pytest.raises(ValueError, match=f"^{field}: expected"):
+        Params(**{field: value})
+
+
+def test_openseqslam_patch_mode_needs_uint8_templates():
+    with pytest.raises(ValueError, match="template_dtype"):
+        Params(patch_mode="openseqslam", template_dtype="float32")
+
+
+@pytest.mark.parametrize(
+    "ref, qry, exc, text",
+    [
+        (np.zeros((20, 8, 8), np.float32), _route(20, h=8, w=8), TypeError, "reference: expected a 3-D uint8"),
+        (_route(20, h=8, w=8), np.zeros((20, 64), np.uint8), TypeError, "query: expected a 3-D uint8"),
+        (np.zeros((0, 8, 8), np.uint8), _route(20, h=8, w=8), ValueError, "reference"),
+        (_route(20, h=8, w=8), np.zeros((20, 8, 0), np.uint8), ValueError, "query"),
+        (_route(20, h=8, w=8), _route(20, h=8, w=16), ValueError, "query: expected frames of the reference's size"),
+        (_route(20, h=8, w=8), _route(5, h=8, w=8), ValueError, "query: expected at least 10 frames"),
+        (_route(5, h=8, w=8), _route(20, h=8, w=8), ValueError, "reference: expected at least"),
+        ("/nonexistent/folder", _route(20), FileNotFoundError, "nonexistent"),
+    ],
+)
+def test_bad_traverses(ref, qry, exc, text):
+    with pytest.raises(exc, match=text):
+        match(ref, qry)
+
+
+def test_bad_matrices():
+    D = np.random.default_rng(0).random((30, 30))
+    for bad, text in [(np.nan, "matrix: expected finite"), (np.inf, "matrix: expected finite")]:
+        E = D.copy()
+        E[3, 4] = bad
+        with pytest.raises(ValueError, match=text):
+            match_matrix(E)
+    with pytest.raises(TypeError, match="matrix: expected a 2-D float32 or float64"):
+        match_matrix(np.zeros((30, 30), np.int32))
+    with pytest.raises(TypeError, match="matrix"):
+        match_matrix(np.zeros((30, 30, 1)))
+    with pytest.raises(ValueError, match="matrix: expected a non-empty"):
+        match_matrix(np.zeros((0, 30)))
+    with pytest.raises(ValueError, match="matrix: expected no NaN"):
+        s.search(np.full((30, 30), np.nan))
+
+
+def test_match_matrix_and_descriptors_find_a_shifted_route():
+    rng = np.random.default_rng(3)
+    ref = rng.normal(size=(80, 32)).astype(np.float32)
+    qry = ref[10:70] + rng.normal(scale=0.3, size=(60, 32)).astype(np.float32)
+    for metric in ["cosine", "euclidean", "sad"]:
+        r = match_descriptors(ref, qry, metric=metric)
+        ok = r.reference_index >= 0
+        assert (r.reference_index[ok] == np.arange(10, 70)[ok]).mean() > 0.95, metric
+    dist = s.distance_matrix(ref, qry, "euclidean")
+    np.testing.assert_allclose(dist, np.linalg.norm(ref[:, None] - qry[None], axis=2), rtol=1e-4, atol=1e-4)
+    r2 = match_matrix(dist.astype(np.float64))
+    np.testing.assert_array_equal(r2.reference_index, match_descriptors(ref, qry, "euclidean").reference_index)
+    with pytest.raises(ValueError, match="metric"):
+        match_descriptors(ref, qry, metric="manhattan")
+    with pytest.raises(ValueError, match="query: expected descriptors of dimension 32"):
+        s.distance_matrix(ref, qry[:, :5])
+    with pytest.raises(ValueError, match="reference: expected non-zero descriptors"):
+        s.distance_matrix(np.zeros((3, 32), np.float32), qry)
+
+
+def test_result_save_load_round_trip(tmp_path):
+    ref, qry = _route(40), _route(35, seed=2)
+    r = match(ref, qry, "openseqslam", keep_matrices=True)
+    r.extra["note"] = "x"
+    path = r.save(tmp_path / "result.npz")
+    back = MatchResult.load(path)
+    for k in ["reference_index", "velocity", "score", "ratio", "matched", "difference", "normalised"]:
+        np.testing.assert_array_equal(getattr(back, k), getattr(r, k))
+        assert getattr(back, k).dtype == getattr(r, k).dtype
+    assert back.params == r.params and back.n_reference == 40 and back.extra == {"note": "x"}
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="junk.npz: not a seqslam_rs result file"):
+        MatchResult.load(tmp_path / "junk.npz")
+
+
+def test_concurrent_calls_equal_sequential_calls():
+    jobs = [(_route(120, seed=i), _route(100, seed=i + 50), preset)
+            for i in range(4) for preset in ["paper", "openseqslam"]]
+    sequential = [match(a, b, p, n_threads=1) for a, b, p in jobs]
+    with ThreadPoolExecutor(4) as ex:
+        concurrent = list(ex.map(lambda j: match(j[0], j[1], j[2], n_threads=2), jobs))
+    for a, b in zip(sequential, concurrent):
+        np.testing.assert_array_equal(a.reference_index, b.reference_index)
+        np.testing.assert_array_equal(a.score, b.score)
+        np.testing.assert_array_equal(a.ratio, b.ratio)
+
+
+def test_the_gil_is_released_while_the_core_computes():
+    ref = _route(1500, h=32, w=64)
+    done = threading.Event()
+    ticks = 0
+
+    def work():
+        s.difference_matrix(s.patch_normalise(ref), s.patch_normalise(ref), simd="scalar", n_threads=1)
+        done.set()
+
+    t = threading.Thread(target=work)
+    t.start()
+    while not done.is_set():
+        ticks += 1
+        time.sleep(0.001)
+    t.join()
+    # With the GIL held for the whole call this loop could not run while it lasted.
+    assert ticks > 20
+
+
+def test_threads_from_the_environment(monkeypatch):
+    monkeypatch.setenv("SEQSLAM_RS_THREADS", "0")
+    with pytest.raises(ValueError, match="SEQSLAM_RS_THREADS"):
+        match(_route(), _route())
+    monkeypatch.setenv("SEQSLAM_RS_THREADS", "1")
+    monkeypatch.setenv("SEQSLAM_RS_SIMD", "scalar")
+    r = match(_route(), _route())
+    assert (r.reference_index[9:] == np.arange(9, 60)).all()

@@ -1,0 +1,185 @@
+"""Each Rust stage against the slow numpy oracle (tests/oracle.py) on random inputs,
+at every SIMD level the CPU has, including awkward shapes and memory layouts."""
+
+from __future__ import annotations
+
+import numpy as np
+import oracle
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+import seqslam_rs as s
+
+LEVELS = s.simd_levels()
+SETTINGS = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def _layout(a: np.ndarray, how: str) -> np.ndarray:
+    """The same values in another memory layout."""
+    if how == "fortran":
+        return np.asfortranarray(a)
+    if how == "strided":
+        big = np.repeat(a, 2, axis=-1)
+        return big[..., ::2]
+    return a
+
+
+@st.composite
+def frames(draw):
+    n = draw(st.integers(1, 3))
+    h, w = draw(st.integers(1, 19)), draw(st.integers(1, 19))
+    kind = draw(st.sampled_from(["uint8", "float32", "float64", "constant", "two-level"]))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    if kind == "constant":
+        x = np.full((n, h, w), draw(st.integers(0, 255)), np.uint8)
+    elif kind == "two-level":
+        x = rng.choice(np.array([10, 200], np.uint8), size=(n, h, w))
+    elif kind == "uint8":
+        x = rng.integers(0, 256, (n, h, w), dtype=np.uint8)
+    else:
+        x = (rng.random((n, h, w)) * 255).astype(kind)
+    return _layout(x, draw(st.sampled_from(["c", "fortran", "strided"])))
+
+
+@SETTINGS
+@given(x=frames(), p=st.integers(1, 9), mode=st.sampled_from(["paper", "openseqslam"]),
+       dtype=st.sampled_from(["uint8", "float32"]))
+def test_patch_normalise(x, p, mode, dtype):
+    if mode == "openseqslam":
+        dtype = "uint8"
+    got = s.patch_normalise(x, patch_size=p, patch_mode=mode, template_dtype=dtype)
+    want = oracle.patch_normalise(np.ascontiguousarray(x), p, mode, dtype)
+    assert got.shape == want.shape == (x.shape[0], x.shape[1] * x.shape[2])
+    if dtype == "uint8":
+        assert got.dtype == np.uint8
+        np.testing.assert_array_equal(got, want)
+    else:
+        assert got.dtype == np.float32
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
+
+
+@SETTINGS
+@given(n=st.integers(1, 11), m=st.integers(1, 11), d=st.integers(1, 200),
+       dtype=st.sampled_from(["uint8", "float32"]), seed=st.integers(0, 2**32 - 1),
+       layout=st.sampled_from(["c", "fortran", "strided"]))
+def test_difference_matrix(n, m, d, dtype, seed, layout):
+    rng = np.random.default_rng(seed)
+    if dtype == "uint8":
+        ref = rng.integers(0, 256, (n, d), dtype=np.uint8)
+        qry = rng.integers(0, 256, (m, d), dtype=np.uint8)
+    else:
+        ref = rng.normal(size=(n, d)).astype(np.float32)
+        qry = rng.normal(size=(m, d)).astype(np.float32)
+    want = oracle.difference_matrix(ref, qry, float(d))
+    results = []
+    for level in LEVELS:
+        got = s.difference_matrix(_layout(ref, layout), _layout(qry, layout),
+                                  template_dtype=dtype, patch_mode="openseqslam"
+                                  if dtype == "uint8" else "paper", simd=level)
+        assert got.shape == (n, m) and got.dtype == np.float32
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+        results.append(got)
+    for other in results[1:]:  # bitwise identical across instruction sets
+        np.testing.assert_array_equal(other, results[0])
+
+
+@SETTINGS
+@given(n=st.integers(1, 40), m=st.integers(1, 6), r=st.integers(1, 12),
+       mode=st.sampled_from(["paper", "openseqslam"]), alphabet=st.integers(2, 50),
+       seed=st.integers(0, 2**32 - 1), f64=st.booleans())
+def test_normalise_neighbourhood(n, m, r, mode, alphabet, seed, f64):
+    rng = np.random.default_rng(seed)
+    # A small alphabet makes constant windows (std exactly 0) common.
+    D = (rng.integers(0, alphabet, (n, m)) / 7.0).astype(np.float64 if f64 else np.float32)
+    got = s.normalise_neighbourhood(D, r_window=r, enhance=mode)
+    want = oracle.normalise_neighbourhood(D.astype(np.float64), r, mode)
+    assert got.shape == (n, m) and got.dtype == np.float32
+    np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
+    fin = np.isfinite(want)
+    np.testing.assert_allclose(got[fin], want[fin], rtol=1e-4, atol=2e-4)
+
+
+WINDOWS = {"trailing": ("paper", "mean"), "centred": ("paper", "mean"),
+           "openseqslam": ("openseqslam", "sum")}
+
+
+@SETTINGS
+@given(n=st.integers(1, 40), m=st.integers(1, 30), ds=st.integers(2, 8),
+       window=st.sampled_from(sorted(WINDOWS)), r=st.sampled_from([2, 4, 10]),
+       vmin=st.sampled_from([0.5, 0.8, 0.84, 1.0]), span=st.sampled_from([0.0, 0.2, 0.4, 1.0]),
+       vstep=st.sampled_from([0.04, 0.1, 0.25]), seed=st.integers(0, 2**32 - 1),
+       with_inf=st.booleans())
+def test_search(n, m, ds, window, r, vmin, span, vstep, seed, with_inf):
+    enhance, score = WINDOWS[window]
+    rng = np.random.default_rng(seed)
+    DD = rng.random((n, m)).astype(np.float32)
+    if enhance == "paper":
+        DD = DD * 4 - 2
+    if with_inf:
+        DD[rng.random((n, m)) < 0.1] = np.inf
+    p = s.Params(window=window, enhance=enhance, score=score, ds=ds, vmin=vmin,
+                 vmax=vmin + span, vstep=vstep, r_window=r, r_exclude=r)
+    vs = s.trajectories(p)["velocities"]
+    np.testing.assert_allclose(vs, oracle.velocities(window, ds, vmin, vmin + span, vstep, 1.0))
+    try:
+        want = oracle.search(DD.astype(np.float64), window, ds, vs, r, score)
+    except ValueError:
+        want = None
+    lengths_fit = True
+    for level in LEVELS:
+        try:
+            got = s.search(DD, p, simd=level)
+        except ValueError as e:
+            assert "query" in str(e) or "reference" in str(e)
+            lengths_fit = False
+            continue
+        assert want is not None
+        np.testing.assert_array_equal(got.reference_index, want["reference_index"])
+        valid = want["reference_index"] >= 0
+        np.testing.assert_allclose(got.velocity[valid], want["velocity"][valid], rtol=1e-6)
+        np.testing.assert_allclose(got.score[valid], want["score"][valid], rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(got.ratio[valid], want["ratio"][valid], rtol=1e-4, atol=1e-5)
+        assert np.isnan(got.score[~valid]).all() and not got.matched[~valid].any()
+    event("traverses too short" if not lengths_fit else "compared")
+    if not lengths_fit:
+        # The core refuses exactly when no query has a full valid trajectory anywhere.
+        assert want is None or (want["reference_index"] < 0).all()
+
+
+@settings(max_examples=60, deadline=None)
+@given(preset=st.sampled_from(["paper", "openseqslam"]), n=st.integers(12, 30),
+       m=st.integers(12, 30), seed=st.integers(0, 2**32 - 1),
+       dtype=st.sampled_from(["uint8", "float32"]))
+def test_pipeline_matches_the_chained_oracles(preset, n, m, seed, dtype):
+    rng = np.random.default_rng(seed)
+    ref = rng.integers(0, 256, (n, 16, 24), dtype=np.uint8)
+    qry = np.clip(ref[rng.integers(0, n, m)].astype(int) + rng.integers(-30, 30, (m, 16, 24)),
+                  0, 255).astype(np.uint8)
+    p = s.Params.preset(preset, ds=6)
+    if preset == "paper":
+        p = p.replace(template_dtype=dtype)
+    got = s.match(ref, qry, params=p, keep_matrices=True)
+    rt = oracle.patch_normalise(ref, 8, p.patch_mode, p.template_dtype)
+    qt = oracle.patch_normalise(qry, 8, p.patch_mode, p.template_dtype)
+    if preset == "openseqslam":
+        divisor = float(n)
+    else:
+        divisor = float(rt.shape[1]) * (16 if dtype == "uint8" else 1)
+    D = oracle.difference_matrix(rt.astype(np.float64), qt.astype(np.float64), divisor)
+    np.testing.assert_allclose(got.difference, D, rtol=1e-5, atol=1e-5)
+    DD = oracle.normalise_neighbourhood(D, p.r_window, p.enhance)
+    fin = np.isfinite(DD)
+    np.testing.assert_allclose(got.normalised[fin], DD[fin], rtol=1e-4, atol=1e-4)
+    vs = s.trajectories(p)["velocities"]
+    want = oracle.search(got.normalised.astype(np.float64), p.window, p.ds, vs, p.r_window, p.score)
+    np.testing.assert_array_equal(got.reference_index, want["reference_index"])
+
+
+@pytest.mark.parametrize("level", LEVELS)
+def test_each_level_can_be_forced(level):
+    rng = np.random.default_rng(1)
+    ref = rng.integers(0, 256, (30, 8, 8), dtype=np.uint8)
+    r = s.match(ref, ref, simd=level, ds=5)
+    ok = r.reference_index >= 0
+    assert (r.reference_index[ok] == np.arange(30)[ok]).all()
