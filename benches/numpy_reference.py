@@ -189,7 +189,8 @@ def pipeline(ref_frames, qry_frames, ds=10):
 def _load_nordland(n):
     import os
 
-    root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "datasets", "nordland-trimmed")
+    here = os.path.dirname(os.path.abspath(__file__))
+    root = os.path.join(here, "..", "..", "shared", "datasets", "nordland-trimmed")
     if not os.path.isdir(root):
         return None
     import cv2
@@ -199,7 +200,8 @@ def _load_nordland(n):
     for season in ("summer", "winter"):
         frames = []
         for i in range(1, n + 1):
-            bgr = cv2.imread(os.path.join(root, season, f"images-{10 * i:05d}.png"), cv2.IMREAD_COLOR)
+            path = os.path.join(root, season, f"images-{10 * i:05d}.png")
+            bgr = cv2.imread(path, cv2.IMREAD_COLOR)
             g = bgr[..., ::-1].astype(np.float64) @ w
             frames.append(np.clip(_round_half_away(g), 0, 255).astype(np.uint8))
         seasons.append(np.stack(frames))
@@ -226,7 +228,8 @@ if __name__ == "__main__":
     t3 = time.perf_counter()
     idx, _ = search(DD)
     t4 = time.perf_counter()
-    print(f"N=M={n}: patch {t1 - t0:.2f}s  sad {t2 - t1:.2f}s  enhance {t3 - t2:.2f}s  search {t4 - t3:.2f}s  total {t4 - t0:.2f}s")
+    print(f"N=M={n}: patch {t1 - t0:.2f}s  sad {t2 - t1:.2f}s  enhance {t3 - t2:.2f}s  "
+          f"search {t4 - t3:.2f}s  total {t4 - t0:.2f}s")
     valid = idx >= 0
     q = np.arange(n)
     print(f"within +-2: {np.mean(np.abs(idx[valid] - q[valid]) <= 2):.4f} of {valid.sum()} queries")

@@ -200,7 +200,8 @@ def contrast_enhancement(D, R=10):
                 # MATLAB quirk: mean/std of a 1 x m row vector reduce along the row
                 row = window[0]
                 mu = np.float32(row.sum(dtype=np.float32) / np.float32(m))
-                sd = np.float32(np.sqrt(((row - mu) ** 2).sum(dtype=np.float32) / np.float32(m - 1))) if m > 1 else np.float32(0)
+                sq = ((row - mu) ** 2).sum(dtype=np.float32)
+                sd = np.sqrt(sq / np.float32(m - 1)) if m > 1 else np.float32(0)
             DD[i - 1, :] = (D[i - 1, :] - mu) / sd
         finite_or_inf = DD[~np.isnan(DD)]
         if finite_or_inf.size:
@@ -289,7 +290,9 @@ def find_matches(DD, ds=10, vmin=0.8, vmax=1.2, r_window=10):
     return matches
 
 
-def openseqslam(ref_frames, qry_frames, ds=10, vmin=0.8, vmax=1.2, r_window=10, enhance_r=10, patch=8):
+def openseqslam(
+    ref_frames, qry_frames, ds=10, vmin=0.8, vmax=1.2, r_window=10, enhance_r=10, patch=8
+):
     """Run OpenSeqSLAM 2013 (no resize, no crop) on uint8 grey frames.
 
     Parameters
@@ -311,5 +314,12 @@ def openseqslam(ref_frames, qry_frames, ds=10, vmin=0.8, vmax=1.2, r_window=10, 
     D = difference_matrix(ref_t, qry_t)
     DD = contrast_enhancement(D, enhance_r)
     matches = find_matches(DD, ds, vmin, vmax, r_window)
-    idx = np.where(np.isnan(matches[:, 0]), -1, np.nan_to_num(matches[:, 0], nan=0.0) - 1).astype(np.int64)
-    return {"reference_index": idx, "ratio": matches[:, 1].copy(), "matches": matches, "D": D, "DD": DD}
+    one_based = np.nan_to_num(matches[:, 0], nan=0.0)
+    idx = np.where(np.isnan(matches[:, 0]), -1, one_based - 1).astype(np.int64)
+    return {
+        "reference_index": idx,
+        "ratio": matches[:, 1].copy(),
+        "matches": matches,
+        "D": D,
+        "DD": DD,
+    }

@@ -121,7 +121,7 @@ def patch_normalise(frames, patch_size, mode, template_dtype="uint8"):
         ``"uint8"`` stores ``clamp(round_half_even(16 z) + 128, 0, 255)``.
     ``"openseqslam"``
         Only complete patches are normalised, with the *sample* std (``n - 1``; a
-        one-pixel patch has std 0). Stored as ``clamp(round_half_away(127 + z), 0,
+        one-pixel patch has std 0). Stored as ``clamp(127 + round_half_away(z), 0,
         255)``. ``std == 0`` (flat patch) -> every pixel of the patch is 0 (MATLAB's
         NaN -> uint8 0). Pixels of the remainder strip keep their original value;
         float input is rounded half away from zero and clamped to [0, 255] there.
@@ -168,7 +168,8 @@ def patch_normalise(frames, patch_size, mode, template_dtype="uint8"):
         for f in range(n_frames):
             for r in range(H):
                 for c in range(W):
-                    q[f, r, c] = int(_clamp(_round_half_even(16.0 * z[f, r, c]) + 128.0, 0.0, 255.0))
+                    qv = _round_half_even(16.0 * z[f, r, c]) + 128.0
+                    q[f, r, c] = int(_clamp(qv, 0.0, 255.0))
         return q.reshape(n_frames, H * W)
 
     # openseqslam
@@ -190,7 +191,7 @@ def patch_normalise(frames, patch_size, mode, template_dtype="uint8"):
                             out[f, r, c] = 0  # 0/0 = NaN -> uint8 0
                         else:
                             zz = (f64[f, r, c] - mean) / std
-                            out[f, r, c] = int(_clamp(round_half_away(127.0 + zz), 0.0, 255.0))
+                            out[f, r, c] = int(_clamp(127.0 + round_half_away(zz), 0.0, 255.0))
     return out.reshape(n_frames, H * W)
 
 
@@ -320,6 +321,30 @@ def trajectory_offsets(mode, ds, v):
 # --------------------------------------------------------------------------------------
 
 
+def _matlab_single_z(window, k):
+    """``(x_k - mean) / std`` of a window as MATLAB computes it on single data: float32
+    throughout, sums accumulated one value at a time, sample std; NaN (0/0 of a window
+    whose float32 deviations all vanish) -> +inf. A one-value window has std 0 -> +inf."""
+    f = np.float32
+    w = [f(x) for x in window]
+    n = len(w)
+    if n < 2:
+        return math.inf
+    acc = w[0]
+    for x in w[1:]:
+        acc = f(acc + x)
+    mu = f(acc / f(n))
+    sq = f(0)
+    for x in w:
+        dev = f(x - mu)
+        sq = f(sq + f(dev * dev))
+    sd = f(np.sqrt(f(sq / f(n - 1))))
+    num = f(w[k] - mu)
+    if sd == 0:
+        return math.inf if num == 0 else math.copysign(math.inf, num)
+    return float(f(num / sd))
+
+
 def normalise_neighbourhood(Dmat, r_window, mode, eps=1e-6):
     """Local contrast enhancement along the reference axis.
 
@@ -339,10 +364,11 @@ def normalise_neighbourhood(Dmat, r_window, mode, eps=1e-6):
 
     * paper: ``DD = (Dmat[i,j] - mean) / (std + eps)``, population std; a window
       whose values are all equal gives exactly 0.
-    * openseqslam: ``DD = (Dmat[i,j] - mean) / std``, sample std (a one-row window
-      has std 0); a window whose values are all equal (std exactly 0) gives
-      ``+inf`` (MATLAB's NaN, skipped by the search). Then every finite cell is
-      shifted by the global minimum over the finite cells, so that ``DD >= 0``.
+    * openseqslam: ``DD = (Dmat[i,j] - mean) / std`` computed as MATLAB does on single
+      data (float32, sequential sums, sample std; see ``_matlab_single_z``); a window
+      whose std is exactly 0 gives ``+inf`` (MATLAB's NaN, skipped by the search). Then
+      every finite cell is shifted by the global minimum over the finite cells, so
+      that ``DD >= 0``.
     """
     if mode in ("trailing", "centred"):
         mode = "paper"
@@ -369,11 +395,7 @@ def normalise_neighbourhood(Dmat, r_window, mode, eps=1e-6):
                     std = math.sqrt(ssd / n)
                     out[i, j] = (D[i, j] - mean) / (std + eps)
             else:
-                std = math.sqrt(ssd / (n - 1)) if n > 1 else 0.0
-                if all_equal or std == 0.0:
-                    out[i, j] = math.inf
-                else:
-                    out[i, j] = (D[i, j] - mean) / std
+                out[i, j] = _matlab_single_z(D[a : b + 1, j], i - a)
     if mode == "openseqslam":
         finite = np.isfinite(out)
         if finite.any():
@@ -428,7 +450,7 @@ def anchor_scores(DD, mode, ds, velocities, j, score="mean"):
     any_valid = False
     offsets = [trajectory_offsets(mode, ds, v) for v in velocities]
     for a in range(N):
-        for v, (t, o) in zip(velocities, offsets):
+        for v, (t, o) in zip(velocities, offsets, strict=True):
             L = len(t)
             valid = all(0 <= j + t[k] < M and 0 <= a + o[k] < N for k in range(L))
             if not valid:

@@ -12,12 +12,11 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import numpy as np  # noqa: E402
+import openseqslam_numpy as osn  # noqa: E402
+import oracle  # noqa: E402
 import pytest  # noqa: E402
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
-
-import openseqslam_numpy as osn  # noqa: E402
-import oracle  # noqa: E402
 
 # --------------------------------------------------------------------------------------
 # patch normalisation
@@ -53,7 +52,8 @@ def test_patch_paper_uint8_hand_computed():
     #     16 z(8) = 1.736 -> 130, 16 z(15) = 26.03 -> 154
     bl = img[4:8, 0:4].ravel()
     assert bl[0] == 102 and bl[7] == 126 and bl[8] == 130 and bl[15] == 154
-    # BR: z = -1/sqrt(15) = -0.258 (16z = -4.13 -> 124), z = 15/sqrt(15) = 3.873 (16z = 61.97 -> 190)
+    # BR: z = -1/sqrt(15) = -0.258 (16z = -4.13 -> 124),
+    #     z = 15/sqrt(15) = 3.873 (16z = 61.97 -> 190)
     br = img[4:8, 4:8]
     assert br[0, 0] == 190 and (br.ravel()[1:] == 124).all()
     # flat frame -> all 128
@@ -116,12 +116,12 @@ def test_patch_openseqslam_float_remainder_rounding():
     assert (o[:2, :2] == 0).all()  # flat complete patch -> 0
 
 
-def test_known_divergence_round_order():
-    """docs/algorithm.md writes ``round_half_away(127 + z)``; OpenSeqSLAM (prior-art
-    1.3) writes ``127 + round(z)``. They differ when z is exactly -k.5, e.g. the 2x2
-    patch [[0, 0], [0, 4]]: mean 1, sample std 2, z = -0.5 / 1.5."""
+def test_round_order_is_openseqslams():
+    """OpenSeqSLAM (prior-art 1.3) writes ``127 + round(z)``; it differs from
+    ``round(127 + z)`` when z is exactly -k.5, e.g. the 2x2 patch [[0, 0], [0, 4]]:
+    mean 1, sample std 2, z = -0.5 / 1.5."""
     f = np.array([[[0, 0], [0, 4]]], dtype=np.uint8)
-    assert list(oracle.patch_normalise(f, 2, "openseqslam", "uint8")[0]) == [127, 127, 127, 129]
+    assert list(oracle.patch_normalise(f, 2, "openseqslam", "uint8")[0]) == [126, 126, 126, 129]
     assert list(osn.patch_normalize(f, 2).ravel()) == [126, 126, 126, 129]
 
 
@@ -154,18 +154,22 @@ def test_velocities_examples():
     np.testing.assert_allclose(v, 0.84 + 0.04 * np.arange(9), atol=1e-12)
     assert oracle.velocities("centred", 10, 0.84, 1.19, 0.04, 1.0) == v
     # v_av scales the grid
-    np.testing.assert_allclose(oracle.velocities("trailing", 10, 0.8, 1.2, 0.2, 2.0), [1.6, 2.0, 2.4])
+    v = oracle.velocities("trailing", 10, 0.8, 1.2, 0.2, 2.0)
+    np.testing.assert_allclose(v, [1.6, 2.0, 2.4])
     # odd ds is forced even in openseqslam: ds = 9 -> 10
-    np.testing.assert_allclose(oracle.velocities("openseqslam", 9, 0.8, 1.2, 0.1, 1.0), [0.8, 0.9, 1.0, 1.1, 1.2])
+    v = oracle.velocities("openseqslam", 9, 0.8, 1.2, 0.1, 1.0)
+    np.testing.assert_allclose(v, [0.8, 0.9, 1.0, 1.1, 1.2])
     # non-integer vmin * ds: 16 * 0.8 = 12.8, 13.8, ..., 18.8 (<= 19.2)
-    np.testing.assert_allclose(oracle.velocities("openseqslam", 16, 0.8, 1.2, 0.1, 1.0), (12.8 + np.arange(7)) / 16)
+    v = oracle.velocities("openseqslam", 16, 0.8, 1.2, 0.1, 1.0)
+    np.testing.assert_allclose(v, (12.8 + np.arange(7)) / 16)
 
 
 def test_offsets_examples():
     t, o = oracle.trajectory_offsets("openseqslam", 10, 0.8)
     assert t == list(range(-5, 6))
     assert o == [0, 0, 1, 2, 3, 4, 4, 5, 6, 7, 8]
-    assert oracle.trajectory_offsets("openseqslam", 10, 1.2)[1] == [0, 1, 2, 3, 4, 6, 7, 8, 9, 10, 12]
+    o = oracle.trajectory_offsets("openseqslam", 10, 1.2)[1]
+    assert o == [0, 1, 2, 3, 4, 6, 7, 8, 9, 10, 12]
     assert oracle.trajectory_offsets("openseqslam", 10, 1.0)[1] == list(range(11))
     t, o = oracle.trajectory_offsets("trailing", 5, 1.0)
     assert t == [-4, -3, -2, -1, 0] and o == [-4, -3, -2, -1, 0]
@@ -294,6 +298,7 @@ def test_search_openseqslam_matches_transcription_on_exact_grid(n, m, seed, leve
     r = oracle.search(DD, "openseqslam", 10, vs, 10, "sum")
     mat = osn.find_matches(DD.astype(np.float32), 10, 0.8, 1.2, 10)
     ok = r["reference_index"] >= 0
+    assert ok.any()
     assert np.array_equal(mat[ok, 0] - 1, r["reference_index"][ok])
     np.testing.assert_array_equal(r["score"][ok] >= 0, True)
     finite = ok & np.isfinite(mat[:, 1])
@@ -320,7 +325,8 @@ def test_oracle_matches_openseqslam_transcription(seed):
     ref = rng.integers(0, 256, (40, 16, 16), dtype=np.uint8)
     qry = rng.integers(0, 256, (40, 16, 16), dtype=np.uint8)
     # make the traverses related so there is a real match structure
-    qry[5:35] = np.clip(ref[3:33].astype(int) + rng.integers(-40, 41, (30, 16, 16)), 0, 255).astype(np.uint8)
+    noisy = ref[3:33].astype(int) + rng.integers(-40, 41, (30, 16, 16))
+    qry[5:35] = np.clip(noisy, 0, 255).astype(np.uint8)
     D, DD, r = _oracle_openseqslam(ref, qry)
     m = osn.openseqslam(ref, qry)
     np.testing.assert_allclose(m["D"], D, rtol=1e-6)

@@ -17,11 +17,15 @@ from .matching import (
     search,
     trajectories,
 )
+from .online import Localizer, Map, Match
 from .params import PRESETS, Params
 from .result import MatchResult
 
 __all__ = [
     "__version__",
+    "Localizer",
+    "Map",
+    "Match",
     "MatchResult",
     "PRESETS",
     "Params",

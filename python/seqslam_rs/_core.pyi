@@ -1,12 +1,13 @@
 """Type stubs of the compiled Rust extension (checked by ``mypy.stubtest``)."""
 
-from typing import Any
+from typing import Any, final
 
 import numpy as np
 
 __all__ = [
     "difference_matrix",
     "distance_matrix",
+    "OnlineState",
     "match_frames",
     "match_matrix",
     "normalise_neighbourhood",
@@ -47,3 +48,18 @@ def distance_matrix(
     reference: np.ndarray, query: np.ndarray, metric: str, simd: str, n_threads: int
 ) -> np.ndarray: ...
 def trajectories(params: dict[str, Any]) -> dict[str, Any]: ...
+
+@final
+class OnlineState:
+    def __new__(cls, params: dict[str, Any], d: int, mode: str, r_recent: int) -> OnlineState: ...
+    def step(
+        self,
+        map: np.ndarray | None,
+        template: np.ndarray,
+        allowed: list[bool] | None,
+        simd: str,
+        n_threads: int,
+    ) -> tuple[int, float, float, float, bool] | None: ...
+    @property
+    def n_learned(self) -> int: ...
+    def learned(self) -> np.ndarray: ...

@@ -12,7 +12,8 @@ pub enum EnhanceMode {
         /// Added to the std; a constant window gives 0.
         eps: f64,
     },
-    /// OpenSeqSLAM: sample std, constant window -> `+inf`, then shift by the global minimum.
+    /// OpenSeqSLAM: MATLAB single-precision sample std, std 0 -> `+inf`, then shift by
+    /// the global minimum.
     OpenSeqSlam,
 }
 
@@ -55,24 +56,38 @@ fn paper_row(row: &mut [f32], h: usize, eps: f64, s1: &mut Vec<f64>, s2: &mut Ve
     }
 }
 
-fn openseqslam_row(row: &mut [f32], h: usize, orig: &mut Vec<f64>) {
+/// MATLAB's `(x - mean(w)) ./ std(w)` on single data: float32, sequential sums.
+fn openseqslam_row(row: &mut [f32], h: usize, orig: &mut Vec<f32>) {
     let n = row.len();
     orig.clear();
-    orig.extend(row.iter().map(|&x| x as f64));
+    orig.extend_from_slice(row);
     for (i, x) in row.iter_mut().enumerate() {
         let (lo, hi) = window(i, h, n);
         let w = &orig[lo..=hi];
-        let first = w[0];
-        if w.iter().all(|&v| v == first) {
-            // MATLAB: std = 0 gives NaN, which its min() skips: never the best trajectory.
+        if w.len() < 2 {
             *x = f32::INFINITY;
             continue;
         }
-        let mean = w.iter().sum::<f64>() / w.len() as f64;
-        let ss: f64 = w.iter().map(|v| (v - mean) * (v - mean)).sum();
-        let std = (ss / (w.len() - 1) as f64).sqrt();
-        *x = ((orig[i] - mean) / std) as f32;
+        let mean = w.iter().fold(0.0f32, |a, &v| a + v) / w.len() as f32;
+        let ss = w.iter().fold(0.0f32, |a, &v| a + (v - mean) * (v - mean));
+        let std = (ss / (w.len() - 1) as f32).sqrt();
+        // MATLAB: std = 0 gives NaN, which its min() skips: never the best trajectory.
+        *x = if std > 0.0 {
+            (orig[i] - mean) / std
+        } else {
+            f32::INFINITY
+        };
     }
+}
+
+/// Normalises one query row of differences to every reference (the online step), paper
+/// definition only: OpenSeqSLAM's global min-shift needs the whole matrix.
+pub fn normalise_row(row: &mut [f32], r_window: usize, eps: f64) {
+    let (mut s1, mut s2) = (
+        Vec::with_capacity(row.len() + 1),
+        Vec::with_capacity(row.len() + 1),
+    );
+    paper_row(row, r_window / 2, eps, &mut s1, &mut s2);
 }
 
 /// Normalises every query row of `dt` (`[n_query, n_ref]`, row-major) over the window of
@@ -95,11 +110,11 @@ pub fn normalise_neighbourhood(
     }
     let h = r_window / 2;
     for_row_chunks(dt, n_ref, n_threads, |_, chunk| {
-        let (mut s1, mut s2) = (Vec::new(), Vec::new());
+        let (mut s1, mut s2, mut orig) = (Vec::new(), Vec::new(), Vec::new());
         for row in chunk.chunks_mut(n_ref) {
             match mode {
                 EnhanceMode::Paper { eps } => paper_row(row, h, eps, &mut s1, &mut s2),
-                EnhanceMode::OpenSeqSlam => openseqslam_row(row, h, &mut s1),
+                EnhanceMode::OpenSeqSlam => openseqslam_row(row, h, &mut orig),
             }
         }
     });

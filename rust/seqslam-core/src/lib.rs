@@ -11,6 +11,7 @@
 pub mod descriptors;
 pub mod enhance;
 pub mod error;
+pub mod online;
 pub mod params;
 pub mod patch;
 pub mod pipeline;

@@ -170,7 +170,7 @@ fn normalise_frame<T: Pixel, O: Copy>(
 /// Patch-normalises frames `[n, H, W]` into uint8 templates `[n, H*W]` (row-major flatten).
 ///
 /// `Paper`: `clamp(round_half_even(16 z) + 128, 0, 255)`, flat patch -> 128 (z = 0).
-/// `OpenSeqSlam`: `clamp(round(127 + z), 0, 255)`, flat patch -> 0, remainder strip keeps
+/// `OpenSeqSlam`: `clamp(127 + round(z), 0, 255)`, flat patch -> 0, remainder strip keeps
 /// the original pixel (rounded, saturated).
 pub fn normalise_u8<T: Pixel>(
     frames: &[T],
@@ -202,7 +202,7 @@ pub fn normalise_u8<T: Pixel>(
                     patch_size,
                     mode,
                     row,
-                    |z| saturate_u8(127.0 + z),
+                    |z| saturate_u8(127.0 + z.round()),
                     0,
                     saturate_u8,
                 ),

@@ -14,6 +14,9 @@ const TILE: usize = 4;
 const COL_BLOCK: usize = 128;
 
 type Tile<'a, T> = [&'a [T]; TILE];
+/// `R` row templates against a [`Tile`] of column templates.
+type Rows<'a, T, const R: usize> = [&'a [T]; R];
+type Kernel<T, const R: usize> = fn(&Rows<T, R>, &Tile<T>) -> [[f32; TILE]; R];
 
 fn check_sets(rows: usize, cols: usize, d: usize) -> Result<()> {
     if d == 0 {
@@ -43,36 +46,64 @@ fn template<T>(set: &[T], d: usize, i: usize) -> &[T] {
 
 /// Runs `tile` over every 4 x 4 block of (row, column) templates, cache-blocked over
 /// columns, rows split across threads; pads partial tiles with repeated templates.
+/// A single row (the online case) is split across threads by columns instead.
 fn drive<T: Sync>(
     rows: &[T],
     cols: &[T],
     d: usize,
     divisor: f32,
     n_threads: usize,
-    tile: impl Fn(&Tile<T>, &Tile<T>) -> [[f32; TILE]; TILE] + Sync,
+    tile4: Kernel<T, TILE>,
+    tile1: Kernel<T, 1>,
 ) -> Vec<f32> {
     let (n_rows, n_cols) = (rows.len() / d, cols.len() / d);
     let mut out = vec![0f32; n_rows * n_cols];
+    let col_tiles =
+        |row_set: &[&[T]], out_rows: &mut [f32], c_lo: usize, c_hi: usize, out_c0: usize| {
+            for ct0 in (c_lo..c_hi).step_by(TILE) {
+                let nc = TILE.min(c_hi - ct0);
+                let ctile: Tile<T> =
+                    std::array::from_fn(|i| template(cols, d, ct0 + i.min(nc - 1)));
+                let stride = out_rows.len() / row_set.len();
+                let mut put = |i: usize, sums: &[f32; TILE]| {
+                    let dst = &mut out_rows[i * stride + ct0 - out_c0..][..nc];
+                    for (o, s) in dst.iter_mut().zip(sums) {
+                        *o = s / divisor;
+                    }
+                };
+                if row_set.len() == 1 {
+                    put(0, &tile1(&[row_set[0]], &ctile)[0]);
+                } else {
+                    let rt: Tile<T> = std::array::from_fn(|i| row_set[i.min(row_set.len() - 1)]);
+                    for (i, sums) in tile4(&rt, &ctile).iter().enumerate().take(row_set.len()) {
+                        put(i, sums);
+                    }
+                }
+            }
+        };
+    if n_rows == 1 {
+        let row = [template(rows, d, 0)];
+        for_row_chunks(&mut out, 1, n_threads, |c0, chunk| {
+            col_tiles(&row, chunk, c0, c0 + chunk.len(), c0)
+        });
+        return out;
+    }
     for_row_chunks(&mut out, n_cols, n_threads, |first_row, chunk| {
         let chunk_rows = chunk.len() / n_cols;
         for c0 in (0..n_cols).step_by(COL_BLOCK) {
             let c_end = (c0 + COL_BLOCK).min(n_cols);
             for r0 in (0..chunk_rows).step_by(TILE) {
                 let nr = TILE.min(chunk_rows - r0);
-                let rt: Tile<T> =
-                    std::array::from_fn(|i| template(rows, d, first_row + r0 + i.min(nr - 1)));
-                for ct0 in (c0..c_end).step_by(TILE) {
-                    let nc = TILE.min(c_end - ct0);
-                    let ctile: Tile<T> =
-                        std::array::from_fn(|i| template(cols, d, ct0 + i.min(nc - 1)));
-                    let sums = tile(&rt, &ctile);
-                    for (i, row_sums) in sums.iter().enumerate().take(nr) {
-                        let dst = &mut chunk[(r0 + i) * n_cols + ct0..][..nc];
-                        for (o, s) in dst.iter_mut().zip(row_sums) {
-                            *o = s / divisor;
-                        }
-                    }
-                }
+                let row_set: Vec<&[T]> = (0..nr)
+                    .map(|i| template(rows, d, first_row + r0 + i))
+                    .collect();
+                col_tiles(
+                    &row_set,
+                    &mut chunk[r0 * n_cols..(r0 + nr) * n_cols],
+                    c0,
+                    c_end,
+                    0,
+                );
             }
         }
     });
@@ -83,28 +114,28 @@ fn sad_u8_scalar(a: &[u8], b: &[u8]) -> u64 {
     a.iter().zip(b).map(|(&x, &y)| x.abs_diff(y) as u64).sum()
 }
 
-fn tile_u8_scalar(r: &Tile<u8>, c: &Tile<u8>) -> [[f32; TILE]; TILE] {
+fn tile_u8_scalar<const R: usize>(r: &Rows<u8, R>, c: &Tile<u8>) -> [[f32; TILE]; R] {
     std::array::from_fn(|i| std::array::from_fn(|j| sad_u8_scalar(r[i], c[j]) as f32))
 }
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{sad_u8_scalar, Tile, TILE};
+    use super::{sad_u8_scalar, Rows, Tile, TILE};
     use std::arch::x86_64::*;
 
     /// 4 x 4 tile with vpsadbw on 64-byte vectors: 16 accumulators + 8 loads fit in the
     /// 32 zmm registers.
     #[target_feature(enable = "avx512f,avx512bw")]
-    pub fn tile_u8_avx512(r: &Tile<u8>, c: &Tile<u8>) -> [[f32; TILE]; TILE] {
+    pub fn tile_u8_avx512<const R: usize>(r: &Rows<u8, R>, c: &Tile<u8>) -> [[f32; TILE]; R] {
         let d = r[0].len();
         let chunks = d / 64;
-        let mut acc = [[_mm512_setzero_si512(); TILE]; TILE];
+        let mut acc = [[_mm512_setzero_si512(); TILE]; R];
         for k in 0..chunks {
             // SAFETY: k * 64 + 64 <= d, the length of every template in the tile.
             let cv: [__m512i; TILE] = std::array::from_fn(|j| unsafe {
                 _mm512_loadu_si512(c[j].as_ptr().add(k * 64).cast())
             });
-            for i in 0..TILE {
+            for i in 0..R {
                 // SAFETY: as above.
                 let rv = unsafe { _mm512_loadu_si512(r[i].as_ptr().add(k * 64).cast()) };
                 for j in 0..TILE {
@@ -121,16 +152,16 @@ mod x86 {
         })
     }
 
-    /// Two 2 x 4 passes with vpsadbw on 32-byte vectors (8 accumulators + 6 loads of the
-    /// 16 ymm registers).
+    /// Passes of up to 2 x 4 with vpsadbw on 32-byte vectors (8 accumulators + 6 loads of
+    /// the 16 ymm registers).
     #[target_feature(enable = "avx2")]
-    pub fn tile_u8_avx2(r: &Tile<u8>, c: &Tile<u8>) -> [[f32; TILE]; TILE] {
+    pub fn tile_u8_avx2<const R: usize>(r: &Rows<u8, R>, c: &Tile<u8>) -> [[f32; TILE]; R] {
         let d = r[0].len();
         let chunks = d / 32;
         let tail = chunks * 32;
-        let mut out = [[0f32; TILE]; TILE];
-        for half in 0..2 {
-            let rows = [r[2 * half], r[2 * half + 1]];
+        let mut out = [[0f32; TILE]; R];
+        for half in 0..R.div_ceil(2) {
+            let rows = [r[2 * half], r[(2 * half + 1).min(R - 1)]];
             let mut acc = [[_mm256_setzero_si256(); TILE]; 2];
             for k in 0..chunks {
                 // SAFETY: k * 32 + 32 <= d, the length of every template in the tile.
@@ -145,7 +176,7 @@ mod x86 {
                     }
                 }
             }
-            for i in 0..2 {
+            for i in 0..2.min(R - 2 * half) {
                 for j in 0..TILE {
                     let mut lanes = [0u64; 4];
                     // SAFETY: `lanes` is 32 bytes.
@@ -171,14 +202,15 @@ mod x86 {
     /// 4 x 4 float32 tile: lane `l` of pair `(i, j)` sums `|r_i[k + l] - c_j[k + l]|` over
     /// 16-value chunks `k`, as the scalar kernel does.
     #[target_feature(enable = "avx512f")]
-    pub fn tile_f32_avx512(r: &Tile<f32>, c: &Tile<f32>) -> [[f32; TILE]; TILE] {
+    pub fn tile_f32_avx512<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>) -> [[f32; TILE]; R] {
         let d = r[0].len();
         let tail = d - d % 16;
-        let mut acc = [[_mm512_setzero_ps(); TILE]; TILE];
+        let mut acc = [[_mm512_setzero_ps(); TILE]; R];
         for k in (0..tail).step_by(16) {
             // SAFETY: k + 16 <= tail <= d, the length of every template in the tile.
-            let cv: [__m512; TILE] = std::array::from_fn(|j| unsafe { _mm512_loadu_ps(c[j].as_ptr().add(k)) });
-            for i in 0..TILE {
+            let cv: [__m512; TILE] =
+                std::array::from_fn(|j| unsafe { _mm512_loadu_ps(c[j].as_ptr().add(k)) });
+            for i in 0..R {
                 // SAFETY: as above.
                 let rv = unsafe { _mm512_loadu_ps(r[i].as_ptr().add(k)) };
                 for j in 0..TILE {
@@ -186,21 +218,30 @@ mod x86 {
                 }
             }
         }
-        std::array::from_fn(|i| std::array::from_fn(|j| super::finish_f32(lanes512(acc[i][j]), &r[i][tail..], &c[j][tail..])))
+        std::array::from_fn(|i| {
+            std::array::from_fn(|j| {
+                super::finish_f32(lanes512(acc[i][j]), &r[i][tail..], &c[j][tail..])
+            })
+        })
     }
 
     /// As [`tile_f32_avx512`] with each 16-lane accumulator held as two ymm halves.
     #[target_feature(enable = "avx2")]
-    pub fn tile_f32_avx2(r: &Tile<f32>, c: &Tile<f32>) -> [[f32; TILE]; TILE] {
+    pub fn tile_f32_avx2<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>) -> [[f32; TILE]; R] {
         let d = r[0].len();
         let tail = d - d % 16;
         let sign = _mm256_set1_ps(-0.0);
-        let mut out = [[0f32; TILE]; TILE];
-        for i in 0..TILE {
+        let mut out = [[0f32; TILE]; R];
+        for i in 0..R {
             let mut acc = [[_mm256_setzero_ps(); 2]; TILE];
             for k in (0..tail).step_by(16) {
                 // SAFETY: k + 16 <= tail <= d, the length of every template in the tile.
-                let rv = unsafe { [_mm256_loadu_ps(r[i].as_ptr().add(k)), _mm256_loadu_ps(r[i].as_ptr().add(k + 8))] };
+                let rv = unsafe {
+                    [
+                        _mm256_loadu_ps(r[i].as_ptr().add(k)),
+                        _mm256_loadu_ps(r[i].as_ptr().add(k + 8)),
+                    ]
+                };
                 for j in 0..TILE {
                     for h in 0..2 {
                         // SAFETY: as above.
@@ -237,16 +278,24 @@ fn finish_f32(mut lanes: [f32; F32_LANES], r_tail: &[f32], c_tail: &[f32]) -> f3
             lanes[l] += lanes[l + width];
         }
     }
-    lanes[0] + r_tail.iter().zip(c_tail).map(|(a, b)| (a - b).abs()).sum::<f32>()
+    lanes[0]
+        + r_tail
+            .iter()
+            .zip(c_tail)
+            .map(|(a, b)| (a - b).abs())
+            .sum::<f32>()
 }
 
-fn tile_f32_scalar(r: &Tile<f32>, c: &Tile<f32>) -> [[f32; TILE]; TILE] {
+fn tile_f32_scalar<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>) -> [[f32; TILE]; R] {
     let d = r[0].len();
     let tail = d - d % F32_LANES;
     std::array::from_fn(|i| {
         std::array::from_fn(|j| {
             let mut lanes = [0f32; F32_LANES];
-            for (rc, cc) in r[i][..tail].chunks_exact(F32_LANES).zip(c[j][..tail].chunks_exact(F32_LANES)) {
+            for (rc, cc) in r[i][..tail]
+                .chunks_exact(F32_LANES)
+                .zip(c[j][..tail].chunks_exact(F32_LANES))
+            {
                 for l in 0..F32_LANES {
                     lanes[l] += (rc[l] - cc[l]).abs();
                 }
@@ -254,6 +303,30 @@ fn tile_f32_scalar(r: &Tile<f32>, c: &Tile<f32>) -> [[f32; TILE]; TILE] {
             finish_f32(lanes, &r[i][tail..], &c[j][tail..])
         })
     })
+}
+
+fn kernels_u8<const R: usize>(level: SimdLevel) -> Kernel<u8, R> {
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: callers pass a level that `SimdLevel::resolve` checked.
+        SimdLevel::Avx512 => |r, c| unsafe { x86::tile_u8_avx512::<R>(r, c) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        SimdLevel::Avx2 => |r, c| unsafe { x86::tile_u8_avx2::<R>(r, c) },
+        _ => tile_u8_scalar::<R>,
+    }
+}
+
+fn kernels_f32<const R: usize>(level: SimdLevel) -> Kernel<f32, R> {
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: callers pass a level that `SimdLevel::resolve` checked.
+        SimdLevel::Avx512 => |r, c| unsafe { x86::tile_f32_avx512::<R>(r, c) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        SimdLevel::Avx2 => |r, c| unsafe { x86::tile_f32_avx2::<R>(r, c) },
+        _ => tile_f32_scalar::<R>,
+    }
 }
 
 /// SAD of uint8 templates: `rows` `[n_rows, d]` against `cols` `[n_cols, d]`, row-major.
@@ -268,21 +341,15 @@ pub fn sad_u8(
 ) -> Result<Vec<f32>> {
     check_sets(rows.len(), cols.len(), d)?;
     let level = SimdLevel::resolve(Some(level))?;
-    Ok(match level {
-        SimdLevel::Scalar => drive(rows, cols, d, divisor, n_threads, tile_u8_scalar),
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `resolve` checked that the CPU supports the level.
-        SimdLevel::Avx2 => drive(rows, cols, d, divisor, n_threads, |r, c| unsafe {
-            x86::tile_u8_avx2(r, c)
-        }),
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as above.
-        SimdLevel::Avx512 => drive(rows, cols, d, divisor, n_threads, |r, c| unsafe {
-            x86::tile_u8_avx512(r, c)
-        }),
-        #[cfg(not(target_arch = "x86_64"))]
-        _ => unreachable!("resolve rejects x86 levels elsewhere"),
-    })
+    Ok(drive(
+        rows,
+        cols,
+        d,
+        divisor,
+        n_threads,
+        kernels_u8::<TILE>(level),
+        kernels_u8::<1>(level),
+    ))
 }
 
 /// SAD of float32 templates, as [`sad_u8`]; accumulated in float32 lanes.
@@ -296,21 +363,15 @@ pub fn sad_f32(
 ) -> Result<Vec<f32>> {
     check_sets(rows.len(), cols.len(), d)?;
     let level = SimdLevel::resolve(Some(level))?;
-    Ok(match level {
-        SimdLevel::Scalar => drive(rows, cols, d, divisor, n_threads, tile_f32_scalar),
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `resolve` checked that the CPU supports the level.
-        SimdLevel::Avx2 => drive(rows, cols, d, divisor, n_threads, |r, c| unsafe {
-            x86::tile_f32_avx2(r, c)
-        }),
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as above.
-        SimdLevel::Avx512 => drive(rows, cols, d, divisor, n_threads, |r, c| unsafe {
-            x86::tile_f32_avx512(r, c)
-        }),
-        #[cfg(not(target_arch = "x86_64"))]
-        _ => unreachable!("resolve rejects x86 levels elsewhere"),
-    })
+    Ok(drive(
+        rows,
+        cols,
+        d,
+        divisor,
+        n_threads,
+        kernels_f32::<TILE>(level),
+        kernels_f32::<1>(level),
+    ))
 }
 
 #[cfg(test)]

@@ -218,7 +218,8 @@ pub struct QueryMatch {
     pub matched: bool,
 }
 
-const NO_MATCH: QueryMatch = QueryMatch {
+/// The result of a query without a valid trajectory.
+pub const NO_MATCH: QueryMatch = QueryMatch {
     reference_index: -1,
     velocity: f32::NAN,
     score: f32::NAN,
@@ -229,22 +230,36 @@ const NO_MATCH: QueryMatch = QueryMatch {
 /// Anchors per block: with `L` rows of 2048 floats (8 KiB each) the block stays in L2.
 const ANCHOR_BLOCK: usize = 2048;
 
-/// Scratch space of one thread.
-struct Scratch {
+/// Scratch space of one searching thread (reused across queries).
+#[derive(Debug, Default, Clone)]
+pub struct Scratch {
     best: Vec<f32>,
     best_v: Vec<u32>,
     acc: Vec<f32>,
 }
 
 #[inline(always)]
-fn best_over_velocities_body(rows: &[&[f32]], n_ref: usize, traj: &Trajectories, s: &mut Scratch) {
+fn best_over_velocities_body(
+    rows: &[&[f32]],
+    n_ref: usize,
+    traj: &Trajectories,
+    allowed: Option<&[bool]>,
+    s: &mut Scratch,
+) {
     s.best.clear();
     s.best.resize(n_ref, f32::INFINITY);
     s.best_v.clear();
     s.best_v.resize(n_ref, 0);
     let ranges: Vec<Option<(usize, usize)>> = (0..traj.velocities.len())
-        .map(|vi| traj.anchor_range(vi, n_ref))
+        .map(|vi| {
+            if allowed.is_none_or(|a| a[vi]) {
+                traj.anchor_range(vi, n_ref)
+            } else {
+                None
+            }
+        })
         .collect();
+    s.acc.resize(ANCHOR_BLOCK.min(n_ref), 0.0);
     for b0 in (0..n_ref).step_by(ANCHOR_BLOCK) {
         let b1 = (b0 + ANCHOR_BLOCK).min(n_ref);
         for (vi, range) in ranges.iter().enumerate() {
@@ -278,18 +293,81 @@ fn best_over_velocities_body(rows: &[&[f32]], n_ref: usize, traj: &Trajectories,
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn best_avx512(rows: &[&[f32]], n_ref: usize, traj: &Trajectories, s: &mut Scratch) {
-    best_over_velocities_body(rows, n_ref, traj, s)
+fn best_avx512(
+    rows: &[&[f32]],
+    n_ref: usize,
+    traj: &Trajectories,
+    allowed: Option<&[bool]>,
+    s: &mut Scratch,
+) {
+    best_over_velocities_body(rows, n_ref, traj, allowed, s)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn best_avx2(rows: &[&[f32]], n_ref: usize, traj: &Trajectories, s: &mut Scratch) {
-    best_over_velocities_body(rows, n_ref, traj, s)
+fn best_avx2(
+    rows: &[&[f32]],
+    n_ref: usize,
+    traj: &Trajectories,
+    allowed: Option<&[bool]>,
+    s: &mut Scratch,
+) {
+    best_over_velocities_body(rows, n_ref, traj, allowed, s)
 }
 
-fn best_scalar(rows: &[&[f32]], n_ref: usize, traj: &Trajectories, s: &mut Scratch) {
-    best_over_velocities_body(rows, n_ref, traj, s)
+fn best_scalar(
+    rows: &[&[f32]],
+    n_ref: usize,
+    traj: &Trajectories,
+    allowed: Option<&[bool]>,
+    s: &mut Scratch,
+) {
+    best_over_velocities_body(rows, n_ref, traj, allowed, s)
+}
+
+/// Searches one query: `rows` are the `L` normalised rows (length >= `n_ref`) of the
+/// query frames `j + t_k`; anchors range over `0 .. n_ref`. `allowed` restricts the
+/// velocities (an odometry hint); `level` must come from `SimdLevel::resolve`.
+pub fn search_query(
+    rows: &[&[f32]],
+    n_ref: usize,
+    traj: &Trajectories,
+    opts: &SearchOptions,
+    allowed: Option<&[bool]>,
+    level: SimdLevel,
+    s: &mut Scratch,
+) -> QueryMatch {
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the caller resolved the level against this CPU.
+        SimdLevel::Avx512 => unsafe { best_avx512(rows, n_ref, traj, allowed, s) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        SimdLevel::Avx2 => unsafe { best_avx2(rows, n_ref, traj, allowed, s) },
+        _ => best_scalar(rows, n_ref, traj, allowed, s),
+    }
+    let l = traj.len();
+    let (scale, floor) = match opts.score {
+        Score::Mean => (1.0 / l as f32, opts.floor_cell),
+        Score::Sum => (1.0, opts.floor_cell * l as f32),
+    };
+    for b in s.best.iter_mut() {
+        *b *= scale;
+    }
+    match select(&s.best, opts.exclusion_half, floor) {
+        Some(Selection {
+            anchor,
+            score,
+            ratio,
+        }) => QueryMatch {
+            reference_index: (anchor + traj.report_offset) as i64,
+            velocity: traj.velocities[s.best_v[anchor] as usize] as f32,
+            score,
+            ratio,
+            matched: opts.criterion.accepts(score, ratio),
+        },
+        None => NO_MATCH,
+    }
 }
 
 /// Searches and selects for every query of the normalised query-major matrix `dd`
@@ -311,28 +389,10 @@ pub fn search(
     let n_query = dd.len() / n_ref;
     traj.check_fits(n_ref, n_query)?;
     let level = SimdLevel::resolve(Some(level))?;
-    let kernel = |rows: &[&[f32]], s: &mut Scratch| match level {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `resolve` checked that the CPU supports the level.
-        SimdLevel::Avx512 => unsafe { best_avx512(rows, n_ref, traj, s) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as above.
-        SimdLevel::Avx2 => unsafe { best_avx2(rows, n_ref, traj, s) },
-        _ => best_scalar(rows, n_ref, traj, s),
-    };
-    let l = traj.len();
-    let (scale, floor) = match opts.score {
-        Score::Mean => (1.0 / l as f32, opts.floor_cell),
-        Score::Sum => (1.0, opts.floor_cell * l as f32),
-    };
     let mut out = vec![NO_MATCH; n_query];
     for_row_chunks(&mut out, 1, n_threads, |first, chunk| {
-        let mut s = Scratch {
-            best: Vec::new(),
-            best_v: Vec::new(),
-            acc: vec![0.0; ANCHOR_BLOCK.min(n_ref)],
-        };
-        let mut rows: Vec<&[f32]> = Vec::with_capacity(l);
+        let mut s = Scratch::default();
+        let mut rows: Vec<&[f32]> = Vec::with_capacity(traj.len());
         for (i, result) in chunk.iter_mut().enumerate() {
             let j = (first + i) as isize;
             if traj
@@ -347,24 +407,7 @@ pub fn search(
                 let q = (j + t) as usize;
                 &dd[q * n_ref..(q + 1) * n_ref]
             }));
-            kernel(&rows, &mut s);
-            for b in s.best.iter_mut() {
-                *b *= scale;
-            }
-            if let Some(Selection {
-                anchor,
-                score,
-                ratio,
-            }) = select(&s.best, opts.exclusion_half, floor)
-            {
-                *result = QueryMatch {
-                    reference_index: (anchor + traj.report_offset) as i64,
-                    velocity: traj.velocities[s.best_v[anchor] as usize] as f32,
-                    score,
-                    ratio,
-                    matched: opts.criterion.accepts(score, ratio),
-                };
-            }
+            *result = search_query(&rows, n_ref, traj, opts, None, level, &mut s);
         }
     });
     Ok(Matches {

@@ -3,11 +3,15 @@
 //! No algorithm lives here.
 
 use numpy::ndarray::{ArrayView2, ArrayView3};
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{
+    PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyDictMethods};
 use seqslam_core::enhance::EnhanceMode;
+use seqslam_core::online::{Mode, Online, TemplatesRef};
 use seqslam_core::params::{Params, SadScale, TemplateType};
 use seqslam_core::patch::{FrameShape, PatchMode};
 use seqslam_core::pipeline::{self, Templates};
@@ -30,7 +34,9 @@ fn compute<T: Send>(py: Python<'_>, f: impl FnOnce() -> Result<T, Error> + Send)
     let out = py.detach(|| std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
     match out {
         Ok(r) => r.map_err(|e| CoreError(e).into()),
-        Err(_) => Err(PyRuntimeError::new_err("internal error in the seqslam_rs core (please report it)")),
+        Err(_) => Err(PyRuntimeError::new_err(
+            "internal error in the seqslam_rs core (please report it)",
+        )),
     }
 }
 
@@ -95,11 +101,22 @@ fn float_matrix<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<PyReadonly
 fn describe(obj: &Bound<'_, PyAny>) -> String {
     match (obj.getattr("dtype"), obj.getattr("ndim")) {
         (Ok(d), Ok(n)) => format!("a {n}-D array of {d}"),
-        _ => format!("{}", obj.get_type().name().map(|n| n.to_string()).unwrap_or_default()),
+        _ => format!(
+            "{}",
+            obj.get_type()
+                .name()
+                .map(|n| n.to_string())
+                .unwrap_or_default()
+        ),
     }
 }
 
-fn matrix_to_py<'py>(py: Python<'py>, qmajor: Vec<f32>, n_query: usize, n_ref: usize) -> PyResult<Bound<'py, PyAny>> {
+fn matrix_to_py<'py>(
+    py: Python<'py>,
+    qmajor: Vec<f32>,
+    n_query: usize,
+    n_ref: usize,
+) -> PyResult<Bound<'py, PyAny>> {
     // The buffer is [n_query, n_ref]; its transpose is the user's [n_ref, n_query] view.
     let a = PyArray1::from_vec(py, qmajor).reshape([n_query, n_ref])?;
     Ok(a.transpose()?.into_any())
@@ -117,31 +134,57 @@ where
 }
 
 fn choice<'a>(key: &str, value: &str, options: &[&'a str]) -> PyResult<&'a str> {
-    options.iter().copied().find(|o| *o == value).ok_or_else(|| {
-        PyValueError::new_err(format!("{key}: expected one of {options:?}, got {value:?}"))
-    })
+    options
+        .iter()
+        .copied()
+        .find(|o| *o == value)
+        .ok_or_else(|| {
+            PyValueError::new_err(format!("{key}: expected one of {options:?}, got {value:?}"))
+        })
 }
 
 /// Converts the Python parameter dictionary (see `seqslam_rs.Params.to_core`).
 fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
-    let patch_mode = match choice("patch_mode", &get::<String>(d, "patch_mode")?, &["paper", "openseqslam"])? {
+    let patch_mode = match choice(
+        "patch_mode",
+        &get::<String>(d, "patch_mode")?,
+        &["paper", "openseqslam"],
+    )? {
         "paper" => PatchMode::Paper,
         _ => PatchMode::OpenSeqSlam,
     };
-    let template_type = match choice("template_dtype", &get::<String>(d, "template_dtype")?, &["uint8", "float32"])? {
+    let template_type = match choice(
+        "template_dtype",
+        &get::<String>(d, "template_dtype")?,
+        &["uint8", "float32"],
+    )? {
         "uint8" => TemplateType::U8,
         _ => TemplateType::F32,
     };
-    let sad_scale = match choice("sad_scale", &get::<String>(d, "sad_scale")?, &["pixel", "reference"])? {
+    let sad_scale = match choice(
+        "sad_scale",
+        &get::<String>(d, "sad_scale")?,
+        &["pixel", "reference"],
+    )? {
         "pixel" => SadScale::PerPixel,
         _ => SadScale::PerReference,
     };
     let r_window: usize = get(d, "r_window")?;
-    let enhance = match choice("enhance", &get::<String>(d, "enhance")?, &["paper", "openseqslam"])? {
-        "paper" => EnhanceMode::Paper { eps: get(d, "eps")? },
+    let enhance = match choice(
+        "enhance",
+        &get::<String>(d, "enhance")?,
+        &["paper", "openseqslam"],
+    )? {
+        "paper" => EnhanceMode::Paper {
+            eps: get(d, "eps")?,
+        },
         _ => EnhanceMode::OpenSeqSlam,
     };
-    let window = match choice("window", &get::<String>(d, "window")?, &["trailing", "centred", "openseqslam"])? {
+    let window = match choice(
+        "window",
+        &get::<String>(d, "window")?,
+        &["trailing", "centred", "openseqslam"],
+    )? {
         "trailing" => Window::Trailing,
         "centred" => Window::Centred,
         _ => Window::OpenSeqSlam,
@@ -160,7 +203,11 @@ fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
         _ => Score::Sum,
     };
     let threshold: f32 = get(d, "threshold")?;
-    let criterion = match choice("criterion", &get::<String>(d, "criterion")?, &["score", "ratio"])? {
+    let criterion = match choice(
+        "criterion",
+        &get::<String>(d, "criterion")?,
+        &["score", "ratio"],
+    )? {
         "score" => Criterion::Score(threshold),
         _ => Criterion::Ratio(threshold),
     };
@@ -184,7 +231,12 @@ fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
     Ok(params)
 }
 
-fn matches_to_py<'py>(py: Python<'py>, out: pipeline::Output, n_query: usize, n_ref: usize) -> PyResult<Bound<'py, PyDict>> {
+fn matches_to_py<'py>(
+    py: Python<'py>,
+    out: pipeline::Output,
+    n_query: usize,
+    n_ref: usize,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     let m = out.matches;
     d.set_item("reference_index", PyArray1::from_vec(py, m.reference_index))?;
@@ -211,14 +263,25 @@ fn frames_u8<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<PyReadonlyArr
 }
 
 fn shape3(dims: &[usize]) -> FrameShape {
-    FrameShape { n: dims[0], height: dims[1], width: dims[2] }
+    FrameShape {
+        n: dims[0],
+        height: dims[1],
+        width: dims[2],
+    }
 }
 
-fn templates_of(py: Python<'_>, frames: &PyReadonlyArray3<'_, u8>, params: &Params, n_threads: usize) -> PyResult<Templates> {
+fn templates_of(
+    py: Python<'_>,
+    frames: &PyReadonlyArray3<'_, u8>,
+    params: &Params,
+    n_threads: usize,
+) -> PyResult<Templates> {
     let view = frames.as_array();
     let data = contiguous3(&view);
     let shape = shape3(frames.shape());
-    compute(py, || pipeline::make_templates(&data, shape, params, n_threads))
+    compute(py, || {
+        pipeline::make_templates(&data, shape, params, n_threads)
+    })
 }
 
 #[pymodule]
@@ -228,7 +291,10 @@ mod _core {
     /// Instruction sets this CPU can run, slowest first (e.g. ``["scalar", "avx2", "avx512"]``).
     #[pyfunction]
     fn simd_levels() -> Vec<&'static str> {
-        SimdLevel::available().into_iter().map(|l| l.name()).collect()
+        SimdLevel::available()
+            .into_iter()
+            .map(|l| l.name())
+            .collect()
     }
 
     /// patch_normalise(frames, patch_size, mode, template_dtype, n_threads)
@@ -253,7 +319,9 @@ mod _core {
         };
         let dtype = choice("template_dtype", template_dtype, &["uint8", "float32"])?;
         if mode == PatchMode::OpenSeqSlam && dtype == "float32" {
-            return Err(PyValueError::new_err("template_dtype: expected 'uint8' with mode='openseqslam'"));
+            return Err(PyValueError::new_err(
+                "template_dtype: expected 'uint8' with mode='openseqslam'",
+            ));
         }
         macro_rules! run {
             ($t:ty) => {
@@ -263,11 +331,21 @@ mod _core {
                     let data = contiguous3(&view);
                     let d = shape.height * shape.width;
                     return if dtype == "uint8" {
-                        let out = compute(py, || seqslam_core::patch::normalise_u8(&data, shape, patch_size, mode, n_threads))?;
-                        Ok(PyArray1::from_vec(py, out).reshape([shape.n, d])?.into_any())
+                        let out = compute(py, || {
+                            seqslam_core::patch::normalise_u8(
+                                &data, shape, patch_size, mode, n_threads,
+                            )
+                        })?;
+                        Ok(PyArray1::from_vec(py, out)
+                            .reshape([shape.n, d])?
+                            .into_any())
                     } else {
-                        let out = compute(py, || seqslam_core::patch::normalise_f32(&data, shape, patch_size, n_threads))?;
-                        Ok(PyArray1::from_vec(py, out).reshape([shape.n, d])?.into_any())
+                        let out = compute(py, || {
+                            seqslam_core::patch::normalise_f32(&data, shape, patch_size, n_threads)
+                        })?;
+                        Ok(PyArray1::from_vec(py, out)
+                            .reshape([shape.n, d])?
+                            .into_any())
                     };
                 }
             };
@@ -297,11 +375,16 @@ mod _core {
     ) -> PyResult<Bound<'py, PyAny>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
         if !(divisor.is_finite() && divisor > 0.0) {
-            return Err(PyValueError::new_err(format!("divisor: expected a finite number > 0, got {divisor}")));
+            return Err(PyValueError::new_err(format!(
+                "divisor: expected a finite number > 0, got {divisor}"
+            )));
         }
         macro_rules! run {
             ($t:ty, $f:path) => {
-                if let (Ok(r), Ok(q)) = (reference.extract::<PyReadonlyArray2<'py, $t>>(), query.extract::<PyReadonlyArray2<'py, $t>>()) {
+                if let (Ok(r), Ok(q)) = (
+                    reference.extract::<PyReadonlyArray2<'py, $t>>(),
+                    query.extract::<PyReadonlyArray2<'py, $t>>(),
+                ) {
                     let (n, d) = (r.shape()[0], r.shape()[1]);
                     let m = q.shape()[0];
                     if q.shape()[1] != d {
@@ -349,7 +432,9 @@ mod _core {
         let (n, m) = (a.shape()[0], a.shape()[1]);
         let mut qm = query_major(a.as_array());
         check_finite(&qm, "matrix")?;
-        compute(py, || seqslam_core::enhance::normalise_neighbourhood(&mut qm, n, r_window, mode, n_threads))?;
+        compute(py, || {
+            seqslam_core::enhance::normalise_neighbourhood(&mut qm, n, r_window, mode, n_threads)
+        })?;
         matrix_to_py(py, qm, m, n)
     }
 
@@ -359,17 +444,35 @@ mod _core {
     /// Sequence search and match selection on an already normalised matrix ``[N, M]``
     /// (rows = reference; ``+inf`` cells are never chosen). Returns a dict of per-query arrays.
     #[pyfunction]
-    fn search<'py>(py: Python<'py>, matrix: &Bound<'py, PyAny>, params: &Bound<'py, PyDict>, simd: &str, n_threads: usize) -> PyResult<Bound<'py, PyDict>> {
+    fn search<'py>(
+        py: Python<'py>,
+        matrix: &Bound<'py, PyAny>,
+        params: &Bound<'py, PyDict>,
+        simd: &str,
+        n_threads: usize,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
         let p = parse_params(params)?;
         let a = float_matrix(matrix, "matrix")?;
         let (n, m) = (a.shape()[0], a.shape()[1]);
         let qm = query_major(a.as_array());
         if qm.iter().any(|v| v.is_nan()) {
-            return Err(PyValueError::new_err("matrix: expected no NaN (use +inf for cells never to be matched)"));
+            return Err(PyValueError::new_err(
+                "matrix: expected no NaN (use +inf for cells never to be matched)",
+            ));
         }
-        let matches = compute(py, || seqslam_core::search::search(&qm, n, &p.trajectories, &p.search, level, n_threads))?;
-        matches_to_py(py, pipeline::Output { matches, ..Default::default() }, m, n)
+        let matches = compute(py, || {
+            seqslam_core::search::search(&qm, n, &p.trajectories, &p.search, level, n_threads)
+        })?;
+        matches_to_py(
+            py,
+            pipeline::Output {
+                matches,
+                ..Default::default()
+            },
+            m,
+            n,
+        )
     }
 
     /// match_frames(reference, query, params, keep_matrices, simd, n_threads)
@@ -390,11 +493,16 @@ mod _core {
     ) -> PyResult<Bound<'py, PyDict>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
         let p = parse_params(params)?;
-        let (r, q) = (frames_u8(reference, "reference")?, frames_u8(query, "query")?);
+        let (r, q) = (
+            frames_u8(reference, "reference")?,
+            frames_u8(query, "query")?,
+        );
         let (rs, qs) = (r.shape().to_vec(), q.shape().to_vec());
         for (name, s) in [("reference", &rs), ("query", &qs)] {
             if s.contains(&0) {
-                return Err(PyValueError::new_err(format!("{name}: expected a non-empty [N, H, W] array, got shape {s:?}")));
+                return Err(PyValueError::new_err(format!(
+                    "{name}: expected a non-empty [N, H, W] array, got shape {s:?}"
+                )));
             }
         }
         if rs[1..] != qs[1..] {
@@ -407,7 +515,9 @@ mod _core {
         let rt = templates_of(py, &r, &p, n_threads)?;
         let qt = templates_of(py, &q, &p, n_threads)?;
         let d = rs[1] * rs[2];
-        let out = compute(py, || pipeline::match_templates(&rt, &qt, d, &p, keep_matrices, level, n_threads))?;
+        let out = compute(py, || {
+            pipeline::match_templates(&rt, &qt, d, &p, keep_matrices, level, n_threads)
+        })?;
         matches_to_py(py, out, qs[0], rs[0])
     }
 
@@ -430,11 +540,15 @@ mod _core {
         let a = float_matrix(matrix, "matrix")?;
         let (n, m) = (a.shape()[0], a.shape()[1]);
         if n == 0 || m == 0 {
-            return Err(PyValueError::new_err(format!("matrix: expected a non-empty [N, M] matrix, got shape [{n}, {m}]")));
+            return Err(PyValueError::new_err(format!(
+                "matrix: expected a non-empty [N, M] matrix, got shape [{n}, {m}]"
+            )));
         }
         let qm = query_major(a.as_array());
         check_finite(&qm, "matrix")?;
-        let out = compute(py, || pipeline::match_difference(qm, n, &p, keep_matrices, level, n_threads))?;
+        let out = compute(py, || {
+            pipeline::match_difference(qm, n, &p, keep_matrices, level, n_threads)
+        })?;
         matches_to_py(py, out, m, n)
     }
 
@@ -455,17 +569,25 @@ mod _core {
     ) -> PyResult<Bound<'py, PyAny>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
         let metric = seqslam_core::descriptors::Metric::parse(metric).map_err(CoreError)?;
-        let (r, q) = (float_matrix(reference, "reference")?, float_matrix(query, "query")?);
+        let (r, q) = (
+            float_matrix(reference, "reference")?,
+            float_matrix(query, "query")?,
+        );
         let (n, k) = (r.shape()[0], r.shape()[1]);
         let m = q.shape()[0];
         if q.shape()[1] != k {
-            return Err(PyValueError::new_err(format!("query: expected descriptors of dimension {k} like the reference, got {}", q.shape()[1])));
+            return Err(PyValueError::new_err(format!(
+                "query: expected descriptors of dimension {k} like the reference, got {}",
+                q.shape()[1]
+            )));
         }
         let (rv, qv) = (r.as_array(), q.as_array());
         let (rs, qs) = (contiguous2(&rv), contiguous2(&qv));
         check_finite(&rs, "reference")?;
         check_finite(&qs, "query")?;
-        let out = compute(py, || seqslam_core::descriptors::distance_matrix(&qs, &rs, k, metric, level, n_threads))?;
+        let out = compute(py, || {
+            seqslam_core::descriptors::distance_matrix(&qs, &rs, k, metric, level, n_threads)
+        })?;
         matrix_to_py(py, out, m, n)
     }
 
@@ -476,7 +598,10 @@ mod _core {
     /// ``query_offsets`` (list of int), ``reference_offsets`` (one list per velocity) and
     /// ``report_offset`` (added to the anchor to give the reported index).
     #[pyfunction]
-    fn trajectories<'py>(py: Python<'py>, params: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
+    fn trajectories<'py>(
+        py: Python<'py>,
+        params: &Bound<'py, PyDict>,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let p = parse_params(params)?;
         let t = p.trajectories;
         let d = PyDict::new(py);
@@ -485,6 +610,115 @@ mod _core {
         d.set_item("reference_offsets", t.ref_offsets)?;
         d.set_item("report_offset", t.report_offset)?;
         Ok(d)
+    }
+
+    /// OnlineState(params, d, mode, r_recent)
+    /// --
+    ///
+    /// Streaming state of one localiser: ``mode`` is ``"localise"`` (against a fixed map
+    /// passed to every ``step``) or ``"slam"`` (learns every frame, excludes the
+    /// ``r_recent`` newest templates from matching). Templates have ``d`` values.
+    #[pyclass(module = "seqslam_rs._core")]
+    struct OnlineState {
+        inner: Online,
+    }
+
+    #[pymethods]
+    impl OnlineState {
+        #[new]
+        fn new(
+            params: &Bound<'_, PyDict>,
+            d: usize,
+            mode: &str,
+            r_recent: usize,
+        ) -> PyResult<Self> {
+            let p = parse_params(params)?;
+            let mode = match choice("mode", mode, &["localise", "slam"])? {
+                "localise" => Mode::Localise,
+                _ => Mode::Slam { r_recent },
+            };
+            Ok(OnlineState {
+                inner: Online::new(p, d, mode).map_err(CoreError)?,
+            })
+        }
+
+        /// step(map, template, allowed, simd, n_threads)
+        /// --
+        ///
+        /// Processes one template (1-D uint8 or float32). ``map`` is the ``[N, d]`` map in
+        /// localise mode (``None`` in slam mode); ``allowed`` an optional per-velocity mask.
+        /// Returns ``None`` until a full sequence has been seen, else
+        /// ``(reference_index, velocity, score, ratio, matched)``.
+        #[pyo3(signature = (map, template, allowed, simd, n_threads))]
+        fn step<'py>(
+            &mut self,
+            py: Python<'py>,
+            map: Option<&Bound<'py, PyAny>>,
+            template: &Bound<'py, PyAny>,
+            allowed: Option<Vec<bool>>,
+            simd: &str,
+            n_threads: usize,
+        ) -> PyResult<Option<(i64, f32, f32, f32, bool)>> {
+            let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
+            let map_u8 = map.and_then(|m| m.extract::<PyReadonlyArray2<'py, u8>>().ok());
+            let map_f32 = map.and_then(|m| m.extract::<PyReadonlyArray2<'py, f32>>().ok());
+            if map.is_some() && map_u8.is_none() && map_f32.is_none() {
+                return Err(PyTypeError::new_err(
+                    "map: expected a 2-D uint8 or float32 array of templates",
+                ));
+            }
+            let (mv8, mv32) = (
+                map_u8.as_ref().map(|a| a.as_array()),
+                map_f32.as_ref().map(|a| a.as_array()),
+            );
+            let (ms8, ms32) = (
+                mv8.as_ref().map(contiguous2),
+                mv32.as_ref().map(contiguous2),
+            );
+            let map_ref = match (&ms8, &ms32) {
+                (Some(m), _) => Some(TemplatesRef::U8(m)),
+                (_, Some(m)) => Some(TemplatesRef::F32(m)),
+                _ => None,
+            };
+            let t8 = template.extract::<PyReadonlyArray1<'py, u8>>().ok();
+            let t32 = template.extract::<PyReadonlyArray1<'py, f32>>().ok();
+            let tv8 = t8.as_ref().map(|a| a.as_array().to_vec());
+            let tv32 = t32.as_ref().map(|a| a.as_array().to_vec());
+            let tref = match (&tv8, &tv32) {
+                (Some(t), _) => TemplatesRef::U8(t),
+                (_, Some(t)) => TemplatesRef::F32(t),
+                _ => {
+                    return Err(PyTypeError::new_err(format!(
+                        "template: expected a 1-D uint8 or float32 array, got {}",
+                        describe(template)
+                    )))
+                }
+            };
+            let inner = &mut self.inner;
+            let out = compute(py, || {
+                inner.step(map_ref, tref, allowed.as_deref(), level, n_threads)
+            })?;
+            Ok(out.map(|m| (m.reference_index, m.velocity, m.score, m.ratio, m.matched)))
+        }
+
+        /// Number of templates learned so far (slam mode).
+        #[getter]
+        fn n_learned(&self) -> usize {
+            self.inner.n_learned()
+        }
+
+        /// A copy of the templates learned so far (slam mode), ``[n_learned, d]``.
+        fn learned<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+            let n = self.inner.n_learned();
+            Ok(match self.inner.learned() {
+                TemplatesRef::U8(t) => PyArray1::from_slice(py, t)
+                    .reshape([n, t.len() / n.max(1)])?
+                    .into_any(),
+                TemplatesRef::F32(t) => PyArray1::from_slice(py, t)
+                    .reshape([n, t.len() / n.max(1)])?
+                    .into_any(),
+            })
+        }
     }
 
     #[pymodule_init]
