@@ -1,0 +1,149 @@
+"""The streaming Localizer and Map files."""
+
+from __future__ import annotations
+
+import struct
+import threading
+
+import numpy as np
+import pytest
+
+import seqslam_rs as s
+from seqslam_rs import Localizer, Map, Params
+
+
+def _route(n, seed=0, h=16, w=32):
+    return np.random.default_rng(seed).integers(0, 256, (n, h, w), dtype=np.uint8)
+
+
+def _noisy(frames, seed=1, amp=40):
+    rng = np.random.default_rng(seed)
+    return np.clip(frames.astype(int) + rng.integers(-amp, amp, frames.shape), 0, 255).astype(np.uint8)
+
+
+def _indices(matches):
+    return np.array([-1 if m is None else m.reference_index for m in matches])
+
+
+@pytest.mark.parametrize("dtype", ["uint8", "float32"])
+def test_localise_equals_batch_trailing(dtype):
+    ref = _route(80)
+    qry = _noisy(ref[10:70])
+    p = Params(template_dtype=dtype, ds=8)
+    batch = s.match(ref, qry, params=p)
+    out = Localizer(map=Map.from_frames(ref, p)).extend(qry)
+    assert all(m is None for m in out[:7]) and all(m is not None for m in out[7:])
+    np.testing.assert_array_equal(_indices(out), batch.reference_index)
+    np.testing.assert_array_equal([m.score for m in out[7:]], batch.score[7:])
+    np.testing.assert_array_equal([m.ratio for m in out[7:]], batch.ratio[7:])
+    np.testing.assert_array_equal([m.matched for m in out[7:]], batch.matched[7:])
+    assert [m.query for m in out[7:]] == list(range(7, 60))
+
+
+def test_slam_over_reference_then_query_finds_the_reference():
+    ref = _route(120, seed=5)
+    qry = _noisy(ref[:100], seed=6)
+    loc = Localizer(params=Params(ds=10), r_recent=30)
+    out = loc.extend(np.concatenate([ref, qry]))
+    idx = _indices(out)[120:]
+    ok = idx >= 0
+    assert (idx[ok][10:] == np.arange(100)[ok][10:]).mean() > 0.95
+    assert len(loc.map) == 220
+
+
+def test_slam_on_nordland_night_then_day(nordland):
+    summer, winter = nordland
+    out = Localizer(r_recent=50).extend(np.concatenate([summer[:800], winter[:800]]))
+    idx = _indices(out)[800:]
+    recall = (np.abs(idx - np.arange(800)) <= 2).mean()
+    assert recall > 0.6, recall
+
+
+def test_localise_equals_batch_on_nordland(nordland):
+    summer, winter = nordland
+    batch = s.match(summer, winter[:400])
+    out = Localizer(map=Map.from_frames(summer)).extend(winter[:400])
+    np.testing.assert_array_equal(_indices(out), batch.reference_index)
+
+
+def test_velocity_hint_restricts_the_search():
+    ref = _route(80)
+    loc = Localizer(map=Map.from_frames(ref))
+    out = loc.extend(ref[:40], velocity_hints=[0.9] * 40)
+    vs = {round(m.velocity, 3) for m in out if m is not None}
+    assert vs <= {0.84, 0.88, 0.92, 0.96}, vs
+    with pytest.raises(ValueError, match="velocity_hint"):
+        loc.step(ref[0], velocity_hint=-1.0)
+
+
+def test_map_round_trip(tmp_path):
+    ref = _route(50)
+    m = Map.from_frames(ref, timestamps=np.arange(50) * 0.5, positions=np.ones((50, 2)))
+    path = m.save(tmp_path / "night.map")
+    for mmap in (True, False):
+        back = Map.load(path, mmap=mmap)
+        np.testing.assert_array_equal(back.templates, m.templates)
+        np.testing.assert_array_equal(back.timestamps, m.timestamps)
+        np.testing.assert_array_equal(back.positions, m.positions)
+        assert back.params == m.params and back.frame_shape == (16, 32)
+    assert not list(tmp_path.glob(".tmp-*"))
+
+
+def test_broken_map_files_are_clear_errors(tmp_path):
+    path = Map.from_frames(_route(30)).save(tmp_path / "a.map")
+    data = path.read_bytes()
+    cases = {
+        "truncated": data[:-100],
+        "header-cut": data[:15],
+        "corrupted": data[:-10] + bytes([data[-10] ^ 0xFF]) + data[-9:],
+        "foreign": b"PK\x03\x04" + data[4:],
+        "newer": data[:12] + struct.pack("<I", 99) + data[16:],
+        "bad-header": data[:24] + b"{" * 8 + data[32:],
+    }
+    messages = {"truncated": "truncated", "header-cut": "truncated", "corrupted": "checksum",
+                "foreign": "not a seqslam_rs map", "newer": "newer", "bad-header": "corrupted"}
+    for name, blob in cases.items():
+        p = tmp_path / f"{name}.map"
+        p.write_bytes(blob)
+        with pytest.raises(ValueError, match=messages[name]):
+            Map.load(p)
+
+
+def test_bad_input():
+    ref = _route(40)
+    m = Map.from_frames(ref)
+    loc = Localizer(map=m)
+    with pytest.raises(ValueError, match="frame: expected 16x32"):
+        loc.step(np.zeros((8, 8), np.uint8))
+    with pytest.raises(ValueError, match="frame: expected a grey uint8"):
+        loc.step(np.zeros((16, 32), np.float32))
+    with pytest.raises(ValueError, match="frame: expected a uint8 template of 512"):
+        loc.step(np.zeros(10, np.uint8))
+    with pytest.raises(ValueError, match="params: patch_size"):
+        Localizer(params=Params(patch_size=4), map=m)
+    with pytest.raises(ValueError, match="map: expected a Map"):
+        Localizer(mode="localise")
+    with pytest.raises(ValueError, match="window"):
+        Localizer(params=Params.preset("openseqslam", patch_mode="paper", sad_scale="pixel"), map=m)
+    with pytest.raises(ValueError, match="enhance"):
+        Localizer(params=Params(enhance="openseqslam"))
+    with pytest.raises(ValueError, match="templates"):
+        Map(np.zeros((0, 4), np.int16), Params(), (2, 2))
+
+
+def test_two_localizers_in_two_threads_do_not_interfere():
+    refs = [_route(100, seed=i) for i in range(2)]
+    qrys = [_noisy(r[20:90], seed=i + 9) for i, r in enumerate(refs)]
+    want = [_indices(Localizer(map=Map.from_frames(r)).extend(q)) for r, q in zip(refs, qrys)]
+    got: list = [None, None]
+
+    def run(i):
+        got[i] = _indices(Localizer(map=Map.from_frames(refs[i])).extend(qrys[i]))
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for a, b in zip(want, got):
+        np.testing.assert_array_equal(a, b)
