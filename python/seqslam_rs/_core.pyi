@@ -10,6 +10,7 @@ __all__ = [
     "OnlineState",
     "match_frames",
     "match_matrix",
+    "match_templates",
     "normalise_neighbourhood",
     "patch_normalise",
     "search",
@@ -43,6 +44,14 @@ def match_frames(
 ) -> dict[str, np.ndarray]: ...
 def match_matrix(
     matrix: np.ndarray, params: dict[str, Any], keep_matrices: bool, simd: str, n_threads: int
+) -> dict[str, np.ndarray]: ...
+def match_templates(
+    reference: np.ndarray,
+    query: np.ndarray,
+    params: dict[str, Any],
+    keep_matrices: bool,
+    simd: str,
+    n_threads: int,
 ) -> dict[str, np.ndarray]: ...
 def distance_matrix(
     reference: np.ndarray, query: np.ndarray, metric: str, simd: str, n_threads: int

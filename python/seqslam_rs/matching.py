@@ -19,6 +19,7 @@ __all__ = [
     "match",
     "match_matrix",
     "match_descriptors",
+    "match_templates",
     "patch_normalise",
     "difference_matrix",
     "normalise_neighbourhood",
@@ -84,6 +85,23 @@ def match(
     ref, qry = _frames(reference, "reference"), _frames(query, "query")
     d = _core.match_frames(ref, qry, p.to_core(), bool(keep_matrices), simd, n_threads)
     return MatchResult.from_core(d, p, int(ref.shape[0]))
+
+
+def match_templates(
+    reference: np.ndarray,
+    query: np.ndarray,
+    preset: str = "paper",
+    *,
+    params: Params | None = None,
+    keep_matrices: bool = False,
+    **overrides: Any,
+) -> MatchResult:
+    """:func:`match` from templates already made by :func:`patch_normalise`
+    (``reference [N, D]``, ``query [M, D]``, of ``params.template_dtype``)."""
+    p = _params(params, preset, overrides)
+    simd, n_threads = _exec(p)
+    d = _core.match_templates(reference, query, p.to_core(), bool(keep_matrices), simd, n_threads)
+    return MatchResult.from_core(d, p, int(np.shape(reference)[0]))
 
 
 def match_matrix(

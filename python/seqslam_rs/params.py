@@ -55,7 +55,9 @@ class Params:
             best of the uniqueness ratio.
         criterion: ``"score"`` (match if ``score < threshold``, the paper's s_m) or
             ``"ratio"`` (match if ``ratio <= threshold``, OpenSeqSLAM's test).
-        threshold: s_m for ``criterion="score"`` (mean z units), ratio limit otherwise.
+        threshold: s_m for ``criterion="score"`` (mean normalised difference), ratio limit
+            otherwise. The paper gives no value; the default -1.2 is our calibration on
+            Nordland summer->winter (precision 0.95 at recall 0.65, docs/results.md).
         n_threads: worker threads; ``None`` = ``$SEQSLAM_RS_THREADS`` or all cores.
         simd: ``"auto"`` (``$SEQSLAM_RS_SIMD`` or the best the CPU has), ``"scalar"``,
             ``"avx2"`` or ``"avx512"``.
@@ -77,7 +79,7 @@ class Params:
     score: str = "mean"
     r_exclude: int = 10
     criterion: str = "score"
-    threshold: float = -0.6
+    threshold: float = -1.2
     n_threads: int | None = None
     simd: str = "auto"
 

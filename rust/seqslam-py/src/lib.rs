@@ -521,6 +521,55 @@ mod _core {
         matches_to_py(py, out, qs[0], rs[0])
     }
 
+    /// match_templates(reference, query, params, keep_matrices, simd, n_threads)
+    /// --
+    ///
+    /// Difference matrix, normalisation, search and selection from templates
+    /// ``reference [N, D]`` and ``query [M, D]`` (both of ``params.template_dtype``).
+    #[pyfunction]
+    fn match_templates<'py>(
+        py: Python<'py>,
+        reference: &Bound<'py, PyAny>,
+        query: &Bound<'py, PyAny>,
+        params: &Bound<'py, PyDict>,
+        keep_matrices: bool,
+        simd: &str,
+        n_threads: usize,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
+        let p = parse_params(params)?;
+        let owned = |a: &Bound<'py, PyAny>, name: &str| -> PyResult<(Templates, usize, usize)> {
+            let bad = || {
+                PyTypeError::new_err(format!(
+                    "{name}: expected a 2-D {} array of templates [N, D], got {}",
+                    if p.template_type == TemplateType::U8 { "uint8" } else { "float32" },
+                    describe(a)
+                ))
+            };
+            match p.template_type {
+                TemplateType::U8 => {
+                    let r = a.extract::<PyReadonlyArray2<'py, u8>>().map_err(|_| bad())?;
+                    let v = r.as_array();
+                    Ok((Templates::U8(contiguous2(&v).into_owned()), r.shape()[0], r.shape()[1]))
+                }
+                TemplateType::F32 => {
+                    let r = a.extract::<PyReadonlyArray2<'py, f32>>().map_err(|_| bad())?;
+                    let v = r.as_array();
+                    Ok((Templates::F32(contiguous2(&v).into_owned()), r.shape()[0], r.shape()[1]))
+                }
+            }
+        };
+        let (rt, n, d) = owned(reference, "reference")?;
+        let (qt, m, dq) = owned(query, "query")?;
+        if d != dq || d == 0 || n == 0 || m == 0 {
+            return Err(PyValueError::new_err(format!(
+                "query: expected non-empty templates of the reference's {d} values, got [{m}, {dq}]"
+            )));
+        }
+        let out = compute(py, || pipeline::match_templates(&rt, &qt, d, &p, keep_matrices, level, n_threads))?;
+        matches_to_py(py, out, m, n)
+    }
+
     /// match_matrix(matrix, params, keep_matrices, simd, n_threads)
     /// --
     ///
