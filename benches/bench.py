@@ -224,7 +224,8 @@ def main() -> None:
     }
     try:
         with open("/proc/cpuinfo") as f:
-            results["machine"]["cpu"] = next(l.split(":", 1)[1].strip() for l in f if l.startswith("model name"))
+            cpu = next(line for line in f if line.startswith("model name"))
+            results["machine"]["cpu"] = cpu.split(":", 1)[1].strip()
     except (OSError, StopIteration):
         pass
     steps = [lambda: bench_sad(n, a.skip_numpy), lambda: bench_pipeline(n, 10, a.skip_numpy),

@@ -72,11 +72,13 @@ def test_openseqslam_patch_mode_needs_uint8_templates():
 @pytest.mark.parametrize(
     "ref, qry, exc, text",
     [
-        (np.zeros((20, 8, 8), np.float32), _route(20, h=8, w=8), TypeError, "reference: expected a 3-D uint8"),
+        (np.zeros((20, 8, 8), np.float32), _route(20, h=8, w=8), TypeError,
+         "reference: expected a 3-D uint8"),
         (_route(20, h=8, w=8), np.zeros((20, 64), np.uint8), TypeError, "query: expected a 3-D uint8"),
         (np.zeros((0, 8, 8), np.uint8), _route(20, h=8, w=8), ValueError, "reference"),
         (_route(20, h=8, w=8), np.zeros((20, 8, 0), np.uint8), ValueError, "query"),
-        (_route(20, h=8, w=8), _route(20, h=8, w=16), ValueError, "query: expected frames of the reference's size"),
+        (_route(20, h=8, w=8), _route(20, h=8, w=16), ValueError,
+         "query: expected frames of the reference's size"),
         (_route(20, h=8, w=8), _route(5, h=8, w=8), ValueError, "query: expected at least 10 frames"),
         (_route(5, h=8, w=8), _route(20, h=8, w=8), ValueError, "reference: expected at least"),
         ("/nonexistent/folder", _route(20), FileNotFoundError, "nonexistent"),
@@ -113,9 +115,11 @@ def test_match_matrix_and_descriptors_find_a_shifted_route():
         ok = r.reference_index >= 0
         assert (r.reference_index[ok] == np.arange(10, 70)[ok]).mean() > 0.95, metric
     dist = s.distance_matrix(ref, qry, "euclidean")
-    np.testing.assert_allclose(dist, np.linalg.norm(ref[:, None] - qry[None], axis=2), rtol=1e-4, atol=1e-4)
+    want = np.linalg.norm(ref[:, None] - qry[None], axis=2)
+    np.testing.assert_allclose(dist, want, rtol=1e-4, atol=1e-4)
     r2 = match_matrix(dist.astype(np.float64))
-    np.testing.assert_array_equal(r2.reference_index, match_descriptors(ref, qry, "euclidean").reference_index)
+    direct = match_descriptors(ref, qry, "euclidean")
+    np.testing.assert_array_equal(r2.reference_index, direct.reference_index)
     with pytest.raises(ValueError, match="metric"):
         match_descriptors(ref, qry, metric="manhattan")
     with pytest.raises(ValueError, match="query: expected descriptors of dimension 32"):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from seqslam_rs.camera import (
     LUMA_WEIGHTS,
     DarkCamera,

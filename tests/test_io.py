@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from seqslam_rs.camera import DarkCamera, LongExposure, Preprocess, to_grey
 from seqslam_rs.io import (
     IMAGE_EXTENSIONS,

@@ -46,7 +46,7 @@ def _frames(x: Any, name: str) -> Any:
         from .io import load_traverse
 
         return load_traverse(x).frames
-    if hasattr(x, "frames") and isinstance(getattr(x, "frames"), np.ndarray):
+    if hasattr(x, "frames") and isinstance(x.frames, np.ndarray):
         return x.frames
     return x
 

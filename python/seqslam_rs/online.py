@@ -326,7 +326,9 @@ class Localizer:
             return None
         return Match(q, int(out[0]), float(out[1]), float(out[2]), float(out[3]), bool(out[4]))
 
-    def extend(self, frames: Iterable[np.ndarray], velocity_hints: Iterable[float] | None = None) -> list[Match | None]:
+    def extend(
+        self, frames: Iterable[np.ndarray], velocity_hints: Iterable[float] | None = None
+    ) -> list[Match | None]:
         """Processes many frames in order; one entry per frame."""
         hints = iter(velocity_hints) if velocity_hints is not None else None
         return [self.step(f, next(hints) if hints is not None else None) for f in frames]

@@ -53,8 +53,8 @@ pub fn distance_matrix(
     if dim == 0
         || rows.is_empty()
         || cols.is_empty()
-        || rows.len() % dim != 0
-        || cols.len() % dim != 0
+        || !rows.len().is_multiple_of(dim)
+        || !cols.len().is_multiple_of(dim)
     {
         return Err(Error::invalid(
             "descriptors",

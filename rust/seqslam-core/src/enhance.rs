@@ -102,7 +102,7 @@ pub fn normalise_neighbourhood(
     if r_window < 1 {
         return Err(Error::invalid("r_window", "an integer >= 1, got 0"));
     }
-    if n_ref == 0 || dt.is_empty() || dt.len() % n_ref != 0 {
+    if n_ref == 0 || dt.is_empty() || !dt.len().is_multiple_of(n_ref) {
         return Err(Error::invalid(
             "matrix",
             format!("a non-empty matrix with {n_ref} references per query"),

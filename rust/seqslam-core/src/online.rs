@@ -117,7 +117,7 @@ impl Online {
                 ),
             ));
         }
-        if t.len() % self.d != 0 {
+        if !t.len().is_multiple_of(self.d) {
             return Err(Error::invalid(
                 name,
                 format!("templates of {} values", self.d),

@@ -127,9 +127,24 @@ fn patch_moments<T: Pixel>(
     (mean, ss, n)
 }
 
+/// A template value type; `keep` stores a pixel of an untouched remainder strip.
+trait Stored: Copy {
+    fn keep(x: f64) -> Self;
+}
+impl Stored for u8 {
+    fn keep(x: f64) -> Self {
+        saturate_u8(x)
+    }
+}
+impl Stored for f32 {
+    fn keep(x: f64) -> Self {
+        x as f32
+    }
+}
+
 /// Normalises one frame into `out` (same length), writing `emit(z)` for every pixel of a
-/// normalised patch and `keep(x)` for pixels of an untouched remainder strip.
-fn normalise_frame<T: Pixel, O: Copy>(
+/// normalised patch and `flat` for every pixel of a zero-variance patch.
+fn normalise_frame<T: Pixel, O: Stored>(
     frame: &[T],
     shape: FrameShape,
     p: usize,
@@ -137,14 +152,13 @@ fn normalise_frame<T: Pixel, O: Copy>(
     out: &mut [O],
     emit: impl Fn(f64) -> O,
     flat: O,
-    keep: impl Fn(f64) -> O,
 ) {
     let w = shape.width;
     for_each_patch(shape.height, w, p, |ys, xs, complete| {
         if mode == PatchMode::OpenSeqSlam && !complete {
             for y in ys.clone() {
                 for x in xs.clone() {
-                    out[y * w + x] = keep(frame[y * w + x].to_f64());
+                    out[y * w + x] = O::keep(frame[y * w + x].to_f64());
                 }
             }
             return;
@@ -194,7 +208,6 @@ pub fn normalise_u8<T: Pixel>(
                     row,
                     |z| ((Z_SCALE * z).round_ties_even() + Z_OFFSET).clamp(0.0, 255.0) as u8,
                     Z_OFFSET as u8,
-                    saturate_u8,
                 ),
                 PatchMode::OpenSeqSlam => normalise_frame(
                     frame,
@@ -204,7 +217,6 @@ pub fn normalise_u8<T: Pixel>(
                     row,
                     |z| saturate_u8(127.0 + z.round()),
                     0,
-                    saturate_u8,
                 ),
             }
         }
@@ -234,7 +246,6 @@ pub fn normalise_f32<T: Pixel>(
                 row,
                 |z| z as f32,
                 0.0,
-                |x| x as f32,
             );
         }
     });

@@ -101,7 +101,7 @@ pub fn match_difference(
     level: SimdLevel,
     n_threads: usize,
 ) -> Result<Output> {
-    if n_ref == 0 || dt.is_empty() || dt.len() % n_ref != 0 {
+    if n_ref == 0 || dt.is_empty() || !dt.len().is_multiple_of(n_ref) {
         return Err(Error::invalid(
             "matrix",
             "a non-empty [n_ref, n_query] matrix",

@@ -25,7 +25,7 @@ fn check_sets(rows: usize, cols: usize, d: usize) -> Result<()> {
             "templates with at least one pixel, got 0",
         ));
     }
-    if rows % d != 0 || cols % d != 0 {
+    if !rows.is_multiple_of(d) || !cols.is_multiple_of(d) {
         return Err(Error::invalid(
             "templates",
             format!("whole templates of {d} values"),

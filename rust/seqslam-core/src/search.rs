@@ -380,7 +380,7 @@ pub fn search(
     level: SimdLevel,
     n_threads: usize,
 ) -> Result<Matches> {
-    if n_ref == 0 || dd.is_empty() || dd.len() % n_ref != 0 {
+    if n_ref == 0 || dd.is_empty() || !dd.len().is_multiple_of(n_ref) {
         return Err(Error::invalid(
             "matrix",
             format!("a non-empty matrix with {n_ref} references per query"),

@@ -16,11 +16,7 @@ pub fn for_row_chunks<T: Send, F>(data: &mut [T], row_len: usize, n_threads: usi
 where
     F: Fn(usize, &mut [T]) + Sync,
 {
-    let n_rows = if row_len == 0 {
-        0
-    } else {
-        data.len() / row_len
-    };
+    let n_rows = data.len().checked_div(row_len).unwrap_or(0);
     let n_threads = n_threads.clamp(1, n_rows.max(1));
     if n_threads == 1 {
         work(0, data);

@@ -20,6 +20,9 @@ use seqslam_core::select::Criterion;
 use seqslam_core::{Error, SimdLevel};
 use std::borrow::Cow;
 
+/// One online step as Python sees it: `(reference_index, velocity, score, ratio, matched)`.
+type StepResult = (i64, f32, f32, f32, bool);
+
 /// A core error as a Python `ValueError` (the orphan rule forbids `From<Error> for PyErr`).
 struct CoreError(Error);
 
@@ -101,13 +104,12 @@ fn float_matrix<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<PyReadonly
 fn describe(obj: &Bound<'_, PyAny>) -> String {
     match (obj.getattr("dtype"), obj.getattr("ndim")) {
         (Ok(d), Ok(n)) => format!("a {n}-D array of {d}"),
-        _ => format!(
-            "{}",
-            obj.get_type()
-                .name()
-                .map(|n| n.to_string())
-                .unwrap_or_default()
-        ),
+        _ => obj
+            .get_type()
+            .name()
+            .map(|n| n.to_string())
+            .unwrap_or_default()
+            .to_string(),
     }
 }
 
@@ -542,20 +544,36 @@ mod _core {
             let bad = || {
                 PyTypeError::new_err(format!(
                     "{name}: expected a 2-D {} array of templates [N, D], got {}",
-                    if p.template_type == TemplateType::U8 { "uint8" } else { "float32" },
+                    if p.template_type == TemplateType::U8 {
+                        "uint8"
+                    } else {
+                        "float32"
+                    },
                     describe(a)
                 ))
             };
             match p.template_type {
                 TemplateType::U8 => {
-                    let r = a.extract::<PyReadonlyArray2<'py, u8>>().map_err(|_| bad())?;
+                    let r = a
+                        .extract::<PyReadonlyArray2<'py, u8>>()
+                        .map_err(|_| bad())?;
                     let v = r.as_array();
-                    Ok((Templates::U8(contiguous2(&v).into_owned()), r.shape()[0], r.shape()[1]))
+                    Ok((
+                        Templates::U8(contiguous2(&v).into_owned()),
+                        r.shape()[0],
+                        r.shape()[1],
+                    ))
                 }
                 TemplateType::F32 => {
-                    let r = a.extract::<PyReadonlyArray2<'py, f32>>().map_err(|_| bad())?;
+                    let r = a
+                        .extract::<PyReadonlyArray2<'py, f32>>()
+                        .map_err(|_| bad())?;
                     let v = r.as_array();
-                    Ok((Templates::F32(contiguous2(&v).into_owned()), r.shape()[0], r.shape()[1]))
+                    Ok((
+                        Templates::F32(contiguous2(&v).into_owned()),
+                        r.shape()[0],
+                        r.shape()[1],
+                    ))
                 }
             }
         };
@@ -566,7 +584,9 @@ mod _core {
                 "query: expected non-empty templates of the reference's {d} values, got [{m}, {dq}]"
             )));
         }
-        let out = compute(py, || pipeline::match_templates(&rt, &qt, d, &p, keep_matrices, level, n_threads))?;
+        let out = compute(py, || {
+            pipeline::match_templates(&rt, &qt, d, &p, keep_matrices, level, n_threads)
+        })?;
         matches_to_py(py, out, m, n)
     }
 
@@ -707,7 +727,7 @@ mod _core {
             allowed: Option<Vec<bool>>,
             simd: &str,
             n_threads: usize,
-        ) -> PyResult<Option<(i64, f32, f32, f32, bool)>> {
+        ) -> PyResult<Option<StepResult>> {
             let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
             let map_u8 = map.and_then(|m| m.extract::<PyReadonlyArray2<'py, u8>>().ok());
             let map_f32 = map.and_then(|m| m.extract::<PyReadonlyArray2<'py, f32>>().ok());
