@@ -29,7 +29,7 @@ def difference_matrix(
     reference: np.ndarray, query: np.ndarray, divisor: float, simd: str, n_threads: int
 ) -> np.ndarray: ...
 def normalise_neighbourhood(
-    matrix: np.ndarray, r_window: int, mode: str, eps: float, n_threads: int
+    matrix: np.ndarray, r_window: int, mode: str, eps: float, simd: str, n_threads: int
 ) -> np.ndarray: ...
 def search(
     matrix: np.ndarray, params: dict[str, Any], simd: str, n_threads: int

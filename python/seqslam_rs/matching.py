@@ -182,8 +182,8 @@ def normalise_neighbourhood(matrix: np.ndarray, params: Params | None = None, **
     """Local neighbourhood normalisation of ``matrix [N, M]`` along the reference axis over
     ``params.r_window`` (``enhance`` mode, ``eps``); returns float32 ``[N, M]``."""
     p = _params(params, "paper", overrides)
-    _, n_threads = _exec(p)
-    return _core.normalise_neighbourhood(matrix, p.r_window, p.enhance, p.eps, n_threads)
+    simd, n_threads = _exec(p)
+    return _core.normalise_neighbourhood(matrix, p.r_window, p.enhance, p.eps, simd, n_threads)
 
 
 def search(matrix: np.ndarray, params: Params | None = None, **overrides: Any) -> MatchResult:

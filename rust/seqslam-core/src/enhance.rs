@@ -2,6 +2,7 @@
 //! (eq. 5-6), in place on a query-major `[n_query, n_ref]` buffer.
 
 use crate::error::{Error, Result};
+use crate::simd::SimdLevel;
 use crate::threads::for_row_chunks;
 
 /// Which definition to apply (see `docs/algorithm.md`, section 3).
@@ -34,7 +35,8 @@ fn window(i: usize, h: usize, n: usize) -> (usize, usize) {
     (i.saturating_sub(h), (i + h).min(n - 1))
 }
 
-fn paper_row(row: &mut [f32], h: usize, eps: f64, s1: &mut Vec<f64>, s2: &mut Vec<f64>) {
+#[inline(always)]
+fn paper_row_body(row: &mut [f32], h: usize, eps: f64, s1: &mut Vec<f64>, s2: &mut Vec<f64>) {
     let n = row.len();
     s1.clear();
     s2.clear();
@@ -47,12 +49,61 @@ fn paper_row(row: &mut [f32], h: usize, eps: f64, s1: &mut Vec<f64>, s2: &mut Ve
         s1.push(a);
         s2.push(b);
     }
-    for (i, x) in row.iter_mut().enumerate() {
+    let cell = |x: f32, sum: f64, sq: f64, cnt: f64| {
+        let mean = sum / cnt;
+        let var = (sq / cnt - mean * mean).max(0.0);
+        ((x as f64 - mean) / (var.sqrt() + eps)) as f32
+    };
+    // Interior cells have full windows: a branch-free loop the compiler vectorises.
+    let (lo_end, hi_start) = (h.min(n), n.saturating_sub(h).max(h.min(n)));
+    let w = 2 * h + 1;
+    if hi_start > lo_end {
+        let cnt = w as f64;
+        let sums = s1[w..].iter().zip(&s1[..n + 1 - w]);
+        let sqs = s2[w..].iter().zip(&s2[..n + 1 - w]);
+        for ((x, (p1, q1)), (p2, q2)) in row[lo_end..hi_start].iter_mut().zip(sums).zip(sqs) {
+            *x = cell(*x, p1 - q1, p2 - q2, cnt);
+        }
+    }
+    for i in (0..lo_end).chain(hi_start..n) {
         let (lo, hi) = window(i, h, n);
-        let cnt = (hi - lo + 1) as f64;
-        let mean = (s1[hi + 1] - s1[lo]) / cnt;
-        let var = ((s2[hi + 1] - s2[lo]) / cnt - mean * mean).max(0.0);
-        *x = ((*x as f64 - mean) / (var.sqrt() + eps)) as f32;
+        row[i] = cell(
+            row[i],
+            s1[hi + 1] - s1[lo],
+            s2[hi + 1] - s2[lo],
+            (hi - lo + 1) as f64,
+        );
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn paper_row_avx512(row: &mut [f32], h: usize, eps: f64, s1: &mut Vec<f64>, s2: &mut Vec<f64>) {
+    paper_row_body(row, h, eps, s1, s2)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn paper_row_avx2(row: &mut [f32], h: usize, eps: f64, s1: &mut Vec<f64>, s2: &mut Vec<f64>) {
+    paper_row_body(row, h, eps, s1, s2)
+}
+
+fn paper_row(
+    row: &mut [f32],
+    h: usize,
+    eps: f64,
+    level: SimdLevel,
+    s1: &mut Vec<f64>,
+    s2: &mut Vec<f64>,
+) {
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: callers pass a level that `SimdLevel::resolve` checked.
+        SimdLevel::Avx512 => unsafe { paper_row_avx512(row, h, eps, s1, s2) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        SimdLevel::Avx2 => unsafe { paper_row_avx2(row, h, eps, s1, s2) },
+        _ => paper_row_body(row, h, eps, s1, s2),
     }
 }
 
@@ -82,12 +133,14 @@ fn openseqslam_row(row: &mut [f32], h: usize, orig: &mut Vec<f32>) {
 
 /// Normalises one query row of differences to every reference (the online step), paper
 /// definition only: OpenSeqSLAM's global min-shift needs the whole matrix.
-pub fn normalise_row(row: &mut [f32], r_window: usize, eps: f64) {
+pub fn normalise_row(row: &mut [f32], r_window: usize, eps: f64, level: SimdLevel) -> Result<()> {
+    let level = SimdLevel::resolve(Some(level))?;
     let (mut s1, mut s2) = (
         Vec::with_capacity(row.len() + 1),
         Vec::with_capacity(row.len() + 1),
     );
-    paper_row(row, r_window / 2, eps, &mut s1, &mut s2);
+    paper_row(row, r_window / 2, eps, level, &mut s1, &mut s2);
+    Ok(())
 }
 
 /// Normalises every query row of `dt` (`[n_query, n_ref]`, row-major) over the window of
@@ -97,8 +150,10 @@ pub fn normalise_neighbourhood(
     n_ref: usize,
     r_window: usize,
     mode: EnhanceMode,
+    level: SimdLevel,
     n_threads: usize,
 ) -> Result<()> {
+    let level = SimdLevel::resolve(Some(level))?;
     if r_window < 1 {
         return Err(Error::invalid("r_window", "an integer >= 1, got 0"));
     }
@@ -113,7 +168,7 @@ pub fn normalise_neighbourhood(
         let (mut s1, mut s2, mut orig) = (Vec::new(), Vec::new(), Vec::new());
         for row in chunk.chunks_mut(n_ref) {
             match mode {
-                EnhanceMode::Paper { eps } => paper_row(row, h, eps, &mut s1, &mut s2),
+                EnhanceMode::Paper { eps } => paper_row(row, h, eps, level, &mut s1, &mut s2),
                 EnhanceMode::OpenSeqSlam => openseqslam_row(row, h, &mut orig),
             }
         }
@@ -141,7 +196,16 @@ mod tests {
     fn paper_matches_two_pass() {
         let row: Vec<f32> = (0..37).map(|i| ((i * 7919) % 101) as f32 / 10.0).collect();
         let mut got = row.clone();
-        normalise_neighbourhood(&mut got, 37, 10, EnhanceMode::Paper { eps: 1e-6 }, 1).unwrap();
+        for level in SimdLevel::available() {
+            let mut g = row.clone();
+            normalise_neighbourhood(&mut g, 37, 10, EnhanceMode::Paper { eps: 1e-6 }, level, 1)
+                .unwrap();
+            if level == SimdLevel::Scalar {
+                got = g;
+            } else {
+                assert_eq!(g, got);
+            }
+        }
         for i in 0..37 {
             let (lo, hi) = window(i, 5, 37);
             let w: Vec<f64> = row[lo..=hi].iter().map(|&v| v as f64).collect();
@@ -156,7 +220,15 @@ mod tests {
     fn openseqslam_constant_window_is_inf_and_min_is_zero() {
         let mut m = vec![1.0f32; 20];
         m.extend((0..20).map(|i| i as f32));
-        normalise_neighbourhood(&mut m, 20, 10, EnhanceMode::OpenSeqSlam, 2).unwrap();
+        normalise_neighbourhood(
+            &mut m,
+            20,
+            10,
+            EnhanceMode::OpenSeqSlam,
+            SimdLevel::Scalar,
+            2,
+        )
+        .unwrap();
         assert!(m[..20].iter().all(|v| v.is_infinite()));
         let min = m[20..].iter().copied().fold(f32::INFINITY, f32::min);
         assert_eq!(min, 0.0);

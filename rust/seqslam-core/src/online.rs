@@ -185,7 +185,7 @@ impl Online {
         };
         let n_ref = row.len();
         if n_ref > 0 {
-            normalise_row(&mut row, self.params.r_window, self.eps);
+            normalise_row(&mut row, self.params.r_window, self.eps, level)?;
         }
         let l = self.params.trajectories.len();
         if self.ring.len() == l {

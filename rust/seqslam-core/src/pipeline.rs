@@ -109,7 +109,14 @@ pub fn match_difference(
     }
     params.trajectories.check_fits(n_ref, dt.len() / n_ref)?;
     let raw = keep.then(|| dt.clone());
-    normalise_neighbourhood(&mut dt, n_ref, params.r_window, params.enhance, n_threads)?;
+    normalise_neighbourhood(
+        &mut dt,
+        n_ref,
+        params.r_window,
+        params.enhance,
+        level,
+        n_threads,
+    )?;
     let matches = search(
         &dt,
         n_ref,

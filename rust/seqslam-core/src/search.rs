@@ -226,16 +226,130 @@ pub const NO_MATCH: QueryMatch = QueryMatch {
     ratio: f32::NAN,
     matched: false,
 };
-
-/// Anchors per block: with `L` rows of 2048 floats (8 KiB each) the block stays in L2.
-const ANCHOR_BLOCK: usize = 2048;
+/// Floats of the `L` row slices one anchor block may touch: 32 KiB, so that a block's
+/// slices stay in L1 across all velocities.
+const BLOCK_FLOATS: usize = 8192;
 
 /// Scratch space of one searching thread (reused across queries).
 #[derive(Debug, Default, Clone)]
 pub struct Scratch {
     best: Vec<f32>,
     best_v: Vec<u32>,
-    acc: Vec<f32>,
+    starts: Vec<usize>,
+}
+
+/// Anchors summed together in registers (4 zmm / 8 ymm registers of float32).
+const CHUNK: usize = 64;
+
+/// `best = min(best, acc)` per anchor, remembering the velocity; strict `<` keeps the
+/// first velocity on ties.
+#[inline(always)]
+fn keep_better(acc: &[f32], best: &mut [f32], best_v: &mut [u32], vi: u32) {
+    for ((b, bv), &x) in best.iter_mut().zip(best_v.iter_mut()).zip(acc) {
+        let better = x < *b;
+        *b = if better { x } else { *b };
+        *bv = if better { vi } else { *bv };
+    }
+}
+
+/// For `CHUNK` consecutive anchors: sums the cells of every row (row `k` from
+/// `starts[k] + i`) in row order and keeps the better of that sum and `best` (strict `<`,
+/// so the first velocity wins ties). Portable code: the oracle of the vector versions.
+#[inline(always)]
+fn chunk_scalar(
+    rows: &[&[f32]],
+    starts: &[usize],
+    i: usize,
+    best: &mut [f32],
+    best_v: &mut [u32],
+    vi: u32,
+) {
+    let mut acc: [f32; CHUNK] = rows[0][starts[0] + i..][..CHUNK].try_into().unwrap();
+    for (row, &st) in rows[1..].iter().zip(&starts[1..]) {
+        for (x, &y) in acc.iter_mut().zip(&row[st + i..][..CHUNK]) {
+            *x += y;
+        }
+    }
+    keep_better(&acc, &mut best[i..i + CHUNK], &mut best_v[i..i + CHUNK], vi);
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::CHUNK;
+    use std::arch::x86_64::*;
+
+    /// [`super::chunk_scalar`] with the 64 sums in four zmm registers.
+    #[target_feature(enable = "avx512f")]
+    pub fn chunk_avx512(
+        rows: &[&[f32]],
+        starts: &[usize],
+        i: usize,
+        best: &mut [f32],
+        best_v: &mut [u32],
+        vi: u32,
+    ) {
+        let load = |k: usize, j: usize| {
+            let r = &rows[k][starts[k] + i..][..CHUNK];
+            // SAFETY: `r` holds CHUNK = 64 values; j < 4.
+            unsafe { _mm512_loadu_ps(r.as_ptr().add(16 * j)) }
+        };
+        let mut acc: [__m512; 4] = std::array::from_fn(|j| load(0, j));
+        for k in 1..rows.len() {
+            for (j, a) in acc.iter_mut().enumerate() {
+                *a = _mm512_add_ps(*a, load(k, j));
+            }
+        }
+        let (b, bv) = (&mut best[i..i + CHUNK], &mut best_v[i..i + CHUNK]);
+        let v = _mm512_set1_epi32(vi as i32);
+        for (j, a) in acc.iter().enumerate() {
+            // SAFETY: `b` and `bv` hold 64 values; j < 4.
+            unsafe {
+                let (pb, pv) = (b.as_mut_ptr().add(16 * j), bv.as_mut_ptr().add(16 * j));
+                let old = _mm512_loadu_ps(pb);
+                let better = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(*a, old);
+                _mm512_storeu_ps(pb, _mm512_mask_mov_ps(old, better, *a));
+                let oldv = _mm512_loadu_si512(pv.cast());
+                _mm512_storeu_si512(pv.cast(), _mm512_mask_mov_epi32(oldv, better, v));
+            }
+        }
+    }
+
+    /// [`super::chunk_scalar`] with the 64 sums in eight ymm registers.
+    #[target_feature(enable = "avx2")]
+    pub fn chunk_avx2(
+        rows: &[&[f32]],
+        starts: &[usize],
+        i: usize,
+        best: &mut [f32],
+        best_v: &mut [u32],
+        vi: u32,
+    ) {
+        let load = |k: usize, j: usize| {
+            let r = &rows[k][starts[k] + i..][..CHUNK];
+            // SAFETY: `r` holds CHUNK = 64 values; j < 8.
+            unsafe { _mm256_loadu_ps(r.as_ptr().add(8 * j)) }
+        };
+        let mut acc: [__m256; 8] = std::array::from_fn(|j| load(0, j));
+        for k in 1..rows.len() {
+            for (j, a) in acc.iter_mut().enumerate() {
+                *a = _mm256_add_ps(*a, load(k, j));
+            }
+        }
+        let (b, bv) = (&mut best[i..i + CHUNK], &mut best_v[i..i + CHUNK]);
+        let v = _mm256_set1_epi32(vi as i32);
+        for (j, a) in acc.iter().enumerate() {
+            // SAFETY: `b` and `bv` hold 64 values; j < 8.
+            unsafe {
+                let (pb, pv) = (b.as_mut_ptr().add(8 * j), bv.as_mut_ptr().add(8 * j));
+                let old = _mm256_loadu_ps(pb);
+                let better = _mm256_cmp_ps::<_CMP_LT_OQ>(*a, old);
+                _mm256_storeu_ps(pb, _mm256_blendv_ps(old, *a, better));
+                let oldv = _mm256_loadu_si256(pv.cast());
+                let newv = _mm256_blendv_epi8(oldv, v, _mm256_castps_si256(better));
+                _mm256_storeu_si256(pv.cast(), newv);
+            }
+        }
+    }
 }
 
 #[inline(always)]
@@ -245,6 +359,7 @@ fn best_over_velocities_body(
     traj: &Trajectories,
     allowed: Option<&[bool]>,
     s: &mut Scratch,
+    chunk: impl Fn(&[&[f32]], &[usize], usize, &mut [f32], &mut [u32], u32),
 ) {
     s.best.clear();
     s.best.resize(n_ref, f32::INFINITY);
@@ -259,33 +374,33 @@ fn best_over_velocities_body(
             }
         })
         .collect();
-    s.acc.resize(ANCHOR_BLOCK.min(n_ref), 0.0);
-    for b0 in (0..n_ref).step_by(ANCHOR_BLOCK) {
-        let b1 = (b0 + ANCHOR_BLOCK).min(n_ref);
+    let block = (BLOCK_FLOATS / rows.len()).max(CHUNK) / CHUNK * CHUNK;
+    for b0 in (0..n_ref).step_by(block) {
+        let b1 = (b0 + block).min(n_ref);
         for (vi, range) in ranges.iter().enumerate() {
             let Some((lo, hi)) = *range else { continue };
             let (a0, a1) = (lo.max(b0), (hi + 1).min(b1));
             if a0 >= a1 {
                 continue;
             }
-            let len = a1 - a0;
             let offs = &traj.ref_offsets[vi];
-            let acc = &mut s.acc[..len];
-            let start = |k: usize| (a0 as isize + offs[k]) as usize;
-            acc.copy_from_slice(&rows[0][start(0)..start(0) + len]);
-            for k in 1..rows.len() {
-                for (x, &y) in acc.iter_mut().zip(&rows[k][start(k)..start(k) + len]) {
-                    *x += y;
-                }
+            s.starts.clear();
+            s.starts
+                .extend(offs.iter().map(|&o| (a0 as isize + o) as usize));
+            let (best, best_v) = (&mut s.best[a0..a1], &mut s.best_v[a0..a1]);
+            let mut i = 0;
+            // Register-blocked: CHUNK sums stay in vector registers over all L rows and
+            // are stored once; each cell is still summed in row order k = 0, 1, ...
+            while i + CHUNK <= best.len() {
+                chunk(rows, &s.starts, i, best, best_v, vi as u32);
+                i += CHUNK;
             }
-            for ((b, bv), &x) in s.best[a0..a1]
-                .iter_mut()
-                .zip(&mut s.best_v[a0..a1])
-                .zip(acc.iter())
-            {
-                let better = x < *b;
-                *b = if better { x } else { *b };
-                *bv = if better { vi as u32 } else { *bv };
+            for a in i..best.len() {
+                let mut x = rows[0][s.starts[0] + a];
+                for (row, &st) in rows[1..].iter().zip(&s.starts[1..]) {
+                    x += row[st + a];
+                }
+                keep_better(&[x], &mut best[a..a + 1], &mut best_v[a..a + 1], vi as u32);
             }
         }
     }
@@ -300,7 +415,9 @@ fn best_avx512(
     allowed: Option<&[bool]>,
     s: &mut Scratch,
 ) {
-    best_over_velocities_body(rows, n_ref, traj, allowed, s)
+    best_over_velocities_body(rows, n_ref, traj, allowed, s, |r, st, i, b, bv, vi| {
+        x86::chunk_avx512(r, st, i, b, bv, vi)
+    })
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -312,7 +429,9 @@ fn best_avx2(
     allowed: Option<&[bool]>,
     s: &mut Scratch,
 ) {
-    best_over_velocities_body(rows, n_ref, traj, allowed, s)
+    best_over_velocities_body(rows, n_ref, traj, allowed, s, |r, st, i, b, bv, vi| {
+        x86::chunk_avx2(r, st, i, b, bv, vi)
+    })
 }
 
 fn best_scalar(
@@ -322,7 +441,7 @@ fn best_scalar(
     allowed: Option<&[bool]>,
     s: &mut Scratch,
 ) {
-    best_over_velocities_body(rows, n_ref, traj, allowed, s)
+    best_over_velocities_body(rows, n_ref, traj, allowed, s, chunk_scalar)
 }
 
 /// Searches one query: `rows` are the `L` normalised rows (length >= `n_ref`) of the

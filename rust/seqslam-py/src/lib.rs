@@ -411,7 +411,7 @@ mod _core {
         )))
     }
 
-    /// normalise_neighbourhood(matrix, r_window, mode, eps, n_threads)
+    /// normalise_neighbourhood(matrix, r_window, mode, eps, simd, n_threads)
     /// --
     ///
     /// Local neighbourhood normalisation of a difference matrix ``[N, M]`` (rows = reference)
@@ -423,9 +423,10 @@ mod _core {
         r_window: usize,
         mode: &str,
         eps: f64,
+        simd: &str,
         n_threads: usize,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let n_threads = threads(n_threads)?;
+        let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
         let mode = match choice("mode", mode, &["paper", "openseqslam"])? {
             "paper" => EnhanceMode::Paper { eps },
             _ => EnhanceMode::OpenSeqSlam,
@@ -435,7 +436,9 @@ mod _core {
         let mut qm = query_major(a.as_array());
         check_finite(&qm, "matrix")?;
         compute(py, || {
-            seqslam_core::enhance::normalise_neighbourhood(&mut qm, n, r_window, mode, n_threads)
+            seqslam_core::enhance::normalise_neighbourhood(
+                &mut qm, n, r_window, mode, level, n_threads,
+            )
         })?;
         matrix_to_py(py, qm, m, n)
     }
