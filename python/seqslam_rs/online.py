@@ -26,6 +26,7 @@ import numpy as np
 
 from . import _core
 from .params import Params, resolve_simd, resolve_threads
+from .result import _default_mode
 
 __all__ = ["Map", "Localizer", "Match", "MAP_FORMAT_VERSION"]
 
@@ -145,6 +146,7 @@ class Map:
                 f.write(head)
                 for b in blocks:
                     f.write(memoryview(b).cast("B"))
+            _default_mode(tmp)
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)

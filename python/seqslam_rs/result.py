@@ -18,7 +18,14 @@ _FORMAT = "seqslam_rs.MatchResult"
 _VERSION = 1
 
 
-@dataclass
+def _default_mode(path: str) -> None:
+    """Gives a file made by ``mkstemp`` (mode 0600) the mode ``open`` would have given it."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
+
+
+@dataclass(eq=False)
 class MatchResult:
     """Per-query matches of a query traverse against a reference traverse.
 
@@ -57,6 +64,18 @@ class MatchResult:
 
     def __len__(self) -> int:
         return int(self.reference_index.shape[0])
+
+    def __eq__(self, other: object) -> bool:
+        """Equal arrays (NaN equal to NaN), parameters, sizes and extras."""
+        if not isinstance(other, MatchResult):
+            return NotImplemented
+        for k in ("reference_index", "velocity", "score", "ratio", "matched", "difference", "normalised"):
+            a, b = getattr(self, k), getattr(other, k)
+            if (a is None) != (b is None):
+                return False
+            if a is not None and not np.array_equal(a, b, equal_nan=a.dtype.kind == "f"):
+                return False
+        return (self.params, self.n_reference, self.extra) == (other.params, other.n_reference, other.extra)
 
     @property
     def n_query(self) -> int:
@@ -103,6 +122,7 @@ class MatchResult:
         try:
             with os.fdopen(fd, "wb") as f:
                 np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
+            _default_mode(tmp)
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)

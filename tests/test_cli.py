@@ -1,0 +1,674 @@
+"""The seqslam-rs command line, end to end on tiny generated data (and on the real datasets
+in ../shared/datasets when they are present)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import seqslam_rs
+from seqslam_rs import MatchResult, Params, cli
+from seqslam_rs.camera import Preprocess
+from seqslam_rs.demo import make_demo
+from seqslam_rs.io import load_traverse
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: tomli, if installed
+    try:
+        import tomli as tomllib  # type: ignore[no-redef]
+    except ModuleNotFoundError:
+        tomllib = None  # type: ignore[assignment]
+
+needs_toml = pytest.mark.skipif(
+    tomllib is None, reason="reading TOML needs Python 3.11+ or the tomli package")
+
+DATASETS = Path(__file__).resolve().parents[1].parent / "shared" / "datasets"
+COLUMNS = ["query", "reference", "velocity", "score", "ratio", "matched"]
+N = 40  # frames per generated traverse
+
+
+# ---------------------------------------------------------------------------------------
+# Helpers
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def route():
+    return make_demo(N, seed=7)
+
+
+def _write_folder(folder: Path, frames: np.ndarray) -> Path:
+    folder.mkdir(parents=True)
+    for i, f in enumerate(frames):
+        assert cv2.imwrite(str(folder / f"frame{i}.png"), f)
+    return folder
+
+
+def _write_video(path: Path, frames: np.ndarray, fps: float = 10.0) -> Path:
+    h, w = frames.shape[1:]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (w, h))
+    assert writer.isOpened()
+    for f in frames:
+        writer.write(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
+    writer.release()
+    return path
+
+
+@pytest.fixture()
+def folders(tmp_path, route):
+    """Reference and query folders of the synthetic route (frame0.png ... frame39.png)."""
+    return (_write_folder(tmp_path / "ref", route.reference),
+            _write_folder(tmp_path / "qry", route.query))
+
+
+def _run(args, capsys=None):
+    rc = cli.main([str(a) for a in args])
+    if capsys is None:
+        return rc
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def _error_line(err: str) -> str:
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, f"expected one line on stderr, got {err!r}"
+    assert lines[0].startswith("seqslam-rs: error: "), lines[0]
+    return lines[0]
+
+
+def _read_csv(path: Path) -> tuple[list[str], list[dict]]:
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        return list(reader.fieldnames or []), list(reader)
+
+
+def _summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text(encoding="utf-8"))
+
+
+def _leftovers(parent: Path) -> list[str]:
+    return sorted(p.name for p in parent.iterdir() if p.name.startswith("."))
+
+
+def _assert_results_equal(a: MatchResult, b: MatchResult) -> None:
+    for k in ("reference_index", "velocity", "score", "ratio", "matched"):
+        x, y = getattr(a, k), getattr(b, k)
+        assert x.dtype == y.dtype, k
+        np.testing.assert_array_equal(x, y, err_msg=k)
+    assert a.params == b.params and a.n_reference == b.n_reference
+
+
+# ---------------------------------------------------------------------------------------
+# match: outputs
+# ---------------------------------------------------------------------------------------
+
+
+def test_match_folders_writes_csv_npz_and_summary(tmp_path, folders, capsys):
+    ref, qry = folders
+    out = tmp_path / "out"
+    rc, stdout, err = _run(["match", ref, qry, "--out", out], capsys)
+    assert rc == 0, err
+    assert sorted(os.listdir(out)) == ["matches.csv", "result.npz", "summary.json"]
+    assert f"wrote {out}" in stdout and "matched" in stdout
+
+    # matches.csv: one row per query, the documented columns.
+    header, rows = _read_csv(out / "matches.csv")
+    assert header == COLUMNS
+    assert len(rows) == N
+    assert [int(r["query"]) for r in rows] == list(range(N))
+
+    # result.npz reloads losslessly and equals a direct match() on the same frames.
+    loaded = MatchResult.load(out / "result.npz")
+    pre = Preprocess(size=(64, 32))
+    direct = seqslam_rs.match(load_traverse(ref, pre, progress=False).frames,
+                              load_traverse(qry, pre, progress=False).frames)
+    _assert_results_equal(loaded, direct)
+    assert loaded.extra["reference_names"] == [f"frame{i}.png" for i in range(N)]
+    again = MatchResult.load(loaded.save(tmp_path / "again.npz"))
+    _assert_results_equal(again, loaded)
+    assert again.extra == loaded.extra
+
+    # The CSV says what the result says.
+    idx = np.array([int(r["reference"]) for r in rows])
+    np.testing.assert_array_equal(idx, loaded.reference_index)
+    assert (idx[: Params().ds - 1] == -1).all()
+    assert [r["matched"] == "1" for r in rows] == loaded.matched.tolist()
+    for r, v, s, q in zip(rows, loaded.velocity, loaded.score, loaded.ratio, strict=True):
+        for text, value in ((r["velocity"], v), (r["score"], s), (r["ratio"], q)):
+            if np.isnan(value):
+                assert text == "nan"
+            else:
+                assert np.float32(float(text)) == value
+
+    # summary.json
+    s = _summary(out)
+    for key in ("parameters", "versions", "timings", "frames", "skipped", "metrics",
+                "inputs", "preprocess", "results", "preset", "command", "files"):
+        assert key in s, key
+    assert s["command"] == "match" and s["preset"] == "paper"
+    assert Params.from_dict(s["parameters"]) == Params()
+    assert set(s["versions"]) >= {"seqslam_rs", "numpy", "opencv", "python"}
+    assert s["versions"]["seqslam_rs"] == seqslam_rs.__version__
+    assert s["versions"]["opencv"] == cv2.__version__
+    for stage in ("load_reference", "load_query", "match", "write", "total"):
+        assert isinstance(s["timings"][stage], float) and s["timings"][stage] >= 0
+    assert s["frames"] == {"reference": N, "query": N}
+    assert s["skipped"] == [] and s["metrics"] is None and s["ground_truth"] is None
+    assert s["results"]["matched"] == int(loaded.matched.sum())
+    assert s["files"] == ["matches.csv", "result.npz", "summary.json"]
+
+
+def test_match_on_videos(tmp_path, route):
+    ref = _write_video(tmp_path / "ref.avi", route.reference)
+    qry = _write_video(tmp_path / "qry.avi", route.query)
+    out = tmp_path / "out"
+    assert _run(["match", ref, qry, "--out", out, "--quiet"]) == 0
+    header, rows = _read_csv(out / "matches.csv")
+    assert header == COLUMNS and len(rows) == N
+    s = _summary(out)
+    assert s["inputs"]["reference"]["kind"] == s["inputs"]["query"]["kind"] == "video"
+    assert s["frames"] == {"reference": N, "query": N}
+    r = MatchResult.load(out / "result.npz")
+    assert r.extra["query_names"] == list(range(N))
+
+
+def test_every_and_size_and_crop_apply(tmp_path, folders):
+    ref, qry = folders
+    out = tmp_path / "out"
+    args = ["match", ref, qry, "--out", out, "--quiet", "--every", "2", "--size", "32x16",
+            "--crop", "0,0,128,60", "--set", "ds=5"]
+    assert _run(args) == 0
+    s = _summary(out)
+    assert s["frames"] == {"reference": N // 2, "query": N // 2}
+    assert s["inputs"]["reference"]["size"] == [32, 16]
+    assert s["preprocess"]["crop"] == [0, 0, 128, 60] and s["parameters"]["ds"] == 5
+    assert MatchResult.load(out / "result.npz").extra["query_names"][:2] == [
+        "frame0.png", "frame2.png"]
+
+
+def test_plot_and_keep_matrices(tmp_path, folders):
+    pytest.importorskip("matplotlib")
+    ref, qry = folders
+    out = tmp_path / "out"
+    assert _run(["match", ref, qry, "--out", out, "-q", "--plot", "--keep-matrices"]) == 0
+    assert (out / "matches.png").stat().st_size > 0
+    r = MatchResult.load(out / "result.npz")
+    assert r.difference.shape == r.normalised.shape == (N, N)
+    out2 = tmp_path / "out2"
+    assert _run(["match", ref, qry, "--out", out2, "-q", "--plot"]) == 0
+    assert MatchResult.load(out2 / "result.npz").difference is None  # not kept by default
+
+
+# ---------------------------------------------------------------------------------------
+# Ground truth
+# ---------------------------------------------------------------------------------------
+
+
+def test_gt_with_an_aligned_csv(tmp_path, route):
+    # The query is the reference itself, darker, noisier and shifted in brightness: the
+    # ground truth is index-aligned, query i = reference i.
+    rng = np.random.default_rng(0)
+    noisy = np.clip(route.reference * 0.6 + 20 + rng.normal(0, 6, route.reference.shape),
+                    0, 255).astype(np.uint8)
+    ref = _write_folder(tmp_path / "ref", route.reference)
+    qry = _write_folder(tmp_path / "qry", noisy)
+    gt = tmp_path / "aligned.csv"
+    gt.write_text("query,reference\n" + "".join(f"{i},{i}\n" for i in range(N)))
+    out = tmp_path / "out"
+    assert _run(["match", ref, qry, "--gt", gt, "--tolerance", "1", "--out", out, "-q"]) == 0
+    s = _summary(out)
+    m = s["metrics"]
+    assert s["ground_truth"]["format"] == "csv" and s["ground_truth"]["tolerance"] == 1
+    assert m["queries_with_truth"] == N and m["tolerance"] == 1
+    assert m["queries_with_sequence"] == N - (Params().ds - 1)
+    assert m["matched"] == s["results"]["matched"]
+    assert m["recall"] >= 0.7 and m["precision"] >= 0.9
+    assert m["fraction_correct_with_sequence"] >= 0.9
+    for key in ("precision", "recall", "fraction_correct_with_sequence"):
+        assert 0.0 <= m[key] <= 1.0
+
+    # The word "aligned" gives the same truth, without a file.
+    out2 = tmp_path / "out2"
+    assert _run(["match", ref, qry, "--gt", "aligned", "--tolerance", "1", "--out", out2,
+                 "-q"]) == 0
+    assert _summary(out2)["metrics"] == m
+
+
+def test_gt_pairs_of_the_varying_speed_route(tmp_path, folders, route, capsys):
+    ref, qry = folders
+    gt = tmp_path / "gt.csv"
+    gt.write_text("query,reference\n" + "".join(f"{q},{r}\n" for q, r in route.truth_pairs()))
+    out = tmp_path / "out"
+    rc, stdout, _ = _run(["match", ref, qry, "--gt", gt, "--tolerance", "2", "--out", out],
+                         capsys)
+    assert rc == 0
+    m = _summary(out)["metrics"]
+    assert "recall" in stdout and "precision" in stdout
+    assert m["queries_with_truth"] == int((route.truth >= 0).sum())
+    assert m["recall"] >= 0.6
+
+
+def test_gt_with_every_maps_source_indices(tmp_path, folders):
+    ref, qry = folders
+    gt = tmp_path / "aligned.csv"
+    gt.write_text("".join(f"{i},{i}\n" for i in range(N)))  # no header, 0-based
+    out = tmp_path / "out"
+    args = ["match", ref, ref, "--gt", gt, "--every", "2", "--set", "ds=5", "--out", out, "-q"]
+    assert _run(args) == 0
+    m = _summary(out)["metrics"]
+    assert m["queries_with_truth"] == N // 2
+    assert m["recall"] == pytest.approx((N // 2 - 4) / (N // 2))  # all but the first ds-1
+
+
+@pytest.mark.parametrize("content, text", [
+    ("query,reference\n0,999\n", "out of range"),
+    ("1,2,3,4\n", "columns"),
+])
+def test_bad_ground_truth_is_a_usage_error(tmp_path, folders, capsys, content, text):
+    ref, qry = folders
+    gt = tmp_path / "gt.csv"
+    gt.write_text(content)
+    rc, _, err = _run(["match", ref, qry, "--gt", gt, "--out", tmp_path / "o", "-q"], capsys)
+    assert rc == 2
+    line = _error_line(err)
+    assert str(gt) in line and text in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_missing_ground_truth_file(tmp_path, folders, capsys):
+    ref, qry = folders
+    missing = tmp_path / "nope.csv"
+    rc, _, err = _run(["match", ref, qry, "--gt", missing, "--out", tmp_path / "o"], capsys)
+    assert rc == 2 and str(missing) in _error_line(err)
+
+
+# ---------------------------------------------------------------------------------------
+# Parameters and TOML
+# ---------------------------------------------------------------------------------------
+
+
+@needs_toml
+def test_dump_config_round_trips_through_config(tmp_path, folders, capsys):
+    rc, text, _ = _run(["match", "--preset", "openseqslam", "--set", "ds=12",
+                        "--set", "vmax=1.3", "--dump-config"], capsys)
+    assert rc == 0
+    want = Params.preset("openseqslam", ds=12, vmax=1.3)
+    data = tomllib.loads(text)
+    assert set(data) == {f for f in Params.__dataclass_fields__} - {"n_threads"}
+    assert Params.from_dict(data) == want
+    path = tmp_path / "params.toml"
+    path.write_text(text, encoding="utf-8")
+
+    # --config FILE --dump-config prints the same parameter set.
+    rc, text2, _ = _run(["match", "--config", path, "--dump-config"], capsys)
+    assert rc == 0 and tomllib.loads(text2) == data
+
+    # ... and a run with it uses exactly these parameters.
+    ref, qry = folders
+    out = tmp_path / "out"
+    assert _run(["match", ref, qry, "--config", path, "--out", out, "-q"]) == 0
+    assert Params.from_dict(_summary(out)["parameters"]) == want
+    assert MatchResult.load(out / "result.npz").params == want
+
+
+@needs_toml
+def test_config_preset_key_and_set_precedence(tmp_path, capsys):
+    path = tmp_path / "p.toml"
+    path.write_text('preset = "openseqslam"\nds = 14\n')
+    rc, text, _ = _run(["match", "--config", path, "--set", "ds=16", "--dump-config"], capsys)
+    assert rc == 0
+    assert Params.from_dict(tomllib.loads(text)) == Params.preset("openseqslam", ds=16)
+    # --preset on the command line wins over the file's preset key.
+    rc, text, _ = _run(["match", "--preset", "paper", "--config", path, "--dump-config"], capsys)
+    assert Params.from_dict(tomllib.loads(text)) == Params(ds=14)
+    # --set parses TOML-like scalars and bare words.
+    rc, text, _ = _run(["match", "--set", "window=centred", "--set", "eps=1e-5",
+                        "--set", "n_threads=3", "--set", 'simd="scalar"', "--dump-config"], capsys)
+    p = Params.from_dict(tomllib.loads(text))
+    assert (p.window, p.eps, p.n_threads, p.simd) == ("centred", 1e-5, 3, "scalar")
+
+
+@needs_toml
+@pytest.mark.parametrize("content, key", [
+    ("dss = 3\n", "dss"),
+    ("ds = 1\n", "ds"),
+    ('window = "middle"\n', "window"),
+    ("[table]\nds = 3\n", "table"),
+])
+def test_bad_config_is_exit_2_naming_the_key(tmp_path, folders, capsys, content, key):
+    path = tmp_path / "bad.toml"
+    path.write_text(content)
+    ref, qry = folders
+    out = tmp_path / "out"
+    rc, _, err = _run(["match", ref, qry, "--config", path, "--out", out], capsys)
+    assert rc == 2
+    line = _error_line(err)
+    assert f"error: {key}:" in line and str(path) in line
+    assert not out.exists()
+
+
+@needs_toml
+def test_invalid_toml_and_bad_set(tmp_path, capsys):
+    path = tmp_path / "broken.toml"
+    path.write_text("ds = = 3\n")
+    rc, _, err = _run(["match", "--config", path, "--dump-config"], capsys)
+    assert rc == 2 and "invalid TOML" in _error_line(err) and str(path) in err
+    rc, _, err = _run(["match", "--set", "ds", "--dump-config"], capsys)
+    assert rc == 2 and "key=value" in _error_line(err)
+    rc, _, err = _run(["match", "--set", "vmin=abc", "--dump-config"], capsys)
+    assert rc == 2 and "error: vmin:" in _error_line(err)
+    rc, _, err = _run(["match", "--config", tmp_path / "missing.toml", "--dump-config"], capsys)
+    assert rc == 2 and "missing.toml" in _error_line(err)
+
+
+def test_config_without_a_toml_reader_is_a_clean_error(tmp_path, monkeypatch, capsys):
+    path = tmp_path / "p.toml"
+    path.write_text("ds = 12\n")
+    monkeypatch.setitem(sys.modules, "tomllib", None)
+    monkeypatch.setitem(sys.modules, "tomli", None)
+    rc, _, err = _run(["match", "--config", path, "--dump-config"], capsys)
+    assert rc == 2 and "tomli" in _error_line(err)
+    # Writing needs no TOML library.
+    rc, text, _ = _run(["match", "--set", "ds=12", "--dump-config"], capsys)
+    assert rc == 0 and "ds = 12" in text.splitlines()
+
+
+# ---------------------------------------------------------------------------------------
+# Usage errors, failures and atomic output
+# ---------------------------------------------------------------------------------------
+
+
+def test_existing_out_is_refused_unless_overwrite(tmp_path, folders, capsys):
+    ref, qry = folders
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")
+    rc, _, err = _run(["match", ref, qry, "--out", out, "-q"], capsys)
+    assert rc == 2
+    line = _error_line(err)
+    assert str(out) in line and "--overwrite" in line
+    assert os.listdir(out) == ["summary.json"]
+    rc, _, err = _run(["match", ref, qry, "--out", out, "-q", "--overwrite"], capsys)
+    assert rc == 0, err
+    assert sorted(os.listdir(out)) == ["matches.csv", "result.npz", "summary.json"]
+    assert _leftovers(tmp_path) == []
+
+
+def test_overwrite_never_replaces_a_foreign_folder(tmp_path, folders, capsys):
+    ref, qry = folders
+    precious = tmp_path / "precious"
+    precious.mkdir()
+    (precious / "thesis.tex").write_text("years of work")
+    rc, _, err = _run(["match", ref, qry, "--out", precious, "-q", "--overwrite"], capsys)
+    assert rc == 2 and "not a seqslam-rs output folder" in _error_line(err)
+    assert (precious / "thesis.tex").read_text() == "years of work"
+
+
+@pytest.mark.parametrize("which", ["reference", "query"])
+def test_missing_folder_is_one_line_naming_it(tmp_path, folders, capsys, which):
+    ref, qry = folders
+    missing = tmp_path / "no-such-folder"
+    args = [missing, qry] if which == "reference" else [ref, missing]
+    rc, _, err = _run(["match", *args, "--out", tmp_path / "out"], capsys)
+    assert rc == 2
+    line = _error_line(err)
+    assert str(missing) in line and which in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_empty_folder_and_unsupported_file(tmp_path, folders, capsys):
+    ref, _ = folders
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    rc, _, err = _run(["match", ref, empty, "--out", tmp_path / "o"], capsys)
+    assert rc == 2 and str(empty) in _error_line(err)
+    txt = tmp_path / "notes.txt"
+    txt.write_text("hello")
+    rc, _, err = _run(["match", txt, ref, "--out", tmp_path / "o"], capsys)
+    assert rc == 2 and str(txt) in _error_line(err)
+
+
+def test_corrupt_image_fails_without_skip_bad_and_is_recorded_with_it(tmp_path, route, capsys):
+    ref = _write_folder(tmp_path / "ref", route.reference)
+    qry = _write_folder(tmp_path / "qry", route.query)
+    bad = ref / "frame5.png"
+    bad.write_bytes(b"\x89PNG\r\n\x1a\n this is not an image")
+    out = tmp_path / "out"
+    rc, _, err = _run(["match", ref, qry, "--out", out, "-q"], capsys)
+    assert rc == 1
+    line = _error_line(err)
+    assert "frame5.png" in line and "--skip-bad" in line
+    assert not out.exists() and _leftovers(tmp_path) == []
+
+    rc, _, err = _run(["match", ref, qry, "--out", out, "--skip-bad", "-q"], capsys)
+    assert rc == 0, err
+    s = _summary(out)
+    assert s["frames"] == {"reference": N - 1, "query": N}
+    assert len(s["skipped"]) == 1
+    assert s["skipped"][0]["traverse"] == "reference"
+    assert s["skipped"][0]["name"] == "frame5.png" and s["skipped"][0]["reason"]
+    assert "frame5.png" not in MatchResult.load(out / "result.npz").extra["reference_names"]
+
+    # Without --quiet the skip is reported as a one-line warning.
+    rc, _, err = _run(["match", ref, qry, "--out", out, "--skip-bad", "--overwrite"], capsys)
+    assert rc == 0
+    assert any(ln.startswith("seqslam-rs: warning: reference:") and "frame5.png" in ln
+               for ln in err.splitlines())
+
+
+@pytest.mark.parametrize("exc, code", [(RuntimeError("disk on fire"), 1),
+                                       (KeyboardInterrupt(), 130)])
+def test_interrupted_write_leaves_nothing(tmp_path, folders, monkeypatch, capsys, exc, code):
+    ref, qry = folders
+    out = tmp_path / "results"
+    calls = []
+
+    def boom(path, summary):
+        calls.append(sorted(os.listdir(Path(path).parent)))  # the others are written
+        raise exc
+
+    monkeypatch.setattr(cli, "_write_summary", boom)
+    rc, _, err = _run(["match", ref, qry, "--out", out, "-q"], capsys)
+    assert rc == code
+    assert calls == [["matches.csv", "result.npz"]]
+    line = _error_line(err)
+    assert ("disk on fire" in line) if code == 1 else ("interrupted" in line)
+    assert not out.exists()
+    assert sorted(os.listdir(tmp_path)) == ["qry", "ref"]  # no temporary folder either
+
+
+def test_interrupted_overwrite_keeps_the_old_output(tmp_path, folders, monkeypatch):
+    ref, qry = folders
+    out = tmp_path / "results"
+    assert _run(["match", ref, qry, "--out", out, "-q"]) == 0
+    before = (out / "summary.json").read_bytes()
+
+    def boom(path, result):
+        raise RuntimeError("no space left")
+
+    monkeypatch.setattr(cli, "write_matches_csv", boom)
+    assert _run(["match", ref, qry, "--out", out, "-q", "--overwrite"]) == 1
+    assert (out / "summary.json").read_bytes() == before
+    assert sorted(os.listdir(tmp_path)) == ["qry", "ref", "results"]
+
+
+def test_processing_failure_is_exit_1_with_traceback_only_with_debug(tmp_path, route, capsys):
+    ref = _write_folder(tmp_path / "ref", route.reference)
+    short = _write_folder(tmp_path / "short", route.query[:5])  # shorter than ds = 10
+    rc, _, err = _run(["match", ref, short, "--out", tmp_path / "o", "-q"], capsys)
+    assert rc == 1
+    assert "query" in _error_line(err) and "Traceback" not in err
+    rc, _, err = _run(["match", ref, short, "--out", tmp_path / "o", "--debug", "-q"], capsys)
+    assert rc == 1
+    assert "Traceback" in err and err.strip().splitlines()[-1].startswith("seqslam-rs: error:")
+
+
+def test_argparse_errors_are_exit_2_one_line(tmp_path, capsys):
+    for args in (["match", "a", "b", "--size", "64"], ["match", "a", "b", "--every", "0"],
+                 ["match", "a", "b", "--crop", "1,2,3"], ["nope"], ["--bogus"],
+                 ["match", "a", "b", "--preset", "fancy"], ["match", "a"],
+                 ["demo", "--frames", "5"]):
+        rc, _, err = _run(args, capsys)
+        assert rc == 2, args
+        _error_line(err)
+
+
+def test_help_has_examples_for_every_subcommand(capsys):
+    for args in (["--help"], ["match", "--help"], ["demo", "--help"]):
+        rc, out, _ = _run(args, capsys)
+        assert rc == 0 and "examples:" in out and "seqslam-rs" in out
+    rc, out, _ = _run(["--version"], capsys)
+    assert rc == 0 and seqslam_rs.__version__ in out
+
+
+def test_python_dash_m_help():
+    proc = subprocess.run([sys.executable, "-m", "seqslam_rs", "--help"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "usage: seqslam-rs" in proc.stdout
+    for name in ("match", "demo", "study", "learn", "localise"):
+        assert name in proc.stdout
+    proc = subprocess.run([sys.executable, "-m", "seqslam_rs", "match", "x", "y"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.startswith("seqslam-rs: error:")
+
+
+def test_non_ascii_output_path(tmp_path, folders, capsys):
+    ref, qry = folders
+    out = tmp_path / "résultats – 出力 ✓"
+    rc, stdout, err = _run(["match", ref, qry, "--out", out], capsys)
+    assert rc == 0, err
+    assert str(out) in stdout
+    assert _summary(out)["frames"]["query"] == N
+    assert len(MatchResult.load(out / "result.npz")) == N
+
+
+def test_nested_output_parent_is_created(tmp_path, folders):
+    ref, qry = folders
+    out = tmp_path / "a" / "b" / "c"
+    assert _run(["match", ref, qry, "--out", out, "-q"]) == 0
+    assert (out / "matches.csv").is_file()
+
+
+# ---------------------------------------------------------------------------------------
+# Delegated subcommands
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("command, module", [("study", "seqslam_rs.studies"),
+                                             ("learn", "seqslam_rs.online_cli"),
+                                             ("localise", "seqslam_rs.online_cli")])
+def test_delegated_command_absent(monkeypatch, capsys, command, module):
+    monkeypatch.setitem(sys.modules, module, None)  # import fails as if absent
+    rc, _, err = _run([command, "--anything"], capsys)
+    assert rc == 1
+    assert module in _error_line(err)
+
+
+def test_delegated_commands_get_their_arguments(monkeypatch):
+    seen = {}
+    studies = types.ModuleType("seqslam_rs.studies")
+    studies.main = lambda argv: seen.setdefault("study", argv) and 3
+    online = types.ModuleType("seqslam_rs.online_cli")
+    online.main = lambda argv: seen.setdefault(argv[0], argv) and None
+    monkeypatch.setitem(sys.modules, "seqslam_rs.studies", studies)
+    monkeypatch.setitem(sys.modules, "seqslam_rs.online_cli", online)
+    assert cli.main(["study", "nordland", "--help", "--out", "x"]) == 3
+    assert seen["study"] == ["nordland", "--help", "--out", "x"]
+    assert cli.main(["learn", "--map", "m"]) == 0
+    assert seen["learn"] == ["learn", "--map", "m"]
+    assert cli.main(["--debug", "localise", "q.mp4"]) == 0
+    assert seen["localise"] == ["localise", "q.mp4"]
+
+
+def test_delegated_command_exit_codes(monkeypatch, capsys):
+    studies = types.ModuleType("seqslam_rs.studies")
+
+    def fail(argv):
+        if argv == ["exit"]:
+            raise SystemExit(2)
+        raise RuntimeError("study broke")
+
+    studies.main = fail
+    monkeypatch.setitem(sys.modules, "seqslam_rs.studies", studies)
+    assert cli.main(["study", "exit"]) == 2
+    rc, _, err = _run(["study", "x"], capsys)
+    assert rc == 1 and "study broke" in _error_line(err)
+
+
+# ---------------------------------------------------------------------------------------
+# Real data (../shared/datasets; skipped when absent)
+# ---------------------------------------------------------------------------------------
+
+
+def _dataset(*parts: str) -> Path:
+    path = DATASETS.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"real dataset not available: {path} is absent (../shared/datasets)")
+    return path
+
+
+def _first(folder: Path, n: int, dest: Path) -> Path:
+    """A folder of links to the first n images of folder (natural order)."""
+    from seqslam_rs.io import list_images
+
+    paths, names, _ = list_images(folder)
+    dest.mkdir()
+    for p, name in zip(paths[:n], names[:n], strict=True):
+        os.symlink(p, dest / name)
+    return dest
+
+
+def test_nordland_first_300_summer_vs_winter(tmp_path):
+    nordland = _dataset("nordland-trimmed")
+    ref = _first(nordland / "summer", 300, tmp_path / "summer")
+    qry = _first(nordland / "winter", 300, tmp_path / "winter")
+    out = tmp_path / "nordland"
+    args = ["match", ref, qry, "--gt", "aligned", "--tolerance", "2", "--out", out, "-q"]
+    assert _run(args) == 0
+    s = _summary(out)
+    m = s["metrics"]
+    assert s["frames"] == {"reference": 300, "query": 300}
+    assert m["queries_with_truth"] == 300 and m["queries_with_sequence"] == 291
+    # Measured (paper preset, s_m = -1.2, 64x32, +-2 frames): 152 matched, all correct
+    # (precision 1.0, recall 0.507); 202 of the 291 best matches are correct (0.694)
+    # whatever the threshold.
+    assert m["fraction_correct_with_sequence"] >= 0.65
+    assert m["precision"] >= 0.95
+    assert m["recall"] >= 0.45
+
+
+def test_corridor_with_pair_ground_truth(tmp_path):
+    corridor = _dataset("corridor")
+    out = tmp_path / "corridor"
+    args = ["match", corridor / "ref", corridor / "query", "--gt",
+            corridor / "ground_truth.csv", "--out", out, "-q"]
+    assert _run(args) == 0
+    s = _summary(out)
+    m = s["metrics"]
+    assert s["frames"] == {"reference": 111, "query": 111}
+    assert s["ground_truth"]["format"] == "csv" and m["tolerance"] == 0
+    assert m["queries_with_truth"] == 111 and m["queries_with_sequence"] == 102
+    # Measured (paper preset, 64x32, the file's 3-5 correct references per query): 50 of
+    # the 102 best matches are correct (0.490; chance is about 4.5 / 111). Viewpoint
+    # change through a fisheye lens at 64x32 is hard: at s_m = -1.2 only 17 queries are
+    # matched, 9 correctly (recall 0.081, precision 0.53).
+    assert m["fraction_correct_with_sequence"] >= 0.42
+    assert m["recall"] >= 0.05
+    # Accepting every sequence (a huge s_m), recall = 50 / 111 = 0.45.
+    out2 = tmp_path / "corridor-all"
+    assert _run([*args[:-3], "--set", "threshold=1e9", "--out", out2, "-q"]) == 0
+    m2 = _summary(out2)["metrics"]
+    assert m2["matched"] == 102
+    assert m2["recall"] == pytest.approx(m["correct_with_sequence"] / 111)
+    assert m2["recall"] >= 0.38
