@@ -46,6 +46,7 @@ __all__ = [
     "load_folder",
     "load_video",
     "load_traverse",
+    "iter_frames",
 ]
 
 #: Image file extensions recognised in folders and glob results (case-insensitive).
@@ -809,3 +810,39 @@ def load_traverse(source, preprocess: Preprocess | None = None, **kw) -> Travers
     if _GLOB_CHARS.search(s):
         return load_folder(s, preprocess, **kw)
     raise FileNotFoundError(f"no such folder or file: {s}")
+
+
+def iter_frames(
+    source: PathLike, preprocess: Preprocess | None = None, every: int = 1
+) -> Iterator[tuple[str, float | None, np.ndarray]]:
+    """Stream a traverse one frame at a time, for online use: decode, preprocess, yield,
+    drop. Yields ``(name, timestamp_s_or_None, uint8 [Ry, Rx])`` for every ``every``-th
+    image of a folder / glob (natural order) or frame of a video file.
+
+    Raises the errors of :func:`read_image`, or ``ValueError`` for a video that cannot be
+    opened (both name the file).
+    """
+    pre = _check_preprocess(preprocess)
+    every = _check_every(every)
+    p = os.fspath(source)
+    if os.path.isfile(p) and os.path.splitext(p)[1].lower() in VIDEO_EXTENSIONS:
+        cap = cv2.VideoCapture(p)
+        if not cap.isOpened():
+            raise ValueError(f"cannot open video file {p}")
+        native = cap.get(cv2.CAP_PROP_FPS) or 0.0
+        try:
+            i = 0
+            while True:
+                ok, frame = cap.read()
+                if not ok:
+                    break
+                if i % every == 0:
+                    t = i / native if native > 0 else None
+                    yield str(i), t, pre(_bgr_to_rgb(frame))
+                i += 1
+        finally:
+            cap.release()
+        return
+    paths, names, _ = list_images(source)
+    for path, name in list(zip(paths, names))[::every]:
+        yield name, None, pre(read_image(path))
