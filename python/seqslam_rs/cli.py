@@ -345,9 +345,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if getattr(args, "handler", None) is None:
         parser.print_help(sys.stderr)
         return 2
+    return run_command(lambda: args.handler(args, args_in), debug)
+
+
+def run_command(command: Callable[[], int], debug: bool) -> int:
+    """Runs ``command`` and maps its outcome to an exit code with a one-line message:
+    :class:`UsageError` -> 2, interruption (Ctrl-C, SIGTERM) -> 130, any other error -> 1
+    (the traceback too with ``debug``)."""
     try:
         with _terminate_as_interrupt():
-            return int(args.handler(args, args_in))
+            return int(command())
     except UsageError as e:
         if debug:
             traceback.print_exc()

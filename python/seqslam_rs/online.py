@@ -17,16 +17,16 @@ import hashlib
 import json
 import os
 import struct
-import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
 from . import _core
 from .params import Params, resolve_simd, resolve_threads
-from .result import _default_mode
+from .result import atomic_write
 
 __all__ = ["Map", "Localizer", "Match", "MAP_FORMAT_VERSION"]
 
@@ -140,18 +140,13 @@ class Map:
         hbytes = json.dumps(header).encode()
         head = _MAGIC + struct.pack("<IQ", MAP_FORMAT_VERSION, len(hbytes)) + hbytes
         head += b"\0" * (-len(head) % _ALIGN)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".map")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(head)
-                for b in blocks:
-                    f.write(memoryview(b).cast("B"))
-            _default_mode(tmp)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+
+        def write(f: BinaryIO) -> None:
+            f.write(head)
+            for b in blocks:
+                f.write(memoryview(b).cast("B"))
+
+        return atomic_write(path, write)
 
     @classmethod
     def load(cls, path: str | os.PathLike, mmap: bool = True, verify: bool = True) -> Map:

@@ -12,9 +12,7 @@ import argparse
 import csv
 import json
 import os
-import sys
 import time
-import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -29,7 +27,6 @@ from .cli import (
     _commit,
     _common,
     _crop,
-    _describe,
     _error,
     _fresh_dir,
     _int_at_least,
@@ -37,8 +34,8 @@ from .cli import (
     _resolve_params,
     _size,
     _source_kind,
-    _terminate_as_interrupt,
     _versions,
+    run_command,
 )
 from .online import Localizer, Map
 
@@ -216,19 +213,6 @@ def main(argv: Sequence[str]) -> int:
         return 2
     except SystemExit as e:  # --help
         return e.code if isinstance(e.code, int) else 0
-    try:
-        with _terminate_as_interrupt():
-            return _learn(args) if name == "learn" else _localise(args, list(argv))
-    except UsageError as e:
-        if debug:
-            traceback.print_exc()
-        _error(_describe(e))
-        return 2
-    except KeyboardInterrupt:
-        _error("interrupted")
-        return 130
-    except Exception as e:  # noqa: BLE001 - every failure is one line and exit 1
-        if debug:
-            traceback.print_exc(file=sys.stderr)
-        _error(_describe(e))
-        return 1
+    if name == "learn":
+        return run_command(lambda: _learn(args), debug)
+    return run_command(lambda: _localise(args, list(argv)), debug)
