@@ -165,6 +165,29 @@ def bench_online(sizes, steps=200):
     return recs
 
 
+def bench_cli():
+    """Frames/s of the whole `seqslam-rs localise` path, decoding included."""
+    import tempfile
+
+    from seqslam_rs.cli import main
+
+    recs = []
+    sources = [("dash-cam mp4 960x540", NORDLAND.parent / "dashcam-solidwhiteright" / "solidWhiteRight.mp4"),
+               ("Nordland PNG folder 64x32", NORDLAND / "winter")]
+    for label, src in sources:
+        if not src.exists():
+            continue
+        ref = src if src.is_file() else NORDLAND / "summer"
+        with tempfile.TemporaryDirectory() as d:
+            main(["learn", str(ref), "--out", f"{d}/m.map", "-q"])
+            main(["localise", "--map", f"{d}/m.map", str(src), "--out", f"{d}/out", "-q"])
+            summary = json.loads(Path(f"{d}/out/summary.json").read_text())
+        recs.append({"workload": f"seqslam-rs localise, {label}", "frames": summary["frames"],
+                     "map_templates": summary["map"]["templates"],
+                     "frames_per_second": summary["timings"]["frames_per_second"]})
+    return recs
+
+
 def markdown(results) -> str:
     lines = [
         "# Benchmarks",
@@ -203,6 +226,12 @@ def markdown(results) -> str:
         for r in results["online"]:
             lines.append(f"| {r['workload']} | {r['median_ms']:.3f} | {r['p99_ms']:.3f} | "
                          f"{r['map_GBps']:.1f} |")
+    if results.get("cli"):
+        lines += ["", "| command line | frames | map templates | frames/s (decoding included) |",
+                  "|---|---|---|---|"]
+        for r in results["cli"]:
+            lines.append(f"| {r['workload']} | {r['frames']} | {r['map_templates']} | "
+                         f"{r['frames_per_second']:.0f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -221,6 +250,7 @@ def main() -> None:
                     "numpy": np.__version__, "seqslam_rs": s.__version__},
         "batch": [],
         "online": [],
+        "cli": [],
     }
     try:
         with open("/proc/cpuinfo") as f:
@@ -241,6 +271,10 @@ def main() -> None:
     for rec in bench_online(sizes):
         print(json.dumps(rec), flush=True)
         results["online"].append(rec)
+    if not a.quick:
+        for rec in bench_cli():
+            print(json.dumps(rec), flush=True)
+            results["cli"].append(rec)
     results["peak_rss_MiB_harness"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     a.out.mkdir(parents=True, exist_ok=True)
     name = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%d-%H%M") + ("-quick" if a.quick else "")

@@ -171,7 +171,8 @@ def _num(
 
 PRESETS: dict[str, Params] = {
     # Milford, Turner and Corke 2013, Table II: P = 8, R_window = 10, V 0.84-1.19 step 0.04,
-    # the trailing window of the online system, mean score, match if below s_m.
+    # the trailing window of the online system, mean score, match if below s_m. Neither ds
+    # nor s_m is fixed there: ds = 10 is OpenSeqSLAM's default, s_m = -1.2 our calibration.
     "paper": Params(),
     # OpenSeqSLAM (MATLAB, 2013) exactly as docs/algorithm.md and prior-art section 1 describe.
     "openseqslam": Params(
