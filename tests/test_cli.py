@@ -672,3 +672,30 @@ def test_corridor_with_pair_ground_truth(tmp_path):
     assert m2["matched"] == 102
     assert m2["recall"] == pytest.approx(m["correct_with_sequence"] / 111)
     assert m2["recall"] >= 0.38
+
+
+def test_calibrate_speed_from_video_frame_rates(tmp_path):
+    """A query filmed at twice the reference's frame rate: v_av = 0.5 reference frames per
+    query frame, and the calibrated search finds the route."""
+    rng = np.random.default_rng(4)
+    route = rng.integers(0, 256, (60, 32, 64), dtype=np.uint8)
+
+    def video(path, frames, fps):
+        w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (64, 32))
+        for f in frames:
+            w.write(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
+        w.release()
+
+    video(tmp_path / "ref.avi", route, 10)
+    video(tmp_path / "qry.avi", np.repeat(route, 2, axis=0), 20)
+    rc = cli.main(["match", str(tmp_path / "ref.avi"), str(tmp_path / "qry.avi"), "--calibrate-speed",
+               "--out", str(tmp_path / "out"), "-q"])
+    assert rc == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["params"]["v_av"] == pytest.approx(0.5)
+    with open(tmp_path / "out" / "matches.csv") as f:
+        rows = [r for r in csv.DictReader(f) if int(r["reference"]) >= 0]
+    ok = [abs(int(r["reference"]) - int(r["query"]) // 2) <= 1 for r in rows]
+    assert len(rows) > 80 and np.mean(ok) > 0.9
+    assert cli.main(["match", str(tmp_path / "ref.avi"), str(tmp_path / "qry.avi"), "--calibrate-speed",
+                 "--set", "v_av=2", "--out", str(tmp_path / "o2"), "-q"]) == 2

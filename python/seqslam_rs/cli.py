@@ -254,6 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="keep every K-th image / video frame (default 1)")
     pp.add_argument("--skip-bad", action="store_true",
                     help="skip unreadable images (recorded in summary.json) instead of failing")
+    pp.add_argument("--calibrate-speed", action="store_true",
+                    help="set v_av from the two videos' frame rates (paper IV.F): reference fps "
+                    "/ query fps, the reference frames passed per query frame at equal speed")
     gt = m.add_argument_group("ground truth")
     gt.add_argument("--gt", metavar="FILE",
                     help='ground-truth file, or "aligned" for index-aligned traverses')
@@ -943,6 +946,10 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
     qry = _load("query", args.query, kind_q, pre, args.every, args.skip_bad, quiet)
     t_qry = time.perf_counter() - t
 
+    if args.calibrate_speed:
+        params = _calibrate_speed(params, args.sets, ref, qry)
+        summary["params"] = params.to_dict()
+
     gt_pair, gt_info = (None, None)
     if args.gt is not None:
         gt_pair, gt_info = _load_ground_truth(args, ref, qry)
@@ -980,6 +987,21 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
     if not quiet:
         _report_match(out, ref, qry, summary, t_match)
     return 0
+
+
+def _calibrate_speed(params: Params, sets: list[str], ref: Any, qry: Any) -> Params:
+    """``params`` with ``v_av`` from the traverses' frame rates (timestamps of videos)."""
+    from .camera import velocity_ratio
+
+    if any(item.split("=", 1)[0].strip() == "v_av" for item in sets):
+        raise UsageError("--calibrate-speed sets v_av: do not also --set v_av")
+    rates = []
+    for what, t in (("reference", ref), ("query", qry)):
+        stamps = None if t.timestamps is None else np.asarray(t.timestamps, np.float64)
+        if stamps is None or len(stamps) < 2 or not np.isfinite(stamps).all():
+            raise UsageError(f"--calibrate-speed: the {what} has no frame timestamps (use videos)")
+        rates.append(1.0 / float(np.mean(np.diff(stamps))))
+    return params.replace(v_av=velocity_ratio(fps_reference=rates[0], fps_query=rates[1]))
 
 
 def _results(result: MatchResult) -> dict[str, int]:
