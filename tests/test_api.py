@@ -182,3 +182,18 @@ def test_threads_from_the_environment(monkeypatch):
     monkeypatch.setenv("SEQSLAM_RS_SIMD", "scalar")
     r = match(_route(), _route())
     assert (r.reference_index[9:] == np.arange(9, 60)).all()
+
+
+def test_match_accepts_folders_and_traverses(tmp_path):
+    import cv2
+
+    from seqslam_rs.io import load_traverse
+
+    frames = _route(40, h=32, w=64)
+    (tmp_path / "ref").mkdir()
+    for i, f in enumerate(frames):
+        cv2.imwrite(str(tmp_path / "ref" / f"f{i}.png"), f)
+    from_folder = match(str(tmp_path / "ref"), tmp_path / "ref")
+    from_traverse = match(load_traverse(str(tmp_path / "ref"), progress=False), frames)
+    np.testing.assert_array_equal(from_folder.reference_index, match(frames, frames).reference_index)
+    np.testing.assert_array_equal(from_traverse.reference_index, from_folder.reference_index)
