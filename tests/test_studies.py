@@ -1,0 +1,328 @@
+"""Every study end to end on tiny generated data: report.md, results.json, tables, PNGs."""
+
+from __future__ import annotations
+
+import json
+import shlex
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib")
+
+import seqslam_rs as s  # noqa: E402
+from seqslam_rs import evaluate as ev  # noqa: E402
+from seqslam_rs import groundtruth as G  # noqa: E402
+from seqslam_rs import studies  # noqa: E402
+from seqslam_rs.io import load_folder  # noqa: E402
+
+W, H = 64, 48  # source frame size
+
+
+def _world(seed: int = 0, length: int = 2000, sigma: float = 2.0) -> np.ndarray:
+    """A long textured strip (a "route"); frames are windows sliding along it."""
+    rng = np.random.default_rng(seed)
+    w = rng.random((H, length)).astype(np.float32)
+    w = cv2.GaussianBlur(w, (0, 0), sigma)
+    w = (w - w.min()) / (w.max() - w.min())
+    return (w * 235 + 10).astype(np.float32)
+
+
+def _frames(n: int, step: int, seed: int = 0, sigma: float = 2.0) -> list[np.ndarray]:
+    world = _world(seed, n * step + W + 1, sigma)
+    return [world[:, i * step : i * step + W] for i in range(n)]
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory):
+    """Reference and query PNG folders of 40 places (query darker and noisier)."""
+    root = tmp_path_factory.mktemp("route")
+    rng = np.random.default_rng(1)
+    ref, qry = root / "ref", root / "qry"
+    ref.mkdir()
+    qry.mkdir()
+    for i, f in enumerate(_frames(40, 12)):
+        cv2.imwrite(str(ref / f"img{i}.png"), np.clip(f, 0, 255).astype(np.uint8))
+        q = 0.6 * f + 20 + rng.normal(0, 6, f.shape)
+        cv2.imwrite(str(qry / f"img{i}.png"), np.clip(q, 0, 255).astype(np.uint8))
+    # a ground-truth file: query q <-> references q-1..q+1, 0-based pairs
+    rows = ["query,reference"] + [f"{q},{r}" for q in range(40) for r in (q - 1, q, q + 1) if 0 <= r < 40]
+    (root / "gt.csv").write_text("\n".join(rows) + "\n")
+    return ref, qry, root / "gt.csv"
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory):
+    """A dense MJPG video: 90 frames at 25 fps, a smooth scene moving 1 px per frame."""
+    path = tmp_path_factory.mktemp("video") / "drive.avi"
+    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (W, H))
+    assert wr.isOpened()
+    for f in _frames(90, 1, seed=3, sigma=4.0):
+        g = np.clip(f, 0, 255).astype(np.uint8)
+        wr.write(cv2.merge([g, g, g]))
+    wr.release()
+    return path
+
+
+def _check(out: Path, keys: set[str], n_png: int) -> dict:
+    assert (out / "report.md").is_file()
+    res = json.loads((out / "results.json").read_text())
+    assert keys <= set(res), sorted(set(res))
+    pngs = sorted(out.glob("*.png"))
+    assert len(pngs) >= n_png, pngs
+    for p in pngs:
+        assert p.stat().st_size > 1000
+    for fn in res["files"]["figures"] + res["files"]["tables"]:
+        assert (out / fn).is_file()
+    report = (out / "report.md").read_text()
+    assert "python -m seqslam_rs study" in report and "from seqslam_rs import studies" in report
+    compile(res["python"], "<python equivalent>", "exec")  # valid Python
+    assert res["python"] in report
+    for fn in res["files"]["figures"]:
+        assert f"]({fn})" in report
+    return res
+
+
+COMMON = ["--size", "32x16", "--no-progress", "--set", "ds=5", "--ks", "1", "3"]
+
+
+def test_blur_end_to_end(video, tmp_path):
+    out = tmp_path / "blur"
+    argv = [
+        "blur",
+        str(video),
+        "--out",
+        str(out),
+        "--exposures-ms",
+        "40",
+        "200",
+        "400",
+        "--tolerance",
+        "1",
+        "--large-error",
+        "3",
+        "--speed",
+        "20",
+        *COMMON,
+    ]
+    assert studies.main(argv) == 0
+    res = _check(out, {"study", "command", "python", "runs", "fps", "inputs", "params"}, 4)
+    assert res["command"] == shlex.join(["python", "-m", "seqslam_rs", "study", *argv])
+    assert res["fps"] == pytest.approx(25.0)
+    assert res["metres_per_frame"] == pytest.approx(20 / 25)
+    runs = res["runs"]
+    assert [r["k"] for r in runs] == [1, 5, 10]
+    assert [r["n_query"] for r in runs] == [90, 86, 81]
+    # no blur: every full sequence is found exactly, no lag
+    assert runs[0]["truth_end"]["recall_at_100p"]["recall"] == pytest.approx(
+        runs[0]["truth_end"]["max_achievable_recall"]
+    )
+    assert runs[0]["lag"]["median_lag_frames_all"] == 0
+    # the matches of a k-frame exposure lag behind its end by about (k - 1) / 2 frames
+    for r in runs[1:]:
+        lag = r["lag"]
+        assert lag["expected_lag_frames"] == -(r["k"] - 1) / 2
+        assert abs(lag["median_lag_frames_all"] - lag["expected_lag_frames"]) <= 1.5
+    assert runs[2]["truth_centre"]["auc"] > runs[2]["truth_end"]["auc"]
+    assert runs[1]["truth_end"]["no_large_errors"]["mean_error_m"] is not None
+    for name in ("exposures_truth_end.csv", "exposures_truth_centre.csv", "lag.csv"):
+        assert (out / name).is_file()
+
+
+def test_daynight_real_and_simulated(folders, tmp_path):
+    ref, qry, _ = folders
+    out = tmp_path / "dn"
+    res = studies.daynight(
+        ref,
+        qry,
+        out,
+        conditions={
+            "real": "real",
+            "dark": "dark:exposure=0.3,gain=2,seed=1",
+            "ref dark": f"src:{ref}+dark:exposure=0.5,gain=2",
+        },
+        size=(32, 16),
+        overrides={"ds": 5},
+        tolerance=1,
+        progress=False,
+        ks=(1, 3),
+    )
+    _check(out, {"study", "command", "python", "runs", "inputs", "settings"}, 4)
+    assert [r["condition"] for r in res["runs"]] == ["real", "dark", "ref dark"]
+    for r in res["runs"]:
+        e = r["evaluation"]
+        assert e["n_query"] == 40 and e["max_achievable_recall"] == pytest.approx(36 / 40)
+        assert {"auc", "recall_at_100p", "best_f1", "no_large_errors", "recall_at_k", "curve"} <= set(e)
+    # matching the traverse against a noisy copy of itself is easy
+    assert res["runs"][2]["evaluation"]["recall_at_100p"]["recall"] == pytest.approx(36 / 40)
+    assert res["runs"][0]["evaluation"]["auc"] > 0.5
+    cmd = res["command"]
+    assert cmd.startswith("python -m seqslam_rs study daynight --reference ")
+    assert "--condition" in cmd and "--set ds=5" in cmd and "--size 32x16" in cmd
+    # the rendered command reproduces the same numbers
+    out2 = tmp_path / "dn2"
+    argv = shlex.split(cmd)[4:]
+    argv[argv.index("--out") + 1] = str(out2)
+    assert studies.main(argv) == 0
+    res2 = json.loads((out2 / "results.json").read_text())
+    assert [r["evaluation"]["auc"] for r in res2["runs"]] == [r["evaluation"]["auc"] for r in res["runs"]]
+
+
+def test_daynight_truth_file_and_long_exposure(folders, tmp_path):
+    ref, qry, gt_csv = folders
+    out = tmp_path / "dn_file"
+    res = studies.daynight(
+        ref,
+        qry,
+        out,
+        conditions={"real": "real", "long": "long:k=3"},
+        truth=str(gt_csv),
+        size=(32, 16),
+        overrides={"ds": 5},
+        progress=False,
+        ks=(),
+        pairs=0,
+    )
+    real, long = (r["evaluation"] for r in res["runs"])
+    assert real["n_query"] == 40 and long["n_query"] == 38
+    assert real["n_with_truth"] == 40 and long["n_with_truth"] == 38
+    assert "recall_at_k" not in real
+
+
+def test_ranks_end_to_end(folders, tmp_path):
+    ref, qry, _ = folders
+    out = tmp_path / "ranks"
+    argv = [
+        "ranks",
+        "--reference",
+        str(ref),
+        "--query",
+        str(qry),
+        "--out",
+        str(out),
+        "--size",
+        "32x16",
+        "--bins",
+        "10",
+        "--no-progress",
+    ]
+    assert studies.main(argv) == 0
+    res = _check(out, {"study", "analysis", "cumulative", "params"}, 4)
+    a = res["analysis"]
+    assert set(a["summary"]) == set(ev.RANK_CONDITIONS)
+    for c in ev.RANK_CONDITIONS:
+        assert sum(a["histograms"][c]["counts"]) == 40
+        assert set(a["summary"][c]["pct_within"]) == {"10%", "20%", "50%"}
+    assert a["summary"]["patch"]["pct_rank1"] >= a["summary"]["raw"]["pct_rank1"]
+    assert (out / "ranks.csv").read_text().startswith("condition,queries,% rank 1")
+    # the Python equivalent recorded in the report gives the same numbers
+    exec(res["python"], {})
+    again = json.loads((out / "results.json").read_text())
+    assert again["analysis"] == a and again["python"] == res["python"]
+
+
+@pytest.mark.parametrize(
+    "param, values, stage",
+    [
+        ("ds", ["3", "5", "8"], "search"),
+        ("r_window", ["4", "10"], "enhance"),
+        ("patch_size", ["4", "8"], "templates"),
+        ("size", ["16x8", "32x16"], "size"),
+    ],
+)
+def test_sweep_end_to_end(folders, tmp_path, param, values, stage):
+    ref, qry, _ = folders
+    out = tmp_path / f"sweep_{param}"
+    argv = [
+        "sweep",
+        "--reference",
+        str(ref),
+        "--query",
+        str(qry),
+        "--out",
+        str(out),
+        "--param",
+        param,
+        "--values",
+        *values,
+        "--tolerance",
+        "1",
+        *COMMON,
+    ]
+    assert studies.main(argv) == 0
+    res = _check(out, {"study", "runs", "param", "stage", "base_params"}, 2)
+    assert res["stage"] == stage and len(res["runs"]) == len(values)
+    # the reused matrices give exactly what a full run gives
+    last = res["runs"][-1]
+    size = tuple(last["size"])
+    from seqslam_rs.camera import Preprocess
+
+    a = load_folder(ref, Preprocess(size=size), progress=False).frames
+    b = load_folder(qry, Preprocess(size=size), progress=False).frames
+    r = s.match(a, b, params=s.Params.from_dict(last["params"]))
+    e = ev.evaluate(r, G.aligned(40, 40, 0), tolerance=1)
+    assert last["evaluation"]["auc"] == pytest.approx(e.auc)
+    assert last["evaluation"]["recall_at_100p"]["recall"] == pytest.approx(e.recall_at_100p.recall)
+
+
+def test_compare_end_to_end(folders, tmp_path):
+    ref, qry, gt_csv = folders
+    out = tmp_path / "cmp"
+    res = studies.compare(
+        ref,
+        qry,
+        out,
+        configs=["paper", "openseqslam", "short=paper,ds=4"],
+        truth=str(gt_csv),
+        size=(32, 16),
+        progress=False,
+    )
+    _check(out, {"study", "runs", "inputs"}, 4)
+    assert [r["label"] for r in res["runs"]] == ["paper", "openseqslam", "short"]
+    assert res["runs"][1]["evaluation"]["statistic"] == "ratio"
+    assert res["runs"][2]["params"]["ds"] == 4
+    assert "--config short=paper,ds=4" in res["command"]
+    assert (out / "compare.csv").is_file()
+
+
+def test_exit_codes(folders, tmp_path, capsys):
+    ref, qry, _ = folders
+    base = ["--reference", str(ref), "--query", str(qry), "--out", str(tmp_path / "x"), "--no-progress"]
+    assert studies.main([]) == 2
+    assert studies.main(["nope"]) == 2
+    assert studies.main(["ranks", *base, "--set", "dss=3"]) == 2
+    assert studies.main(["daynight", *base, "--condition", "a=blurry:k=3"]) == 2
+    assert studies.main(["sweep", *base, "--param", "nonsense", "--values", "1"]) == 2
+    assert studies.main(["compare", *base, "--config", "nopreset"]) == 2
+    # missing inputs are bad usage (as in the CLI); a failure while processing is 1
+    missing = ["--reference", str(tmp_path / "missing"), "--out", str(tmp_path / "y"), "--no-progress"]
+    assert studies.main(["ranks", *missing]) == 2
+    assert studies.main(["blur", str(tmp_path / "missing.avi"), "--out", str(tmp_path / "z")]) == 2
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "img0.png").write_bytes(b"not a png")
+    assert (
+        studies.main(["ranks", "--reference", str(bad), "--out", str(tmp_path / "w"), "--no-progress"]) == 1
+    )
+    assert studies.main(["blur", str(ref), "--out", str(tmp_path / "z")]) == 2  # not a video
+    assert studies.main(["--help"]) == 0
+    err = capsys.readouterr().err
+    assert "dss: unknown parameter" in err and "failed: cannot decode image file" in err
+
+
+def test_specifications():
+    c = studies.parse_chain("src:/x+long:ms=1000,fps=25+dark:exposure=0.2,gain=5,headlight=1")
+    assert c.source == "/x" and [k for k, _ in c.effects] == ["long", "dark"]
+    assert studies.parse_chain("real").real
+    with pytest.raises(studies.UsageError):
+        studies.parse_chain("long:fps=25")
+    with pytest.raises(studies.UsageError):
+        studies.parse_chain("dark:iso=800")
+    lab, p, spec = studies.parse_config("fast=paper,ds=20,vmax=1.5")
+    assert lab == "fast" and p.ds == 20 and p.vmax == 1.5 and spec == "paper,ds=20,vmax=1.5"
+    assert studies.parse_size("64x32") == (64, 32)
+    assert studies.parse_overrides(["ds=7", "window=centred"]) == {"ds": 7, "window": "centred"}
+    with pytest.raises(TypeError):
+        studies.ranks("a", "b", "c", bogus=1)
