@@ -102,8 +102,10 @@ def test_bad_matrices():
         match_matrix(np.zeros((30, 30, 1)))
     with pytest.raises(ValueError, match="matrix: expected a non-empty"):
         match_matrix(np.zeros((0, 30)))
-    with pytest.raises(ValueError, match="matrix: expected no NaN"):
+    with pytest.raises(ValueError, match=r"matrix: expected finite values or \+inf"):
         s.search(np.full((30, 30), np.nan))
+    with pytest.raises(ValueError, match="or -inf"):
+        s.search(np.full((30, 30), -np.inf))
 
 
 def test_match_matrix_and_descriptors_find_a_shifted_route():
@@ -197,3 +199,76 @@ def test_match_accepts_folders_and_traverses(tmp_path):
     from_traverse = match(load_traverse(str(tmp_path / "ref"), progress=False), frames)
     np.testing.assert_array_equal(from_folder.reference_index, match(frames, frames).reference_index)
     np.testing.assert_array_equal(from_traverse.reference_index, from_folder.reference_index)
+
+
+def test_non_finite_templates_and_frames_are_errors():
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (60, 16, 32), dtype=np.uint8)
+    p = Params(template_dtype="float32")
+    rt = s.patch_normalise(frames, p)
+    rt[20, 0] = np.nan
+    with pytest.raises(ValueError, match=r"reference: expected finite values, found NaN at "
+                                         r"\[template, value\] \[20, 0\]"):
+        s.match_templates(rt, s.patch_normalise(frames, p), params=p)
+    bad = frames.astype(np.float32)
+    bad[3, 2, 1] = np.inf
+    with pytest.raises(ValueError, match="frames: expected finite values"):
+        s.patch_normalise(bad)
+    with pytest.raises(ValueError, match="templates: expected finite values"):
+        s.Map(rt, p, (16, 32))
+
+
+@pytest.mark.parametrize("field, value, name", [("ds", 10**12, "ds"), ("vstep", 1e-13, "vstep"),
+                                                ("vstep", 1e-300, "vstep"), ("v_av", 1e19, "v_av"),
+                                                ("n_threads", 10**6, "n_threads")])
+def test_extreme_parameters_are_errors_not_crashes(field, value, name):
+    with pytest.raises(ValueError, match=f"^{name}: expected"):
+        Params(**{field: value})
+
+
+def test_velocity_grid_matches_the_documented_rule():
+    import oracle
+
+    vs = s.trajectories(vmin=1.0, vmax=1.0099999999, vstep=0.001)["velocities"]
+    assert vs == pytest.approx(oracle.velocities("trailing", 10, 1.0, 1.0099999999, 0.001, 1.0))
+
+
+def test_normalisation_is_shift_invariant():
+    rng = np.random.default_rng(0)
+    low = (rng.integers(0, 32, (100_000, 1)) / 128.0).astype(np.float32)
+    high = np.float32(1e5) + low
+    a, b = s.normalise_neighbourhood(low), s.normalise_neighbourhood(high)
+    # high holds low to float32's resolution at 1e5 (~0.008): compare within that.
+    assert np.abs(a - b).max() < 0.05
+
+
+def test_openseqslam_index_always_exists_and_ratio_is_defined():
+    rng = np.random.default_rng(1)
+    D = rng.random((60, 30)).astype(np.float32) + 1
+    D[58:] = 0
+    r = match_matrix(D, "openseqslam", vmin=0.1, vmax=0.2)
+    assert r.reference_index.max() < 60
+    i, j = np.arange(100)[:, None], np.arange(40)[None]
+    rep = match_matrix(np.where((i - j) % 25 == 0, 0.0, 1.0).astype(np.float32), "openseqslam")
+    ok = rep.reference_index >= 0
+    assert np.isfinite(rep.ratio[ok]).all() and ((rep.ratio[ok] >= 0) & (rep.ratio[ok] <= 1)).all()
+
+
+def test_distance_matrix_does_not_depend_on_threads():
+    rng = np.random.default_rng(2)
+    ref = (100 + 30 * rng.standard_normal((50, 512))).astype(np.float32)
+    qry = ref[:29].copy()
+    for metric in ["cosine", "euclidean"]:
+        one = s.distance_matrix(ref, qry, metric, params=Params(n_threads=1))
+        many = s.distance_matrix(ref, qry, metric, params=Params(n_threads=29))
+        np.testing.assert_array_equal(one, many)
+        assert np.abs(np.diagonal(one[:29])).max() < 1e-2
+        assert one.min() >= 0
+
+
+def test_localizer_map_of_another_template_size_is_an_error():
+    from seqslam_rs import _core
+
+    st = _core.OnlineState(Params().to_core(), 64, "localise", 0)
+    with pytest.raises(ValueError, match="map: expected templates of 64 values"):
+        st.step(np.zeros((10, 128), np.uint8), np.zeros(64, np.uint8), None, "auto", 1)

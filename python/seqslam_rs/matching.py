@@ -2,6 +2,9 @@
 
 Conventions (see ``docs/algorithm.md``): indices are 0-based; difference matrices are
 float32 ``[N, M]`` with **rows = reference, columns = query**; templates are ``[n, H*W]``.
+
+The Rust core releases the GIL while it computes and reads contiguous inputs in place:
+do not modify an array from another thread while a call that was given it is running.
 """
 
 from __future__ import annotations
@@ -167,8 +170,10 @@ def difference_matrix(
     p = _params(params, "paper", overrides)
     simd, n_threads = _exec(p)
     ref = np.asarray(reference)
-    if ref.ndim != 2 or ref.shape[1] == 0:
-        raise ValueError(f"reference: expected templates [N, D] with D >= 1, got shape {ref.shape}")
+    if ref.ndim != 2:
+        raise TypeError(f"reference: expected a 2-D array of templates [N, D], got shape {ref.shape}")
+    if ref.shape[0] == 0 or ref.shape[1] == 0:
+        raise ValueError(f"reference: expected non-empty templates [N, D], got shape {ref.shape}")
     n, d = ref.shape
     if p.sad_scale == "reference":
         divisor = float(n)

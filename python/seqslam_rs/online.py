@@ -83,6 +83,8 @@ class Map:
         h, w = self.frame_shape
         if t.shape[1] != h * w:
             raise ValueError(f"templates: expected {h * w} values per template for frames {h}x{w}")
+        if t.dtype == np.float32 and not np.isfinite(t).all():
+            raise ValueError("templates: expected finite values")
         if str(t.dtype) != self.params.template_dtype:
             raise ValueError(
                 f"templates: dtype {t.dtype} does not match params.template_dtype "

@@ -8,7 +8,10 @@ import os
 from dataclasses import dataclass, fields
 from typing import Any
 
-__all__ = ["Params", "PRESETS", "resolve_threads", "resolve_simd"]
+__all__ = ["Params", "PRESETS", "MAX_THREADS", "resolve_threads", "resolve_simd"]
+
+#: Most worker threads accepted (each stage spawns up to this many OS threads).
+MAX_THREADS = 1024
 
 _CHOICES: dict[str, tuple[str, ...]] = {
     "patch_mode": ("paper", "openseqslam"),
@@ -102,6 +105,13 @@ class Params:
         _num(self, "threshold")
         if self.patch_mode == "openseqslam" and self.template_dtype != "uint8":
             raise ValueError("template_dtype: expected 'uint8' with patch_mode='openseqslam'")
+        if self.n_threads is not None and self.n_threads > MAX_THREADS:
+            raise ValueError(f"n_threads: expected an integer <= {MAX_THREADS}, got {self.n_threads}")
+        # The trajectory set is built (and bounded: ds, number of velocities, offsets) by the
+        # core; building it here makes a bad combination an error at construction.
+        from . import _core
+
+        _core.trajectories(self.to_core())
 
     @classmethod
     def preset(cls, name: str, **overrides: Any) -> Params:
@@ -197,8 +207,10 @@ def resolve_threads(n_threads: int | None) -> int:
         return n_threads
     env = os.environ.get("SEQSLAM_RS_THREADS")
     if env is not None:
-        if not env.strip().isdigit() or int(env) < 1:
-            raise ValueError(f"SEQSLAM_RS_THREADS: expected an integer >= 1, got {env!r}")
+        if not env.strip().isdigit() or not 1 <= int(env) <= MAX_THREADS:
+            raise ValueError(
+                f"SEQSLAM_RS_THREADS: expected an integer from 1 to {MAX_THREADS}, got {env!r}"
+            )
         return int(env)
     try:
         return len(os.sched_getaffinity(0))

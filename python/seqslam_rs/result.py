@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
+import secrets
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,20 +21,27 @@ _VERSION = 1
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None]) -> Path:
-    """Writes a file atomically: ``write(f)`` fills a temporary file beside ``path``, which
-    then replaces ``path`` (with the mode ``open`` would give it); on any error the
-    temporary file is removed and ``path`` is left as it was."""
+    """Writes a file atomically: ``write(f)`` fills a new temporary file beside ``path``
+    (created with the mode ``open`` would give it), which then replaces ``path``; on any
+    error the temporary file is removed and ``path`` is left as it was."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=path.suffix)
+    for _ in range(100):
+        tmp = path.parent / f".tmp-{os.getpid()}-{secrets.token_hex(4)}{path.suffix}"
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            break
+        except FileExistsError:
+            continue
+    else:
+        raise FileExistsError(f"cannot create a temporary file beside {path}")
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it 0600
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     return path
 
@@ -56,7 +63,9 @@ class MatchResult:
             difference (paper) or sum (openseqslam). NaN where no sequence.
         ratio: float32 ``[M]`` in ``[0, 1]``, uniqueness: best score over the best score of
             anchors farther than ``r_exclude//2`` from it, both measured from the lowest possible
-            score (0 = unique, 1 = ambiguous). NaN where no sequence.
+            score (0 = unique or no other candidate, 1 = ambiguous, also when both are at that
+            lowest score). NaN where no sequence. (Only a user matrix given to ``search``
+            with cells below the floor of docs/algorithm.md can give a ratio above 1.)
         matched: bool ``[M]``, accepted by ``params.criterion``/``params.threshold``.
         params: the parameters used.
         difference: float32 ``[N, M]`` raw difference matrix (rows = reference, columns =

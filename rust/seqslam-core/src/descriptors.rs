@@ -3,7 +3,7 @@
 use crate::error::{Error, Result};
 use crate::sad::sad_f32;
 use crate::simd::SimdLevel;
-use crate::threads::for_row_chunks;
+use crate::threads::for_row_blocks;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 
@@ -41,7 +41,8 @@ fn squared_norms(set: &[f32], dim: usize) -> Vec<f64> {
 
 /// Distances `[n_rows, n_cols]` (row-major) between descriptors `rows` `[n_rows, dim]` and
 /// `cols` `[n_cols, dim]`; the pipeline passes queries as rows, references as columns.
-/// Cosine needs non-zero descriptors; inputs must be finite.
+/// Cosine needs non-zero descriptors; inputs must be finite. Products are in float64
+/// (faer, its own SIMD dispatch); results do not depend on `n_threads`.
 pub fn distance_matrix(
     rows: &[f32],
     cols: &[f32],
@@ -78,32 +79,43 @@ pub fn distance_matrix(
             }
         }
     }
-    let colm = MatRef::from_row_major_slice(cols, n_cols, dim);
+    // float64 Gram matrix: |a|^2 + |b|^2 - 2 a.b cancels badly in float32.
+    let wide = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+    let (rows64, cols64) = (wide(rows), wide(cols));
+    let colm = MatRef::from_row_major_slice(&cols64, n_cols, dim);
     let mut out = vec![0f32; n_rows * n_cols];
-    for_row_chunks(&mut out, n_cols, n_threads, |first, chunk| {
-        let nr = chunk.len() / n_cols;
-        let lhs = MatRef::from_row_major_slice(&rows[first * dim..(first + nr) * dim], nr, dim);
-        matmul(
-            MatMut::from_row_major_slice_mut(chunk, nr, n_cols),
-            Accum::Replace,
-            lhs,
-            colm.transpose(),
-            1.0f32,
-            Par::Seq,
-        );
-        for (i, row) in chunk.chunks_mut(n_cols).enumerate() {
-            let a = rn[first + i];
-            for (x, &b) in row.iter_mut().zip(&cn) {
-                let g = *x as f64;
-                *x = match metric {
-                    Metric::Cosine => (1.0 - g / (a * b).sqrt()) as f32,
-                    _ => (a + b - 2.0 * g).max(0.0).sqrt() as f32,
-                };
+    // Fixed blocks of query rows: each block's products do not depend on the thread count.
+    for_row_blocks(&mut out, n_cols, GEMM_ROWS, n_threads, |first, chunk| {
+        let mut gram = vec![0f64; GEMM_ROWS.min(chunk.len() / n_cols) * n_cols];
+        for (b, block) in chunk.chunks_mut(GEMM_ROWS * n_cols).enumerate() {
+            let nr = block.len() / n_cols;
+            let r0 = first + b * GEMM_ROWS;
+            let lhs = MatRef::from_row_major_slice(&rows64[r0 * dim..(r0 + nr) * dim], nr, dim);
+            let g = &mut gram[..nr * n_cols];
+            matmul(
+                MatMut::from_row_major_slice_mut(g, nr, n_cols),
+                Accum::Replace,
+                lhs,
+                colm.transpose(),
+                1.0f64,
+                Par::Seq,
+            );
+            for (i, (row, grow)) in block.chunks_mut(n_cols).zip(g.chunks(n_cols)).enumerate() {
+                let a = rn[r0 + i];
+                for ((x, &gv), &b) in row.iter_mut().zip(grow).zip(&cn) {
+                    *x = match metric {
+                        Metric::Cosine => (1.0 - gv / (a * b).sqrt()).clamp(0.0, 2.0) as f32,
+                        _ => (a + b - 2.0 * gv).max(0.0).sqrt() as f32,
+                    };
+                }
             }
         }
     });
     Ok(out)
 }
+
+/// Query rows per matrix product.
+const GEMM_ROWS: usize = 64;
 
 #[cfg(test)]
 mod tests {

@@ -42,17 +42,20 @@ fn paper_row_body(row: &mut [f32], h: usize, eps: f64, s1: &mut Vec<f64>, s2: &m
     s2.clear();
     s1.push(0.0);
     s2.push(0.0);
+    // Sums of (x - base) keep the variance exact for rows with a large common offset.
+    let base = row.iter().map(|&x| x as f64).sum::<f64>() / n.max(1) as f64;
     let (mut a, mut b) = (0.0f64, 0.0f64);
     for &x in row.iter() {
-        a += x as f64;
-        b += (x as f64) * (x as f64);
+        let y = x as f64 - base;
+        a += y;
+        b += y * y;
         s1.push(a);
         s2.push(b);
     }
     let cell = |x: f32, sum: f64, sq: f64, cnt: f64| {
         let mean = sum / cnt;
         let var = (sq / cnt - mean * mean).max(0.0);
-        ((x as f64 - mean) / (var.sqrt() + eps)) as f32
+        ((x as f64 - base - mean) / (var.sqrt() + eps)) as f32
     };
     // Interior cells have full windows: a branch-free loop the compiler vectorises.
     let (lo_end, hi_start) = (h.min(n), n.saturating_sub(h).max(h.min(n)));

@@ -112,8 +112,11 @@ impl Online {
             return Err(Error::invalid(
                 name,
                 format!(
-                    "{:?} templates as the parameters say",
-                    self.params.template_type
+                    "{} templates as the parameters say",
+                    match self.params.template_type {
+                        TemplateType::U8 => "uint8",
+                        TemplateType::F32 => "float32",
+                    }
                 ),
             ));
         }
@@ -148,7 +151,7 @@ impl Online {
         if let Some(a) = allowed {
             if a.len() != self.params.trajectories.velocities.len() {
                 return Err(Error::invalid(
-                    "velocity mask",
+                    "allowed",
                     format!("{} entries", self.params.trajectories.velocities.len()),
                 ));
             }

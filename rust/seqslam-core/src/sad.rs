@@ -1,7 +1,8 @@
 //! Sum of absolute differences between two sets of templates (eq. 1), register- and
 //! cache-blocked, multithreaded, with the instruction set chosen at run time.
 //!
-//! Output `[n_rows, n_cols]` row-major: `out[r * n_cols + c] = SAD(rows[r], cols[c]) / divisor`.
+//! Output `[n_rows, n_cols]` row-major: `out[r * n_cols + c] = SAD(rows[r], cols[c]) / divisor`,
+//! divided in float64 so the uint8 result is the correctly rounded float32 of the exact ratio.
 //! The pipeline passes queries as `rows` and references as `cols` (query-major layout).
 
 use crate::error::{Error, Result};
@@ -16,7 +17,7 @@ const COL_BLOCK: usize = 128;
 type Tile<'a, T> = [&'a [T]; TILE];
 /// `R` row templates against a [`Tile`] of column templates.
 type Rows<'a, T, const R: usize> = [&'a [T]; R];
-type Kernel<T, const R: usize> = fn(&Rows<T, R>, &Tile<T>) -> [[f32; TILE]; R];
+type Kernel<T, const R: usize> = fn(&Rows<T, R>, &Tile<T>) -> [[f64; TILE]; R];
 
 fn check_sets(rows: usize, cols: usize, d: usize) -> Result<()> {
     if d == 0 {
@@ -65,10 +66,10 @@ fn drive<T: Sync>(
                 let ctile: Tile<T> =
                     std::array::from_fn(|i| template(cols, d, ct0 + i.min(nc - 1)));
                 let stride = out_rows.len() / row_set.len();
-                let mut put = |i: usize, sums: &[f32; TILE]| {
+                let mut put = |i: usize, sums: &[f64; TILE]| {
                     let dst = &mut out_rows[i * stride + ct0 - out_c0..][..nc];
                     for (o, s) in dst.iter_mut().zip(sums) {
-                        *o = s / divisor;
+                        *o = (s / divisor as f64) as f32;
                     }
                 };
                 if row_set.len() == 1 {
@@ -114,8 +115,8 @@ fn sad_u8_scalar(a: &[u8], b: &[u8]) -> u64 {
     a.iter().zip(b).map(|(&x, &y)| x.abs_diff(y) as u64).sum()
 }
 
-fn tile_u8_scalar<const R: usize>(r: &Rows<u8, R>, c: &Tile<u8>) -> [[f32; TILE]; R] {
-    std::array::from_fn(|i| std::array::from_fn(|j| sad_u8_scalar(r[i], c[j]) as f32))
+fn tile_u8_scalar<const R: usize>(r: &Rows<u8, R>, c: &Tile<u8>) -> [[f64; TILE]; R] {
+    std::array::from_fn(|i| std::array::from_fn(|j| sad_u8_scalar(r[i], c[j]) as f64))
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -126,7 +127,7 @@ mod x86 {
     /// 4 x 4 tile with vpsadbw on 64-byte vectors: 16 accumulators + 8 loads fit in the
     /// 32 zmm registers.
     #[target_feature(enable = "avx512f,avx512bw")]
-    pub fn tile_u8_avx512<const R: usize>(r: &Rows<u8, R>, c: &Tile<u8>) -> [[f32; TILE]; R] {
+    pub fn tile_u8_avx512<const R: usize>(r: &Rows<u8, R>, c: &Tile<u8>) -> [[f64; TILE]; R] {
         let d = r[0].len();
         let chunks = d / 64;
         let mut acc = [[_mm512_setzero_si512(); TILE]; R];
@@ -147,7 +148,7 @@ mod x86 {
         std::array::from_fn(|i| {
             std::array::from_fn(|j| {
                 (_mm512_reduce_add_epi64(acc[i][j]) as u64
-                    + sad_u8_scalar(&r[i][tail..], &c[j][tail..])) as f32
+                    + sad_u8_scalar(&r[i][tail..], &c[j][tail..])) as f64
             })
         })
     }
@@ -155,11 +156,11 @@ mod x86 {
     /// Passes of up to 2 x 4 with vpsadbw on 32-byte vectors (8 accumulators + 6 loads of
     /// the 16 ymm registers).
     #[target_feature(enable = "avx2")]
-    pub fn tile_u8_avx2<const R: usize>(r: &Rows<u8, R>, c: &Tile<u8>) -> [[f32; TILE]; R] {
+    pub fn tile_u8_avx2<const R: usize>(r: &Rows<u8, R>, c: &Tile<u8>) -> [[f64; TILE]; R] {
         let d = r[0].len();
         let chunks = d / 32;
         let tail = chunks * 32;
-        let mut out = [[0f32; TILE]; R];
+        let mut out = [[0f64; TILE]; R];
         for half in 0..R.div_ceil(2) {
             let rows = [r[2 * half], r[(2 * half + 1).min(R - 1)]];
             let mut acc = [[_mm256_setzero_si256(); TILE]; 2];
@@ -183,7 +184,7 @@ mod x86 {
                     unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast(), acc[i][j]) };
                     let s: u64 =
                         lanes.iter().sum::<u64>() + sad_u8_scalar(&rows[i][tail..], &c[j][tail..]);
-                    out[2 * half + i][j] = s as f32;
+                    out[2 * half + i][j] = s as f64;
                 }
             }
         }
@@ -202,7 +203,7 @@ mod x86 {
     /// 4 x 4 float32 tile: lane `l` of pair `(i, j)` sums `|r_i[k + l] - c_j[k + l]|` over
     /// 16-value chunks `k`, as the scalar kernel does.
     #[target_feature(enable = "avx512f")]
-    pub fn tile_f32_avx512<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>) -> [[f32; TILE]; R] {
+    pub fn tile_f32_avx512<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>) -> [[f64; TILE]; R] {
         let d = r[0].len();
         let tail = d - d % 16;
         let mut acc = [[_mm512_setzero_ps(); TILE]; R];
@@ -220,18 +221,18 @@ mod x86 {
         }
         std::array::from_fn(|i| {
             std::array::from_fn(|j| {
-                super::finish_f32(lanes512(acc[i][j]), &r[i][tail..], &c[j][tail..])
+                super::finish_f32(lanes512(acc[i][j]), &r[i][tail..], &c[j][tail..]) as f64
             })
         })
     }
 
     /// As [`tile_f32_avx512`] with each 16-lane accumulator held as two ymm halves.
     #[target_feature(enable = "avx2")]
-    pub fn tile_f32_avx2<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>) -> [[f32; TILE]; R] {
+    pub fn tile_f32_avx2<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>) -> [[f64; TILE]; R] {
         let d = r[0].len();
         let tail = d - d % 16;
         let sign = _mm256_set1_ps(-0.0);
-        let mut out = [[0f32; TILE]; R];
+        let mut out = [[0f64; TILE]; R];
         for i in 0..R {
             let mut acc = [[_mm256_setzero_ps(); 2]; TILE];
             for k in (0..tail).step_by(16) {
@@ -258,7 +259,7 @@ mod x86 {
                     _mm256_storeu_ps(lanes.as_mut_ptr(), acc[j][0]);
                     _mm256_storeu_ps(lanes.as_mut_ptr().add(8), acc[j][1]);
                 }
-                out[i][j] = super::finish_f32(lanes, &r[i][tail..], &c[j][tail..]);
+                out[i][j] = super::finish_f32(lanes, &r[i][tail..], &c[j][tail..]) as f64;
             }
         }
         out
@@ -286,7 +287,7 @@ fn finish_f32(mut lanes: [f32; F32_LANES], r_tail: &[f32], c_tail: &[f32]) -> f3
             .sum::<f32>()
 }
 
-fn tile_f32_scalar<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>) -> [[f32; TILE]; R] {
+fn tile_f32_scalar<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>) -> [[f64; TILE]; R] {
     let d = r[0].len();
     let tail = d - d % F32_LANES;
     std::array::from_fn(|i| {
@@ -300,7 +301,7 @@ fn tile_f32_scalar<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>) -> [[f32; TI
                     lanes[l] += (rc[l] - cc[l]).abs();
                 }
             }
-            finish_f32(lanes, &r[i][tail..], &c[j][tail..])
+            finish_f32(lanes, &r[i][tail..], &c[j][tail..]) as f64
         })
     })
 }

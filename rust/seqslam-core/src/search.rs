@@ -85,19 +85,53 @@ impl Trajectories {
                 format!("a finite number > 0, got {v_av}"),
             ));
         }
+        if ds > MAX_DS {
+            return Err(Error::invalid(
+                "ds",
+                format!("an integer <= {MAX_DS}, got {ds}"),
+            ));
+        }
+        // Velocities are counted before anything is allocated: a tiny vstep is an error,
+        // not an exhausted memory.
+        let count = |lo: f64, hi: f64, step: f64| ((hi - lo) / step + 1e-9).floor() + 1.0;
+        let n_v = match window {
+            Window::OpenSeqSlam => count(vmin, vmax, 1.0 / (ds + ds % 2) as f64),
+            _ => count(vmin, vmax, vstep),
+        };
+        if n_v > MAX_VELOCITIES as f64 {
+            return Err(Error::invalid(
+                "vstep",
+                format!("at most {MAX_VELOCITIES} velocities between vmin and vmax, got {n_v:.0}"),
+            ));
+        }
+        if v_av * vmax * ds as f64 > MAX_OFFSET {
+            return Err(Error::invalid(
+                "v_av",
+                format!(
+                    "v_av * vmax * ds <= {MAX_OFFSET:e} reference frames, got {:e}",
+                    v_av * vmax * ds as f64
+                ),
+            ));
+        }
         let (query_offsets, velocities, report_offset): (Vec<isize>, Vec<f64>, usize) = match window
         {
             Window::OpenSeqSlam => {
                 let ds = ds + ds % 2;
                 let (lo, hi) = (vmin * ds as f64, vmax * ds as f64);
-                let n = ((hi - lo) + 1e-9).floor() as usize + 1;
-                let vs = (0..n).map(|i| (lo + i as f64) / ds as f64).collect();
+                let vs = (0..)
+                    .map(|i| lo + i as f64)
+                    .take_while(|&m| m <= hi + 1e-9)
+                    .map(|m| m / ds as f64)
+                    .collect();
                 let half = (ds / 2) as isize;
                 ((-half..=half).collect(), vs, ds / 2)
             }
             Window::Trailing | Window::Centred => {
-                let n = ((vmax - vmin) / vstep + 1e-9).floor() as usize + 1;
-                let vs = (0..n).map(|i| v_av * (vmin + i as f64 * vstep)).collect();
+                let vs = (0..)
+                    .map(|i| vmin + i as f64 * vstep)
+                    .take_while(|&v| v <= vmax + 1e-9)
+                    .map(|v| v_av * v)
+                    .collect();
                 let first = match window {
                     Window::Trailing => -(ds as isize - 1),
                     _ => -((ds as isize - 1) / 2),
@@ -140,7 +174,8 @@ impl Trajectories {
     fn anchor_range(&self, vi: usize, n_ref: usize) -> Option<(usize, usize)> {
         let offs = &self.ref_offsets[vi];
         let lo = (-offs.iter().copied().min().unwrap_or(0)).max(0) as usize;
-        let top = *offs.iter().max().unwrap_or(&0);
+        // The reported index (anchor + report_offset) must exist too.
+        let top = (*offs.iter().max().unwrap_or(&0)).max(self.report_offset as isize);
         let hi = n_ref as isize - 1 - top.max(0);
         (hi >= lo as isize).then_some((lo, hi as usize))
     }
@@ -173,6 +208,13 @@ impl Trajectories {
         Ok(())
     }
 }
+
+/// Longest sequence accepted, query frames.
+pub const MAX_DS: usize = 100_000;
+/// Most velocities accepted in one search.
+pub const MAX_VELOCITIES: usize = 10_000;
+/// Largest reference offset a trajectory may reach, frames.
+pub const MAX_OFFSET: f64 = 1e9;
 
 /// Options of the search and selection.
 #[derive(Debug, Clone, PartialEq)]
@@ -446,7 +488,7 @@ fn best_scalar(
 
 /// Searches one query: `rows` are the `L` normalised rows (length >= `n_ref`) of the
 /// query frames `j + t_k`; anchors range over `0 .. n_ref`. `allowed` restricts the
-/// velocities (an odometry hint); `level` must come from `SimdLevel::resolve`.
+/// velocities (an odometry hint). A `level` this CPU lacks falls back to scalar code.
 pub fn search_query(
     rows: &[&[f32]],
     n_ref: usize,
@@ -456,9 +498,10 @@ pub fn search_query(
     level: SimdLevel,
     s: &mut Scratch,
 ) -> QueryMatch {
+    let level = SimdLevel::resolve(Some(level)).unwrap_or(SimdLevel::Scalar);
     match level {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: the caller resolved the level against this CPU.
+        // SAFETY: `resolve` checked that the CPU supports the level.
         SimdLevel::Avx512 => unsafe { best_avx512(rows, n_ref, traj, allowed, s) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
@@ -466,13 +509,15 @@ pub fn search_query(
         _ => best_scalar(rows, n_ref, traj, allowed, s),
     }
     let l = traj.len();
-    let (scale, floor) = match opts.score {
-        Score::Mean => (1.0 / l as f32, opts.floor_cell),
-        Score::Sum => (1.0, opts.floor_cell * l as f32),
+    let floor = match opts.score {
+        Score::Mean => {
+            for b in s.best.iter_mut() {
+                *b /= l as f32;
+            }
+            opts.floor_cell
+        }
+        Score::Sum => opts.floor_cell * l as f32,
     };
-    for b in s.best.iter_mut() {
-        *b *= scale;
-    }
     match select(&s.best, opts.exclusion_half, floor) {
         Some(Selection {
             anchor,

@@ -17,7 +17,8 @@ pub struct Selection {
     pub anchor: usize,
     /// Its score.
     pub score: f32,
-    /// `(score - floor) / (second - floor)`; 0 when no other anchor is valid.
+    /// `(score - floor) / (second - floor)`; 0 when no other anchor is valid, 1 when both
+    /// are at the floor.
     pub ratio: f32,
 }
 
@@ -43,10 +44,13 @@ pub fn select(best: &[f32], exclusion_half: usize, floor: f32) -> Option<Selecti
         .chain(&best[hi..])
         .copied()
         .fold(f32::INFINITY, f32::min);
-    let ratio = if second.is_finite() {
-        ((score as f64 - floor as f64) / (second as f64 - floor as f64)) as f32
-    } else {
+    let ratio = if !second.is_finite() {
         0.0
+    } else if second as f64 == floor as f64 {
+        // Best and second best both at the floor: as ambiguous as it gets.
+        1.0
+    } else {
+        ((score as f64 - floor as f64) / (second as f64 - floor as f64)) as f32
     };
     Some(Selection {
         anchor,

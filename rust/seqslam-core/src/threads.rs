@@ -16,13 +16,28 @@ pub fn for_row_chunks<T: Send, F>(data: &mut [T], row_len: usize, n_threads: usi
 where
     F: Fn(usize, &mut [T]) + Sync,
 {
+    for_row_blocks(data, row_len, 1, n_threads, work)
+}
+
+/// As [`for_row_chunks`], but every chunk starts at a multiple of `block_rows` rows, so
+/// that work done per block does not depend on the thread count.
+pub fn for_row_blocks<T: Send, F>(
+    data: &mut [T],
+    row_len: usize,
+    block_rows: usize,
+    n_threads: usize,
+    work: F,
+) where
+    F: Fn(usize, &mut [T]) + Sync,
+{
     let n_rows = data.len().checked_div(row_len).unwrap_or(0);
-    let n_threads = n_threads.clamp(1, n_rows.max(1));
+    let n_blocks = n_rows.div_ceil(block_rows.max(1));
+    let n_threads = n_threads.clamp(1, n_blocks.max(1));
     if n_threads == 1 {
         work(0, data);
         return;
     }
-    let rows_per = n_rows.div_ceil(n_threads);
+    let rows_per = n_blocks.div_ceil(n_threads) * block_rows.max(1);
     std::thread::scope(|scope| {
         for (i, chunk) in data.chunks_mut(rows_per * row_len).enumerate() {
             let work = &work;

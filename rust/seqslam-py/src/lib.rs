@@ -76,11 +76,33 @@ fn query_major(a: ArrayView2<'_, f32>) -> Vec<f32> {
     }
 }
 
-fn check_finite(values: &[f32], name: &str) -> PyResult<()> {
-    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+/// Rejects non-finite values of a row-major buffer with `row_len` values per row,
+/// naming the position as `[row, column]` (callers pass the user's orientation).
+fn check_finite<T: Copy + Into<f64>>(
+    values: &[T],
+    row_len: usize,
+    name: &str,
+    axes: &str,
+) -> PyResult<()> {
+    if let Some(i) = values.iter().position(|&v| !v.into().is_finite()) {
+        let (r, c) = (i / row_len.max(1), i % row_len.max(1));
         return Err(PyValueError::new_err(format!(
-            "{name}: expected finite values, found {} at flat index {i}",
-            values[i]
+            "{name}: expected finite values, found {} at {axes} [{r}, {c}]",
+            values[i].into()
+        )));
+    }
+    Ok(())
+}
+
+/// As [`check_finite`] for a query-major buffer `[n_query, n_ref]` of a user `[n_ref, n_query]`
+/// matrix: the position is reported as `[reference, query]`.
+fn check_finite_matrix(qm: &[f32], n_ref: usize, name: &str) -> PyResult<()> {
+    if let Some(i) = qm.iter().position(|v| !v.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected finite values, found {} at [reference, query] = [{}, {}]",
+            qm[i],
+            i % n_ref.max(1),
+            i / n_ref.max(1)
         )));
     }
     Ok(())
@@ -332,6 +354,7 @@ mod _core {
                     let view = a.as_array();
                     let data = contiguous3(&view);
                     let d = shape.height * shape.width;
+                    check_finite(&data, d, "frames", "[frame, pixel]")?;
                     return if dtype == "uint8" {
                         let out = compute(py, || {
                             seqslam_core::patch::normalise_u8(
@@ -434,7 +457,7 @@ mod _core {
         let a = float_matrix(matrix, "matrix")?;
         let (n, m) = (a.shape()[0], a.shape()[1]);
         let mut qm = query_major(a.as_array());
-        check_finite(&qm, "matrix")?;
+        check_finite_matrix(&qm, n, "matrix")?;
         compute(py, || {
             seqslam_core::enhance::normalise_neighbourhood(
                 &mut qm, n, r_window, mode, level, n_threads,
@@ -461,9 +484,9 @@ mod _core {
         let a = float_matrix(matrix, "matrix")?;
         let (n, m) = (a.shape()[0], a.shape()[1]);
         let qm = query_major(a.as_array());
-        if qm.iter().any(|v| v.is_nan()) {
+        if qm.iter().any(|v| v.is_nan() || *v == f32::NEG_INFINITY) {
             return Err(PyValueError::new_err(
-                "matrix: expected no NaN (use +inf for cells never to be matched)",
+                "matrix: expected finite values or +inf (cells never to be matched), found NaN or -inf",
             ));
         }
         let matches = compute(py, || {
@@ -572,17 +595,20 @@ mod _core {
                         .extract::<PyReadonlyArray2<'py, f32>>()
                         .map_err(|_| bad())?;
                     let v = r.as_array();
-                    Ok((
-                        Templates::F32(contiguous2(&v).into_owned()),
-                        r.shape()[0],
-                        r.shape()[1],
-                    ))
+                    let t = contiguous2(&v).into_owned();
+                    check_finite(&t, r.shape()[1].max(1), name, "[template, value]")?;
+                    Ok((Templates::F32(t), r.shape()[0], r.shape()[1]))
                 }
             }
         };
         let (rt, n, d) = owned(reference, "reference")?;
         let (qt, m, dq) = owned(query, "query")?;
-        if d != dq || d == 0 || n == 0 || m == 0 {
+        if n == 0 || d == 0 {
+            return Err(PyValueError::new_err(format!(
+                "reference: expected non-empty templates [N, D], got [{n}, {d}]"
+            )));
+        }
+        if d != dq || m == 0 {
             return Err(PyValueError::new_err(format!(
                 "query: expected non-empty templates of the reference's {d} values, got [{m}, {dq}]"
             )));
@@ -617,7 +643,7 @@ mod _core {
             )));
         }
         let qm = query_major(a.as_array());
-        check_finite(&qm, "matrix")?;
+        check_finite_matrix(&qm, n, "matrix")?;
         let out = compute(py, || {
             pipeline::match_difference(qm, n, &p, keep_matrices, level, n_threads)
         })?;
@@ -655,8 +681,8 @@ mod _core {
         }
         let (rv, qv) = (r.as_array(), q.as_array());
         let (rs, qs) = (contiguous2(&rv), contiguous2(&qv));
-        check_finite(&rs, "reference")?;
-        check_finite(&qs, "query")?;
+        check_finite(&rs, k, "reference", "[descriptor, dimension]")?;
+        check_finite(&qs, k, "query", "[descriptor, dimension]")?;
         let out = compute(py, || {
             seqslam_core::descriptors::distance_matrix(&qs, &rs, k, metric, level, n_threads)
         })?;
@@ -756,6 +782,24 @@ mod _core {
             let t32 = template.extract::<PyReadonlyArray1<'py, f32>>().ok();
             let tv8 = t8.as_ref().map(|a| a.as_array().to_vec());
             let tv32 = t32.as_ref().map(|a| a.as_array().to_vec());
+            if let Some(t) = &tv32 {
+                check_finite(t, t.len().max(1), "template", "[0, value]")?;
+            }
+            let map_d = map_u8
+                .as_ref()
+                .map(|a| a.shape()[1])
+                .or(map_f32.as_ref().map(|a| a.shape()[1]));
+            let d = tv8
+                .as_ref()
+                .map(|t| t.len())
+                .or(tv32.as_ref().map(|t| t.len()));
+            if let (Some(md), Some(td)) = (map_d, d) {
+                if md != td {
+                    return Err(PyValueError::new_err(format!(
+                        "map: expected templates of {td} values like the frame's, got {md}"
+                    )));
+                }
+            }
             let tref = match (&tv8, &tv32) {
                 (Some(t), _) => TemplatesRef::U8(t),
                 (_, Some(t)) => TemplatesRef::F32(t),
