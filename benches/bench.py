@@ -64,13 +64,19 @@ def nordland():
 
 
 def peak_rss_mb(code: str) -> float:
-    """Peak resident memory (MiB) of a fresh interpreter running ``code``, minus the same
-    interpreter after only the imports and input creation (``# --- measure`` splits them)."""
+    """Peak resident memory (MiB) that the part of ``code`` after ``# --- measure`` adds to
+    a fresh interpreter: the kernel's peak (VmHWM) is reset after the setup part through
+    ``/proc/self/clear_refs``, then compared with the resident size at that point."""
     setup, work = code.split("# --- measure\n")
     script = setup + (
-        "import resource, gc\ngc.collect()\n"
-        "base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
-        + work + "\nprint(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base)\n"
+        "import gc\ngc.collect()\n"
+        "def status(key):\n"
+        "    with open('/proc/self/status') as f:\n"
+        "        return next(int(l.split()[1]) for l in f if l.startswith(key))\n"
+        "with open('/proc/self/clear_refs', 'w') as f:\n"
+        "    f.write('5')\n"
+        "base = status('VmRSS:')\n"
+        + work + "\nprint(status('VmHWM:') - base)\n"
     )
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
     return int(out.stdout.split()[-1]) / 1024
@@ -113,12 +119,12 @@ def bench_pipeline(n, ds, skip_numpy):
         rec["ratio"] = rec["numpy_s"] / rec["rust_s"]
     matrix_mb = n * n * 4 / 2**20
     rec["matrix_MiB"] = matrix_mb
-    rec["peak_extra_MiB"] = peak_rss_mb(
-        "import numpy as np, seqslam_rs as s\n"
-        f"rng = np.random.default_rng(0)\nf = rng.integers(0, 256, ({n}, 32, 64), dtype=np.uint8)\n"
-        "t = s.patch_normalise(f)\nq = t.copy()\n# --- measure\n"
-        f"s.match_templates(t, q, ds={ds})\n"
-    )
+    setup = ("import numpy as np, seqslam_rs as s\n"
+             f"rng = np.random.default_rng(0)\nf = rng.integers(0, 256, ({n}, 32, 64), dtype=np.uint8)\n"
+             "t = s.patch_normalise(f)\nq = t.copy()\n# --- measure\n")
+    rec["peak_extra_MiB"] = peak_rss_mb(setup + f"s.match_templates(t, q, ds={ds})\n")
+    rec["peak_extra_keep_matrices_MiB"] = peak_rss_mb(
+        setup + f"r = s.match_templates(t, q, ds={ds}, keep_matrices=True)\n")
     return rec
 
 
@@ -209,7 +215,8 @@ def markdown(results) -> str:
         if "numpy_scaled_from_rows" in r:
             notes.append(f"numpy scaled from {r['numpy_scaled_from_rows']} query rows")
         if "peak_extra_MiB" in r:
-            notes.append(f"peak +{r['peak_extra_MiB']:.0f} MiB for a {r['matrix_MiB']:.0f} MiB matrix")
+            notes.append(f"peak +{r['peak_extra_MiB']:.0f} MiB for a {r['matrix_MiB']:.0f} MiB matrix "
+                         f"(+{r['peak_extra_keep_matrices_MiB']:.0f} MiB returning both matrices)")
         if "recall_pm2_paper" in r:
             notes.append(f"recall +-2: paper {r['recall_pm2_paper']:.3f}, "
                          f"openseqslam {r['recall_pm2_openseqslam']:.3f} "
