@@ -45,16 +45,16 @@ fn template<T>(set: &[T], d: usize, i: usize) -> &[T] {
     &set[i * d..(i + 1) * d]
 }
 
-/// Runs `tile` over every 4 x 4 block of (row, column) templates, cache-blocked over
+/// Runs `tile_r` over every `R` x 4 block of (row, column) templates, cache-blocked over
 /// columns, rows split across threads; pads partial tiles with repeated templates.
 /// A single row (the online case) is split across threads by columns instead.
-fn drive<T: Sync>(
+fn drive<T: Sync, const R: usize>(
     rows: &[T],
     cols: &[T],
     d: usize,
     divisor: f32,
     n_threads: usize,
-    tile4: Kernel<T, TILE>,
+    tile_r: Kernel<T, R>,
     tile1: Kernel<T, 1>,
 ) -> Vec<f32> {
     let (n_rows, n_cols) = (rows.len() / d, cols.len() / d);
@@ -75,8 +75,8 @@ fn drive<T: Sync>(
                 if row_set.len() == 1 {
                     put(0, &tile1(&[row_set[0]], &ctile)[0]);
                 } else {
-                    let rt: Tile<T> = std::array::from_fn(|i| row_set[i.min(row_set.len() - 1)]);
-                    for (i, sums) in tile4(&rt, &ctile).iter().enumerate().take(row_set.len()) {
+                    let rt: Rows<T, R> = std::array::from_fn(|i| row_set[i.min(row_set.len() - 1)]);
+                    for (i, sums) in tile_r(&rt, &ctile).iter().enumerate().take(row_set.len()) {
                         put(i, sums);
                     }
                 }
@@ -93,8 +93,8 @@ fn drive<T: Sync>(
         let chunk_rows = chunk.len() / n_cols;
         for c0 in (0..n_cols).step_by(COL_BLOCK) {
             let c_end = (c0 + COL_BLOCK).min(n_cols);
-            for r0 in (0..chunk_rows).step_by(TILE) {
-                let nr = TILE.min(chunk_rows - r0);
+            for r0 in (0..chunk_rows).step_by(R) {
+                let nr = R.min(chunk_rows - r0);
                 let row_set: Vec<&[T]> = (0..nr)
                     .map(|i| template(rows, d, first_row + r0 + i))
                     .collect();
@@ -342,15 +342,28 @@ pub fn sad_u8(
 ) -> Result<Vec<f32>> {
     check_sets(rows.len(), cols.len(), d)?;
     let level = SimdLevel::resolve(Some(level))?;
-    Ok(drive(
-        rows,
-        cols,
-        d,
-        divisor,
-        n_threads,
-        kernels_u8::<TILE>(level),
-        kernels_u8::<1>(level),
-    ))
+    let one = kernels_u8::<1>(level);
+    Ok(match level {
+        // 6 x 4 tiles: 24 accumulators + 5 loads of the 32 zmm registers, fewer loads per SAD.
+        SimdLevel::Avx512 => drive(
+            rows,
+            cols,
+            d,
+            divisor,
+            n_threads,
+            kernels_u8::<6>(level),
+            one,
+        ),
+        _ => drive(
+            rows,
+            cols,
+            d,
+            divisor,
+            n_threads,
+            kernels_u8::<TILE>(level),
+            one,
+        ),
+    })
 }
 
 /// SAD of float32 templates, as [`sad_u8`]; accumulated in float32 lanes.
