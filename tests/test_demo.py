@@ -159,3 +159,13 @@ def test_demo_without_matplotlib(tmp_path, monkeypatch):
     assert cli.main(["demo", "--out", str(out), "--frames", "40", "-q"]) == 0
     assert not (out / "matches.png").exists()
     assert "matches.png" not in _summary(out)["files"]
+
+
+def test_rerunning_the_default_demo_replaces_its_own_output(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["demo", "--quiet", "--frames", "120"]) == 0
+    assert cli.main(["demo", "--quiet", "--frames", "120"]) == 0
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "mine.txt").write_text("keep")
+    assert cli.main(["demo", "--quiet", "--frames", "120", "--out", "other"]) == 2
+    assert (tmp_path / "other" / "mine.txt").read_text() == "keep"

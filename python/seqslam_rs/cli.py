@@ -1037,6 +1037,13 @@ def _report_match(out: Path, ref: Any, qry: Any, summary: dict, t_match: float) 
 # ---------------------------------------------------------------------------------------
 
 
+def _is_demo_output(out: Path) -> bool:
+    try:
+        return json.loads((out / "summary.json").read_text()).get("command") == "demo"
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def _cmd_demo(args: argparse.Namespace, argv: list[str]) -> int:
     from .camera import Preprocess
     from .demo import STEP, make_demo
@@ -1046,6 +1053,9 @@ def _cmd_demo(args: argparse.Namespace, argv: list[str]) -> int:
 
     t_start = time.perf_counter()
     out = Path(os.path.expanduser(args.out))
+    # Re-running the README's first command replaces the previous demo output in the
+    # default folder; any other existing folder still needs --overwrite.
+    args.overwrite = args.overwrite or (args.out == DEMO_OUT and _is_demo_output(out))
     _check_out(out, args.overwrite)
     params = Params.preset("paper")
     summary = _summary("demo", argv, "paper", params)
