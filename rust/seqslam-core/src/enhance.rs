@@ -35,37 +35,173 @@ fn window(i: usize, h: usize, n: usize) -> (usize, usize) {
     (i.saturating_sub(h), (i + h).min(n - 1))
 }
 
+/// The constants of one row's normalisation.
+#[derive(Clone, Copy)]
+struct RowStats {
+    /// 1 / cells per full window.
+    inv_cnt: f64,
+    /// The row mean the prefix sums are taken from.
+    base: f64,
+    /// Added to the std.
+    eps: f32,
+}
+
+/// Window sums `a1 - a0` (of `x - base`) and `b1 - b0` (squares) -> normalised cells of the
+/// interior (full windows); returns how many leading cells it did (the rest are scalar).
+type Interior = fn(&mut [f32], [&[f64]; 4], RowStats) -> usize;
+
+/// One normalised cell: window moments in float64, the final z-score in float32.
 #[inline(always)]
-fn paper_row_body(row: &mut [f32], h: usize, eps: f64, s1: &mut Vec<f64>, s2: &mut Vec<f64>) {
+fn cell(x: f32, sum: f64, sq: f64, inv_cnt: f64, st: RowStats) -> f32 {
+    let mean = sum * inv_cnt;
+    let var = (sq * inv_cnt - mean * mean).max(0.0);
+    let num = (x as f64 - st.base - mean) as f32;
+    num / ((var as f32).sqrt() + st.eps)
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::RowStats;
+    use std::arch::x86_64::*;
+
+    /// The interior of [`super::paper_row_body`], eight cells per step, the same operations
+    /// in the same order as [`super::cell`] (so the same bits).
+    #[target_feature(enable = "avx512f")]
+    pub fn interior_avx512(x: &mut [f32], s: [&[f64]; 4], st: RowStats) -> usize {
+        let [a1, a0, b1, b0] = s;
+        let (inv, base, zero) = (
+            _mm512_set1_pd(st.inv_cnt),
+            _mm512_set1_pd(st.base),
+            _mm512_setzero_pd(),
+        );
+        let eps = _mm256_set1_ps(st.eps);
+        let m = x
+            .len()
+            .min(a1.len())
+            .min(a0.len())
+            .min(b1.len())
+            .min(b0.len());
+        let mut i = 0;
+        while i + 8 <= m {
+            // SAFETY: i + 8 <= m, the shortest of the five slices.
+            unsafe {
+                let xs = _mm512_cvtps_pd(_mm256_loadu_ps(x.as_ptr().add(i)));
+                let sum = _mm512_sub_pd(
+                    _mm512_loadu_pd(a1.as_ptr().add(i)),
+                    _mm512_loadu_pd(a0.as_ptr().add(i)),
+                );
+                let sq = _mm512_sub_pd(
+                    _mm512_loadu_pd(b1.as_ptr().add(i)),
+                    _mm512_loadu_pd(b0.as_ptr().add(i)),
+                );
+                let mean = _mm512_mul_pd(sum, inv);
+                let var = _mm512_max_pd(
+                    _mm512_sub_pd(_mm512_mul_pd(sq, inv), _mm512_mul_pd(mean, mean)),
+                    zero,
+                );
+                let num = _mm512_cvtpd_ps(_mm512_sub_pd(_mm512_sub_pd(xs, base), mean));
+                let std = _mm256_sqrt_ps(_mm512_cvtpd_ps(var));
+                _mm256_storeu_ps(
+                    x.as_mut_ptr().add(i),
+                    _mm256_div_ps(num, _mm256_add_ps(std, eps)),
+                );
+            }
+            i += 8;
+        }
+        i
+    }
+
+    /// As [`interior_avx512`], four cells per step.
+    #[target_feature(enable = "avx2")]
+    pub fn interior_avx2(x: &mut [f32], s: [&[f64]; 4], st: RowStats) -> usize {
+        let [a1, a0, b1, b0] = s;
+        let (inv, base, zero) = (
+            _mm256_set1_pd(st.inv_cnt),
+            _mm256_set1_pd(st.base),
+            _mm256_setzero_pd(),
+        );
+        let eps = _mm_set1_ps(st.eps);
+        let m = x
+            .len()
+            .min(a1.len())
+            .min(a0.len())
+            .min(b1.len())
+            .min(b0.len());
+        let mut i = 0;
+        while i + 4 <= m {
+            // SAFETY: i + 4 <= m, the shortest of the five slices.
+            unsafe {
+                let xs = _mm256_cvtps_pd(_mm_loadu_ps(x.as_ptr().add(i)));
+                let sum = _mm256_sub_pd(
+                    _mm256_loadu_pd(a1.as_ptr().add(i)),
+                    _mm256_loadu_pd(a0.as_ptr().add(i)),
+                );
+                let sq = _mm256_sub_pd(
+                    _mm256_loadu_pd(b1.as_ptr().add(i)),
+                    _mm256_loadu_pd(b0.as_ptr().add(i)),
+                );
+                let mean = _mm256_mul_pd(sum, inv);
+                let var = _mm256_max_pd(
+                    _mm256_sub_pd(_mm256_mul_pd(sq, inv), _mm256_mul_pd(mean, mean)),
+                    zero,
+                );
+                let num = _mm256_cvtpd_ps(_mm256_sub_pd(_mm256_sub_pd(xs, base), mean));
+                let std = _mm_sqrt_ps(_mm256_cvtpd_ps(var));
+                _mm_storeu_ps(x.as_mut_ptr().add(i), _mm_div_ps(num, _mm_add_ps(std, eps)));
+            }
+            i += 4;
+        }
+        i
+    }
+}
+
+fn interior_scalar(_: &mut [f32], _: [&[f64]; 4], _: RowStats) -> usize {
+    0
+}
+
+fn paper_row_body(
+    row: &mut [f32],
+    h: usize,
+    eps: f64,
+    s1: &mut Vec<f64>,
+    s2: &mut Vec<f64>,
+    interior: Interior,
+) {
     let n = row.len();
     s1.clear();
     s2.clear();
-    s1.push(0.0);
-    s2.push(0.0);
+    s1.resize(n + 1, 0.0);
+    s2.resize(n + 1, 0.0);
     // Sums of (x - base) keep the variance exact for rows with a large common offset.
     let base = row.iter().map(|&x| x as f64).sum::<f64>() / n.max(1) as f64;
     let (mut a, mut b) = (0.0f64, 0.0f64);
-    for &x in row.iter() {
+    for ((&x, p1), p2) in row.iter().zip(&mut s1[1..]).zip(&mut s2[1..]) {
         let y = x as f64 - base;
         a += y;
         b += y * y;
-        s1.push(a);
-        s2.push(b);
+        *p1 = a;
+        *p2 = b;
     }
-    let cell = |x: f32, sum: f64, sq: f64, cnt: f64| {
-        let mean = sum / cnt;
-        let var = (sq / cnt - mean * mean).max(0.0);
-        ((x as f64 - base - mean) / (var.sqrt() + eps)) as f32
-    };
-    // Interior cells have full windows: a branch-free loop the compiler vectorises.
-    let (lo_end, hi_start) = (h.min(n), n.saturating_sub(h).max(h.min(n)));
     let w = 2 * h + 1;
+    let st = RowStats {
+        inv_cnt: 1.0 / w as f64,
+        base,
+        eps: eps as f32,
+    };
+    // Interior cells have full windows: vector code where available, the rest scalar.
+    let (lo_end, hi_start) = (h.min(n), n.saturating_sub(h).max(h.min(n)));
     if hi_start > lo_end {
-        let cnt = w as f64;
-        let sums = s1[w..].iter().zip(&s1[..n + 1 - w]);
-        let sqs = s2[w..].iter().zip(&s2[..n + 1 - w]);
-        for ((x, (p1, q1)), (p2, q2)) in row[lo_end..hi_start].iter_mut().zip(sums).zip(sqs) {
-            *x = cell(*x, p1 - q1, p2 - q2, cnt);
+        let m = hi_start - lo_end;
+        let sums = [&s1[w..w + m], &s1[..m], &s2[w..w + m], &s2[..m]];
+        let done = interior(&mut row[lo_end..hi_start], sums, st);
+        for i in done..m {
+            row[lo_end + i] = cell(
+                row[lo_end + i],
+                s1[w + i] - s1[i],
+                s2[w + i] - s2[i],
+                st.inv_cnt,
+                st,
+            );
         }
     }
     for i in (0..lo_end).chain(hi_start..n) {
@@ -74,21 +210,10 @@ fn paper_row_body(row: &mut [f32], h: usize, eps: f64, s1: &mut Vec<f64>, s2: &m
             row[i],
             s1[hi + 1] - s1[lo],
             s2[hi + 1] - s2[lo],
-            (hi - lo + 1) as f64,
+            1.0 / (hi - lo + 1) as f64,
+            st,
         );
     }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn paper_row_avx512(row: &mut [f32], h: usize, eps: f64, s1: &mut Vec<f64>, s2: &mut Vec<f64>) {
-    paper_row_body(row, h, eps, s1, s2)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn paper_row_avx2(row: &mut [f32], h: usize, eps: f64, s1: &mut Vec<f64>, s2: &mut Vec<f64>) {
-    paper_row_body(row, h, eps, s1, s2)
 }
 
 fn paper_row(
@@ -99,15 +224,16 @@ fn paper_row(
     s1: &mut Vec<f64>,
     s2: &mut Vec<f64>,
 ) {
-    match level {
+    let interior: Interior = match level {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: callers pass a level that `SimdLevel::resolve` checked.
-        SimdLevel::Avx512 => unsafe { paper_row_avx512(row, h, eps, s1, s2) },
+        SimdLevel::Avx512 => |x, s, st| unsafe { x86::interior_avx512(x, s, st) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        SimdLevel::Avx2 => unsafe { paper_row_avx2(row, h, eps, s1, s2) },
-        _ => paper_row_body(row, h, eps, s1, s2),
-    }
+        SimdLevel::Avx2 => |x, s, st| unsafe { x86::interior_avx2(x, s, st) },
+        _ => interior_scalar,
+    };
+    paper_row_body(row, h, eps, s1, s2, interior)
 }
 
 /// MATLAB's `(x - mean(w)) ./ std(w)` on single data: float32, sequential sums.
