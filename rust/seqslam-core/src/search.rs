@@ -277,7 +277,6 @@ const BLOCK_FLOATS: usize = 8192;
 pub struct Scratch {
     best: Vec<f32>,
     best_v: Vec<u32>,
-    starts: Vec<usize>,
 }
 
 /// Anchors summed together in registers (4 zmm / 8 ymm registers of float32).
@@ -294,59 +293,45 @@ fn keep_better(acc: &[f32], best: &mut [f32], best_v: &mut [u32], vi: u32) {
     }
 }
 
-/// For `CHUNK` consecutive anchors: sums the cells of every row (row `k` from
-/// `starts[k] + i`) in row order and keeps the better of that sum and `best` (strict `<`,
-/// so the first velocity wins ties). Portable code: the oracle of the vector versions.
+/// For `CHUNK` consecutive anchors `i ..`: sums the cells of every row slice (`srcs[k]`
+/// holds row `k` from the block's first anchor on) in row order and keeps the better of
+/// that sum and `best` (strict `<`, so the first velocity wins ties). Portable code: the
+/// oracle of the vector versions. Callers guarantee `i + CHUNK <= srcs[k].len()`.
 #[inline(always)]
-fn chunk_scalar(
-    rows: &[&[f32]],
-    starts: &[usize],
-    i: usize,
-    best: &mut [f32],
-    best_v: &mut [u32],
-    vi: u32,
-) {
-    let mut acc: [f32; CHUNK] = rows[0][starts[0] + i..][..CHUNK].try_into().unwrap();
-    for (row, &st) in rows[1..].iter().zip(&starts[1..]) {
-        for (x, &y) in acc.iter_mut().zip(&row[st + i..][..CHUNK]) {
+fn chunk_scalar(srcs: &[&[f32]], i: usize, best: &mut [f32], best_v: &mut [u32], vi: u32) {
+    let mut acc: [f32; CHUNK] = srcs[0][i..i + CHUNK].try_into().unwrap();
+    for src in &srcs[1..] {
+        for (x, &y) in acc.iter_mut().zip(&src[i..i + CHUNK]) {
             *x += y;
         }
     }
     keep_better(&acc, &mut best[i..i + CHUNK], &mut best_v[i..i + CHUNK], vi);
 }
 
+/// The vector chunk kernels. Their callers guarantee `i + CHUNK <= srcs[k].len()` for every
+/// `k` and `i + CHUNK <= best.len() == best_v.len()`, which makes the unchecked loads sound.
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::CHUNK;
     use std::arch::x86_64::*;
 
     /// [`super::chunk_scalar`] with the 64 sums in four zmm registers.
     #[target_feature(enable = "avx512f")]
-    pub fn chunk_avx512(
-        rows: &[&[f32]],
-        starts: &[usize],
-        i: usize,
-        best: &mut [f32],
-        best_v: &mut [u32],
-        vi: u32,
-    ) {
-        let load = |k: usize, j: usize| {
-            let r = &rows[k][starts[k] + i..][..CHUNK];
-            // SAFETY: `r` holds CHUNK = 64 values; j < 4.
-            unsafe { _mm512_loadu_ps(r.as_ptr().add(16 * j)) }
-        };
-        let mut acc: [__m512; 4] = std::array::from_fn(|j| load(0, j));
-        for k in 1..rows.len() {
+    pub fn chunk_avx512(srcs: &[&[f32]], i: usize, best: &mut [f32], best_v: &mut [u32], vi: u32) {
+        // SAFETY (all loads and stores below): the module's caller contract, j < 4.
+        let load = |src: &[f32], j: usize| unsafe { _mm512_loadu_ps(src.as_ptr().add(i + 16 * j)) };
+        let mut acc: [__m512; 4] = std::array::from_fn(|j| load(srcs[0], j));
+        for src in &srcs[1..] {
             for (j, a) in acc.iter_mut().enumerate() {
-                *a = _mm512_add_ps(*a, load(k, j));
+                *a = _mm512_add_ps(*a, load(src, j));
             }
         }
-        let (b, bv) = (&mut best[i..i + CHUNK], &mut best_v[i..i + CHUNK]);
         let v = _mm512_set1_epi32(vi as i32);
         for (j, a) in acc.iter().enumerate() {
-            // SAFETY: `b` and `bv` hold 64 values; j < 4.
             unsafe {
-                let (pb, pv) = (b.as_mut_ptr().add(16 * j), bv.as_mut_ptr().add(16 * j));
+                let (pb, pv) = (
+                    best.as_mut_ptr().add(i + 16 * j),
+                    best_v.as_mut_ptr().add(i + 16 * j),
+                );
                 let old = _mm512_loadu_ps(pb);
                 let better = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(*a, old);
                 _mm512_storeu_ps(pb, _mm512_mask_mov_ps(old, better, *a));
@@ -358,31 +343,22 @@ mod x86 {
 
     /// [`super::chunk_scalar`] with the 64 sums in eight ymm registers.
     #[target_feature(enable = "avx2")]
-    pub fn chunk_avx2(
-        rows: &[&[f32]],
-        starts: &[usize],
-        i: usize,
-        best: &mut [f32],
-        best_v: &mut [u32],
-        vi: u32,
-    ) {
-        let load = |k: usize, j: usize| {
-            let r = &rows[k][starts[k] + i..][..CHUNK];
-            // SAFETY: `r` holds CHUNK = 64 values; j < 8.
-            unsafe { _mm256_loadu_ps(r.as_ptr().add(8 * j)) }
-        };
-        let mut acc: [__m256; 8] = std::array::from_fn(|j| load(0, j));
-        for k in 1..rows.len() {
+    pub fn chunk_avx2(srcs: &[&[f32]], i: usize, best: &mut [f32], best_v: &mut [u32], vi: u32) {
+        // SAFETY (all loads and stores below): the module's caller contract, j < 8.
+        let load = |src: &[f32], j: usize| unsafe { _mm256_loadu_ps(src.as_ptr().add(i + 8 * j)) };
+        let mut acc: [__m256; 8] = std::array::from_fn(|j| load(srcs[0], j));
+        for src in &srcs[1..] {
             for (j, a) in acc.iter_mut().enumerate() {
-                *a = _mm256_add_ps(*a, load(k, j));
+                *a = _mm256_add_ps(*a, load(src, j));
             }
         }
-        let (b, bv) = (&mut best[i..i + CHUNK], &mut best_v[i..i + CHUNK]);
         let v = _mm256_set1_epi32(vi as i32);
         for (j, a) in acc.iter().enumerate() {
-            // SAFETY: `b` and `bv` hold 64 values; j < 8.
             unsafe {
-                let (pb, pv) = (b.as_mut_ptr().add(8 * j), bv.as_mut_ptr().add(8 * j));
+                let (pb, pv) = (
+                    best.as_mut_ptr().add(i + 8 * j),
+                    best_v.as_mut_ptr().add(i + 8 * j),
+                );
                 let old = _mm256_loadu_ps(pb);
                 let better = _mm256_cmp_ps::<_CMP_LT_OQ>(*a, old);
                 _mm256_storeu_ps(pb, _mm256_blendv_ps(old, *a, better));
@@ -401,8 +377,9 @@ fn best_over_velocities_body(
     traj: &Trajectories,
     allowed: Option<&[bool]>,
     s: &mut Scratch,
-    chunk: impl Fn(&[&[f32]], &[usize], usize, &mut [f32], &mut [u32], u32),
+    chunk: impl Fn(&[&[f32]], usize, &mut [f32], &mut [u32], u32),
 ) {
+    let mut srcs: Vec<&[f32]> = Vec::with_capacity(rows.len());
     s.best.clear();
     s.best.resize(n_ref, f32::INFINITY);
     s.best_v.clear();
@@ -425,22 +402,26 @@ fn best_over_velocities_body(
             if a0 >= a1 {
                 continue;
             }
-            let offs = &traj.ref_offsets[vi];
-            s.starts.clear();
-            s.starts
-                .extend(offs.iter().map(|&o| (a0 as isize + o) as usize));
+            let len = a1 - a0;
+            // Each row's slice from the block's first anchor: bounds checked once here, so
+            // the chunk kernels' unchecked loads stay inside (anchor_range makes it fit).
+            srcs.clear();
+            srcs.extend(rows.iter().zip(&traj.ref_offsets[vi]).map(|(row, &o)| {
+                let st = (a0 as isize + o) as usize;
+                &row[st..st + len]
+            }));
             let (best, best_v) = (&mut s.best[a0..a1], &mut s.best_v[a0..a1]);
             let mut i = 0;
             // Register-blocked: CHUNK sums stay in vector registers over all L rows and
             // are stored once; each cell is still summed in row order k = 0, 1, ...
-            while i + CHUNK <= best.len() {
-                chunk(rows, &s.starts, i, best, best_v, vi as u32);
+            while i + CHUNK <= len {
+                chunk(&srcs, i, best, best_v, vi as u32);
                 i += CHUNK;
             }
-            for a in i..best.len() {
-                let mut x = rows[0][s.starts[0] + a];
-                for (row, &st) in rows[1..].iter().zip(&s.starts[1..]) {
-                    x += row[st + a];
+            for a in i..len {
+                let mut x = srcs[0][a];
+                for src in &srcs[1..] {
+                    x += src[a];
                 }
                 keep_better(&[x], &mut best[a..a + 1], &mut best_v[a..a + 1], vi as u32);
             }
@@ -457,8 +438,8 @@ fn best_avx512(
     allowed: Option<&[bool]>,
     s: &mut Scratch,
 ) {
-    best_over_velocities_body(rows, n_ref, traj, allowed, s, |r, st, i, b, bv, vi| {
-        x86::chunk_avx512(r, st, i, b, bv, vi)
+    best_over_velocities_body(rows, n_ref, traj, allowed, s, |r, i, b, bv, vi| {
+        x86::chunk_avx512(r, i, b, bv, vi)
     })
 }
 
@@ -471,8 +452,8 @@ fn best_avx2(
     allowed: Option<&[bool]>,
     s: &mut Scratch,
 ) {
-    best_over_velocities_body(rows, n_ref, traj, allowed, s, |r, st, i, b, bv, vi| {
-        x86::chunk_avx2(r, st, i, b, bv, vi)
+    best_over_velocities_body(rows, n_ref, traj, allowed, s, |r, i, b, bv, vi| {
+        x86::chunk_avx2(r, i, b, bv, vi)
     })
 }
 
