@@ -19,6 +19,8 @@ pub mod sad;
 pub mod search;
 pub mod select;
 pub mod simd;
+#[cfg(test)]
+mod testutil;
 pub mod threads;
 
 pub use error::{Error, Result};

@@ -246,6 +246,7 @@ mod tests {
     use crate::pipeline::{match_templates, Templates};
     use crate::search::{Score, SearchOptions, Trajectories, Window};
     use crate::select::Criterion;
+    use crate::testutil::noise;
 
     fn params() -> Params {
         Params {
@@ -263,18 +264,6 @@ mod tests {
                 criterion: Criterion::Score(-1.0),
             },
         }
-    }
-
-    fn noise(n: usize, seed: u64) -> Vec<u8> {
-        let mut s = seed;
-        (0..n)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                (s >> 56) as u8
-            })
-            .collect()
     }
 
     #[test]

@@ -391,24 +391,13 @@ pub fn sad_f32(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn lcg(n: usize, seed: u64) -> Vec<u8> {
-        let mut s = seed;
-        (0..n)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                (s >> 56) as u8
-            })
-            .collect()
-    }
+    use crate::testutil::noise;
 
     #[test]
     fn every_level_matches_the_naive_sum() {
         for &(nr, nc, d) in &[(1, 1, 1), (5, 7, 100), (9, 130, 2048), (3, 2, 65)] {
-            let rows = lcg(nr * d, 1);
-            let cols = lcg(nc * d, 2);
+            let rows = noise(nr * d, 1);
+            let cols = noise(nc * d, 2);
             let naive: Vec<f32> = (0..nr)
                 .flat_map(|i| {
                     let rows = &rows;
