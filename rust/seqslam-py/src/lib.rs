@@ -76,6 +76,19 @@ fn query_major(a: ArrayView2<'_, f32>) -> Vec<f32> {
     }
 }
 
+/// A user difference matrix `[n_ref, n_query]` (float32/float64, any order) as the core's
+/// owned query-major buffer, with `(n_ref, n_query)`.
+fn user_matrix(obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f32>, usize, usize)> {
+    let a = float_matrix(obj, "matrix")?;
+    let (n, m) = (a.shape()[0], a.shape()[1]);
+    if n == 0 || m == 0 {
+        return Err(PyValueError::new_err(format!(
+            "matrix: expected a non-empty [N, M] matrix, got shape [{n}, {m}]"
+        )));
+    }
+    Ok((query_major(a.as_array()), n, m))
+}
+
 /// Rejects non-finite values of a row-major buffer with `row_len` values per row,
 /// naming the position as `[row, column]` (callers pass the user's orientation).
 fn check_finite<T: Copy + Into<f64>>(
@@ -454,9 +467,7 @@ mod _core {
             "paper" => EnhanceMode::Paper { eps },
             _ => EnhanceMode::OpenSeqSlam,
         };
-        let a = float_matrix(matrix, "matrix")?;
-        let (n, m) = (a.shape()[0], a.shape()[1]);
-        let mut qm = query_major(a.as_array());
+        let (mut qm, n, m) = user_matrix(matrix)?;
         check_finite_matrix(&qm, n, "matrix")?;
         compute(py, || {
             seqslam_core::enhance::normalise_neighbourhood(
@@ -481,9 +492,7 @@ mod _core {
     ) -> PyResult<Bound<'py, PyDict>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
         let p = parse_params(params)?;
-        let a = float_matrix(matrix, "matrix")?;
-        let (n, m) = (a.shape()[0], a.shape()[1]);
-        let qm = query_major(a.as_array());
+        let (qm, n, m) = user_matrix(matrix)?;
         if qm.iter().any(|v| v.is_nan() || *v == f32::NEG_INFINITY) {
             return Err(PyValueError::new_err(
                 "matrix: expected finite values or +inf (cells never to be matched), found NaN or -inf",
@@ -635,14 +644,7 @@ mod _core {
     ) -> PyResult<Bound<'py, PyDict>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
         let p = parse_params(params)?;
-        let a = float_matrix(matrix, "matrix")?;
-        let (n, m) = (a.shape()[0], a.shape()[1]);
-        if n == 0 || m == 0 {
-            return Err(PyValueError::new_err(format!(
-                "matrix: expected a non-empty [N, M] matrix, got shape [{n}, {m}]"
-            )));
-        }
-        let qm = query_major(a.as_array());
+        let (qm, n, m) = user_matrix(matrix)?;
         check_finite_matrix(&qm, n, "matrix")?;
         let out = compute(py, || {
             pipeline::match_difference(qm, n, &p, keep_matrices, level, n_threads)
