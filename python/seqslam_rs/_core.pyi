@@ -1,5 +1,6 @@
 """Type stubs of the compiled Rust extension (checked by ``mypy.stubtest``)."""
 
+from collections.abc import Callable
 from typing import Any, final
 
 import numpy as np
@@ -8,9 +9,13 @@ __all__ = [
     "difference_matrix",
     "distance_matrix",
     "OnlineState",
+    "match_descriptors",
     "match_frames",
     "match_matrix",
     "match_templates",
+    "merge_jobs",
+    "normalised_min_job",
+    "run_job",
     "normalise_neighbourhood",
     "patch_normalise",
     "search",
@@ -39,19 +44,72 @@ def match_frames(
     query: np.ndarray,
     params: dict[str, Any],
     keep_matrices: bool,
+    max_memory: int,
     simd: str,
     n_threads: int,
+    progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, np.ndarray]: ...
 def match_matrix(
-    matrix: np.ndarray, params: dict[str, Any], keep_matrices: bool, simd: str, n_threads: int
+    matrix: np.ndarray,
+    params: dict[str, Any],
+    keep_matrices: bool,
+    max_memory: int,
+    simd: str,
+    n_threads: int,
+    progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, np.ndarray]: ...
 def match_templates(
     reference: np.ndarray,
     query: np.ndarray,
     params: dict[str, Any],
     keep_matrices: bool,
+    max_memory: int,
     simd: str,
     n_threads: int,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, np.ndarray]: ...
+def match_descriptors(
+    reference: np.ndarray,
+    query: np.ndarray,
+    metric: str,
+    params: dict[str, Any],
+    keep_matrices: bool,
+    max_memory: int,
+    simd: str,
+    n_threads: int,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, np.ndarray]: ...
+def normalised_min_job(
+    reference: np.ndarray,
+    query: np.ndarray,
+    q_offset: int,
+    n_query: int,
+    params: dict[str, Any],
+    q0: int,
+    q1: int,
+    a0: int,
+    a1: int,
+    max_memory: int,
+    simd: str,
+    n_threads: int,
+) -> float: ...
+def run_job(
+    reference: np.ndarray,
+    query: np.ndarray,
+    q_offset: int,
+    n_query: int,
+    params: dict[str, Any],
+    q0: int,
+    q1: int,
+    a0: int,
+    a1: int,
+    shift: float | None,
+    max_memory: int,
+    simd: str,
+    n_threads: int,
+) -> dict[str, np.ndarray]: ...
+def merge_jobs(
+    shards: list[tuple[int, int, dict[str, np.ndarray]]], params: dict[str, Any]
 ) -> dict[str, np.ndarray]: ...
 def distance_matrix(
     reference: np.ndarray, query: np.ndarray, metric: str, simd: str, n_threads: int

@@ -9,12 +9,15 @@ do not modify an array from another thread while a call that was given it is run
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
 
 from . import _core
+from .memory import available_memory, format_size, resolve_budget
 from .params import Params, resolve_simd, resolve_threads
 from .result import MatchResult
 
@@ -43,6 +46,42 @@ def _exec(p: Params) -> tuple[str, int]:
     return resolve_simd(p.simd), resolve_threads(p.n_threads)
 
 
+@contextlib.contextmanager
+def progress_bar(enabled: bool, desc: str = "matching") -> Iterator[Callable[[int, int], None] | None]:
+    """A ``(done, total)`` callback drawing a tqdm bar over queries, or ``None`` when off."""
+    if not enabled:
+        yield None
+        return
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=0, unit="query", desc=desc)
+
+    def tick(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    try:
+        yield tick
+    finally:
+        bar.close()
+
+
+def _run(core_fn: Callable[..., Any], *args: Any, keep: bool, shape: tuple[int, int], progress: bool) -> Any:
+    """Checks that kept ``[N, M]`` matrices fit, then runs a blocked core call with a
+    progress bar (its callback is the last argument)."""
+    n, m = shape
+    if keep:
+        need = 2 * 4 * n * m
+        if need > available_memory():
+            raise MemoryError(
+                f"keep_matrices: the raw and normalised [{n}, {m}] float32 matrices need "
+                f"{format_size(need)}, more than the {format_size(available_memory())} available; "
+                "keep_matrices=False (the default) needs only max_memory"
+            )
+    with progress_bar(progress) as tick:
+        return core_fn(*args, tick)
+
+
 def _frames(x: Any, name: str) -> Any:
     """Arrays go to the core as they are; paths and lists are loaded as traverses."""
     if isinstance(x, (str, os.PathLike, list, tuple)):
@@ -61,6 +100,8 @@ def match(
     *,
     params: Params | None = None,
     keep_matrices: bool = False,
+    max_memory: int | str | None = None,
+    progress: bool = False,
     **overrides: Any,
 ) -> MatchResult:
     """Matches every query frame to the reference traverse with SeqSLAM.
@@ -72,7 +113,13 @@ def match(
         query: the same for the query traverse, frames of the reference's size.
         preset: ``"paper"`` or ``"openseqslam"``, used when ``params`` is not given.
         params: a full :class:`Params` (``overrides`` still apply).
-        keep_matrices: also return the raw and normalised ``[N, M]`` matrices.
+        keep_matrices: also return the raw and normalised ``[N, M]`` matrices (8 N M bytes;
+            a ``MemoryError`` says so up front when they cannot fit).
+        max_memory: bytes (or a string such as ``"512MiB"``) for the working set of the
+            blocked pipeline besides the templates; the query block size follows from it.
+            Default: a quarter of the available memory, at most 2 GiB. Results do not depend
+            on it (docs/algorithm.md, section 6).
+        progress: draw a progress bar over the queries (tqdm).
         **overrides: any :class:`Params` field, e.g. ``ds=20``.
 
     Returns:
@@ -80,14 +127,19 @@ def match(
 
     Raises:
         TypeError: wrong dtype or dimensionality (the message names the argument).
-        ValueError: bad parameters, empty traverses, frames of different sizes, or traverses
-            too short for one full sequence.
+        ValueError: bad parameters, empty traverses, frames of different sizes, traverses
+            too short for one full sequence, or a ``max_memory`` below one query block (the
+            message gives the minimum).
+        KeyboardInterrupt: Ctrl-C, honoured between blocks.
     """
     p = _params(params, preset, overrides)
     simd, n_threads = _exec(p)
+    budget = resolve_budget(max_memory)
     ref, qry = _frames(reference, "reference"), _frames(query, "query")
-    d = _core.match_frames(ref, qry, p.to_core(), bool(keep_matrices), simd, n_threads)
-    return MatchResult.from_core(d, p, int(ref.shape[0]))
+    n, m = int(np.shape(ref)[0]), int(np.shape(qry)[0])
+    args = (ref, qry, p.to_core(), bool(keep_matrices), budget, simd, n_threads)
+    d = _run(_core.match_frames, *args, keep=keep_matrices, shape=(n, m), progress=progress)
+    return MatchResult.from_core(d, p, n)
 
 
 def match_templates(
@@ -97,14 +149,20 @@ def match_templates(
     *,
     params: Params | None = None,
     keep_matrices: bool = False,
+    max_memory: int | str | None = None,
+    progress: bool = False,
     **overrides: Any,
 ) -> MatchResult:
     """:func:`match` from templates already made by :func:`patch_normalise`
-    (``reference [N, D]``, ``query [M, D]``, of ``params.template_dtype``)."""
+    (``reference [N, D]``, ``query [M, D]``, of ``params.template_dtype``); ``max_memory``
+    and ``progress`` as in :func:`match`."""
     p = _params(params, preset, overrides)
     simd, n_threads = _exec(p)
-    d = _core.match_templates(reference, query, p.to_core(), bool(keep_matrices), simd, n_threads)
-    return MatchResult.from_core(d, p, int(np.shape(reference)[0]))
+    budget = resolve_budget(max_memory)
+    n, m = int(np.shape(reference)[0]), int(np.shape(query)[0])
+    args = (reference, query, p.to_core(), bool(keep_matrices), budget, simd, n_threads)
+    d = _run(_core.match_templates, *args, keep=keep_matrices, shape=(n, m), progress=progress)
+    return MatchResult.from_core(d, p, n)
 
 
 def match_matrix(
@@ -113,6 +171,8 @@ def match_matrix(
     *,
     params: Params | None = None,
     keep_matrices: bool = False,
+    max_memory: int | str | None = None,
+    progress: bool = False,
     **overrides: Any,
 ) -> MatchResult:
     """Runs normalisation, sequence search and selection on your own difference matrix.
@@ -120,14 +180,19 @@ def match_matrix(
     Args:
         matrix: finite float32/float64 ``[N, M]``, rows = reference, columns = query,
             lower = more similar (e.g. cosine distances of learned descriptors). Any memory
-            order.
-        preset, params, keep_matrices, overrides: as in :func:`match` (the patch and SAD
-            fields are unused here).
+            order (a ``numpy.memmap`` too: it is read block by block, never copied whole).
+        preset, params, keep_matrices, max_memory, progress, overrides: as in :func:`match`
+            (the patch and SAD fields are unused here).
     """
     p = _params(params, preset, overrides)
     simd, n_threads = _exec(p)
-    d = _core.match_matrix(matrix, p.to_core(), bool(keep_matrices), simd, n_threads)
-    return MatchResult.from_core(d, p, int(np.shape(matrix)[0]))
+    budget = resolve_budget(max_memory)
+    n, m = (int(x) for x in np.shape(matrix)[:2]) if np.ndim(matrix) == 2 else (0, 0)
+    d = _run(
+        _core.match_matrix, matrix, p.to_core(), bool(keep_matrices), budget, simd, n_threads,
+        keep=keep_matrices, shape=(n, m), progress=progress,
+    )  # fmt: skip
+    return MatchResult.from_core(d, p, n)
 
 
 def match_descriptors(
@@ -138,17 +203,23 @@ def match_descriptors(
     *,
     params: Params | None = None,
     keep_matrices: bool = False,
+    max_memory: int | str | None = None,
+    progress: bool = False,
     **overrides: Any,
 ) -> MatchResult:
     """SeqSLAM on float descriptors ``reference [N, K]`` and ``query [M, K]``.
 
-    The distance matrix is computed in Rust (``metric`` = ``"cosine"``: 1 - cos,
+    The distances are computed in Rust block by block (``metric`` = ``"cosine"``: 1 - cos,
     ``"euclidean"``: L2, ``"sad"``: mean absolute difference), then matched as in
-    :func:`match_matrix`.
+    :func:`match_matrix`; ``max_memory`` and ``progress`` as in :func:`match`.
     """
     p = _params(params, preset, overrides)
-    dist = distance_matrix(reference, query, metric, params=p)
-    return match_matrix(dist, params=p, keep_matrices=keep_matrices)
+    simd, n_threads = _exec(p)
+    budget = resolve_budget(max_memory)
+    n, m = int(np.shape(reference)[0]), int(np.shape(query)[0])
+    args = (reference, query, metric, p.to_core(), bool(keep_matrices), budget, simd, n_threads)
+    d = _run(_core.match_descriptors, *args, keep=keep_matrices, shape=(n, m), progress=progress)
+    return MatchResult.from_core(d, p, n)
 
 
 def patch_normalise(frames: np.ndarray, params: Params | None = None, **overrides: Any) -> np.ndarray:

@@ -1,5 +1,10 @@
 //! Local neighbourhood normalisation of difference vectors along the reference axis
-//! (eq. 5-6), in place on a query-major `[n_query, n_ref]` buffer.
+//! (eq. 5-6), one query row at a time.
+//!
+//! Every cell is computed from its own window alone (two-pass moments of the window's
+//! values), never from running sums along the row: a cell's bits do not depend on where a
+//! row segment starts, so query blocks and reference shards (`crate::blocked`) give the
+//! same matrix as a whole-row pass. The cost is `O(r_window)` per cell.
 
 use crate::error::{Error, Result};
 use crate::simd::SimdLevel;
@@ -8,13 +13,13 @@ use crate::threads::for_row_chunks;
 /// Which definition to apply (see `docs/algorithm.md`, section 3).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum EnhanceMode {
-    /// `(x - mean) / (std + eps)` with the population std, running sums in float64.
+    /// `(x - mean) / (std + eps)` with the population std, window moments in float64.
     Paper {
         /// Added to the std; a constant window gives 0.
         eps: f64,
     },
     /// OpenSeqSLAM: MATLAB single-precision sample std, std 0 -> `+inf`, then shift by
-    /// the global minimum.
+    /// the global minimum (applied by the caller, see [`shift_by_min`]).
     OpenSeqSlam,
 }
 
@@ -28,82 +33,75 @@ impl EnhanceMode {
             EnhanceMode::OpenSeqSlam => 0.0,
         }
     }
+
+    /// Whether the mode ends with a shift by the minimum over the whole matrix.
+    pub fn needs_global_min(self) -> bool {
+        self == EnhanceMode::OpenSeqSlam
+    }
 }
 
-/// The inclusive window of rows `[i - h, i + h]` clipped to `[0, n)`.
+/// The inclusive window of columns `[i - h, i + h]` clipped to `[0, n)`.
 fn window(i: usize, h: usize, n: usize) -> (usize, usize) {
     (i.saturating_sub(h), (i + h).min(n - 1))
 }
 
-/// The constants of one row's normalisation.
-#[derive(Clone, Copy)]
-struct RowStats {
-    /// 1 / cells per full window.
-    inv_cnt: f64,
-    /// The row mean the prefix sums are taken from.
-    base: f64,
-    /// Added to the std.
-    eps: f32,
-}
-
-/// Window sums `a1 - a0` (of `x - base`) and `b1 - b0` (squares) -> normalised cells of the
-/// interior (full windows); returns how many leading cells it did (the rest are scalar).
-type Interior = fn(&mut [f32], [&[f64]; 4], RowStats) -> usize;
-
-/// One normalised cell: window moments in float64, the final z-score in float32.
+/// One paper cell from its window `w` (which holds `x`): two-pass float64 moments, the
+/// final z-score in float32. Plain adds and multiplies (no FMA), so the vector kernels
+/// below reproduce it bit for bit.
 #[inline(always)]
-fn cell(x: f32, sum: f64, sq: f64, inv_cnt: f64, st: RowStats) -> f32 {
-    let mean = sum * inv_cnt;
-    let var = (sq * inv_cnt - mean * mean).max(0.0);
-    let num = (x as f64 - st.base - mean) as f32;
-    num / ((var as f32).sqrt() + st.eps)
+fn paper_cell(w: &[f32], x: f32, eps: f32) -> f32 {
+    let n = w.len() as f64;
+    let mut s = 0.0f64;
+    for &v in w {
+        s += v as f64;
+    }
+    let mean = s / n;
+    let mut q = 0.0f64;
+    for &v in w {
+        let d = v as f64 - mean;
+        q += d * d;
+    }
+    let var = q / n;
+    ((x as f64 - mean) as f32) / ((var as f32).sqrt() + eps)
 }
+
+/// Full-window cells `out[i]` for windows `raw[i .. i + w]` (centre `raw[i + h]`), as many
+/// as the vector width allows; returns how many leading cells it did.
+type Interior = fn(&[f32], usize, f32, &mut [f32]) -> usize;
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::RowStats;
     use std::arch::x86_64::*;
 
-    /// The interior of [`super::paper_row_body`], eight cells per step, the same operations
-    /// in the same order as [`super::cell`] (so the same bits).
+    /// [`super::paper_cell`] for eight consecutive full windows per step.
     #[target_feature(enable = "avx512f")]
-    pub fn interior_avx512(x: &mut [f32], s: [&[f64]; 4], st: RowStats) -> usize {
-        let [a1, a0, b1, b0] = s;
-        let (inv, base, zero) = (
-            _mm512_set1_pd(st.inv_cnt),
-            _mm512_set1_pd(st.base),
-            _mm512_setzero_pd(),
-        );
-        let eps = _mm256_set1_ps(st.eps);
-        let m = x
-            .len()
-            .min(a1.len())
-            .min(a0.len())
-            .min(b1.len())
-            .min(b0.len());
+    pub fn interior_avx512(raw: &[f32], h: usize, eps: f32, out: &mut [f32]) -> usize {
+        let w = 2 * h + 1;
+        let m = out.len().min((raw.len() + 1).saturating_sub(w));
+        let (n, epsv) = (_mm512_set1_pd(w as f64), _mm256_set1_ps(eps));
         let mut i = 0;
         while i + 8 <= m {
-            // SAFETY: i + 8 <= m, the shortest of the five slices.
+            // SAFETY: lanes i..i+8 of windows k < w read raw[i + k .. i + k + 8], and
+            // i + 8 - 1 + w - 1 < raw.len() because i + 8 <= m <= raw.len() + 1 - w.
             unsafe {
-                let xs = _mm512_cvtps_pd(_mm256_loadu_ps(x.as_ptr().add(i)));
-                let sum = _mm512_sub_pd(
-                    _mm512_loadu_pd(a1.as_ptr().add(i)),
-                    _mm512_loadu_pd(a0.as_ptr().add(i)),
-                );
-                let sq = _mm512_sub_pd(
-                    _mm512_loadu_pd(b1.as_ptr().add(i)),
-                    _mm512_loadu_pd(b0.as_ptr().add(i)),
-                );
-                let mean = _mm512_mul_pd(sum, inv);
-                let var = _mm512_max_pd(
-                    _mm512_sub_pd(_mm512_mul_pd(sq, inv), _mm512_mul_pd(mean, mean)),
-                    zero,
-                );
-                let num = _mm512_cvtpd_ps(_mm512_sub_pd(_mm512_sub_pd(xs, base), mean));
+                let p = raw.as_ptr().add(i);
+                let ld = |k: usize| _mm512_cvtps_pd(_mm256_loadu_ps(p.add(k)));
+                let mut s = _mm512_setzero_pd();
+                for k in 0..w {
+                    s = _mm512_add_pd(s, ld(k));
+                }
+                let mean = _mm512_div_pd(s, n);
+                let mut q = _mm512_setzero_pd();
+                for k in 0..w {
+                    let d = _mm512_sub_pd(ld(k), mean);
+                    q = _mm512_add_pd(q, _mm512_mul_pd(d, d));
+                }
+                let var = _mm512_div_pd(q, n);
+                let num = _mm512_cvtpd_ps(_mm512_sub_pd(ld(h), mean));
                 let std = _mm256_sqrt_ps(_mm512_cvtpd_ps(var));
                 _mm256_storeu_ps(
-                    x.as_mut_ptr().add(i),
-                    _mm256_div_ps(num, _mm256_add_ps(std, eps)),
+                    out.as_mut_ptr().add(i),
+                    _mm256_div_ps(num, _mm256_add_ps(std, epsv)),
                 );
             }
             i += 8;
@@ -111,43 +109,35 @@ mod x86 {
         i
     }
 
-    /// As [`interior_avx512`], four cells per step.
+    /// As [`interior_avx512`], four windows per step.
     #[target_feature(enable = "avx2")]
-    pub fn interior_avx2(x: &mut [f32], s: [&[f64]; 4], st: RowStats) -> usize {
-        let [a1, a0, b1, b0] = s;
-        let (inv, base, zero) = (
-            _mm256_set1_pd(st.inv_cnt),
-            _mm256_set1_pd(st.base),
-            _mm256_setzero_pd(),
-        );
-        let eps = _mm_set1_ps(st.eps);
-        let m = x
-            .len()
-            .min(a1.len())
-            .min(a0.len())
-            .min(b1.len())
-            .min(b0.len());
+    pub fn interior_avx2(raw: &[f32], h: usize, eps: f32, out: &mut [f32]) -> usize {
+        let w = 2 * h + 1;
+        let m = out.len().min((raw.len() + 1).saturating_sub(w));
+        let (n, epsv) = (_mm256_set1_pd(w as f64), _mm_set1_ps(eps));
         let mut i = 0;
         while i + 4 <= m {
-            // SAFETY: i + 4 <= m, the shortest of the five slices.
+            // SAFETY: as in interior_avx512 with four lanes.
             unsafe {
-                let xs = _mm256_cvtps_pd(_mm_loadu_ps(x.as_ptr().add(i)));
-                let sum = _mm256_sub_pd(
-                    _mm256_loadu_pd(a1.as_ptr().add(i)),
-                    _mm256_loadu_pd(a0.as_ptr().add(i)),
-                );
-                let sq = _mm256_sub_pd(
-                    _mm256_loadu_pd(b1.as_ptr().add(i)),
-                    _mm256_loadu_pd(b0.as_ptr().add(i)),
-                );
-                let mean = _mm256_mul_pd(sum, inv);
-                let var = _mm256_max_pd(
-                    _mm256_sub_pd(_mm256_mul_pd(sq, inv), _mm256_mul_pd(mean, mean)),
-                    zero,
-                );
-                let num = _mm256_cvtpd_ps(_mm256_sub_pd(_mm256_sub_pd(xs, base), mean));
+                let p = raw.as_ptr().add(i);
+                let ld = |k: usize| _mm256_cvtps_pd(_mm_loadu_ps(p.add(k)));
+                let mut s = _mm256_setzero_pd();
+                for k in 0..w {
+                    s = _mm256_add_pd(s, ld(k));
+                }
+                let mean = _mm256_div_pd(s, n);
+                let mut q = _mm256_setzero_pd();
+                for k in 0..w {
+                    let d = _mm256_sub_pd(ld(k), mean);
+                    q = _mm256_add_pd(q, _mm256_mul_pd(d, d));
+                }
+                let var = _mm256_div_pd(q, n);
+                let num = _mm256_cvtpd_ps(_mm256_sub_pd(ld(h), mean));
                 let std = _mm_sqrt_ps(_mm256_cvtpd_ps(var));
-                _mm_storeu_ps(x.as_mut_ptr().add(i), _mm_div_ps(num, _mm_add_ps(std, eps)));
+                _mm_storeu_ps(
+                    out.as_mut_ptr().add(i),
+                    _mm_div_ps(num, _mm_add_ps(std, epsv)),
+                );
             }
             i += 4;
         }
@@ -155,125 +145,131 @@ mod x86 {
     }
 }
 
-fn interior_scalar(_: &mut [f32], _: [&[f64]; 4], _: RowStats) -> usize {
+fn interior_scalar(_: &[f32], _: usize, _: f32, _: &mut [f32]) -> usize {
     0
 }
 
-fn paper_row_body(
-    row: &mut [f32],
-    h: usize,
-    eps: f64,
-    s1: &mut Vec<f64>,
-    s2: &mut Vec<f64>,
-    interior: Interior,
-) {
-    let n = row.len();
-    s1.clear();
-    s2.clear();
-    s1.resize(n + 1, 0.0);
-    s2.resize(n + 1, 0.0);
-    // Sums of (x - base) keep the variance exact for rows with a large common offset.
-    let base = row.iter().map(|&x| x as f64).sum::<f64>() / n.max(1) as f64;
-    let (mut a, mut b) = (0.0f64, 0.0f64);
-    for ((&x, p1), p2) in row.iter().zip(&mut s1[1..]).zip(&mut s2[1..]) {
-        let y = x as f64 - base;
-        a += y;
-        b += y * y;
-        *p1 = a;
-        *p2 = b;
-    }
-    let w = 2 * h + 1;
-    let st = RowStats {
-        inv_cnt: 1.0 / w as f64,
-        base,
-        eps: eps as f32,
-    };
-    // Interior cells have full windows: vector code where available, the rest scalar.
-    let (lo_end, hi_start) = (h.min(n), n.saturating_sub(h).max(h.min(n)));
-    if hi_start > lo_end {
-        let m = hi_start - lo_end;
-        let sums = [&s1[w..w + m], &s1[..m], &s2[w..w + m], &s2[..m]];
-        let done = interior(&mut row[lo_end..hi_start], sums, st);
-        for i in done..m {
-            row[lo_end + i] = cell(
-                row[lo_end + i],
-                s1[w + i] - s1[i],
-                s2[w + i] - s2[i],
-                st.inv_cnt,
-                st,
-            );
-        }
-    }
-    for i in (0..lo_end).chain(hi_start..n) {
-        let (lo, hi) = window(i, h, n);
-        row[i] = cell(
-            row[i],
-            s1[hi + 1] - s1[lo],
-            s2[hi + 1] - s2[lo],
-            1.0 / (hi - lo + 1) as f64,
-            st,
-        );
-    }
-}
-
-fn paper_row(
-    row: &mut [f32],
-    h: usize,
-    eps: f64,
-    level: SimdLevel,
-    s1: &mut Vec<f64>,
-    s2: &mut Vec<f64>,
-) {
-    let interior: Interior = match level {
+fn interior_for(level: SimdLevel) -> Interior {
+    match level {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: callers pass a level that `SimdLevel::resolve` checked.
-        SimdLevel::Avx512 => |x, s, st| unsafe { x86::interior_avx512(x, s, st) },
+        SimdLevel::Avx512 => |r, h, e, o| unsafe { x86::interior_avx512(r, h, e, o) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        SimdLevel::Avx2 => |x, s, st| unsafe { x86::interior_avx2(x, s, st) },
+        SimdLevel::Avx2 => |r, h, e, o| unsafe { x86::interior_avx2(r, h, e, o) },
         _ => interior_scalar,
-    };
-    paper_row_body(row, h, eps, s1, s2, interior)
-}
-
-/// MATLAB's `(x - mean(w)) ./ std(w)` on single data: float32, sequential sums.
-fn openseqslam_row(row: &mut [f32], h: usize, orig: &mut Vec<f32>) {
-    let n = row.len();
-    orig.clear();
-    orig.extend_from_slice(row);
-    for (i, x) in row.iter_mut().enumerate() {
-        let (lo, hi) = window(i, h, n);
-        let w = &orig[lo..=hi];
-        if w.len() < 2 {
-            *x = f32::INFINITY;
-            continue;
-        }
-        let mean = w.iter().fold(0.0f32, |a, &v| a + v) / w.len() as f32;
-        let ss = w.iter().fold(0.0f32, |a, &v| a + (v - mean) * (v - mean));
-        let std = (ss / (w.len() - 1) as f32).sqrt();
-        // MATLAB: std = 0 gives NaN, which its min() skips: never the best trajectory.
-        *x = if std > 0.0 {
-            (orig[i] - mean) / std
-        } else {
-            f32::INFINITY
-        };
     }
 }
 
-/// Normalises one query row of differences to every reference (the online step), paper
-/// definition only: OpenSeqSLAM's global min-shift needs the whole matrix.
+/// MATLAB's `(x - mean(w)) ./ std(w)` on single data: float32, sequential sums; a window
+/// of one value or of zero std is `+inf` (MATLAB's NaN, which its `min` skips).
+fn openseqslam_cell(w: &[f32], x: f32) -> f32 {
+    if w.len() < 2 {
+        return f32::INFINITY;
+    }
+    let mean = w.iter().fold(0.0f32, |a, &v| a + v) / w.len() as f32;
+    let ss = w.iter().fold(0.0f32, |a, &v| a + (v - mean) * (v - mean));
+    let std = (ss / (w.len() - 1) as f32).sqrt();
+    if std > 0.0 {
+        (x - mean) / std
+    } else {
+        f32::INFINITY
+    }
+}
+
+/// A segment of one query row: raw differences of the global reference columns
+/// `[c0, c0 + raw.len())` of a row of `n_ref` references.
+#[derive(Debug, Clone, Copy)]
+pub struct Segment<'a> {
+    /// Raw differences.
+    pub raw: &'a [f32],
+    /// Global column of `raw[0]`.
+    pub c0: usize,
+    /// References in the whole row (windows are clipped to `[0, n_ref)`).
+    pub n_ref: usize,
+}
+
+impl Segment<'_> {
+    /// The raw columns needed to normalise columns `[n0, n1)`: every window, clipped.
+    pub fn needs(n0: usize, n1: usize, r_window: usize, n_ref: usize) -> (usize, usize) {
+        let h = r_window / 2;
+        (n0.saturating_sub(h), n1.saturating_add(h).min(n_ref))
+    }
+}
+
+/// Normalises the global columns `[n0, n0 + out.len())` of a row segment into `out`
+/// (without OpenSeqSLAM's global shift). The segment must hold every window
+/// ([`Segment::needs`]); `level` must have been resolved.
+pub fn normalise_segment(
+    seg: Segment<'_>,
+    n0: usize,
+    out: &mut [f32],
+    r_window: usize,
+    mode: EnhanceMode,
+    level: SimdLevel,
+) {
+    let h = r_window / 2;
+    let n1 = n0 + out.len();
+    let at = |g: usize| g - seg.c0;
+    let win = |g: usize| {
+        let (lo, hi) = window(g, h, seg.n_ref);
+        &seg.raw[at(lo)..=at(hi)]
+    };
+    match mode {
+        EnhanceMode::Paper { eps } => {
+            let eps = eps as f32;
+            // Full windows: cells h ..= n_ref - 1 - h.
+            let (f0, f1) = (n0.max(h), n1.min(seg.n_ref.saturating_sub(h)));
+            let mut done = f0;
+            if f1 > f0 {
+                let o = &mut out[f0 - n0..f1 - n0];
+                done = f0 + interior_for(level)(&seg.raw[at(f0 - h)..at(f1 + h)], h, eps, o);
+            }
+            for g in (n0..f0.min(n1)).chain(done.max(n0)..n1) {
+                out[g - n0] = paper_cell(win(g), seg.raw[at(g)], eps);
+            }
+        }
+        EnhanceMode::OpenSeqSlam => {
+            for (g, o) in (n0..n1).zip(out.iter_mut()) {
+                *o = openseqslam_cell(win(g), seg.raw[at(g)]);
+            }
+        }
+    }
+}
+
+/// The smallest finite value of `values` (`+inf` when there is none).
+pub fn finite_min(values: &[f32]) -> f32 {
+    values
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(f32::INFINITY, f32::min)
+}
+
+/// OpenSeqSLAM's `DD - min(DD)`: subtracts `min` from every cell when it is finite.
+pub fn shift_by_min(values: &mut [f32], min: f32) {
+    if min.is_finite() {
+        values.iter_mut().for_each(|v| *v -= min);
+    }
+}
+
+/// Normalises one whole query row of differences to every reference in place (the online
+/// step), paper definition only: OpenSeqSLAM's global min-shift needs the whole matrix.
 pub fn normalise_row(row: &mut [f32], r_window: usize, eps: f64, level: SimdLevel) -> Result<()> {
     let level = SimdLevel::resolve(Some(level))?;
-    let (mut s1, mut s2) = (
-        Vec::with_capacity(row.len() + 1),
-        Vec::with_capacity(row.len() + 1),
-    );
-    paper_row(row, r_window / 2, eps, level, &mut s1, &mut s2);
+    let raw = row.to_vec();
+    let seg = Segment {
+        raw: &raw,
+        c0: 0,
+        n_ref: raw.len(),
+    };
+    normalise_segment(seg, 0, row, r_window, EnhanceMode::Paper { eps }, level);
     Ok(())
 }
 
 /// Normalises every query row of `dt` (`[n_query, n_ref]`, row-major) over the window of
-/// `r_window // 2` references on each side. Input must be finite.
+/// `r_window // 2` references on each side, then applies OpenSeqSLAM's global shift.
+/// Input must be finite.
 pub fn normalise_neighbourhood(
     dt: &mut [f32],
     n_ref: usize,
@@ -292,27 +288,22 @@ pub fn normalise_neighbourhood(
             format!("a non-empty matrix with {n_ref} references per query"),
         ));
     }
-    let h = r_window / 2;
     for_row_chunks(dt, n_ref, n_threads, |_, chunk| {
-        let (mut s1, mut s2, mut orig) = (Vec::new(), Vec::new(), Vec::new());
+        let mut raw = Vec::with_capacity(n_ref);
         for row in chunk.chunks_mut(n_ref) {
-            match mode {
-                EnhanceMode::Paper { eps } => paper_row(row, h, eps, level, &mut s1, &mut s2),
-                EnhanceMode::OpenSeqSlam => openseqslam_row(row, h, &mut orig),
-            }
+            raw.clear();
+            raw.extend_from_slice(row);
+            let seg = Segment {
+                raw: &raw,
+                c0: 0,
+                n_ref,
+            };
+            normalise_segment(seg, 0, row, r_window, mode, level);
         }
     });
-    if mode == EnhanceMode::OpenSeqSlam {
-        let min = dt
-            .iter()
-            .copied()
-            .filter(|v| v.is_finite())
-            .fold(f32::INFINITY, f32::min);
-        if min.is_finite() {
-            for_row_chunks(dt, n_ref, n_threads, |_, chunk| {
-                chunk.iter_mut().for_each(|v| *v -= min)
-            });
-        }
+    if mode.needs_global_min() {
+        let min = finite_min(dt);
+        for_row_chunks(dt, n_ref, n_threads, |_, chunk| shift_by_min(chunk, min));
     }
     Ok(())
 }

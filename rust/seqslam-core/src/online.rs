@@ -8,28 +8,11 @@
 use crate::enhance::{normalise_row, EnhanceMode};
 use crate::error::{Error, Result};
 use crate::params::{Params, TemplateType};
+use crate::pipeline::TemplatesRef;
 use crate::sad::{sad_f32, sad_u8};
 use crate::search::{search_query, QueryMatch, Scratch, NO_MATCH};
 use crate::simd::SimdLevel;
 use std::collections::VecDeque;
-
-/// Borrowed templates `[n, d]`, row-major.
-#[derive(Debug, Clone, Copy)]
-pub enum TemplatesRef<'a> {
-    /// uint8 templates.
-    U8(&'a [u8]),
-    /// float32 templates.
-    F32(&'a [f32]),
-}
-
-impl TemplatesRef<'_> {
-    fn len(&self) -> usize {
-        match self {
-            TemplatesRef::U8(v) => v.len(),
-            TemplatesRef::F32(v) => v.len(),
-        }
-    }
-}
 
 /// What the stream is matched against.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -161,7 +144,7 @@ impl Online {
             Mode::Localise => {
                 let map = map.ok_or_else(|| Error::invalid("map", "a map in localise mode"))?;
                 self.check(&map, "map")?;
-                if map.len() == 0 {
+                if map.is_empty() {
                     return Err(Error::invalid("map", "a non-empty map in localise mode"));
                 }
                 self.row(map, template, level, n_threads)?
@@ -243,7 +226,7 @@ impl Online {
 mod tests {
     use super::*;
     use crate::patch::PatchMode;
-    use crate::pipeline::{match_templates, Templates};
+    use crate::pipeline::{match_templates, Templates, TemplatesRef};
     use crate::search::{Score, SearchOptions, Trajectories, Window};
     use crate::select::Criterion;
     use crate::testutil::noise;
@@ -276,9 +259,11 @@ mod tests {
             &Templates::U8(qry.clone()),
             d,
             &p,
+            usize::MAX,
             false,
             SimdLevel::best(),
             2,
+            &mut |_, _| Ok(()),
         )
         .unwrap();
         let mut online = Online::new(p, d, Mode::Localise).unwrap();

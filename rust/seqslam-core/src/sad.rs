@@ -48,6 +48,7 @@ fn template<T>(set: &[T], d: usize, i: usize) -> &[T] {
 /// Runs `tile_r` over every `R` x 4 block of (row, column) templates, cache-blocked over
 /// columns, rows split across threads; pads partial tiles with repeated templates.
 /// A single row (the online case) is split across threads by columns instead.
+#[allow(clippy::too_many_arguments)]
 fn drive<T: Sync, const R: usize>(
     rows: &[T],
     cols: &[T],
@@ -56,9 +57,9 @@ fn drive<T: Sync, const R: usize>(
     n_threads: usize,
     tile_r: Kernel<T, R>,
     tile1: Kernel<T, 1>,
-) -> Vec<f32> {
+    out: &mut [f32],
+) {
     let (n_rows, n_cols) = (rows.len() / d, cols.len() / d);
-    let mut out = vec![0f32; n_rows * n_cols];
     let col_tiles =
         |row_set: &[&[T]], out_rows: &mut [f32], c_lo: usize, c_hi: usize, out_c0: usize| {
             for ct0 in (c_lo..c_hi).step_by(TILE) {
@@ -84,12 +85,12 @@ fn drive<T: Sync, const R: usize>(
         };
     if n_rows == 1 {
         let row = [template(rows, d, 0)];
-        for_row_chunks(&mut out, 1, n_threads, |c0, chunk| {
+        for_row_chunks(out, 1, n_threads, |c0, chunk| {
             col_tiles(&row, chunk, c0, c0 + chunk.len(), c0)
         });
-        return out;
+        return;
     }
-    for_row_chunks(&mut out, n_cols, n_threads, |first_row, chunk| {
+    for_row_chunks(out, n_cols, n_threads, |first_row, chunk| {
         let chunk_rows = chunk.len() / n_cols;
         for c0 in (0..n_cols).step_by(COL_BLOCK) {
             let c_end = (c0 + COL_BLOCK).min(n_cols);
@@ -108,7 +109,6 @@ fn drive<T: Sync, const R: usize>(
             }
         }
     });
-    out
 }
 
 fn sad_u8_scalar(a: &[u8], b: &[u8]) -> u64 {
@@ -341,9 +341,26 @@ pub fn sad_u8(
     n_threads: usize,
 ) -> Result<Vec<f32>> {
     check_sets(rows.len(), cols.len(), d)?;
+    let mut out = vec![0f32; rows.len() / d * (cols.len() / d)];
+    sad_u8_into(rows, cols, d, divisor, level, n_threads, &mut out)?;
+    Ok(out)
+}
+
+/// [`sad_u8`] into `out` (`n_rows * n_cols` values).
+#[allow(clippy::too_many_arguments)]
+pub fn sad_u8_into(
+    rows: &[u8],
+    cols: &[u8],
+    d: usize,
+    divisor: f32,
+    level: SimdLevel,
+    n_threads: usize,
+    out: &mut [f32],
+) -> Result<()> {
+    check_out(rows.len(), cols.len(), d, out.len())?;
     let level = SimdLevel::resolve(Some(level))?;
     let one = kernels_u8::<1>(level);
-    Ok(match level {
+    match level {
         // 6 x 4 tiles: 24 accumulators + 5 loads of the 32 zmm registers, fewer loads per SAD.
         SimdLevel::Avx512 => drive(
             rows,
@@ -353,6 +370,7 @@ pub fn sad_u8(
             n_threads,
             kernels_u8::<6>(level),
             one,
+            out,
         ),
         _ => drive(
             rows,
@@ -362,8 +380,10 @@ pub fn sad_u8(
             n_threads,
             kernels_u8::<TILE>(level),
             one,
+            out,
         ),
-    })
+    }
+    Ok(())
 }
 
 /// SAD of float32 templates, as [`sad_u8`]; accumulated in float32 lanes.
@@ -376,8 +396,25 @@ pub fn sad_f32(
     n_threads: usize,
 ) -> Result<Vec<f32>> {
     check_sets(rows.len(), cols.len(), d)?;
+    let mut out = vec![0f32; rows.len() / d * (cols.len() / d)];
+    sad_f32_into(rows, cols, d, divisor, level, n_threads, &mut out)?;
+    Ok(out)
+}
+
+/// [`sad_f32`] into `out` (`n_rows * n_cols` values).
+#[allow(clippy::too_many_arguments)]
+pub fn sad_f32_into(
+    rows: &[f32],
+    cols: &[f32],
+    d: usize,
+    divisor: f32,
+    level: SimdLevel,
+    n_threads: usize,
+    out: &mut [f32],
+) -> Result<()> {
+    check_out(rows.len(), cols.len(), d, out.len())?;
     let level = SimdLevel::resolve(Some(level))?;
-    Ok(drive(
+    drive(
         rows,
         cols,
         d,
@@ -385,7 +422,20 @@ pub fn sad_f32(
         n_threads,
         kernels_f32::<TILE>(level),
         kernels_f32::<1>(level),
-    ))
+        out,
+    );
+    Ok(())
+}
+
+fn check_out(rows: usize, cols: usize, d: usize, out: usize) -> Result<()> {
+    check_sets(rows, cols, d)?;
+    if out != rows / d * (cols / d) {
+        return Err(Error::invalid(
+            "out",
+            format!("{} values, got {out}", rows / d * (cols / d)),
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

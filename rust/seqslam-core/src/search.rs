@@ -8,7 +8,7 @@
 //! stay in L1/L2 even for long reference traverses.
 
 use crate::error::{Error, Result};
-use crate::select::{select, Criterion, Selection};
+use crate::select::{merge, partial, Criterion, Partial, Selection, ShardPart};
 use crate::simd::SimdLevel;
 use crate::threads::for_row_chunks;
 
@@ -171,7 +171,7 @@ impl Trajectories {
     }
 
     /// The valid anchors `lo ..= hi` at velocity `vi` for `n_ref` references, if any.
-    fn anchor_range(&self, vi: usize, n_ref: usize) -> Option<(usize, usize)> {
+    pub fn anchor_range(&self, vi: usize, n_ref: usize) -> Option<(usize, usize)> {
         let offs = &self.ref_offsets[vi];
         let lo = (-offs.iter().copied().min().unwrap_or(0)).max(0) as usize;
         // The reported index (anchor + report_offset) must exist too.
@@ -370,32 +370,60 @@ mod x86 {
     }
 }
 
+/// Where one query's search looks: its `L` rows hold the normalised cells of the global
+/// reference columns `col0 ..`, and the anchors searched are `a0 .. a1` of a traverse of
+/// `n_ref` references (which decides which anchors are valid).
+#[derive(Debug, Clone, Copy)]
+pub struct Span {
+    /// Global column of `rows[k][0]`.
+    pub col0: usize,
+    /// References of the whole traverse.
+    pub n_ref: usize,
+    /// First anchor searched.
+    pub a0: usize,
+    /// One past the last anchor searched.
+    pub a1: usize,
+}
+
+impl Span {
+    /// The whole traverse in whole rows.
+    pub fn whole(n_ref: usize) -> Span {
+        Span {
+            col0: 0,
+            n_ref,
+            a0: 0,
+            a1: n_ref,
+        }
+    }
+}
+
 #[inline(always)]
 fn best_over_velocities_body(
     rows: &[&[f32]],
-    n_ref: usize,
+    span: Span,
     traj: &Trajectories,
     allowed: Option<&[bool]>,
     s: &mut Scratch,
     chunk: impl Fn(&[&[f32]], usize, &mut [f32], &mut [u32], u32),
 ) {
     let mut srcs: Vec<&[f32]> = Vec::with_capacity(rows.len());
+    let n_anchors = span.a1 - span.a0;
     s.best.clear();
-    s.best.resize(n_ref, f32::INFINITY);
+    s.best.resize(n_anchors, f32::INFINITY);
     s.best_v.clear();
-    s.best_v.resize(n_ref, 0);
+    s.best_v.resize(n_anchors, 0);
     let ranges: Vec<Option<(usize, usize)>> = (0..traj.velocities.len())
         .map(|vi| {
             if allowed.is_none_or(|a| a[vi]) {
-                traj.anchor_range(vi, n_ref)
+                traj.anchor_range(vi, span.n_ref)
             } else {
                 None
             }
         })
         .collect();
     let block = (BLOCK_FLOATS / rows.len()).max(CHUNK) / CHUNK * CHUNK;
-    for b0 in (0..n_ref).step_by(block) {
-        let b1 = (b0 + block).min(n_ref);
+    for b0 in (span.a0..span.a1).step_by(block) {
+        let b1 = (b0 + block).min(span.a1);
         for (vi, range) in ranges.iter().enumerate() {
             let Some((lo, hi)) = *range else { continue };
             let (a0, a1) = (lo.max(b0), (hi + 1).min(b1));
@@ -407,10 +435,13 @@ fn best_over_velocities_body(
             // the chunk kernels' unchecked loads stay inside (anchor_range makes it fit).
             srcs.clear();
             srcs.extend(rows.iter().zip(&traj.ref_offsets[vi]).map(|(row, &o)| {
-                let st = (a0 as isize + o) as usize;
+                let st = (a0 as isize + o) as usize - span.col0;
                 &row[st..st + len]
             }));
-            let (best, best_v) = (&mut s.best[a0..a1], &mut s.best_v[a0..a1]);
+            let (best, best_v) = (
+                &mut s.best[a0 - span.a0..a1 - span.a0],
+                &mut s.best_v[a0 - span.a0..a1 - span.a0],
+            );
             let mut i = 0;
             // Register-blocked: CHUNK sums stay in vector registers over all L rows and
             // are stored once; each cell is still summed in row order k = 0, 1, ...
@@ -433,12 +464,12 @@ fn best_over_velocities_body(
 #[target_feature(enable = "avx512f")]
 fn best_avx512(
     rows: &[&[f32]],
-    n_ref: usize,
+    span: Span,
     traj: &Trajectories,
     allowed: Option<&[bool]>,
     s: &mut Scratch,
 ) {
-    best_over_velocities_body(rows, n_ref, traj, allowed, s, |r, i, b, bv, vi| {
+    best_over_velocities_body(rows, span, traj, allowed, s, |r, i, b, bv, vi| {
         x86::chunk_avx512(r, i, b, bv, vi)
     })
 }
@@ -447,29 +478,103 @@ fn best_avx512(
 #[target_feature(enable = "avx2")]
 fn best_avx2(
     rows: &[&[f32]],
-    n_ref: usize,
+    span: Span,
     traj: &Trajectories,
     allowed: Option<&[bool]>,
     s: &mut Scratch,
 ) {
-    best_over_velocities_body(rows, n_ref, traj, allowed, s, |r, i, b, bv, vi| {
+    best_over_velocities_body(rows, span, traj, allowed, s, |r, i, b, bv, vi| {
         x86::chunk_avx2(r, i, b, bv, vi)
     })
 }
 
 fn best_scalar(
     rows: &[&[f32]],
-    n_ref: usize,
+    span: Span,
     traj: &Trajectories,
     allowed: Option<&[bool]>,
     s: &mut Scratch,
 ) {
-    best_over_velocities_body(rows, n_ref, traj, allowed, s, chunk_scalar)
+    best_over_velocities_body(rows, span, traj, allowed, s, chunk_scalar)
 }
 
-/// Searches one query: `rows` are the `L` normalised rows (length >= `n_ref`) of the
-/// query frames `j + t_k`; anchors range over `0 .. n_ref`. `allowed` restricts the
-/// velocities (an odometry hint). A `level` this CPU lacks falls back to scalar code.
+/// Searches one query over the anchors of `span`: `rows` are the `L` normalised rows of
+/// the query frames `j + t_k`, holding at least the columns the valid anchors of the span
+/// reach. Scores are final (divided by `L` for the mean). `allowed` restricts the
+/// velocities (an odometry hint); `edges` (length `2 * exclusion_half`) receives the edge
+/// scores a merge of several shards needs. A `level` this CPU lacks falls back to scalar.
+#[allow(clippy::too_many_arguments)]
+pub fn search_span(
+    rows: &[&[f32]],
+    span: Span,
+    traj: &Trajectories,
+    opts: &SearchOptions,
+    allowed: Option<&[bool]>,
+    level: SimdLevel,
+    s: &mut Scratch,
+    edges: Option<&mut [f32]>,
+) -> Partial {
+    let level = SimdLevel::resolve(Some(level)).unwrap_or(SimdLevel::Scalar);
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `resolve` checked that the CPU supports the level.
+        SimdLevel::Avx512 => unsafe { best_avx512(rows, span, traj, allowed, s) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        SimdLevel::Avx2 => unsafe { best_avx2(rows, span, traj, allowed, s) },
+        _ => best_scalar(rows, span, traj, allowed, s),
+    }
+    if opts.score == Score::Mean {
+        let l = traj.len() as f32;
+        for b in s.best.iter_mut() {
+            *b /= l;
+        }
+    }
+    partial(&s.best, &s.best_v, span.a0, opts.exclusion_half, edges)
+}
+
+impl SearchOptions {
+    /// The lowest possible score of a trajectory of `traj` (the floor of the ratio).
+    pub fn floor(&self, traj: &Trajectories) -> f32 {
+        match self.score {
+            Score::Mean => self.floor_cell,
+            Score::Sum => self.floor_cell * traj.len() as f32,
+        }
+    }
+
+    /// The query's result from its merged selection.
+    pub fn finish(&self, sel: Option<Selection>, traj: &Trajectories) -> QueryMatch {
+        match sel {
+            Some(Selection {
+                anchor,
+                score,
+                velocity,
+                ratio,
+            }) => QueryMatch {
+                reference_index: (anchor + traj.report_offset) as i64,
+                velocity: traj.velocities[velocity as usize] as f32,
+                score,
+                ratio,
+                matched: self.criterion.accepts(score, ratio),
+            },
+            None => NO_MATCH,
+        }
+    }
+
+    /// The result of one search over a whole traverse (a single shard).
+    pub fn finish_one(&self, p: Partial, n_ref: usize, traj: &Trajectories) -> QueryMatch {
+        let part = ShardPart {
+            a0: 0,
+            a1: n_ref,
+            partial: p,
+            edges: &[],
+        };
+        self.finish(merge(&[part], self.exclusion_half, self.floor(traj)), traj)
+    }
+}
+
+/// Searches one query over a whole traverse: `rows` are the `L` normalised rows (length
+/// >= `n_ref`) of the query frames `j + t_k`. See [`search_span`].
 pub fn search_query(
     rows: &[&[f32]],
     n_ref: usize,
@@ -479,39 +584,29 @@ pub fn search_query(
     level: SimdLevel,
     s: &mut Scratch,
 ) -> QueryMatch {
-    let level = SimdLevel::resolve(Some(level)).unwrap_or(SimdLevel::Scalar);
-    match level {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `resolve` checked that the CPU supports the level.
-        SimdLevel::Avx512 => unsafe { best_avx512(rows, n_ref, traj, allowed, s) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as above.
-        SimdLevel::Avx2 => unsafe { best_avx2(rows, n_ref, traj, allowed, s) },
-        _ => best_scalar(rows, n_ref, traj, allowed, s),
-    }
-    let l = traj.len();
-    let floor = match opts.score {
-        Score::Mean => {
-            for b in s.best.iter_mut() {
-                *b /= l as f32;
-            }
-            opts.floor_cell
+    let p = search_span(
+        rows,
+        Span::whole(n_ref),
+        traj,
+        opts,
+        allowed,
+        level,
+        s,
+        None,
+    );
+    opts.finish_one(p, n_ref, traj)
+}
+
+impl Matches {
+    /// Columns of per-query results.
+    pub fn from_results(out: &[QueryMatch]) -> Matches {
+        Matches {
+            reference_index: out.iter().map(|m| m.reference_index).collect(),
+            velocity: out.iter().map(|m| m.velocity).collect(),
+            score: out.iter().map(|m| m.score).collect(),
+            ratio: out.iter().map(|m| m.ratio).collect(),
+            matched: out.iter().map(|m| m.matched).collect(),
         }
-        Score::Sum => opts.floor_cell * l as f32,
-    };
-    match select(&s.best, opts.exclusion_half, floor) {
-        Some(Selection {
-            anchor,
-            score,
-            ratio,
-        }) => QueryMatch {
-            reference_index: (anchor + traj.report_offset) as i64,
-            velocity: traj.velocities[s.best_v[anchor] as usize] as f32,
-            score,
-            ratio,
-            matched: opts.criterion.accepts(score, ratio),
-        },
-        None => NO_MATCH,
     }
 }
 
@@ -555,13 +650,7 @@ pub fn search(
             *result = search_query(&rows, n_ref, traj, opts, None, level, &mut s);
         }
     });
-    Ok(Matches {
-        reference_index: out.iter().map(|m| m.reference_index).collect(),
-        velocity: out.iter().map(|m| m.velocity).collect(),
-        score: out.iter().map(|m| m.score).collect(),
-        ratio: out.iter().map(|m| m.ratio).collect(),
-        matched: out.iter().map(|m| m.matched).collect(),
-    })
+    Ok(Matches::from_results(&out))
 }
 
 #[cfg(test)]

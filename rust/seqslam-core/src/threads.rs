@@ -45,3 +45,32 @@ pub fn for_row_blocks<T: Send, F>(
         }
     });
 }
+
+/// Splits `a` into at most `n_threads` contiguous chunks and `b` alongside (`per` values of
+/// `b` for each element of `a`; `per = 0` gives empty `b` chunks), and runs
+/// `work(first, a_chunk, b_chunk)` on each, in parallel when more than one.
+pub fn for_split_chunks<A: Send, B: Send, F>(
+    a: &mut [A],
+    b: &mut [B],
+    per: usize,
+    n_threads: usize,
+    work: F,
+) where
+    F: Fn(usize, &mut [A], &mut [B]) + Sync,
+{
+    let n_threads = n_threads.clamp(1, a.len().max(1));
+    if n_threads == 1 {
+        work(0, a, b);
+        return;
+    }
+    let each = a.len().div_ceil(n_threads);
+    std::thread::scope(|scope| {
+        let mut rest_b = b;
+        for (i, ca) in a.chunks_mut(each).enumerate() {
+            let (cb, tail) = std::mem::take(&mut rest_b).split_at_mut(ca.len() * per);
+            rest_b = tail;
+            let work = &work;
+            scope.spawn(move || work(i * each, ca, cb));
+        }
+    });
+}

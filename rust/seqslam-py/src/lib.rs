@@ -10,15 +10,20 @@ use numpy::{
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyDictMethods};
+use seqslam_core::blocked::{
+    self, DescriptorDifferences, Differences, Job, Progress, TemplateDifferences,
+};
 use seqslam_core::enhance::EnhanceMode;
-use seqslam_core::online::{Mode, Online, TemplatesRef};
+use seqslam_core::online::{Mode, Online};
 use seqslam_core::params::{Params, SadScale, TemplateType};
 use seqslam_core::patch::{FrameShape, PatchMode};
-use seqslam_core::pipeline::{self, Templates};
+use seqslam_core::pipeline::{self, Templates, TemplatesRef};
 use seqslam_core::search::{Score, SearchOptions, Trajectories, Window};
 use seqslam_core::select::Criterion;
+use seqslam_core::select::{Partial, ShardPart};
 use seqslam_core::{Error, SimdLevel};
 use std::borrow::Cow;
+use std::sync::Mutex;
 
 /// One online step as Python sees it: `(reference_index, velocity, score, ratio, matched)`.
 type StepResult = (i64, f32, f32, f32, bool);
@@ -41,6 +46,37 @@ fn compute<T: Send>(py: Python<'_>, f: impl FnOnce() -> Result<T, Error> + Send)
             "internal error in the seqslam_rs core (please report it)",
         )),
     }
+}
+
+/// As [`compute`] for a blocked run: between blocks the core calls back with
+/// `(done, total)`; the callback checks for Ctrl-C and calls `progress` (a Python callable)
+/// with the GIL held. A Python error there stops the run and is raised as it is.
+fn compute_blocked<T: Send>(
+    py: Python<'_>,
+    progress: Option<Py<PyAny>>,
+    f: impl FnOnce(Progress<'_>) -> Result<T, Error> + Send,
+) -> PyResult<T> {
+    let stash: Mutex<Option<PyErr>> = Mutex::new(None);
+    let out = compute(py, || {
+        let mut tick = |done: usize, total: usize| -> Result<(), Error> {
+            Python::attach(|py| -> PyResult<()> {
+                py.check_signals()?;
+                if let Some(cb) = &progress {
+                    cb.call1(py, (done, total))?;
+                }
+                Ok(())
+            })
+            .map_err(|e| {
+                *stash.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                Error::invalid("run", "no interruption")
+            })
+        };
+        f(&mut tick)
+    });
+    if let Some(e) = stash.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(e);
+    }
+    out
 }
 
 fn simd(level: &str) -> PyResult<SimdLevel> {
@@ -321,6 +357,165 @@ fn templates_of(
     })
 }
 
+/// A user difference matrix `[n_ref, n_query]` (float32 or float64, any memory order) read
+/// block by block in place; non-finite cells are errors naming their position.
+struct ViewDifferences<'a, T> {
+    view: ArrayView2<'a, T>,
+}
+
+impl<T: Copy + Into<f64> + Sync> Differences for ViewDifferences<'_, T> {
+    fn n_ref(&self) -> usize {
+        self.view.shape()[0]
+    }
+
+    fn n_query(&self) -> usize {
+        self.view.shape()[1]
+    }
+
+    fn fill(
+        &self,
+        q0: usize,
+        q1: usize,
+        c0: usize,
+        c1: usize,
+        out: &mut [f32],
+        _: SimdLevel,
+        _: usize,
+    ) -> Result<(), Error> {
+        let w = c1 - c0;
+        for (q, dst) in (q0..q1).zip(out.chunks_mut(w)) {
+            for (c, o) in (c0..c1).zip(dst.iter_mut()) {
+                let v: f64 = self.view[[c, q]].into();
+                if !v.is_finite() {
+                    return Err(Error::invalid(
+                        "matrix",
+                        format!("finite values, found {v} at [reference, query] = [{c}, {q}]"),
+                    ));
+                }
+                *o = v as f32;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Templates `[n, d]` borrowed from numpy (copied only when not contiguous).
+enum TemplateArg<'a> {
+    U8(Cow<'a, [u8]>),
+    F32(Cow<'a, [f32]>),
+}
+
+impl TemplateArg<'_> {
+    fn as_ref(&self) -> TemplatesRef<'_> {
+        match self {
+            TemplateArg::U8(v) => TemplatesRef::U8(v),
+            TemplateArg::F32(v) => TemplatesRef::F32(v),
+        }
+    }
+}
+
+/// A 2-D template array of the dtype `params` asks for, as `(array, n, d)`.
+enum HeldTemplates<'py> {
+    U8(PyReadonlyArray2<'py, u8>),
+    F32(PyReadonlyArray2<'py, f32>),
+}
+
+fn held_templates<'py>(
+    a: &Bound<'py, PyAny>,
+    name: &str,
+    params: &Params,
+) -> PyResult<HeldTemplates<'py>> {
+    let bad = || {
+        PyTypeError::new_err(format!(
+            "{name}: expected a 2-D {} array of templates [N, D], got {}",
+            if params.template_type == TemplateType::U8 {
+                "uint8"
+            } else {
+                "float32"
+            },
+            describe(a)
+        ))
+    };
+    let held = match params.template_type {
+        TemplateType::U8 => HeldTemplates::U8(a.extract().map_err(|_| bad())?),
+        TemplateType::F32 => HeldTemplates::F32(a.extract().map_err(|_| bad())?),
+    };
+    let (n, d) = held.shape();
+    if n == 0 || d == 0 {
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected non-empty templates [N, D], got [{n}, {d}]"
+        )));
+    }
+    Ok(held)
+}
+
+impl<'py> HeldTemplates<'py> {
+    fn shape(&self) -> (usize, usize) {
+        let s = match self {
+            HeldTemplates::U8(a) => a.shape(),
+            HeldTemplates::F32(a) => a.shape(),
+        };
+        (s[0], s[1])
+    }
+
+    fn arg(&self, name: &str) -> PyResult<TemplateArg<'_>> {
+        Ok(match self {
+            HeldTemplates::U8(a) => TemplateArg::U8(match a.as_slice() {
+                Ok(s) => Cow::Borrowed(s),
+                Err(_) => Cow::Owned(a.as_array().iter().copied().collect()),
+            }),
+            HeldTemplates::F32(a) => {
+                let v: Cow<'_, [f32]> = match a.as_slice() {
+                    Ok(s) => Cow::Borrowed(s),
+                    Err(_) => Cow::Owned(a.as_array().iter().copied().collect()),
+                };
+                check_finite(&v, self.shape().1, name, "[template, value]")?;
+                TemplateArg::F32(v)
+            }
+        })
+    }
+}
+
+/// Reference and query templates of the same width `d`.
+fn template_pair<'a>(
+    r: &'a HeldTemplates<'_>,
+    q: &'a HeldTemplates<'_>,
+) -> PyResult<(TemplateArg<'a>, TemplateArg<'a>, usize)> {
+    let ((_, d), (_, dq)) = (r.shape(), q.shape());
+    if d != dq {
+        return Err(PyValueError::new_err(format!(
+            "query: expected templates of the reference's {d} values, got {dq}"
+        )));
+    }
+    Ok((r.arg("reference")?, q.arg("query")?, d))
+}
+
+fn partials_to_py<'py>(
+    py: Python<'py>,
+    res: blocked::JobResult,
+    e: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let p = &res.partials;
+    let col = |f: fn(&Partial) -> f32| p.iter().map(f).collect::<Vec<f32>>();
+    d.set_item(
+        "anchor",
+        PyArray1::from_vec(py, p.iter().map(|x| x.anchor as i64).collect()),
+    )?;
+    d.set_item("score", PyArray1::from_vec(py, col(|x| x.score)))?;
+    d.set_item(
+        "velocity",
+        PyArray1::from_vec(py, p.iter().map(|x| x.velocity).collect()),
+    )?;
+    d.set_item("second", PyArray1::from_vec(py, col(|x| x.second)))?;
+    d.set_item("middle", PyArray1::from_vec(py, col(|x| x.middle)))?;
+    d.set_item(
+        "edges",
+        PyArray1::from_vec(py, res.edges).reshape([p.len(), 2 * e])?,
+    )?;
+    Ok(d)
+}
+
 #[pymodule]
 mod _core {
     use super::*;
@@ -512,21 +707,26 @@ mod _core {
         )
     }
 
-    /// match_frames(reference, query, params, keep_matrices, simd, n_threads)
+    /// match_frames(reference, query, params, keep_matrices, max_memory, simd, n_threads, progress=None)
     /// --
     ///
-    /// The whole pipeline on uint8 grey frames ``reference [N, H, W]`` and ``query [M, H, W]``.
-    /// Returns a dict of per-query arrays (and ``difference``/``normalised`` ``[N, M]`` views when
-    /// ``keep_matrices``).
+    /// The whole pipeline on uint8 grey frames ``reference [N, H, W]`` and ``query [M, H, W]``,
+    /// in query blocks whose working set fits ``max_memory`` bytes. Returns a dict of
+    /// per-query arrays (and ``difference``/``normalised`` ``[N, M]`` views when
+    /// ``keep_matrices``). ``progress(done, total)`` is called between blocks.
     #[pyfunction]
+    #[pyo3(signature = (reference, query, params, keep_matrices, max_memory, simd, n_threads, progress=None))]
+    #[allow(clippy::too_many_arguments)]
     fn match_frames<'py>(
         py: Python<'py>,
         reference: &Bound<'py, PyAny>,
         query: &Bound<'py, PyAny>,
         params: &Bound<'py, PyDict>,
         keep_matrices: bool,
+        max_memory: usize,
         simd: &str,
         n_threads: usize,
+        progress: Option<Py<PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
         let p = parse_params(params)?;
@@ -552,104 +752,380 @@ mod _core {
         let rt = templates_of(py, &r, &p, n_threads)?;
         let qt = templates_of(py, &q, &p, n_threads)?;
         let d = rs[1] * rs[2];
-        let out = compute(py, || {
-            pipeline::match_templates(&rt, &qt, d, &p, keep_matrices, level, n_threads)
+        let out = compute_blocked(py, progress, |tick| {
+            pipeline::match_templates(
+                &rt,
+                &qt,
+                d,
+                &p,
+                max_memory,
+                keep_matrices,
+                level,
+                n_threads,
+                tick,
+            )
         })?;
         matches_to_py(py, out, qs[0], rs[0])
     }
 
-    /// match_templates(reference, query, params, keep_matrices, simd, n_threads)
+    /// match_templates(reference, query, params, keep_matrices, max_memory, simd, n_threads, progress=None)
     /// --
     ///
     /// Difference matrix, normalisation, search and selection from templates
-    /// ``reference [N, D]`` and ``query [M, D]`` (both of ``params.template_dtype``).
+    /// ``reference [N, D]`` and ``query [M, D]`` (both of ``params.template_dtype``), in
+    /// blocks as in ``match_frames``.
     #[pyfunction]
+    #[pyo3(signature = (reference, query, params, keep_matrices, max_memory, simd, n_threads, progress=None))]
+    #[allow(clippy::too_many_arguments)]
     fn match_templates<'py>(
         py: Python<'py>,
         reference: &Bound<'py, PyAny>,
         query: &Bound<'py, PyAny>,
         params: &Bound<'py, PyDict>,
         keep_matrices: bool,
+        max_memory: usize,
         simd: &str,
         n_threads: usize,
+        progress: Option<Py<PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
         let p = parse_params(params)?;
-        let owned = |a: &Bound<'py, PyAny>, name: &str| -> PyResult<(Templates, usize, usize)> {
-            let bad = || {
-                PyTypeError::new_err(format!(
-                    "{name}: expected a 2-D {} array of templates [N, D], got {}",
-                    if p.template_type == TemplateType::U8 {
-                        "uint8"
-                    } else {
-                        "float32"
-                    },
-                    describe(a)
-                ))
-            };
-            match p.template_type {
-                TemplateType::U8 => {
-                    let r = a
-                        .extract::<PyReadonlyArray2<'py, u8>>()
-                        .map_err(|_| bad())?;
-                    let v = r.as_array();
-                    Ok((
-                        Templates::U8(contiguous2(&v).into_owned()),
-                        r.shape()[0],
-                        r.shape()[1],
-                    ))
-                }
-                TemplateType::F32 => {
-                    let r = a
-                        .extract::<PyReadonlyArray2<'py, f32>>()
-                        .map_err(|_| bad())?;
-                    let v = r.as_array();
-                    let t = contiguous2(&v).into_owned();
-                    check_finite(&t, r.shape()[1].max(1), name, "[template, value]")?;
-                    Ok((Templates::F32(t), r.shape()[0], r.shape()[1]))
-                }
-            }
-        };
-        let (rt, n, d) = owned(reference, "reference")?;
-        let (qt, m, dq) = owned(query, "query")?;
-        if n == 0 || d == 0 {
-            return Err(PyValueError::new_err(format!(
-                "reference: expected non-empty templates [N, D], got [{n}, {d}]"
-            )));
-        }
-        if d != dq || m == 0 {
-            return Err(PyValueError::new_err(format!(
-                "query: expected non-empty templates of the reference's {d} values, got [{m}, {dq}]"
-            )));
-        }
-        let out = compute(py, || {
-            pipeline::match_templates(&rt, &qt, d, &p, keep_matrices, level, n_threads)
+        let (rh, qh) = (
+            held_templates(reference, "reference", &p)?,
+            held_templates(query, "query", &p)?,
+        );
+        let (n, m) = (rh.shape().0, qh.shape().0);
+        let (ra, qa, d) = template_pair(&rh, &qh)?;
+        let src = TemplateDifferences::new(ra.as_ref(), qa.as_ref(), d, &p).map_err(CoreError)?;
+        let out = compute_blocked(py, progress, |tick| {
+            blocked::match_source(&src, &p, max_memory, keep_matrices, level, n_threads, tick)
         })?;
         matches_to_py(py, out, m, n)
     }
 
-    /// match_matrix(matrix, params, keep_matrices, simd, n_threads)
+    /// match_matrix(matrix, params, keep_matrices, max_memory, simd, n_threads, progress=None)
     /// --
     ///
     /// Normalisation, search and selection on a user difference matrix ``[N, M]``
-    /// (rows = reference, finite float32/float64, lower = more similar).
+    /// (rows = reference, finite float32/float64, any memory order, lower = more similar),
+    /// read in place block by block.
     #[pyfunction]
+    #[pyo3(signature = (matrix, params, keep_matrices, max_memory, simd, n_threads, progress=None))]
+    #[allow(clippy::too_many_arguments)]
     fn match_matrix<'py>(
         py: Python<'py>,
         matrix: &Bound<'py, PyAny>,
         params: &Bound<'py, PyDict>,
         keep_matrices: bool,
+        max_memory: usize,
+        simd: &str,
+        n_threads: usize,
+        progress: Option<Py<PyAny>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
+        let p = parse_params(params)?;
+        macro_rules! run {
+            ($t:ty) => {
+                if let Ok(a) = matrix.extract::<PyReadonlyArray2<'py, $t>>() {
+                    let (n, m) = (a.shape()[0], a.shape()[1]);
+                    if n == 0 || m == 0 {
+                        return Err(PyValueError::new_err(format!(
+                            "matrix: expected a non-empty [N, M] matrix, got shape [{n}, {m}]"
+                        )));
+                    }
+                    let src = ViewDifferences { view: a.as_array() };
+                    let out = compute_blocked(py, progress, |tick| {
+                        blocked::match_source(
+                            &src,
+                            &p,
+                            max_memory,
+                            keep_matrices,
+                            level,
+                            n_threads,
+                            tick,
+                        )
+                    })?;
+                    return matches_to_py(py, out, m, n);
+                }
+            };
+        }
+        run!(f32);
+        run!(f64);
+        Err(PyTypeError::new_err(format!(
+            "matrix: expected a 2-D float32 or float64 numpy array, got {}",
+            describe(matrix)
+        )))
+    }
+
+    /// match_descriptors(reference, query, metric, params, keep_matrices, max_memory, simd, n_threads, progress=None)
+    /// --
+    ///
+    /// The pipeline on float descriptors ``reference [N, K]`` and ``query [M, K]``: the
+    /// distances of ``metric`` (see ``distance_matrix``) computed block by block, then
+    /// normalised and searched as in ``match_matrix``.
+    #[pyfunction]
+    #[pyo3(signature = (reference, query, metric, params, keep_matrices, max_memory, simd, n_threads, progress=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn match_descriptors<'py>(
+        py: Python<'py>,
+        reference: &Bound<'py, PyAny>,
+        query: &Bound<'py, PyAny>,
+        metric: &str,
+        params: &Bound<'py, PyDict>,
+        keep_matrices: bool,
+        max_memory: usize,
+        simd: &str,
+        n_threads: usize,
+        progress: Option<Py<PyAny>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
+        let p = parse_params(params)?;
+        let metric = seqslam_core::descriptors::Metric::parse(metric).map_err(CoreError)?;
+        let (r, q) = (
+            float_matrix(reference, "reference")?,
+            float_matrix(query, "query")?,
+        );
+        let (n, k) = (r.shape()[0], r.shape()[1]);
+        let m = q.shape()[0];
+        if n == 0 || m == 0 || k == 0 {
+            return Err(PyValueError::new_err(format!(
+                "reference, query: expected non-empty descriptors, got [{n}, {k}] and [{m}, {}]",
+                q.shape()[1]
+            )));
+        }
+        if q.shape()[1] != k {
+            return Err(PyValueError::new_err(format!(
+                "query: expected descriptors of dimension {k} like the reference, got {}",
+                q.shape()[1]
+            )));
+        }
+        let (rv, qv) = (r.as_array(), q.as_array());
+        let (rs, qs) = (contiguous2(&rv), contiguous2(&qv));
+        check_finite(&rs, k, "reference", "[descriptor, dimension]")?;
+        check_finite(&qs, k, "query", "[descriptor, dimension]")?;
+        let src = DescriptorDifferences {
+            refs: &rs,
+            queries: &qs,
+            dim: k,
+            metric,
+        };
+        let out = compute_blocked(py, progress, |tick| {
+            blocked::match_source(&src, &p, max_memory, keep_matrices, level, n_threads, tick)
+        })?;
+        matches_to_py(py, out, m, n)
+    }
+
+    /// normalised_min_job(reference, query, q_offset, n_query, params, q0, q1, a0, a1, max_memory, simd, n_threads)
+    /// --
+    ///
+    /// One task's share of OpenSeqSLAM's global minimum: the smallest finite normalised
+    /// cell of queries ``q0 .. q1`` and references ``a0 .. a1``. ``query`` holds the
+    /// templates of queries ``q_offset ..`` of a traverse of ``n_query`` (the task's block
+    /// and halo); ``reference`` all reference templates.
+    #[pyfunction]
+    #[allow(clippy::too_many_arguments)]
+    fn normalised_min_job<'py>(
+        py: Python<'py>,
+        reference: &Bound<'py, PyAny>,
+        query: &Bound<'py, PyAny>,
+        q_offset: usize,
+        n_query: usize,
+        params: &Bound<'py, PyDict>,
+        q0: usize,
+        q1: usize,
+        a0: usize,
+        a1: usize,
+        max_memory: usize,
+        simd: &str,
+        n_threads: usize,
+    ) -> PyResult<f32> {
+        let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
+        let p = parse_params(params)?;
+        let (rh, qh) = (
+            held_templates(reference, "reference", &p)?,
+            held_templates(query, "query", &p)?,
+        );
+        let (ra, qa, d) = template_pair(&rh, &qh)?;
+        let src = TemplateDifferences::new(ra.as_ref(), qa.as_ref(), d, &p)
+            .and_then(|s| s.window(q_offset, n_query))
+            .map_err(CoreError)?;
+        let job = Job {
+            q0,
+            q1,
+            a0,
+            a1,
+            budget: max_memory,
+        };
+        compute_blocked(py, None, |tick| {
+            blocked::normalised_min(&src, &p, &job, level, n_threads, tick)
+        })
+    }
+
+    /// run_job(reference, query, q_offset, n_query, params, q0, q1, a0, a1, shift, max_memory, simd, n_threads)
+    /// --
+    ///
+    /// One task: the reported queries ``q0 .. q1`` searched over the reference shard
+    /// ``a0 .. a1`` (templates as in ``normalised_min_job``; ``shift`` is OpenSeqSLAM's
+    /// global minimum or ``None``). Returns the per-query partials (``anchor``, ``score``,
+    /// ``velocity`` index, ``second``, ``middle``, ``edges [n, 2 * (r_exclude // 2)]``) that
+    /// ``merge_jobs`` combines.
+    #[pyfunction]
+    #[allow(clippy::too_many_arguments)]
+    fn run_job<'py>(
+        py: Python<'py>,
+        reference: &Bound<'py, PyAny>,
+        query: &Bound<'py, PyAny>,
+        q_offset: usize,
+        n_query: usize,
+        params: &Bound<'py, PyDict>,
+        q0: usize,
+        q1: usize,
+        a0: usize,
+        a1: usize,
+        shift: Option<f32>,
+        max_memory: usize,
         simd: &str,
         n_threads: usize,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
         let p = parse_params(params)?;
-        let (qm, n, m) = user_matrix(matrix)?;
-        check_finite_matrix(&qm, n, "matrix")?;
-        let out = compute(py, || {
-            pipeline::match_difference(qm, n, &p, keep_matrices, level, n_threads)
+        let (rh, qh) = (
+            held_templates(reference, "reference", &p)?,
+            held_templates(query, "query", &p)?,
+        );
+        let (ra, qa, d) = template_pair(&rh, &qh)?;
+        let src = TemplateDifferences::new(ra.as_ref(), qa.as_ref(), d, &p)
+            .and_then(|s| s.window(q_offset, n_query))
+            .map_err(CoreError)?;
+        let job = Job {
+            q0,
+            q1,
+            a0,
+            a1,
+            budget: max_memory,
+        };
+        let res = compute_blocked(py, None, |tick| {
+            blocked::run_job(&src, &p, &job, shift, true, None, level, n_threads, tick)
         })?;
-        matches_to_py(py, out, m, n)
+        partials_to_py(py, res, p.search.exclusion_half)
+    }
+
+    /// merge_jobs(shards, params)
+    /// --
+    ///
+    /// Merges the ``run_job`` results of consecutive reference shards ``[(a0, a1, partials),
+    /// ...]`` (the same queries, anchors in order, covering ``0 .. N``) into per-query
+    /// matches, exactly as one search over all references.
+    #[pyfunction]
+    fn merge_jobs<'py>(
+        py: Python<'py>,
+        shards: Vec<(usize, usize, Bound<'py, PyDict>)>,
+        params: &Bound<'py, PyDict>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let p = parse_params(params)?;
+        let e = p.search.exclusion_half;
+        let mut expect = 0;
+        for (a0, a1, _) in &shards {
+            if *a0 != expect || a1 <= a0 {
+                return Err(PyValueError::new_err(format!(
+                    "shards: expected consecutive non-empty anchor ranges from 0, got {a0}..{a1} after {expect}"
+                )));
+            }
+            expect = *a1;
+        }
+        struct Cols<'py> {
+            anchor: PyReadonlyArray1<'py, i64>,
+            score: PyReadonlyArray1<'py, f32>,
+            velocity: PyReadonlyArray1<'py, u32>,
+            second: PyReadonlyArray1<'py, f32>,
+            middle: PyReadonlyArray1<'py, f32>,
+            edges: PyReadonlyArray2<'py, f32>,
+        }
+        let item = |d: &Bound<'py, PyDict>, k: &str| -> PyResult<Bound<'py, PyAny>> {
+            d.get_item(k)?
+                .ok_or_else(|| PyValueError::new_err(format!("shards: partials without {k:?}")))
+        };
+        let cols = shards
+            .iter()
+            .map(|(_, _, d)| {
+                Ok(Cols {
+                    anchor: item(d, "anchor")?.extract()?,
+                    score: item(d, "score")?.extract()?,
+                    velocity: item(d, "velocity")?.extract()?,
+                    second: item(d, "second")?.extract()?,
+                    middle: item(d, "middle")?.extract()?,
+                    edges: item(d, "edges")?.extract()?,
+                })
+            })
+            .collect::<PyResult<Vec<Cols>>>()?;
+        let m = cols.first().map_or(0, |c| c.anchor.len());
+        for c in &cols {
+            let lens = [
+                c.anchor.len(),
+                c.score.len(),
+                c.velocity.len(),
+                c.second.len(),
+                c.middle.len(),
+            ];
+            if lens.iter().any(|&l| l != m) || c.edges.shape() != [m, 2 * e] {
+                return Err(PyValueError::new_err(
+                    "shards: expected partials of the same queries with 2 * (r_exclude // 2) edges each",
+                ));
+            }
+        }
+        let views: Vec<_> = cols
+            .iter()
+            .map(|c| {
+                (
+                    c.anchor.as_array(),
+                    c.score.as_array(),
+                    c.velocity.as_array(),
+                    c.second.as_array(),
+                    c.middle.as_array(),
+                    c.edges.as_array(),
+                )
+            })
+            .collect();
+        let nv = p.trajectories.velocities.len();
+        let floor = p.search.floor(&p.trajectories);
+        let mut results = Vec::with_capacity(m);
+        for i in 0..m {
+            let edge_rows: Vec<Vec<f32>> = views.iter().map(|v| v.5.row(i).to_vec()).collect();
+            let mut parts = Vec::with_capacity(shards.len());
+            for (k, ((a0, a1, _), v)) in shards.iter().zip(&views).enumerate() {
+                let (anchor, velocity) = (v.0[i], v.2[i]);
+                if v.1[i].is_finite()
+                    && (anchor < *a0 as i64 || anchor >= *a1 as i64 || velocity as usize >= nv)
+                {
+                    return Err(PyValueError::new_err(format!(
+                        "shards: partial {i} of shard {a0}..{a1} is not from that shard"
+                    )));
+                }
+                parts.push(ShardPart {
+                    a0: *a0,
+                    a1: *a1,
+                    partial: Partial {
+                        anchor: anchor.max(0) as usize,
+                        score: v.1[i],
+                        velocity,
+                        second: v.3[i],
+                        middle: v.4[i],
+                    },
+                    edges: &edge_rows[k],
+                });
+            }
+            let sel = seqslam_core::select::merge(&parts, e, floor);
+            results.push(p.search.finish(sel, &p.trajectories));
+        }
+        matches_to_py(
+            py,
+            pipeline::Output {
+                matches: seqslam_core::search::Matches::from_results(&results),
+                ..Default::default()
+            },
+            m,
+            expect,
+        )
     }
 
     /// distance_matrix(reference, query, metric, simd, n_threads)

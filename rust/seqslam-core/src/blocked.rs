@@ -1,0 +1,864 @@
+//! The blocked pipeline: memory bounded by a budget, whatever the traverse lengths.
+//!
+//! Queries are processed in blocks. Per block: the raw difference rows of the block's
+//! queries and of the halo rows their sequences reach (`crate::search::Trajectories`
+//! query offsets), for the reference columns the job needs; the neighbourhood
+//! normalisation of those rows; the search of the block's queries. Only per-query results
+//! are kept. A job may also cover one shard of anchors `a0 .. a1` of the reference axis:
+//! it then needs the reference columns its trajectories reach plus the normalisation
+//! window on each side, and returns partials that `crate::select::merge` combines exactly.
+//!
+//! Every cell is computed from its own inputs only (SAD of one pair, one normalisation
+//! window, one trajectory), so the results do not depend on the block size or the shards.
+//! Working set (bytes): `4 (B + H) W + T (4 W + 8 A)` for `B` queries per block, `H` halo
+//! rows, `W` raw columns, `T` threads and `A` anchors; see `docs/algorithm.md`.
+
+use crate::descriptors::{distance_matrix, Metric};
+use crate::enhance::{finite_min, normalise_segment, shift_by_min, Segment};
+use crate::error::{Error, Result};
+use crate::params::Params;
+use crate::pipeline::{Output, TemplatesRef};
+use crate::sad::{sad_f32_into, sad_u8_into};
+use crate::search::{search_span, Matches, Scratch, Span};
+use crate::select::{Partial, EMPTY};
+use crate::simd::SimdLevel;
+use crate::threads::{for_row_chunks, for_split_chunks};
+
+/// A source of raw differences (lower = more similar), read block by block.
+pub trait Differences: Sync {
+    /// References (columns of the query-major matrix).
+    fn n_ref(&self) -> usize;
+    /// Queries (rows).
+    fn n_query(&self) -> usize;
+    /// Writes the differences of queries `q0 .. q1` to references `c0 .. c1` into `out`,
+    /// query-major (`(q1 - q0) * (c1 - c0)` values).
+    #[allow(clippy::too_many_arguments)]
+    fn fill(
+        &self,
+        q0: usize,
+        q1: usize,
+        c0: usize,
+        c1: usize,
+        out: &mut [f32],
+        level: SimdLevel,
+        n_threads: usize,
+    ) -> Result<()>;
+}
+
+/// SAD between templates (`[n, d]` row-major, the same dtype), scaled by `divisor`.
+/// `queries` may hold only the queries `q_offset ..` of a traverse of `n_query` (a task
+/// that loads its block and halo); rows outside them are never read by a job that fits.
+#[derive(Debug, Clone, Copy)]
+pub struct TemplateDifferences<'a> {
+    /// Reference templates.
+    pub refs: TemplatesRef<'a>,
+    /// Query templates of the queries `q_offset .. q_offset + queries.len() / d`.
+    pub queries: TemplatesRef<'a>,
+    /// Global index of the first query held.
+    pub q_offset: usize,
+    /// Queries of the whole traverse.
+    pub n_query: usize,
+    /// Values per template.
+    pub d: usize,
+    /// What the SAD is divided by (`Params::sad_divisor` of the whole reference set).
+    pub divisor: f32,
+}
+
+impl<'a> TemplateDifferences<'a> {
+    /// The differences the pipeline uses for these templates and parameters.
+    pub fn new(
+        refs: TemplatesRef<'a>,
+        queries: TemplatesRef<'a>,
+        d: usize,
+        params: &Params,
+    ) -> Result<Self> {
+        if d == 0 || refs.is_empty() || !refs.len().is_multiple_of(d) {
+            return Err(Error::invalid("reference", "non-empty templates [N, D]"));
+        }
+        if queries.is_empty() || !queries.len().is_multiple_of(d) {
+            return Err(Error::invalid(
+                "query",
+                format!("non-empty templates [M, {d}]"),
+            ));
+        }
+        let same = matches!(
+            (refs, queries),
+            (TemplatesRef::U8(_), TemplatesRef::U8(_))
+                | (TemplatesRef::F32(_), TemplatesRef::F32(_))
+        );
+        if !same {
+            return Err(Error::invalid(
+                "templates",
+                "reference and query templates of the same dtype",
+            ));
+        }
+        Ok(TemplateDifferences {
+            refs,
+            queries,
+            q_offset: 0,
+            n_query: queries.len() / d,
+            d,
+            divisor: params.sad_divisor(d, refs.len() / d),
+        })
+    }
+
+    /// The same templates seen as the queries `q_offset ..` of a traverse of `n_query`.
+    pub fn window(self, q_offset: usize, n_query: usize) -> Result<Self> {
+        let held = self.queries.len() / self.d;
+        if q_offset.checked_add(held).is_none_or(|end| end > n_query) {
+            return Err(Error::invalid(
+                "query",
+                format!("{held} templates from query {q_offset} within a traverse of {n_query}"),
+            ));
+        }
+        Ok(TemplateDifferences {
+            q_offset,
+            n_query,
+            ..self
+        })
+    }
+}
+
+impl Differences for TemplateDifferences<'_> {
+    fn n_ref(&self) -> usize {
+        self.refs.len() / self.d
+    }
+
+    fn n_query(&self) -> usize {
+        self.n_query
+    }
+
+    fn fill(
+        &self,
+        q0: usize,
+        q1: usize,
+        c0: usize,
+        c1: usize,
+        out: &mut [f32],
+        level: SimdLevel,
+        n_threads: usize,
+    ) -> Result<()> {
+        let d = self.d;
+        let held = self.queries.len() / d;
+        if q0 < self.q_offset || q1 > self.q_offset + held {
+            return Err(Error::invalid(
+                "query",
+                format!(
+                    "the templates of queries {q0}..{q1}, got {}..{}",
+                    self.q_offset,
+                    self.q_offset + held
+                ),
+            ));
+        }
+        let (q0, q1) = (q0 - self.q_offset, q1 - self.q_offset);
+        match (self.queries, self.refs) {
+            (TemplatesRef::U8(q), TemplatesRef::U8(r)) => sad_u8_into(
+                &q[q0 * d..q1 * d],
+                &r[c0 * d..c1 * d],
+                d,
+                self.divisor,
+                level,
+                n_threads,
+                out,
+            ),
+            (TemplatesRef::F32(q), TemplatesRef::F32(r)) => sad_f32_into(
+                &q[q0 * d..q1 * d],
+                &r[c0 * d..c1 * d],
+                d,
+                self.divisor,
+                level,
+                n_threads,
+                out,
+            ),
+            _ => Err(Error::invalid(
+                "templates",
+                "reference and query templates of the same dtype",
+            )),
+        }
+    }
+}
+
+/// Distances between float descriptors (`[n, dim]` row-major), see
+/// `crate::descriptors::distance_matrix`.
+#[derive(Debug, Clone, Copy)]
+pub struct DescriptorDifferences<'a> {
+    /// Reference descriptors.
+    pub refs: &'a [f32],
+    /// Query descriptors.
+    pub queries: &'a [f32],
+    /// Dimension.
+    pub dim: usize,
+    /// Distance.
+    pub metric: Metric,
+}
+
+impl Differences for DescriptorDifferences<'_> {
+    fn n_ref(&self) -> usize {
+        self.refs.len() / self.dim.max(1)
+    }
+
+    fn n_query(&self) -> usize {
+        self.queries.len() / self.dim.max(1)
+    }
+
+    fn fill(
+        &self,
+        q0: usize,
+        q1: usize,
+        c0: usize,
+        c1: usize,
+        out: &mut [f32],
+        level: SimdLevel,
+        n_threads: usize,
+    ) -> Result<()> {
+        let k = self.dim;
+        let v = distance_matrix(
+            &self.queries[q0 * k..q1 * k],
+            &self.refs[c0 * k..c1 * k],
+            k,
+            self.metric,
+            level,
+            n_threads,
+        )?;
+        out.copy_from_slice(&v);
+        Ok(())
+    }
+}
+
+/// A query-major matrix already in memory (`[n_query, n_ref]` row-major).
+#[derive(Debug, Clone, Copy)]
+pub struct MatrixDifferences<'a> {
+    /// The cells.
+    pub values: &'a [f32],
+    /// References per query row.
+    pub n_ref: usize,
+}
+
+impl Differences for MatrixDifferences<'_> {
+    fn n_ref(&self) -> usize {
+        self.n_ref
+    }
+
+    fn n_query(&self) -> usize {
+        self.values.len() / self.n_ref.max(1)
+    }
+
+    fn fill(
+        &self,
+        q0: usize,
+        q1: usize,
+        c0: usize,
+        c1: usize,
+        out: &mut [f32],
+        _: SimdLevel,
+        _: usize,
+    ) -> Result<()> {
+        let w = c1 - c0;
+        for (q, dst) in (q0..q1).zip(out.chunks_mut(w)) {
+            dst.copy_from_slice(&self.values[q * self.n_ref + c0..q * self.n_ref + c1]);
+        }
+        Ok(())
+    }
+}
+
+/// One unit of work: the reported queries `q0 .. q1` searched over the anchors `a0 .. a1`,
+/// in blocks that fit `budget` bytes.
+#[derive(Debug, Clone, Copy)]
+pub struct Job {
+    /// First reported query.
+    pub q0: usize,
+    /// One past the last reported query.
+    pub q1: usize,
+    /// First anchor (reference) of the shard.
+    pub a0: usize,
+    /// One past its last anchor.
+    pub a1: usize,
+    /// Memory budget of the working set, bytes.
+    pub budget: usize,
+}
+
+/// Called between blocks with `(queries done, queries in all passes)`; an error stops the
+/// run (Ctrl-C, a failed progress callback).
+pub type Progress<'a> = &'a mut dyn FnMut(usize, usize) -> Result<()>;
+
+/// The geometry of a job.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layout {
+    /// Normalised columns `n0 .. n1` the job's anchors reach.
+    pub n0: usize,
+    /// One past the last.
+    pub n1: usize,
+    /// Raw columns `c0 .. c1` their windows need.
+    pub c0: usize,
+    /// One past the last.
+    pub c1: usize,
+    /// Halo rows before a block (`-min t_k`).
+    pub before: usize,
+    /// Halo rows after a block (`max t_k`).
+    pub after: usize,
+    /// Reported queries per block.
+    pub block: usize,
+}
+
+/// Bytes of the working set for `block` queries per block.
+fn working_set(l: &Layout, block: usize, anchors: usize, n_threads: usize) -> u128 {
+    let w = (l.c1 - l.c0) as u128;
+    4 * (block + l.before + l.after) as u128 * w + n_threads as u128 * (4 * w + 8 * anchors as u128)
+}
+
+fn fmt_bytes(b: u128) -> String {
+    let kib = b as f64 / 1024.0;
+    if kib >= 1024.0 * 1024.0 {
+        format!("{:.2} GiB", kib / (1024.0 * 1024.0))
+    } else if kib >= 1024.0 {
+        format!("{:.1} MiB", kib / 1024.0)
+    } else {
+        format!("{kib:.1} KiB")
+    }
+}
+
+/// Plans the blocks of `job` for a traverse of `n_ref` x `n_query` (checks the job).
+pub fn layout(
+    job: &Job,
+    n_ref: usize,
+    n_query: usize,
+    params: &Params,
+    n_threads: usize,
+) -> Result<Layout> {
+    if !(job.q0 < job.q1 && job.q1 <= n_query) {
+        return Err(Error::invalid(
+            "queries",
+            format!(
+                "a non-empty range within 0..{n_query}, got {}..{}",
+                job.q0, job.q1
+            ),
+        ));
+    }
+    if !(job.a0 < job.a1 && job.a1 <= n_ref) {
+        return Err(Error::invalid(
+            "anchors",
+            format!(
+                "a non-empty range within 0..{n_ref}, got {}..{}",
+                job.a0, job.a1
+            ),
+        ));
+    }
+    let traj = &params.trajectories;
+    let offs = traj.ref_offsets.iter().flatten().copied();
+    let (lo, hi) = offs.fold((0isize, 0isize), |(a, b), o| (a.min(o), b.max(o)));
+    let clamp = |x: isize| x.clamp(0, n_ref as isize) as usize;
+    let n0 = clamp(job.a0 as isize + lo).min(job.a0);
+    let n1 = clamp(job.a1 as isize + hi).max(job.a1);
+    let (c0, c1) = Segment::needs(n0, n1, params.r_window, n_ref);
+    let t = &traj.query_offsets;
+    let before = (-t.iter().copied().min().unwrap_or(0)).max(0) as usize;
+    let after = t.iter().copied().max().unwrap_or(0).max(0) as usize;
+    let mut l = Layout {
+        n0,
+        n1,
+        c0,
+        c1,
+        before,
+        after,
+        block: 1,
+    };
+    let anchors = job.a1 - job.a0;
+    let least = working_set(&l, 1, anchors, n_threads);
+    if (job.budget as u128) < least {
+        return Err(Error::invalid(
+            "max_memory",
+            format!(
+                "at least {least} bytes ({}) for one query and its {} halo rows of {} \
+                 reference columns, got {} bytes",
+                fmt_bytes(least),
+                before + after,
+                c1 - c0,
+                job.budget
+            ),
+        ));
+    }
+    let per_row = 4 * (c1 - c0) as u128;
+    let fit = (job.budget as u128 - least) / per_row + 1;
+    l.block = fit.min((job.q1 - job.q0) as u128) as usize;
+    Ok(l)
+}
+
+/// A zeroed buffer of `n` floats, or an error naming `what` when it cannot be allocated.
+pub fn try_zeroed(n: usize, what: &str) -> Result<Vec<f32>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| {
+        Error::invalid(
+            what,
+            format!(
+                "memory for {n} float32 values ({}), which could not be allocated",
+                fmt_bytes(4 * n as u128)
+            ),
+        )
+    })?;
+    v.resize(n, 0.0);
+    Ok(v)
+}
+
+/// Fills rows `r0 .. r1` of `buf` with normalised differences: raw columns `c0 .. c1` are
+/// read, and each row then holds its normalised columns `n0 .. n1` from its start (row
+/// stride `c1 - c0`), shifted by `shift`. `raw_copy` receives the raw rows first.
+#[allow(clippy::too_many_arguments)]
+fn normalised_rows(
+    src: &dyn Differences,
+    params: &Params,
+    l: &Layout,
+    (r0, r1): (usize, usize),
+    buf: &mut [f32],
+    shift: Option<f32>,
+    raw_copy: Option<&mut [f32]>,
+    level: SimdLevel,
+    n_threads: usize,
+) -> Result<()> {
+    let w = l.c1 - l.c0;
+    let buf = &mut buf[..(r1 - r0) * w];
+    src.fill(r0, r1, l.c0, l.c1, buf, level, n_threads)?;
+    if let Some(dst) = raw_copy {
+        dst.copy_from_slice(buf);
+    }
+    let n_ref = src.n_ref();
+    for_row_chunks(buf, w, n_threads, |_, chunk| {
+        let mut raw = Vec::with_capacity(w);
+        for row in chunk.chunks_mut(w) {
+            raw.clear();
+            raw.extend_from_slice(row);
+            let seg = Segment {
+                raw: &raw,
+                c0: l.c0,
+                n_ref,
+            };
+            let out = &mut row[..l.n1 - l.n0];
+            normalise_segment(seg, l.n0, out, params.r_window, params.enhance, level);
+            if let Some(m) = shift {
+                shift_by_min(out, m);
+            }
+        }
+    });
+    Ok(())
+}
+
+fn check_source(src: &dyn Differences, params: &Params) -> Result<()> {
+    params.validate()?;
+    params.trajectories.check_fits(src.n_ref(), src.n_query())
+}
+
+/// The smallest finite normalised cell (before any shift) of the job's queries `q0 .. q1`
+/// and anchor columns `a0 .. a1`: one job's share of OpenSeqSLAM's global minimum.
+pub fn normalised_min(
+    src: &dyn Differences,
+    params: &Params,
+    job: &Job,
+    level: SimdLevel,
+    n_threads: usize,
+    progress: Progress<'_>,
+) -> Result<f32> {
+    check_source(src, params)?;
+    let level = SimdLevel::resolve(Some(level))?;
+    let mut l = layout(job, src.n_ref(), src.n_query(), params, n_threads)?;
+    // Only the job's own rows: no halo.
+    l.block += l.before + l.after;
+    (l.before, l.after) = (0, 0);
+    l.block = l.block.min(job.q1 - job.q0);
+    let w = l.c1 - l.c0;
+    let mut buf = try_zeroed(l.block * w, "max_memory")?;
+    let mut min = f32::INFINITY;
+    for b0 in (job.q0..job.q1).step_by(l.block) {
+        let b1 = (b0 + l.block).min(job.q1);
+        normalised_rows(
+            src,
+            params,
+            &l,
+            (b0, b1),
+            &mut buf,
+            None,
+            None,
+            level,
+            n_threads,
+        )?;
+        for row in buf[..(b1 - b0) * w].chunks(w) {
+            min = min.min(finite_min(&row[job.a0 - l.n0..job.a1 - l.n0]));
+        }
+        progress(b1 - job.q0, job.q1 - job.q0)?;
+    }
+    Ok(min)
+}
+
+/// What a job returns: one partial per reported query, and their edges when asked for.
+#[derive(Debug, Clone, Default)]
+pub struct JobResult {
+    /// One per query `q0 .. q1` ([`EMPTY`] where the sequence does not fit the traverse).
+    pub partials: Vec<Partial>,
+    /// `2 * exclusion_half` edge scores per query (see `crate::select::partial`), if asked.
+    pub edges: Vec<f32>,
+}
+
+/// The full matrices `[n_query, n_ref]` (query-major) a whole-traverse job may fill.
+#[derive(Debug)]
+pub struct Kept<'a> {
+    /// Raw differences.
+    pub raw: &'a mut [f32],
+    /// Normalised (and shifted) differences.
+    pub normalised: &'a mut [f32],
+}
+
+/// Runs one job: blocks of queries, each normalised and searched over the job's anchors.
+/// `shift` is OpenSeqSLAM's global minimum (from [`normalised_min`] over every job);
+/// `edges` asks for the edge scores a merge of several shards needs; `kept` (a job over all
+/// queries and all anchors only) receives the matrices.
+#[allow(clippy::too_many_arguments)]
+pub fn run_job(
+    src: &dyn Differences,
+    params: &Params,
+    job: &Job,
+    shift: Option<f32>,
+    edges: bool,
+    mut kept: Option<Kept<'_>>,
+    level: SimdLevel,
+    n_threads: usize,
+    progress: Progress<'_>,
+) -> Result<JobResult> {
+    check_source(src, params)?;
+    let level = SimdLevel::resolve(Some(level))?;
+    let (n_ref, n_query) = (src.n_ref(), src.n_query());
+    let mut l = layout(job, n_ref, n_query, params, n_threads)?;
+    if kept.is_some() {
+        if (job.q0, job.q1, job.a0, job.a1) != (0, n_query, 0, n_ref) {
+            return Err(Error::invalid(
+                "keep_matrices",
+                "a run over the whole traverses",
+            ));
+        }
+        // Every column is kept: normalise the whole row.
+        (l.n0, l.n1, l.c0, l.c1) = (0, n_ref, 0, n_ref);
+    }
+    let traj = &params.trajectories;
+    let e = params.search.exclusion_half;
+    let n_jobs = job.q1 - job.q0;
+    let epq = if edges { 2 * e } else { 0 };
+    let mut out = JobResult {
+        partials: vec![EMPTY; n_jobs],
+        edges: try_zeroed(n_jobs * epq, "edges")?,
+    };
+    let w = l.c1 - l.c0;
+    let mut buf = try_zeroed((l.block + l.before + l.after) * w, "max_memory")?;
+    let span = Span {
+        col0: l.n0,
+        n_ref,
+        a0: job.a0,
+        a1: job.a1,
+    };
+    for b0 in (job.q0..job.q1).step_by(l.block) {
+        let b1 = (b0 + l.block).min(job.q1);
+        let (r0, r1) = (b0.saturating_sub(l.before), (b1 + l.after).min(n_query));
+        let raw_copy = kept.as_mut().map(|k| &mut k.raw[r0 * n_ref..r1 * n_ref]);
+        normalised_rows(
+            src,
+            params,
+            &l,
+            (r0, r1),
+            &mut buf,
+            shift,
+            raw_copy,
+            level,
+            n_threads,
+        )?;
+        if let Some(k) = kept.as_mut() {
+            for (r, row) in (r0..r1).zip(buf.chunks(w)) {
+                k.normalised[r * n_ref..(r + 1) * n_ref].copy_from_slice(row);
+            }
+        }
+        let buf = &buf[..];
+        let (parts, edge_buf) = (
+            &mut out.partials[b0 - job.q0..b1 - job.q0],
+            &mut out.edges[(b0 - job.q0) * epq..(b1 - job.q0) * epq],
+        );
+        for_split_chunks(parts, edge_buf, epq, n_threads, |first, parts, edge_buf| {
+            let mut s = Scratch::default();
+            let mut rows: Vec<&[f32]> = Vec::with_capacity(traj.len());
+            for (i, p) in parts.iter_mut().enumerate() {
+                let j = (b0 + first + i) as isize;
+                if traj
+                    .query_offsets
+                    .iter()
+                    .any(|&t| j + t < 0 || j + t >= n_query as isize)
+                {
+                    continue;
+                }
+                rows.clear();
+                rows.extend(traj.query_offsets.iter().map(|&t| {
+                    let r = (j + t) as usize - r0;
+                    &buf[r * w..r * w + (l.n1 - l.n0)]
+                }));
+                let eb = edges.then(|| &mut edge_buf[i * epq..(i + 1) * epq]);
+                *p = search_span(&rows, span, traj, &params.search, None, level, &mut s, eb);
+            }
+        });
+        progress(b1 - job.q0, n_jobs)?;
+    }
+    Ok(out)
+}
+
+/// The whole pipeline over a source in blocks of `budget` bytes: OpenSeqSLAM's global
+/// minimum first when the parameters need it (a second pass over the blocks), then one
+/// job over all queries and anchors. With `keep`, the full matrices are returned too.
+pub fn match_source(
+    src: &dyn Differences,
+    params: &Params,
+    budget: usize,
+    keep: bool,
+    level: SimdLevel,
+    n_threads: usize,
+    progress: Progress<'_>,
+) -> Result<Output> {
+    check_source(src, params)?;
+    let (n_ref, n_query) = (src.n_ref(), src.n_query());
+    let job = Job {
+        q0: 0,
+        q1: n_query,
+        a0: 0,
+        a1: n_ref,
+        budget,
+    };
+    let passes = if params.enhance.needs_global_min() {
+        2
+    } else {
+        1
+    };
+    let total = passes * n_query;
+    let shift = if passes == 2 {
+        Some(normalised_min(
+            src,
+            params,
+            &job,
+            level,
+            n_threads,
+            &mut |d, _| progress(d, total),
+        )?)
+    } else {
+        None
+    };
+    let offset = (passes - 1) * n_query;
+    let mut tick = |d: usize, _: usize| progress(offset + d, total);
+    let (mut raw, mut normalised) = if keep {
+        let cells = n_ref
+            .checked_mul(n_query)
+            .ok_or_else(|| Error::invalid("keep_matrices", "matrices that fit in memory"))?;
+        (
+            try_zeroed(cells, "keep_matrices")?,
+            try_zeroed(cells, "keep_matrices")?,
+        )
+    } else {
+        (Vec::new(), Vec::new())
+    };
+    let kept = keep.then(|| Kept {
+        raw: &mut raw,
+        normalised: &mut normalised,
+    });
+    let res = run_job(
+        src, params, &job, shift, false, kept, level, n_threads, &mut tick,
+    )?;
+    let results: Vec<_> = res
+        .partials
+        .iter()
+        .map(|&p| params.search.finish_one(p, n_ref, &params.trajectories))
+        .collect();
+    Ok(Output {
+        matches: Matches::from_results(&results),
+        difference: keep.then_some(raw),
+        normalised: keep.then_some(normalised),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::enhance::{normalise_neighbourhood, EnhanceMode};
+    use crate::params::{SadScale, TemplateType};
+    use crate::patch::PatchMode;
+    use crate::search::{search, Score, SearchOptions, Trajectories, Window};
+    use crate::select::{merge, Criterion, ShardPart};
+    use crate::testutil::noise;
+
+    fn params(window: Window, ds: usize, oss: bool) -> Params {
+        let enhance = if oss {
+            EnhanceMode::OpenSeqSlam
+        } else {
+            EnhanceMode::Paper { eps: 1e-6 }
+        };
+        Params {
+            patch_size: 8,
+            patch_mode: PatchMode::Paper,
+            template_type: TemplateType::U8,
+            sad_scale: if oss {
+                SadScale::PerReference
+            } else {
+                SadScale::PerPixel
+            },
+            r_window: 10,
+            enhance,
+            trajectories: Trajectories::new(window, ds, 0.8, 1.25, 0.1, 1.0).unwrap(),
+            search: SearchOptions {
+                score: if oss { Score::Sum } else { Score::Mean },
+                exclusion_half: 3,
+                floor_cell: enhance.cell_floor(10),
+                criterion: Criterion::Score(-0.5),
+            },
+        }
+    }
+
+    /// The unblocked reference: whole matrix, whole-matrix normalisation, whole search.
+    fn whole(src: &dyn Differences, p: &Params) -> Matches {
+        let (n, m) = (src.n_ref(), src.n_query());
+        let mut dt = vec![0f32; n * m];
+        src.fill(0, m, 0, n, &mut dt, SimdLevel::best(), 2).unwrap();
+        normalise_neighbourhood(&mut dt, n, p.r_window, p.enhance, SimdLevel::best(), 2).unwrap();
+        search(&dt, n, &p.trajectories, &p.search, SimdLevel::best(), 2).unwrap()
+    }
+
+    fn eq_bits(a: &Matches, b: &Matches) -> bool {
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        a.reference_index == b.reference_index
+            && bits(&a.score) == bits(&b.score)
+            && bits(&a.ratio) == bits(&b.ratio)
+            && bits(&a.velocity) == bits(&b.velocity)
+            && a.matched == b.matched
+    }
+
+    #[test]
+    fn every_block_size_gives_the_whole_result() {
+        let (n, m, d) = (57usize, 41usize, 48usize);
+        let (r, q) = (noise(n * d, 3), noise(m * d, 4));
+        for window in [Window::Trailing, Window::Centred, Window::OpenSeqSlam] {
+            for oss in [false, true] {
+                let p = params(window, 6, oss);
+                let src =
+                    TemplateDifferences::new(TemplatesRef::U8(&r), TemplatesRef::U8(&q), d, &p)
+                        .unwrap();
+                let want = whole(&src, &p);
+                let job = Job {
+                    q0: 0,
+                    q1: m,
+                    a0: 0,
+                    a1: n,
+                    budget: 0,
+                };
+                let l = layout(
+                    &Job {
+                        budget: usize::MAX,
+                        ..job
+                    },
+                    n,
+                    m,
+                    &p,
+                    2,
+                )
+                .unwrap();
+                let least = working_set(&l, 1, n, 2) as usize;
+                for rows in [1, 2, 3, 5, 7, 40, 41, 100] {
+                    for threads in [1, 2] {
+                        let budget = least - 4 * n + 4 * (l.c1 - l.c0) * rows;
+                        let least_t = working_set(&l, 1, n, threads) as usize;
+                        let budget = budget.max(least_t);
+                        let got = match_source(
+                            &src,
+                            &p,
+                            budget,
+                            false,
+                            SimdLevel::best(),
+                            threads,
+                            &mut |_, _| Ok(()),
+                        )
+                        .unwrap();
+                        assert!(
+                            eq_bits(&got.matches, &want),
+                            "{window:?} oss={oss} rows={rows} threads={threads}"
+                        );
+                    }
+                }
+                let err = match_source(
+                    &src,
+                    &p,
+                    least - 1,
+                    false,
+                    SimdLevel::best(),
+                    2,
+                    &mut |_, _| Ok(()),
+                );
+                assert_eq!(err.unwrap_err().name, "max_memory");
+            }
+        }
+    }
+
+    #[test]
+    fn shards_merge_to_the_whole_result() {
+        let (n, m, d) = (70usize, 30usize, 32usize);
+        let (r, q) = (noise(n * d, 5), noise(m * d, 6));
+        for window in [Window::Trailing, Window::OpenSeqSlam] {
+            for oss in [false, true] {
+                let p = params(window, 5, oss);
+                let src =
+                    TemplateDifferences::new(TemplatesRef::U8(&r), TemplatesRef::U8(&q), d, &p)
+                        .unwrap();
+                let want = whole(&src, &p);
+                let e = p.search.exclusion_half;
+                let none = &mut |_: usize, _: usize| Ok(());
+                // Shard edges at every position (two shards), and three uneven shards.
+                let mut splits: Vec<Vec<usize>> = (1..n).map(|s| vec![0, s, n]).collect();
+                splits.push(vec![0, 1, 2, n]);
+                splits.push(vec![0, 23, 24, 61, n]);
+                for bounds in splits {
+                    let shards: Vec<(usize, usize)> =
+                        bounds.windows(2).map(|w| (w[0], w[1])).collect();
+                    let jobs: Vec<Job> = shards
+                        .iter()
+                        .map(|&(a0, a1)| Job {
+                            q0: 0,
+                            q1: m,
+                            a0,
+                            a1,
+                            budget: 1 << 20,
+                        })
+                        .collect();
+                    let shift = oss.then(|| {
+                        jobs.iter()
+                            .map(|j| {
+                                normalised_min(&src, &p, j, SimdLevel::best(), 2, none).unwrap()
+                            })
+                            .fold(f32::INFINITY, f32::min)
+                    });
+                    let res: Vec<JobResult> = jobs
+                        .iter()
+                        .map(|j| {
+                            run_job(&src, &p, j, shift, true, None, SimdLevel::best(), 2, none)
+                                .unwrap()
+                        })
+                        .collect();
+                    let got: Vec<_> = (0..m)
+                        .map(|i| {
+                            let parts: Vec<ShardPart> = shards
+                                .iter()
+                                .zip(&res)
+                                .map(|(&(a0, a1), jr)| ShardPart {
+                                    a0,
+                                    a1,
+                                    partial: jr.partials[i],
+                                    edges: &jr.edges[i * 2 * e..(i + 1) * 2 * e],
+                                })
+                                .collect();
+                            let sel = merge(&parts, e, p.search.floor(&p.trajectories));
+                            p.search.finish(sel, &p.trajectories)
+                        })
+                        .collect();
+                    assert!(
+                        eq_bits(&Matches::from_results(&got), &want),
+                        "{window:?} oss={oss} shards {bounds:?}"
+                    );
+                }
+            }
+        }
+    }
+}
