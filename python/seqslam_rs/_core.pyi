@@ -13,6 +13,7 @@ __all__ = [
     "match_frames",
     "match_matrix",
     "match_templates",
+    "job_layout",
     "merge_jobs",
     "normalised_min_job",
     "run_job",
@@ -81,6 +82,8 @@ def match_descriptors(
 ) -> dict[str, np.ndarray]: ...
 def normalised_min_job(
     reference: np.ndarray,
+    r_offset: int,
+    n_ref: int,
     query: np.ndarray,
     q_offset: int,
     n_query: int,
@@ -95,6 +98,8 @@ def normalised_min_job(
 ) -> float: ...
 def run_job(
     reference: np.ndarray,
+    r_offset: int,
+    n_ref: int,
     query: np.ndarray,
     q_offset: int,
     n_query: int,
@@ -108,6 +113,17 @@ def run_job(
     simd: str,
     n_threads: int,
 ) -> dict[str, np.ndarray]: ...
+def job_layout(
+    params: dict[str, Any],
+    n_ref: int,
+    n_query: int,
+    q0: int,
+    q1: int,
+    a0: int,
+    a1: int,
+    max_memory: int,
+    n_threads: int,
+) -> dict[str, int]: ...
 def merge_jobs(
     shards: list[tuple[int, int, dict[str, np.ndarray]]], params: dict[str, Any]
 ) -> dict[str, np.ndarray]: ...

@@ -47,11 +47,16 @@ pub trait Differences: Sync {
 
 /// SAD between templates (`[n, d]` row-major, the same dtype), scaled by `divisor`.
 /// `queries` may hold only the queries `q_offset ..` of a traverse of `n_query` (a task
-/// that loads its block and halo); rows outside them are never read by a job that fits.
+/// that loads its block and halo), `refs` only the references `r_offset ..` of a map of
+/// `n_ref` (a shard with its halo): a job reads only what its [`layout`] needs.
 #[derive(Debug, Clone, Copy)]
 pub struct TemplateDifferences<'a> {
-    /// Reference templates.
+    /// Reference templates of the references `r_offset .. r_offset + refs.len() / d`.
     pub refs: TemplatesRef<'a>,
+    /// Global index of the first reference held.
+    pub r_offset: usize,
+    /// References of the whole map.
+    pub n_ref: usize,
     /// Query templates of the queries `q_offset .. q_offset + queries.len() / d`.
     pub queries: TemplatesRef<'a>,
     /// Global index of the first query held.
@@ -94,6 +99,8 @@ impl<'a> TemplateDifferences<'a> {
         }
         Ok(TemplateDifferences {
             refs,
+            r_offset: 0,
+            n_ref: refs.len() / d,
             queries,
             q_offset: 0,
             n_query: queries.len() / d,
@@ -102,18 +109,35 @@ impl<'a> TemplateDifferences<'a> {
         })
     }
 
-    /// The same templates seen as the queries `q_offset ..` of a traverse of `n_query`.
-    pub fn window(self, q_offset: usize, n_query: usize) -> Result<Self> {
-        let held = self.queries.len() / self.d;
-        if q_offset.checked_add(held).is_none_or(|end| end > n_query) {
-            return Err(Error::invalid(
-                "query",
-                format!("{held} templates from query {q_offset} within a traverse of {n_query}"),
-            ));
+    /// The same templates seen as the queries `q_offset ..` of a traverse of `n_query`
+    /// and the references `r_offset ..` of a map of `n_ref` (the SAD divisor follows the
+    /// whole map).
+    pub fn window(
+        self,
+        q_offset: usize,
+        n_query: usize,
+        r_offset: usize,
+        n_ref: usize,
+        params: &Params,
+    ) -> Result<Self> {
+        let (held_q, held_r) = (self.queries.len() / self.d, self.refs.len() / self.d);
+        for (name, off, held, total) in [
+            ("query", q_offset, held_q, n_query),
+            ("reference", r_offset, held_r, n_ref),
+        ] {
+            if off.checked_add(held).is_none_or(|end| end > total) {
+                return Err(Error::invalid(
+                    name,
+                    format!("{held} templates from index {off} within a traverse of {total}"),
+                ));
+            }
         }
         Ok(TemplateDifferences {
             q_offset,
             n_query,
+            r_offset,
+            n_ref,
+            divisor: params.sad_divisor(self.d, n_ref),
             ..self
         })
     }
@@ -121,7 +145,7 @@ impl<'a> TemplateDifferences<'a> {
 
 impl Differences for TemplateDifferences<'_> {
     fn n_ref(&self) -> usize {
-        self.refs.len() / self.d
+        self.n_ref
     }
 
     fn n_query(&self) -> usize {
@@ -150,7 +174,19 @@ impl Differences for TemplateDifferences<'_> {
                 ),
             ));
         }
+        let held_r = self.refs.len() / d;
+        if c0 < self.r_offset || c1 > self.r_offset + held_r {
+            return Err(Error::invalid(
+                "reference",
+                format!(
+                    "the templates of references {c0}..{c1}, got {}..{}",
+                    self.r_offset,
+                    self.r_offset + held_r
+                ),
+            ));
+        }
         let (q0, q1) = (q0 - self.q_offset, q1 - self.q_offset);
+        let (c0, c1) = (c0 - self.r_offset, c1 - self.r_offset);
         match (self.queries, self.refs) {
             (TemplatesRef::U8(q), TemplatesRef::U8(r)) => sad_u8_into(
                 &q[q0 * d..q1 * d],
@@ -830,10 +866,18 @@ mod tests {
                             })
                             .fold(f32::INFINITY, f32::min)
                     });
+                    // Each shard sees only the reference templates its layout needs.
                     let res: Vec<JobResult> = jobs
                         .iter()
                         .map(|j| {
-                            run_job(&src, &p, j, shift, true, None, SimdLevel::best(), 2, none)
+                            let l = layout(j, n, m, &p, 2).unwrap();
+                            let part = TemplateDifferences {
+                                refs: TemplatesRef::U8(&r[l.c0 * d..l.c1 * d]),
+                                ..src
+                            }
+                            .window(0, m, l.c0, n, &p)
+                            .unwrap();
+                            run_job(&part, &p, j, shift, true, None, SimdLevel::best(), 2, none)
                                 .unwrap()
                         })
                         .collect();

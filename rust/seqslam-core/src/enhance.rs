@@ -50,60 +50,63 @@ fn window(i: usize, h: usize, n: usize) -> (usize, usize) {
 /// below reproduce it bit for bit.
 #[inline(always)]
 fn paper_cell(w: &[f32], x: f32, eps: f32) -> f32 {
-    let n = w.len() as f64;
+    // Multiplications by 1/n: a vector division costs as much as the rest of the cell.
+    let inv = 1.0 / w.len() as f64;
     let mut s = 0.0f64;
     for &v in w {
         s += v as f64;
     }
-    let mean = s / n;
+    let mean = s * inv;
     let mut q = 0.0f64;
     for &v in w {
         let d = v as f64 - mean;
         q += d * d;
     }
-    let var = q / n;
+    let var = q * inv;
     ((x as f64 - mean) as f32) / ((var as f32).sqrt() + eps)
 }
 
 /// Full-window cells `out[i]` for windows `raw[i .. i + w]` (centre `raw[i + h]`), as many
 /// as the vector width allows; returns how many leading cells it did.
-type Interior = fn(&[f32], usize, f32, &mut [f32]) -> usize;
+type Interior = fn(&[f32], f32, &mut [f32]) -> usize;
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use std::arch::x86_64::*;
 
-    /// [`super::paper_cell`] for eight consecutive full windows per step.
+    /// [`super::paper_cell`] for eight consecutive full windows of `W` values per step;
+    /// the window's values stay in registers between the two passes.
     #[target_feature(enable = "avx512f")]
-    pub fn interior_avx512(raw: &[f32], h: usize, eps: f32, out: &mut [f32]) -> usize {
-        let w = 2 * h + 1;
-        let m = out.len().min((raw.len() + 1).saturating_sub(w));
-        let (n, epsv) = (_mm512_set1_pd(w as f64), _mm256_set1_ps(eps));
+    pub fn interior_avx512<const W: usize>(raw: &[f32], eps: f32, out: &mut [f32]) -> usize {
+        let m = out.len().min((raw.len() + 1).saturating_sub(W));
+        let (inv, epsv) = (_mm512_set1_pd(1.0 / W as f64), _mm256_set1_ps(eps));
         let mut i = 0;
         while i + 8 <= m {
-            // SAFETY: lanes i..i+8 of windows k < w read raw[i + k .. i + k + 8], and
-            // i + 8 - 1 + w - 1 < raw.len() because i + 8 <= m <= raw.len() + 1 - w.
+            // SAFETY: lanes i..i+8 of windows k < W read raw[i + k .. i + k + 8], and
+            // i + 8 - 1 + W - 1 < raw.len() because i + 8 <= m <= raw.len() + 1 - W.
+            let xs: [__m512d; W] = std::array::from_fn(|k| unsafe {
+                _mm512_cvtps_pd(_mm256_loadu_ps(raw.as_ptr().add(i + k)))
+            });
+            let mut s = _mm512_setzero_pd();
+            for x in &xs {
+                s = _mm512_add_pd(s, *x);
+            }
+            let mean = _mm512_mul_pd(s, inv);
+            let mut q = _mm512_setzero_pd();
+            for x in &xs {
+                let d = _mm512_sub_pd(*x, mean);
+                q = _mm512_add_pd(q, _mm512_mul_pd(d, d));
+            }
+            let var = _mm512_mul_pd(q, inv);
+            let num = _mm512_cvtpd_ps(_mm512_sub_pd(xs[W / 2], mean));
+            let std = _mm256_sqrt_ps(_mm512_cvtpd_ps(var));
+            // SAFETY: i + 8 <= m <= out.len().
             unsafe {
-                let p = raw.as_ptr().add(i);
-                let ld = |k: usize| _mm512_cvtps_pd(_mm256_loadu_ps(p.add(k)));
-                let mut s = _mm512_setzero_pd();
-                for k in 0..w {
-                    s = _mm512_add_pd(s, ld(k));
-                }
-                let mean = _mm512_div_pd(s, n);
-                let mut q = _mm512_setzero_pd();
-                for k in 0..w {
-                    let d = _mm512_sub_pd(ld(k), mean);
-                    q = _mm512_add_pd(q, _mm512_mul_pd(d, d));
-                }
-                let var = _mm512_div_pd(q, n);
-                let num = _mm512_cvtpd_ps(_mm512_sub_pd(ld(h), mean));
-                let std = _mm256_sqrt_ps(_mm512_cvtpd_ps(var));
                 _mm256_storeu_ps(
                     out.as_mut_ptr().add(i),
                     _mm256_div_ps(num, _mm256_add_ps(std, epsv)),
-                );
-            }
+                )
+            };
             i += 8;
         }
         i
@@ -111,54 +114,64 @@ mod x86 {
 
     /// As [`interior_avx512`], four windows per step.
     #[target_feature(enable = "avx2")]
-    pub fn interior_avx2(raw: &[f32], h: usize, eps: f32, out: &mut [f32]) -> usize {
-        let w = 2 * h + 1;
-        let m = out.len().min((raw.len() + 1).saturating_sub(w));
-        let (n, epsv) = (_mm256_set1_pd(w as f64), _mm_set1_ps(eps));
+    pub fn interior_avx2<const W: usize>(raw: &[f32], eps: f32, out: &mut [f32]) -> usize {
+        let m = out.len().min((raw.len() + 1).saturating_sub(W));
+        let (inv, epsv) = (_mm256_set1_pd(1.0 / W as f64), _mm_set1_ps(eps));
         let mut i = 0;
         while i + 4 <= m {
             // SAFETY: as in interior_avx512 with four lanes.
+            let xs: [__m256d; W] = std::array::from_fn(|k| unsafe {
+                _mm256_cvtps_pd(_mm_loadu_ps(raw.as_ptr().add(i + k)))
+            });
+            let mut s = _mm256_setzero_pd();
+            for x in &xs {
+                s = _mm256_add_pd(s, *x);
+            }
+            let mean = _mm256_mul_pd(s, inv);
+            let mut q = _mm256_setzero_pd();
+            for x in &xs {
+                let d = _mm256_sub_pd(*x, mean);
+                q = _mm256_add_pd(q, _mm256_mul_pd(d, d));
+            }
+            let var = _mm256_mul_pd(q, inv);
+            let num = _mm256_cvtpd_ps(_mm256_sub_pd(xs[W / 2], mean));
+            let std = _mm_sqrt_ps(_mm256_cvtpd_ps(var));
+            // SAFETY: i + 4 <= m <= out.len().
             unsafe {
-                let p = raw.as_ptr().add(i);
-                let ld = |k: usize| _mm256_cvtps_pd(_mm_loadu_ps(p.add(k)));
-                let mut s = _mm256_setzero_pd();
-                for k in 0..w {
-                    s = _mm256_add_pd(s, ld(k));
-                }
-                let mean = _mm256_div_pd(s, n);
-                let mut q = _mm256_setzero_pd();
-                for k in 0..w {
-                    let d = _mm256_sub_pd(ld(k), mean);
-                    q = _mm256_add_pd(q, _mm256_mul_pd(d, d));
-                }
-                let var = _mm256_div_pd(q, n);
-                let num = _mm256_cvtpd_ps(_mm256_sub_pd(ld(h), mean));
-                let std = _mm_sqrt_ps(_mm256_cvtpd_ps(var));
                 _mm_storeu_ps(
                     out.as_mut_ptr().add(i),
                     _mm_div_ps(num, _mm_add_ps(std, epsv)),
-                );
-            }
+                )
+            };
             i += 4;
         }
         i
     }
 }
 
-fn interior_scalar(_: &[f32], _: usize, _: f32, _: &mut [f32]) -> usize {
+fn interior_scalar(_: &[f32], _: f32, _: &mut [f32]) -> usize {
     0
 }
 
-fn interior_for(level: SimdLevel) -> Interior {
-    match level {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: callers pass a level that `SimdLevel::resolve` checked.
-        SimdLevel::Avx512 => |r, h, e, o| unsafe { x86::interior_avx512(r, h, e, o) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as above.
-        SimdLevel::Avx2 => |r, h, e, o| unsafe { x86::interior_avx2(r, h, e, o) },
-        _ => interior_scalar,
+/// The vector interior for windows of `2 h + 1` values: kernels are compiled for the
+/// window sizes of `r_window` 2 ..= 33; wider windows use the scalar cells.
+fn interior_for(level: SimdLevel, h: usize) -> Interior {
+    macro_rules! pick {
+        ($($w:literal)*) => {
+            match (level, 2 * h + 1) {
+                $(
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: callers pass a level that `SimdLevel::resolve` checked.
+                    (SimdLevel::Avx512, $w) => |r, e, o| unsafe { x86::interior_avx512::<$w>(r, e, o) },
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: as above.
+                    (SimdLevel::Avx2, $w) => |r, e, o| unsafe { x86::interior_avx2::<$w>(r, e, o) },
+                )*
+                _ => interior_scalar,
+            }
+        };
     }
+    pick!(3 5 7 9 11 13 15 17 19 21 23 25 27 29 31 33)
 }
 
 /// MATLAB's `(x - mean(w)) ./ std(w)` on single data: float32, sequential sums; a window
@@ -223,7 +236,7 @@ pub fn normalise_segment(
             let mut done = f0;
             if f1 > f0 {
                 let o = &mut out[f0 - n0..f1 - n0];
-                done = f0 + interior_for(level)(&seg.raw[at(f0 - h)..at(f1 + h)], h, eps, o);
+                done = f0 + interior_for(level, h)(&seg.raw[at(f0 - h)..at(f1 + h)], eps, o);
             }
             for g in (n0..f0.min(n1)).chain(done.max(n0)..n1) {
                 out[g - n0] = paper_cell(win(g), seg.raw[at(g)], eps);

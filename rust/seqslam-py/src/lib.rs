@@ -915,18 +915,21 @@ mod _core {
         matches_to_py(py, out, m, n)
     }
 
-    /// normalised_min_job(reference, query, q_offset, n_query, params, q0, q1, a0, a1, max_memory, simd, n_threads)
+    /// normalised_min_job(reference, r_offset, n_ref, query, q_offset, n_query, params, q0, q1, a0, a1, max_memory, simd, n_threads)
     /// --
     ///
     /// One task's share of OpenSeqSLAM's global minimum: the smallest finite normalised
     /// cell of queries ``q0 .. q1`` and references ``a0 .. a1``. ``query`` holds the
     /// templates of queries ``q_offset ..`` of a traverse of ``n_query`` (the task's block
-    /// and halo); ``reference`` all reference templates.
+    /// and halo), ``reference`` those of references ``r_offset ..`` of a map of ``n_ref``
+    /// (at least the columns ``job_layout`` gives).
     #[pyfunction]
     #[allow(clippy::too_many_arguments)]
     fn normalised_min_job<'py>(
         py: Python<'py>,
         reference: &Bound<'py, PyAny>,
+        r_offset: usize,
+        n_ref: usize,
         query: &Bound<'py, PyAny>,
         q_offset: usize,
         n_query: usize,
@@ -947,7 +950,7 @@ mod _core {
         );
         let (ra, qa, d) = template_pair(&rh, &qh)?;
         let src = TemplateDifferences::new(ra.as_ref(), qa.as_ref(), d, &p)
-            .and_then(|s| s.window(q_offset, n_query))
+            .and_then(|s| s.window(q_offset, n_query, r_offset, n_ref, &p))
             .map_err(CoreError)?;
         let job = Job {
             q0,
@@ -961,7 +964,7 @@ mod _core {
         })
     }
 
-    /// run_job(reference, query, q_offset, n_query, params, q0, q1, a0, a1, shift, max_memory, simd, n_threads)
+    /// run_job(reference, r_offset, n_ref, query, q_offset, n_query, params, q0, q1, a0, a1, shift, max_memory, simd, n_threads)
     /// --
     ///
     /// One task: the reported queries ``q0 .. q1`` searched over the reference shard
@@ -974,6 +977,8 @@ mod _core {
     fn run_job<'py>(
         py: Python<'py>,
         reference: &Bound<'py, PyAny>,
+        r_offset: usize,
+        n_ref: usize,
         query: &Bound<'py, PyAny>,
         q_offset: usize,
         n_query: usize,
@@ -995,7 +1000,7 @@ mod _core {
         );
         let (ra, qa, d) = template_pair(&rh, &qh)?;
         let src = TemplateDifferences::new(ra.as_ref(), qa.as_ref(), d, &p)
-            .and_then(|s| s.window(q_offset, n_query))
+            .and_then(|s| s.window(q_offset, n_query, r_offset, n_ref, &p))
             .map_err(CoreError)?;
         let job = Job {
             q0,
@@ -1008,6 +1013,45 @@ mod _core {
             blocked::run_job(&src, &p, &job, shift, true, None, level, n_threads, tick)
         })?;
         partials_to_py(py, res, p.search.exclusion_half)
+    }
+
+    /// job_layout(params, n_ref, n_query, q0, q1, a0, a1, max_memory, n_threads)
+    /// --
+    ///
+    /// What a task needs: a dict with the reference columns ``c0 .. c1`` of its templates,
+    /// the halo query rows ``before`` and ``after`` its queries, and ``block``, the queries
+    /// per block that fit ``max_memory`` (a ``ValueError`` gives the minimum).
+    #[pyfunction]
+    #[allow(clippy::too_many_arguments)]
+    fn job_layout<'py>(
+        py: Python<'py>,
+        params: &Bound<'py, PyDict>,
+        n_ref: usize,
+        n_query: usize,
+        q0: usize,
+        q1: usize,
+        a0: usize,
+        a1: usize,
+        max_memory: usize,
+        n_threads: usize,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let p = parse_params(params)?;
+        let job = Job {
+            q0,
+            q1,
+            a0,
+            a1,
+            budget: max_memory,
+        };
+        let l =
+            blocked::layout(&job, n_ref, n_query, &p, threads(n_threads)?).map_err(CoreError)?;
+        let d = PyDict::new(py);
+        d.set_item("c0", l.c0)?;
+        d.set_item("c1", l.c1)?;
+        d.set_item("before", l.before)?;
+        d.set_item("after", l.after)?;
+        d.set_item("block", l.block)?;
+        Ok(d)
     }
 
     /// merge_jobs(shards, params)

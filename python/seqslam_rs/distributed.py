@@ -1,0 +1,401 @@
+"""SeqSLAM on a Dask cluster: the blocked pipeline's tasks spread over worker processes,
+with the same matches as :func:`seqslam_rs.match`, bit for bit.
+
+The reference templates are made once on the client and scattered to the workers (one
+copy per worker, or one reference shard per worker when ``shards`` > 1). Each task is a
+block of queries with the halo rows its sequences need, searched over one shard; workers
+make the query templates themselves from frames they are sent, compute from a dask array,
+or read from image files or a video, so a long query never sits whole in the client.
+Partial results merge exactly (``docs/algorithm.md``, section 6). Needs the extra
+``seqslam_rs[distributed]`` (``dask[distributed]``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import math
+import os
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import _core
+from .camera import Preprocess
+from .matching import _params, patch_normalise, progress_bar
+from .memory import resolve_budget
+from .params import Params
+from .result import MatchResult
+
+__all__ = ["match"]
+
+#: Tasks per worker the default block size aims at (load balance against halo overhead).
+TASKS_PER_WORKER = 4
+#: Retries of a task whose worker died (tasks are pure: a retry gives the same bits).
+RETRIES = 3
+
+
+def _import_distributed() -> Any:
+    try:
+        import distributed
+    except ImportError as e:  # pragma: no cover - the test extra installs it
+        raise ImportError(
+            "seqslam_rs.distributed needs Dask's scheduler: pip install 'seqslam_rs[distributed]'"
+        ) from e
+    return distributed
+
+
+@contextlib.contextmanager
+def _client(client: Any, workers: int | None, timeout: float) -> Iterator[Any]:
+    """The client to use: the one given, one connected to an address, or a local cluster
+    of ``workers`` single-threaded processes (closed afterwards)."""
+    distributed = _import_distributed()
+    if isinstance(client, distributed.Client):
+        yield client
+        return
+    if client is None:
+        n = workers if workers is not None else (os.cpu_count() or 1)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"workers: expected an integer >= 1, got {workers!r}")
+        with distributed.LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
+        ) as cluster, distributed.Client(cluster) as c:
+            yield c
+        return
+    if not isinstance(client, str):
+        raise TypeError(
+            f"client: expected a distributed.Client, a scheduler address or None, got {type(client).__name__}"
+        )
+    try:
+        c = distributed.Client(client, timeout=timeout)
+    except (OSError, TimeoutError) as e:
+        raise ConnectionError(
+            f"scheduler: cannot reach {client} within {timeout:g} s ({type(e).__name__}: {e})"
+        ) from e
+    try:
+        yield c
+    finally:
+        c.close()
+
+
+@dataclass(frozen=True)
+class _Frames:
+    """Query frames ``[M, H, W]`` held by the client, sent block by block."""
+
+    frames: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.frames.shape[0])
+
+
+@dataclass(frozen=True)
+class _DaskFrames:
+    """Query frames as a dask array, computed block by block on the workers."""
+
+    frames: Any
+
+    def __len__(self) -> int:
+        return int(self.frames.shape[0])
+
+
+@dataclass(frozen=True)
+class _Files:
+    """Query frames that workers read themselves: image files, or a video's frames."""
+
+    paths: tuple[str, ...]
+    video: str | None
+    n: int
+    preprocess: Preprocess
+
+    def __len__(self) -> int:
+        return self.n
+
+
+def _query_source(query: Any, preprocess: Preprocess) -> _Frames | _DaskFrames | _Files:
+    from .io import VIDEO_EXTENSIONS, Traverse, list_images
+
+    if isinstance(query, Traverse):
+        return _Frames(query.frames)
+    if isinstance(query, (str, os.PathLike, list, tuple)):
+        p = os.fspath(query) if isinstance(query, (str, os.PathLike)) else None
+        if p is not None and os.path.isfile(p) and os.path.splitext(p)[1].lower() in VIDEO_EXTENSIONS:
+            import cv2
+
+            cap = cv2.VideoCapture(p)
+            if not cap.isOpened():
+                raise ValueError(f"query: cannot open video file {p}")
+            # Counted by decoding: container frame counts are estimates.
+            n = 0
+            while cap.grab():
+                n += 1
+            cap.release()
+            return _Files((), p, n, preprocess)
+        paths, _, _ = list_images(query)
+        return _Files(tuple(paths), None, len(paths), preprocess)
+    if type(query).__module__.startswith("dask"):
+        if query.ndim != 3 or query.dtype != np.uint8:
+            raise TypeError(
+                f"query: expected a 3-D uint8 dask array [M, H, W], got {query.ndim}-D {query.dtype}"
+            )
+        return _DaskFrames(query)
+    a = np.asarray(query)
+    if a.ndim != 3 or a.dtype != np.uint8:
+        raise TypeError(f"query: expected a 3-D uint8 numpy array [M, H, W] of grey frames, got {a.ndim}-D {a.dtype}")
+    return _Frames(a)
+
+
+def _reference_frames(reference: Any) -> np.ndarray:
+    from .matching import _frames
+
+    if type(reference).__module__.startswith("dask"):
+        reference = reference.compute()
+    r = np.asarray(_frames(reference, "reference"))
+    if r.ndim != 3 or r.dtype != np.uint8:
+        raise TypeError(
+            f"reference: expected a 3-D uint8 array [N, H, W] of grey frames, got {r.ndim}-D {r.dtype}"
+        )
+    if 0 in r.shape:
+        raise ValueError(f"reference: expected a non-empty [N, H, W] array, got shape {list(r.shape)}")
+    return r
+
+
+def _load_files(src: _Files, w0: int, w1: int, shape: tuple[int, int]) -> np.ndarray:
+    """Worker: the preprocessed frames ``w0 .. w1`` of a file source, checked against the
+    reference's frame ``shape`` (H, W)."""
+    from .io import iter_frames, read_image
+
+    if src.video is not None:
+        named = ((f"{src.video} frame {i}", f) for i, (_, _, f) in enumerate(iter_frames(src.video, src.preprocess)))
+        items = list(itertools.islice(named, w0, w1))
+        if len(items) != w1 - w0:
+            raise ValueError(f"query: {src.video} has fewer than {w1} frames")
+    else:
+        items = [(path, src.preprocess(read_image(path))) for path in src.paths[w0:w1]]
+    for name, f in items:
+        if f.shape != shape:
+            raise ValueError(
+                f"query: {name} gives a {f.shape[1]}x{f.shape[0]} frame, expected "
+                f"{shape[1]}x{shape[0]} (W x H) like the reference"
+            )
+    return np.stack([f for _, f in items])
+
+
+def _task(
+    kind: str,
+    ref: np.ndarray,
+    r_offset: int,
+    n_ref: int,
+    query: Any,
+    window: tuple[int, int],
+    n_query: int,
+    params: Params,
+    job: tuple[int, int, int, int],
+    shift: float | None,
+    budget: int,
+) -> Any:
+    """One task on a worker: the query templates of ``window`` (``q_offset``, end), then
+    the job's share of the global minimum (``kind="min"``) or its partials (``"run"``)."""
+    w0, w1 = window
+    if isinstance(query, _Files):
+        frames = _load_files(query, w0, w1, _file_shape(query, ref.shape[1]))
+    else:
+        frames = query
+    qt = patch_normalise(frames, params)
+    if qt.shape[1] != ref.shape[1]:
+        raise ValueError(
+            f"query: expected frames of the reference's {ref.shape[1]} pixels, got {qt.shape[1]}"
+        )
+    q0, q1, a0, a1 = job
+    core = params.to_core()
+    n_threads = params.n_threads or 1
+    if kind == "min":
+        return _core.normalised_min_job(
+            ref, r_offset, n_ref, qt, w0, n_query, core, q0, q1, a0, a1, budget, params.simd, n_threads
+        )
+    return _core.run_job(
+        ref, r_offset, n_ref, qt, w0, n_query, core, q0, q1, a0, a1, shift, budget, params.simd, n_threads
+    )
+
+
+def _file_shape(query: _Files, d: int) -> tuple[int, int]:
+    """The frame size (H, W) files give, checked against the reference's ``d`` pixels."""
+    h, w = query.preprocess.shape
+    if h * w != d:
+        raise ValueError(
+            f"query: frames of {w}x{h} (the preprocess size) do not match the reference's {d} pixels"
+        )
+    return (h, w)
+
+
+def _shards(n_ref: int, shards: int | None) -> list[tuple[int, int]]:
+    k = 1 if shards is None else shards
+    if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= n_ref:
+        raise ValueError(f"shards: expected an integer in 1..{n_ref} (the references), got {shards!r}")
+    bounds = [round(i * n_ref / k) for i in range(k + 1)]
+    return list(zip(bounds[:-1], bounds[1:]))
+
+
+def match(
+    reference: Any,
+    query: Any,
+    preset: str = "paper",
+    *,
+    params: Params | None = None,
+    client: Any = None,
+    workers: int | None = None,
+    max_memory: int | str | None = None,
+    block: int | None = None,
+    shards: int | None = None,
+    preprocess: Preprocess | None = None,
+    progress: bool = True,
+    timeout: float = 30.0,
+    **overrides: Any,
+) -> MatchResult:
+    """:func:`seqslam_rs.match` on a Dask cluster, with the same result bit for bit.
+
+    Args:
+        reference: uint8 frames ``[N, H, W]`` (numpy or dask), a ``Traverse``, or a folder /
+            video path (loaded on the client: the map is made once).
+        query: the same, or a folder / glob / video that the workers read block by block.
+        preset, params, overrides: as in :func:`seqslam_rs.match`.
+        client: a ``distributed.Client``, a scheduler address (``"tcp://host:8786"``), or
+            ``None`` for a local cluster of ``workers`` single-threaded processes (default:
+            one per core), closed afterwards.
+        workers: size of that local cluster.
+        max_memory: working-set budget of one task, bytes or e.g. ``"512MiB"`` (default as in
+            :func:`seqslam_rs.match`, from the client's memory).
+        block: queries per task (default: about four tasks per worker, at least 64 sequence
+            lengths).
+        shards: reference shards (default 1: every worker gets the whole map; more for maps
+            bigger than a worker: shard ``k`` then lives on one worker).
+        preprocess: how workers turn image files into frames (default ``Preprocess()``,
+            64x32, as :func:`seqslam_rs.io.load_traverse`).
+        progress: a progress bar over the tasks, and the dashboard link when there is one.
+        timeout: seconds to wait for a scheduler given by address.
+
+    Raises:
+        ConnectionError: the scheduler cannot be reached, or the connection is lost mid-run
+            (nothing partial is returned).
+        RuntimeError: tasks kept failing because their workers died.
+        ValueError / TypeError: as :func:`seqslam_rs.match`; a file a worker reads that gives
+            frames of another size is named.
+    """
+    distributed = _import_distributed()
+    p = _params(params, preset, overrides)
+    ref_frames = _reference_frames(reference)
+    n_ref, h, w = (int(x) for x in ref_frames.shape)
+    src = _query_source(query, preprocess or Preprocess())
+    n_query = len(src)
+    if isinstance(src, (_Frames, _DaskFrames)) and tuple(src.frames.shape[1:]) != (h, w):
+        raise ValueError(
+            f"query: expected frames of the reference's size {h}x{w} (H x W), "
+            f"got {src.frames.shape[1]}x{src.frames.shape[2]}"
+        )
+    if n_query == 0:
+        raise ValueError("query: expected at least one frame, got none")
+    budget = resolve_budget(max_memory)
+    core = p.to_core()
+    # Validates the traverses and the budget before anything is sent.
+    whole = _core.job_layout(core, n_ref, n_query, 0, n_query, 0, n_ref, budget, p.n_threads or 1)
+    halo = whole["before"] + whole["after"]
+    ref_t = patch_normalise(ref_frames, p)
+    parts = _shards(n_ref, shards)
+    with _client(client, workers, timeout) as c:
+        if progress and getattr(c, "dashboard_link", None):
+            print(f"Dask dashboard: {c.dashboard_link}", file=sys.stderr)
+        n_workers = max(1, len(c.scheduler_info(n_workers=-1)["workers"]))
+        if block is None:
+            block = max(64 * (halo + 1), math.ceil(n_query / (TASKS_PER_WORKER * n_workers)))
+        if isinstance(block, bool) or not isinstance(block, int) or block < 1:
+            raise ValueError(f"block: expected an integer >= 1 (queries per task), got {block!r}")
+        blocks = [(b, min(b + block, n_query)) for b in range(0, n_query, block)]
+        layouts = [
+            _core.job_layout(core, n_ref, n_query, 0, n_query, a0, a1, budget, p.n_threads or 1)
+            for a0, a1 in parts
+        ]
+        try:
+            return _run(distributed, c, p, ref_t, src, n_ref, n_query, parts, layouts, blocks, budget, progress)
+        except distributed.client.FutureCancelledError as e:
+            raise ConnectionError(f"scheduler: the run was cancelled ({e})") from e
+        except distributed.KilledWorker as e:
+            raise RuntimeError(
+                f"distributed: a task failed {RETRIES + 1} times because its worker died ({e}); "
+                "no result was produced"
+            ) from e
+        except (OSError, TimeoutError) as e:
+            raise ConnectionError(
+                f"scheduler: lost the connection during the run ({type(e).__name__}: {e}); no result was produced"
+            ) from e
+
+
+def _run(
+    distributed: Any,
+    c: Any,
+    p: Params,
+    ref_t: np.ndarray,
+    src: _Frames | _DaskFrames | _Files,
+    n_ref: int,
+    n_query: int,
+    parts: list[tuple[int, int]],
+    layouts: list[dict[str, int]],
+    blocks: list[tuple[int, int]],
+    budget: int,
+    progress: bool,
+) -> MatchResult:
+    single = len(parts) == 1
+    refs = [
+        c.scatter(ref_t[lay["c0"] : lay["c1"]], broadcast=single, hash=False) for lay in layouts
+    ]
+    before, after = layouts[0]["before"], layouts[0]["after"]
+
+    def window(q0: int, q1: int, halo: bool) -> tuple[tuple[int, int], Any]:
+        w0, w1 = (max(0, q0 - before), min(n_query, q1 + after)) if halo else (q0, q1)
+        if isinstance(src, _Frames):
+            return (w0, w1), c.scatter(src.frames[w0:w1], hash=False)
+        if isinstance(src, _DaskFrames):
+            return (w0, w1), c.compute(src.frames[w0:w1])
+        return (w0, w1), src
+
+    def submit(kind: str, shift: float | None) -> dict[Any, Any]:
+        futures = {}
+        for bi, (q0, q1) in enumerate(blocks):
+            win, qin = window(q0, q1, halo=kind == "run")
+            for si, ((a0, a1), lay, ref) in enumerate(zip(parts, layouts, refs)):
+                f = c.submit(
+                    _task, kind, ref, lay["c0"], n_ref, qin, win, n_query, p,
+                    (q0, q1, a0, a1), shift, budget, pure=False, retries=RETRIES,
+                )  # fmt: skip
+                futures[f] = (bi, si)
+        return futures
+
+    passes = 2 if p.enhance == "openseqslam" else 1
+    total = passes * len(blocks) * len(parts)
+    with progress_bar(progress, "tasks") as tick:
+        done = 0
+
+        def gather(futures: dict[Any, Any]) -> dict[tuple[int, int], Any]:
+            nonlocal done
+            out = {}
+            for f in distributed.as_completed(list(futures)):
+                out[futures[f]] = f.result()
+                done += 1
+                if tick:
+                    tick(done, total)
+            return out
+
+        shift = None
+        if passes == 2:
+            mins = gather(submit("min", None)).values()
+            m = min((float(v) for v in mins), default=math.inf)
+            shift = m if math.isfinite(m) else None
+        res = gather(submit("run", shift))
+    core = p.to_core()
+    merged = [
+        _core.merge_jobs([(a0, a1, res[(bi, si)]) for si, (a0, a1) in enumerate(parts)], core)
+        for bi in range(len(blocks))
+    ]
+    d = {k: np.concatenate([m[k] for m in merged]) for k in merged[0]}
+    return MatchResult.from_core(d, p, n_ref)
