@@ -268,6 +268,15 @@ def build_parser() -> argparse.ArgumentParser:
     gt.add_argument("--tolerance", type=_int_at_least(0), metavar="N",
                     help="frames either side of a correct reference still counted correct "
                     "(default 2 for aligned, else 0)")
+    ex = m.add_argument_group("execution")
+    ex.add_argument("--max-memory", metavar="SIZE",
+                    help="working-set budget of the blocked pipeline (per task on a cluster), "
+                    "e.g. 512MiB (default: a quarter of the available memory, at most 2 GiB)")
+    ex.add_argument("--scheduler", metavar="ADDRESS",
+                    help="run the tasks on a Dask cluster, e.g. tcp://host:8786 "
+                    "(needs seqslam_rs[distributed])")
+    ex.add_argument("--workers", type=_int_at_least(1), metavar="N",
+                    help="run the tasks on a local Dask cluster of N worker processes")
     o = m.add_argument_group("output")
     o.add_argument("--overwrite", action="store_true",
                    help="replace DIR if it is a previous output folder")
@@ -903,7 +912,6 @@ def _resolve_params(args: argparse.Namespace) -> tuple[Params, str]:
 def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
     from .camera import Preprocess
     from .config import dumps_params
-    from .matching import match
 
     t_start = time.perf_counter()
     params, preset = _resolve_params(args)
@@ -930,6 +938,7 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
         raise UsageError('--gt-format aligned takes no file: use --gt aligned')
     out = Path(os.path.expanduser(args.out))
     _check_out(out, args.overwrite)
+    _check_execution(args)
     try:
         pre = Preprocess(size=args.size, crop=args.crop, interpolation=args.interpolation)
     except ValueError as e:
@@ -956,7 +965,7 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
 
     t = time.perf_counter()
     keep = bool(args.keep_matrices or args.plot)
-    result = match(ref.frames, qry.frames, params=params, keep_matrices=keep)
+    result = _match_frames(args, ref.frames, qry.frames, params, keep)
     t_match = time.perf_counter() - t
     result.extra = {
         "reference_source": args.reference,
@@ -974,6 +983,8 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
                        "interpolation": pre.interpolation, "every": args.every,
                        "skip_bad": bool(args.skip_bad)},
         "frames": {"reference": len(ref), "query": len(qry)},
+        "execution": {"max_memory": args.max_memory, "scheduler": args.scheduler,
+                      "workers": args.workers},
         "skipped": _skipped("reference", ref) + _skipped("query", qry),
         "timings": {"load_reference": t_ref, "load_query": t_qry, "match": t_match},
         "results": _results(result),
@@ -987,6 +998,36 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
     if not quiet:
         _report_match(out, ref, qry, summary, t_match)
     return 0
+
+
+def _check_execution(args: argparse.Namespace) -> None:
+    """Checks --max-memory (replaced by bytes), --scheduler, --workers before any loading."""
+    from .memory import parse_size
+
+    try:
+        if args.max_memory is not None:
+            args.max_memory = parse_size(args.max_memory, "--max-memory")
+    except (TypeError, ValueError) as e:
+        raise UsageError(str(e)) from e
+    if args.scheduler is not None and args.workers is not None:
+        raise UsageError("--scheduler and --workers: give one (a cluster, or a local one of N workers)")
+    if (args.scheduler is not None or args.workers is not None) and (args.keep_matrices or args.plot):
+        raise UsageError("--keep-matrices and --plot need the matrices, which a cluster run does "
+                         "not gather: run without --scheduler / --workers")
+
+
+def _match_frames(args: argparse.Namespace, ref: np.ndarray, qry: np.ndarray, params: Params,
+                  keep: bool) -> Any:
+    """``match`` in this process, or on a Dask cluster with --scheduler / --workers."""
+    if args.scheduler is None and args.workers is None:
+        from .matching import match
+
+        return match(ref, qry, params=params, keep_matrices=keep, max_memory=args.max_memory,
+                     progress=not args.quiet)
+    from . import distributed
+
+    return distributed.match(ref, qry, params=params, client=args.scheduler, workers=args.workers,
+                             max_memory=args.max_memory, progress=not args.quiet)
 
 
 def _calibrate_speed(params: Params, sets: list[str], ref: Any, qry: Any) -> Params:

@@ -143,7 +143,9 @@ def _query_source(query: Any, preprocess: Preprocess) -> _Frames | _DaskFrames |
         return _DaskFrames(query)
     a = np.asarray(query)
     if a.ndim != 3 or a.dtype != np.uint8:
-        raise TypeError(f"query: expected a 3-D uint8 numpy array [M, H, W] of grey frames, got {a.ndim}-D {a.dtype}")
+        raise TypeError(
+            f"query: expected a 3-D uint8 numpy array [M, H, W] of grey frames, got {a.ndim}-D {a.dtype}"
+        )
     return _Frames(a)
 
 
@@ -168,7 +170,8 @@ def _load_files(src: _Files, w0: int, w1: int, shape: tuple[int, int]) -> np.nda
     from .io import iter_frames, read_image
 
     if src.video is not None:
-        named = ((f"{src.video} frame {i}", f) for i, (_, _, f) in enumerate(iter_frames(src.video, src.preprocess)))
+        frames = iter_frames(src.video, src.preprocess)
+        named = ((f"{src.video} frame {i}", f) for i, (_, _, f) in enumerate(frames))
         items = list(itertools.islice(named, w0, w1))
         if len(items) != w1 - w0:
             raise ValueError(f"query: {src.video} has fewer than {w1} frames")
@@ -317,7 +320,9 @@ def match(
             for a0, a1 in parts
         ]
         try:
-            return _run(distributed, c, p, ref_t, src, n_ref, n_query, parts, layouts, blocks, budget, progress)
+            return _run(
+                distributed, c, p, ref_t, src, n_ref, n_query, parts, layouts, blocks, budget, progress
+            )
         except distributed.client.FutureCancelledError as e:
             raise ConnectionError(f"scheduler: the run was cancelled ({e})") from e
         except distributed.KilledWorker as e:
@@ -327,7 +332,8 @@ def match(
             ) from e
         except (OSError, TimeoutError) as e:
             raise ConnectionError(
-                f"scheduler: lost the connection during the run ({type(e).__name__}: {e}); no result was produced"
+                f"scheduler: lost the connection during the run ({type(e).__name__}: {e}); "
+                "no result was produced"
             ) from e
 
 

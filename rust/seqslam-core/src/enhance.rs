@@ -50,19 +50,19 @@ fn window(i: usize, h: usize, n: usize) -> (usize, usize) {
 /// below reproduce it bit for bit.
 #[inline(always)]
 fn paper_cell(w: &[f32], x: f32, eps: f32) -> f32 {
-    // Multiplications by 1/n: a vector division costs as much as the rest of the cell.
-    let inv = 1.0 / w.len() as f64;
+    // Divisions, not products with 1/n: a constant window's mean is then exactly its value.
+    let n = w.len() as f64;
     let mut s = 0.0f64;
     for &v in w {
         s += v as f64;
     }
-    let mean = s * inv;
+    let mean = s / n;
     let mut q = 0.0f64;
     for &v in w {
         let d = v as f64 - mean;
         q += d * d;
     }
-    let var = q * inv;
+    let var = q / n;
     ((x as f64 - mean) as f32) / ((var as f32).sqrt() + eps)
 }
 
@@ -79,7 +79,7 @@ mod x86 {
     #[target_feature(enable = "avx512f")]
     pub fn interior_avx512<const W: usize>(raw: &[f32], eps: f32, out: &mut [f32]) -> usize {
         let m = out.len().min((raw.len() + 1).saturating_sub(W));
-        let (inv, epsv) = (_mm512_set1_pd(1.0 / W as f64), _mm256_set1_ps(eps));
+        let (n, epsv) = (_mm512_set1_pd(W as f64), _mm256_set1_ps(eps));
         let mut i = 0;
         while i + 8 <= m {
             // SAFETY: lanes i..i+8 of windows k < W read raw[i + k .. i + k + 8], and
@@ -91,13 +91,13 @@ mod x86 {
             for x in &xs {
                 s = _mm512_add_pd(s, *x);
             }
-            let mean = _mm512_mul_pd(s, inv);
+            let mean = _mm512_div_pd(s, n);
             let mut q = _mm512_setzero_pd();
             for x in &xs {
                 let d = _mm512_sub_pd(*x, mean);
                 q = _mm512_add_pd(q, _mm512_mul_pd(d, d));
             }
-            let var = _mm512_mul_pd(q, inv);
+            let var = _mm512_div_pd(q, n);
             let num = _mm512_cvtpd_ps(_mm512_sub_pd(xs[W / 2], mean));
             let std = _mm256_sqrt_ps(_mm512_cvtpd_ps(var));
             // SAFETY: i + 8 <= m <= out.len().
@@ -116,7 +116,7 @@ mod x86 {
     #[target_feature(enable = "avx2")]
     pub fn interior_avx2<const W: usize>(raw: &[f32], eps: f32, out: &mut [f32]) -> usize {
         let m = out.len().min((raw.len() + 1).saturating_sub(W));
-        let (inv, epsv) = (_mm256_set1_pd(1.0 / W as f64), _mm_set1_ps(eps));
+        let (n, epsv) = (_mm256_set1_pd(W as f64), _mm_set1_ps(eps));
         let mut i = 0;
         while i + 4 <= m {
             // SAFETY: as in interior_avx512 with four lanes.
@@ -127,13 +127,13 @@ mod x86 {
             for x in &xs {
                 s = _mm256_add_pd(s, *x);
             }
-            let mean = _mm256_mul_pd(s, inv);
+            let mean = _mm256_div_pd(s, n);
             let mut q = _mm256_setzero_pd();
             for x in &xs {
                 let d = _mm256_sub_pd(*x, mean);
                 q = _mm256_add_pd(q, _mm256_mul_pd(d, d));
             }
-            let var = _mm256_mul_pd(q, inv);
+            let var = _mm256_div_pd(q, n);
             let num = _mm256_cvtpd_ps(_mm256_sub_pd(xs[W / 2], mean));
             let std = _mm_sqrt_ps(_mm256_cvtpd_ps(var));
             // SAFETY: i + 4 <= m <= out.len().
