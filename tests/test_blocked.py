@@ -79,7 +79,8 @@ def test_every_block_size_gives_the_whole_bits(n, m, ds, kind, rows, threads, r_
     assert_same_bits(s.match(ref, qry, params=p, max_memory=budget), want)
     D = s.difference_matrix(rt, qt, params=p)
     assert_same_bits(s.match_matrix(D, params=p, max_memory=budget), want)
-    assert_same_bits(s.match_matrix(np.asfortranarray(D.astype(np.float64)), params=p, max_memory=budget), want)
+    D64 = np.asfortranarray(D.astype(np.float64))
+    assert_same_bits(s.match_matrix(D64, params=p, max_memory=budget), want)
 
 
 @pytest.mark.parametrize("preset", ["paper", "openseqslam"])
@@ -170,6 +171,10 @@ def test_kept_matrices_that_cannot_fit_say_how_much():
         s.match_descriptors(R, R, "sad", keep_matrices=True)
 
 
+def _recorder(out: list):
+    return lambda done, total: out.append((done, total))
+
+
 def test_progress_reports_every_block_and_stops_on_an_error():
     rng = np.random.default_rng(4)
     ref = rng.integers(0, 256, (200, 8, 8), dtype=np.uint8)
@@ -179,7 +184,7 @@ def test_progress_reports_every_block_and_stops_on_an_error():
         rt, qt = s.patch_normalise(ref, p), s.patch_normalise(qry, p)
         seen: list[tuple[int, int]] = []
         budget = budget_for(p, 200, 120, 25, 1)
-        _core.match_templates(rt, qt, p.to_core(), False, budget, "auto", 1, lambda d, t: seen.append((d, t)))
+        _core.match_templates(rt, qt, p.to_core(), False, budget, "auto", 1, _recorder(seen))
         assert seen[-1] == (passes * 120, passes * 120)
         assert len(seen) >= passes * 120 // 25
         assert [d for d, _ in seen] == sorted(d for d, _ in seen)
