@@ -275,6 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--scheduler", metavar="ADDRESS",
                     help="run the tasks on a Dask cluster, e.g. tcp://host:8786 "
                     "(needs seqslam_rs[distributed])")
+    ex.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+                    help="seconds to wait for the --scheduler (default 30)")
     ex.add_argument("--workers", type=_int_at_least(1), metavar="N",
                     help="run the tasks on a local Dask cluster of N worker processes")
     o = m.add_argument_group("output")
@@ -1027,7 +1029,8 @@ def _match_frames(args: argparse.Namespace, ref: np.ndarray, qry: np.ndarray, pa
     from . import distributed
 
     return distributed.match(ref, qry, params=params, client=args.scheduler, workers=args.workers,
-                             max_memory=args.max_memory, progress=not args.quiet)
+                             max_memory=args.max_memory, progress=not args.quiet,
+                             timeout=args.connect_timeout)
 
 
 def _calibrate_speed(params: Params, sets: list[str], ref: Any, qry: Any) -> Params:

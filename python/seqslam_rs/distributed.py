@@ -176,7 +176,12 @@ def _load_files(src: _Files, w0: int, w1: int, shape: tuple[int, int]) -> np.nda
         if len(items) != w1 - w0:
             raise ValueError(f"query: {src.video} has fewer than {w1} frames")
     else:
-        items = [(path, src.preprocess(read_image(path))) for path in src.paths[w0:w1]]
+        items = []
+        for path in src.paths[w0:w1]:
+            try:
+                items.append((path, src.preprocess(read_image(path))))
+            except ValueError as e:
+                raise ValueError(e if path in str(e) else f"query: {path}: {e}") from e
     for name, f in items:
         if f.shape != shape:
             raise ValueError(
@@ -330,11 +335,15 @@ def match(
                 f"distributed: a task failed {RETRIES + 1} times because its worker died ({e}); "
                 "no result was produced"
             ) from e
-        except (OSError, TimeoutError) as e:
-            raise ConnectionError(
-                f"scheduler: lost the connection during the run ({type(e).__name__}: {e}); "
-                "no result was produced"
-            ) from e
+        except Exception as e:
+            # Whatever surfaces first when the scheduler goes away (a closed comm, a
+            # timeout, a vanished worker's key) is a lost connection.
+            if isinstance(e, (OSError, TimeoutError)) or c.status != "running":
+                raise ConnectionError(
+                    f"scheduler: lost the connection during the run ({type(e).__name__}: {e}); "
+                    "no result was produced"
+                ) from e
+            raise
 
 
 def _run(
@@ -351,16 +360,21 @@ def _run(
     budget: int,
     progress: bool,
 ) -> MatchResult:
+    # The whole map goes to every worker; shards live on two workers each, so that a
+    # worker lost mid-run loses no data (tasks are retried, their inputs must survive).
     single = len(parts) == 1
     refs = [
         c.scatter(ref_t[lay["c0"] : lay["c1"]], broadcast=single, hash=False) for lay in layouts
     ]
+    if not single:
+        c.replicate(refs, n=2)
     before, after = layouts[0]["before"], layouts[0]["after"]
 
     def window(q0: int, q1: int, halo: bool) -> tuple[tuple[int, int], Any]:
         w0, w1 = (max(0, q0 - before), min(n_query, q1 + after)) if halo else (q0, q1)
         if isinstance(src, _Frames):
-            return (w0, w1), c.scatter(src.frames[w0:w1], hash=False)
+            # Sent with the task, not scattered: a retry after a lost worker still has it.
+            return (w0, w1), src.frames[w0:w1]
         if isinstance(src, _DaskFrames):
             return (w0, w1), c.compute(src.frames[w0:w1])
         return (w0, w1), src

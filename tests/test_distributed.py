@@ -1,0 +1,225 @@
+"""seqslam_rs.distributed on a real Dask cluster of worker processes: the same bits as
+seqslam_rs.match for every input kind, preset and sharding; a worker killed mid-run and a
+scheduler that is unreachable or disappears give the same result or a clear error."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("distributed", reason="needs the extra seqslam_rs[distributed]")
+da = pytest.importorskip("dask.array")
+
+import seqslam_rs as s  # noqa: E402
+from seqslam_rs import cli  # noqa: E402
+from seqslam_rs import distributed as sd  # noqa: E402
+from seqslam_rs.camera import Preprocess  # noqa: E402
+
+FIELDS = ("reference_index", "velocity", "score", "ratio", "matched")
+
+
+def assert_same_bits(a: s.MatchResult, b: s.MatchResult) -> None:
+    for f in FIELDS:
+        x, y = getattr(a, f), getattr(b, f)
+        assert x.dtype == y.dtype and x.shape == y.shape, f
+        np.testing.assert_array_equal(x.view(np.uint8), y.view(np.uint8), err_msg=f)
+
+
+def _cluster(n: int = 2):
+    return distributed.LocalCluster(
+        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
+    )
+
+
+@pytest.fixture(scope="module")
+def client():
+    with _cluster() as cl, distributed.Client(cl) as c:
+        yield c
+
+
+def _route(n: int, m: int, seed: int, shape=(32, 64)):
+    rng = np.random.default_rng(seed)
+    ref = rng.integers(0, 256, (n, *shape), dtype=np.uint8)
+    # The query revisits the reference with noise, so there are real matches to find.
+    idx = np.clip(np.arange(m) + 13, 0, n - 1)
+    noise = rng.integers(-40, 41, (m, *shape))
+    qry = np.clip(ref[idx].astype(int) + noise, 0, 255).astype(np.uint8)
+    return ref, qry
+
+
+@pytest.mark.parametrize("preset, extra", [
+    ("paper", {}), ("paper", {"window": "centred", "ds": 7}), ("paper", {"template_dtype": "float32"}),
+    ("openseqslam", {}), ("openseqslam", {"r_exclude": 30}),
+])  # fmt: skip
+@pytest.mark.parametrize("shards, block", [(1, None), (1, 23), (3, 41), (5, 9)])
+def test_equal_to_match_on_random_routes(client, preset, extra, shards, block):
+    ref, qry = _route(230, 170, seed=len(extra) + shards)
+    want = s.match(ref, qry, preset, **extra)
+    got = sd.match(ref, qry, preset, client=client, shards=shards, block=block, progress=False, **extra)
+    assert_same_bits(got, want)
+    assert (want.reference_index >= 0).sum() > 100
+
+
+def test_equal_to_match_on_nordland(client, nordland):
+    summer, winter = nordland
+    ref, qry = summer[:2000], winter[:1500]
+    for preset in ("paper", "openseqslam"):
+        want = s.match(ref, qry, preset)
+        for shards in (1, 2):
+            got = sd.match(ref, qry, preset, client=client, shards=shards, max_memory="8MiB", progress=False)
+            assert_same_bits(got, want)
+
+
+def test_dask_array_and_traverse_inputs(client):
+    ref, qry = _route(150, 120, seed=9)
+    want = s.match(ref, qry)
+    dref, dqry = da.from_array(ref, chunks=50), da.from_array(qry, chunks=33)
+    got = sd.match(dref, dqry, client=client, progress=False)
+    assert_same_bits(got, want)
+    with pytest.raises(TypeError, match="query: expected a 3-D uint8 dask array"):
+        sd.match(ref, da.from_array(qry.astype(np.float32)), client=client, progress=False)
+
+
+def _write_folder(folder: Path, frames: np.ndarray) -> Path:
+    folder.mkdir()
+    for i, f in enumerate(frames):
+        assert cv2.imwrite(str(folder / f"f{i:04d}.png"), f)
+    return folder
+
+
+def test_workers_read_query_folders_and_videos(client, tmp_path):
+    ref, qry = _route(120, 90, seed=11)
+    folder = _write_folder(tmp_path / "q", qry)
+    want = s.match(ref, str(folder))  # loaded on the client with the default preprocess
+    got = sd.match(ref, str(folder), client=client, block=20, progress=False)
+    assert_same_bits(got, want)
+    video = tmp_path / "q.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (64, 32))
+    for f in qry:
+        writer.write(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
+    writer.release()
+    assert_same_bits(sd.match(ref, str(video), client=client, block=25, progress=False),
+                     s.match(ref, str(video)))
+
+
+def test_a_bad_file_read_by_a_worker_is_named(client, tmp_path):
+    ref, qry = _route(120, 90, seed=12)
+    folder = _write_folder(tmp_path / "q", qry)
+    bad = folder / "f0050.png"
+    bad.write_bytes(b"not a png")
+    with pytest.raises(ValueError, match="f0050.png"):
+        sd.match(ref, str(folder), client=client, block=20, progress=False)
+    # A crop that does not fit one smaller image: the error names that file.
+    cv2.imwrite(str(bad), qry[50][:16, :32])
+    with pytest.raises(ValueError, match="f0050.png"):
+        sd.match(ref, str(folder), client=client, block=20, progress=False,
+                 preprocess=Preprocess(size=(64, 32), crop=(0, 0, 60, 30)))
+    with pytest.raises(ValueError, match="query: frames of 64x48 .* do not match the reference's 2048"):
+        sd.match(ref, str(folder), client=client, progress=False, preprocess=Preprocess(size=(64, 48)))
+    with pytest.raises(ValueError, match=r"query: expected frames of the reference's size 32x64"):
+        sd.match(ref, qry[:, :16], client=client, progress=False)
+
+
+def test_bad_arguments_are_named(client):
+    ref, qry = _route(100, 60, seed=13)
+    for kw, name in (({"shards": 0}, "shards"), ({"shards": 101}, "shards"), ({"block": 0}, "block"),
+                     ({"max_memory": 100}, "max_memory"), ({"max_memory": "lots"}, "max_memory")):
+        with pytest.raises(ValueError, match=name):
+            sd.match(ref, qry, client=client, progress=False, **kw)
+    with pytest.raises(TypeError, match="client"):
+        sd.match(ref, qry, client=42, progress=False)
+    with pytest.raises(ValueError, match="workers"):
+        sd.match(ref, qry, workers=0, progress=False)
+
+
+def test_an_unreachable_scheduler_is_a_clear_error_within_the_timeout():
+    ref, qry = _route(60, 40, seed=14)
+    t = time.monotonic()
+    with pytest.raises(ConnectionError, match=r"scheduler: cannot reach tcp://127.0.0.1:9 within 2 s"):
+        sd.match(ref, qry, client="tcp://127.0.0.1:9", timeout=2, progress=False)
+    assert time.monotonic() - t < 30
+
+
+def _run_in_thread(fn):
+    box: dict = {}
+
+    def target():
+        try:
+            box["result"] = fn()
+        except BaseException as e:  # noqa: BLE001 - handed to the test
+            box["error"] = e
+
+    th = threading.Thread(target=target)
+    th.start()
+    return th, box
+
+
+def _wait_processing(c, timeout=60.0):
+    """The address of a worker with a task running, once the run has started."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        busy = [w for w, tasks in c.processing().items() if tasks]
+        if busy:
+            return busy[0]
+        time.sleep(0.005)
+    raise AssertionError("no task started")
+
+
+def test_a_worker_killed_mid_run_gives_the_same_result_or_a_clear_error():
+    ref, qry = _route(6000, 1200, seed=15)
+    want = s.match(ref, qry)
+    with _cluster() as cl, distributed.Client(cl) as c:
+        pids = c.run(os.getpid)
+        th, box = _run_in_thread(lambda: sd.match(ref, qry, client=c, block=60, progress=False))
+        victim = _wait_processing(c)
+        assert th.is_alive()
+        os.kill(pids[victim], signal.SIGKILL)
+        th.join(300)
+    assert not th.is_alive()
+    print("killed a worker mid-run:", "error" if "error" in box else "same result")
+    if "error" in box:
+        assert isinstance(box["error"], (RuntimeError, ConnectionError)), repr(box["error"])
+        assert "worker" in str(box["error"]) or "scheduler" in str(box["error"])
+    else:
+        assert_same_bits(box["result"], want)
+
+
+def test_a_scheduler_that_disappears_mid_run_is_a_clear_error():
+    ref, qry = _route(6000, 1200, seed=16)
+    cl = _cluster()
+    c = distributed.Client(cl)
+    try:
+        th, box = _run_in_thread(lambda: sd.match(ref, qry, client=c, block=60, progress=False))
+        _wait_processing(c)
+        cl.close()
+        th.join(120)
+    finally:
+        c.close()
+    assert not th.is_alive()
+    assert "result" not in box
+    assert isinstance(box["error"], ConnectionError), repr(box["error"])
+    assert "scheduler" in str(box["error"])
+
+
+def test_cli_workers_equal_a_local_run_and_unreachable_scheduler_writes_nothing(tmp_path):
+    ref, qry = _route(150, 100, seed=17)
+    rf, qf = _write_folder(tmp_path / "r", ref), _write_folder(tmp_path / "q", qry)
+    assert cli.main(["match", str(rf), str(qf), "--out", str(tmp_path / "local"), "-q"]) == 0
+    assert cli.main(["match", str(rf), str(qf), "--out", str(tmp_path / "dask"), "-q",
+                     "--workers", "2", "--max-memory", "16MiB"]) == 0
+    local, dask = (tmp_path / d / "matches.csv" for d in ("local", "dask"))
+    assert local.read_bytes() == dask.read_bytes()
+    out = tmp_path / "never"
+    assert cli.main(["match", str(rf), str(qf), "--out", str(out), "-q",
+                     "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "2"]) == 1
+    assert not out.exists()
+    assert cli.main(["match", str(rf), str(qf), "--out", str(out), "-q",
+                     "--workers", "2", "--keep-matrices"]) == 2
+    assert cli.main(["match", str(rf), str(qf), "--out", str(out), "-q", "--max-memory", "x"]) == 2
