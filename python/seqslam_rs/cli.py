@@ -271,7 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex = m.add_argument_group("execution")
     ex.add_argument("--max-memory", metavar="SIZE",
                     help="working-set budget of the blocked pipeline (per task on a cluster), "
-                    "e.g. 512MiB (default: a quarter of the available memory, at most 2 GiB)")
+                    "e.g. 512MiB (default: a quarter of the available memory, at most 1 GiB)")
     ex.add_argument("--scheduler", metavar="ADDRESS",
                     help="run the tasks on a Dask cluster, e.g. tcp://host:8786 "
                     "(needs seqslam_rs[distributed])")

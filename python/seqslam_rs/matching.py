@@ -117,7 +117,7 @@ def match(
             a ``MemoryError`` says so up front when they cannot fit).
         max_memory: bytes (or a string such as ``"512MiB"``) for the working set of the
             blocked pipeline besides the templates; the query block size follows from it.
-            Default: a quarter of the available memory, at most 2 GiB. Results do not depend
+            Default: a quarter of the available memory, at most 1 GiB. Results do not depend
             on it (docs/algorithm.md, section 6).
         progress: draw a progress bar over the queries (tqdm).
         **overrides: any :class:`Params` field, e.g. ``ds=20``.

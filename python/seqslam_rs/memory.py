@@ -19,8 +19,9 @@ _SIZE = re.compile(r"^\s*([0-9]+(?:\.[0-9]*)?|\.[0-9]+)\s*([a-zA-Z]*)\s*$")
 
 #: The default budget is this fraction of the available memory ...
 DEFAULT_FRACTION = 0.25
-#: ... and at most this many bytes: larger blocks are not faster (docs/algorithm.md).
-DEFAULT_CAP = 2 * 2**30
+#: ... and at most this many bytes: larger blocks are not faster (docs/algorithm.md), and
+#: a 100,000 x 100,000 route then stays within 2 GiB of resident memory.
+DEFAULT_CAP = 2**30
 
 
 def parse_size(value: int | str, name: str = "max_memory") -> int:
@@ -62,7 +63,7 @@ def available_memory() -> int:
 
 
 def default_budget() -> int:
-    """A quarter of the available memory, at most 2 GiB."""
+    """A quarter of the available memory, at most 1 GiB."""
     return int(min(DEFAULT_CAP, available_memory() * DEFAULT_FRACTION))
 
 

@@ -490,6 +490,29 @@ fn template_pair<'a>(
     Ok((r.arg("reference")?, q.arg("query")?, d))
 }
 
+/// Runs `f` on the parameters and the template source of one task: reference templates
+/// of references `r_offset ..` of a map of `n_ref`, query templates of queries
+/// `q_offset ..` of a traverse of `n_query` (`windows = [r_offset, n_ref, q_offset, n_query]`).
+fn with_job_source<'py, T>(
+    reference: &Bound<'py, PyAny>,
+    query: &Bound<'py, PyAny>,
+    windows: [usize; 4],
+    params: &Bound<'py, PyDict>,
+    f: impl FnOnce(&Params, &TemplateDifferences<'_>) -> PyResult<T>,
+) -> PyResult<T> {
+    let [r_offset, n_ref, q_offset, n_query] = windows;
+    let p = parse_params(params)?;
+    let (rh, qh) = (
+        held_templates(reference, "reference", &p)?,
+        held_templates(query, "query", &p)?,
+    );
+    let (ra, qa, d) = template_pair(&rh, &qh)?;
+    let src = TemplateDifferences::new(ra.as_ref(), qa.as_ref(), d, &p)
+        .and_then(|s| s.window(q_offset, n_query, r_offset, n_ref, &p))
+        .map_err(CoreError)?;
+    f(&p, &src)
+}
+
 fn partials_to_py<'py>(
     py: Python<'py>,
     res: blocked::JobResult,
@@ -943,15 +966,6 @@ mod _core {
         n_threads: usize,
     ) -> PyResult<f32> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
-        let p = parse_params(params)?;
-        let (rh, qh) = (
-            held_templates(reference, "reference", &p)?,
-            held_templates(query, "query", &p)?,
-        );
-        let (ra, qa, d) = template_pair(&rh, &qh)?;
-        let src = TemplateDifferences::new(ra.as_ref(), qa.as_ref(), d, &p)
-            .and_then(|s| s.window(q_offset, n_query, r_offset, n_ref, &p))
-            .map_err(CoreError)?;
         let job = Job {
             q0,
             q1,
@@ -959,8 +973,11 @@ mod _core {
             a1,
             budget: max_memory,
         };
-        compute_blocked(py, None, |tick| {
-            blocked::normalised_min(&src, &p, &job, level, n_threads, tick)
+        let windows = [r_offset, n_ref, q_offset, n_query];
+        with_job_source(reference, query, windows, params, |p, src| {
+            compute_blocked(py, None, |tick| {
+                blocked::normalised_min(src, p, &job, level, n_threads, tick)
+            })
         })
     }
 
@@ -993,15 +1010,6 @@ mod _core {
         n_threads: usize,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
-        let p = parse_params(params)?;
-        let (rh, qh) = (
-            held_templates(reference, "reference", &p)?,
-            held_templates(query, "query", &p)?,
-        );
-        let (ra, qa, d) = template_pair(&rh, &qh)?;
-        let src = TemplateDifferences::new(ra.as_ref(), qa.as_ref(), d, &p)
-            .and_then(|s| s.window(q_offset, n_query, r_offset, n_ref, &p))
-            .map_err(CoreError)?;
         let job = Job {
             q0,
             q1,
@@ -1009,10 +1017,13 @@ mod _core {
             a1,
             budget: max_memory,
         };
-        let res = compute_blocked(py, None, |tick| {
-            blocked::run_job(&src, &p, &job, shift, true, None, level, n_threads, tick)
-        })?;
-        partials_to_py(py, res, p.search.exclusion_half)
+        let windows = [r_offset, n_ref, q_offset, n_query];
+        with_job_source(reference, query, windows, params, |p, src| {
+            let res = compute_blocked(py, None, |tick| {
+                blocked::run_job(src, p, &job, shift, true, None, level, n_threads, tick)
+            })?;
+            partials_to_py(py, res, p.search.exclusion_half)
+        })
     }
 
     /// job_layout(params, n_ref, n_query, q0, q1, a0, a1, max_memory, n_threads)
