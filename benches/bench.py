@@ -34,6 +34,8 @@ sys.path.insert(0, str(HERE))
 import numpy_reference as ref  # noqa: E402
 
 import seqslam_rs as s  # noqa: E402
+from seqslam_rs.evaluate import correct_matches  # noqa: E402
+from seqslam_rs.groundtruth import aligned  # noqa: E402
 
 NORDLAND = HERE.parents[1] / "shared" / "datasets" / "nordland-trimmed"
 
@@ -133,9 +135,9 @@ def bench_nordland(data, skip_numpy):
     rec = {"workload": "Nordland 3576 x 3576, in-memory frames to matches (paper preset)"}
     rec["rust_s"], r = best_of(lambda: s.match(summer, winter))
     rec["rust_openseqslam_s"], ro = best_of(lambda: s.match(summer, winter, "openseqslam"))
-    rec["recall_pm2_paper"] = float((np.abs(r.reference_index - np.arange(len(winter))) <= 2).mean())
-    rec["recall_pm2_openseqslam"] = float(
-        (np.abs(ro.reference_index - np.arange(len(winter))) <= 2).mean())
+    gt = aligned(len(summer), len(winter))
+    rec["recall_pm2_paper"] = float(correct_matches(r, gt, tolerance=2).mean())
+    rec["recall_pm2_openseqslam"] = float(correct_matches(ro, gt, tolerance=2).mean())
     if not skip_numpy:
         t, idx = best_of(lambda: ref.pipeline(summer, winter, ds=10), repeat=1)
         rec["numpy_s"] = t

@@ -11,7 +11,8 @@ import seqslam_rs as s
 
 
 def _recall(index, tol=2):
-    return float((np.abs(index - np.arange(len(index))) <= tol).mean())
+    # -1 (no sequence) is never correct, even for the first queries.
+    return float(((index >= 0) & (np.abs(index - np.arange(len(index))) <= tol)).mean())
 
 
 def test_openseqslam_preset_agrees_with_the_numpy_transcription(nordland):
@@ -34,7 +35,7 @@ def test_paper_preset_recall_and_quantisation(nordland):
     both = q.matched & f.matched
     assert both.sum() > 2000
     assert (q.reference_index[both] == f.reference_index[both]).mean() >= 0.995
-    right = np.abs(f.reference_index - np.arange(len(winter))) <= 2
+    right = (f.reference_index >= 0) & (np.abs(f.reference_index - np.arange(len(winter))) <= 2)
     assert (q.reference_index[right] == f.reference_index[right]).mean() >= 0.995
     # Ambiguous queries (neither right) may flip: all queries agree on ~95% (measured).
     assert (q.reference_index == f.reference_index).mean() > 0.93
