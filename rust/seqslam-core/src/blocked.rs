@@ -541,8 +541,20 @@ pub struct Kept<'a> {
     pub normalised: &'a mut [f32],
 }
 
+/// OpenSeqSLAM's global shift of the normalised cells, as a job applies it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Shift {
+    /// No shift (the paper's normalisation, or no finite cell anywhere).
+    Off,
+    /// Subtract this global minimum (from [`normalised_min`] over every job).
+    By(f32),
+    /// The job covers both whole traverses in one block: subtract that block's own
+    /// minimum (the global one, without a second pass).
+    Own,
+}
+
 /// Runs one job: blocks of queries, each normalised and searched over the job's anchors.
-/// `shift` is OpenSeqSLAM's global minimum (from [`normalised_min`] over every job);
+/// `shift` says how OpenSeqSLAM's global minimum is applied;
 /// `edges` asks for the edge scores a merge of several shards needs; `kept` (a job over all
 /// queries and all anchors only) receives the matrices.
 #[allow(clippy::too_many_arguments)]
@@ -550,7 +562,7 @@ pub fn run_job(
     src: &dyn Differences,
     params: &Params,
     job: &Job,
-    shift: Option<f32>,
+    shift: Shift,
     edges: bool,
     mut kept: Option<Kept<'_>>,
     level: SimdLevel,
@@ -570,6 +582,12 @@ pub fn run_job(
         }
         // Every column is kept: normalise the whole row.
         (l.n0, l.n1, l.c0, l.c1) = (0, n_ref, 0, n_ref);
+    }
+    if shift == Shift::Own && !(l.block >= n_query && (job.a0, job.a1) == (0, n_ref)) {
+        return Err(Error::invalid(
+            "shift",
+            "a job over both whole traverses in one block for its own minimum",
+        ));
     }
     let traj = &params.trajectories;
     let e = params.search.exclusion_half;
@@ -597,11 +615,20 @@ pub fn run_job(
             &l,
             (r0, r1),
             &mut buf,
-            shift,
+            match shift {
+                Shift::By(m) => Some(m),
+                _ => None,
+            },
             raw_copy,
             level,
             n_threads,
         )?;
+        if shift == Shift::Own {
+            // One block of every row and column: its minimum is the matrix's.
+            let cells = &mut buf[..(r1 - r0) * w];
+            let min = finite_min(cells);
+            for_row_chunks(cells, w, n_threads, |_, chunk| shift_by_min(chunk, min));
+        }
         if let Some(k) = kept.as_mut() {
             for (r, row) in (r0..r1).zip(buf.chunks(w)) {
                 k.normalised[r * n_ref..(r + 1) * n_ref].copy_from_slice(row);
@@ -659,23 +686,28 @@ pub fn match_source(
         a1: n_ref,
         budget,
     };
-    let passes = if params.enhance.needs_global_min() {
+    // OpenSeqSLAM's global minimum: from the one block itself when everything fits one
+    // block, else from a first pass over the blocks.
+    let one_block = layout(&job, n_ref, n_query, params, n_threads)?.block >= n_query;
+    let passes = if params.enhance.needs_global_min() && !one_block {
         2
     } else {
         1
     };
     let total = passes * n_query;
-    let shift = if passes == 2 {
-        Some(normalised_min(
-            src,
-            params,
-            &job,
-            level,
-            n_threads,
-            &mut |d, _| progress(d, total),
-        )?)
+    let shift = if !params.enhance.needs_global_min() {
+        Shift::Off
+    } else if one_block {
+        Shift::Own
     } else {
-        None
+        let min = normalised_min(src, params, &job, level, n_threads, &mut |d, _| {
+            progress(d, total)
+        })?;
+        if min.is_finite() {
+            Shift::By(min)
+        } else {
+            Shift::Off
+        }
     };
     let offset = (passes - 1) * n_query;
     let mut tick = |d: usize, _: usize| progress(offset + d, total);
@@ -859,13 +891,17 @@ mod tests {
                             budget: 1 << 20,
                         })
                         .collect();
-                    let shift = oss.then(|| {
-                        jobs.iter()
-                            .map(|j| {
-                                normalised_min(&src, &p, j, SimdLevel::best(), 2, none).unwrap()
-                            })
-                            .fold(f32::INFINITY, f32::min)
-                    });
+                    let shift = if oss {
+                        Shift::By(
+                            jobs.iter()
+                                .map(|j| {
+                                    normalised_min(&src, &p, j, SimdLevel::best(), 2, none).unwrap()
+                                })
+                                .fold(f32::INFINITY, f32::min),
+                        )
+                    } else {
+                        Shift::Off
+                    };
                     // Each shard sees only the reference templates its layout needs.
                     let res: Vec<JobResult> = jobs
                         .iter()

@@ -1020,6 +1020,7 @@ mod _core {
         let windows = [r_offset, n_ref, q_offset, n_query];
         with_job_source(reference, query, windows, params, |p, src| {
             let res = compute_blocked(py, None, |tick| {
+                let shift = shift.map_or(blocked::Shift::Off, blocked::Shift::By);
                 blocked::run_job(src, p, &job, shift, true, None, level, n_threads, tick)
             })?;
             partials_to_py(py, res, p.search.exclusion_half)
