@@ -49,8 +49,23 @@ pub const EMPTY: Partial = Partial {
     middle: f32::INFINITY,
 };
 
+/// The smallest value of `v` (`+inf` when empty), for values that are never NaN. Sixteen
+/// running minima, so that the compiler vectorises it: the selection passes over every
+/// anchor of every query.
 fn min_of(v: &[f32]) -> f32 {
-    v.iter().copied().fold(f32::INFINITY, f32::min)
+    let pick = |a: f32, x: f32| if x < a { x } else { a };
+    let mut acc = [f32::INFINITY; 16];
+    let mut chunks = v.chunks_exact(16);
+    for c in &mut chunks {
+        for (a, &x) in acc.iter_mut().zip(c) {
+            *a = pick(*a, x);
+        }
+    }
+    let tail = chunks
+        .remainder()
+        .iter()
+        .fold(f32::INFINITY, |a, &x| pick(a, x));
+    acc.iter().fold(tail, |a, &x| pick(a, x))
 }
 
 /// The partial of the per-anchor scores `best` (anchor `a0 + i`) and velocities `best_v`;
@@ -72,12 +87,9 @@ pub fn partial(
         head[..k].copy_from_slice(&best[..k]);
         tail[e - k..].copy_from_slice(&best[best.len() - k..]);
     }
-    let (mut i, mut score) = (0, f32::INFINITY);
-    for (a, &s) in best.iter().enumerate() {
-        if s < score {
-            (i, score) = (a, s);
-        }
-    }
+    // The first anchor at the minimum (the first on ties).
+    let score = min_of(best);
+    let i = best.iter().position(|&s| s == score).unwrap_or(0);
     let n = best.len();
     let middle = if n > 2 * e {
         min_of(&best[e..n - e])
