@@ -393,7 +393,7 @@ def _run(
 
     passes = 2 if p.enhance == "openseqslam" else 1
     total = passes * len(blocks) * len(parts)
-    with progress_bar(progress, "tasks") as tick:
+    with progress_bar(progress, "matching on Dask", unit="task") as tick:
         done = 0
 
         def gather(futures: dict[Any, Any]) -> dict[tuple[int, int], Any]:

@@ -47,14 +47,17 @@ def _exec(p: Params) -> tuple[str, int]:
 
 
 @contextlib.contextmanager
-def progress_bar(enabled: bool, desc: str = "matching") -> Iterator[Callable[[int, int], None] | None]:
-    """A ``(done, total)`` callback drawing a tqdm bar over queries, or ``None`` when off."""
+def progress_bar(
+    enabled: bool, desc: str = "matching", unit: str = "query"
+) -> Iterator[Callable[[int, int], None] | None]:
+    """A ``(done, total)`` callback drawing a tqdm bar (over queries by default), or ``None``
+    when off."""
     if not enabled:
         yield None
         return
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=0, unit="query", desc=desc)
+    bar = tqdm(total=0, unit=unit, desc=desc)
 
     def tick(done: int, total: int) -> None:
         bar.total = total

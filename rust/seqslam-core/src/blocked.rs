@@ -13,289 +13,15 @@
 //! Working set (bytes): `4 (B + H) W + T (4 W + 8 A)` for `B` queries per block, `H` halo
 //! rows, `W` raw columns, `T` threads and `A` anchors; see `docs/algorithm.md`.
 
-use crate::descriptors::{distance_matrix, Metric};
+use crate::differences::{Differences, TemplateDifferences};
 use crate::enhance::{finite_min, normalise_segment, shift_by_min, Segment};
 use crate::error::{Error, Result};
 use crate::params::Params;
-use crate::pipeline::{Output, TemplatesRef};
-use crate::sad::{sad_f32_into, sad_u8_into};
 use crate::search::{search_span, Matches, Scratch, Span};
 use crate::select::{Partial, EMPTY};
 use crate::simd::SimdLevel;
+use crate::templates::Templates;
 use crate::threads::{for_row_chunks, for_split_chunks};
-
-/// A source of raw differences (lower = more similar), read block by block.
-pub trait Differences: Sync {
-    /// References (columns of the query-major matrix).
-    fn n_ref(&self) -> usize;
-    /// Queries (rows).
-    fn n_query(&self) -> usize;
-    /// Writes the differences of queries `q0 .. q1` to references `c0 .. c1` into `out`,
-    /// query-major (`(q1 - q0) * (c1 - c0)` values).
-    #[allow(clippy::too_many_arguments)]
-    fn fill(
-        &self,
-        q0: usize,
-        q1: usize,
-        c0: usize,
-        c1: usize,
-        out: &mut [f32],
-        level: SimdLevel,
-        n_threads: usize,
-    ) -> Result<()>;
-}
-
-/// SAD between templates (`[n, d]` row-major, the same dtype), scaled by `divisor`.
-/// `queries` may hold only the queries `q_offset ..` of a traverse of `n_query` (a task
-/// that loads its block and halo), `refs` only the references `r_offset ..` of a map of
-/// `n_ref` (a shard with its halo): a job reads only what its [`layout`] needs.
-#[derive(Debug, Clone, Copy)]
-pub struct TemplateDifferences<'a> {
-    /// Reference templates of the references `r_offset .. r_offset + refs.len() / d`.
-    pub refs: TemplatesRef<'a>,
-    /// Global index of the first reference held.
-    pub r_offset: usize,
-    /// References of the whole map.
-    pub n_ref: usize,
-    /// Query templates of the queries `q_offset .. q_offset + queries.len() / d`.
-    pub queries: TemplatesRef<'a>,
-    /// Global index of the first query held.
-    pub q_offset: usize,
-    /// Queries of the whole traverse.
-    pub n_query: usize,
-    /// Values per template.
-    pub d: usize,
-    /// What the SAD is divided by (`Params::sad_divisor` of the whole reference set).
-    pub divisor: f32,
-}
-
-impl<'a> TemplateDifferences<'a> {
-    /// The differences the pipeline uses for these templates and parameters.
-    pub fn new(
-        refs: TemplatesRef<'a>,
-        queries: TemplatesRef<'a>,
-        d: usize,
-        params: &Params,
-    ) -> Result<Self> {
-        if d == 0 || refs.is_empty() || !refs.len().is_multiple_of(d) {
-            return Err(Error::invalid("reference", "non-empty templates [N, D]"));
-        }
-        if queries.is_empty() || !queries.len().is_multiple_of(d) {
-            return Err(Error::invalid(
-                "query",
-                format!("non-empty templates [M, {d}]"),
-            ));
-        }
-        let same = matches!(
-            (refs, queries),
-            (TemplatesRef::U8(_), TemplatesRef::U8(_))
-                | (TemplatesRef::F32(_), TemplatesRef::F32(_))
-        );
-        if !same {
-            return Err(Error::invalid(
-                "templates",
-                "reference and query templates of the same dtype",
-            ));
-        }
-        Ok(TemplateDifferences {
-            refs,
-            r_offset: 0,
-            n_ref: refs.len() / d,
-            queries,
-            q_offset: 0,
-            n_query: queries.len() / d,
-            d,
-            divisor: params.sad_divisor(d, refs.len() / d),
-        })
-    }
-
-    /// The same templates seen as the queries `q_offset ..` of a traverse of `n_query`
-    /// and the references `r_offset ..` of a map of `n_ref` (the SAD divisor follows the
-    /// whole map).
-    pub fn window(
-        self,
-        q_offset: usize,
-        n_query: usize,
-        r_offset: usize,
-        n_ref: usize,
-        params: &Params,
-    ) -> Result<Self> {
-        let (held_q, held_r) = (self.queries.len() / self.d, self.refs.len() / self.d);
-        for (name, off, held, total) in [
-            ("query", q_offset, held_q, n_query),
-            ("reference", r_offset, held_r, n_ref),
-        ] {
-            if off.checked_add(held).is_none_or(|end| end > total) {
-                return Err(Error::invalid(
-                    name,
-                    format!("{held} templates from index {off} within a traverse of {total}"),
-                ));
-            }
-        }
-        Ok(TemplateDifferences {
-            q_offset,
-            n_query,
-            r_offset,
-            n_ref,
-            divisor: params.sad_divisor(self.d, n_ref),
-            ..self
-        })
-    }
-}
-
-impl Differences for TemplateDifferences<'_> {
-    fn n_ref(&self) -> usize {
-        self.n_ref
-    }
-
-    fn n_query(&self) -> usize {
-        self.n_query
-    }
-
-    fn fill(
-        &self,
-        q0: usize,
-        q1: usize,
-        c0: usize,
-        c1: usize,
-        out: &mut [f32],
-        level: SimdLevel,
-        n_threads: usize,
-    ) -> Result<()> {
-        let d = self.d;
-        let held = self.queries.len() / d;
-        if q0 < self.q_offset || q1 > self.q_offset + held {
-            return Err(Error::invalid(
-                "query",
-                format!(
-                    "the templates of queries {q0}..{q1}, got {}..{}",
-                    self.q_offset,
-                    self.q_offset + held
-                ),
-            ));
-        }
-        let held_r = self.refs.len() / d;
-        if c0 < self.r_offset || c1 > self.r_offset + held_r {
-            return Err(Error::invalid(
-                "reference",
-                format!(
-                    "the templates of references {c0}..{c1}, got {}..{}",
-                    self.r_offset,
-                    self.r_offset + held_r
-                ),
-            ));
-        }
-        let (q0, q1) = (q0 - self.q_offset, q1 - self.q_offset);
-        let (c0, c1) = (c0 - self.r_offset, c1 - self.r_offset);
-        match (self.queries, self.refs) {
-            (TemplatesRef::U8(q), TemplatesRef::U8(r)) => sad_u8_into(
-                &q[q0 * d..q1 * d],
-                &r[c0 * d..c1 * d],
-                d,
-                self.divisor,
-                level,
-                n_threads,
-                out,
-            ),
-            (TemplatesRef::F32(q), TemplatesRef::F32(r)) => sad_f32_into(
-                &q[q0 * d..q1 * d],
-                &r[c0 * d..c1 * d],
-                d,
-                self.divisor,
-                level,
-                n_threads,
-                out,
-            ),
-            _ => Err(Error::invalid(
-                "templates",
-                "reference and query templates of the same dtype",
-            )),
-        }
-    }
-}
-
-/// Distances between float descriptors (`[n, dim]` row-major), see
-/// `crate::descriptors::distance_matrix`.
-#[derive(Debug, Clone, Copy)]
-pub struct DescriptorDifferences<'a> {
-    /// Reference descriptors.
-    pub refs: &'a [f32],
-    /// Query descriptors.
-    pub queries: &'a [f32],
-    /// Dimension.
-    pub dim: usize,
-    /// Distance.
-    pub metric: Metric,
-}
-
-impl Differences for DescriptorDifferences<'_> {
-    fn n_ref(&self) -> usize {
-        self.refs.len() / self.dim.max(1)
-    }
-
-    fn n_query(&self) -> usize {
-        self.queries.len() / self.dim.max(1)
-    }
-
-    fn fill(
-        &self,
-        q0: usize,
-        q1: usize,
-        c0: usize,
-        c1: usize,
-        out: &mut [f32],
-        level: SimdLevel,
-        n_threads: usize,
-    ) -> Result<()> {
-        let k = self.dim;
-        let v = distance_matrix(
-            &self.queries[q0 * k..q1 * k],
-            &self.refs[c0 * k..c1 * k],
-            k,
-            self.metric,
-            level,
-            n_threads,
-        )?;
-        out.copy_from_slice(&v);
-        Ok(())
-    }
-}
-
-/// A query-major matrix already in memory (`[n_query, n_ref]` row-major).
-#[derive(Debug, Clone, Copy)]
-pub struct MatrixDifferences<'a> {
-    /// The cells.
-    pub values: &'a [f32],
-    /// References per query row.
-    pub n_ref: usize,
-}
-
-impl Differences for MatrixDifferences<'_> {
-    fn n_ref(&self) -> usize {
-        self.n_ref
-    }
-
-    fn n_query(&self) -> usize {
-        self.values.len() / self.n_ref.max(1)
-    }
-
-    fn fill(
-        &self,
-        q0: usize,
-        q1: usize,
-        c0: usize,
-        c1: usize,
-        out: &mut [f32],
-        _: SimdLevel,
-        _: usize,
-    ) -> Result<()> {
-        let w = c1 - c0;
-        for (q, dst) in (q0..q1).zip(out.chunks_mut(w)) {
-            dst.copy_from_slice(&self.values[q * self.n_ref + c0..q * self.n_ref + c1]);
-        }
-        Ok(())
-    }
-}
 
 /// One unit of work: the reported queries `q0 .. q1` searched over the anchors `a0 .. a1`,
 /// in blocks that fit `budget` bytes.
@@ -741,6 +467,36 @@ pub fn match_source(
     })
 }
 
+/// What a match run returns: the matches and, on request, the matrices (query-major).
+#[derive(Debug, Clone, Default)]
+pub struct Output {
+    /// Per-query matches.
+    pub matches: Matches,
+    /// The raw difference matrix `[n_query, n_ref]`, if kept.
+    pub difference: Option<Vec<f32>>,
+    /// The normalised matrix `[n_query, n_ref]`, if kept.
+    pub normalised: Option<Vec<f32>>,
+}
+
+/// The whole pipeline from templates `[n, d]`, in blocks that fit `budget` bytes
+/// (see `crate::blocked`); `keep` returns the full matrices as well.
+#[allow(clippy::too_many_arguments)]
+pub fn match_templates(
+    refs: &Templates,
+    queries: &Templates,
+    d: usize,
+    params: &Params,
+    budget: usize,
+    keep: bool,
+    level: SimdLevel,
+    n_threads: usize,
+    progress: Progress<'_>,
+) -> Result<Output> {
+    params.validate()?;
+    let src = TemplateDifferences::new(refs.as_ref(), queries.as_ref(), d, params)?;
+    match_source(&src, params, budget, keep, level, n_threads, progress)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -749,6 +505,7 @@ mod tests {
     use crate::patch::PatchMode;
     use crate::search::{search, Score, SearchOptions, Trajectories, Window};
     use crate::select::{merge, Criterion, ShardPart};
+    use crate::templates::TemplatesRef;
     use crate::testutil::noise;
 
     fn params(window: Window, ds: usize, oss: bool) -> Params {

@@ -10,16 +10,17 @@
 
 pub mod blocked;
 pub mod descriptors;
+pub mod differences;
 pub mod enhance;
 pub mod error;
 pub mod online;
 pub mod params;
 pub mod patch;
-pub mod pipeline;
 pub mod sad;
 pub mod search;
 pub mod select;
 pub mod simd;
+pub mod templates;
 #[cfg(test)]
 mod testutil;
 pub mod threads;

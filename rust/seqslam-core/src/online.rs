@@ -8,10 +8,10 @@
 use crate::enhance::{normalise_row, EnhanceMode};
 use crate::error::{Error, Result};
 use crate::params::{Params, TemplateType};
-use crate::pipeline::TemplatesRef;
 use crate::sad::{sad_f32, sad_u8};
 use crate::search::{search_query, QueryMatch, Scratch, NO_MATCH};
 use crate::simd::SimdLevel;
+use crate::templates::TemplatesRef;
 use std::collections::VecDeque;
 
 /// What the stream is matched against.
@@ -225,10 +225,11 @@ impl Online {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::blocked::match_templates;
     use crate::patch::PatchMode;
-    use crate::pipeline::{match_templates, Templates, TemplatesRef};
     use crate::search::{Score, SearchOptions, Trajectories, Window};
     use crate::select::Criterion;
+    use crate::templates::{Templates, TemplatesRef};
     use crate::testutil::noise;
 
     fn params() -> Params {

@@ -10,17 +10,16 @@ use numpy::{
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyDictMethods};
-use seqslam_core::blocked::{
-    self, DescriptorDifferences, Differences, Job, Progress, TemplateDifferences,
-};
+use seqslam_core::blocked::{self, Job, Progress};
+use seqslam_core::differences::{DescriptorDifferences, Differences, TemplateDifferences};
 use seqslam_core::enhance::EnhanceMode;
 use seqslam_core::online::{Mode, Online};
 use seqslam_core::params::{Params, SadScale, TemplateType};
 use seqslam_core::patch::{FrameShape, PatchMode};
-use seqslam_core::pipeline::{self, Templates, TemplatesRef};
 use seqslam_core::search::{Score, SearchOptions, Trajectories, Window};
 use seqslam_core::select::Criterion;
 use seqslam_core::select::{Partial, ShardPart};
+use seqslam_core::templates::{self, Templates, TemplatesRef};
 use seqslam_core::{Error, SimdLevel};
 use std::borrow::Cow;
 use std::sync::Mutex;
@@ -306,7 +305,7 @@ fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
 
 fn matches_to_py<'py>(
     py: Python<'py>,
-    out: pipeline::Output,
+    out: blocked::Output,
     n_query: usize,
     n_ref: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -353,7 +352,7 @@ fn templates_of(
     let data = contiguous3(&view);
     let shape = shape3(frames.shape());
     compute(py, || {
-        pipeline::make_templates(&data, shape, params, n_threads)
+        templates::make_templates(&data, shape, params, n_threads)
     })
 }
 
@@ -721,7 +720,7 @@ mod _core {
         })?;
         matches_to_py(
             py,
-            pipeline::Output {
+            blocked::Output {
                 matches,
                 ..Default::default()
             },
@@ -776,7 +775,7 @@ mod _core {
         let qt = templates_of(py, &q, &p, n_threads)?;
         let d = rs[1] * rs[2];
         let out = compute_blocked(py, progress, |tick| {
-            pipeline::match_templates(
+            blocked::match_templates(
                 &rt,
                 &qt,
                 d,
@@ -1175,7 +1174,7 @@ mod _core {
         }
         matches_to_py(
             py,
-            pipeline::Output {
+            blocked::Output {
                 matches: seqslam_core::search::Matches::from_results(&results),
                 ..Default::default()
             },

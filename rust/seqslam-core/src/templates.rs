@@ -1,11 +1,8 @@
-//! The stages chained: frames -> templates -> difference matrix -> normalisation -> matches.
+//! Templates: the patch-normalised frames every later stage compares, owned or borrowed.
 
-use crate::blocked::{match_source, Progress, TemplateDifferences};
 use crate::error::Result;
 use crate::params::{Params, TemplateType};
 use crate::patch::{normalise_f32, normalise_u8, FrameShape, Pixel};
-use crate::search::Matches;
-use crate::simd::SimdLevel;
 
 /// Templates `[n, d]` row-major, in the storage the parameters ask for.
 #[derive(Debug, Clone, PartialEq)]
@@ -85,34 +82,4 @@ pub fn make_templates<T: Pixel>(
             Templates::F32(normalise_f32(frames, shape, params.patch_size, n_threads)?)
         }
     })
-}
-
-/// What a match run returns: the matches and, on request, the matrices (query-major).
-#[derive(Debug, Clone, Default)]
-pub struct Output {
-    /// Per-query matches.
-    pub matches: Matches,
-    /// The raw difference matrix `[n_query, n_ref]`, if kept.
-    pub difference: Option<Vec<f32>>,
-    /// The normalised matrix `[n_query, n_ref]`, if kept.
-    pub normalised: Option<Vec<f32>>,
-}
-
-/// The whole pipeline from templates `[n, d]`, in blocks that fit `budget` bytes
-/// (see `crate::blocked`); `keep` returns the full matrices as well.
-#[allow(clippy::too_many_arguments)]
-pub fn match_templates(
-    refs: &Templates,
-    queries: &Templates,
-    d: usize,
-    params: &Params,
-    budget: usize,
-    keep: bool,
-    level: SimdLevel,
-    n_threads: usize,
-    progress: Progress<'_>,
-) -> Result<Output> {
-    params.validate()?;
-    let src = TemplateDifferences::new(refs.as_ref(), queries.as_ref(), d, params)?;
-    match_source(&src, params, budget, keep, level, n_threads, progress)
 }
