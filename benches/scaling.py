@@ -12,9 +12,9 @@ Workloads (each in a fresh subprocess, so that its peak resident memory is its o
   3 on a 4,000 x 4,000 block) and the in-memory pipeline rate (the whole pipeline on the
   same 4,000 x 4,000 block, one block, best of 3), both scaled by ``N M / 4000^2``.
 * ``map``: a map of 1,000,000 templates against 10,000 queries, the same measurements.
-* ``nordland``: N = M = 35,768 (the full Nordland traverse's size): local
-  ``match_templates`` on 1 and 2 threads, and ``distributed.match`` on a LocalCluster of 1
-  and of 2 single-threaded worker processes (best of 2 each).
+* ``nordland``: N = M = 35,768 random frames (the full Nordland traverse's size), from
+  frames to matches: local ``match`` on 1 and 2 threads, and ``distributed.match`` on a
+  LocalCluster of 1 and of 2 single-threaded worker processes (best of 2 each).
 
 ``--quick`` divides every size by 10 (a smoke run, not a measurement). Results go to
 ``benches/results/scaling-<date>.json`` and ``docs/scaling.md`` (with the projection).
@@ -82,11 +82,10 @@ n, k = int(sys.argv[1]), int(sys.argv[2])
 rng = np.random.default_rng(3)
 ref = rng.integers(0, 256, (n, 32, 64), dtype=np.uint8)
 qry = rng.integers(0, 256, (n, 32, 64), dtype=np.uint8)
-rt, qt = s.patch_normalise(ref), s.patch_normalise(qry)
 out = {"n": n, "repeat": k}
-want = None
+# Both sides from frames: templates, difference, normalisation, search.
 for threads in (1, 2):
-    out[f"local_{threads}_s"] = best(lambda: s.match_templates(rt, qt, n_threads=threads), k)
+    out[f"local_{threads}_s"] = best(lambda: s.match(ref, qry, n_threads=threads), k)
 want = s.match(ref, qry)
 for workers in (1, 2):
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
@@ -234,13 +233,13 @@ def report(res: dict) -> str:
         "",
         "## The same on Dask",
         "",
-        f"N = M = {nd['n']:,} synthetic templates (the full Nordland traverse's size), "
-        f"best of {nd['repeat']}:",
+        f"N = M = {nd['n']:,} random 64x32 frames (the full Nordland traverse's size), frames to "
+        f"matches on both sides (templates included), best of {nd['repeat']}:",
         "",
         "| run | wall time | equal to `match` |",
         "|---|---|---|",
-        f"| `match_templates`, 1 thread | {nd['local_1_s']:.1f} s | (reference) |",
-        f"| `match_templates`, 2 threads | {nd['local_2_s']:.1f} s | (reference) |",
+        f"| `match`, 1 thread | {nd['local_1_s']:.1f} s | (reference) |",
+        f"| `match`, 2 threads | {nd['local_2_s']:.1f} s | (reference) |",
         f"| `distributed.match`, LocalCluster of 1 single-threaded worker | {nd['dask_1_s']:.1f} s "
         f"| {nd['dask_1_equal']} |",
         f"| `distributed.match`, LocalCluster of 2 single-threaded workers | {nd['dask_2_s']:.1f} s "
