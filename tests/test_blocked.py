@@ -194,3 +194,47 @@ def test_progress_reports_every_block_and_stops_on_an_error():
 
     with pytest.raises(KeyboardInterrupt):
         _core.match_templates(rt, qt, p.to_core(), False, budget, "auto", 1, interrupt)
+
+
+def test_float64_matrices_beyond_float32_are_errors():
+    D = np.random.default_rng(5).random((40, 30))
+    D[7, 3] = 1e39
+    with pytest.raises(ValueError, match=r"matrix: expected finite float32 values, found 10{39} .*\[7, 3\]"):
+        s.match_matrix(D, ds=5)
+
+
+def test_a_huge_exclusion_equals_the_map_width():
+    rng = np.random.default_rng(6)
+    ref = rng.integers(0, 256, (60, 8, 8), dtype=np.uint8)
+    qry = rng.integers(0, 256, (30, 8, 8), dtype=np.uint8)
+    p = s.Params(ds=5, r_exclude=2**61)
+    rt, qt = s.patch_normalise(ref, p), s.patch_normalise(qry, p)
+    want = whole_stages(rt, qt, p)
+    assert_same_bits(s.match_templates(rt, qt, params=p, max_memory=budget_for(p, 60, 30, 4, 2)), want)
+    assert np.all(want.ratio[want.reference_index >= 0] == 0)
+    core = p.to_core()
+    parts = [
+        (a0, a1, _core.run_job(rt[c0:c1], c0, 60, qt, 0, 30, core, 0, 30, a0, a1, None, 1 << 30, "auto", 1))
+        for (a0, a1), (c0, c1) in (((0, 25), (0, 30)), ((25, 60), (0, 60)))
+    ]
+    assert parts[0][2]["edges"].shape == (30, 120)
+    assert_same_bits(s.MatchResult.from_core(_core.merge_jobs(parts, core), p, 60), want)
+
+
+def test_descriptor_blocks_stay_within_the_budget_and_name_zero_descriptors():
+    rng = np.random.default_rng(7)
+    R = rng.standard_normal((300, 64)).astype(np.float32)
+    Q = rng.standard_normal((200, 64)).astype(np.float32)
+    Q[150] = 0
+    with pytest.raises(ValueError, match="query: expected non-zero descriptors .* descriptor 150"):
+        s.match_descriptors(R, Q, "cosine", ds=5, max_memory="64kB")
+
+
+@pytest.mark.parametrize("bad", [2**64, "99999999TiB", "1" * 400, np.int64(-3)])
+def test_sizes_beyond_the_range_are_named(bad):
+    with pytest.raises(ValueError, match="max_memory: expected a size"):
+        parse_size(bad)
+
+
+def test_numpy_integer_sizes():
+    assert parse_size(np.int64(4096)) == 4096

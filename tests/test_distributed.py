@@ -127,6 +127,34 @@ def test_a_bad_file_read_by_a_worker_is_named(client, tmp_path):
         sd.match(ref, qry[:, :16], client=client, progress=False)
 
 
+def test_shards_need_only_their_own_working_set(client):
+    ref, qry = _route(2000, 300, seed=18)
+    budget = 60_000  # below the whole map's minimum, above one shard's
+    with pytest.raises(ValueError, match="max_memory: expected at least"):
+        sd.match(ref, qry, client=client, max_memory=budget, progress=False)
+    got = sd.match(ref, qry, client=client, shards=8, max_memory=budget, progress=False)
+    assert_same_bits(got, s.match(ref, qry))
+
+
+def test_a_missing_file_is_the_workers_error_not_a_lost_scheduler(client, tmp_path):
+    ref, qry = _route(120, 90, seed=19)
+    folder = _write_folder(tmp_path / "q", qry)
+    src = sd._query_source(str(folder), Preprocess())
+    (folder / "f0040.png").unlink()
+    # Listed on the client, gone when a worker reads it (a worker without the client's disk).
+    futures: list = []
+    with pytest.raises(FileNotFoundError, match="f0040.png"):
+        sd._run(distributed, client, s.Params(), s.patch_normalise(ref), src, 120, 90, [(0, 120)],
+                [_core_layout(120, 90)], [(0, 45), (45, 90)], 1 << 30, False, futures)
+    assert futures
+
+
+def _core_layout(n, m):
+    from seqslam_rs import _core
+
+    return _core.job_layout(s.Params().to_core(), n, m, 0, m, 0, n, 1 << 30, 1)
+
+
 def test_bad_arguments_are_named(client):
     ref, qry = _route(100, 60, seed=13)
     for kw, name in (({"shards": 0}, "shards"), ({"shards": 101}, "shards"), ({"block": 0}, "block"),
@@ -223,3 +251,7 @@ def test_cli_workers_equal_a_local_run_and_unreachable_scheduler_writes_nothing(
     assert cli.main(["match", str(rf), str(qf), "--out", str(out), "-q",
                      "--workers", "2", "--keep-matrices"]) == 2
     assert cli.main(["match", str(rf), str(qf), "--out", str(out), "-q", "--max-memory", "x"]) == 2
+    for bad in ("-1", "nan", "soon"):
+        assert cli.main(["match", str(rf), str(qf), "--out", str(out), "-q",
+                         "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", bad]) == 2
+    assert not out.exists()

@@ -197,6 +197,17 @@ def _int_at_least(lo: int) -> Callable[[str], int]:
     return parse
 
 
+def _positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0."""
+    try:
+        x = float(text)
+    except ValueError:
+        x = math.nan
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"expected a number of seconds > 0, got {text!r}")
+    return x
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", "-q", action="store_true",
                    help="no progress bars and no report (errors are still printed)")
@@ -275,8 +286,8 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--scheduler", metavar="ADDRESS",
                     help="run the tasks on a Dask cluster, e.g. tcp://host:8786 "
                     "(needs seqslam_rs[distributed])")
-    ex.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
-                    help="seconds to wait for the --scheduler (default 30)")
+    ex.add_argument("--connect-timeout", type=_positive_seconds, default=30.0, metavar="S",
+                    help="seconds to wait for the --scheduler (default 30; used with --scheduler)")
     ex.add_argument("--workers", type=_int_at_least(1), metavar="N",
                     help="run the tasks on a local Dask cluster of N worker processes")
     o = m.add_argument_group("output")

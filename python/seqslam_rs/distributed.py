@@ -13,7 +13,6 @@ Partial results merge exactly (``docs/algorithm.md``, section 6). Needs the extr
 from __future__ import annotations
 
 import contextlib
-import itertools
 import math
 import os
 import sys
@@ -170,9 +169,8 @@ def _load_files(src: _Files, w0: int, w1: int, shape: tuple[int, int]) -> np.nda
     from .io import iter_frames, read_image
 
     if src.video is not None:
-        frames = iter_frames(src.video, src.preprocess)
-        named = ((f"{src.video} frame {i}", f) for i, (_, _, f) in enumerate(frames))
-        items = list(itertools.islice(named, w0, w1))
+        frames = iter_frames(src.video, src.preprocess, start=w0, stop=w1)
+        items = [(f"{src.video} frame {name}", f) for name, _, f in frames]
         if len(items) != w1 - w0:
             raise ValueError(f"query: {src.video} has fewer than {w1} frames")
     else:
@@ -305,29 +303,30 @@ def match(
     if n_query == 0:
         raise ValueError("query: expected at least one frame, got none")
     budget = resolve_budget(max_memory)
-    core = p.to_core()
-    # Validates the traverses and the budget before anything is sent.
-    whole = _core.job_layout(core, n_ref, n_query, 0, n_query, 0, n_ref, budget, p.n_threads or 1)
-    halo = whole["before"] + whole["after"]
-    ref_t = patch_normalise(ref_frames, p)
+    if block is not None and (isinstance(block, bool) or not isinstance(block, int) or block < 1):
+        raise ValueError(f"block: expected an integer >= 1 (queries per task), got {block!r}")
+    core, n_threads = p.to_core(), p.n_threads or 1
     parts = _shards(n_ref, shards)
+    # Validates the traverses, and the budget against each shard's own working set,
+    # before anything is sent.
+    layouts = [
+        _core.job_layout(core, n_ref, n_query, 0, n_query, a0, a1, budget, n_threads) for a0, a1 in parts
+    ]
+    halo = layouts[0]["before"] + layouts[0]["after"]
+    ref_t = patch_normalise(ref_frames, p)
     with _client(client, workers, timeout) as c:
         if progress and getattr(c, "dashboard_link", None):
             print(f"Dask dashboard: {c.dashboard_link}", file=sys.stderr)
-        n_workers = max(1, len(c.scheduler_info(n_workers=-1)["workers"]))
         if block is None:
+            n_workers = max(1, len(c.scheduler_info(n_workers=-1)["workers"]))
             block = max(64 * (halo + 1), math.ceil(n_query / (TASKS_PER_WORKER * n_workers)))
-        if isinstance(block, bool) or not isinstance(block, int) or block < 1:
-            raise ValueError(f"block: expected an integer >= 1 (queries per task), got {block!r}")
         blocks = [(b, min(b + block, n_query)) for b in range(0, n_query, block)]
-        layouts = [
-            _core.job_layout(core, n_ref, n_query, 0, n_query, a0, a1, budget, p.n_threads or 1)
-            for a0, a1 in parts
-        ]
+        futures: list[Any] = []
         try:
             return _run(
-                distributed, c, p, ref_t, src, n_ref, n_query, parts, layouts, blocks, budget, progress
-            )
+                distributed, c, p, ref_t, src, n_ref, n_query, parts, layouts, blocks, budget,
+                progress, futures,
+            )  # fmt: skip
         except distributed.client.FutureCancelledError as e:
             raise ConnectionError(f"scheduler: the run was cancelled ({e})") from e
         except distributed.KilledWorker as e:
@@ -337,13 +336,19 @@ def match(
             ) from e
         except Exception as e:
             # Whatever surfaces first when the scheduler goes away (a closed comm, a
-            # timeout, a vanished worker's key) is a lost connection.
-            if isinstance(e, (OSError, TimeoutError)) or c.status != "running":
+            # timeout, a vanished worker's key) is a lost connection; a task's own error
+            # (a file a worker cannot read, say) is raised as it is.
+            if isinstance(e, (distributed.comm.CommClosedError, TimeoutError)) or c.status != "running":
                 raise ConnectionError(
                     f"scheduler: lost the connection during the run ({type(e).__name__}: {e}); "
                     "no result was produced"
                 ) from e
             raise
+        finally:
+            # Nothing of this run stays on a cluster that outlives it.
+            if c.status == "running" and futures:
+                with contextlib.suppress(Exception):
+                    c.cancel(futures)
 
 
 def _run(
@@ -359,13 +364,16 @@ def _run(
     blocks: list[tuple[int, int]],
     budget: int,
     progress: bool,
+    futures: list[Any],
 ) -> MatchResult:
+    """Scatters the map, submits and gathers the tasks (recorded in ``futures``), merges."""
     # The whole map goes to every worker; shards live on two workers each, so that a
     # worker lost mid-run loses no data (tasks are retried, their inputs must survive).
     single = len(parts) == 1
     refs = [
         c.scatter(ref_t[lay["c0"] : lay["c1"]], broadcast=single, hash=False) for lay in layouts
     ]
+    futures.extend(refs)
     if not single:
         c.replicate(refs, n=2)
     before, after = layouts[0]["before"], layouts[0]["after"]
@@ -376,11 +384,13 @@ def _run(
             # Sent with the task, not scattered: a retry after a lost worker still has it.
             return (w0, w1), src.frames[w0:w1]
         if isinstance(src, _DaskFrames):
-            return (w0, w1), c.compute(src.frames[w0:w1])
+            f = c.compute(src.frames[w0:w1])
+            futures.append(f)
+            return (w0, w1), f
         return (w0, w1), src
 
     def submit(kind: str, shift: float | None) -> dict[Any, Any]:
-        futures = {}
+        submitted = {}
         for bi, (q0, q1) in enumerate(blocks):
             win, qin = window(q0, q1, halo=kind == "run")
             for si, ((a0, a1), lay, ref) in enumerate(zip(parts, layouts, refs)):
@@ -388,19 +398,20 @@ def _run(
                     _task, kind, ref, lay["c0"], n_ref, qin, win, n_query, p,
                     (q0, q1, a0, a1), shift, budget, pure=False, retries=RETRIES,
                 )  # fmt: skip
-                futures[f] = (bi, si)
-        return futures
+                submitted[f] = (bi, si)
+        futures.extend(submitted)
+        return submitted
 
     passes = 2 if p.enhance == "openseqslam" else 1
     total = passes * len(blocks) * len(parts)
     with progress_bar(progress, "matching on Dask", unit="task") as tick:
         done = 0
 
-        def gather(futures: dict[Any, Any]) -> dict[tuple[int, int], Any]:
+        def gather(submitted: dict[Any, Any]) -> dict[tuple[int, int], Any]:
             nonlocal done
             out = {}
-            for f in distributed.as_completed(list(futures)):
-                out[futures[f]] = f.result()
+            for f in distributed.as_completed(list(submitted)):
+                out[submitted[f]] = f.result()
                 done += 1
                 if tick:
                     tick(done, total)

@@ -813,17 +813,24 @@ def load_traverse(source, preprocess: Preprocess | None = None, **kw) -> Travers
 
 
 def iter_frames(
-    source: PathLike, preprocess: Preprocess | None = None, every: int = 1
+    source: PathLike, preprocess: Preprocess | None = None, every: int = 1,
+    start: int = 0, stop: int | None = None,
 ) -> Iterator[tuple[str, float | None, np.ndarray]]:
     """Stream a traverse one frame at a time, for online use: decode, preprocess, yield,
     drop. Yields ``(name, timestamp_s_or_None, uint8 [Ry, Rx])`` for every ``every``-th
-    image of a folder / glob (natural order) or frame of a video file.
+    image of a folder / glob (natural order) or frame of a video file, from the
+    ``start``-th of those (0-based) to before the ``stop``-th (video frames before
+    ``start`` are skipped without being decoded into images).
 
     Raises the errors of :func:`read_image`, or ``ValueError`` for a video that cannot be
     opened (both name the file).
     """
     pre = _check_preprocess(preprocess)
     every = _check_every(every)
+    for name, value in (("start", start), ("stop", stop)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer))
+                                  or value < 0):
+            raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
     p = os.fspath(source)
     if os.path.isfile(p) and os.path.splitext(p)[1].lower() in VIDEO_EXTENSIONS:
         cap = cv2.VideoCapture(p)
@@ -831,18 +838,23 @@ def iter_frames(
             raise ValueError(f"cannot open video file {p}")
         native = cap.get(cv2.CAP_PROP_FPS) or 0.0
         try:
-            i = 0
-            while True:
-                ok, frame = cap.read()
+            i = k = 0
+            while stop is None or k < stop:
+                kept = i % every == 0
+                if kept and k >= start:
+                    ok, frame = cap.read()
+                else:
+                    ok, frame = cap.grab(), None
                 if not ok:
                     break
-                if i % every == 0:
+                if frame is not None:
                     t = i / native if native > 0 else None
                     yield str(i), t, pre(_bgr_to_rgb(frame))
+                k += kept
                 i += 1
         finally:
             cap.release()
         return
     paths, names, _ = list_images(source)
-    for path, name in list(zip(paths, names))[::every]:
+    for path, name in list(zip(paths, names))[::every][start:stop]:
         yield name, None, pre(read_image(path))

@@ -3,8 +3,11 @@ available memory, and the default budget."""
 
 from __future__ import annotations
 
+import math
 import os
 import re
+
+import numpy as np
 
 __all__ = ["parse_size", "available_memory", "default_budget", "resolve_budget", "format_size"]
 
@@ -17,6 +20,8 @@ _UNITS = {
 }  # fmt: skip
 _SIZE = re.compile(r"^\s*([0-9]+(?:\.[0-9]*)?|\.[0-9]+)\s*([a-zA-Z]*)\s*$")
 
+#: The largest size accepted, bytes (the core counts in 64-bit words).
+MAX_SIZE = 2**63 - 1
 #: The default budget is this fraction of the available memory ...
 DEFAULT_FRACTION = 0.25
 #: ... and at most this many bytes: larger blocks are not faster (docs/algorithm.md), and
@@ -30,10 +35,10 @@ def parse_size(value: int | str, name: str = "max_memory") -> int:
     Raises:
         ValueError / TypeError naming ``name`` for anything else (negative, zero, unknown unit).
     """
-    if isinstance(value, bool) or not isinstance(value, (int, str)):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer, str)):
         raise TypeError(f"{name}: expected bytes as an int or a string such as '512MiB', got {value!r}")
-    if isinstance(value, int):
-        n = value
+    if not isinstance(value, str):
+        n = int(value)
     else:
         m = _SIZE.match(value)
         unit = m.group(2).lower() if m else None
@@ -41,9 +46,12 @@ def parse_size(value: int | str, name: str = "max_memory") -> int:
             raise ValueError(
                 f"{name}: expected a size such as '512MiB', '2GB' or 1000000 (bytes), got {value!r}"
             )
-        n = int(float(m.group(1)) * _UNITS[unit])
-    if n <= 0:
-        raise ValueError(f"{name}: expected a size > 0 bytes, got {value!r}")
+        x = float(m.group(1)) * _UNITS[unit]
+        if not math.isfinite(x) or x > MAX_SIZE:
+            raise ValueError(f"{name}: expected a size of at most 2^63 - 1 bytes, got {value!r}")
+        n = int(x)
+    if not 0 < n <= MAX_SIZE:
+        raise ValueError(f"{name}: expected a size of 1 byte to 2^63 - 1 bytes, got {value!r}")
     return n
 
 

@@ -249,7 +249,8 @@ pub fn normalised_min(
     Ok(min)
 }
 
-/// What a job returns: one partial per reported query, and their edges when asked for.
+/// What a job returns: one partial per reported query, and their edges when asked for
+/// (`2 * min(exclusion_half, n_ref)` per query).
 #[derive(Debug, Clone, Default)]
 pub struct JobResult {
     /// One per query `q0 .. q1` ([`EMPTY`] where the sequence does not fit the traverse).
@@ -315,13 +316,24 @@ pub fn run_job(
             "a job over both whole traverses in one block for its own minimum",
         ));
     }
+    // An exclusion wider than the map excludes every anchor, as the map's width does:
+    // clamped, so that the edge scores stay within the map.
+    let mut clamped = params.clone();
+    clamped.search.exclusion_half = params.search.exclusion_half.min(n_ref);
+    let params = &clamped;
     let traj = &params.trajectories;
     let e = params.search.exclusion_half;
     let n_jobs = job.q1 - job.q0;
     let epq = if edges { 2 * e } else { 0 };
+    let n_edges = n_jobs.checked_mul(epq).ok_or_else(|| {
+        Error::invalid(
+            "r_exclude",
+            format!("an exclusion whose edge scores fit in memory, got {e} anchors"),
+        )
+    })?;
     let mut out = JobResult {
         partials: vec![EMPTY; n_jobs],
-        edges: try_zeroed(n_jobs * epq, "edges")?,
+        edges: try_zeroed(n_edges, "edges")?,
     };
     let w = l.c1 - l.c0;
     let mut buf = try_zeroed((l.block + l.before + l.after) * w, "max_memory")?;

@@ -1,7 +1,7 @@
 //! Sources of raw differences (lower = more similar) that the blocked pipeline reads block
 //! by block: SAD between templates, distances between descriptors, a matrix in memory.
 
-use crate::descriptors::{distance_matrix, Metric};
+use crate::descriptors::{distances_into, Metric, Prepared};
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::sad::{sad_f32_into, sad_u8_into};
@@ -198,27 +198,36 @@ impl Differences for TemplateDifferences<'_> {
     }
 }
 
-/// Distances between float descriptors (`[n, dim]` row-major), see
-/// `crate::descriptors::distance_matrix`.
-#[derive(Debug, Clone, Copy)]
+/// Distances between float descriptors, each set prepared once for the whole job (see
+/// `crate::descriptors::Prepared`).
+#[derive(Debug, Clone)]
 pub struct DescriptorDifferences<'a> {
     /// Reference descriptors.
-    pub refs: &'a [f32],
+    pub refs: Prepared<'a>,
     /// Query descriptors.
-    pub queries: &'a [f32],
-    /// Dimension.
-    pub dim: usize,
+    pub queries: Prepared<'a>,
     /// Distance.
     pub metric: Metric,
 }
 
+impl<'a> DescriptorDifferences<'a> {
+    /// Prepares both sets (`[n, dim]` row-major, finite) for `metric`.
+    pub fn new(refs: &'a [f32], queries: &'a [f32], dim: usize, metric: Metric) -> Result<Self> {
+        Ok(DescriptorDifferences {
+            refs: Prepared::new(refs, dim, metric, "reference")?,
+            queries: Prepared::new(queries, dim, metric, "query")?,
+            metric,
+        })
+    }
+}
+
 impl Differences for DescriptorDifferences<'_> {
     fn n_ref(&self) -> usize {
-        self.refs.len() / self.dim.max(1)
+        self.refs.len()
     }
 
     fn n_query(&self) -> usize {
-        self.queries.len() / self.dim.max(1)
+        self.queries.len()
     }
 
     fn fill(
@@ -231,17 +240,16 @@ impl Differences for DescriptorDifferences<'_> {
         level: SimdLevel,
         n_threads: usize,
     ) -> Result<()> {
-        let k = self.dim;
-        let v = distance_matrix(
-            &self.queries[q0 * k..q1 * k],
-            &self.refs[c0 * k..c1 * k],
-            k,
+        distances_into(
+            &self.queries,
+            (q0, q1),
+            &self.refs,
+            (c0, c1),
             self.metric,
             level,
             n_threads,
-        )?;
-        out.copy_from_slice(&v);
-        Ok(())
+            out,
+        )
     }
 }
 

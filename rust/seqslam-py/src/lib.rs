@@ -385,10 +385,13 @@ impl<T: Copy + Into<f64> + Sync> Differences for ViewDifferences<'_, T> {
         for (q, dst) in (q0..q1).zip(out.chunks_mut(w)) {
             for (c, o) in (c0..c1).zip(dst.iter_mut()) {
                 let v: f64 = self.view[[c, q]].into();
-                if !v.is_finite() {
+                // Checked after the cast: float64 values beyond float32's range are errors.
+                if !(v as f32).is_finite() {
                     return Err(Error::invalid(
                         "matrix",
-                        format!("finite values, found {v} at [reference, query] = [{c}, {q}]"),
+                        format!(
+                            "finite float32 values, found {v} at [reference, query] = [{c}, {q}]"
+                        ),
                     ));
                 }
                 *o = v as f32;
@@ -512,11 +515,7 @@ fn with_job_source<'py, T>(
     f(&p, &src)
 }
 
-fn partials_to_py<'py>(
-    py: Python<'py>,
-    res: blocked::JobResult,
-    e: usize,
-) -> PyResult<Bound<'py, PyDict>> {
+fn partials_to_py<'py>(py: Python<'py>, res: blocked::JobResult) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     let p = &res.partials;
     let col = |f: fn(&Partial) -> f32| p.iter().map(f).collect::<Vec<f32>>();
@@ -531,9 +530,10 @@ fn partials_to_py<'py>(
     )?;
     d.set_item("second", PyArray1::from_vec(py, col(|x| x.second)))?;
     d.set_item("middle", PyArray1::from_vec(py, col(|x| x.middle)))?;
+    let per_query = res.edges.len() / p.len().max(1);
     d.set_item(
         "edges",
-        PyArray1::from_vec(py, res.edges).reshape([p.len(), 2 * e])?,
+        PyArray1::from_vec(py, res.edges).reshape([p.len(), per_query])?,
     )?;
     Ok(d)
 }
@@ -925,12 +925,7 @@ mod _core {
         let (rs, qs) = (contiguous2(&rv), contiguous2(&qv));
         check_finite(&rs, k, "reference", "[descriptor, dimension]")?;
         check_finite(&qs, k, "query", "[descriptor, dimension]")?;
-        let src = DescriptorDifferences {
-            refs: &rs,
-            queries: &qs,
-            dim: k,
-            metric,
-        };
+        let src = DescriptorDifferences::new(&rs, &qs, k, metric).map_err(CoreError)?;
         let out = compute_blocked(py, progress, |tick| {
             blocked::match_source(&src, &p, max_memory, keep_matrices, level, n_threads, tick)
         })?;
@@ -986,8 +981,8 @@ mod _core {
     /// One task: the reported queries ``q0 .. q1`` searched over the reference shard
     /// ``a0 .. a1`` (templates as in ``normalised_min_job``; ``shift`` is OpenSeqSLAM's
     /// global minimum or ``None``). Returns the per-query partials (``anchor``, ``score``,
-    /// ``velocity`` index, ``second``, ``middle``, ``edges [n, 2 * (r_exclude // 2)]``) that
-    /// ``merge_jobs`` combines.
+    /// ``velocity`` index, ``second``, ``middle``, ``edges [n, 2 * min(r_exclude // 2, n_ref)]``,
+    /// ``[n, 0]`` for a single shard over the whole map) that ``merge_jobs`` combines.
     #[pyfunction]
     #[allow(clippy::too_many_arguments)]
     fn run_job<'py>(
@@ -1018,11 +1013,13 @@ mod _core {
         };
         let windows = [r_offset, n_ref, q_offset, n_query];
         with_job_source(reference, query, windows, params, |p, src| {
+            // One shard over the whole map needs no edges to merge.
+            let edges = (a0, a1) != (0, n_ref);
             let res = compute_blocked(py, None, |tick| {
                 let shift = shift.map_or(blocked::Shift::Off, blocked::Shift::By);
-                blocked::run_job(src, p, &job, shift, true, None, level, n_threads, tick)
+                blocked::run_job(src, p, &job, shift, edges, None, level, n_threads, tick)
             })?;
-            partials_to_py(py, res, p.search.exclusion_half)
+            partials_to_py(py, res)
         })
     }
 
@@ -1078,7 +1075,6 @@ mod _core {
         params: &Bound<'py, PyDict>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let p = parse_params(params)?;
-        let e = p.search.exclusion_half;
         let mut expect = 0;
         for (a0, a1, _) in &shards {
             if *a0 != expect || a1 <= a0 {
@@ -1113,6 +1109,9 @@ mod _core {
                 })
             })
             .collect::<PyResult<Vec<Cols>>>()?;
+        // As run_job: the exclusion clamped to the map; one shard carries no edges.
+        let e = p.search.exclusion_half.min(expect);
+        let want_edges = if shards.len() == 1 { 0 } else { 2 * e };
         let m = cols.first().map_or(0, |c| c.anchor.len());
         for c in &cols {
             let lens = [
@@ -1122,7 +1121,7 @@ mod _core {
                 c.second.len(),
                 c.middle.len(),
             ];
-            if lens.iter().any(|&l| l != m) || c.edges.shape() != [m, 2 * e] {
+            if lens.iter().any(|&l| l != m) || c.edges.shape() != [m, want_edges] {
                 return Err(PyValueError::new_err(
                     "shards: expected partials of the same queries with 2 * (r_exclude // 2) edges each",
                 ));
