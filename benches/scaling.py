@@ -229,7 +229,7 @@ def report(res: dict) -> str:
         "search, not the blocking, are the difference: against the in-memory pipeline rate the "
         f"blocked run takes {lg['ratio_to_in_memory_pipeline']:.2f}x). The map's search reads rows "
         "of 10^6 references (4 MB each) that no longer stay in cache between queries, hence its "
-        "larger ratios.",
+        "larger ratio to the in-memory pipeline rate.",
         "",
         "## The same on Dask",
         "",
