@@ -403,9 +403,10 @@ pub fn run_job(
     Ok(out)
 }
 
-/// The whole pipeline over a source in blocks of `budget` bytes: OpenSeqSLAM's global
-/// minimum first when the parameters need it (a second pass over the blocks), then one
-/// job over all queries and anchors. With `keep`, the full matrices are returned too.
+/// The whole pipeline over a source in blocks of `budget` bytes: one job over all queries
+/// and anchors, preceded by a pass for OpenSeqSLAM's global minimum when the parameters
+/// need it and the matrix does not fit one block. With `keep`, the full matrices are
+/// returned too.
 pub fn match_source(
     src: &dyn Differences,
     params: &Params,
@@ -504,7 +505,6 @@ pub fn match_templates(
     n_threads: usize,
     progress: Progress<'_>,
 ) -> Result<Output> {
-    params.validate()?;
     let src = TemplateDifferences::new(refs.as_ref(), queries.as_ref(), d, params)?;
     match_source(&src, params, budget, keep, level, n_threads, progress)
 }

@@ -1,5 +1,6 @@
 //! Sources of raw differences (lower = more similar) that the blocked pipeline reads block
-//! by block: SAD between templates, distances between descriptors, a matrix in memory.
+//! by block: SAD between templates and distances between descriptors (a user's matrix is
+//! read in place by the bindings).
 
 use crate::descriptors::{distances_into, Metric, Prepared};
 use crate::error::{Error, Result};
@@ -250,41 +251,5 @@ impl Differences for DescriptorDifferences<'_> {
             n_threads,
             out,
         )
-    }
-}
-
-/// A query-major matrix already in memory (`[n_query, n_ref]` row-major).
-#[derive(Debug, Clone, Copy)]
-pub struct MatrixDifferences<'a> {
-    /// The cells.
-    pub values: &'a [f32],
-    /// References per query row.
-    pub n_ref: usize,
-}
-
-impl Differences for MatrixDifferences<'_> {
-    fn n_ref(&self) -> usize {
-        self.n_ref
-    }
-
-    fn n_query(&self) -> usize {
-        self.values.len() / self.n_ref.max(1)
-    }
-
-    fn fill(
-        &self,
-        q0: usize,
-        q1: usize,
-        c0: usize,
-        c1: usize,
-        out: &mut [f32],
-        _: SimdLevel,
-        _: usize,
-    ) -> Result<()> {
-        let w = c1 - c0;
-        for (q, dst) in (q0..q1).zip(out.chunks_mut(w)) {
-            dst.copy_from_slice(&self.values[q * self.n_ref + c0..q * self.n_ref + c1]);
-        }
-        Ok(())
     }
 }
