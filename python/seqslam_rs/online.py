@@ -13,28 +13,33 @@ Indices: ``Match.query`` counts frames of the stream from 0; ``Match.reference_i
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
-import struct
+import threading
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO
 
 import numpy as np
 
 from . import _core
-from .params import Params, resolve_simd, resolve_threads
-from .result import atomic_write
+from .mapfile import FORMAT_VERSION as MAP_FORMAT_VERSION
+from .mapfile import MapContents, read_map, write_map
+from .params import Params, check_int, resolve_simd, resolve_threads
 
-__all__ = ["Map", "Localizer", "Match", "MAP_FORMAT_VERSION"]
+__all__ = ["Map", "Localizer", "Match", "MAP_FORMAT_VERSION", "check_online"]
 
-_MAGIC = b"SEQSLAM-MAP\n"
-MAP_FORMAT_VERSION = 1
-_ALIGN = 64
 # Fields that shape the templates: a map only serves parameters that agree on them.
 _TEMPLATE_FIELDS = ("patch_size", "patch_mode", "template_dtype")
+
+
+def check_online(params: Params) -> None:
+    """Raises ``ValueError`` unless ``params`` can run online: the causal combination
+    ``window="trailing"`` with ``enhance="paper"`` (a map learned for other parameters could
+    never be localised against)."""
+    if params.window != "trailing":
+        raise ValueError(f"window: expected 'trailing' for online localisation, got {params.window!r}")
+    if params.enhance != "paper":
+        raise ValueError(f"enhance: expected 'paper' for online localisation, got {params.enhance!r}")
 
 
 @dataclass(frozen=True)
@@ -118,98 +123,36 @@ class Map:
                    None if positions is None else np.asarray(positions, np.float64))
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Writes the map atomically (temporary file renamed): a header with the format
-        version, parameters, shapes and a SHA-256 checksum, then the raw arrays."""
-        path = Path(path)
-        blocks = [np.ascontiguousarray(self.templates)]
-        if self.timestamps is not None:
-            blocks.append(np.ascontiguousarray(self.timestamps, np.float64))
-        if self.positions is not None:
-            blocks.append(np.ascontiguousarray(self.positions, np.float64))
-        digest = hashlib.sha256()
-        for b in blocks:
-            digest.update(memoryview(b).cast("B"))
-        header = {
-            "params": self.params.to_dict(),
-            "n": len(self),
-            "d": int(self.templates.shape[1]),
-            "dtype": str(self.templates.dtype),
-            "frame_shape": list(self.frame_shape),
-            "timestamps": self.timestamps is not None,
-            "positions": None if self.positions is None else list(self.positions.shape),
-            "sha256": digest.hexdigest(),
-        }
-        hbytes = json.dumps(header).encode()
-        head = _MAGIC + struct.pack("<IQ", MAP_FORMAT_VERSION, len(hbytes)) + hbytes
-        head += b"\0" * (-len(head) % _ALIGN)
-
-        def write(f: BinaryIO) -> None:
-            f.write(head)
-            for b in blocks:
-                f.write(memoryview(b).cast("B"))
-
-        return atomic_write(path, write)
+        """Writes the map atomically (temporary file renamed) in the format of
+        :mod:`seqslam_rs.mapfile`: a header, the arrays and a SHA-256 of every byte."""
+        return write_map(path, MapContents(self.templates, self.params, self.frame_shape,
+                                           self.timestamps, self.positions))
 
     @classmethod
-    def load(cls, path: str | os.PathLike, mmap: bool = True, verify: bool = True) -> Map:
-        """Reads a map. ``mmap=True`` memory-maps the templates (large maps load at once);
-        ``verify`` checks the checksum. A truncated, corrupted, foreign or newer-version
-        file raises ``ValueError`` naming the file."""
-        path = Path(path)
-        size = path.stat().st_size
-        with open(path, "rb") as f:
-            magic = f.read(len(_MAGIC))
-            if magic != _MAGIC:
-                raise ValueError(f"{path}: not a seqslam_rs map file")
-            fixed = f.read(12)
-            if len(fixed) < 12:
-                raise ValueError(f"{path}: truncated map file (header)")
-            version, hlen = struct.unpack("<IQ", fixed)
-            if version > MAP_FORMAT_VERSION:
-                raise ValueError(
-                    f"{path}: map format version {version} is newer than this seqslam_rs reads "
-                    f"({MAP_FORMAT_VERSION}); upgrade seqslam_rs"
-                )
-            if hlen > size:
-                raise ValueError(f"{path}: truncated or corrupted map file (header length)")
-            try:
-                header = json.loads(f.read(hlen))
-                params = Params.from_dict(header["params"])
-                n, d, dtype = int(header["n"]), int(header["d"]), np.dtype(header["dtype"])
-                frame_shape = (int(header["frame_shape"][0]), int(header["frame_shape"][1]))
-            except (ValueError, KeyError, TypeError, IndexError) as e:
-                raise ValueError(f"{path}: corrupted map header ({e})") from e
-        offset = len(_MAGIC) + 12 + hlen
-        offset += -offset % _ALIGN
-        layout = [("templates", dtype, (n, d))]
-        if header.get("timestamps"):
-            layout.append(("timestamps", np.dtype(np.float64), (n,)))
-        if header.get("positions"):
-            layout.append(("positions", np.dtype(np.float64), tuple(header["positions"])))
-        need = offset + sum(int(np.prod(s)) * t.itemsize for _, t, s in layout)
-        if size != need:
-            raise ValueError(f"{path}: truncated or corrupted map file ({size} bytes, expected {need})")
-        arrays: dict[str, np.ndarray] = {}
-        digest = hashlib.sha256()
-        for name, dt, shape in layout:
-            if mmap and name == "templates":
-                a = np.memmap(path, dtype=dt, mode="r", offset=offset, shape=shape)
-            else:
-                a = np.fromfile(path, dtype=dt, count=int(np.prod(shape)), offset=offset).reshape(shape)
-            if verify:
-                flat = a.reshape(-1)
-                step = max(1, (64 << 20) // dt.itemsize)
-                for i in range(0, flat.size, step):
-                    digest.update(memoryview(np.ascontiguousarray(flat[i : i + step])).cast("B"))
-            arrays[name] = a
-            offset += int(np.prod(shape)) * dt.itemsize
-        if verify and digest.hexdigest() != header.get("sha256"):
-            raise ValueError(f"{path}: corrupted map file (checksum mismatch)")
+    def load(cls, path: str | os.PathLike, mmap: bool = False, verify: bool = True) -> Map:
+        """Reads a map written by :meth:`save`.
+
+        Args:
+            path: the map file (a regular file).
+            mmap: ``False`` (default) reads the file into memory, so that nothing done to the
+                file later can affect the map. ``True`` memory-maps the templates (a large
+                map opens at once and its pages are shared between processes); the file must
+                then stay unchanged while the map is in use: truncating or rewriting it under
+                a running Localizer crashes the process (SIGBUS) or changes its templates.
+            verify: check the SHA-256 checksum, which covers every byte of the file (header,
+                parameters, arrays); reads the whole file once.
+
+        Raises:
+            FileNotFoundError: ``path`` does not exist.
+            ValueError: anything else that is not a valid, complete map of the format this
+                seqslam_rs reads (a directory, FIFO or device; a truncated, corrupted, foreign
+                or older-format file; a header outside the schema); the message names the file.
+        """
+        c = read_map(path, mmap=mmap, verify=verify)
         try:
-            return cls(arrays["templates"], params, frame_shape, arrays.get("timestamps"),
-                       arrays.get("positions"))
+            return cls(c.templates, c.params, c.frame_shape, c.timestamps, c.positions)
         except ValueError as e:
-            raise ValueError(f"{path}: inconsistent map file ({e})") from e
+            raise ValueError(f"{Path(path)}: inconsistent map file ({e})") from e
 
 
 class Localizer:
@@ -253,16 +196,11 @@ class Localizer:
                         f"params: {f} = {getattr(p, f)!r} is incompatible with the map's "
                         f"{getattr(map.params, f)!r}"
                     )
-        if p.window != "trailing":
-            raise ValueError("window: expected 'trailing' for online localisation")
-        if p.enhance != "paper":
-            raise ValueError("enhance: expected 'paper' for online localisation")
-        if r_recent is None:
-            r_recent = 2 * p.ds
-        if isinstance(r_recent, bool) or not isinstance(r_recent, int) or r_recent < 0:
-            raise ValueError(f"r_recent: expected an integer >= 0, got {r_recent!r}")
-        if not (hint_tolerance >= 0):
-            raise ValueError(f"hint_tolerance: expected a number >= 0, got {hint_tolerance!r}")
+        check_online(p)
+        r_recent = check_int("r_recent", 2 * p.ds if r_recent is None else r_recent, 0)
+        if not (isinstance(hint_tolerance, (int, float, np.floating, np.integer))
+                and not isinstance(hint_tolerance, bool) and 0 <= hint_tolerance < float("inf")):
+            raise ValueError(f"hint_tolerance: expected a finite number >= 0, got {hint_tolerance!r}")
         self.params, self.mode, self.r_recent = p, mode, r_recent
         self._map = map
         self._frame_shape = map.frame_shape if map is not None else None
@@ -271,6 +209,7 @@ class Localizer:
         self._state: _core.OnlineState | None = None
         self._simd, self._threads = resolve_simd(p.simd), resolve_threads(p.n_threads)
         self._count = 0
+        self._busy = threading.Lock()
 
     def _template(self, frame: np.ndarray) -> np.ndarray:
         frame = np.asarray(frame)
@@ -312,7 +251,21 @@ class Localizer:
     def step(self, frame: np.ndarray, velocity_hint: float | None = None) -> Match | None:
         """Processes one frame: a grey uint8 image ``[H, W]`` of the map's size, or a
         template ``[D]``. ``velocity_hint`` (odometry: map frames travelled per stream frame)
-        narrows the velocities searched. Returns ``None`` until ``ds`` frames have been seen."""
+        narrows the velocities searched. Returns ``None`` until ``ds`` frames have been seen.
+
+        Raises ``RuntimeError`` if another thread is in ``step`` of the same Localizer (a
+        stream is sequential: use one Localizer per thread, or a lock around it)."""
+        if not self._busy.acquire(blocking=False):
+            raise RuntimeError(
+                "Localizer.step: this Localizer is in use by another thread; a stream is "
+                "sequential, so use one Localizer per thread (or guard it with a lock)"
+            )
+        try:
+            return self._step(frame, velocity_hint)
+        finally:
+            self._busy.release()
+
+    def _step(self, frame: np.ndarray, velocity_hint: float | None) -> Match | None:
         t = self._template(frame)
         if self._state is None:
             d = self._frame_shape[0] * self._frame_shape[1]

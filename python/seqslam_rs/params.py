@@ -4,14 +4,20 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import os
 from dataclasses import dataclass, fields
 from typing import Any
 
-__all__ = ["Params", "PRESETS", "MAX_THREADS", "resolve_threads", "resolve_simd"]
+__all__ = ["Params", "PRESETS", "MAX_THREADS", "MAX_INT", "check_int", "resolve_threads",
+           "resolve_simd"]
 
 #: Most worker threads accepted (each stage spawns up to this many OS threads).
 MAX_THREADS = 1024
+#: Largest integer parameter accepted (the core counts in 64-bit integers).
+MAX_INT = 2**62
+#: Longest sequence accepted, query frames (the core's limit).
+MAX_DS = 100_000
 
 _CHOICES: dict[str, tuple[str, ...]] = {
     "patch_mode": ("paper", "openseqslam"),
@@ -93,10 +99,10 @@ class Params:
                 raise ValueError(f"{name}: expected one of {list(options)}, got {value!r}")
         _int(self, "patch_size", 1)
         _int(self, "r_window", 1)
-        _int(self, "ds", 2)
+        _int(self, "ds", 2, MAX_DS)
         _int(self, "r_exclude", 0)
         if self.n_threads is not None:
-            _int(self, "n_threads", 1)
+            _int(self, "n_threads", 1, MAX_THREADS)
         _num(self, "vmin", lo=0.0, strict=True)
         _num(self, "vmax", lo=self.vmin, strict=False, lo_name="vmin")
         _num(self, "vstep", lo=0.0, strict=True)
@@ -105,8 +111,6 @@ class Params:
         _num(self, "threshold")
         if self.patch_mode == "openseqslam" and self.template_dtype != "uint8":
             raise ValueError("template_dtype: expected 'uint8' with patch_mode='openseqslam'")
-        if self.n_threads is not None and self.n_threads > MAX_THREADS:
-            raise ValueError(f"n_threads: expected an integer <= {MAX_THREADS}, got {self.n_threads}")
         # The trajectory set is built (and bounded: ds, number of velocities, offsets) by the
         # core; building it here makes a bad combination an error at construction.
         from . import _core
@@ -157,10 +161,21 @@ def _known(values: dict[str, Any], what: str) -> dict[str, Any]:
     return values
 
 
-def _int(p: Params, name: str, lo: int) -> None:
-    value = getattr(p, name)
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+def check_int(name: str, value: Any, lo: int, hi: int = MAX_INT) -> int:
+    """``value`` as an ``int`` if it is an integer (Python or numpy, not bool) in
+    ``lo ..= hi``, else ``ValueError`` naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise ValueError(f"{name}: expected an integer >= {lo}, got {value!r}")
+    if value < lo:
+        raise ValueError(f"{name}: expected an integer >= {lo}, got {value!r}")
+    if value > hi:
+        raise ValueError(f"{name}: expected an integer <= {hi}, got {value!r}")
+    return int(value)
+
+
+def _int(p: Params, name: str, lo: int, hi: int = MAX_INT) -> None:
+    # Normalised to int: numpy integers are accepted, and the field holds a plain int.
+    object.__setattr__(p, name, check_int(name, getattr(p, name), lo, hi))
 
 
 def _num(
@@ -171,7 +186,15 @@ def _num(
     lo_name: str | None = None,
 ) -> None:
     value = getattr(p, name)
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    if ok:
+        try:
+            ok = math.isfinite(float(value))
+        except OverflowError:  # an int beyond the float range
+            ok = False
+    if ok:
+        value = float(value)
+        object.__setattr__(p, name, value)
     if ok and lo is not None:
         ok = value > lo if strict else value >= lo
     if not ok:

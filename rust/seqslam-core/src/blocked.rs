@@ -13,9 +13,10 @@
 //! Working set (bytes): `4 (B + H) W + T (4 W + 8 A)` for `B` queries per block, `H` halo
 //! rows, `W` raw columns, `T` threads and `A` anchors; see `docs/algorithm.md`.
 
+use crate::alloc::{cells, try_filled};
 use crate::differences::{Differences, TemplateDifferences};
 use crate::enhance::{finite_min, normalise_segment, shift_by_min, Segment};
-use crate::error::{Error, Result};
+use crate::error::{fmt_bytes, Error, Result};
 use crate::params::Params;
 use crate::search::{search_span, Matches, Scratch, Span};
 use crate::select::{Partial, EMPTY};
@@ -66,17 +67,6 @@ pub struct Layout {
 fn working_set(l: &Layout, block: usize, anchors: usize, n_threads: usize) -> u128 {
     let w = (l.c1 - l.c0) as u128;
     4 * (block + l.before + l.after) as u128 * w + n_threads as u128 * (4 * w + 8 * anchors as u128)
-}
-
-fn fmt_bytes(b: u128) -> String {
-    let kib = b as f64 / 1024.0;
-    if kib >= 1024.0 * 1024.0 {
-        format!("{:.2} GiB", kib / (1024.0 * 1024.0))
-    } else if kib >= 1024.0 {
-        format!("{:.1} MiB", kib / 1024.0)
-    } else {
-        format!("{kib:.1} KiB")
-    }
 }
 
 /// Plans the blocks of `job` for a traverse of `n_ref` x `n_query` (checks the job).
@@ -145,25 +135,20 @@ pub fn layout(
     Ok(l)
 }
 
-/// A zeroed buffer of `n` floats, or an error naming `what` when it cannot be allocated.
-pub fn try_zeroed(n: usize, what: &str) -> Result<Vec<f32>> {
-    let mut v = Vec::new();
-    v.try_reserve_exact(n).map_err(|_| {
-        Error::invalid(
-            what,
-            format!(
-                "memory for {n} float32 values ({}), which could not be allocated",
-                fmt_bytes(4 * n as u128)
-            ),
-        )
-    })?;
-    v.resize(n, 0.0);
-    Ok(v)
+/// Values compared between two checks for an interruption (about 10 ms of SAD): a long
+/// block is filled and searched in steps, so that Ctrl-C is seen within a fraction of a second.
+const CHECK_WORK: usize = 1 << 30;
+
+/// Rows of `work_per_row` values each per step between two checks (at least 16, so that
+/// the kernels keep their register tiles full).
+fn rows_per_check(work_per_row: usize) -> usize {
+    (CHECK_WORK / work_per_row.max(1)).max(16)
 }
 
 /// Fills rows `r0 .. r1` of `buf` with normalised differences: raw columns `c0 .. c1` are
 /// read, and each row then holds its normalised columns `n0 .. n1` from its start (row
 /// stride `c1 - c0`), shifted by `shift`. `raw_copy` receives the raw rows first.
+/// `check` is called between steps (an error from it stops the fill).
 #[allow(clippy::too_many_arguments)]
 fn normalised_rows(
     src: &dyn Differences,
@@ -172,35 +157,69 @@ fn normalised_rows(
     (r0, r1): (usize, usize),
     buf: &mut [f32],
     shift: Option<f32>,
-    raw_copy: Option<&mut [f32]>,
+    mut raw_copy: Option<&mut [f32]>,
     level: SimdLevel,
     n_threads: usize,
+    check: &mut dyn FnMut() -> Result<()>,
 ) -> Result<()> {
     let w = l.c1 - l.c0;
-    let buf = &mut buf[..(r1 - r0) * w];
-    src.fill(r0, r1, l.c0, l.c1, buf, level, n_threads)?;
-    if let Some(dst) = raw_copy {
-        dst.copy_from_slice(buf);
-    }
+    let step = rows_per_check(w * src.cost());
     let n_ref = src.n_ref();
-    for_row_chunks(buf, w, n_threads, |_, chunk| {
-        let mut raw = Vec::with_capacity(w);
-        for row in chunk.chunks_mut(w) {
-            raw.clear();
-            raw.extend_from_slice(row);
-            let seg = Segment {
-                raw: &raw,
-                c0: l.c0,
-                n_ref,
-            };
-            let out = &mut row[..l.n1 - l.n0];
-            normalise_segment(seg, l.n0, out, params.r_window, params.enhance, level);
-            if let Some(m) = shift {
-                shift_by_min(out, m);
-            }
+    for s0 in (r0..r1).step_by(step) {
+        let s1 = (s0 + step).min(r1);
+        let rows = &mut buf[(s0 - r0) * w..(s1 - r0) * w];
+        src.fill(s0, s1, l.c0, l.c1, rows, level, n_threads)?;
+        if let Some(dst) = raw_copy.as_deref_mut() {
+            dst[(s0 - r0) * w..(s1 - r0) * w].copy_from_slice(rows);
         }
-    });
+        for_row_chunks(rows, w, n_threads, |_, chunk| {
+            let mut raw = Vec::with_capacity(w);
+            for row in chunk.chunks_mut(w) {
+                raw.clear();
+                raw.extend_from_slice(row);
+                let seg = Segment {
+                    raw: &raw,
+                    c0: l.c0,
+                    n_ref,
+                };
+                let out = &mut row[..l.n1 - l.n0];
+                normalise_segment(seg, l.n0, out, params.r_window, params.enhance, level);
+                if let Some(m) = shift {
+                    shift_by_min(out, m);
+                }
+            }
+        });
+        check()?;
+    }
     Ok(())
+}
+
+/// The whole raw matrix of `src`, query-major `[n_query, n_ref]`, filled in steps with
+/// `progress(done queries, n_query)` between them (an error from it stops the fill).
+pub fn raw_matrix(
+    src: &dyn Differences,
+    level: SimdLevel,
+    n_threads: usize,
+    progress: Progress<'_>,
+) -> Result<Vec<f32>> {
+    let level = SimdLevel::resolve(Some(level))?;
+    let (n_ref, n_query) = (src.n_ref(), src.n_query());
+    let mut out = try_filled(cells(n_query, n_ref, "reference")?, 0.0, "reference")?;
+    let step = rows_per_check(n_ref * src.cost());
+    for q0 in (0..n_query).step_by(step) {
+        let q1 = (q0 + step).min(n_query);
+        src.fill(
+            q0,
+            q1,
+            0,
+            n_ref,
+            &mut out[q0 * n_ref..q1 * n_ref],
+            level,
+            n_threads,
+        )?;
+        progress(q1, n_query)?;
+    }
+    Ok(out)
 }
 
 fn check_source(src: &dyn Differences, params: &Params) -> Result<()> {
@@ -226,7 +245,7 @@ pub fn normalised_min(
     (l.before, l.after) = (0, 0);
     l.block = l.block.min(job.q1 - job.q0);
     let w = l.c1 - l.c0;
-    let mut buf = try_zeroed(l.block * w, "max_memory")?;
+    let mut buf = try_filled(l.block * w, 0.0, "max_memory")?;
     let mut min = f32::INFINITY;
     for b0 in (job.q0..job.q1).step_by(l.block) {
         let b1 = (b0 + l.block).min(job.q1);
@@ -240,6 +259,7 @@ pub fn normalised_min(
             None,
             level,
             n_threads,
+            &mut || progress(b0 - job.q0, job.q1 - job.q0),
         )?;
         for row in buf[..(b1 - b0) * w].chunks(w) {
             min = min.min(finite_min(&row[job.a0 - l.n0..job.a1 - l.n0]));
@@ -332,11 +352,11 @@ pub fn run_job(
         )
     })?;
     let mut out = JobResult {
-        partials: vec![EMPTY; n_jobs],
-        edges: try_zeroed(n_edges, "edges")?,
+        partials: try_filled(n_jobs, EMPTY, "query")?,
+        edges: try_filled(n_edges, 0.0, "edges")?,
     };
     let w = l.c1 - l.c0;
-    let mut buf = try_zeroed((l.block + l.before + l.after) * w, "max_memory")?;
+    let mut buf = try_filled((l.block + l.before + l.after) * w, 0.0, "max_memory")?;
     let span = Span {
         col0: l.n0,
         n_ref,
@@ -360,6 +380,7 @@ pub fn run_job(
             raw_copy,
             level,
             n_threads,
+            &mut || progress(b0 - job.q0, n_jobs),
         )?;
         if shift == Shift::Own {
             // One block of every row and column: its minimum is the matrix's.
@@ -373,31 +394,38 @@ pub fn run_job(
             }
         }
         let buf = &buf[..];
-        let (parts, edge_buf) = (
-            &mut out.partials[b0 - job.q0..b1 - job.q0],
-            &mut out.edges[(b0 - job.q0) * epq..(b1 - job.q0) * epq],
-        );
-        for_split_chunks(parts, edge_buf, epq, n_threads, |first, parts, edge_buf| {
-            let mut s = Scratch::default();
-            let mut rows: Vec<&[f32]> = Vec::with_capacity(traj.len());
-            for (i, p) in parts.iter_mut().enumerate() {
-                let j = (b0 + first + i) as isize;
-                if traj
-                    .query_offsets
-                    .iter()
-                    .any(|&t| j + t < 0 || j + t >= n_query as isize)
-                {
-                    continue;
+        // Searched in steps of queries, with a check for an interruption between them.
+        let step =
+            rows_per_check(span.a1.saturating_sub(span.a0) * traj.len() * traj.velocities.len());
+        for s0 in (b0..b1).step_by(step) {
+            let s1 = (s0 + step).min(b1);
+            let (parts, edge_buf) = (
+                &mut out.partials[s0 - job.q0..s1 - job.q0],
+                &mut out.edges[(s0 - job.q0) * epq..(s1 - job.q0) * epq],
+            );
+            for_split_chunks(parts, edge_buf, epq, n_threads, |first, parts, edge_buf| {
+                let mut s = Scratch::default();
+                let mut rows: Vec<&[f32]> = Vec::with_capacity(traj.len());
+                for (i, p) in parts.iter_mut().enumerate() {
+                    let j = (s0 + first + i) as isize;
+                    if traj
+                        .query_offsets
+                        .iter()
+                        .any(|&t| j + t < 0 || j + t >= n_query as isize)
+                    {
+                        continue;
+                    }
+                    rows.clear();
+                    rows.extend(traj.query_offsets.iter().map(|&t| {
+                        let r = (j + t) as usize - r0;
+                        &buf[r * w..r * w + (l.n1 - l.n0)]
+                    }));
+                    let eb = edges.then(|| &mut edge_buf[i * epq..(i + 1) * epq]);
+                    *p = search_span(&rows, span, traj, &params.search, None, level, &mut s, eb);
                 }
-                rows.clear();
-                rows.extend(traj.query_offsets.iter().map(|&t| {
-                    let r = (j + t) as usize - r0;
-                    &buf[r * w..r * w + (l.n1 - l.n0)]
-                }));
-                let eb = edges.then(|| &mut edge_buf[i * epq..(i + 1) * epq]);
-                *p = search_span(&rows, span, traj, &params.search, None, level, &mut s, eb);
-            }
-        });
+            });
+            progress(s0 - job.q0, n_jobs)?;
+        }
         progress(b1 - job.q0, n_jobs)?;
     }
     Ok(out)
@@ -455,8 +483,8 @@ pub fn match_source(
             .checked_mul(n_query)
             .ok_or_else(|| Error::invalid("keep_matrices", "matrices that fit in memory"))?;
         (
-            try_zeroed(cells, "keep_matrices")?,
-            try_zeroed(cells, "keep_matrices")?,
+            try_filled(cells, 0.0, "keep_matrices")?,
+            try_filled(cells, 0.0, "keep_matrices")?,
         )
     } else {
         (Vec::new(), Vec::new())

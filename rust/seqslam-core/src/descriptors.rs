@@ -1,5 +1,6 @@
 //! Distance matrices of float descriptors (for sequence matching on learned features).
 
+use crate::alloc::try_collect;
 use crate::error::{Error, Result};
 use crate::sad::sad_f32_into;
 use crate::simd::SimdLevel;
@@ -82,7 +83,10 @@ impl<'a> Prepared<'a> {
                 }
             }
             // float64 Gram matrix: |a|^2 + |b|^2 - 2 a.b cancels badly in float32.
-            (values.iter().map(|&x| x as f64).collect(), norms)
+            (
+                try_collect(values.iter().map(|&x| x as f64), values.len(), name)?,
+                norms,
+            )
         };
         Ok(Prepared {
             values,
@@ -168,42 +172,27 @@ pub fn distances_into(
     Ok(())
 }
 
-/// Distances `[n_rows, n_cols]` (row-major) between descriptors `rows` `[n_rows, dim]` and
-/// `cols` `[n_cols, dim]`; the pipeline passes queries as rows, references as columns.
-/// Cosine needs non-zero descriptors; inputs must be finite. Products are in float64
-/// (faer, its own SIMD dispatch); results do not depend on `n_threads`.
-pub fn distance_matrix(
-    rows: &[f32],
-    cols: &[f32],
-    dim: usize,
-    metric: Metric,
-    level: SimdLevel,
-    n_threads: usize,
-) -> Result<Vec<f32>> {
-    let (r, c) = (
-        Prepared::new(rows, dim, metric, "query")?,
-        Prepared::new(cols, dim, metric, "reference")?,
-    );
-    let mut out = vec![0f32; r.len() * c.len()];
-    distances_into(
-        &r,
-        (0, r.len()),
-        &c,
-        (0, c.len()),
-        metric,
-        level,
-        n_threads,
-        &mut out,
-    )?;
-    Ok(out)
-}
-
 /// Query rows per matrix product.
 const GEMM_ROWS: usize = 64;
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::blocked::raw_matrix;
+    use crate::differences::DescriptorDifferences;
+
+    /// Distances `[queries, references]` through the pipeline's own source.
+    fn distance_matrix(
+        q: &[f32],
+        r: &[f32],
+        dim: usize,
+        metric: Metric,
+        level: SimdLevel,
+        n_threads: usize,
+    ) -> Result<Vec<f32>> {
+        let src = DescriptorDifferences::new(r, q, dim, metric)?;
+        raw_matrix(&src, level, n_threads, &mut |_, _| Ok(()))
+    }
 
     #[test]
     fn metrics_on_known_vectors() {

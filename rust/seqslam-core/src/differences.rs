@@ -15,6 +15,11 @@ pub trait Differences: Sync {
     fn n_ref(&self) -> usize;
     /// Queries (rows).
     fn n_query(&self) -> usize;
+    /// Values compared per cell (the template or descriptor length; 1 for a stored matrix):
+    /// the work of a cell, which sets how often a long fill checks for an interruption.
+    fn cost(&self) -> usize {
+        1
+    }
     /// Writes the differences of queries `q0 .. q1` to references `c0 .. c1` into `out`,
     /// query-major (`(q1 - q0) * (c1 - c0)` values).
     #[allow(clippy::too_many_arguments)]
@@ -137,6 +142,10 @@ impl Differences for TemplateDifferences<'_> {
         self.n_query
     }
 
+    fn cost(&self) -> usize {
+        self.d
+    }
+
     fn fill(
         &self,
         q0: usize,
@@ -229,6 +238,10 @@ impl Differences for DescriptorDifferences<'_> {
 
     fn n_query(&self) -> usize {
         self.queries.len()
+    }
+
+    fn cost(&self) -> usize {
+        self.refs.dim
     }
 
     fn fill(

@@ -1,29 +1,58 @@
-//! The one error type of the core: every failure names the argument and what was expected.
+//! The one error type of the core: every failure names the argument and what was expected,
+//! and says which kind of failure it is (the bindings map each kind to one exception class).
 
 use std::fmt;
 
-/// An invalid argument, named as the caller knows it, with what was expected.
+/// What went wrong, as callers need to tell it apart.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ErrorKind {
+    /// An argument or parameter is outside what the stage accepts.
+    Invalid,
+    /// A buffer whose size comes from the input could not be allocated.
+    OutOfMemory,
+}
+
+/// A failure, named as the caller knows the argument, with what was expected.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Error {
+    /// The kind of failure.
+    pub kind: ErrorKind,
     /// The argument (or parameter) that is wrong, e.g. `"ds"`.
     pub name: String,
-    /// What was expected, e.g. `"an integer >= 2, got 1"`.
+    /// What was expected, e.g. `"an integer >= 2, got 1"` (for `OutOfMemory`: the size
+    /// that could not be allocated).
     pub expected: String,
 }
 
 impl Error {
-    /// Builds an error for argument `name`.
+    /// An invalid argument `name`.
     pub fn invalid(name: impl Into<String>, expected: impl Into<String>) -> Self {
         Error {
+            kind: ErrorKind::Invalid,
             name: name.into(),
             expected: expected.into(),
+        }
+    }
+
+    /// `bytes` could not be allocated for `name` (the argument whose size asked for them).
+    pub fn out_of_memory(name: impl Into<String>, bytes: u128) -> Self {
+        Error {
+            kind: ErrorKind::OutOfMemory,
+            name: name.into(),
+            expected: format!(
+                "{} of memory, which could not be allocated",
+                fmt_bytes(bytes)
+            ),
         }
     }
 }
 
 impl fmt::Display for Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: expected {}", self.name, self.expected)
+        match self.kind {
+            ErrorKind::Invalid => write!(f, "{}: expected {}", self.name, self.expected),
+            ErrorKind::OutOfMemory => write!(f, "{}: needs {}", self.name, self.expected),
+        }
     }
 }
 
@@ -31,3 +60,15 @@ impl std::error::Error for Error {}
 
 /// Result with the core's error type.
 pub type Result<T> = std::result::Result<T, Error>;
+
+/// `b` bytes as a short human size (binary units), for messages.
+pub fn fmt_bytes(b: u128) -> String {
+    let kib = b as f64 / 1024.0;
+    if kib >= 1024.0 * 1024.0 {
+        format!("{:.2} GiB", kib / (1024.0 * 1024.0))
+    } else if kib >= 1024.0 {
+        format!("{:.1} MiB", kib / 1024.0)
+    } else {
+        format!("{kib:.1} KiB")
+    }
+}

@@ -8,6 +8,7 @@
 //! neighbourhood normalisation and the sequence search both walk along the reference axis.
 //! The user-facing `[n_ref, n_query]` matrix is the transpose of this buffer.
 
+pub mod alloc;
 pub mod blocked;
 pub mod descriptors;
 pub mod differences;
@@ -25,5 +26,5 @@ pub mod templates;
 mod testutil;
 pub mod threads;
 
-pub use error::{Error, Result};
+pub use error::{Error, ErrorKind, Result};
 pub use simd::SimdLevel;

@@ -5,6 +5,7 @@
 //! search is the batch search's own per-query function, so a stream gives exactly the
 //! batch matches of the trailing window.
 
+use crate::alloc::try_grow;
 use crate::enhance::{normalise_row, EnhanceMode};
 use crate::error::{Error, Result};
 use crate::params::{Params, TemplateType};
@@ -163,8 +164,14 @@ impl Online {
                     self.row(map, template, level, n_threads)?
                 };
                 match template {
-                    TemplatesRef::U8(t) => self.learned_u8.extend_from_slice(t),
-                    TemplatesRef::F32(t) => self.learned_f32.extend_from_slice(t),
+                    TemplatesRef::U8(t) => {
+                        try_grow(&mut self.learned_u8, t.len(), "template")?;
+                        self.learned_u8.extend_from_slice(t)
+                    }
+                    TemplatesRef::F32(t) => {
+                        try_grow(&mut self.learned_f32, t.len(), "template")?;
+                        self.learned_f32.extend_from_slice(t)
+                    }
                 }
                 row
             }

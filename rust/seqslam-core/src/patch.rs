@@ -1,5 +1,6 @@
 //! Patch normalisation: a z-score within each non-overlapping `P x P` patch (eq. 2-3).
 
+use crate::alloc::try_filled;
 use crate::error::{Error, Result};
 use crate::threads::for_row_chunks;
 
@@ -195,7 +196,7 @@ pub fn normalise_u8<T: Pixel>(
 ) -> Result<Vec<u8>> {
     check(frames.len(), shape, patch_size)?;
     let d = shape.pixels();
-    let mut out = vec![0u8; shape.n * d];
+    let mut out = try_filled(frames.len(), 0u8, "frames")?;
     for_row_chunks(&mut out, d, n_threads, |first, chunk| {
         for (i, row) in chunk.chunks_mut(d).enumerate() {
             let frame = &frames[(first + i) * d..(first + i + 1) * d];
@@ -234,7 +235,7 @@ pub fn normalise_f32<T: Pixel>(
 ) -> Result<Vec<f32>> {
     check(frames.len(), shape, patch_size)?;
     let d = shape.pixels();
-    let mut out = vec![0f32; shape.n * d];
+    let mut out = try_filled(frames.len(), 0f32, "frames")?;
     for_row_chunks(&mut out, d, n_threads, |first, chunk| {
         for (i, row) in chunk.chunks_mut(d).enumerate() {
             let frame = &frames[(first + i) * d..(first + i + 1) * d];

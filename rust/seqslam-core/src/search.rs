@@ -7,6 +7,7 @@
 //! (velocity, step). Anchors are processed in blocks so that the `L` row slices of a block
 //! stay in L1/L2 even for long reference traverses.
 
+use crate::alloc::try_filled;
 use crate::error::{Error, Result};
 use crate::select::{merge, partial, Criterion, Partial, Selection, ShardPart};
 use crate::simd::SimdLevel;
@@ -102,6 +103,18 @@ impl Trajectories {
             return Err(Error::invalid(
                 "vstep",
                 format!("at most {MAX_VELOCITIES} velocities between vmin and vmax, got {n_v:.0}"),
+            ));
+        }
+        // The offsets are one L-vector per velocity: bounded before they are built.
+        let cells = n_v * (ds + 1) as f64;
+        if cells > MAX_TRAJECTORY_CELLS as f64 {
+            return Err(Error::invalid(
+                "ds",
+                format!(
+                    "(ds + 1) * velocities <= {MAX_TRAJECTORY_CELLS} trajectory cells, got \
+                     {cells:.0} ({n_v:.0} velocities of ds = {ds}): shorten the sequence or \
+                     search fewer velocities (larger vstep)"
+                ),
             ));
         }
         if v_av * vmax * ds as f64 > MAX_OFFSET {
@@ -213,6 +226,9 @@ impl Trajectories {
 pub const MAX_DS: usize = 100_000;
 /// Most velocities accepted in one search.
 pub const MAX_VELOCITIES: usize = 10_000;
+/// Most cells of all trajectories together (velocities x visited query frames): 32 MiB
+/// of offsets, and a search whose cost per anchor stays reasonable.
+pub const MAX_TRAJECTORY_CELLS: usize = 1 << 22;
 /// Largest reference offset a trajectory may reach, frames.
 pub const MAX_OFFSET: f64 = 1e9;
 
@@ -629,7 +645,7 @@ pub fn search(
     let n_query = dd.len() / n_ref;
     traj.check_fits(n_ref, n_query)?;
     let level = SimdLevel::resolve(Some(level))?;
-    let mut out = vec![NO_MATCH; n_query];
+    let mut out = try_filled(n_query, NO_MATCH, "matrix")?;
     for_row_chunks(&mut out, 1, n_threads, |first, chunk| {
         let mut s = Scratch::default();
         let mut rows: Vec<&[f32]> = Vec::with_capacity(traj.len());

@@ -7,9 +7,10 @@ use numpy::{
     PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
     PyUntypedArrayMethods,
 };
-use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::exceptions::{PyMemoryError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyDictMethods};
+use seqslam_core::alloc::try_collect;
 use seqslam_core::blocked::{self, Job, Progress};
 use seqslam_core::differences::{DescriptorDifferences, Differences, TemplateDifferences};
 use seqslam_core::enhance::EnhanceMode;
@@ -20,19 +21,23 @@ use seqslam_core::search::{Score, SearchOptions, Trajectories, Window};
 use seqslam_core::select::Criterion;
 use seqslam_core::select::{Partial, ShardPart};
 use seqslam_core::templates::{self, Templates, TemplatesRef};
-use seqslam_core::{Error, SimdLevel};
+use seqslam_core::{Error, ErrorKind, SimdLevel};
 use std::borrow::Cow;
 use std::sync::Mutex;
 
 /// One online step as Python sees it: `(reference_index, velocity, score, ratio, matched)`.
 type StepResult = (i64, f32, f32, f32, bool);
 
-/// A core error as a Python `ValueError` (the orphan rule forbids `From<Error> for PyErr`).
+/// A core error as a Python exception: `MemoryError` for an allocation that failed, else
+/// `ValueError` (the orphan rule forbids `From<Error> for PyErr`).
 struct CoreError(Error);
 
 impl From<CoreError> for PyErr {
     fn from(e: CoreError) -> PyErr {
-        PyValueError::new_err(e.0.to_string())
+        match e.0.kind {
+            ErrorKind::OutOfMemory => PyMemoryError::new_err(e.0.to_string()),
+            ErrorKind::Invalid => PyValueError::new_err(e.0.to_string()),
+        }
     }
 }
 
@@ -87,28 +92,31 @@ fn threads(n: usize) -> PyResult<usize> {
     Ok(seqslam_core::threads::check_threads(n).map_err(CoreError)?)
 }
 
-/// A contiguous row-major copy of a view, or the view itself when it already is one.
-fn contiguous2<'a, T: Clone>(a: &'a ArrayView2<'a, T>) -> Cow<'a, [T]> {
-    match a.as_slice() {
-        Some(s) => Cow::Borrowed(s),
-        None => Cow::Owned(a.iter().cloned().collect()),
-    }
+/// A row-major copy of a view, allocated fallibly (`MemoryError` naming `name`).
+fn copy2<T: Clone>(a: &ArrayView2<'_, T>, name: &str) -> PyResult<Vec<T>> {
+    Ok(try_collect(a.iter().cloned(), a.len(), name).map_err(CoreError)?)
 }
 
-fn contiguous3<'a, T: Clone>(a: &'a ArrayView3<'a, T>) -> Cow<'a, [T]> {
-    match a.as_slice() {
+/// A contiguous row-major copy of a view (see [`copy2`]), or the view itself when it
+/// already is one.
+fn contiguous2<'a, T: Clone>(a: &'a ArrayView2<'a, T>, name: &str) -> PyResult<Cow<'a, [T]>> {
+    Ok(match a.as_slice() {
         Some(s) => Cow::Borrowed(s),
-        None => Cow::Owned(a.iter().cloned().collect()),
-    }
+        None => Cow::Owned(copy2(a, name)?),
+    })
+}
+
+fn contiguous3<'a, T: Clone>(a: &'a ArrayView3<'a, T>, name: &str) -> PyResult<Cow<'a, [T]>> {
+    Ok(match a.as_slice() {
+        Some(s) => Cow::Borrowed(s),
+        None => Cow::Owned(try_collect(a.iter().cloned(), a.len(), name).map_err(CoreError)?),
+    })
 }
 
 /// The transpose of a user `[n_ref, n_query]` matrix as an owned query-major buffer.
-fn query_major(a: ArrayView2<'_, f32>) -> Vec<f32> {
+fn query_major(a: ArrayView2<'_, f32>, name: &str) -> PyResult<Vec<f32>> {
     let t = a.t();
-    match t.as_slice() {
-        Some(s) => s.to_vec(),
-        None => t.iter().copied().collect(),
-    }
+    Ok(try_collect(t.iter().copied(), t.len(), name).map_err(CoreError)?)
 }
 
 /// A user difference matrix `[n_ref, n_query]` (float32/float64, any order) as the core's
@@ -121,7 +129,7 @@ fn user_matrix(obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f32>, usize, usize)> {
             "matrix: expected a non-empty [N, M] matrix, got shape [{n}, {m}]"
         )));
     }
-    Ok((query_major(a.as_array()), n, m))
+    Ok((query_major(a.as_array(), "matrix")?, n, m))
 }
 
 /// Rejects non-finite values of a row-major buffer with `row_len` values per row,
@@ -349,7 +357,7 @@ fn templates_of(
     n_threads: usize,
 ) -> PyResult<Templates> {
     let view = frames.as_array();
-    let data = contiguous3(&view);
+    let data = contiguous3(&view, "frames")?;
     let shape = shape3(frames.shape());
     compute(py, || {
         templates::make_templates(&data, shape, params, n_threads)
@@ -464,12 +472,12 @@ impl<'py> HeldTemplates<'py> {
         Ok(match self {
             HeldTemplates::U8(a) => TemplateArg::U8(match a.as_slice() {
                 Ok(s) => Cow::Borrowed(s),
-                Err(_) => Cow::Owned(a.as_array().iter().copied().collect()),
+                Err(_) => Cow::Owned(copy2(&a.as_array(), name)?),
             }),
             HeldTemplates::F32(a) => {
                 let v: Cow<'_, [f32]> = match a.as_slice() {
                     Ok(s) => Cow::Borrowed(s),
-                    Err(_) => Cow::Owned(a.as_array().iter().copied().collect()),
+                    Err(_) => Cow::Owned(copy2(&a.as_array(), name)?),
                 };
                 check_finite(&v, self.shape().1, name, "[template, value]")?;
                 TemplateArg::F32(v)
@@ -582,7 +590,7 @@ mod _core {
                 if let Ok(a) = frames.extract::<PyReadonlyArray3<'py, $t>>() {
                     let shape = shape3(a.shape());
                     let view = a.as_array();
-                    let data = contiguous3(&view);
+                    let data = contiguous3(&view, "frames")?;
                     let d = shape.height * shape.width;
                     check_finite(&data, d, "frames", "[frame, pixel]")?;
                     return if dtype == "uint8" {
@@ -635,7 +643,7 @@ mod _core {
             )));
         }
         macro_rules! run {
-            ($t:ty, $f:path) => {
+            ($t:ty, $variant:path) => {
                 if let (Ok(r), Ok(q)) = (
                     reference.extract::<PyReadonlyArray2<'py, $t>>(),
                     query.extract::<PyReadonlyArray2<'py, $t>>(),
@@ -649,14 +657,33 @@ mod _core {
                         )));
                     }
                     let (rv, qv) = (r.as_array(), q.as_array());
-                    let (rs, qs) = (contiguous2(&rv), contiguous2(&qv));
-                    let out = compute(py, || $f(&qs, &rs, d, divisor, level, n_threads))?;
+                    if n == 0 || m == 0 || d == 0 {
+                        return Err(PyValueError::new_err(format!(
+                            "reference, query: expected non-empty templates, got [{n}, {d}] and [{m}, {d}]"
+                        )));
+                    }
+                    let (rs, qs) = (contiguous2(&rv, "reference")?, contiguous2(&qv, "query")?);
+                    check_finite(&rs, d, "reference", "[template, value]")?;
+                    check_finite(&qs, d, "query", "[template, value]")?;
+                    let src = TemplateDifferences {
+                        refs: $variant(&rs),
+                        r_offset: 0,
+                        n_ref: n,
+                        queries: $variant(&qs),
+                        q_offset: 0,
+                        n_query: m,
+                        d,
+                        divisor,
+                    };
+                    let out = compute_blocked(py, None, |tick| {
+                        blocked::raw_matrix(&src, level, n_threads, tick)
+                    })?;
                     return matrix_to_py(py, out, m, n);
                 }
             };
         }
-        run!(u8, seqslam_core::sad::sad_u8);
-        run!(f32, seqslam_core::sad::sad_f32);
+        run!(u8, TemplatesRef::U8);
+        run!(f32, TemplatesRef::F32);
         Err(PyTypeError::new_err(format!(
             "reference, query: expected two 2-D numpy arrays [N, D] of the same dtype, uint8 or float32; got {} and {}",
             describe(reference),
@@ -922,7 +949,7 @@ mod _core {
             )));
         }
         let (rv, qv) = (r.as_array(), q.as_array());
-        let (rs, qs) = (contiguous2(&rv), contiguous2(&qv));
+        let (rs, qs) = (contiguous2(&rv, "reference")?, contiguous2(&qv, "query")?);
         check_finite(&rs, k, "reference", "[descriptor, dimension]")?;
         check_finite(&qs, k, "query", "[descriptor, dimension]")?;
         let src = DescriptorDifferences::new(&rs, &qs, k, metric).map_err(CoreError)?;
@@ -1212,11 +1239,12 @@ mod _core {
             )));
         }
         let (rv, qv) = (r.as_array(), q.as_array());
-        let (rs, qs) = (contiguous2(&rv), contiguous2(&qv));
+        let (rs, qs) = (contiguous2(&rv, "reference")?, contiguous2(&qv, "query")?);
         check_finite(&rs, k, "reference", "[descriptor, dimension]")?;
         check_finite(&qs, k, "query", "[descriptor, dimension]")?;
-        let out = compute(py, || {
-            seqslam_core::descriptors::distance_matrix(&qs, &rs, k, metric, level, n_threads)
+        let src = DescriptorDifferences::new(&rs, &qs, k, metric).map_err(CoreError)?;
+        let out = compute_blocked(py, None, |tick| {
+            blocked::raw_matrix(&src, level, n_threads, tick)
         })?;
         matrix_to_py(py, out, m, n)
     }
@@ -1302,8 +1330,8 @@ mod _core {
                 map_f32.as_ref().map(|a| a.as_array()),
             );
             let (ms8, ms32) = (
-                mv8.as_ref().map(contiguous2),
-                mv32.as_ref().map(contiguous2),
+                mv8.as_ref().map(|a| contiguous2(a, "map")).transpose()?,
+                mv32.as_ref().map(|a| contiguous2(a, "map")).transpose()?,
             );
             let map_ref = match (&ms8, &ms32) {
                 (Some(m), _) => Some(TemplatesRef::U8(m)),
