@@ -34,6 +34,16 @@ impl EnhanceMode {
         }
     }
 
+    /// Largest magnitude of a raw difference the mode computes right: any finite float32
+    /// for the paper's float64 moments; OpenSeqSLAM's float32 moments (MATLAB single)
+    /// overflow beyond about `1e18`, so larger values are refused, not silently flattened.
+    pub fn max_input(self) -> f32 {
+        match self {
+            EnhanceMode::Paper { .. } => f32::MAX,
+            EnhanceMode::OpenSeqSlam => 1e17,
+        }
+    }
+
     /// Whether the mode ends with a shift by the minimum over the whole matrix.
     pub fn needs_global_min(self) -> bool {
         self == EnhanceMode::OpenSeqSlam
@@ -45,9 +55,10 @@ fn window(i: usize, h: usize, n: usize) -> (usize, usize) {
     (i.saturating_sub(h), (i + h).min(n - 1))
 }
 
-/// One paper cell from its window `w` (which holds `x`): two-pass float64 moments, the
-/// final z-score in float32. Plain adds and multiplies (no FMA), so the vector kernels
-/// below reproduce it bit for bit.
+/// One paper cell from its window `w` (which holds `x`): two-pass float64 moments and
+/// z-score, rounded once to float32 (so any finite float32 input gives a finite cell: the
+/// square of a float32 difference cannot overflow float64). Plain adds and multiplies (no
+/// FMA), so the vector kernels below reproduce it bit for bit.
 #[inline(always)]
 fn paper_cell(w: &[f32], x: f32, eps: f32) -> f32 {
     // Divisions, not products with 1/n: a constant window's mean is then exactly its value.
@@ -63,7 +74,7 @@ fn paper_cell(w: &[f32], x: f32, eps: f32) -> f32 {
         q += d * d;
     }
     let var = q / n;
-    ((x as f64 - mean) as f32) / ((var as f32).sqrt() + eps)
+    ((x as f64 - mean) / (var.sqrt() + eps as f64)) as f32
 }
 
 /// Full-window cells `out[i]` for windows `raw[i .. i + w]` (centre `raw[i + h]`), as many
@@ -79,7 +90,7 @@ mod x86 {
     #[target_feature(enable = "avx512f")]
     pub fn interior_avx512<const W: usize>(raw: &[f32], eps: f32, out: &mut [f32]) -> usize {
         let m = out.len().min((raw.len() + 1).saturating_sub(W));
-        let (n, epsv) = (_mm512_set1_pd(W as f64), _mm256_set1_ps(eps));
+        let (n, epsv) = (_mm512_set1_pd(W as f64), _mm512_set1_pd(eps as f64));
         let mut i = 0;
         while i + 8 <= m {
             // SAFETY: lanes i..i+8 of windows k < W read raw[i + k .. i + k + 8], and
@@ -98,13 +109,13 @@ mod x86 {
                 q = _mm512_add_pd(q, _mm512_mul_pd(d, d));
             }
             let var = _mm512_div_pd(q, n);
-            let num = _mm512_cvtpd_ps(_mm512_sub_pd(xs[W / 2], mean));
-            let std = _mm256_sqrt_ps(_mm512_cvtpd_ps(var));
+            let num = _mm512_sub_pd(xs[W / 2], mean);
+            let den = _mm512_add_pd(_mm512_sqrt_pd(var), epsv);
             // SAFETY: i + 8 <= m <= out.len().
             unsafe {
                 _mm256_storeu_ps(
                     out.as_mut_ptr().add(i),
-                    _mm256_div_ps(num, _mm256_add_ps(std, epsv)),
+                    _mm512_cvtpd_ps(_mm512_div_pd(num, den)),
                 )
             };
             i += 8;
@@ -116,7 +127,7 @@ mod x86 {
     #[target_feature(enable = "avx2")]
     pub fn interior_avx2<const W: usize>(raw: &[f32], eps: f32, out: &mut [f32]) -> usize {
         let m = out.len().min((raw.len() + 1).saturating_sub(W));
-        let (n, epsv) = (_mm256_set1_pd(W as f64), _mm_set1_ps(eps));
+        let (n, epsv) = (_mm256_set1_pd(W as f64), _mm256_set1_pd(eps as f64));
         let mut i = 0;
         while i + 4 <= m {
             // SAFETY: as in interior_avx512 with four lanes.
@@ -134,13 +145,13 @@ mod x86 {
                 q = _mm256_add_pd(q, _mm256_mul_pd(d, d));
             }
             let var = _mm256_div_pd(q, n);
-            let num = _mm256_cvtpd_ps(_mm256_sub_pd(xs[W / 2], mean));
-            let std = _mm_sqrt_ps(_mm256_cvtpd_ps(var));
+            let num = _mm256_sub_pd(xs[W / 2], mean);
+            let den = _mm256_add_pd(_mm256_sqrt_pd(var), epsv);
             // SAFETY: i + 4 <= m <= out.len().
             unsafe {
                 _mm_storeu_ps(
                     out.as_mut_ptr().add(i),
-                    _mm_div_ps(num, _mm_add_ps(std, epsv)),
+                    _mm256_cvtpd_ps(_mm256_div_pd(num, den)),
                 )
             };
             i += 4;

@@ -20,20 +20,25 @@ pub const Z_OFFSET: f64 = 128.0;
 
 /// A pixel type the normaliser accepts.
 pub trait Pixel: Copy + Send + Sync {
+    /// Whether squared deviations can leave float64's normal range (tiny or huge floats).
+    const EXTREME: bool;
     /// The value as float64.
     fn to_f64(self) -> f64;
 }
 impl Pixel for u8 {
+    const EXTREME: bool = false;
     fn to_f64(self) -> f64 {
         self as f64
     }
 }
 impl Pixel for f32 {
+    const EXTREME: bool = true;
     fn to_f64(self) -> f64 {
         self as f64
     }
 }
 impl Pixel for f64 {
+    const EXTREME: bool = true;
     fn to_f64(self) -> f64 {
         self
     }
@@ -103,25 +108,49 @@ fn for_each_patch(
     }
 }
 
-/// Two-pass mean and sum of squared deviations of a patch (float64).
+/// Two-pass mean and sum of squared deviations of a patch (float64), of the pixels times
+/// the returned scale. The scale is 1 unless the squares overflow or underflow (float
+/// pixels near 1e155 or 1e-150): the pixels are then divided by their largest magnitude,
+/// which leaves every z-score as it is.
 fn patch_moments<T: Pixel>(
     frame: &[T],
     w: usize,
     ys: &std::ops::Range<usize>,
     xs: &std::ops::Range<usize>,
+) -> (f64, f64, usize, f64) {
+    let (mean, ss, n) = scaled_moments(frame, w, ys, xs, 1.0);
+    if T::EXTREME && (!ss.is_finite() || ss < 1e-250) {
+        let big = ys
+            .clone()
+            .flat_map(|y| xs.clone().map(move |x| frame[y * w + x].to_f64().abs()))
+            .fold(0.0, f64::max);
+        if big > 0.0 && big.is_finite() {
+            let (mean, ss, n) = scaled_moments(frame, w, ys, xs, 1.0 / big);
+            return (mean, ss, n, 1.0 / big);
+        }
+    }
+    (mean, ss, n, 1.0)
+}
+
+fn scaled_moments<T: Pixel>(
+    frame: &[T],
+    w: usize,
+    ys: &std::ops::Range<usize>,
+    xs: &std::ops::Range<usize>,
+    scale: f64,
 ) -> (f64, f64, usize) {
     let n = ys.len() * xs.len();
     let mut sum = 0.0;
     for y in ys.clone() {
         for x in xs.clone() {
-            sum += frame[y * w + x].to_f64();
+            sum += frame[y * w + x].to_f64() * scale;
         }
     }
     let mean = sum / n as f64;
     let mut ss = 0.0;
     for y in ys.clone() {
         for x in xs.clone() {
-            let d = frame[y * w + x].to_f64() - mean;
+            let d = frame[y * w + x].to_f64() * scale - mean;
             ss += d * d;
         }
     }
@@ -164,7 +193,7 @@ fn normalise_frame<T: Pixel, O: Stored>(
             }
             return;
         }
-        let (mean, ss, n) = patch_moments(frame, w, &ys, &xs);
+        let (mean, ss, n, scale) = patch_moments(frame, w, &ys, &xs);
         let dof = match mode {
             PatchMode::Paper => n as f64,
             PatchMode::OpenSeqSlam => (n as f64 - 1.0).max(0.0),
@@ -173,7 +202,7 @@ fn normalise_frame<T: Pixel, O: Stored>(
         for y in ys.clone() {
             for x in xs.clone() {
                 out[y * w + x] = if std > 0.0 {
-                    emit((frame[y * w + x].to_f64() - mean) / std)
+                    emit((frame[y * w + x].to_f64() * scale - mean) / std)
                 } else {
                     flat
                 };

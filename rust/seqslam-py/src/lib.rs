@@ -151,11 +151,13 @@ fn check_finite<T: Copy + Into<f64>>(
 }
 
 /// As [`check_finite`] for a query-major buffer `[n_query, n_ref]` of a user `[n_ref, n_query]`
-/// matrix: the position is reported as `[reference, query]`.
-fn check_finite_matrix(qm: &[f32], n_ref: usize, name: &str) -> PyResult<()> {
-    if let Some(i) = qm.iter().position(|v| !v.is_finite()) {
+/// matrix, also refusing magnitudes above `limit`: the position is reported as
+/// `[reference, query]`.
+fn check_finite_matrix(qm: &[f32], n_ref: usize, name: &str, limit: f32) -> PyResult<()> {
+    if let Some(i) = qm.iter().position(|v| !v.is_finite() || v.abs() > limit) {
         return Err(PyValueError::new_err(format!(
-            "{name}: expected finite values, found {} at [reference, query] = [{}, {}]",
+            "{name}: expected finite values of magnitude <= {limit:e}, found {} at \
+             [reference, query] = [{}, {}]",
             qm[i],
             i % n_ref.max(1),
             i / n_ref.max(1)
@@ -365,9 +367,12 @@ fn templates_of(
 }
 
 /// A user difference matrix `[n_ref, n_query]` (float32 or float64, any memory order) read
-/// block by block in place; non-finite cells are errors naming their position.
+/// block by block in place; non-finite cells, and cells beyond `limit` in magnitude (what
+/// the normalisation computes right, `EnhanceMode::max_input`), are errors naming their
+/// position.
 struct ViewDifferences<'a, T> {
     view: ArrayView2<'a, T>,
+    limit: f32,
 }
 
 impl<T: Copy + Into<f64> + Sync> Differences for ViewDifferences<'_, T> {
@@ -394,11 +399,13 @@ impl<T: Copy + Into<f64> + Sync> Differences for ViewDifferences<'_, T> {
             for (c, o) in (c0..c1).zip(dst.iter_mut()) {
                 let v: f64 = self.view[[c, q]].into();
                 // Checked after the cast: float64 values beyond float32's range are errors.
-                if !(v as f32).is_finite() {
+                if !(v as f32).is_finite() || (v as f32).abs() > self.limit {
                     return Err(Error::invalid(
                         "matrix",
                         format!(
-                            "finite float32 values, found {v} at [reference, query] = [{c}, {q}]"
+                            "finite float32 values of magnitude <= {:e}, found {v} at \
+                             [reference, query] = [{c}, {q}]",
+                            self.limit
                         ),
                     ));
                 }
@@ -712,7 +719,7 @@ mod _core {
             _ => EnhanceMode::OpenSeqSlam,
         };
         let (mut qm, n, m) = user_matrix(matrix)?;
-        check_finite_matrix(&qm, n, "matrix")?;
+        check_finite_matrix(&qm, n, "matrix", mode.max_input())?;
         compute(py, || {
             seqslam_core::enhance::normalise_neighbourhood(
                 &mut qm, n, r_window, mode, level, n_threads,
@@ -882,7 +889,10 @@ mod _core {
                             "matrix: expected a non-empty [N, M] matrix, got shape [{n}, {m}]"
                         )));
                     }
-                    let src = ViewDifferences { view: a.as_array() };
+                    let src = ViewDifferences {
+                        view: a.as_array(),
+                        limit: p.enhance.max_input(),
+                    };
                     let out = compute_blocked(py, progress, |tick| {
                         blocked::match_source(
                             &src,
