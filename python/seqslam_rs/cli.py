@@ -373,6 +373,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     return run_command(lambda: args.handler(args, args_in), debug)
 
 
+#: Outputs the running command has completed: an interruption after them says so.
+_completed: list[Path] = []
+
+
+def _mark_completed(out: Path) -> None:
+    """Records that ``out`` is complete (called right after it is committed)."""
+    _completed.append(out)
+
+
 def run_command(command: Callable[[], int], debug: bool) -> int:
     """Runs ``command`` and maps its outcome to an exit code with a one-line message:
     :class:`UsageError` -> 2, interruption (Ctrl-C, SIGTERM) -> 130, any other error -> 1
@@ -388,8 +397,14 @@ def run_command(command: Callable[[], int], debug: bool) -> int:
     except KeyboardInterrupt:
         if debug:
             traceback.print_exc()
-        _error("interrupted")
+        if _completed:
+            done = ", ".join(str(p) for p in _completed)
+            _error(f"interrupted after the output was complete ({done} was written in full)")
+        else:
+            _error("interrupted (no output was written)")
         return 130
+    finally:
+        _completed.clear()
     except Exception as e:  # noqa: BLE001 - every failure becomes one line and exit 1
         if debug:
             traceback.print_exc()
@@ -736,9 +751,21 @@ def plot_matches(path: str | os.PathLike, result: MatchResult, gt: Any = None,
     return True
 
 
+def _check_creatable(out: Path) -> None:
+    """:class:`UsageError` when ``out`` cannot be created because its nearest existing
+    ancestor is not a folder (checked before any work is done)."""
+    parent = out.absolute().parent
+    while not os.path.lexists(parent) and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UsageError(f"output {out} cannot be created: {parent} is not a folder")
+
+
 def _check_out(out: Path, overwrite: bool) -> None:
-    """:class:`UsageError` when ``out`` exists and may not be replaced."""
+    """:class:`UsageError` when ``out`` exists and may not be replaced, or cannot be
+    created (see :func:`_check_creatable`)."""
     if not os.path.lexists(out):
+        _check_creatable(out)
         return
     if not out.is_dir() or out.is_symlink():
         raise UsageError(f"output {out} already exists and is not a folder; choose another --out")
@@ -807,6 +834,7 @@ def write_output(
         summary["files"] = files
         _write_summary(tmp / "summary.json", summary)
         _commit(tmp, out, overwrite)
+        _mark_completed(out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -72,6 +72,8 @@ def load_toml(path: str | os.PathLike) -> dict[str, Any]:
         raise ConfigError(f"cannot read parameter file {p}: {e.strerror or e}") from e
     except toml.TOMLDecodeError as e:
         raise ConfigError(f"{p}: invalid TOML: {e}") from e
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{p}: invalid TOML: not UTF-8 text (byte {e.start})") from None
 
 
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")

@@ -394,18 +394,24 @@ def _read_table(path: str) -> tuple[list[str] | None, list[tuple[int, list[str]]
         raise FileNotFoundError(f"ground-truth file not found: {path}")
     header: list[str] | None = None
     rows: list[tuple[int, list[str]]] = []
-    with open(path, encoding="utf-8-sig", newline="") as fh:
-        for lineno, raw in enumerate(fh, start=1):
-            line = raw.strip()
-            if not line or line.startswith("#"):
-                continue
-            fields = _split(line)
-            while fields and fields[-1] == "":
-                fields.pop()  # trailing delimiter
-            if header is None and not rows and not all(_is_number(f) for f in fields):
-                header = [f.strip().strip('"').strip("'").lower() for f in fields]
-                continue
-            rows.append((lineno, fields))
+    try:
+        with open(path, encoding="utf-8-sig", newline="") as fh:
+            lines = fh.readlines()
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{path}: expected UTF-8 text, found an invalid byte at offset {e.start}") from None
+    except OSError as e:
+        raise ValueError(f"cannot read ground-truth file {path}: {e.strerror or e}") from e
+    for lineno, raw in enumerate(lines, start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        fields = _split(line)
+        while fields and fields[-1] == "":
+            fields.pop()  # trailing delimiter
+        if header is None and not rows and not all(_is_number(f) for f in fields):
+            header = [f.strip().strip('"').strip("'").lower() for f in fields]
+            continue
+        rows.append((lineno, fields))
     return header, rows
 
 

@@ -23,6 +23,7 @@ import glob as _glob
 import math
 import os
 import re
+import threading
 import warnings
 from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
@@ -35,6 +36,8 @@ import numpy as np
 from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
 from .camera import Preprocess
+from .imagesize import image_size
+from .params import check_int
 
 __all__ = [
     "IMAGE_EXTENSIONS",
@@ -47,7 +50,13 @@ __all__ = [
     "load_video",
     "load_traverse",
     "iter_frames",
+    "MAX_IMAGE_PIXELS",
 ]
+
+#: Largest image :func:`read_image` decodes by default, pixels (width x height): a larger
+#: one (e.g. a decompression bomb: a few KB of PNG that decode to gigabytes) is refused
+#: before it is decoded. Pass ``max_pixels`` to raise it.
+MAX_IMAGE_PIXELS = 2**27
 
 #: Image file extensions recognised in folders and glob results (case-insensitive).
 IMAGE_EXTENSIONS: tuple[str, ...] = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -206,12 +215,14 @@ def list_images(source: PathLike | Sequence[PathLike]) -> tuple[list[str], list[
     raise FileNotFoundError(f"image folder not found: {s}")
 
 
-def read_image(path: PathLike) -> np.ndarray:
+def read_image(path: PathLike, max_pixels: int | None = MAX_IMAGE_PIXELS) -> np.ndarray:
     """Decode one image file, keeping its depth and channels, in RGB order.
 
     The bytes are read with ``numpy.fromfile`` and decoded with ``cv2.imdecode`` (so
     paths with non-ASCII characters work on every platform) using
     ``cv2.IMREAD_UNCHANGED``; the EXIF orientation of JPEGs is therefore not applied.
+    ``max_pixels`` (default :data:`MAX_IMAGE_PIXELS`; ``None`` = no limit) refuses larger
+    images from their header (PNG, JPEG, BMP, TIFF), before anything is decoded.
 
     Returns
     -------
@@ -225,8 +236,13 @@ def read_image(path: PathLike) -> np.ndarray:
     FileNotFoundError
         The file does not exist.
     ValueError
-        The file is empty, corrupt or not a supported image (message names the file).
+        The file is empty, corrupt, not a supported image or larger than ``max_pixels``
+        (message names the file).
     """
+    return _decode(_read_bytes(path), os.fspath(path), max_pixels)
+
+
+def _read_bytes(path: PathLike) -> np.ndarray:
     p = os.fspath(path)
     if not os.path.isfile(p):
         raise FileNotFoundError(f"image file not found: {p}")
@@ -236,6 +252,26 @@ def read_image(path: PathLike) -> np.ndarray:
         raise ValueError(f"cannot read image file {p}: {e}") from e
     if buf.size == 0:
         raise ValueError(f"image file is empty: {p}")
+    return buf
+
+
+def _pixels(buf: np.ndarray, p: str, max_pixels: int | None) -> int | None:
+    """The image's pixel count from its header (``None`` if unknown), checked against
+    ``max_pixels``."""
+    size = image_size(memoryview(buf))
+    if size is None:
+        return None
+    n = size[0] * size[1]
+    if max_pixels is not None and n > max_pixels:
+        raise ValueError(
+            f"image file {p} is {size[0]}x{size[1]} = {n} pixels, more than max_pixels = "
+            f"{max_pixels} (a decompression bomb?); pass a larger max_pixels to decode it"
+        )
+    return n
+
+
+def _decode(buf: np.ndarray, p: str, max_pixels: int | None) -> np.ndarray:
+    _pixels(buf, p, max_pixels)
     img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
     if img is None or img.size == 0:
         raise ValueError(f"cannot decode image file {p} (corrupt or not a supported image)")
@@ -252,19 +288,49 @@ def read_image(path: PathLike) -> np.ndarray:
     return img
 
 
-def _decode_one(path: str, preprocess: Preprocess):
+class _PixelBudget:
+    """Bounds the pixels decoded at once across worker threads: a decode waits until its
+    pixels fit (one image alone always proceeds), so memory stays bounded for any image
+    size, not only the number of files in flight."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit, self.used = limit, 0
+        self.cond = threading.Condition()
+
+    def acquire(self, n: int) -> None:
+        with self.cond:
+            self.cond.wait_for(lambda: self.used == 0 or self.used + n <= self.limit)
+            self.used += n
+
+    def release(self, n: int) -> None:
+        with self.cond:
+            self.used -= n
+            self.cond.notify_all()
+
+
+def _decode_one(path: str, preprocess: Preprocess, max_pixels: int | None, budget: _PixelBudget):
     """Worker: (True, small uint8 frame, original (H, W)) or (False, reason, None)."""
     try:
-        img = read_image(path)
+        buf = _read_bytes(path)
+        # Unknown sizes count as a full budget's worth: they decode alone.
+        n = _pixels(buf, path, max_pixels) or budget.limit
     except (ValueError, OSError) as e:
         return False, str(e), None
-    shape = img.shape[:2]
+    budget.acquire(n)
     try:
-        small = preprocess(img)
-    except ValueError as e:
-        # not a bad file: a configuration problem (e.g. crop outside the image)
-        raise ValueError(f"{path}: {e}") from e
-    return True, small, shape
+        try:
+            img = _decode(buf, path, None)
+        except (ValueError, OSError) as e:
+            return False, str(e), None
+        shape = img.shape[:2]
+        try:
+            small = preprocess(img)
+        except ValueError as e:
+            # not a bad file: a configuration problem (e.g. crop outside the image)
+            raise ValueError(f"{path}: {e}") from e
+        return True, small, shape
+    finally:
+        budget.release(n)
 
 
 def _check_every(every) -> int:
@@ -293,6 +359,7 @@ def load_folder(
     skip_bad: bool = False,
     progress: bool = True,
     n_workers: int | None = None,
+    max_pixels: int | None = MAX_IMAGE_PIXELS,
 ) -> Traverse:
     """Load a traverse from image files.
 
@@ -317,9 +384,14 @@ def load_folder(
     n_workers : int, optional
         Decoding threads (default ``os.cpu_count()``). OpenCV releases the GIL while
         decoding and resizing, so threads use all cores.
+    max_pixels : int or None
+        Largest image decoded, pixels (default :data:`MAX_IMAGE_PIXELS`; ``None`` = no
+        limit): a larger one is a bad file (``ValueError``, or skipped with ``skip_bad``).
 
     Decoding is streaming: each worker reads, decodes and preprocesses one file, and only
-    the small frame is kept; at most ``4 * n_workers`` files are in flight at a time, so
+    the small frame is kept; at most ``4 * n_workers`` files are in flight at a time, and
+    the images being decoded at once hold at most ``max(MAX_IMAGE_PIXELS, largest image)``
+    pixels together (sizes read from the file headers), so
     memory does not grow with the image size. Results are assembled in file order.
 
     Images whose size differs from the first one are resized to the preprocess size
@@ -351,6 +423,8 @@ def load_folder(
     ):
         raise ValueError(f"n_workers must be an integer >= 1 or None, got {n_workers!r}")
     n_workers = int(n_workers)
+    if max_pixels is not None:
+        max_pixels = check_int("max_pixels", max_pixels, 1)
 
     paths, names, desc = list_images(source)
     paths = paths[::every]
@@ -368,6 +442,7 @@ def load_folder(
     label = os.path.basename(desc.rstrip("/" + os.sep)) or desc
     bar = tqdm(total=n, desc=f"loading {label}", unit="img", disable=not progress, leave=False)
     executor = ThreadPoolExecutor(max_workers=n_workers)
+    budget = _PixelBudget(MAX_IMAGE_PIXELS)
     pending: deque = deque()
     try:
         next_index = 0
@@ -375,7 +450,9 @@ def load_folder(
         def fill() -> None:
             nonlocal next_index
             while next_index < n and len(pending) < window:
-                pending.append(executor.submit(_decode_one, paths[next_index], pre))
+                pending.append(
+                    executor.submit(_decode_one, paths[next_index], pre, max_pixels, budget)
+                )
                 next_index += 1
 
         fill()

@@ -23,9 +23,11 @@ from .cli import (
     PROG,
     UsageError,
     _ArgError,
+    _check_creatable,
     _check_out,
     _commit,
     _common,
+    _mark_completed,
     _crop,
     _error,
     _fresh_dir,
@@ -37,7 +39,7 @@ from .cli import (
     _versions,
     run_command,
 )
-from .online import Localizer, Map
+from .online import Localizer, Map, check_online
 
 __all__ = ["main"]
 
@@ -113,8 +115,13 @@ def _learn(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not args.overwrite:
         raise UsageError(f"map file {out} already exists (pass --overwrite to replace it)")
+    _check_creatable(out)
     args.preset = args.preset or "paper"
     params, _ = _resolve_params(args)
+    try:
+        check_online(params)  # a map for other parameters could never be localised against
+    except ValueError as e:
+        raise UsageError(str(e)) from e
     pre = Preprocess(size=args.size, crop=args.crop, interpolation=args.interpolation)
     t0 = time.perf_counter()
     frames, stamps = [], []
@@ -129,6 +136,7 @@ def _learn(args: argparse.Namespace) -> int:
     m = Map.from_frames(np.stack(frames), params, timestamps=timestamps)
     out.parent.mkdir(parents=True, exist_ok=True)
     m.save(out)
+    _mark_completed(out)
     if not args.quiet:
         print(f"learned {len(m)} templates of {m.frame_shape[1]}x{m.frame_shape[0]} from "
               f"{args.source} in {time.perf_counter() - t0:.2f} s -> {out} "
@@ -149,11 +157,11 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
 
     try:
         params = m.params.replace(**dict(parse_set(item) for item in args.sets))
+        loc = Localizer(params=params, map=m)
     except (ConfigError, ValueError, TypeError) as e:
         raise UsageError(str(e)) from e
     h, w = m.frame_shape
     pre = Preprocess(size=(w, h), crop=args.crop, interpolation=args.interpolation)
-    loc = Localizer(params=params, map=m)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = _fresh_dir(out.parent, f".{out.name}.tmp-")
     t0 = time.perf_counter()
@@ -191,6 +199,7 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
         }
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
         _commit(tmp, out, args.overwrite)
+        _mark_completed(out)
     except BaseException:
         import shutil
 
