@@ -403,13 +403,13 @@ def run_command(command: Callable[[], int], debug: bool) -> int:
         else:
             _error("interrupted (no output was written)")
         return 130
-    finally:
-        _completed.clear()
     except Exception as e:  # noqa: BLE001 - every failure becomes one line and exit 1
         if debug:
             traceback.print_exc()
         _error(_describe(e))
         return 1
+    finally:
+        _completed.clear()
 
 
 @contextlib.contextmanager

@@ -145,26 +145,62 @@ class MatchResult:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> MatchResult:
-        """Reads a file written by :meth:`save`; a foreign or newer file is a ``ValueError``."""
+        """Reads a file written by :meth:`save`. Anything else (a foreign, damaged or
+        newer file, or one whose arrays do not have the dtypes and shapes of a result) is
+        a ``ValueError`` naming the file."""
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
                 data = {k: z[k] for k in z.files if k != "meta"}
-        except (OSError, KeyError, ValueError) as e:
-            raise ValueError(f"{path}: not a seqslam_rs result file ({e})") from e
-        if meta.get("format") != _FORMAT:
+        except FileNotFoundError:
+            raise
+        except Exception as e:  # noqa: BLE001 - zipfile, numpy and json each raise their own
+            raise ValueError(f"{path}: not a seqslam_rs result file ({type(e).__name__}: {e})") from None
+        if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
             raise ValueError(f"{path}: not a seqslam_rs result file")
-        if meta.get("version", 0) > _VERSION:
+        version = meta.get("version")
+        if type(version) is not int or version < 1:
+            raise ValueError(f"{path}: not a seqslam_rs result file (version {version!r:.40})")
+        if version > _VERSION:
             raise ValueError(
-                f"{path}: result format version {meta['version']} is newer than this "
+                f"{path}: result format version {version} is newer than this "
                 f"seqslam_rs reads ({_VERSION})"
             )
+        n_ref, extra = meta.get("n_reference"), meta.get("extra", {})
+        if type(n_ref) is not int or n_ref < 1 or not isinstance(extra, dict):
+            raise ValueError(f"{path}: corrupted result file (n_reference or extra)")
+        if not isinstance(meta.get("params"), dict):
+            raise ValueError(f"{path}: corrupted result file (params: expected an object)")
+        try:
+            params = Params.from_dict(meta["params"])
+        except (ValueError, TypeError) as e:
+            raise ValueError(f"{path}: corrupted result file (params: {e})") from None
+        _check_arrays(path, data, n_ref)
         return cls(
-            params=Params.from_dict(meta["params"]),
-            n_reference=int(meta["n_reference"]),
-            extra=meta.get("extra", {}),
+            params=params,
+            n_reference=n_ref,
+            extra=extra,
             difference=data.pop("difference", None),
             normalised=data.pop("normalised", None),
             **data,
         )
+
+
+_PER_QUERY = {"reference_index": "i", "velocity": "f", "score": "f", "ratio": "f", "matched": "b"}
+
+
+def _check_arrays(path: Path, data: dict[str, np.ndarray], n_ref: int) -> None:
+    """ValueError naming ``path`` unless ``data`` holds exactly the arrays of a result."""
+    allowed = set(_PER_QUERY) | {"difference", "normalised"}
+    if not set(_PER_QUERY) <= set(data) <= allowed:
+        raise ValueError(f"{path}: corrupted result file (arrays {sorted(data)})")
+    m = data["reference_index"].shape[0] if data["reference_index"].ndim == 1 else -1
+    for k, kind in _PER_QUERY.items():
+        a = data[k]
+        if a.ndim != 1 or a.shape[0] != m or a.dtype.kind != kind:
+            raise ValueError(f"{path}: corrupted result file ({k}: {a.dtype} {a.shape})")
+    for k in ("difference", "normalised"):
+        a = data.get(k)
+        if a is not None and (a.shape != (n_ref, m) or a.dtype != np.float32):
+            raise ValueError(f"{path}: corrupted result file ({k}: {a.dtype} {a.shape})")

@@ -1,0 +1,355 @@
+"""Hostile input: every reproducer of a crash, hang or silent wrong number becomes a clear
+exception. Reproducers that could kill the interpreter run in a subprocess, which must end
+with a Python exception (exit code 1 and the expected message), never a signal."""
+
+from __future__ import annotations
+
+import os
+import struct
+import subprocess
+import sys
+import textwrap
+import threading
+
+import cv2
+import numpy as np
+import oracle
+import pytest
+
+import seqslam_rs
+from seqslam_rs import Localizer, Map, MatchResult, Params, _core, match, match_matrix
+from seqslam_rs.cli import main
+
+
+def _child(code: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def _ends_with(proc: subprocess.CompletedProcess, exc: str, text: str = "") -> None:
+    assert proc.returncode == 1, (proc.returncode, proc.stderr[-2000:])  # not -SIGABRT/-SIGBUS
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith(exc) and text in last, last
+
+
+# --- crashes and hangs ------------------------------------------------------------------
+
+def test_truncating_a_loaded_map_does_not_kill_the_localizer(tmp_path):
+    proc = _child(f"""
+        import os, numpy as np
+        from seqslam_rs import Map, Localizer, Params
+        rng = np.random.default_rng(0)
+        fr = rng.integers(0, 256, (40, 32, 64), dtype=np.uint8)
+        p = Map.from_frames(fr, Params(ds=5)).save({str(tmp_path / 'r.map')!r})
+        loc = Localizer(map=Map.load(p))
+        first = [loc.step(f) for f in fr[:15]]
+        os.truncate(p, 0)
+        rest = [loc.step(f) for f in fr[15:]]
+        assert rest[-1].reference_index == 39, rest[-1]
+        print("ok")
+    """)
+    assert proc.returncode == 0 and "ok" in proc.stdout, proc.stderr[-2000:]
+
+
+def test_trajectory_memory_bomb_is_refused_quickly():
+    with pytest.raises(ValueError, match="trajectory cells"):
+        Params(ds=100000, vmin=0.01, vmax=100.0, vstep=0.01)
+    with pytest.raises(ValueError, match="ds: expected an integer <= 100000"):
+        Params(ds=2**64)
+
+
+def test_rust_allocation_failure_is_a_memory_error():
+    proc = _child("""
+        import numpy as np
+        from seqslam_rs import match
+        R = np.broadcast_to(np.zeros((1, 1, 1), np.uint8), (10**6, 1000, 1000))
+        match(R, R)
+    """)
+    _ends_with(proc, "MemoryError", "frames")
+
+
+def test_kept_matrices_beyond_memory_are_a_memory_error():
+    M = np.broadcast_to(np.zeros((1, 1), np.float32), (10**6, 10**6))
+    with pytest.raises(MemoryError, match="keep_matrices"):
+        match_matrix(M, keep_matrices=True)
+
+
+def test_map_load_on_a_fifo_returns(tmp_path):
+    if not hasattr(os, "mkfifo"):
+        pytest.skip("no FIFOs on this platform")
+    os.mkfifo(tmp_path / "f.map")
+    proc = _child(f"""
+        from seqslam_rs import Map
+        Map.load({str(tmp_path / 'f.map')!r})
+    """, timeout=30)
+    _ends_with(proc, "ValueError", "regular file")
+
+
+def test_sigint_during_a_long_match_stops_within_half_a_second():
+    # The child measures the time from its own SIGINT to the KeyboardInterrupt.
+    proc = _child("""
+        import os, signal, threading, time
+        import numpy as np
+        from seqslam_rs import match
+        rng = np.random.default_rng(0)
+        R = rng.integers(0, 256, (6000, 32, 64), dtype=np.uint8)
+        sent = []
+        def fire():
+            time.sleep(1.0)
+            sent.append(time.perf_counter())
+            os.kill(os.getpid(), signal.SIGINT)
+        threading.Thread(target=fire, daemon=True).start()
+        try:
+            match(R, R, progress=False)
+            print("finished before the signal")
+        except KeyboardInterrupt:
+            print(f"latency {time.perf_counter() - sent[0]:.3f}")
+    """)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = proc.stdout.strip()
+    assert out.startswith("latency"), out
+    assert float(out.split()[1]) < 0.5, out
+
+
+# --- extreme finite values ---------------------------------------------------------------
+
+def test_scaled_matrices_match_like_the_original():
+    rng = np.random.default_rng(1)
+    M = rng.random((80, 60), dtype=np.float32)
+    base = match_matrix(M, ds=5)
+    for k in (1e3, 1e20, 1e30, 1e36):
+        r = match_matrix(M * np.float32(k), ds=5)
+        np.testing.assert_array_equal(r.reference_index, base.reference_index)
+        np.testing.assert_allclose(r.score, base.score, rtol=1e-5)
+    with pytest.raises(ValueError, match="magnitude"):
+        match_matrix(M * np.float32(1e20), preset="openseqslam", ds=4)
+
+
+@pytest.mark.parametrize("simd", _core.simd_levels())
+def test_normalisation_of_float32_extremes_is_finite(simd):
+    X = np.full((40, 70), 3e38, np.float32)
+    X[::2] = -3e38
+    out = _core.normalise_neighbourhood(X, 10, "paper", 1e-6, simd, 1)
+    assert np.isfinite(out).all()
+    np.testing.assert_allclose(out, oracle.normalise_neighbourhood(X, 10, "paper"), rtol=1e-5)
+
+
+def test_patch_normalisation_is_scale_free_for_float_frames():
+    rng = np.random.default_rng(2)
+    fr = rng.random((3, 16, 24))
+    want = _core.patch_normalise(fr, 8, "paper", "float32", 1)
+    for k in (1e155, 1e300, 1e-300, 1e-160):
+        got = _core.patch_normalise(fr * k, 8, "paper", "float32", 1)
+        np.testing.assert_allclose(got, want, atol=1e-5)
+
+
+def test_difference_matrix_refuses_non_finite_templates():
+    T = np.random.default_rng(3).random((5, 16), dtype=np.float32)
+    T[2, 3] = np.inf
+    with pytest.raises(ValueError, match=r"finite.*\[2, 3\]"):
+        _core.difference_matrix(T, T, 1.0, "auto", 1)
+
+
+# --- API strictness -------------------------------------------------------------------------
+
+def test_numpy_scalars_are_accepted():
+    rng = np.random.default_rng(4)
+    R = rng.integers(0, 256, (40, 16, 32), dtype=np.uint8)
+    a = match(R, R, ds=np.int64(6), vmin=np.float32(0.8), r_window=np.uint16(8))
+    b = match(R, R, ds=6, vmin=float(np.float32(0.8)), r_window=8)
+    assert a == b and type(a.params.ds) is int
+
+
+@pytest.mark.parametrize("kw", [{"ds": 2**64}, {"r_exclude": 2**64}, {"patch_size": 2**70},
+                                {"vmax": 10**400}, {"n_threads": 2**64}])
+def test_huge_integers_are_value_errors(kw):
+    with pytest.raises(ValueError, match=next(iter(kw))):
+        Params(**kw)
+
+
+def test_localizer_arguments_and_threads(tmp_path):
+    rng = np.random.default_rng(5)
+    fr = rng.integers(0, 256, (30, 32, 64), dtype=np.uint8)
+    m = Map.from_frames(fr, Params(ds=4))
+    with pytest.raises(ValueError, match="r_recent"):
+        Localizer(r_recent=2**64)
+    with pytest.raises(ValueError, match="r_recent"):
+        Localizer(r_recent=-1)
+    loc = Localizer(map=m)
+    loc._busy.acquire()  # as if another thread were inside step()
+    try:
+        with pytest.raises(RuntimeError, match="one Localizer per thread"):
+            loc.step(fr[0])
+    finally:
+        loc._busy.release()
+    # Real threads: every call either works or says what to do; nothing else escapes.
+    errors: list[BaseException] = []
+
+    def run():
+        for f in fr:
+            try:
+                loc.step(f)
+            except RuntimeError as e:
+                assert "one Localizer per thread" in str(e)
+            except BaseException as e:  # noqa: BLE001
+                errors.append(e)
+
+    ts = [threading.Thread(target=run) for _ in range(3)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+    assert not errors
+
+
+def test_crafted_result_files_are_value_errors(tmp_path):
+    rng = np.random.default_rng(6)
+    R = rng.integers(0, 256, (30, 16, 32), dtype=np.uint8)
+    good = match(R, R, ds=5).save(tmp_path / "r.npz")
+    assert MatchResult.load(good) is not None
+    with np.load(good) as z:
+        arrays = {k: z[k] for k in z.files}
+    cases = [
+        {**arrays, "meta": np.array("[1, 2]")},
+        {**arrays, "meta": np.array('{"format": "seqslam_rs.MatchResult"}')},
+        {**arrays, "score": np.zeros((2, 2))},
+        {**arrays, "matched": np.zeros(30, np.float32)},
+        {k: v for k, v in arrays.items() if k != "ratio"},
+        {**arrays, "difference": np.zeros((3, 3), np.float32)},
+        {**arrays, "bogus": np.zeros(1)},
+    ]
+    p = tmp_path / "bad.npz"
+    for c in cases:
+        np.savez(p, **c)
+        with pytest.raises(ValueError, match="bad.npz"):
+            MatchResult.load(p)
+    for data in (b"", b"PK\x03\x04garbage", b"\x93NUMPY" + b"\0" * 20):
+        p.write_bytes(data)
+        with pytest.raises(ValueError, match="bad.npz"):
+            MatchResult.load(p)
+
+
+def test_images_above_max_pixels_are_refused_from_the_header(tmp_path):
+    from seqslam_rs import io
+
+    # A PNG signature and an IHDR chunk claiming 100000 x 100000 pixels, nothing else.
+    ihdr = struct.pack(">II5B", 100_000, 100_000, 8, 2, 0, 0, 0)
+    bomb = b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + b"IHDR" + ihdr + b"\0" * 4
+    (tmp_path / "imgs").mkdir()
+    (tmp_path / "imgs" / "a.png").write_bytes(bomb)
+    cv2.imwrite(str(tmp_path / "imgs" / "b.png"), np.zeros((32, 64), np.uint8))
+    with pytest.raises(ValueError, match=r"a\.png is 100000x100000.*max_pixels"):
+        io.read_image(tmp_path / "imgs" / "a.png")
+    with pytest.raises(ValueError, match="max_pixels"):
+        io.load_folder(tmp_path / "imgs", progress=False)
+    with pytest.warns(UserWarning):
+        t = io.load_folder(tmp_path / "imgs", progress=False, skip_bad=True)
+    assert t.names == ["b.png"]
+    with pytest.raises(ValueError, match="max_pixels"):
+        io.load_folder(tmp_path / "imgs", progress=False, max_pixels=0)
+
+
+def test_image_size_parser_never_raises():
+    from seqslam_rs.imagesize import image_size
+
+    img = np.random.default_rng(7).integers(0, 256, (30, 40, 3), dtype=np.uint8)
+    rng = np.random.default_rng(8)
+    for ext in (".png", ".jpg", ".bmp", ".tif"):
+        data = cv2.imencode(ext, img)[1].tobytes()
+        assert image_size(data) == (40, 30), ext
+        for k in range(0, min(len(data), 400)):
+            assert image_size(data[:k]) in (None, (40, 30))
+        for _ in range(500):
+            bad = bytearray(data)
+            for i in rng.integers(0, min(len(bad), 300), 3):
+                bad[i] = int(rng.integers(0, 256))
+            r = image_size(bytes(bad))
+            assert r is None or (len(r) == 2 and all(isinstance(v, int) for v in r))
+
+
+# --- command line -----------------------------------------------------------------------------
+
+@pytest.fixture()
+def small_map(tmp_path):
+    rng = np.random.default_rng(9)
+    folder = tmp_path / "ref"
+    folder.mkdir()
+    for i, f in enumerate(rng.integers(0, 256, (20, 32, 64), dtype=np.uint8)):
+        cv2.imwrite(str(folder / f"{i:03d}.png"), f)
+    assert main(["learn", str(folder), "--out", str(tmp_path / "r.map"), "-q"]) == 0
+    return tmp_path
+
+
+@pytest.mark.parametrize("setting", ["window=centred", "patch_size=4", "enhance=openseqslam",
+                                     "ds=18446744073709551616"])
+def test_localise_bad_settings_are_usage_errors(small_map, setting, capsys):
+    t = small_map
+    code = main(["localise", "--map", str(t / "r.map"), str(t / "ref"), "--out", str(t / "o"),
+                 "--set", setting, "-q"])
+    assert code == 2, capsys.readouterr().err
+    assert not (t / "o").exists()
+
+
+def test_learn_refuses_parameters_localise_cannot_use(small_map, capsys):
+    t = small_map
+    code = main(["learn", str(t / "ref"), "--out", str(t / "c.map"), "--set", "window=centred", "-q"])
+    assert code == 2 and "window" in capsys.readouterr().err
+    assert not (t / "c.map").exists()
+
+
+def test_outputs_under_a_file_are_refused_before_work(small_map, capsys):
+    t = small_map
+    (t / "afile").write_text("x")
+    assert main(["match", str(t / "ref"), str(t / "ref"), "--out", str(t / "afile" / "sub"),
+                 "-q"]) == 2
+    assert "is not a folder" in capsys.readouterr().err
+    assert main(["learn", str(t / "ref"), "--out", str(t / "afile" / "m.map"), "-q"]) == 2
+    assert main(["localise", "--map", str(t / "r.map"), str(t / "ref"), "--out",
+                 str(t / "afile" / "o"), "-q"]) == 2
+
+
+def test_bad_map_files_are_usage_errors(small_map, capsys):
+    t = small_map
+    (t / "d.map").mkdir()
+    (t / "z.map").write_bytes(b"")
+    for m in ("d.map", "z.map", "missing.map"):
+        assert main(["localise", "--map", str(t / m), str(t / "ref"), "--out", str(t / "o"),
+                     "-q"]) == 2
+        assert m in capsys.readouterr().err
+
+
+def test_non_utf8_config_and_ground_truth_name_the_file(small_map, capsys):
+    t = small_map
+    (t / "bad.toml").write_bytes(b"ds = 5\n\xff\xfe\n")
+    assert main(["match", str(t / "ref"), str(t / "ref"), "--out", str(t / "o"), "--config",
+                 str(t / "bad.toml"), "-q"]) == 2
+    assert "bad.toml" in capsys.readouterr().err
+    (t / "gt.csv").write_bytes(b"reference,query\n0,0\n\xff\n")
+    code = main(["match", str(t / "ref"), str(t / "ref"), "--out", str(t / "o2"), "--gt",
+                 str(t / "gt.csv"), "-q"])
+    assert code == 2 and "gt.csv" in capsys.readouterr().err
+
+
+def test_bomb_config_is_a_usage_error(small_map, capsys):
+    t = small_map
+    (t / "bomb.toml").write_text("ds = 100000\nvmin = 0.01\nvmax = 100.0\nvstep = 0.01\n")
+    assert main(["match", str(t / "ref"), str(t / "ref"), "--out", str(t / "o"), "--config",
+                 str(t / "bomb.toml"), "-q"]) == 2
+    assert "trajectory cells" in capsys.readouterr().err
+
+
+def test_interrupt_after_the_output_is_complete_says_so(tmp_path, capsys):
+    from seqslam_rs import cli
+
+    def command() -> int:
+        cli._mark_completed(tmp_path / "out")
+        raise KeyboardInterrupt
+
+    assert cli.run_command(command, debug=False) == 130
+    assert "written in full" in capsys.readouterr().err
+    assert cli.run_command(lambda: (_ for _ in ()).throw(KeyboardInterrupt), debug=False) == 130
+    assert "no output was written" in capsys.readouterr().err
+
+
+def test_version_is_exposed():
+    assert seqslam_rs.__version__
