@@ -150,14 +150,25 @@ fn check_finite<T: Copy + Into<f64>>(
     Ok(())
 }
 
+/// The bound of a magnitude limit for messages ("" when it is float32's own range).
+fn magnitude(limit: f32) -> String {
+    if limit < f32::MAX {
+        format!(
+            " of magnitude <= {limit:e} (what the openseqslam normalisation computes in float32)"
+        )
+    } else {
+        String::new()
+    }
+}
+
 /// As [`check_finite`] for a query-major buffer `[n_query, n_ref]` of a user `[n_ref, n_query]`
 /// matrix, also refusing magnitudes above `limit`: the position is reported as
 /// `[reference, query]`.
 fn check_finite_matrix(qm: &[f32], n_ref: usize, name: &str, limit: f32) -> PyResult<()> {
     if let Some(i) = qm.iter().position(|v| !v.is_finite() || v.abs() > limit) {
         return Err(PyValueError::new_err(format!(
-            "{name}: expected finite values of magnitude <= {limit:e}, found {} at \
-             [reference, query] = [{}, {}]",
+            "{name}: expected finite values{}, found {} at [reference, query] = [{}, {}]",
+            magnitude(limit),
             qm[i],
             i % n_ref.max(1),
             i / n_ref.max(1)
@@ -403,9 +414,8 @@ impl<T: Copy + Into<f64> + Sync> Differences for ViewDifferences<'_, T> {
                     return Err(Error::invalid(
                         "matrix",
                         format!(
-                            "finite float32 values of magnitude <= {:e}, found {v} at \
-                             [reference, query] = [{c}, {q}]",
-                            self.limit
+                            "finite float32 values{}, found {v} at [reference, query] = [{c}, {q}]",
+                            magnitude(self.limit)
                         ),
                     ));
                 }
