@@ -68,6 +68,7 @@ DELEGATED: dict[str, tuple[str, bool, str]] = {
     "study": ("seqslam_rs.studies", False, "experiments and parameter studies"),
     "learn": ("seqslam_rs.online_cli", True, "build a map for online localisation"),
     "localise": ("seqslam_rs.online_cli", True, "localise frames against a map, online"),
+    "view": ("seqslam_rs.view_cli", False, "browse the matches of a run in an HTML page"),
 }
 
 
@@ -100,6 +101,7 @@ examples:
   {PROG} match ref_frames/ query_frames/ --out results/
   {PROG} match day.mp4 night.mp4 --preset openseqslam --every 5 --out night-vs-day
   {PROG} match --preset paper --dump-config > params.toml
+  {PROG} view results/ --open
   {PROG} match --help
 
 exit codes: 0 success, 1 failure while processing, 2 bad usage, 130 interrupted.
@@ -297,6 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also store the [N, M] difference matrices in result.npz")
     o.add_argument("--plot", action="store_true",
                    help="also write matches.png (needs matplotlib; skipped when absent)")
+    o.add_argument("--html", action="store_true",
+                   help="also write index.html, a match browser to open from disk (see "
+                   f"{PROG} view --help)")
     _common(m)
     m.set_defaults(handler=_cmd_match)
 
@@ -1005,7 +1010,7 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
         gt_pair, gt_info = _load_ground_truth(args, ref, qry)
 
     t = time.perf_counter()
-    keep = bool(args.keep_matrices or args.plot)
+    keep = bool(args.keep_matrices or args.plot or args.html)
     result = _match_frames(args, ref.frames, qry.frames, params, keep)
     t_match = time.perf_counter() - t
     result.extra = {
@@ -1033,12 +1038,26 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
         "metrics": summary_metrics(result, *gt_pair) if gt_pair else None,
     })
     gt, tol = gt_pair if gt_pair else (None, 0)
+    page = _html_page(result, ref, qry, gt, tol, f"{args.reference} vs {args.query}") \
+        if args.html else None
     write_output(out, result, summary, overwrite=args.overwrite,
                  keep_matrices=args.keep_matrices, plot=args.plot, gt=gt, tolerance=tol,
-                 t_start=t_start)
+                 extra=page, t_start=t_start)
     if not quiet:
         _report_match(out, ref, qry, summary, t_match)
     return 0
+
+
+def _html_page(result: MatchResult, ref: Any, qry: Any, gt: Any, tolerance: float,
+               title: str) -> Callable[[Path], list[str]]:
+    """An ``extra`` writer of :func:`write_output`: the match browser ``index.html``."""
+    from .viewer import write_html
+
+    def write(folder: Path) -> list[str]:
+        write_html(folder / "index.html", result, ref, qry, gt, tolerance, title)
+        return ["index.html", "index_files/"]
+
+    return write
 
 
 def _check_execution(args: argparse.Namespace) -> None:
@@ -1052,9 +1071,10 @@ def _check_execution(args: argparse.Namespace) -> None:
         raise UsageError(str(e)) from e
     if args.scheduler is not None and args.workers is not None:
         raise UsageError("--scheduler and --workers: give one (a cluster, or a local one of N workers)")
-    if (args.scheduler is not None or args.workers is not None) and (args.keep_matrices or args.plot):
-        raise UsageError("--keep-matrices and --plot need the matrices, which a cluster run does "
-                         "not gather: run without --scheduler / --workers")
+    if (args.scheduler is not None or args.workers is not None) and (
+            args.keep_matrices or args.plot or args.html):
+        raise UsageError("--keep-matrices, --plot and --html need the matrices, which a cluster "
+                         "run does not gather: run without --scheduler / --workers")
 
 
 def _match_frames(args: argparse.Namespace, ref: np.ndarray, qry: np.ndarray, params: Params,
@@ -1204,7 +1224,8 @@ def _cmd_demo(args: argparse.Namespace, argv: list[str]) -> int:
             fh.write("query,reference\n")
             for q, r in route.truth_pairs():
                 fh.write(f"{int(q)},{int(r)}\n")
-        return ["frames/reference/", "frames/query/", "ground_truth.csv"]
+        files = ["frames/reference/", "frames/query/", "ground_truth.csv"]
+        return files + _html_page(result, ref, qry, gt, DEMO_TOLERANCE, summary["title"])(folder)
 
     small = len(ref) * len(qry) <= DEMO_KEEP_MATRICES
     write_output(out, result, summary, overwrite=args.overwrite, keep_matrices=small,
@@ -1227,6 +1248,7 @@ def _cmd_demo(args: argparse.Namespace, argv: list[str]) -> int:
               f"write {summary['timings']['write']:.2f} s)")
         print(f"  output: {shown} (matches.csv, result.npz, summary.json,{png} frames/, "
               "ground_truth.csv)")
+        print(f"  browse the matches: open {shown / 'index.html'} in a browser")
         print(f"  next: {PROG} match {shown / 'frames' / 'reference'} "
               f"{shown / 'frames' / 'query'} --gt {shown / 'ground_truth.csv'} "
               f"--tolerance {DEMO_TOLERANCE} --out my-first-match")

@@ -80,7 +80,8 @@ def _series(matches: Any) -> dict[str, Any]:
     return {"": matches}
 
 
-def _limits(m: np.ndarray) -> tuple[float, float]:
+def colour_limits(m: np.ndarray) -> tuple[float, float]:
+    """Colour limits of a matrix: its 1st and 99th percentiles of the finite cells."""
     fin = m[np.isfinite(m)]
     if fin.size == 0:
         return 0.0, 1.0
@@ -92,7 +93,7 @@ def _limits(m: np.ndarray) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def _pool(m: np.ndarray, max_pixels: int) -> np.ndarray:
+def pool_blocks(m: np.ndarray, max_pixels: int) -> np.ndarray:
     """Block means of ``m`` (ignoring non-finite cells) so that no side exceeds ~max_pixels."""
     n, k = m.shape
     fr, fc = max(1, math.ceil(n / max_pixels)), max(1, math.ceil(k / max_pixels))
@@ -174,8 +175,8 @@ def plot_difference_matrix(
         m = np.asarray(m, dtype=np.float32)
         if m.ndim != 2:
             raise ValueError(f"{name}: expected a matrix [N, M], got shape {m.shape}")
-        vmin, vmax = _limits(m)
-        shown = np.ma.masked_invalid(_pool(m, max_pixels))
+        vmin, vmax = colour_limits(m)
+        shown = np.ma.masked_invalid(pool_blocks(m, max_pixels))
         im = ax.imshow(
             shown,
             origin="lower",

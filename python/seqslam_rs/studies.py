@@ -694,6 +694,7 @@ class _Report:
         self.lines: list[str] = [f"# {title}", ""]
         self.tables: list[str] = []
         self.figures: list[str] = []
+        self.pages: list[str] = []
 
     def h(self, text: str, level: int = 2) -> None:
         self.lines += ["#" * level + " " + text, ""]
@@ -733,8 +734,27 @@ class _Report:
         self.figures.append(fn)
         self.lines += [f"![{caption}]({fn})", "", f"*{caption}*", ""]
 
+    def browser(self, runs: Sequence[tuple[str, MatchResult, Any, Any, Any]], tolerance: float) -> None:
+        """One match-browser page (:mod:`seqslam_rs.viewer`) per ``(label, result,
+        reference, query, ground truth)`` run in ``pages/``, linked from the report."""
+        from .viewer import write_html
+
+        if not runs:
+            return
+        (self.out / "pages").mkdir(exist_ok=True)
+        links = []
+        for i, (label, r, ref, qry, gt) in enumerate(runs):
+            fn = f"pages/run{i}.html"
+            write_html(self.out / fn, r, ref, qry, gt, tolerance, title=f"{self.study}: {label}")
+            self.pages.append(fn)
+            links.append(f"[{label}]({fn})")
+        self.h("Match browser")
+        self.p("One page per run to browse every query (its frame, the matched and the true "
+               "reference, the trajectory; keys left/right and n/p): " + ", ".join(links) + ".")
+
     def write(self, results: dict[str, Any]) -> dict[str, Any]:
-        results["files"] = {"report": "report.md", "tables": self.tables, "figures": self.figures}
+        results["files"] = {"report": "report.md", "tables": self.tables, "figures": self.figures,
+                            "pages": self.pages}
         (self.out / "report.md").write_text("\n".join(self.lines).rstrip() + "\n", encoding="utf-8")
         text = json.dumps(_jsonable(results), indent=1)
         # one line per list of scalars: readable, and a tenth of the size
@@ -1012,6 +1032,7 @@ def blur(
     evals_end: dict[str, ev.Evaluation] = {}
     evals_c: dict[str, ev.Evaluation] = {}
     results_by_label: dict[str, MatchResult] = {}
+    pages: list[tuple[str, MatchResult, Any, Any, Any]] = []
     x_by_label: dict[str, np.ndarray] = {}
     loaded = []
     for ms in tqdm(exps, desc="exposures", disable=not st.progress):
@@ -1021,6 +1042,7 @@ def blur(
         gt_end = _truth(st, loader, ref, q, "end", mpf)
         gt_c = _truth(st, loader, ref, q, "centre", mpf)
         r, secs = _match(ref.frames, q.frames, p, keep)
+        pages.append((f"{_num_str(ms)} ms", r, ref, q, gt_c))
         e_end = _evaluate(r, gt_end, st, mpf)
         e_c = _evaluate(r, gt_c, st, mpf)
         lab = f"{_num_str(ms)} ms"
@@ -1197,6 +1219,7 @@ def blur(
         "- Errors are in reference frames (one reference frame = "
         f"{st.every} video frame(s)); lags in video frames.",
     )
+    rep.browser(pages, st.tolerance)
     res = _meta("blur", cmd, py, st, t0)
     res.update(
         {"inputs": inputs, "fps": native, "metres_per_frame": mpf, "params": p.to_dict(), "runs": runs}
@@ -1356,6 +1379,8 @@ def daynight(
                 "Figs. 6-7).",
             )
     _definitions(rep, st)
+    rep.browser([(lab, results[lab], ref, q, gts[lab])
+                 for (lab, q) in zip(results, [q for _, q in loaded])], st.tolerance)
     res = _meta("daynight", cmd, py, st, t0)
     res.update({"inputs": inputs, "params": p.to_dict(), "runs": runs})
     return rep.write(res)
@@ -1600,6 +1625,7 @@ def sweep(
     )
     runs = []
     evals: dict[str, ev.Evaluation] = {}
+    pages: list[tuple[str, MatchResult, Any, Any, Any]] = []
     labels = [f"{v[0]}x{v[1]}" if param == "size" else _num_str(v) for v in vals]
     cache: dict[tuple[int, int], tuple[_Loader, _Loaded, _Loaded, gtm.GroundTruth]] = {}
     mats: dict[str, np.ndarray] = {}
@@ -1644,6 +1670,7 @@ def sweep(
         else:
             r = match(ref.frames, qry.frames, params=p, keep_matrices=bool(st.ks))
         secs = time.perf_counter() - t1
+        pages.append((str(lab), r, ref, qry, gt))
         e = _evaluate(r, gt, st)
         evals[lab] = e
         runs.append(
@@ -1717,6 +1744,7 @@ def sweep(
         "Precision-recall for every value.",
     )
     _definitions(rep, st)
+    rep.browser(pages, st.tolerance)
     res = _meta("sweep", cmd, py, st, t0)
     res.update(
         {"inputs": inputs, "param": param, "stage": stage, "base_params": base.to_dict(), "runs": runs}
@@ -1845,6 +1873,7 @@ def compare(
             f"{lab}: matches over the ground truth at the max-recall-without-large-errors threshold.",
         )
     _definitions(rep, st)
+    rep.browser([(lab, results[lab], ref, qry, gt) for lab in results], st.tolerance)
     res = _meta("compare", cmd, py, st, t0)
     res.update({"inputs": inputs, "runs": runs})
     return rep.write(res)

@@ -1,0 +1,181 @@
+"""``seqslam-rs view RESULT_DIR``: the HTML match browser (:mod:`seqslam_rs.viewer`) of a
+``match``, ``demo`` or ``localise`` output folder.
+
+The run is rebuilt from the folder: ``result.npz`` (or ``matches.csv`` for ``localise``)
+and ``summary.json``; the frames are read again from the sources the summary names (a
+demo's from its ``frames/`` folder), with the same preprocessing; when ``result.npz``
+holds no matrices they are recomputed from the frames (the same bits, see
+docs/algorithm.md). The ground truth of the summary is loaded again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from .cli import PROG, UsageError, _ArgError, _common, _error, _Parser, _warn, run_command
+
+__all__ = ["main"]
+
+_EPILOG = f"""\
+RESULT_DIR is an output folder of `{PROG} match`, `{PROG} demo` or `{PROG} localise`. The
+page (default RESULT_DIR/index.html, with its images in index_files/ beside it) opens from
+disk in any browser, without a server or the internet.
+
+In the page: left/right = previous/next query (within the filter), n/p = next/previous
+wrong match, click a matrix column to select that query; the selection is the address
+fragment #q=J (0-based), so a view can be linked.
+
+examples:
+  {PROG} view results/ --open
+  {PROG} view nordland/ --out nordland.html
+  {PROG} match summer/ winter/ --gt aligned --out nordland --html   # written with the run
+"""
+
+
+def _parser() -> _Parser:
+    p = _Parser(prog=f"{PROG} view", formatter_class=argparse.RawDescriptionHelpFormatter,
+                epilog=_EPILOG, description="Browse the matches of a run in an HTML page.")
+    p.add_argument("result", metavar="RESULT_DIR", help="output folder of match, demo or localise")
+    p.add_argument("--out", "-o", metavar="FILE", help="page to write (default RESULT_DIR/index.html)")
+    p.add_argument("--open", action="store_true", help="open the page in the default browser")
+    _common(p)
+    return p
+
+
+def _summary(folder: Path) -> dict[str, Any]:
+    try:
+        s = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise UsageError(f"RESULT_DIR: {folder} has no summary.json (not a {PROG} output folder)") from None
+    except (OSError, ValueError) as e:
+        raise UsageError(f"RESULT_DIR: cannot read {folder / 'summary.json'}: {e}") from None
+    if not isinstance(s, dict) or s.get("command") not in ("match", "demo", "localise"):
+        raise UsageError(f"RESULT_DIR: {folder} is not the output of match, demo or localise")
+    return s
+
+
+def _frames(folder: Path, summary: dict, name: str, quiet: bool) -> Any:
+    """The traverse ``name`` as the run loaded it, or None (with a warning) if it is gone."""
+    from .camera import Preprocess
+    from .io import load_traverse
+
+    info = summary.get("inputs", {}).get(name, {})
+    pre = summary.get("preprocess") or {}
+    source = folder / "frames" / name if info.get("kind") == "synthetic" else info.get("source")
+    if source is None:
+        return None
+    try:
+        p = Preprocess(size=tuple(pre.get("size", (64, 32))),
+                       crop=tuple(pre["crop"]) if pre.get("crop") else None,
+                       interpolation=pre.get("interpolation", "area"))
+        return load_traverse(os.path.expanduser(str(source)), p, every=int(pre.get("every", 1)),
+                             progress=not quiet)
+    except (OSError, ValueError) as e:
+        if not quiet:
+            _warn(f"the {name} frames are not shown: {e}")
+        return None
+
+
+def _ground_truth(folder: Path, summary: dict, ref: Any, qry: Any) -> tuple[Any, float]:
+    from .cli import _load_ground_truth
+
+    info = summary.get("ground_truth")
+    if not info or ref is None or qry is None:
+        return None, 0
+    spec = info["source"]
+    if summary["command"] == "demo":
+        spec = str(folder / spec)
+    args = SimpleNamespace(gt=spec, gt_format=info.get("format", "auto"),
+                           tolerance=info.get("tolerance"), gt_one_based=info.get("one_based", False),
+                           reference=summary["inputs"]["reference"].get("source"),
+                           query=summary["inputs"]["query"].get("source"),
+                           every=int((summary.get("preprocess") or {}).get("every", 1)))
+    if summary["command"] == "demo":
+        args.reference = args.query = None
+    try:
+        return _load_ground_truth(args, ref, qry)[0]
+    except UsageError as e:
+        _warn(f"the ground truth is not shown: {e}")
+        return None, 0
+
+
+def _localise_result(folder: Path, summary: dict) -> Any:
+    """A MatchResult from a localise folder's matches.csv (no matrices)."""
+    from .params import Params
+    from .result import MatchResult
+
+    with open(folder / "matches.csv", newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    num = lambda v: float(v) if v not in ("", None) else np.nan  # noqa: E731
+    return MatchResult(
+        reference_index=np.array([int(r["reference"]) for r in rows], np.int64),
+        velocity=np.array([num(r["velocity"]) for r in rows], np.float32),
+        score=np.array([num(r["score"]) for r in rows], np.float32),
+        ratio=np.array([num(r["ratio"]) for r in rows], np.float32),
+        matched=np.array([r["matched"] == "1" for r in rows], bool),
+        params=Params.from_dict(summary["params"]),
+        n_reference=int(summary["map"]["templates"]),
+    ), [r["name"] for r in rows]
+
+
+def write_page(folder: Path, out: Path, quiet: bool = True) -> Path:
+    """Writes the page of the output folder ``folder`` to ``out``; returns ``out``."""
+    from .result import MatchResult
+    from .viewer import write_html
+
+    summary = _summary(folder)
+    if summary["command"] == "localise":
+        result, names = _localise_result(folder, summary)
+        return write_html(out, result, None, None, title=f"localise: {folder.name}",
+                          query_names=names)
+    try:
+        result = MatchResult.load(folder / "result.npz")
+    except FileNotFoundError:
+        raise UsageError(f"RESULT_DIR: {folder} has no result.npz") from None
+    ref, qry = _frames(folder, summary, "reference", quiet), _frames(folder, summary, "query", quiet)
+    if result.difference is None and ref is not None and qry is not None:
+        from .matching import match
+
+        result = match(ref.frames, qry.frames, params=result.params, keep_matrices=True,
+                       progress=not quiet)
+    gt, tol = _ground_truth(folder, summary, ref, qry)
+    return write_html(out, result, ref, qry, gt, tol, title=summary.get("title") or folder.name)
+
+
+def _view(args: argparse.Namespace) -> int:
+    folder = Path(os.path.expanduser(args.result))
+    if not folder.is_dir():
+        raise UsageError(f"RESULT_DIR: {folder} is not a folder")
+    out = Path(args.out) if args.out else folder / "index.html"
+    if not out.parent.is_dir():
+        raise UsageError(f"--out: the folder {out.parent} does not exist")
+    page = write_page(folder, out, quiet=args.quiet)
+    if not args.quiet:
+        print(f"wrote {page} ({page.stat().st_size / 2**20:.1f} MiB)")
+    if args.open:
+        import webbrowser
+
+        webbrowser.open(page.resolve().as_uri())
+    return 0
+
+
+def main(argv: Sequence[str]) -> int:
+    """Entry point of ``seqslam-rs view``; returns the exit code."""
+    rest = list(argv)
+    try:
+        args = _parser().parse_args(rest)
+    except _ArgError as e:
+        _error(f"{e} (see: {e.prog} --help)")
+        return 2
+    except SystemExit as e:  # --help
+        return e.code if isinstance(e.code, int) else 0
+    return run_command(lambda: _view(args), "--debug" in rest)

@@ -1,0 +1,479 @@
+"""A self-contained HTML page to browse the matches of one run, query by query.
+
+:func:`write_html` writes ``page.html`` and one sibling folder ``page_files/`` (the frame and
+template sheets as PNG). The page needs no server, no internet and no script from
+elsewhere: open it from disk. It shows the difference and normalised matrices (block
+means when a side exceeds ``max_side`` cells, with the value under the pointer), the matches
+on them coloured correct / wrong / not matched, and for the selected query its frame, the
+matched and the true reference frames, their templates, score, ratio, velocity and the
+chosen trajectory on a zoomed crop of the normalised matrix; with ground truth the PR
+curve with the current threshold marked.
+
+The selection is the URL fragment ``#q=J`` (0-based query index), so a view can be linked;
+the element ``#selection`` carries ``data-query``, ``data-reference`` and ``data-correct``
+(``true``, ``false``, or empty without truth for that query). Keys: left/right = previous /
+next query (within the filter), n/p = next / previous wrong match.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from . import _core
+from .evaluate import correct_matches, precision_recall
+from .groundtruth import GroundTruth
+from .plots import colour_limits, pool_blocks
+from .result import MatchResult, atomic_write
+
+__all__ = ["write_html", "CROP_HALF_WIDTH"]
+
+#: Reference frames on each side of the match in the zoomed crop of the matrix.
+CROP_HALF_WIDTH = 20
+_SHEET_COLUMNS = 64
+_MAX_PR_POINTS = 1000
+
+
+def _frames_of(x: Any, name: str) -> np.ndarray | None:
+    """uint8 ``[N, H, W]`` frames of an array or a Traverse (``.frames``), or None."""
+    if x is None:
+        return None
+    frames = np.asarray(getattr(x, "frames", x))
+    if frames.ndim != 3 or frames.dtype != np.uint8:
+        raise ValueError(f"{name}: expected grey uint8 frames [N, H, W] or a Traverse, got "
+                         f"{frames.dtype} {frames.shape}")
+    return frames
+
+
+def _sheet(images: np.ndarray) -> np.ndarray:
+    """Images ``[N, h, w]`` tiled row-major into ``_SHEET_COLUMNS`` columns."""
+    n, h, w = images.shape
+    rows = math.ceil(n / _SHEET_COLUMNS)
+    out = np.zeros((rows * h, _SHEET_COLUMNS * w), np.uint8)
+    for i in range(n):
+        r, c = divmod(i, _SHEET_COLUMNS)
+        out[r * h:(r + 1) * h, c * w:(c + 1) * w] = images[i]
+    return out
+
+
+def _template_images(frames: np.ndarray, result: MatchResult) -> np.ndarray:
+    """The patch-normalised templates of ``frames`` as viewable grey images (z = 0 is 128)."""
+    p = result.params
+    t = _core.patch_normalise(frames, p.patch_size, p.patch_mode, p.template_dtype, 1)
+    t = np.asarray(t, np.float32).reshape(frames.shape)
+    if p.template_dtype == "float32":
+        t = 128 + 16 * t
+    elif p.patch_mode == "openseqslam":  # 127 + round(z)
+        t = 128 + 16 * (t - 127)
+    return np.clip(np.round(t), 0, 255).astype(np.uint8)
+
+
+def _b64(a: np.ndarray) -> str:
+    return base64.b64encode(np.ascontiguousarray(a, "<f4").tobytes()).decode("ascii")
+
+
+def _png_uri(img: np.ndarray) -> str:
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:  # pragma: no cover - OpenCV always encodes a uint8 image
+        raise RuntimeError("cannot encode PNG")
+    return "data:image/png;base64," + base64.b64encode(buf.tobytes()).decode("ascii")
+
+
+def _matrix(name: str, m: np.ndarray, max_side: int) -> dict[str, Any]:
+    """One matrix for the page: a grey PNG (rows = reference) and the values shown on hover."""
+    m = np.asarray(m, np.float32)
+    lo, hi = colour_limits(m)
+    shown = pool_blocks(m, max_side)
+    grey = np.where(np.isfinite(shown), shown, hi)
+    grey = np.clip((grey - lo) / (hi - lo) * 255, 0, 255).astype(np.uint8)
+    return {
+        "name": name, "rows": int(m.shape[0]), "cols": int(m.shape[1]),
+        "step_r": math.ceil(m.shape[0] / shown.shape[0]),
+        "step_c": math.ceil(m.shape[1] / shown.shape[1]),
+        "shape": list(shown.shape), "values": _b64(shown), "png": _png_uri(grey),
+        "lo": lo, "hi": hi,
+    }
+
+
+def _crops(m: np.ndarray, ref: np.ndarray, q_offsets: list[int]) -> str:
+    """``[M, L, 2h + 1]`` float32 crops of ``m`` around each match (NaN outside, and for
+    queries without a match), base64."""
+    n, n_query = m.shape
+    h = CROP_HALF_WIDTH
+    rr = ref[:, None] + np.arange(-h, h + 1)[None, :]
+    qq = np.arange(n_query)[:, None] + np.asarray(q_offsets)[None, :]
+    ok = (ref[:, None, None] >= 0) & (rr[:, None, :] >= 0) & (rr[:, None, :] < n) \
+        & (qq[:, :, None] >= 0) & (qq[:, :, None] < n_query)
+    vals = m[np.clip(rr, 0, n - 1)[:, None, :], np.clip(qq, 0, n_query - 1)[:, :, None]]
+    return _b64(np.where(ok, vals, np.nan).astype(np.float32))
+
+
+def _nullable(a: np.ndarray) -> list[float | None]:
+    return [None if not np.isfinite(v) else round(float(v), 6) for v in a]
+
+
+def _truth(result: MatchResult, gt: GroundTruth | None, tolerance: float
+           ) -> tuple[list[int], list[bool | None], dict[str, Any] | None]:
+    """Per query: the true reference nearest to the match (-1 without truth), whether the
+    match is correct (None without truth), and the PR curve."""
+    m = len(result)
+    if gt is None:
+        return [-1] * m, [None] * m, None
+    if gt.n_query != m:
+        raise ValueError(f"ground_truth: expected {m} queries like the result, got {gt.n_query}")
+    ok = correct_matches(result, gt, tolerance)
+    near, correct = [], []
+    for j, refs in enumerate(gt.references):
+        if refs.size == 0:
+            near.append(-1)
+            correct.append(None)
+            continue
+        r = int(result.reference_index[j])
+        near.append(int(refs[np.argmin(np.abs(refs - r))]) if r >= 0 else int(refs[0]))
+        correct.append(bool(ok[j]))
+    curve = precision_recall(result, gt, tolerance=tolerance)
+    keep = np.unique(np.linspace(0, len(curve.recall) - 1,
+                                 min(len(curve.recall), _MAX_PR_POINTS)).astype(int))
+    thr = result.params.threshold
+    below = curve.values < thr if result.params.criterion == "score" else curve.values <= thr
+    at = int(np.flatnonzero(below)[-1]) if below.any() else 0
+    pr = {"recall": [float(x) for x in curve.recall[keep]],
+          "precision": [float(x) for x in curve.precision[keep]],
+          "at": [float(curve.recall[at]), float(curve.precision[at])],
+          "statistic": curve.statistic}
+    return near, correct, pr
+
+
+def _json_for_script(data: Any) -> str:
+    # Inside <script>, "</" would end the element: escape "<" (and keep the JSON ASCII).
+    return json.dumps(data, ensure_ascii=True, allow_nan=False).replace("<", "\\u003c")
+
+
+def write_html(
+    path: str | os.PathLike,
+    result: MatchResult,
+    reference: Any = None,
+    query: Any = None,
+    ground_truth: GroundTruth | None = None,
+    tolerance: float = 0,
+    title: str = "",
+    reference_names: list[Any] | None = None,
+    query_names: list[Any] | None = None,
+    max_side: int = 600,
+) -> Path:
+    """Writes the page ``path`` (and its folder ``<stem>_files/``) for ``result``.
+
+    Args:
+        path: the HTML file to write (its parent must exist).
+        result: the run; with ``keep_matrices=True`` the page shows the matrices too.
+        reference, query: the grey uint8 frames ``[N, H, W]`` / ``[M, H, W]`` that were
+            matched (arrays or :class:`~seqslam_rs.io.Traverse`), or None to leave them out.
+        ground_truth: per-query truth (0-based), or None.
+        tolerance: frames within which a match counts as correct.
+        title: shown at the top (escaped).
+        reference_names, query_names: file names or frame numbers shown with the frames
+            (default: those of the Traverses, else the indices).
+        max_side: matrices with a side above this many cells are shown as block means.
+
+    Returns the path of the page.
+    """
+    path = Path(path)
+    ref_frames, qry_frames = _frames_of(reference, "reference"), _frames_of(query, "query")
+    m = len(result)
+    if qry_frames is not None and len(qry_frames) != m:
+        raise ValueError(f"query: expected {m} frames like the result, got {len(qry_frames)}")
+    if ref_frames is not None and len(ref_frames) != result.n_reference:
+        raise ValueError(f"reference: expected {result.n_reference} frames like the result, "
+                         f"got {len(ref_frames)}")
+    traj = _core.trajectories(result.params.to_core())
+    near, correct, pr = _truth(result, ground_truth, tolerance)
+    files = path.parent / f"{path.stem}_files"
+    sheets: dict[str, Any] = {}
+    for name, frames in (("reference", ref_frames), ("query", qry_frames)):
+        if frames is None:
+            continue
+        files.mkdir(exist_ok=True)
+        for kind, images in (("frames", frames), ("templates", _template_images(frames, result))):
+            fname = f"{name}_{kind}.png"
+            cv2.imwrite(str(files / fname), _sheet(images))
+            sheets[f"{name}_{kind}"] = f"{files.name}/{fname}"
+        sheets[f"{name}_size"] = [int(frames.shape[2]), int(frames.shape[1])]
+    matrices = [_matrix(n, a, max_side) for n, a in (("difference", result.difference),
+                                                      ("normalised", result.normalised))
+                if a is not None]
+    crop_src = result.normalised if result.normalised is not None else result.difference
+    names = {
+        "reference": [str(x) for x in (reference_names or getattr(reference, "names", None) or [])],
+        "query": [str(x) for x in (query_names or getattr(query, "names", None) or [])],
+    }
+    data = {
+        "title": title,
+        "n_reference": result.n_reference,
+        "n_query": m,
+        "params": result.params.to_dict(),
+        "tolerance": tolerance,
+        "reference_index": [int(x) for x in result.reference_index],
+        "score": _nullable(result.score),
+        "ratio": _nullable(result.ratio),
+        "velocity": _nullable(result.velocity),
+        "matched": [bool(x) for x in result.matched],
+        "truth": near,
+        "correct": correct,
+        "pr": pr,
+        "trajectories": traj,
+        "matrices": matrices,
+        "crop": None if crop_src is None else {
+            "half": CROP_HALF_WIDTH, "values": _crops(np.asarray(crop_src, np.float32),
+                                                      result.reference_index,
+                                                      traj["query_offsets"]),
+            "lo": matrices[-1]["lo"], "hi": matrices[-1]["hi"]},
+        "sheets": sheets,
+        "sheet_columns": _SHEET_COLUMNS,
+        "names": names,
+    }
+    page = _PAGE.replace("__TITLE__", html.escape(title or "seqslam_rs matches")).replace(
+        "__DATA__", _json_for_script(data))
+    return atomic_write(path, lambda f: f.write(page.encode("utf-8")))
+
+
+_PAGE = """<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<link rel="icon" href="data:,">
+<title>__TITLE__</title>
+<style>
+body{font:14px system-ui,sans-serif;margin:12px;color:#222}
+h1{font-size:18px;margin:0 0 8px}
+#top{display:flex;gap:16px;flex-wrap:wrap;align-items:flex-start}
+.panel{border:1px solid #ccc;padding:6px;border-radius:4px}
+.panel h2{font-size:13px;margin:0 0 4px}
+canvas{image-rendering:pixelated;display:block}
+.frames{display:flex;gap:10px;flex-wrap:wrap}
+.frame{text-align:center;font-size:12px}
+.sprite{background-repeat:no-repeat;image-rendering:pixelated;border:1px solid #999}
+#selection{font-weight:600;margin:6px 0}
+#tip{position:fixed;pointer-events:none;background:#ffe;border:1px solid #999;padding:2px 4px;
+font-size:12px;display:none}
+.legend span{display:inline-block;width:10px;height:10px;margin:0 3px 0 10px}
+</style></head><body>
+<h1>__TITLE__</h1>
+<div id="controls">
+ <button id="prev">&larr; previous</button> <button id="next">next &rarr;</button>
+ <label><input type="radio" name="filter" value="all" checked> all queries</label>
+ <label><input type="radio" name="filter" value="wrong"> wrong matches</label>
+ <label><input type="radio" name="filter" value="unmatched"> not matched</label>
+ <span id="counts"></span>
+ <span class="legend"><span style="background:#1a9850"></span>correct<span
+ style="background:#d73027"></span>wrong<span style="background:#4575b4"></span>matched (no
+ truth)<span style="background:#aaa"></span>not matched</span>
+</div>
+<div id="selection" data-query="" data-reference="" data-correct=""></div>
+<div id="top">
+ <div id="matrices" style="display:flex;gap:10px"></div>
+ <div class="panel"><h2>trajectory (normalised matrix, zoom)</h2><canvas id="crop"></canvas></div>
+ <div class="panel" id="prpanel"><h2>precision-recall</h2>
+  <canvas id="pr" width="260" height="220"></canvas></div>
+</div>
+<div class="panel frames" id="frames" style="margin-top:10px"></div>
+<p style="font-size:12px;color:#555">Keys: &larr;/&rarr; previous/next query, n/p next/previous
+wrong match. The selection is in the address (#q=index, 0-based). Matrices: rows = reference,
+columns = query.</p>
+<div id="tip"></div>
+<script id="data" type="application/json">__DATA__</script>
+<script>
+"use strict";
+const D = JSON.parse(document.getElementById("data").textContent);
+const M = D.n_query;
+function f32(s) {
+  const b = atob(s), u = new Uint8Array(b.length);
+  for (let i = 0; i < b.length; i++) u[i] = b.charCodeAt(i);
+  return new Float32Array(u.buffer);
+}
+const crop = D.crop ? f32(D.crop.values) : null;
+const L = D.trajectories.query_offsets.length;
+let q = 0;
+function isWrong(j) { return D.matched[j] && D.correct[j] === false; }
+function inFilter(j) {
+  const f = document.querySelector("input[name=filter]:checked").value;
+  return f === "all" || (f === "wrong" && isWrong(j)) || (f === "unmatched" && !D.matched[j]);
+}
+function step(from, dir, test) {
+  for (let j = from + dir; j >= 0 && j < M; j += dir) if (test(j)) return j;
+  return from;
+}
+function colour(j) {
+  if (!D.matched[j]) return "#aaa";
+  if (D.correct[j] === true) return "#1a9850";
+  if (D.correct[j] === false) return "#d73027";
+  return "#4575b4";
+}
+function fmt(v) { return v === null ? "n/a" : Number(v).toPrecision(4); }
+function go(j) { if (j >= 0 && j < M) location.hash = "q=" + j; }
+function fromHash() {
+  const m = /q=(\\d+)/.exec(location.hash);
+  const j = m ? parseInt(m[1], 10) : 0;
+  q = Math.min(Math.max(j, 0), M - 1);
+  render();
+}
+const tip = document.getElementById("tip");
+function drawMatrices() {
+  const box = document.getElementById("matrices");
+  for (const mat of D.matrices) {
+    const panel = document.createElement("div");
+    panel.className = "panel";
+    const note = mat.step_r > 1 || mat.step_c > 1 ?
+      " (block means of " + mat.step_r + "x" + mat.step_c + " cells)" : "";
+    panel.innerHTML = "<h2>" + mat.name + " matrix" + note + "</h2>";
+    const c = document.createElement("canvas");
+    const scale = Math.max(1, Math.floor(360 / Math.max(mat.shape[0], mat.shape[1])));
+    c.width = mat.shape[1] * scale; c.height = mat.shape[0] * scale;
+    c.id = "matrix-" + mat.name;
+    panel.appendChild(c); box.appendChild(panel);
+    const img = new Image();
+    const vals = f32(mat.values);
+    mat.draw = () => {
+      const g = c.getContext("2d");
+      g.imageSmoothingEnabled = false;
+      g.drawImage(img, 0, 0, c.width, c.height);
+      const sx = c.width / mat.cols, sy = c.height / mat.rows;
+      for (let j = 0; j < M; j++) {
+        const r = D.reference_index[j];
+        if (r < 0) continue;
+        g.fillStyle = colour(j);
+        g.fillRect(j * sx, r * sy, Math.max(1, sx), Math.max(1, sy));
+      }
+      g.strokeStyle = "#ff0"; g.lineWidth = 1;
+      g.beginPath(); g.moveTo((q + 0.5) * sx, 0); g.lineTo((q + 0.5) * sx, c.height); g.stroke();
+    };
+    img.onload = mat.draw;
+    img.src = mat.png;
+    c.addEventListener("mousemove", e => {
+      const rect = c.getBoundingClientRect();
+      const col = Math.floor((e.clientX - rect.left) / c.width * mat.cols);
+      const row = Math.floor((e.clientY - rect.top) / c.height * mat.rows);
+      if (col < 0 || row < 0 || col >= mat.cols || row >= mat.rows) return;
+      const v = vals[Math.floor(row / mat.step_r) * mat.shape[1] + Math.floor(col / mat.step_c)];
+      tip.style.display = "block";
+      tip.style.left = (e.clientX + 12) + "px"; tip.style.top = (e.clientY + 12) + "px";
+      tip.textContent = "reference " + row + ", query " + col + ": " + fmt(v) +
+        (mat.step_r > 1 || mat.step_c > 1 ? " (block mean)" : "");
+    });
+    c.addEventListener("mouseleave", () => { tip.style.display = "none"; });
+    c.addEventListener("click", e => {
+      const rect = c.getBoundingClientRect();
+      go(Math.floor((e.clientX - rect.left) / c.width * mat.cols));
+    });
+  }
+}
+function drawCrop() {
+  const c = document.getElementById("crop");
+  if (!crop) { c.parentNode.style.display = "none"; return; }
+  const w = 2 * D.crop.half + 1, s = 8;
+  c.width = w * s; c.height = L * s;
+  const g = c.getContext("2d");
+  const lo = D.crop.lo, hi = D.crop.hi;
+  for (let k = 0; k < L; k++) for (let i = 0; i < w; i++) {
+    const v = crop[(q * L + k) * w + i];
+    if (Number.isNaN(v)) { g.fillStyle = "#eef"; }
+    else {
+      const t = Math.round(255 * Math.min(1, Math.max(0, (v - lo) / (hi - lo))));
+      g.fillStyle = "rgb(" + t + "," + t + "," + t + ")";
+    }
+    g.fillRect(i * s, k * s, s, s);
+  }
+  const r = D.reference_index[q];
+  if (r < 0 || D.velocity[q] === null) return;
+  const T = D.trajectories;
+  let best = 0;
+  for (let k = 1; k < T.velocities.length; k++)
+    if (Math.abs(T.velocities[k] - D.velocity[q]) < Math.abs(T.velocities[best] - D.velocity[q])) best = k;
+  g.strokeStyle = colour(q); g.lineWidth = 2;
+  for (let k = 0; k < L; k++) {
+    const i = T.reference_offsets[best][k] - T.report_offset + D.crop.half;
+    g.strokeRect(i * s + 1, k * s + 1, s - 2, s - 2);
+  }
+}
+function drawPR() {
+  const panel = document.getElementById("prpanel");
+  if (!D.pr) { panel.style.display = "none"; return; }
+  const c = document.getElementById("pr"), g = c.getContext("2d");
+  const x0 = 30, y0 = 200, W = 220, H = 180;
+  g.clearRect(0, 0, c.width, c.height);
+  g.strokeStyle = "#888"; g.strokeRect(x0, y0 - H, W, H);
+  g.fillStyle = "#222"; g.font = "11px sans-serif";
+  g.fillText("recall", x0 + W / 2 - 15, y0 + 15); g.fillText("precision", 0, y0 - H - 5);
+  g.strokeStyle = "#2166ac"; g.beginPath();
+  D.pr.recall.forEach((r, k) => {
+    const x = x0 + r * W, y = y0 - D.pr.precision[k] * H;
+    if (k === 0) g.moveTo(x, y); else g.lineTo(x, y);
+  });
+  g.stroke();
+  g.fillStyle = "#d73027";
+  g.beginPath(); g.arc(x0 + D.pr.at[0] * W, y0 - D.pr.at[1] * H, 4, 0, 2 * Math.PI); g.fill();
+  g.fillText("threshold " + D.params.threshold + " (" + D.pr.statistic + ")", x0 + 5, y0 - H + 12);
+}
+function sprite(kind, i, label) {
+  const box = document.createElement("div"); box.className = "frame";
+  const url = D.sheets[kind];
+  const size = D.sheets[kind.split("_")[0] + "_size"];
+  if (!url || i < 0) { box.textContent = label + ": n/a"; return box; }
+  const z = 3, col = i % D.sheet_columns, row = Math.floor(i / D.sheet_columns);
+  const el = document.createElement("div"); el.className = "sprite";
+  el.style.width = size[0] * z + "px"; el.style.height = size[1] * z + "px";
+  el.style.backgroundImage = "url('" + url + "')";
+  el.style.backgroundSize = (D.sheet_columns * size[0] * z) + "px auto";
+  el.style.backgroundPosition = (-col * size[0] * z) + "px " + (-row * size[1] * z) + "px";
+  const cap = document.createElement("div");
+  const names = D.names[kind.split("_")[0]];
+  cap.textContent = label + " " + i + (names[i] !== undefined ? " (" + names[i] + ")" : "");
+  box.appendChild(el); box.appendChild(cap);
+  return box;
+}
+function render() {
+  const r = D.reference_index[q], t = D.truth[q], ok = D.correct[q];
+  const sel = document.getElementById("selection");
+  sel.dataset.query = String(q);
+  sel.dataset.reference = String(r);
+  sel.dataset.correct = ok === null ? "" : String(ok);
+  sel.textContent = "query " + q + " -> reference " + (r < 0 ? "none" : r) +
+    (t >= 0 ? " (truth " + t + (ok ? ", correct" : ", wrong") + ")" : "") +
+    " | score " + fmt(D.score[q]) + ", ratio " + fmt(D.ratio[q]) + ", velocity " +
+    fmt(D.velocity[q]) + (D.matched[q] ? ", matched" : ", not matched");
+  const fr = document.getElementById("frames");
+  fr.replaceChildren(
+    sprite("query_frames", q, "query"), sprite("reference_frames", r, "matched reference"),
+    sprite("reference_frames", t, "true reference"), sprite("query_templates", q, "query template"),
+    sprite("reference_templates", r, "matched template"),
+    sprite("reference_templates", t, "true template"));
+  for (const mat of D.matrices) if (mat.draw) mat.draw();
+  drawCrop();
+}
+function init() {
+  let wrong = 0, unmatched = 0;
+  for (let j = 0; j < M; j++) { if (isWrong(j)) wrong++; if (!D.matched[j]) unmatched++; }
+  document.getElementById("counts").textContent =
+    M + " queries, " + wrong + " wrong, " + unmatched + " not matched";
+  drawMatrices(); drawPR();
+  document.getElementById("prev").onclick = () => go(step(q, -1, inFilter));
+  document.getElementById("next").onclick = () => go(step(q, 1, inFilter));
+  document.addEventListener("keydown", e => {
+    if (e.key === "ArrowRight") go(step(q, 1, inFilter));
+    else if (e.key === "ArrowLeft") go(step(q, -1, inFilter));
+    else if (e.key === "n") go(step(q, 1, isWrong));
+    else if (e.key === "p") go(step(q, -1, isWrong));
+    else return;
+    e.preventDefault();
+  });
+  window.addEventListener("hashchange", fromHash);
+  fromHash();
+}
+init();
+</script></body></html>
+"""
