@@ -15,5 +15,13 @@ echo "== ruff"
 ruff check python tests benches
 echo "== mypy stubtest of seqslam_rs._core"
 python -m mypy.stubtest seqslam_rs._core
+echo "== browser for the match-browser test (Debian's chromium and chromium-driver)"
+if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; then
+    sudo=""
+    [ "$(id -u)" -ne 0 ] && sudo="sudo"
+    export DEBIAN_FRONTEND=noninteractive
+    $sudo apt-get install -y -q chromium chromium-driver \
+        || { $sudo apt-get update -q && $sudo apt-get install -y -q chromium chromium-driver; }
+fi
 echo "== pytest"
 python -m pytest -q

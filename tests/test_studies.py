@@ -285,6 +285,11 @@ def test_compare_end_to_end(folders, tmp_path):
     assert res["runs"][2]["params"]["ds"] == 4
     assert "--config short=paper,ds=4" in res["command"]
     assert (out / "compare.csv").is_file()
+    # one match-browser page per configuration, linked from the report
+    assert res["files"]["pages"] == ["pages/run0.html", "pages/run1.html", "pages/run2.html"]
+    report = (out / "report.md").read_text()
+    for page in res["files"]["pages"]:
+        assert (out / page).is_file() and f"]({page})" in report
 
 
 def test_exit_codes(folders, tmp_path, capsys):

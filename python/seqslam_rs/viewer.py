@@ -315,7 +315,12 @@ function colour(j) {
   return "#4575b4";
 }
 function fmt(v) { return v === null ? "n/a" : Number(v).toPrecision(4); }
-function go(j) { if (j >= 0 && j < M) location.hash = "q=" + j; }
+function go(j) {
+  if (j < 0 || j >= M) return;
+  q = j;  // at once: a second key press may come before the hashchange event
+  render();
+  history.replaceState(null, "", "#q=" + j);
+}
 function fromHash() {
   const m = /q=(\\d+)/.exec(location.hash);
   const j = m ? parseInt(m[1], 10) : 0;
@@ -473,6 +478,7 @@ function init() {
   });
   window.addEventListener("hashchange", fromHash);
   fromHash();
+  window.seqslamReady = performance.now();  // ms from navigation to the first full render
 }
 init();
 </script></body></html>

@@ -1,0 +1,221 @@
+"""The HTML match browser: the page generator, the ``view`` command, and the page itself in
+a real headless Chromium (Debian's ``chromium`` and ``chromium-driver``, installed by
+scripts/check.sh; set SEQSLAM_RS_NO_BROWSER=1 to skip the browser tests explicitly)."""
+
+from __future__ import annotations
+
+import base64
+import csv
+import json
+import os
+import re
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+from seqslam_rs import groundtruth, match
+from seqslam_rs.cli import main
+from seqslam_rs.viewer import CROP_HALF_WIDTH, write_html
+
+
+def _data(page: str) -> dict:
+    m = re.search(r'<script id="data" type="application/json">(.*?)</script>', page, re.S)
+    assert m, "no data block"
+    return json.loads(m.group(1))
+
+
+@pytest.fixture(scope="module")
+def run():
+    rng = np.random.default_rng(0)
+    ref = rng.integers(0, 256, (90, 32, 64), dtype=np.uint8)
+    qry = np.clip(ref.astype(int) + rng.integers(-60, 60, ref.shape), 0, 255).astype(np.uint8)
+    qry[40:50] = rng.integers(0, 256, (10, 32, 64), dtype=np.uint8)  # lost: wrong matches
+    r = match(ref, qry, ds=6, keep_matrices=True)
+    return ref, qry, r, groundtruth.aligned(90, 90)
+
+
+def test_page_content(run, tmp_path):
+    ref, qry, r, gt = run
+    p = write_html(tmp_path / "p.html", r, ref, qry, gt, tolerance=1, title="a run")
+    page = p.read_text()
+    d = _data(page)
+    assert d["reference_index"] == r.reference_index.tolist()
+    assert d["matched"] == r.matched.tolist()
+    assert d["n_reference"] == 90 and d["n_query"] == 90
+    ok = (r.reference_index >= 0) & (np.abs(r.reference_index - np.arange(90)) <= 1)
+    assert d["correct"] == [bool(x) for x in ok]
+    assert [m["name"] for m in d["matrices"]] == ["difference", "normalised"]
+    values = np.frombuffer(base64.b64decode(d["matrices"][1]["values"]), "<f4").reshape(90, 90)
+    np.testing.assert_array_equal(values, r.normalised)  # small: exact cells, no pooling
+    crop = np.frombuffer(base64.b64decode(d["crop"]["values"]), "<f4").reshape(90, 6, 41)
+    j = 60
+    k = r.reference_index[j]
+    np.testing.assert_array_equal(crop[j, -1, CROP_HALF_WIDTH], r.normalised[k, j])
+    assert d["pr"] is not None and 0 <= d["pr"]["at"][0] <= 1
+    for name in ("reference_frames", "query_frames", "reference_templates", "query_templates"):
+        img = cv2.imread(str(tmp_path / d["sheets"][name]), cv2.IMREAD_UNCHANGED)
+        assert img.shape == (2 * 32, 64 * 64)  # 90 frames in rows of 64
+    sheet = cv2.imread(str(tmp_path / d["sheets"]["query_frames"]), cv2.IMREAD_UNCHANGED)
+    np.testing.assert_array_equal(sheet[32:64, 64 * 5:64 * 6], qry[64 + 5])
+
+
+def test_large_matrices_are_pooled(tmp_path):
+    rng = np.random.default_rng(1)
+    ref = rng.integers(0, 256, (700, 16, 32), dtype=np.uint8)
+    r = match(ref, ref, ds=5, keep_matrices=True)
+    d = _data(write_html(tmp_path / "big.html", r, max_side=300).read_text())
+    m = d["matrices"][0]
+    assert (m["step_r"], m["step_c"]) == (3, 3) and m["shape"] == [234, 234]
+    assert d["sheets"] == {}  # no frames given
+
+
+def test_escaping_and_no_external_urls(run, tmp_path):
+    ref, qry, r, gt = run
+    evil = '</script><script>alert("x")</script> & <b>'
+    p = write_html(tmp_path / "e.html", r, ref, qry, gt, title=evil,
+                   query_names=[evil] * 90, reference_names=[f"r{i}" for i in range(90)])
+    page = p.read_text()
+    assert "<script>alert" not in page and "</script><script>" not in page
+    assert _data(page)["names"]["query"][0] == evil  # intact once parsed
+    assert "&lt;b&gt;" in page  # the title, escaped
+    assert not re.search(r"\b(https?|ftp|wss?):", page, re.I)  # nothing fetched from elsewhere
+    for target in re.findall(r"(?:src|href)\s*=\s*[\"']([^\"']*)", page):
+        assert target.startswith("data:"), target  # no external script, style or image
+
+
+def test_bad_arguments(run, tmp_path):
+    ref, qry, r, gt = run
+    with pytest.raises(ValueError, match="query: expected 90 frames"):
+        write_html(tmp_path / "x.html", r, ref, qry[:5])
+    with pytest.raises(ValueError, match="reference: expected grey uint8"):
+        write_html(tmp_path / "x.html", r, ref.astype(np.float32), qry)
+    with pytest.raises(ValueError, match="ground_truth: expected 90 queries"):
+        write_html(tmp_path / "x.html", r, ref, qry, groundtruth.aligned(90, 80))
+
+
+@pytest.fixture(scope="module")
+def outputs(tmp_path_factory):
+    """A small real run of the command line: frames on disk, match --html, and view."""
+    t = tmp_path_factory.mktemp("view")
+    rng = np.random.default_rng(2)
+    ref = rng.integers(0, 256, (70, 32, 64), dtype=np.uint8)
+    qry = np.clip(ref.astype(int) + rng.integers(-50, 50, ref.shape), 0, 255).astype(np.uint8)
+    qry[30:38] = rng.integers(0, 256, (8, 32, 64), dtype=np.uint8)
+    for name, frames in (("ref", ref), ("qry", qry)):
+        (t / name).mkdir()
+        for i, f in enumerate(frames):
+            cv2.imwrite(str(t / name / f"img{i}.png"), f)
+    assert main(["match", str(t / "ref"), str(t / "qry"), "--gt", "aligned", "--out",
+                 str(t / "run"), "--html", "-q", "--set", "ds=6"]) == 0
+    assert main(["view", str(t / "run"), "--out", str(t / "viewed.html"), "-q"]) == 0
+    with open(t / "run" / "matches.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    return t, rows
+
+
+def test_match_html_and_view_agree(outputs):
+    t, rows = outputs
+    a = _data((t / "run" / "index.html").read_text())
+    b = _data((t / "viewed.html").read_text())
+    for key in ("reference_index", "matched", "correct", "truth", "score"):
+        assert a[key] == b[key], key
+    assert a["reference_index"] == [int(r["reference"]) for r in rows]
+    assert (t / "run" / "index_files" / "query_frames.png").is_file()
+    assert json.loads((t / "run" / "summary.json").read_text())["files"].count("index.html") == 1
+    assert a["names"]["query"][3] == "img3.png"
+
+
+def test_view_errors_and_localise_output(outputs, tmp_path, capsys):
+    t, _ = outputs
+    assert main(["view", str(tmp_path / "missing")]) == 2
+    (tmp_path / "empty").mkdir()
+    assert main(["view", str(tmp_path / "empty")]) == 2
+    assert "summary.json" in capsys.readouterr().err
+    assert main(["learn", str(t / "ref"), "--out", str(tmp_path / "r.map"), "-q"]) == 0
+    assert main(["localise", "--map", str(tmp_path / "r.map"), str(t / "qry"), "--out",
+                 str(tmp_path / "loc"), "-q"]) == 0
+    assert main(["view", str(tmp_path / "loc"), "-q"]) == 0
+    d = _data((tmp_path / "loc" / "index.html").read_text())
+    with open(tmp_path / "loc" / "matches.csv") as fh:
+        assert d["reference_index"] == [int(r["reference"]) for r in csv.DictReader(fh)]
+
+
+# --- in a real browser -----------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def browser():
+    if os.environ.get("SEQSLAM_RS_NO_BROWSER") == "1":
+        pytest.skip("SEQSLAM_RS_NO_BROWSER=1")
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    driver = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+    if chromium is None or not os.path.exists(driver):
+        pytest.fail("the browser test needs Debian's chromium and chromium-driver: run "
+                    "scripts/check.sh (it installs them) or set SEQSLAM_RS_NO_BROWSER=1")
+    os.environ["SE_AVOID_STATS"] = "true"  # selenium's manager must not reach the internet
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+              "--window-size=1400,1000"):
+        opts.add_argument(a)
+    opts.binary_location = chromium
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    d = webdriver.Chrome(service=Service(driver), options=opts)
+    yield d
+    d.quit()
+
+
+def _selection(d) -> tuple[int, int, str]:
+    from selenium.webdriver.common.by import By
+
+    s = d.find_element(By.ID, "selection")
+    return int(s.get_attribute("data-query")), int(s.get_attribute("data-reference")), \
+        s.get_attribute("data-correct")
+
+
+def test_browser_navigation(outputs, browser, tmp_path):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    t, rows = outputs
+    ref_of = [int(r["reference"]) for r in rows]
+    d = browser
+    d.get((t / "run" / "index.html").as_uri() + "#q=12")
+    assert _selection(d) == (12, ref_of[12], "true" if abs(ref_of[12] - 12) <= 2 else "false")
+    body = d.find_element(By.TAG_NAME, "body")
+    body.send_keys(Keys.ARROW_RIGHT)
+    assert _selection(d)[:2] == (13, ref_of[13]) and d.current_url.endswith("#q=13")
+    body.send_keys(Keys.ARROW_LEFT, Keys.ARROW_LEFT)
+    assert _selection(d)[:2] == (11, ref_of[11])
+    d.get((t / "run" / "index.html").as_uri() + "#q=45")
+    assert _selection(d)[:2] == (45, ref_of[45])
+    # n / p: the next and previous wrong matches (accepted, outside +-2 frames of the truth)
+    data = _data((t / "run" / "index.html").read_text())
+    wrong = [j for j in range(len(rows)) if data["matched"][j] and data["correct"][j] is False]
+    assert wrong, "the run should have wrong matches"
+    d.get((t / "run" / "index.html").as_uri() + "#q=0")
+    d.find_element(By.TAG_NAME, "body").send_keys("n")
+    assert _selection(d)[0] == wrong[0] and _selection(d)[2] == "false"
+    if len(wrong) > 1:
+        d.find_element(By.TAG_NAME, "body").send_keys("n", "p")
+        assert _selection(d)[0] == wrong[0]
+    # the filter: with "not matched", right moves to the next unmatched query
+    d.find_element(By.CSS_SELECTOR, "input[value=unmatched]").click()
+    d.get((t / "run" / "index.html").as_uri() + "#q=0")
+    d.find_element(By.TAG_NAME, "body").send_keys(Keys.ARROW_RIGHT)
+    unmatched = [j for j in range(1, len(rows)) if rows[j]["matched"] in ("0", "False", "false")]
+    if unmatched:
+        assert _selection(d)[0] == unmatched[0]
+    errors = [e for e in d.get_log("browser") if e["level"] in ("SEVERE", "WARNING")]
+    assert not errors, errors
+    shot = tmp_path / "shot.png"
+    d.save_screenshot(str(shot))
+    img = cv2.imread(str(shot), cv2.IMREAD_GRAYSCALE)
+    assert img is not None and img.std() > 20  # not blank: matrices, frames and text drawn
+    # the frame sprites and matrices are drawn from the sibling folder and data URIs
+    loaded = d.execute_script(
+        "return Array.from(document.querySelectorAll('canvas')).map(c => c.width * c.height)")
+    assert all(x > 0 for x in loaded)
