@@ -8,7 +8,7 @@ import secrets
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -142,6 +142,16 @@ class MatchResult:
             if getattr(self, k) is not None:
                 arrays[k] = np.asarray(getattr(self, k))
         return atomic_write(path, lambda f: np.savez(f, meta=np.array(json.dumps(meta)), **arrays))
+
+    def to_html(self, path: str | os.PathLike, reference: Any = None, query: Any = None,
+                ground_truth: Any = None, tolerance: float = 0, title: str = "") -> Path:
+        """Writes the match browser of this result (:func:`seqslam_rs.viewer.write_html`):
+        ``path`` and its folder ``<stem>_files/``. ``reference``/``query`` are the grey
+        uint8 frames that were matched (or Traverses), ``ground_truth`` a
+        :class:`~seqslam_rs.groundtruth.GroundTruth`; each may be None."""
+        from .viewer import write_html
+
+        return write_html(path, self, reference, query, ground_truth, tolerance, title)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> MatchResult:
