@@ -6,8 +6,8 @@ Matches Nordland summer -> winter (../shared/datasets; the first N frames, defau
 3576) with the paper preset and the matrices kept, writes the page with aligned ground
 truth (+-2 frames), then opens it in headless Chromium (Debian's chromium and
 chromium-driver) five times: the time from navigation to the end of the page's first full
-render (``window.seqslamReady``, measured by the browser) and the wall time of the load
-as the driver sees it. Prints a markdown table (and writes it with ``--report``).
+render (``window.seqslamReady``, measured by the browser), the wall time of the load as
+the driver sees it, and the time of one change of the selection (what a key press does). Prints a markdown table (and writes it with ``--report``).
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=3576)
     ap.add_argument("--report", type=Path)
+    ap.add_argument("--screenshot", type=Path, help="also save a screenshot of the page")
     args = ap.parse_args()
     from seqslam_rs import groundtruth, match
     from seqslam_rs.camera import Preprocess
@@ -73,7 +74,15 @@ def main() -> int:
                     time.sleep(0.01)
                 wall.append(time.perf_counter() - t)
                 ready.append(d.execute_script("return window.seqslamReady") / 1000)
-                d.get("about:blank")
+                if len(ready) < 5:
+                    d.get("about:blank")  # the next load is a full one, not a fragment change
+            # One step of the selection (what a key press does), timed in the page.
+            step_ms = d.execute_script(
+                "const t = performance.now();"
+                "for (let k = 0; k < 50; k++) go(1000 + k);"
+                "return (performance.now() - t) / 50;")
+            if args.screenshot:
+                d.save_screenshot(str(args.screenshot))
         finally:
             d.quit()
     rows = [
@@ -84,6 +93,8 @@ def main() -> int:
         ("navigation to first full render (browser clock), best / median of 5",
          f"{min(ready):.2f} s / {sorted(ready)[2]:.2f} s"),
         ("load as the driver sees it, best / median of 5", f"{min(wall):.2f} s / {sorted(wall)[2]:.2f} s"),
+        ("one step of the selection (a key press: both matrices, crop, frames redrawn)",
+         f"{step_ms:.1f} ms"),
     ]
     text = "\n".join(["| | |", "|---|---|", *[f"| {a} | {b} |" for a, b in rows]])
     print(text)

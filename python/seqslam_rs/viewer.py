@@ -6,8 +6,8 @@ elsewhere: open it from disk. It shows the difference and normalised matrices (b
 means when a side exceeds ``max_side`` cells, with the value under the pointer), the matches
 on them coloured correct / wrong / not matched, and for the selected query its frame, the
 matched and the true reference frames, their templates, score, ratio, velocity and the
-chosen trajectory on a zoomed crop of the normalised matrix; with ground truth the PR
-curve with the current threshold marked.
+chosen trajectory on a zoomed crop of the normalised matrix (exact cell values under the
+pointer); with ground truth the PR curve with the current threshold marked.
 
 The selection is the URL fragment ``#q=J`` (0-based query index), so a view can be linked;
 the element ``#selection`` carries ``data-query``, ``data-reference`` and ``data-correct``
@@ -405,6 +405,20 @@ function drawCrop() {
     g.strokeRect(i * s + 1, k * s + 1, s - 2, s - 2);
   }
 }
+function cropHover() {
+  const c = document.getElementById("crop");
+  c.addEventListener("mousemove", e => {
+    const rect = c.getBoundingClientRect(), s = 8, w = 2 * D.crop.half + 1;
+    const i = Math.floor((e.clientX - rect.left) / s), k = Math.floor((e.clientY - rect.top) / s);
+    const r = D.reference_index[q];
+    if (r < 0 || i < 0 || k < 0 || i >= w || k >= L) return;
+    tip.style.display = "block";
+    tip.style.left = (e.clientX + 12) + "px"; tip.style.top = (e.clientY + 12) + "px";
+    tip.textContent = "reference " + (r - D.crop.half + i) + ", query " +
+      (q + D.trajectories.query_offsets[k]) + ": " + fmt(crop[(q * L + k) * w + i]) + " (exact)";
+  });
+  c.addEventListener("mouseleave", () => { tip.style.display = "none"; });
+}
 function drawPR() {
   const panel = document.getElementById("prpanel");
   if (!D.pr) { panel.style.display = "none"; return; }
@@ -466,6 +480,7 @@ function init() {
   document.getElementById("counts").textContent =
     M + " queries, " + wrong + " wrong, " + unmatched + " not matched";
   drawMatrices(); drawPR();
+  if (crop) cropHover();
   document.getElementById("prev").onclick = () => go(step(q, -1, inFilter));
   document.getElementById("next").onclick = () => go(step(q, 1, inFilter));
   document.addEventListener("keydown", e => {
