@@ -100,7 +100,21 @@ def main() -> int:
     print(text)
     if args.report:
         args.report.write_text(
-            "# The match browser on a Nordland-sized run\n\n"
+            "# The match browser\n\n"
+            "`seqslam-rs view RESULT_DIR` (any output folder of `match`, `demo` or "
+            "`localise`), `seqslam-rs match ... --html`, `MatchResult.to_html(path, "
+            "reference=..., query=..., ground_truth=...)` and every study (`pages/`, linked "
+            "from its report) write one HTML page that opens from disk, without a server or "
+            "the internet: the difference and normalised matrices with the matches coloured "
+            "correct / wrong / not matched (block means with their value under the pointer "
+            "when a side exceeds 600 cells), and for the selected query its frame, the "
+            "matched and the true reference frames, their templates, score, ratio, velocity "
+            "and the trajectory on a zoomed crop with exact values; the PR curve with the "
+            "threshold marked. Keys: left/right previous/next query (within the filter: all, "
+            "wrong matches, not matched), n/p next/previous wrong match; the selection is the "
+            "address fragment `#q=J` (0-based), and `#selection` carries `data-query`, "
+            "`data-reference` and `data-correct` for scripts.\n\n"
+            "## A Nordland-sized run\n\n"
             "Measured on this project's 2-core machine (shared and noisy: times move 20-60% "
             "between runs) with headless Chromium 148:\n\n"
             + text + "\n\nReproduce: `python benches/viewer.py --report docs/viewer.md` "

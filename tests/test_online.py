@@ -147,3 +147,18 @@ def test_two_localizers_in_two_threads_do_not_interfere():
         t.join()
     for a, b in zip(want, got):
         np.testing.assert_array_equal(a, b)
+
+
+def test_map_from_a_loaded_traverse(tmp_path):
+    import cv2
+
+    from seqslam_rs import io
+
+    rng = np.random.default_rng(3)
+    frames = rng.integers(0, 256, (12, 32, 64), dtype=np.uint8)
+    (tmp_path / "f").mkdir()
+    for i, f in enumerate(frames):
+        cv2.imwrite(str(tmp_path / "f" / f"{i:02d}.png"), f)
+    t = io.load_folder(tmp_path / "f", progress=False)
+    m = Map.from_frames(t)
+    np.testing.assert_array_equal(m.templates, Map.from_frames(frames).templates)

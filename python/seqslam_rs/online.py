@@ -111,9 +111,13 @@ class Map:
         timestamps: np.ndarray | None = None,
         positions: np.ndarray | None = None,
     ) -> Map:
-        """Learns a map from grey uint8 frames ``[N, H, W]``."""
+        """Learns a map from grey uint8 frames ``[N, H, W]`` (an array, or a
+        :class:`~seqslam_rs.io.Traverse` such as ``io.load_folder(...)`` returns, whose
+        timestamps are then used unless ``timestamps`` is given)."""
         p = params or Params()
-        frames = np.asarray(frames)
+        if timestamps is None:
+            timestamps = getattr(frames, "timestamps", None)
+        frames = np.asarray(getattr(frames, "frames", frames))
         if frames.ndim != 3 or frames.dtype != np.uint8 or frames.shape[0] == 0:
             raise ValueError(f"frames: expected non-empty uint8 [N, H, W], got {frames.dtype} {frames.shape}")
         t = _core.patch_normalise(frames, p.patch_size, p.patch_mode, p.template_dtype,
