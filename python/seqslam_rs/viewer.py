@@ -90,8 +90,9 @@ def _png_uri(img: np.ndarray) -> str:
 def _matrix(name: str, m: np.ndarray, max_side: int) -> dict[str, Any]:
     """One matrix for the page: a grey PNG (rows = reference) and the values shown on hover."""
     m = np.asarray(m, np.float32)
-    lo, hi = colour_limits(m)
     shown = pool_blocks(m, max_side)
+    # Limits of what is shown: block means of z-scores span far less than the cells do.
+    lo, hi = colour_limits(shown)
     grey = np.where(np.isfinite(shown), shown, hi)
     grey = np.clip((grey - lo) / (hi - lo) * 255, 0, 255).astype(np.uint8)
     return {
@@ -234,7 +235,7 @@ def write_html(
             "half": CROP_HALF_WIDTH, "values": _crops(np.asarray(crop_src, np.float32),
                                                       result.reference_index,
                                                       traj["query_offsets"]),
-            "lo": matrices[-1]["lo"], "hi": matrices[-1]["hi"]},
+            **dict(zip(("lo", "hi"), colour_limits(np.asarray(crop_src, np.float32))))},
         "sheets": sheets,
         "sheet_columns": _SHEET_COLUMNS,
         "names": names,
