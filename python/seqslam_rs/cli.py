@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from .params import PRESETS, Params, resolve_simd, resolve_threads
+from .params import MAX_INT, MAX_THREADS, PRESETS, Params, resolve_simd, resolve_threads
 from .result import MatchResult
 
 __all__ = [
@@ -54,6 +54,8 @@ __all__ = [
 ]
 
 PROG = "seqslam-rs"
+#: Largest --size accepted, pixels per frame.
+MAX_FRAME_PIXELS = 1 << 20
 SUMMARY_FORMAT = "seqslam_rs.summary"
 SUMMARY_VERSION = 1
 DEMO_OUT = "seqslam-demo-output"
@@ -168,6 +170,10 @@ def _size(text: str) -> tuple[int, int]:
         ) from None
     if w < 1 or h < 1:
         raise argparse.ArgumentTypeError(f"expected a positive WIDTHxHEIGHT, got {text!r}")
+    if w * h > MAX_FRAME_PIXELS:
+        raise argparse.ArgumentTypeError(
+            f"expected at most {MAX_FRAME_PIXELS} pixels (SeqSLAM compares tiny frames, e.g. "
+            f"64x32), got {text!r}")
     return w, h
 
 
@@ -185,7 +191,7 @@ def _crop(text: str) -> tuple[int, int, int, int]:
     return x0, y0, x1, y1
 
 
-def _int_at_least(lo: int) -> Callable[[str], int]:
+def _int_at_least(lo: int, hi: int = MAX_INT) -> Callable[[str], int]:
     def parse(text: str) -> int:
         try:
             v = int(text)
@@ -193,6 +199,8 @@ def _int_at_least(lo: int) -> Callable[[str], int]:
             raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
         if v < lo:
             raise argparse.ArgumentTypeError(f"expected an integer >= {lo}, got {v}")
+        if v > hi:
+            raise argparse.ArgumentTypeError(f"expected an integer <= {hi}, got {v}")
         return v
 
     parse.__name__ = f"integer >= {lo}"
@@ -290,7 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(needs seqslam_rs[distributed])")
     ex.add_argument("--connect-timeout", type=_positive_seconds, default=30.0, metavar="S",
                     help="seconds to wait for the --scheduler (default 30; used with --scheduler)")
-    ex.add_argument("--workers", type=_int_at_least(1), metavar="N",
+    ex.add_argument("--workers", type=_int_at_least(1, MAX_THREADS), metavar="N",
                     help="run the tasks on a local Dask cluster of N worker processes")
     o = m.add_argument_group("output")
     o.add_argument("--overwrite", action="store_true",

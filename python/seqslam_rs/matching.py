@@ -46,6 +46,14 @@ def _exec(p: Params) -> tuple[str, int]:
     return resolve_simd(p.simd), resolve_threads(p.n_threads)
 
 
+def _rows(x: Any, name: str) -> int:
+    """Length of the first axis of the array argument ``name`` (TypeError otherwise)."""
+    shape = np.shape(x)
+    if len(shape) == 0:
+        raise TypeError(f"{name}: expected an array, got {type(x).__name__}")
+    return int(shape[0])
+
+
 @contextlib.contextmanager
 def progress_bar(
     enabled: bool, desc: str = "matching", unit: str = "query"
@@ -139,7 +147,7 @@ def match(
     simd, n_threads = _exec(p)
     budget = resolve_budget(max_memory)
     ref, qry = _frames(reference, "reference"), _frames(query, "query")
-    n, m = int(np.shape(ref)[0]), int(np.shape(qry)[0])
+    n, m = _rows(ref, "reference"), _rows(qry, "query")
     args = (ref, qry, p.to_core(), bool(keep_matrices), budget, simd, n_threads)
     d = _run(_core.match_frames, *args, keep=keep_matrices, shape=(n, m), progress=progress)
     return MatchResult.from_core(d, p, n)
@@ -162,7 +170,7 @@ def match_templates(
     p = _params(params, preset, overrides)
     simd, n_threads = _exec(p)
     budget = resolve_budget(max_memory)
-    n, m = int(np.shape(reference)[0]), int(np.shape(query)[0])
+    n, m = _rows(reference, "reference"), _rows(query, "query")
     args = (reference, query, p.to_core(), bool(keep_matrices), budget, simd, n_threads)
     d = _run(_core.match_templates, *args, keep=keep_matrices, shape=(n, m), progress=progress)
     return MatchResult.from_core(d, p, n)
@@ -219,7 +227,7 @@ def match_descriptors(
     p = _params(params, preset, overrides)
     simd, n_threads = _exec(p)
     budget = resolve_budget(max_memory)
-    n, m = int(np.shape(reference)[0]), int(np.shape(query)[0])
+    n, m = _rows(reference, "reference"), _rows(query, "query")
     args = (reference, query, metric, p.to_core(), bool(keep_matrices), budget, simd, n_threads)
     d = _run(_core.match_descriptors, *args, keep=keep_matrices, shape=(n, m), progress=progress)
     return MatchResult.from_core(d, p, n)
@@ -271,7 +279,7 @@ def search(matrix: np.ndarray, params: Params | None = None, **overrides: Any) -
     p = _params(params, "paper", overrides)
     simd, n_threads = _exec(p)
     d = _core.search(matrix, p.to_core(), simd, n_threads)
-    return MatchResult.from_core(d, p, int(np.shape(matrix)[0]))
+    return MatchResult.from_core(d, p, _rows(matrix, "matrix"))
 
 
 def distance_matrix(

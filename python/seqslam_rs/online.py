@@ -24,6 +24,7 @@ import numpy as np
 from . import _core
 from .mapfile import FORMAT_VERSION as MAP_FORMAT_VERSION
 from .mapfile import MapContents, read_map, write_map
+from .memory import available_memory, format_size
 from .params import Params, check_int, resolve_simd, resolve_threads
 
 __all__ = ["Map", "Localizer", "Match", "MAP_FORMAT_VERSION", "check_online"]
@@ -85,6 +86,16 @@ class Map:
         t = self.templates
         if not isinstance(t, np.ndarray) or t.ndim != 2 or t.dtype not in (np.uint8, np.float32):
             raise ValueError("templates: expected a 2-D uint8 or float32 array [N, D]")
+        if t.shape[0] == 0:
+            raise ValueError("templates: expected at least one template")
+        if not isinstance(self.params, Params):
+            raise TypeError(f"params: expected a Params, got {type(self.params).__name__}")
+        fs = self.frame_shape
+        if (not isinstance(fs, (tuple, list)) or len(fs) != 2
+                or any(isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x < 1
+                       for x in fs)):
+            raise ValueError(f"frame_shape: expected (H, W) of positive integers, got {fs!r}")
+        self.frame_shape = (int(fs[0]), int(fs[1]))
         h, w = self.frame_shape
         if t.shape[1] != h * w:
             raise ValueError(f"templates: expected {h * w} values per template for frames {h}x{w}")
@@ -95,10 +106,16 @@ class Map:
                 f"templates: dtype {t.dtype} does not match params.template_dtype "
                 f"{self.params.template_dtype!r}"
             )
-        for name in ("timestamps", "positions"):
+        for name, ndim in (("timestamps", 1), ("positions", 2)):
             a = getattr(self, name)
-            if a is not None and len(a) != len(t):
-                raise ValueError(f"{name}: expected {len(t)} entries, one per template, got {len(a)}")
+            if a is None:
+                continue
+            a = np.asarray(a, np.float64)
+            if a.ndim != ndim or len(a) != len(t):
+                shape = f"[{len(t)}]" if ndim == 1 else f"[{len(t)}, K]"
+                raise ValueError(f"{name}: expected a float array {shape}, one entry per "
+                                 f"template, got shape {a.shape}")
+            setattr(self, name, a)
 
     def __len__(self) -> int:
         return int(self.templates.shape[0])
@@ -184,6 +201,11 @@ class Localizer:
         r_recent: int | None = None,
         hint_tolerance: float = 0.1,
     ) -> None:
+        if params is not None and not isinstance(params, Params):
+            raise TypeError(f"params: expected a Params, got {type(params).__name__}")
+        if map is not None and not isinstance(map, Map):
+            raise TypeError(f"map: expected a Map (Map.load(path) reads a file), got "
+                            f"{type(map).__name__}")
         mode = mode or ("localise" if map is not None else "slam")
         if mode not in ("localise", "slam"):
             raise ValueError(f"mode: expected 'localise' or 'slam', got {mode!r}")
@@ -208,12 +230,23 @@ class Localizer:
         self.params, self.mode, self.r_recent = p, mode, r_recent
         self._map = map
         self._frame_shape = map.frame_shape if map is not None else None
-        self._velocities = np.asarray(_core.trajectories(p.to_core())["velocities"])
+        traj = _core.trajectories(p.to_core())
+        self._velocities = np.asarray(traj["velocities"])
         self._hint_tol = hint_tolerance
         self._state: _core.OnlineState | None = None
         self._simd, self._threads = resolve_simd(p.simd), resolve_threads(p.n_threads)
         self._count = 0
         self._busy = threading.Lock()
+        # The ring of the L newest difference rows holds L float32 rows of the map's size:
+        # a map (or, in slam mode, a stream) larger than memory allows is refused up front.
+        n_rows = len(traj["query_offsets"])
+        self._max_refs = max(1, available_memory() // (2 * 4 * n_rows))
+        if map is not None and len(map) > self._max_refs:
+            raise MemoryError(
+                f"ds: the {n_rows} newest difference rows of a {len(map)}-template map need "
+                f"{format_size(4 * n_rows * len(map))}, more than the available memory allows; use a "
+                f"shorter ds or a smaller map"
+            )
 
     def _template(self, frame: np.ndarray) -> np.ndarray:
         frame = np.asarray(frame)
@@ -271,6 +304,10 @@ class Localizer:
 
     def _step(self, frame: np.ndarray, velocity_hint: float | None) -> Match | None:
         t = self._template(frame)
+        if self.mode == "slam" and self._count >= self._max_refs:
+            raise MemoryError(
+                f"Localizer: {self._count} templates learned; the difference rows of ds frames "
+                f"against more would not fit in the available memory (use a shorter ds)")
         if self._state is None:
             d = self._frame_shape[0] * self._frame_shape[1]
             self._state = _core.OnlineState(self.params.to_core(), d, self.mode, self.r_recent)
@@ -286,8 +323,13 @@ class Localizer:
         self, frames: Iterable[np.ndarray], velocity_hints: Iterable[float] | None = None
     ) -> list[Match | None]:
         """Processes many frames in order; one entry per frame."""
-        hints = iter(velocity_hints) if velocity_hints is not None else None
-        return [self.step(f, next(hints) if hints is not None else None) for f in frames]
+        frames = list(frames)
+        if velocity_hints is None:
+            return [self.step(f) for f in frames]
+        hints = list(velocity_hints)
+        if len(hints) != len(frames):
+            raise ValueError(f"velocity_hints: expected one per frame ({len(frames)}), got {len(hints)}")
+        return [self.step(f, h) for f, h in zip(frames, hints)]
 
     @property
     def map(self) -> Map | None:
@@ -296,4 +338,6 @@ class Localizer:
             return self._map
         if self._state is None or self._frame_shape is None:
             return None
-        return Map(self._state.learned(), self.params, self._frame_shape)
+        with self._busy:  # not while another thread is inside step()
+            learned = self._state.learned()
+        return Map(learned, self.params, self._frame_shape)

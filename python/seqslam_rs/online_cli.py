@@ -111,10 +111,23 @@ def _progress(quiet: bool, total: int | None, desc: str):
     return tqdm(total=total, desc=desc, unit="frame", disable=quiet, dynamic_ncols=True)
 
 
+def _is_map(path: Path) -> bool:
+    """Whether ``path`` is a regular file that starts like a map (any version)."""
+    from .mapfile import MAGIC
+
+    try:
+        with open(path, "rb") as fh:
+            return path.is_file() and fh.read(len(MAGIC)) == MAGIC
+    except OSError:
+        return False
+
+
 def _learn(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not args.overwrite:
         raise UsageError(f"map file {out} already exists (pass --overwrite to replace it)")
+    if out.exists() and not _is_map(out):
+        raise UsageError(f"--out: {out} exists and is not a map file; it is not replaced")
     _check_creatable(out)
     args.preset = args.preset or "paper"
     params, _ = _resolve_params(args)

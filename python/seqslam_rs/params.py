@@ -6,6 +6,7 @@ import dataclasses
 import math
 import numbers
 import os
+import re
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -18,6 +19,10 @@ MAX_THREADS = 1024
 MAX_INT = 2**62
 #: Longest sequence accepted, query frames (the core's limit).
 MAX_DS = 100_000
+#: Widest normalisation neighbourhood accepted (each cell costs O(r_window)).
+MAX_R_WINDOW = 1000
+#: Smallest ``eps``: a constant window gives ``0 / eps``, which must stay 0 in float32.
+MIN_EPS = 1e-30
 
 _CHOICES: dict[str, tuple[str, ...]] = {
     "patch_mode": ("paper", "openseqslam"),
@@ -48,10 +53,12 @@ class Params:
         sad_scale: ``"pixel"`` (mean absolute difference per pixel in z units, eq. 1) or
             ``"reference"`` (OpenSeqSLAM's division by the number of reference images).
         r_window: R_window, the neighbourhood of the local normalisation: reference rows
-            ``i - r_window//2 ..= i + r_window//2`` (11 rows for 10), clipped at the ends.
+            ``i - r_window//2 ..= i + r_window//2`` (11 rows for 10), clipped at the ends;
+            at most :data:`MAX_R_WINDOW`.
         enhance: ``"paper"`` (population std + ``eps``) or ``"openseqslam"`` (sample std,
             constant window -> never matched, global min-shift).
-        eps: added to the neighbourhood std in ``enhance="paper"``.
+        eps: added to the neighbourhood std in ``enhance="paper"`` (>= :data:`MIN_EPS`, so
+            that a constant window gives 0, not NaN).
         window: query frames of a sequence: ``"trailing"`` (the ``ds`` most recent, online),
             ``"centred"`` (``ds`` frames centred on the query) or ``"openseqslam"``
             (``ds`` forced even, ``ds + 1`` centred frames, index = start + ds/2).
@@ -98,7 +105,7 @@ class Params:
             if value not in options:
                 raise ValueError(f"{name}: expected one of {list(options)}, got {value!r}")
         _int(self, "patch_size", 1)
-        _int(self, "r_window", 1)
+        _int(self, "r_window", 1, MAX_R_WINDOW)
         _int(self, "ds", 2, MAX_DS)
         _int(self, "r_exclude", 0)
         if self.n_threads is not None:
@@ -107,7 +114,7 @@ class Params:
         _num(self, "vmax", lo=self.vmin, strict=False, lo_name="vmin")
         _num(self, "vstep", lo=0.0, strict=True)
         _num(self, "v_av", lo=0.0, strict=True)
-        _num(self, "eps", lo=0.0, strict=False)
+        _num(self, "eps", lo=MIN_EPS, strict=False)
         _num(self, "threshold")
         if self.patch_mode == "openseqslam" and self.template_dtype != "uint8":
             raise ValueError("template_dtype: expected 'uint8' with patch_mode='openseqslam'")
@@ -230,7 +237,8 @@ def resolve_threads(n_threads: int | None) -> int:
         return n_threads
     env = os.environ.get("SEQSLAM_RS_THREADS")
     if env is not None:
-        if not env.strip().isdigit() or not 1 <= int(env) <= MAX_THREADS:
+        # ASCII digits only: str.isdigit() also accepts "²", which int() refuses.
+        if not re.fullmatch(r"[0-9]+", env.strip()) or not 1 <= int(env) <= MAX_THREADS:
             raise ValueError(
                 f"SEQSLAM_RS_THREADS: expected an integer from 1 to {MAX_THREADS}, got {env!r}"
             )

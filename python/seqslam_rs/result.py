@@ -197,7 +197,8 @@ class MatchResult:
         )
 
 
-_PER_QUERY = {"reference_index": "i", "velocity": "f", "score": "f", "ratio": "f", "matched": "b"}
+_PER_QUERY = {"reference_index": "<i8", "velocity": "<f4", "score": "<f4", "ratio": "<f4",
+              "matched": "|b1"}
 
 
 def _check_arrays(path: Path, data: dict[str, np.ndarray], n_ref: int) -> None:
@@ -206,10 +207,13 @@ def _check_arrays(path: Path, data: dict[str, np.ndarray], n_ref: int) -> None:
     if not set(_PER_QUERY) <= set(data) <= allowed:
         raise ValueError(f"{path}: corrupted result file (arrays {sorted(data)})")
     m = data["reference_index"].shape[0] if data["reference_index"].ndim == 1 else -1
-    for k, kind in _PER_QUERY.items():
+    for k, dtype in _PER_QUERY.items():
         a = data[k]
-        if a.ndim != 1 or a.shape[0] != m or a.dtype.kind != kind:
+        if a.ndim != 1 or a.shape[0] != m or a.dtype != np.dtype(dtype):
             raise ValueError(f"{path}: corrupted result file ({k}: {a.dtype} {a.shape})")
+    idx = data["reference_index"]
+    if idx.size and (idx.min() < -1 or idx.max() >= n_ref):
+        raise ValueError(f"{path}: corrupted result file (reference_index outside -1 .. {n_ref - 1})")
     for k in ("difference", "normalised"):
         a = data.get(k)
         if a is not None and (a.shape != (n_ref, m) or a.dtype != np.float32):

@@ -21,6 +21,7 @@ use crate::params::Params;
 use crate::search::{search_span, Matches, Scratch, Span};
 use crate::select::{Partial, EMPTY};
 use crate::simd::SimdLevel;
+use crate::stages::items_per_step;
 use crate::templates::Templates;
 use crate::threads::{for_row_chunks, for_split_chunks};
 
@@ -163,7 +164,9 @@ fn normalised_rows(
     check: &mut dyn FnMut() -> Result<()>,
 ) -> Result<()> {
     let w = l.c1 - l.c0;
-    let step = rows_per_check(w * src.cost());
+    // The fill compares `cost` values per cell; the normalisation reads a window per cell.
+    let window = (params.r_window / 2 * 2 + 1).min(src.n_ref());
+    let step = rows_per_check(w * src.cost()).min(items_per_step(w * window, 16));
     let n_ref = src.n_ref();
     for s0 in (r0..r1).step_by(step) {
         let s1 = (s0 + step).min(r1);
@@ -395,8 +398,10 @@ pub fn run_job(
         }
         let buf = &buf[..];
         // Searched in steps of queries, with a check for an interruption between them.
-        let step =
-            rows_per_check(span.a1.saturating_sub(span.a0) * traj.len() * traj.velocities.len());
+        let step = items_per_step(
+            span.a1.saturating_sub(span.a0) * traj.len() * traj.velocities.len(),
+            1,
+        );
         for s0 in (b0..b1).step_by(step) {
             let s1 = (s0 + step).min(b1);
             let (parts, edge_buf) = (

@@ -21,6 +21,7 @@ pub mod sad;
 pub mod search;
 pub mod select;
 pub mod simd;
+pub mod stages;
 pub mod templates;
 #[cfg(test)]
 mod testutil;

@@ -5,6 +5,32 @@ use crate::error::{Error, Result};
 use crate::patch::PatchMode;
 use crate::search::{SearchOptions, Trajectories};
 
+/// Widest neighbourhood of the normalisation accepted, frames: a cell costs `O(r_window)`
+/// (each is computed from its own window), so a huge window is refused rather than run.
+pub const MAX_R_WINDOW: usize = 1000;
+/// Smallest `eps` of the paper normalisation: a constant window gives `0 / eps`, which
+/// must stay `0` in float32 (an `eps` that rounds to 0 would give NaN).
+pub const MIN_EPS: f64 = 1e-30;
+
+/// Checks the neighbourhood normalisation's window and mode.
+pub fn check_enhance(r_window: usize, mode: EnhanceMode) -> Result<()> {
+    if !(1..=MAX_R_WINDOW).contains(&r_window) {
+        return Err(Error::invalid(
+            "r_window",
+            format!("an integer from 1 to {MAX_R_WINDOW}, got {r_window}"),
+        ));
+    }
+    if let EnhanceMode::Paper { eps } = mode {
+        if !(eps.is_finite() && eps >= MIN_EPS) {
+            return Err(Error::invalid(
+                "eps",
+                format!("a finite number >= {MIN_EPS:e}, got {eps}"),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// How templates are stored.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TemplateType {
@@ -50,9 +76,7 @@ impl Params {
         if self.patch_size == 0 {
             return Err(Error::invalid("patch_size", "an integer >= 1, got 0"));
         }
-        if self.r_window == 0 {
-            return Err(Error::invalid("r_window", "an integer >= 1, got 0"));
-        }
+        check_enhance(self.r_window, self.enhance)?;
         if self.patch_mode == PatchMode::OpenSeqSlam && self.template_type == TemplateType::F32 {
             return Err(Error::invalid(
                 "template_dtype",

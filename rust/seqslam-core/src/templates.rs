@@ -1,9 +1,5 @@
 //! Templates: the patch-normalised frames every later stage compares, owned or borrowed.
 
-use crate::error::Result;
-use crate::params::{Params, TemplateType};
-use crate::patch::{normalise_f32, normalise_u8, FrameShape, Pixel};
-
 /// Templates `[n, d]` row-major, in the storage the parameters ask for.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Templates {
@@ -60,26 +56,4 @@ impl Templates {
             Templates::F32(v) => TemplatesRef::F32(v),
         }
     }
-}
-
-/// Patch-normalises frames into templates.
-pub fn make_templates<T: Pixel>(
-    frames: &[T],
-    shape: FrameShape,
-    params: &Params,
-    n_threads: usize,
-) -> Result<Templates> {
-    params.validate()?;
-    Ok(match params.template_type {
-        TemplateType::U8 => Templates::U8(normalise_u8(
-            frames,
-            shape,
-            params.patch_size,
-            params.patch_mode,
-            n_threads,
-        )?),
-        TemplateType::F32 => {
-            Templates::F32(normalise_f32(frames, shape, params.patch_size, n_threads)?)
-        }
-    })
 }

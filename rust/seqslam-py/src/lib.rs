@@ -20,7 +20,8 @@ use seqslam_core::patch::{FrameShape, PatchMode};
 use seqslam_core::search::{Score, SearchOptions, Trajectories, Window};
 use seqslam_core::select::Criterion;
 use seqslam_core::select::{Partial, ShardPart};
-use seqslam_core::templates::{self, Templates, TemplatesRef};
+use seqslam_core::stages;
+use seqslam_core::templates::{Templates, TemplatesRef};
 use seqslam_core::{Error, ErrorKind, SimdLevel};
 use std::borrow::Cow;
 use std::sync::Mutex;
@@ -372,8 +373,17 @@ fn templates_of(
     let view = frames.as_array();
     let data = contiguous3(&view, "frames")?;
     let shape = shape3(frames.shape());
-    compute(py, || {
-        templates::make_templates(&data, shape, params, n_threads)
+    compute_blocked(py, None, |tick| {
+        params.validate()?;
+        stages::make_templates(
+            &data,
+            shape,
+            params.patch_size,
+            params.patch_mode,
+            params.template_type,
+            n_threads,
+            tick,
+        )
     })
 }
 
@@ -596,12 +606,10 @@ mod _core {
             "paper" => PatchMode::Paper,
             _ => PatchMode::OpenSeqSlam,
         };
-        let dtype = choice("template_dtype", template_dtype, &["uint8", "float32"])?;
-        if mode == PatchMode::OpenSeqSlam && dtype == "float32" {
-            return Err(PyValueError::new_err(
-                "template_dtype: expected 'uint8' with mode='openseqslam'",
-            ));
-        }
+        let ttype = match choice("template_dtype", template_dtype, &["uint8", "float32"])? {
+            "uint8" => TemplateType::U8,
+            _ => TemplateType::F32,
+        };
         macro_rules! run {
             ($t:ty) => {
                 if let Ok(a) = frames.extract::<PyReadonlyArray3<'py, $t>>() {
@@ -610,23 +618,19 @@ mod _core {
                     let data = contiguous3(&view, "frames")?;
                     let d = shape.height * shape.width;
                     check_finite(&data, d, "frames", "[frame, pixel]")?;
-                    return if dtype == "uint8" {
-                        let out = compute(py, || {
-                            seqslam_core::patch::normalise_u8(
-                                &data, shape, patch_size, mode, n_threads,
-                            )
-                        })?;
-                        Ok(PyArray1::from_vec(py, out)
-                            .reshape([shape.n, d])?
-                            .into_any())
-                    } else {
-                        let out = compute(py, || {
-                            seqslam_core::patch::normalise_f32(&data, shape, patch_size, n_threads)
-                        })?;
-                        Ok(PyArray1::from_vec(py, out)
-                            .reshape([shape.n, d])?
-                            .into_any())
-                    };
+                    let out = compute_blocked(py, None, |tick| {
+                        stages::make_templates(
+                            &data, shape, patch_size, mode, ttype, n_threads, tick,
+                        )
+                    })?;
+                    return Ok(match out {
+                        Templates::U8(v) => {
+                            PyArray1::from_vec(py, v).reshape([shape.n, d])?.into_any()
+                        }
+                        Templates::F32(v) => {
+                            PyArray1::from_vec(py, v).reshape([shape.n, d])?.into_any()
+                        }
+                    });
                 }
             };
         }
@@ -728,12 +732,11 @@ mod _core {
             "paper" => EnhanceMode::Paper { eps },
             _ => EnhanceMode::OpenSeqSlam,
         };
+        seqslam_core::params::check_enhance(r_window, mode).map_err(CoreError)?;
         let (mut qm, n, m) = user_matrix(matrix)?;
         check_finite_matrix(&qm, n, "matrix", mode.max_input())?;
-        compute(py, || {
-            seqslam_core::enhance::normalise_neighbourhood(
-                &mut qm, n, r_window, mode, level, n_threads,
-            )
+        compute_blocked(py, None, |tick| {
+            stages::normalise_neighbourhood(&mut qm, n, r_window, mode, level, n_threads, tick)
         })?;
         matrix_to_py(py, qm, m, n)
     }
@@ -759,8 +762,8 @@ mod _core {
                 "matrix: expected finite values or +inf (cells never to be matched), found NaN or -inf",
             ));
         }
-        let matches = compute(py, || {
-            seqslam_core::search::search(&qm, n, &p.trajectories, &p.search, level, n_threads)
+        let matches = compute_blocked(py, None, |tick| {
+            stages::search_matrix(&qm, n, &p.trajectories, &p.search, level, n_threads, tick)
         })?;
         matches_to_py(
             py,

@@ -1,0 +1,279 @@
+//! The stages as functions on whole arrays, run in steps with a callback between steps
+//! (progress, and the bindings' check for Ctrl-C): patch normalisation of a stack of
+//! frames, neighbourhood normalisation of a whole matrix and the search of a whole
+//! normalised matrix. The results are those of one call over everything: frames and
+//! rows are independent, and each step of the search reads the halo rows its sequences
+//! need.
+
+use crate::alloc::{try_filled, try_with_capacity};
+use crate::blocked::Progress;
+use crate::enhance::{finite_min, normalise_segment, shift_by_min, EnhanceMode, Segment};
+use crate::error::{Error, Result};
+use crate::params::TemplateType;
+use crate::patch::{normalise_f32, normalise_u8, FrameShape, PatchMode, Pixel};
+use crate::search::{search, Matches, SearchOptions, Trajectories, NO_MATCH};
+use crate::simd::SimdLevel;
+use crate::templates::Templates;
+use crate::threads::for_row_chunks;
+
+/// Work between two callbacks, in the unit of each stage's inner operation (a pixel, a
+/// window value, a trajectory cell): about 10-50 ms on one core of this project's machine.
+const STEP_WORK: usize = 1 << 27;
+
+/// Items of `work` units each per step (at least `min`).
+pub fn items_per_step(work: usize, min: usize) -> usize {
+    (STEP_WORK / work.max(1)).max(min)
+}
+
+/// Patch-normalises frames `[n, H, W]` into templates of `template_type` (see
+/// `crate::patch`), `progress(done frames, n)` between steps of frames.
+pub fn make_templates<T: Pixel>(
+    frames: &[T],
+    shape: FrameShape,
+    patch_size: usize,
+    mode: PatchMode,
+    template_type: TemplateType,
+    n_threads: usize,
+    progress: Progress<'_>,
+) -> Result<Templates> {
+    if mode == PatchMode::OpenSeqSlam && template_type == TemplateType::F32 {
+        return Err(Error::invalid(
+            "template_dtype",
+            "'uint8' with OpenSeqSLAM patch normalisation",
+        ));
+    }
+    let d = shape.height * shape.width;
+    let run = |chunk: &[T], part: FrameShape| -> Result<Templates> {
+        Ok(match template_type {
+            TemplateType::U8 => {
+                Templates::U8(normalise_u8(chunk, part, patch_size, mode, n_threads)?)
+            }
+            TemplateType::F32 => Templates::F32(normalise_f32(chunk, part, patch_size, n_threads)?),
+        })
+    };
+    if d == 0 || shape.n == 0 || frames.len() != shape.n * d {
+        return run(frames, shape); // the stage names what is wrong
+    }
+    let mut out = match template_type {
+        TemplateType::U8 => Templates::U8(try_with_capacity(frames.len(), "frames")?),
+        TemplateType::F32 => Templates::F32(try_with_capacity(frames.len(), "frames")?),
+    };
+    let step = items_per_step(4 * d, 1);
+    for f0 in (0..shape.n).step_by(step) {
+        let f1 = (f0 + step).min(shape.n);
+        let part = FrameShape {
+            n: f1 - f0,
+            ..shape
+        };
+        match (&mut out, run(&frames[f0 * d..f1 * d], part)?) {
+            (Templates::U8(all), Templates::U8(t)) => all.extend_from_slice(&t),
+            (Templates::F32(all), Templates::F32(t)) => all.extend_from_slice(&t),
+            _ => unreachable!("one template type throughout"),
+        }
+        progress(f1, shape.n)?;
+    }
+    Ok(out)
+}
+
+/// Neighbourhood normalisation of a query-major matrix `[n_query, n_ref]` in place (see
+/// `crate::enhance`), `progress(done rows, n_query)` between steps of rows.
+#[allow(clippy::too_many_arguments)]
+pub fn normalise_neighbourhood(
+    dt: &mut [f32],
+    n_ref: usize,
+    r_window: usize,
+    mode: EnhanceMode,
+    level: SimdLevel,
+    n_threads: usize,
+    progress: Progress<'_>,
+) -> Result<()> {
+    let level = SimdLevel::resolve(Some(level))?;
+    if r_window < 1 {
+        return Err(Error::invalid("r_window", "an integer >= 1, got 0"));
+    }
+    if n_ref == 0 || dt.is_empty() || !dt.len().is_multiple_of(n_ref) {
+        return Err(Error::invalid(
+            "matrix",
+            format!("a non-empty matrix with {n_ref} references per query"),
+        ));
+    }
+    let n_query = dt.len() / n_ref;
+    let window = (r_window / 2 * 2 + 1).min(n_ref);
+    let step = items_per_step(n_ref * window, 1);
+    for q0 in (0..n_query).step_by(step) {
+        let q1 = (q0 + step).min(n_query);
+        for_row_chunks(
+            &mut dt[q0 * n_ref..q1 * n_ref],
+            n_ref,
+            n_threads,
+            |_, chunk| {
+                let mut raw = Vec::with_capacity(n_ref);
+                for row in chunk.chunks_mut(n_ref) {
+                    raw.clear();
+                    raw.extend_from_slice(row);
+                    let seg = Segment {
+                        raw: &raw,
+                        c0: 0,
+                        n_ref,
+                    };
+                    normalise_segment(seg, 0, row, r_window, mode, level);
+                }
+            },
+        );
+        progress(q1, n_query)?;
+    }
+    if mode.needs_global_min() {
+        let min = finite_min(dt);
+        for_row_chunks(dt, n_ref, n_threads, |_, chunk| shift_by_min(chunk, min));
+    }
+    Ok(())
+}
+
+/// The search of a normalised query-major matrix `[n_query, n_ref]` (see
+/// `crate::search::search`), in steps of queries, each with the halo rows its sequences
+/// read, and `progress(done queries, n_query)` between steps.
+#[allow(clippy::too_many_arguments)]
+pub fn search_matrix(
+    dd: &[f32],
+    n_ref: usize,
+    traj: &Trajectories,
+    opts: &SearchOptions,
+    level: SimdLevel,
+    n_threads: usize,
+    progress: Progress<'_>,
+) -> Result<Matches> {
+    let per_query = n_ref * traj.len() * traj.velocities.len();
+    let step = items_per_step(per_query, traj.len());
+    search_in_steps(dd, n_ref, traj, opts, level, n_threads, step, progress)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn search_in_steps(
+    dd: &[f32],
+    n_ref: usize,
+    traj: &Trajectories,
+    opts: &SearchOptions,
+    level: SimdLevel,
+    n_threads: usize,
+    step: usize,
+    progress: Progress<'_>,
+) -> Result<Matches> {
+    if n_ref == 0 || dd.is_empty() || !dd.len().is_multiple_of(n_ref) {
+        return Err(Error::invalid(
+            "matrix",
+            format!("a non-empty matrix with {n_ref} references per query"),
+        ));
+    }
+    let n_query = dd.len() / n_ref;
+    traj.check_fits(n_ref, n_query)?;
+    let before = traj
+        .query_offsets
+        .iter()
+        .map(|&t| (-t).max(0))
+        .max()
+        .unwrap_or(0) as usize;
+    let after = traj
+        .query_offsets
+        .iter()
+        .map(|&t| t.max(0))
+        .max()
+        .unwrap_or(0) as usize;
+    let mut out = Matches {
+        reference_index: try_filled(n_query, NO_MATCH.reference_index, "matrix")?,
+        velocity: try_filled(n_query, NO_MATCH.velocity, "matrix")?,
+        score: try_filled(n_query, NO_MATCH.score, "matrix")?,
+        ratio: try_filled(n_query, NO_MATCH.ratio, "matrix")?,
+        matched: try_filled(n_query, NO_MATCH.matched, "matrix")?,
+    };
+    for q0 in (0..n_query).step_by(step.max(1)) {
+        let q1 = (q0 + step).min(n_query);
+        let (r0, r1) = (q0.saturating_sub(before), (q1 + after).min(n_query));
+        // Fewer rows than one sequence: no query of this step has a full one.
+        if r1 - r0 >= traj.len() {
+            let part = search(
+                &dd[r0 * n_ref..r1 * n_ref],
+                n_ref,
+                traj,
+                opts,
+                level,
+                n_threads,
+            )?;
+            // The step's queries are rows q0 - r0 .. of the part; the halo rows' own
+            // results (cut sequences) are not used.
+            let (a, b) = (q0 - r0, q1 - r0);
+            out.reference_index[q0..q1].copy_from_slice(&part.reference_index[a..b]);
+            out.velocity[q0..q1].copy_from_slice(&part.velocity[a..b]);
+            out.score[q0..q1].copy_from_slice(&part.score[a..b]);
+            out.ratio[q0..q1].copy_from_slice(&part.ratio[a..b]);
+            out.matched[q0..q1].copy_from_slice(&part.matched[a..b]);
+        }
+        progress(q1, n_query)?;
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::search::{Score, Window};
+    use crate::select::Criterion;
+    use crate::testutil::noise;
+
+    #[test]
+    fn steps_give_the_one_call_results() {
+        let (n, m) = (37, 300);
+        let raw: Vec<f32> = noise(n * m, 9).iter().map(|&v| v as f32).collect();
+        for mode in [EnhanceMode::Paper { eps: 1e-6 }, EnhanceMode::OpenSeqSlam] {
+            let mut whole = raw.clone();
+            crate::enhance::normalise_neighbourhood(&mut whole, n, 10, mode, SimdLevel::best(), 2)
+                .unwrap();
+            let mut stepped = raw.clone();
+            let mut calls = 0;
+            normalise_neighbourhood(
+                &mut stepped,
+                n,
+                10,
+                mode,
+                SimdLevel::best(),
+                2,
+                &mut |_, _| {
+                    calls += 1;
+                    Ok(())
+                },
+            )
+            .unwrap();
+            assert_eq!(whole, stepped);
+            assert!(calls >= 1);
+        }
+        for window in [Window::Trailing, Window::Centred, Window::OpenSeqSlam] {
+            let traj = Trajectories::new(window, 6, 0.8, 1.2, 0.1, 1.0).unwrap();
+            let opts = SearchOptions {
+                score: Score::Mean,
+                exclusion_half: 3,
+                floor_cell: EnhanceMode::Paper { eps: 1e-6 }.cell_floor(10),
+                criterion: Criterion::Score(0.0),
+            };
+            let whole = search(&raw, n, &traj, &opts, SimdLevel::best(), 2).unwrap();
+            // Steps of a few queries exercise every halo.
+            for step in [1, 2, traj.len(), 50] {
+                let got = search_in_steps(
+                    &raw,
+                    n,
+                    &traj,
+                    &opts,
+                    SimdLevel::best(),
+                    2,
+                    step,
+                    &mut |_, _| Ok(()),
+                )
+                .unwrap();
+                assert_eq!(whole.reference_index, got.reference_index);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&whole.score), bits(&got.score));
+                assert_eq!(bits(&whole.ratio), bits(&got.ratio));
+                assert_eq!(bits(&whole.velocity), bits(&got.velocity));
+                assert_eq!(whole.matched, got.matched);
+            }
+        }
+    }
+}
