@@ -102,9 +102,10 @@ def test_bad_matrices():
         match_matrix(np.zeros((30, 30, 1)))
     with pytest.raises(ValueError, match="matrix: expected a non-empty"):
         match_matrix(np.zeros((0, 30)))
-    with pytest.raises(ValueError, match=r"matrix: expected finite values or \+inf"):
+    with pytest.raises(ValueError, match=r"matrix: expected finite values of magnitude <= 1e18 or "
+                                         r"\+inf"):
         s.search(np.full((30, 30), np.nan))
-    with pytest.raises(ValueError, match="or -inf"):
+    with pytest.raises(ValueError, match="NaN, -inf or a larger value"):
         s.search(np.full((30, 30), -np.inf))
 
 
@@ -207,7 +208,8 @@ def test_non_finite_templates_and_frames_are_errors():
     p = Params(template_dtype="float32")
     rt = s.patch_normalise(frames, p)
     rt[20, 0] = np.nan
-    with pytest.raises(ValueError, match=r"reference: expected finite values, found NaN at "
+    with pytest.raises(ValueError, match=r"reference: expected finite values of magnitude <= 1e18, "
+                                         r"found NaN at "
                                          r"\[template, value\] \[20, 0\]"):
         s.match_templates(rt, s.patch_normalise(frames, p), params=p)
     bad = frames.astype(np.float32)

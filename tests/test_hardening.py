@@ -353,3 +353,138 @@ def test_interrupt_after_the_output_is_complete_says_so(tmp_path, capsys):
 
 def test_version_is_exposed():
     assert seqslam_rs.__version__
+
+
+# --- second round (an adversarial review of the first) ----------------------------------------
+
+def test_sigint_stops_every_long_stage_call_within_half_a_second():
+    proc = _child("""
+        import os, signal, threading, time
+        import numpy as np
+        import seqslam_rs as s
+        from seqslam_rs import _core
+        rng = np.random.default_rng(0)
+        M = rng.random((3000, 3000), dtype=np.float32)
+        F = rng.integers(0, 256, (8000, 256, 256), dtype=np.uint8)
+        long_search = s.Params(ds=200).to_core()
+        calls = {
+            "normalise_neighbourhood": lambda: _core.normalise_neighbourhood(
+                M, 999, "paper", 1e-6, "auto", 2),
+            "search": lambda: _core.search(M, long_search, "auto", 2),
+            "patch_normalise": lambda: _core.patch_normalise(F, 8, "paper", "uint8", 2),
+            "match_matrix": lambda: s.match_matrix(M, r_window=999, progress=False),
+        }
+        for name, call in calls.items():
+            sent = []
+            def fire():
+                time.sleep(1.0)
+                sent.append(time.perf_counter())
+                os.kill(os.getpid(), signal.SIGINT)
+            threading.Thread(target=fire, daemon=True).start()
+            try:
+                call()
+                print(name, "finished")
+            except KeyboardInterrupt:
+                print(name, f"{time.perf_counter() - sent[0]:.3f}")
+    """, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = proc.stdout.splitlines()
+    assert len(lines) == 4, proc.stdout
+    for line in lines:
+        name, latency = line.split()
+        assert latency != "finished", f"{name} finished before the signal: make it longer"
+        assert float(latency) < 0.5, line
+
+
+def test_parameters_that_would_hang_or_give_nan_are_refused():
+    with pytest.raises(ValueError, match="eps"):
+        Params(eps=0.0)
+    with pytest.raises(ValueError, match="r_window"):
+        Params(r_window=1001)
+    with pytest.raises(ValueError, match="r_window"):
+        _core.normalise_neighbourhood(np.ones((5, 5), np.float32), 10**9, "paper", 1e-6, "auto", 1)
+    with pytest.raises(ValueError, match="eps"):
+        _core.normalise_neighbourhood(np.ones((5, 5), np.float32), 10, "paper", 0.0, "auto", 1)
+    # A stopped vehicle: identical reference frames give 0, not NaN.
+    out = _core.normalise_neighbourhood(np.ones((20, 5), np.float32), 10, "paper", 1e-6, "auto", 1)
+    assert np.array_equal(out, np.zeros((20, 5), np.float32))
+
+
+def test_values_beyond_what_sums_can_hold_are_refused():
+    rng = np.random.default_rng(10)
+    T = rng.random((30, 64), dtype=np.float32)
+    with pytest.raises(ValueError, match="magnitude"):
+        seqslam_rs.match_templates(T * np.float32(1e37), T, params=Params(template_dtype="float32"))
+    with pytest.raises(ValueError, match="magnitude"):
+        _core.difference_matrix(T * np.float32(1e34), T, 1.0, "auto", 1)
+    with pytest.raises(ValueError, match="float32's range"):
+        seqslam_rs.search(np.full((30, 30), 1e300))
+    with pytest.raises(ValueError, match="magnitude"):
+        seqslam_rs.search(np.full((30, 30), 3e38, np.float32))
+
+
+def test_localizer_refuses_what_cannot_fit_and_bad_arguments():
+    rng = np.random.default_rng(11)
+    frames = rng.integers(0, 256, (2000, 8, 8), dtype=np.uint8)
+    p = Params(ds=100000, vmin=1.0, vmax=1.0, vstep=0.1)
+    m = Map.from_frames(frames, Params(ds=5))
+    big = Map(m.templates, p, m.frame_shape)
+    with pytest.raises(MemoryError, match="ds"):
+        Localizer(map=Map(np.repeat(big.templates, 500, axis=0), p, m.frame_shape))
+    with pytest.raises(TypeError, match="params"):
+        Localizer(params={"ds": 5})
+    with pytest.raises(TypeError, match="map"):
+        Localizer(map="x.map")
+    loc = Localizer(map=m)
+    with pytest.raises(ValueError, match="velocity_hints"):
+        loc.extend(frames[:3], velocity_hints=[1.0])
+
+
+def test_maps_that_could_not_be_loaded_are_not_made(tmp_path):
+    rng = np.random.default_rng(12)
+    m = Map.from_frames(rng.integers(0, 256, (6, 8, 8), dtype=np.uint8))
+    with pytest.raises(ValueError, match="timestamps"):
+        Map(m.templates, m.params, m.frame_shape, timestamps=np.zeros((6, 3)))
+    with pytest.raises(ValueError, match="positions"):
+        Map(m.templates, m.params, m.frame_shape, positions=np.zeros(6))
+    with pytest.raises(ValueError, match="frame_shape"):
+        Map(m.templates, m.params, (-8, -8))
+    with pytest.raises(ValueError, match="at least one"):
+        Map(m.templates[:0], m.params, m.frame_shape)
+    with pytest.raises(TypeError, match="params"):
+        Map(m.templates, None, m.frame_shape)
+
+
+def test_result_files_with_foreign_dtypes_or_indices(tmp_path):
+    rng = np.random.default_rng(13)
+    R = rng.integers(0, 256, (30, 16, 32), dtype=np.uint8)
+    good = match(R, R, ds=5).save(tmp_path / "r.npz")
+    with np.load(good) as z:
+        arrays = {k: z[k] for k in z.files}
+    p = tmp_path / "bad.npz"
+    for c in ({**arrays, "reference_index": arrays["reference_index"].astype(">i8")},
+              {**arrays, "score": arrays["score"].astype(np.float16)},
+              {**arrays, "reference_index": np.full(30, 30, np.int64)}):
+        np.savez(p, **c)
+        with pytest.raises(ValueError, match="bad.npz"):
+            MatchResult.load(p)
+
+
+def test_thread_variable_with_non_ascii_digits(monkeypatch):
+    from seqslam_rs.params import resolve_threads
+
+    monkeypatch.setenv("SEQSLAM_RS_THREADS", "²")
+    with pytest.raises(ValueError, match="SEQSLAM_RS_THREADS"):
+        resolve_threads(None)
+
+
+def test_cli_bounds_and_outputs_that_are_not_maps(small_map, capsys):
+    t = small_map
+    for extra in (["--workers", "99999999999999"], ["--size", "99999999x99999999"]):
+        assert main(["match", str(t / "ref"), str(t / "ref"), "--out", str(t / "o"), "-q",
+                     *extra]) == 2
+    image = t / "ref" / "000.png"
+    before = image.read_bytes()
+    assert main(["learn", str(t / "ref"), "--out", str(image), "--overwrite", "-q"]) == 2
+    assert "not a map file" in capsys.readouterr().err and image.read_bytes() == before
+    assert main(["learn", str(t / "ref"), "--out", str(t / "ref"), "--overwrite", "-q"]) == 2

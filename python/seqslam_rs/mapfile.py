@@ -95,7 +95,9 @@ def write_map(path: str | os.PathLike, m: MapContents) -> Path:
         put(head)
         for b in blocks:
             raw = memoryview(b.reshape(-1).view(np.uint8))
-            put(raw)
+            # In pieces: Ctrl-C is seen between writes, not after a multi-GB one.
+            for i in range(0, len(raw), _CHUNK):
+                put(raw[i : i + _CHUNK])
             put(b"\0" * _pad(len(raw)))
         f.write(digest.digest())
 

@@ -141,10 +141,33 @@ fn check_finite<T: Copy + Into<f64>>(
     name: &str,
     axes: &str,
 ) -> PyResult<()> {
-    if let Some(i) = values.iter().position(|&v| !v.into().is_finite()) {
+    check_values(values, row_len, name, axes, f64::MAX)
+}
+
+/// Largest magnitude of a template or descriptor value: sums of differences over any
+/// template length then stay far inside float32 (z-scores are below 10).
+const MAX_VALUE: f64 = 1e18;
+
+/// As [`check_finite`], also refusing magnitudes above `limit`.
+fn check_values<T: Copy + Into<f64>>(
+    values: &[T],
+    row_len: usize,
+    name: &str,
+    axes: &str,
+    limit: f64,
+) -> PyResult<()> {
+    if let Some(i) = values.iter().position(|&v| {
+        let x: f64 = v.into();
+        x.is_nan() || x.abs() > limit
+    }) {
         let (r, c) = (i / row_len.max(1), i % row_len.max(1));
+        let bound = if limit < f64::MAX {
+            format!(" of magnitude <= {limit:e}")
+        } else {
+            String::new()
+        };
         return Err(PyValueError::new_err(format!(
-            "{name}: expected finite values, found {} at {axes} [{r}, {c}]",
+            "{name}: expected finite values{bound}, found {} at {axes} [{r}, {c}]",
             values[i].into()
         )));
     }
@@ -183,7 +206,17 @@ fn float_matrix<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<PyReadonly
     if let Ok(a) = obj.extract::<PyReadonlyArray2<'py, f32>>() {
         return Ok(a);
     }
-    if obj.extract::<PyReadonlyArray2<'py, f64>>().is_ok() {
+    if let Ok(wide) = obj.extract::<PyReadonlyArray2<'py, f64>>() {
+        // A finite value beyond float32 would become inf (a cell never matched): refused.
+        if let Some(((r, c), v)) = wide
+            .as_array()
+            .indexed_iter()
+            .find(|(_, v)| v.is_finite() && v.abs() > f32::MAX as f64)
+        {
+            return Err(PyValueError::new_err(format!(
+                "{name}: expected values within float32's range, found {v} at [{r}, {c}]"
+            )));
+        }
         let a = obj.call_method1("astype", ("float32",))?;
         return Ok(a.extract::<PyReadonlyArray2<'py, f32>>()?);
     }
@@ -506,7 +539,7 @@ impl<'py> HeldTemplates<'py> {
                     Ok(s) => Cow::Borrowed(s),
                     Err(_) => Cow::Owned(copy2(&a.as_array(), name)?),
                 };
-                check_finite(&v, self.shape().1, name, "[template, value]")?;
+                check_values(&v, self.shape().1, name, "[template, value]", MAX_VALUE)?;
                 TemplateArg::F32(v)
             }
         })
@@ -684,8 +717,8 @@ mod _core {
                         )));
                     }
                     let (rs, qs) = (contiguous2(&rv, "reference")?, contiguous2(&qv, "query")?);
-                    check_finite(&rs, d, "reference", "[template, value]")?;
-                    check_finite(&qs, d, "query", "[template, value]")?;
+                    check_values(&rs, d, "reference", "[template, value]", MAX_VALUE)?;
+                    check_values(&qs, d, "query", "[template, value]", MAX_VALUE)?;
                     let src = TemplateDifferences {
                         refs: $variant(&rs),
                         r_offset: 0,
@@ -757,10 +790,15 @@ mod _core {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
         let p = parse_params(params)?;
         let (qm, n, m) = user_matrix(matrix)?;
-        if qm.iter().any(|v| v.is_nan() || *v == f32::NEG_INFINITY) {
-            return Err(PyValueError::new_err(
-                "matrix: expected finite values or +inf (cells never to be matched), found NaN or -inf",
-            ));
+        // Trajectory sums of up to ds + 1 cells stay finite below MAX_VALUE.
+        if qm
+            .iter()
+            .any(|&v| v != f32::INFINITY && (v.is_nan() || v.abs() as f64 > MAX_VALUE))
+        {
+            return Err(PyValueError::new_err(format!(
+                "matrix: expected finite values of magnitude <= {MAX_VALUE:e} or +inf (cells \
+                 never to be matched), found NaN, -inf or a larger value"
+            )));
         }
         let matches = compute_blocked(py, None, |tick| {
             stages::search_matrix(&qm, n, &p.trajectories, &p.search, level, n_threads, tick)
@@ -973,8 +1011,8 @@ mod _core {
         }
         let (rv, qv) = (r.as_array(), q.as_array());
         let (rs, qs) = (contiguous2(&rv, "reference")?, contiguous2(&qv, "query")?);
-        check_finite(&rs, k, "reference", "[descriptor, dimension]")?;
-        check_finite(&qs, k, "query", "[descriptor, dimension]")?;
+        check_values(&rs, k, "reference", "[descriptor, dimension]", MAX_VALUE)?;
+        check_values(&qs, k, "query", "[descriptor, dimension]", MAX_VALUE)?;
         let src = DescriptorDifferences::new(&rs, &qs, k, metric).map_err(CoreError)?;
         let out = compute_blocked(py, progress, |tick| {
             blocked::match_source(&src, &p, max_memory, keep_matrices, level, n_threads, tick)
@@ -1263,8 +1301,8 @@ mod _core {
         }
         let (rv, qv) = (r.as_array(), q.as_array());
         let (rs, qs) = (contiguous2(&rv, "reference")?, contiguous2(&qv, "query")?);
-        check_finite(&rs, k, "reference", "[descriptor, dimension]")?;
-        check_finite(&qs, k, "query", "[descriptor, dimension]")?;
+        check_values(&rs, k, "reference", "[descriptor, dimension]", MAX_VALUE)?;
+        check_values(&qs, k, "query", "[descriptor, dimension]", MAX_VALUE)?;
         let src = DescriptorDifferences::new(&rs, &qs, k, metric).map_err(CoreError)?;
         let out = compute_blocked(py, None, |tick| {
             blocked::raw_matrix(&src, level, n_threads, tick)
