@@ -986,7 +986,8 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
             raise UsageError("--gt-format and --tolerance need --gt FILE (or --gt aligned)")
     if args.gt is not None and args.gt != "aligned" and args.gt_format != "aligned":
         if not os.path.isfile(os.path.expanduser(args.gt)):
-            raise UsageError(f"--gt: ground-truth file not found: {args.gt}")
+            what = "is not a regular file" if os.path.exists(os.path.expanduser(args.gt)) else "not found"
+            raise UsageError(f"--gt: ground-truth file {args.gt} {what}")
         args.gt = os.path.expanduser(args.gt)
     if args.gt_format == "aligned" and args.gt not in (None, "aligned"):
         raise UsageError('--gt-format aligned takes no file: use --gt aligned')

@@ -63,7 +63,8 @@ def load_toml(path: str | os.PathLike) -> dict[str, Any]:
     """
     p = os.fspath(path)
     if not os.path.isfile(p):
-        raise ConfigError(f"parameter file not found: {p}")
+        what = "is not a regular file" if os.path.exists(p) else "not found"
+        raise ConfigError(f"parameter file {p} {what}")
     toml = _toml_module()
     try:
         with open(p, "rb") as fh:
