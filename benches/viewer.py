@@ -7,7 +7,8 @@ Matches Nordland summer -> winter (../shared/datasets; the first N frames, defau
 truth (+-2 frames), then opens it in headless Chromium (Debian's chromium and
 chromium-driver) five times: the time from navigation to the end of the page's first full
 render (``window.seqslamReady``, measured by the browser), the wall time of the load as
-the driver sees it, and the time of one change of the selection (what a key press does). Prints a markdown table (and writes it with ``--report``).
+the driver sees it, and the time of one change of the selection (what a key press
+does). Prints a markdown table (and writes it with ``--report``).
 """
 
 from __future__ import annotations
@@ -114,6 +115,10 @@ def main() -> int:
             "wrong matches, not matched), n/p next/previous wrong match; the selection is the "
             "address fragment `#q=J` (0-based), and `#selection` carries `data-query`, "
             "`data-reference` and `data-correct` for scripts.\n\n"
+            "The page embeds, besides the matrices (at most 600 x 600 block means each), a "
+            "zoom of `(2 h + 1) x L` float32 cells per query around its match, `L` the "
+            "sequence's frames and `h` the trajectories' reach plus 3: its size grows with "
+            "`ds` (about `4 M (2 vmax ds + 7) ds` bytes).\n\n"
             "## A Nordland-sized run\n\n"
             "Measured on this project's 2-core machine (shared and noisy: times move 20-60% "
             "between runs) with headless Chromium 148:\n\n"

@@ -15,9 +15,9 @@ import cv2
 import numpy as np
 import pytest
 
-from seqslam_rs import groundtruth, match
+from seqslam_rs import _core, groundtruth, match
 from seqslam_rs.cli import main
-from seqslam_rs.viewer import CROP_HALF_WIDTH, write_html
+from seqslam_rs.viewer import crop_half_width, write_html
 
 
 def _data(page: str) -> dict:
@@ -49,10 +49,13 @@ def test_page_content(run, tmp_path):
     assert [m["name"] for m in d["matrices"]] == ["difference", "normalised"]
     values = np.frombuffer(base64.b64decode(d["matrices"][1]["values"]), "<f4").reshape(90, 90)
     np.testing.assert_array_equal(values, r.normalised)  # small: exact cells, no pooling
-    crop = np.frombuffer(base64.b64decode(d["crop"]["values"]), "<f4").reshape(90, 6, 41)
+    h = crop_half_width(_core.trajectories(r.params.to_core()))
+    assert d["crop"]["half"] == h >= 6
+    crop = np.frombuffer(base64.b64decode(d["crop"]["values"]), "<f4").reshape(90, 2 * h + 1, 6)
     j = 60
     k = r.reference_index[j]
-    np.testing.assert_array_equal(crop[j, -1, CROP_HALF_WIDTH], r.normalised[k, j])
+    # rows = references k - h ..= k + h, columns = queries j - 5 ..= j (trailing window)
+    np.testing.assert_array_equal(crop[j], r.normalised[k - h:k + h + 1, j - 5:j + 1])
     assert d["pr"] is not None and 0 <= d["pr"]["at"][0] <= 1
     for name in ("reference_frames", "query_frames", "reference_templates", "query_templates"):
         img = cv2.imread(str(tmp_path / d["sheets"][name]), cv2.IMREAD_UNCHANGED)
@@ -147,6 +150,19 @@ def test_view_errors_and_localise_output(outputs, tmp_path, capsys):
     d = _data((tmp_path / "loc" / "index.html").read_text())
     with open(tmp_path / "loc" / "matches.csv") as fh:
         assert d["reference_index"] == [int(r["reference"]) for r in csv.DictReader(fh)]
+    # the stream's frames from its source, the map's templates for the references
+    assert set(d["sheets"]) >= {"query_frames", "query_templates", "reference_templates"}
+
+
+def test_view_finds_relative_sources_from_elsewhere(outputs, tmp_path, monkeypatch):
+    t, _ = outputs
+    monkeypatch.chdir(t)
+    assert main(["match", "ref", "qry", "--out", str(tmp_path / "rel"), "-q", "--set", "ds=6"]) == 0
+    monkeypatch.chdir(tmp_path)
+    assert main(["view", "rel", "-q"]) == 0
+    d = _data((tmp_path / "rel" / "index.html").read_text())
+    assert "reference_frames" in d["sheets"] and len(d["matrices"]) == 2
+    assert d["title"] == "ref vs qry"
 
 
 # --- in a real browser -----------------------------------------------------------------------
@@ -203,19 +219,20 @@ def test_browser_navigation(outputs, browser, tmp_path):
     data = _data((t / "run" / "index.html").read_text())
     wrong = [j for j in range(len(rows)) if data["matched"][j] and data["correct"][j] is False]
     assert wrong, "the run should have wrong matches"
+    assert len(wrong) >= 2, "the run should have at least two wrong matches"
     d.get((t / "run" / "index.html").as_uri() + "#q=0")
     d.find_element(By.TAG_NAME, "body").send_keys("n")
     assert _selection(d)[0] == wrong[0] and _selection(d)[2] == "false"
-    if len(wrong) > 1:
-        d.find_element(By.TAG_NAME, "body").send_keys("n", "p")
-        assert _selection(d)[0] == wrong[0]
+    d.find_element(By.TAG_NAME, "body").send_keys("n")
+    assert _selection(d)[0] == wrong[1]
+    d.find_element(By.TAG_NAME, "body").send_keys("p")
+    assert _selection(d)[0] == wrong[0]
     # the filter: with "not matched", right moves to the next unmatched query
     d.find_element(By.CSS_SELECTOR, "input[value=unmatched]").click()
     d.get((t / "run" / "index.html").as_uri() + "#q=0")
     d.find_element(By.TAG_NAME, "body").send_keys(Keys.ARROW_RIGHT)
     unmatched = [j for j in range(1, len(rows)) if rows[j]["matched"] in ("0", "False", "false")]
-    if unmatched:
-        assert _selection(d)[0] == unmatched[0]
+    assert unmatched and _selection(d)[0] == unmatched[0]
     errors = [e for e in d.get_log("browser") if e["level"] in ("SEVERE", "WARNING")]
     assert not errors, errors
     shot = tmp_path / "shot.png"
@@ -226,3 +243,62 @@ def test_browser_navigation(outputs, browser, tmp_path):
     loaded = d.execute_script(
         "return Array.from(document.querySelectorAll('canvas')).map(c => c.width * c.height)")
     assert all(x > 0 for x in loaded)
+
+
+_BOXES = """
+const boxes = [];
+const orig = CanvasRenderingContext2D.prototype.strokeRect;
+CanvasRenderingContext2D.prototype.strokeRect = function (x, y, w, h) {
+  if (this.canvas.id === "crop") boxes.push([x, y]);
+  return orig.call(this, x, y, w, h);
+};
+window.__boxes = boxes;
+"""
+
+
+@pytest.mark.parametrize("preset,window", [("paper", "trailing"), ("paper", "centred"),
+                                           ("openseqslam", "openseqslam")])
+def test_browser_trajectory_lies_on_the_core_cells(run, browser, tmp_path, preset, window):
+    """The boxes drawn on the zoom are exactly the cells the core's trajectory visits."""
+    ref, qry, _, gt = run
+    r = match(ref, qry, preset, ds=8, window=window, keep_matrices=True)
+    traj = _core.trajectories(r.params.to_core())
+    page = write_html(tmp_path / f"{preset}-{window}.html", r, ref, qry, gt, tolerance=2)
+    d = browser
+    d.get(page.as_uri())
+    d.execute_script(_BOXES)
+    h = crop_half_width(traj)
+    checked = 0
+    for j in np.flatnonzero(r.reference_index >= 0)[::7]:
+        d.execute_script("window.__boxes.length = 0; go(arguments[0]);", int(j))
+        boxes = d.execute_script("return window.__boxes")
+        size = d.execute_script("return document.getElementById('crop').width") / len(
+            traj["query_offsets"])
+        cells = sorted((int(r.reference_index[j]) - h + round((y - 1) / size),
+                        int(j) + traj["query_offsets"][round((x - 1) / size)]) for x, y in boxes)
+        k = int(np.argmin(np.abs(np.asarray(traj["velocities"]) - r.velocity[j])))
+        anchor = int(r.reference_index[j]) - traj["report_offset"]
+        want = sorted((anchor + o, int(j) + t)
+                      for o, t in zip(traj["reference_offsets"][k], traj["query_offsets"]))
+        assert cells == want, (j, cells, want)
+        checked += 1
+    assert checked >= 5
+
+
+def test_browser_sheets_load_under_any_page_name(run, browser, tmp_path):
+    ref, qry, r, gt = run
+    page = write_html(tmp_path / "it's a #1 run.html", r, ref, qry, gt)
+    d = browser
+    d.get(page.as_uri() + "#q=30")
+    loaded = d.execute_script("""
+        return new Promise(done => {
+          const el = document.querySelector(".sprite");
+          const url = getComputedStyle(el).backgroundImage.slice(5, -2);
+          const img = new Image();
+          img.onload = () => done(img.width);
+          img.onerror = () => done(-1);
+          img.src = url;
+        });""")
+    assert loaded == 64 * 64
+    errors = [e for e in d.get_log("browser") if e["level"] in ("SEVERE", "WARNING")]
+    assert not errors, errors

@@ -935,6 +935,7 @@ def _summary(command: str, argv: list[str], preset: str, params: Params) -> dict
 def _traverse_info(spec: str, kind: str, traverse: Any) -> dict[str, Any]:
     return {
         "source": spec,
+        "path": os.path.abspath(os.path.expanduser(spec)),
         "kind": kind,
         "frames": len(traverse),
         "size": list(traverse.size),

@@ -734,9 +734,11 @@ class _Report:
         self.figures.append(fn)
         self.lines += [f"![{caption}]({fn})", "", f"*{caption}*", ""]
 
-    def browser(self, runs: Sequence[tuple[str, MatchResult, Any, Any, Any]], tolerance: float) -> None:
+    def browser(self, runs: Sequence[tuple[str, MatchResult, Any, Any, Any]],
+                st: Settings) -> None:
         """One match-browser page (:mod:`seqslam_rs.viewer`) per ``(label, result,
-        reference, query, ground truth)`` run in ``pages/``, linked from the report."""
+        reference, query, ground truth)`` run in ``pages/``, linked from the report; a
+        match counts correct as in the study (tolerance and position of ``st``)."""
         from .viewer import write_html
 
         if not runs:
@@ -745,7 +747,8 @@ class _Report:
         links = []
         for i, (label, r, ref, qry, gt) in enumerate(runs):
             fn = f"pages/run{i}.html"
-            write_html(self.out / fn, r, ref, qry, gt, tolerance, title=f"{self.study}: {label}")
+            write_html(self.out / fn, r, ref, qry, gt, st.tolerance,
+                       title=f"{self.study}: {label}", position=st.position)
             self.pages.append(fn)
             links.append(f"[{label}]({fn})")
         self.h("Match browser")
@@ -1219,7 +1222,7 @@ def blur(
         "- Errors are in reference frames (one reference frame = "
         f"{st.every} video frame(s)); lags in video frames.",
     )
-    rep.browser(pages, st.tolerance)
+    rep.browser(pages, st)
     res = _meta("blur", cmd, py, st, t0)
     res.update(
         {"inputs": inputs, "fps": native, "metres_per_frame": mpf, "params": p.to_dict(), "runs": runs}
@@ -1380,7 +1383,7 @@ def daynight(
             )
     _definitions(rep, st)
     rep.browser([(lab, results[lab], ref, q, gts[lab])
-                 for (lab, q) in zip(results, [q for _, q in loaded])], st.tolerance)
+                 for (lab, q) in zip(results, [q for _, q in loaded])], st)
     res = _meta("daynight", cmd, py, st, t0)
     res.update({"inputs": inputs, "params": p.to_dict(), "runs": runs})
     return rep.write(res)
@@ -1744,7 +1747,7 @@ def sweep(
         "Precision-recall for every value.",
     )
     _definitions(rep, st)
-    rep.browser(pages, st.tolerance)
+    rep.browser(pages, st)
     res = _meta("sweep", cmd, py, st, t0)
     res.update(
         {"inputs": inputs, "param": param, "stage": stage, "base_params": base.to_dict(), "runs": runs}
@@ -1873,7 +1876,7 @@ def compare(
             f"{lab}: matches over the ground truth at the max-recall-without-large-errors threshold.",
         )
     _definitions(rep, st)
-    rep.browser([(lab, results[lab], ref, qry, gt) for lab in results], st.tolerance)
+    rep.browser([(lab, results[lab], ref, qry, gt) for lab in results], st)
     res = _meta("compare", cmd, py, st, t0)
     res.update({"inputs": inputs, "runs": runs})
     return rep.write(res)

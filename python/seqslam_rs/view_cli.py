@@ -63,33 +63,52 @@ def _summary(folder: Path) -> dict[str, Any]:
     return s
 
 
-def _frames(folder: Path, summary: dict, name: str, quiet: bool) -> Any:
-    """The traverse ``name`` as the run loaded it, or None (with a warning) if it is gone."""
+def _frames(folder: Path, summary: dict, name: str, expected: int, quiet: bool) -> Any:
+    """The traverse ``name`` as the run loaded it (absolute path, preprocessing and
+    ``--skip-bad`` of the summary), or None with a warning when it is gone or changed."""
+    import warnings
+
     from .camera import Preprocess
     from .io import load_traverse
 
     info = summary.get("inputs", {}).get(name, {})
     pre = summary.get("preprocess") or {}
-    source = folder / "frames" / name if info.get("kind") == "synthetic" else info.get("source")
+    if info.get("kind") == "synthetic":
+        source: Any = folder / "frames" / name
+    else:
+        source = info.get("path") or info.get("source")
     if source is None:
         return None
     try:
         p = Preprocess(size=tuple(pre.get("size", (64, 32))),
                        crop=tuple(pre["crop"]) if pre.get("crop") else None,
                        interpolation=pre.get("interpolation", "area"))
-        return load_traverse(os.path.expanduser(str(source)), p, every=int(pre.get("every", 1)),
-                             progress=not quiet)
+        kw: dict[str, Any] = {"every": int(pre.get("every", 1)), "progress": not quiet}
+        if pre.get("skip_bad"):
+            kw["skip_bad"] = True
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the run reported them already
+            t = load_traverse(os.path.expanduser(str(source)), p, **kw)
     except (OSError, ValueError) as e:
         if not quiet:
             _warn(f"the {name} frames are not shown: {e}")
         return None
+    if len(t) != expected:
+        if not quiet:
+            _warn(f"the {name} frames are not shown: {source} now gives {len(t)} frames, the "
+                  f"run had {expected}")
+        return None
+    return t
 
 
 def _ground_truth(folder: Path, summary: dict, ref: Any, qry: Any) -> tuple[Any, float]:
     from .cli import _load_ground_truth
 
     info = summary.get("ground_truth")
-    if not info or ref is None or qry is None:
+    if not info:
+        return None, 0
+    if ref is None or qry is None:
+        _warn("the ground truth is not shown: it is mapped onto the frames, which are not")
         return None, 0
     spec = info["source"]
     if summary["command"] == "demo":
@@ -135,20 +154,45 @@ def write_page(folder: Path, out: Path, quiet: bool = True) -> Path:
     summary = _summary(folder)
     if summary["command"] == "localise":
         result, names = _localise_result(folder, summary)
-        return write_html(out, result, None, None, title=f"localise: {folder.name}",
-                          query_names=names)
+        qry = _frames(folder, summary, "query", len(result), quiet)
+        templates = None
+        try:
+            from .online import Map
+
+            m = Map.load(summary["map"].get("abspath") or summary["map"]["path"])
+            if len(m) == result.n_reference:
+                templates = np.asarray(m.templates).reshape(len(m), *m.frame_shape)
+                if m.templates.dtype == np.float32:  # z-scores shown like uint8 templates
+                    templates = np.clip(np.round(128 + 16 * templates), 0, 255)
+        except (OSError, ValueError) as e:
+            _warn(f"the map's templates are not shown: {e}")
+        return write_html(out, result, None, qry, title=_title(summary, folder),
+                          query_names=names, reference_templates=templates)
     try:
         result = MatchResult.load(folder / "result.npz")
     except FileNotFoundError:
         raise UsageError(f"RESULT_DIR: {folder} has no result.npz") from None
-    ref, qry = _frames(folder, summary, "reference", quiet), _frames(folder, summary, "query", quiet)
+    ref = _frames(folder, summary, "reference", result.n_reference, quiet)
+    qry = _frames(folder, summary, "query", len(result), quiet)
     if result.difference is None and ref is not None and qry is not None:
         from .matching import match
 
         result = match(ref.frames, qry.frames, params=result.params, keep_matrices=True,
                        progress=not quiet)
     gt, tol = _ground_truth(folder, summary, ref, qry)
-    return write_html(out, result, ref, qry, gt, tol, title=summary.get("title") or folder.name)
+    return write_html(out, result, ref, qry, gt, tol, title=_title(summary, folder))
+
+
+def _title(summary: dict, folder: Path) -> str:
+    """The page title ``match --html`` gives the same run (``REF vs QUERY``)."""
+    if summary.get("title"):
+        return str(summary["title"])
+    inputs = summary.get("inputs", {})
+    if summary["command"] == "localise":
+        return f"{summary['map']['path']} vs {inputs.get('query', {}).get('source', folder.name)}"
+    if "reference" in inputs and "query" in inputs:
+        return f"{inputs['reference']['source']} vs {inputs['query']['source']}"
+    return folder.name
 
 
 def _view(args: argparse.Namespace) -> int:

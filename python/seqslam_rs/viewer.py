@@ -22,8 +22,10 @@ import html
 import json
 import math
 import os
+import re
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 import cv2
 import numpy as np
@@ -34,10 +36,10 @@ from .groundtruth import GroundTruth
 from .plots import colour_limits, pool_blocks
 from .result import MatchResult, atomic_write
 
-__all__ = ["write_html", "CROP_HALF_WIDTH"]
+__all__ = ["write_html", "crop_half_width"]
 
-#: Reference frames on each side of the match in the zoomed crop of the matrix.
-CROP_HALF_WIDTH = 20
+#: Reference frames beyond the farthest trajectory cell on each side of the zoomed crop.
+CROP_MARGIN = 3
 _SHEET_COLUMNS = 64
 _MAX_PR_POINTS = 1000
 
@@ -104,16 +106,23 @@ def _matrix(name: str, m: np.ndarray, max_side: int) -> dict[str, Any]:
     }
 
 
-def _crops(m: np.ndarray, ref: np.ndarray, q_offsets: list[int]) -> str:
-    """``[M, L, 2h + 1]`` float32 crops of ``m`` around each match (NaN outside, and for
-    queries without a match), base64."""
+def crop_half_width(traj: dict[str, Any]) -> int:
+    """Reference frames on each side of a match in the zoomed crop: every cell of every
+    trajectory of ``traj`` (``_core.trajectories``), plus :data:`CROP_MARGIN`."""
+    reach = max(abs(o - traj["report_offset"]) for offs in traj["reference_offsets"] for o in offs)
+    return int(reach) + CROP_MARGIN
+
+
+def _crops(m: np.ndarray, ref: np.ndarray, q_offsets: list[int], h: int) -> str:
+    """``[M, 2h + 1, L]`` float32 crops of ``m`` around each match, rows = reference
+    ``ref - h ..= ref + h``, columns = the sequence's queries (NaN outside the matrix, and
+    for queries without a match), base64."""
     n, n_query = m.shape
-    h = CROP_HALF_WIDTH
     rr = ref[:, None] + np.arange(-h, h + 1)[None, :]
     qq = np.arange(n_query)[:, None] + np.asarray(q_offsets)[None, :]
-    ok = (ref[:, None, None] >= 0) & (rr[:, None, :] >= 0) & (rr[:, None, :] < n) \
-        & (qq[:, :, None] >= 0) & (qq[:, :, None] < n_query)
-    vals = m[np.clip(rr, 0, n - 1)[:, None, :], np.clip(qq, 0, n_query - 1)[:, :, None]]
+    ok = (ref[:, None, None] >= 0) & (rr[:, :, None] >= 0) & (rr[:, :, None] < n) \
+        & (qq[:, None, :] >= 0) & (qq[:, None, :] < n_query)
+    vals = m[np.clip(rr, 0, n - 1)[:, :, None], np.clip(qq, 0, n_query - 1)[:, None, :]]
     return _b64(np.where(ok, vals, np.nan).astype(np.float32))
 
 
@@ -121,16 +130,17 @@ def _nullable(a: np.ndarray) -> list[float | None]:
     return [None if not np.isfinite(v) else round(float(v), 6) for v in a]
 
 
-def _truth(result: MatchResult, gt: GroundTruth | None, tolerance: float
+def _truth(result: MatchResult, gt: GroundTruth | None, tolerance: float, position: str
            ) -> tuple[list[int], list[bool | None], dict[str, Any] | None]:
     """Per query: the true reference nearest to the match (-1 without truth), whether the
-    match is correct (None without truth), and the PR curve."""
+    reported reference is correct (None without truth; also for matches the criterion did
+    not accept), and the PR curve."""
     m = len(result)
     if gt is None:
         return [-1] * m, [None] * m, None
     if gt.n_query != m:
         raise ValueError(f"ground_truth: expected {m} queries like the result, got {gt.n_query}")
-    ok = correct_matches(result, gt, tolerance)
+    ok = correct_matches(result, gt, tolerance, position=position)
     near, correct = [], []
     for j, refs in enumerate(gt.references):
         if refs.size == 0:
@@ -140,7 +150,7 @@ def _truth(result: MatchResult, gt: GroundTruth | None, tolerance: float
         r = int(result.reference_index[j])
         near.append(int(refs[np.argmin(np.abs(refs - r))]) if r >= 0 else int(refs[0]))
         correct.append(bool(ok[j]))
-    curve = precision_recall(result, gt, tolerance=tolerance)
+    curve = precision_recall(result, gt, tolerance=tolerance, position=position)
     keep = np.unique(np.linspace(0, len(curve.recall) - 1,
                                  min(len(curve.recall), _MAX_PR_POINTS)).astype(int))
     thr = result.params.threshold
@@ -169,6 +179,8 @@ def write_html(
     reference_names: list[Any] | None = None,
     query_names: list[Any] | None = None,
     max_side: int = 600,
+    position: str = "reported",
+    reference_templates: np.ndarray | None = None,
 ) -> Path:
     """Writes the page ``path`` (and its folder ``<stem>_files/``) for ``result``.
 
@@ -180,9 +192,14 @@ def write_html(
         ground_truth: per-query truth (0-based), or None.
         tolerance: frames within which a match counts as correct.
         title: shown at the top (escaped).
-        reference_names, query_names: file names or frame numbers shown with the frames
-            (default: those of the Traverses, else the indices).
+        reference_names, query_names: file names or frame numbers shown with the frames'
+            indices (default: the Traverses' names, if any).
         max_side: matrices with a side above this many cells are shown as block means.
+        position: where a match's error is measured for correct / wrong: ``"reported"``
+            (the reported pair) or ``"centre"`` (the sequence's centre, as the studies do);
+            see :func:`seqslam_rs.evaluate.localisation_error`.
+        reference_templates: uint8 ``[N, H, W]`` template images to show when the reference
+            frames are not available (e.g. a map's templates), or None.
 
     Returns the path of the page.
     """
@@ -195,22 +212,27 @@ def write_html(
         raise ValueError(f"reference: expected {result.n_reference} frames like the result, "
                          f"got {len(ref_frames)}")
     traj = _core.trajectories(result.params.to_core())
-    near, correct, pr = _truth(result, ground_truth, tolerance)
+    near, correct, pr = _truth(result, ground_truth, tolerance, position)
     files = path.parent / f"{path.stem}_files"
     sheets: dict[str, Any] = {}
     for name, frames in (("reference", ref_frames), ("query", qry_frames)):
-        if frames is None:
-            continue
-        files.mkdir(exist_ok=True)
-        for kind, images in (("frames", frames), ("templates", _template_images(frames, result))):
+        kinds = []
+        if frames is not None:
+            kinds = [("frames", frames), ("templates", _template_images(frames, result))]
+        elif name == "reference" and reference_templates is not None:
+            kinds = [("templates", np.asarray(reference_templates, np.uint8))]
+        for kind, images in kinds:
+            files.mkdir(exist_ok=True)
             fname = f"{name}_{kind}.png"
             cv2.imwrite(str(files / fname), _sheet(images))
-            sheets[f"{name}_{kind}"] = f"{files.name}/{fname}"
-        sheets[f"{name}_size"] = [int(frames.shape[2]), int(frames.shape[1])]
+            # A relative URL: quoted, so that any file name (quotes, '#', spaces) works.
+            sheets[f"{name}_{kind}"] = f"{quote(files.name)}/{fname}"
+            sheets[f"{name}_size"] = [int(images.shape[2]), int(images.shape[1])]
     matrices = [_matrix(n, a, max_side) for n, a in (("difference", result.difference),
                                                       ("normalised", result.normalised))
                 if a is not None]
     crop_src = result.normalised if result.normalised is not None else result.difference
+    half = crop_half_width(traj)
     names = {
         "reference": [str(x) for x in (reference_names or getattr(reference, "names", None) or [])],
         "query": [str(x) for x in (query_names or getattr(query, "names", None) or [])],
@@ -232,16 +254,19 @@ def write_html(
         "trajectories": traj,
         "matrices": matrices,
         "crop": None if crop_src is None else {
-            "half": CROP_HALF_WIDTH, "values": _crops(np.asarray(crop_src, np.float32),
-                                                      result.reference_index,
-                                                      traj["query_offsets"]),
+            "half": half,
+            "name": "normalised" if result.normalised is not None else "difference",
+            "values": _crops(np.asarray(crop_src, np.float32), result.reference_index,
+                             traj["query_offsets"], half),
             **dict(zip(("lo", "hi"), colour_limits(np.asarray(crop_src, np.float32))))},
         "sheets": sheets,
         "sheet_columns": _SHEET_COLUMNS,
         "names": names,
     }
-    page = _PAGE.replace("__TITLE__", html.escape(title or "seqslam_rs matches")).replace(
-        "__DATA__", _json_for_script(data))
+    fill = {"__TITLE__": html.escape(title or "seqslam_rs matches"),
+            "__DATA__": _json_for_script(data)}
+    # One pass: a title that contains a marker is not substituted again.
+    page = re.sub(r"__TITLE__|__DATA__", lambda m: fill[m.group(0)], _PAGE)
     return atomic_write(path, lambda f: f.write(page.encode("utf-8")))
 
 
@@ -278,14 +303,16 @@ font-size:12px;display:none}
 <div id="selection" data-query="" data-reference="" data-correct=""></div>
 <div id="top">
  <div id="matrices" style="display:flex;gap:10px"></div>
- <div class="panel"><h2>trajectory (normalised matrix, zoom)</h2><canvas id="crop"></canvas></div>
+ <div class="panel"><h2 id="croptitle">trajectory (zoom)</h2><canvas id="crop"></canvas></div>
  <div class="panel" id="prpanel"><h2>precision-recall</h2>
   <canvas id="pr" width="260" height="220"></canvas></div>
 </div>
 <div class="panel frames" id="frames" style="margin-top:10px"></div>
 <p style="font-size:12px;color:#555">Keys: &larr;/&rarr; previous/next query, n/p next/previous
-wrong match. The selection is in the address (#q=index, 0-based). Matrices: rows = reference,
-columns = query.</p>
+wrong match (accepted by the threshold, outside the tolerance of the truth). Correct / wrong in
+the selection line is about the reported reference, whether or not the threshold accepted it.
+The selection is in the address (#q=index, 0-based). Matrices: rows = reference, columns =
+query; large ones show block means under the pointer, the zoom exact cells.</p>
 <div id="tip"></div>
 <script id="data" type="application/json">__DATA__</script>
 <script>
@@ -323,9 +350,10 @@ function go(j) {
   history.replaceState(null, "", "#q=" + j);
 }
 function fromHash() {
-  const m = /q=(\\d+)/.exec(location.hash);
+  const m = /^#q=(\\d+)$/.exec(location.hash);
   const j = m ? parseInt(m[1], 10) : 0;
   q = Math.min(Math.max(j, 0), M - 1);
+  if (location.hash !== "#q=" + q) history.replaceState(null, "", "#q=" + q);
   render();
 }
 const tip = document.getElementById("tip");
@@ -345,6 +373,7 @@ function drawMatrices() {
     const img = new Image();
     const vals = f32(mat.values);
     mat.draw = () => {
+      if (!mat.ready) return;
       const g = c.getContext("2d");
       g.imageSmoothingEnabled = false;
       g.drawImage(img, 0, 0, c.width, c.height);
@@ -358,7 +387,7 @@ function drawMatrices() {
       g.strokeStyle = "#ff0"; g.lineWidth = 1;
       g.beginPath(); g.moveTo((q + 0.5) * sx, 0); g.lineTo((q + 0.5) * sx, c.height); g.stroke();
     };
-    img.onload = mat.draw;
+    mat.loaded = new Promise(resolve => { img.onload = () => { mat.ready = true; resolve(); }; });
     img.src = mat.png;
     c.addEventListener("mousemove", e => {
       const rect = c.getBoundingClientRect();
@@ -378,21 +407,26 @@ function drawMatrices() {
     });
   }
 }
+// The crop of query q: rows = references r - half ..= r + half, columns = the L queries
+// of its sequence (the orientation of the matrices above).
+function cropValue(i, k) { return crop[(q * (2 * D.crop.half + 1) + i) * L + k]; }
 function drawCrop() {
   const c = document.getElementById("crop");
   if (!crop) { c.parentNode.style.display = "none"; return; }
-  const w = 2 * D.crop.half + 1, s = 8;
-  c.width = w * s; c.height = L * s;
+  document.getElementById("croptitle").textContent =
+    "trajectory (" + D.crop.name + " matrix, zoom: rows reference, columns query)";
+  const w = 2 * D.crop.half + 1, s = Math.max(3, Math.min(8, Math.floor(400 / w)));
+  c.width = L * s; c.height = w * s;
   const g = c.getContext("2d");
   const lo = D.crop.lo, hi = D.crop.hi;
-  for (let k = 0; k < L; k++) for (let i = 0; i < w; i++) {
-    const v = crop[(q * L + k) * w + i];
+  for (let i = 0; i < w; i++) for (let k = 0; k < L; k++) {
+    const v = cropValue(i, k);
     if (Number.isNaN(v)) { g.fillStyle = "#eef"; }
     else {
       const t = Math.round(255 * Math.min(1, Math.max(0, (v - lo) / (hi - lo))));
       g.fillStyle = "rgb(" + t + "," + t + "," + t + ")";
     }
-    g.fillRect(i * s, k * s, s, s);
+    g.fillRect(k * s, i * s, s, s);
   }
   const r = D.reference_index[q];
   if (r < 0 || D.velocity[q] === null) return;
@@ -400,23 +434,23 @@ function drawCrop() {
   let best = 0;
   for (let k = 1; k < T.velocities.length; k++)
     if (Math.abs(T.velocities[k] - D.velocity[q]) < Math.abs(T.velocities[best] - D.velocity[q])) best = k;
-  g.strokeStyle = colour(q); g.lineWidth = 2;
+  g.strokeStyle = colour(q); g.lineWidth = Math.max(1, s / 4);
   for (let k = 0; k < L; k++) {
     const i = T.reference_offsets[best][k] - T.report_offset + D.crop.half;
-    g.strokeRect(i * s + 1, k * s + 1, s - 2, s - 2);
+    g.strokeRect(k * s + 1, i * s + 1, s - 2, s - 2);
   }
 }
 function cropHover() {
   const c = document.getElementById("crop");
   c.addEventListener("mousemove", e => {
-    const rect = c.getBoundingClientRect(), s = 8, w = 2 * D.crop.half + 1;
-    const i = Math.floor((e.clientX - rect.left) / s), k = Math.floor((e.clientY - rect.top) / s);
+    const rect = c.getBoundingClientRect(), w = 2 * D.crop.half + 1, s = c.width / L;
+    const k = Math.floor((e.clientX - rect.left) / s), i = Math.floor((e.clientY - rect.top) / s);
     const r = D.reference_index[q];
     if (r < 0 || i < 0 || k < 0 || i >= w || k >= L) return;
     tip.style.display = "block";
     tip.style.left = (e.clientX + 12) + "px"; tip.style.top = (e.clientY + 12) + "px";
     tip.textContent = "reference " + (r - D.crop.half + i) + ", query " +
-      (q + D.trajectories.query_offsets[k]) + ": " + fmt(crop[(q * L + k) * w + i]) + " (exact)";
+      (q + D.trajectories.query_offsets[k]) + ": " + fmt(cropValue(i, k)) + " (exact)";
   });
   c.addEventListener("mouseleave", () => { tip.style.display = "none"; });
 }
@@ -447,7 +481,7 @@ function sprite(kind, i, label) {
   const z = 3, col = i % D.sheet_columns, row = Math.floor(i / D.sheet_columns);
   const el = document.createElement("div"); el.className = "sprite";
   el.style.width = size[0] * z + "px"; el.style.height = size[1] * z + "px";
-  el.style.backgroundImage = "url('" + url + "')";
+  el.style.backgroundImage = "url(" + JSON.stringify(url) + ")";
   el.style.backgroundSize = (D.sheet_columns * size[0] * z) + "px auto";
   el.style.backgroundPosition = (-col * size[0] * z) + "px " + (-row * size[1] * z) + "px";
   const cap = document.createElement("div");
@@ -465,7 +499,7 @@ function render() {
   sel.textContent = "query " + q + " -> reference " + (r < 0 ? "none" : r) +
     (t >= 0 ? " (truth " + t + (ok ? ", correct" : ", wrong") + ")" : "") +
     " | score " + fmt(D.score[q]) + ", ratio " + fmt(D.ratio[q]) + ", velocity " +
-    fmt(D.velocity[q]) + (D.matched[q] ? ", matched" : ", not matched");
+    fmt(D.velocity[q]) + (D.matched[q] ? ", accepted" : r < 0 ? "" : ", not accepted");
   const fr = document.getElementById("frames");
   fr.replaceChildren(
     sprite("query_frames", q, "query"), sprite("reference_frames", r, "matched reference"),
@@ -485,6 +519,7 @@ function init() {
   document.getElementById("prev").onclick = () => go(step(q, -1, inFilter));
   document.getElementById("next").onclick = () => go(step(q, 1, inFilter));
   document.addEventListener("keydown", e => {
+    if (e.ctrlKey || e.metaKey || e.altKey) return;  // the browser's own shortcuts
     if (e.key === "ArrowRight") go(step(q, 1, inFilter));
     else if (e.key === "ArrowLeft") go(step(q, -1, inFilter));
     else if (e.key === "n") go(step(q, 1, isWrong));
@@ -494,7 +529,11 @@ function init() {
   });
   window.addEventListener("hashchange", fromHash);
   fromHash();
-  window.seqslamReady = performance.now();  // ms from navigation to the first full render
+  // ms from navigation to the first full render: the matrices' images decoded and drawn.
+  Promise.all(D.matrices.map(m => m.loaded)).then(() => {
+    for (const mat of D.matrices) mat.draw();
+    window.seqslamReady = performance.now();
+  });
 }
 init();
 </script></body></html>
