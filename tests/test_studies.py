@@ -331,3 +331,23 @@ def test_specifications():
     assert studies.parse_overrides(["ds=7", "window=centred"]) == {"ds": 7, "window": "centred"}
     with pytest.raises(TypeError):
         studies.ranks("a", "b", "c", bogus=1)
+
+
+def test_a_failing_study_leaves_no_partial_folder(folders, tmp_path, monkeypatch):
+    import seqslam_rs.viewer
+
+    ref, qry, gt_csv = folders
+    out = tmp_path / "cmp"
+
+    def boom(*a, **k):
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(seqslam_rs.viewer, "write_html", boom)
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        studies.compare(ref, qry, out, configs=["paper"], truth=str(gt_csv), size=(32, 16),
+                        progress=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no out, no temporary folder
+    monkeypatch.undo()
+    studies.compare(ref, qry, out, configs=["paper"], truth=str(gt_csv), size=(32, 16),
+                    progress=False)
+    assert (out / "report.md").is_file()

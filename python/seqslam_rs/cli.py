@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from .params import MAX_INT, MAX_THREADS, PRESETS, Params, resolve_simd, resolve_threads
-from .result import MatchResult
+from .result import MatchResult, fresh_dir, replace_dir
 
 __all__ = [
     "main",
@@ -306,7 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--keep-matrices", action="store_true",
                    help="also store the [N, M] difference matrices in result.npz")
     o.add_argument("--plot", action="store_true",
-                   help="also write matches.png (needs matplotlib; skipped when absent)")
+                   help="also write matches.png")
     o.add_argument("--html", action="store_true",
                    help="also write index.html, a match browser to open from disk (see "
                    f"{PROG} view --help)")
@@ -825,7 +825,7 @@ def write_output(
     t0 = time.perf_counter()
     parent = out.parent
     parent.mkdir(parents=True, exist_ok=True)
-    tmp = _fresh_dir(parent, f".{out.name}.tmp-")
+    tmp = fresh_dir(parent, f".{out.name}.tmp-")
     try:
         files = ["matches.csv", "result.npz"]
         write_matches_csv(tmp / "matches.csv", result)
@@ -854,31 +854,10 @@ def write_output(
     return out
 
 
-def _fresh_dir(parent: Path, prefix: str) -> Path:
-    """A new empty folder ``parent/prefix<random>`` with the default permissions (umask),
-    unlike ``tempfile.mkdtemp``'s 0700: it becomes the user's output folder."""
-    for _ in range(100):
-        path = parent / f"{prefix}{os.getpid()}-{secrets.token_hex(4)}"
-        try:
-            os.mkdir(path)
-        except FileExistsError:
-            continue
-        return path
-    raise FileExistsError(f"cannot create a temporary folder in {parent}")
-
-
 def _commit(tmp: Path, out: Path, overwrite: bool) -> None:
     if os.path.lexists(out):
         _check_out(out, overwrite)  # it may have appeared while we were working
-        old = _fresh_dir(out.parent, f".{out.name}.old-")
-        os.rmdir(old)
-        os.rename(out, old)
-        try:
-            os.rename(tmp, out)
-        except BaseException:
-            os.rename(old, out)
-            raise
-        shutil.rmtree(old, ignore_errors=True)
+        replace_dir(tmp, out)
     else:
         try:
             os.rename(tmp, out)

@@ -29,7 +29,6 @@ from .cli import (
     _common,
     _crop,
     _error,
-    _fresh_dir,
     _int_at_least,
     _mark_completed,
     _Parser,
@@ -40,6 +39,7 @@ from .cli import (
     run_command,
 )
 from .online import Localizer, Map, check_online
+from .result import fresh_dir
 
 __all__ = ["main"]
 
@@ -176,7 +176,7 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
     h, w = m.frame_shape
     pre = Preprocess(size=(w, h), crop=args.crop, interpolation=args.interpolation)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _fresh_dir(out.parent, f".{out.name}.tmp-")
+    tmp = fresh_dir(out.parent, f".{out.name}.tmp-")
     t0 = time.perf_counter()
     n = matched = 0
     try:

@@ -2,8 +2,8 @@
 
 Every function returns a :class:`matplotlib.figure.Figure` built with the object API
 (no ``pyplot``, no global state, no display needed): save it with
-``fig.savefig("name.png")`` (or :func:`save`). matplotlib is an optional dependency
-(``pip install seqslam_rs[plots]``); it is imported when a function is called.
+``fig.savefig("name.png")`` (or :func:`save`). matplotlib (a dependency of the package) is
+imported when a function is called, so that ``import seqslam_rs`` stays fast.
 
 Orientation: difference matrices are ``[N_reference, M_query]``; every figure puts the
 **query frame on the x axis and the reference frame on the y axis** (reference 0 at the
@@ -51,7 +51,7 @@ def _figure(figsize: tuple[float, float]) -> Figure:
     try:
         from matplotlib.figure import Figure
     except ImportError as e:  # pragma: no cover - depends on the environment
-        raise ImportError("seqslam_rs.plots needs matplotlib: pip install 'seqslam_rs[plots]'") from e
+        raise ImportError("seqslam_rs.plots needs matplotlib: pip install matplotlib") from e
     return Figure(figsize=figsize, layout="constrained")
 
 

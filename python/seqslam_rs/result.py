@@ -46,6 +46,38 @@ def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None]) -> 
     return path
 
 
+def fresh_dir(parent: Path, prefix: str) -> Path:
+    """A new empty folder ``parent/prefix<random>`` with the default permissions (umask),
+    unlike ``tempfile.mkdtemp``'s 0700: it becomes the user's output folder."""
+    for _ in range(100):
+        path = parent / f"{prefix}{os.getpid()}-{secrets.token_hex(4)}"
+        try:
+            os.mkdir(path)
+        except FileExistsError:
+            continue
+        return path
+    raise FileExistsError(f"cannot create a temporary folder in {parent}")
+
+
+def replace_dir(tmp: Path, out: Path) -> None:
+    """Renames the finished folder ``tmp`` to ``out``; an existing ``out`` is moved aside
+    first and removed only once ``tmp`` is in place (put back if the rename fails)."""
+    import shutil
+
+    if not os.path.lexists(out):
+        os.rename(tmp, out)
+        return
+    old = fresh_dir(out.parent, f".{out.name}.old-")
+    os.rmdir(old)
+    os.rename(out, old)
+    try:
+        os.rename(tmp, out)
+    except BaseException:
+        os.rename(old, out)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
 @dataclass(eq=False)
 class MatchResult:
     """Per-query matches of a query traverse against a reference traverse.

@@ -57,12 +57,14 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import io
 import json
 import math
 import os
 import platform
 import re
 import shlex
+import shutil
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -658,25 +660,23 @@ def _jsonable(x: Any) -> Any:
 _FLAT_LIST = re.compile(r"\[((?:\s*(?:-?[0-9][0-9.eE+-]*|null|true|false|\"[^\"\[\]{}]*\"),?)+)\s*\]")
 
 
-def _save_png(fig: Any, path: Path, dpi: int = 110, limit: int = 250_000) -> None:
-    """Saves a figure as PNG; one larger than ``limit`` bytes (the noisy difference
-    matrices) is stored as a 256-colour palette PNG instead, about a third of the size."""
-    import io
-
+def _png_bytes(fig: Any, dpi: int = 110, limit: int = 250_000) -> bytes:
+    """A figure as PNG; one larger than ``limit`` bytes (the noisy difference matrices)
+    becomes a 256-colour palette PNG instead, about a third of the size."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     data = buf.getvalue()
     if len(data) <= limit:
-        path.write_bytes(data)
-        return
+        return data
     try:
         from PIL import Image
     except ImportError:  # pragma: no cover - Pillow comes with matplotlib
-        path.write_bytes(data)
-        return
+        return data
+    out = io.BytesIO()
     with Image.open(io.BytesIO(data)) as im:
         q = im.convert("RGB").quantize(colors=256, method=Image.Quantize.FASTOCTREE)
-        q.save(path, optimize=True)
+        q.save(out, format="png", optimize=True)
+    return out.getvalue()
 
 
 def _flat(m: re.Match) -> str:
@@ -687,14 +687,19 @@ def _flat(m: re.Match) -> str:
 
 
 class _Report:
+    """A study's report, built in memory and written by :meth:`write` into a temporary
+    folder beside ``out`` that then replaces ``out``: a study that fails or is
+    interrupted leaves no partial folder (an earlier ``out`` stays as it was)."""
+
     def __init__(self, out: str | os.PathLike, study: str, title: str) -> None:
         self.out = Path(out)
-        self.out.mkdir(parents=True, exist_ok=True)
         self.study = study
         self.lines: list[str] = [f"# {title}", ""]
         self.tables: list[str] = []
         self.figures: list[str] = []
         self.pages: list[str] = []
+        self._files: dict[str, bytes] = {}
+        self._runs: list[tuple[str, str, MatchResult, Any, Any, Any, Settings]] = []
 
     def h(self, text: str, level: int = 2) -> None:
         self.lines += ["#" * level + " " + text, ""]
@@ -721,16 +726,17 @@ class _Report:
         self.lines.append("")
         if name:
             fn = f"{name}.csv"
-            with open(self.out / fn, "w", newline="", encoding="utf-8") as fh:
-                w = csv.writer(fh)
-                w.writerow(headers)
-                w.writerows(rows)
+            buf = io.StringIO(newline="")
+            w = csv.writer(buf)
+            w.writerow(headers)
+            w.writerows(rows)
+            self._files[fn] = buf.getvalue().encode("utf-8")
             self.tables.append(fn)
             self.p(f"(Table file: [`{fn}`]({fn}).)")
 
     def figure(self, fig: Any, name: str, caption: str) -> None:
         fn = f"{name}.png"
-        _save_png(fig, self.out / fn)
+        self._files[fn] = _png_bytes(fig)
         self.figures.append(fn)
         self.lines += [f"![{caption}]({fn})", "", f"*{caption}*", ""]
 
@@ -739,16 +745,12 @@ class _Report:
         """One match-browser page (:mod:`seqslam_rs.viewer`) per ``(label, result,
         reference, query, ground truth)`` run in ``pages/``, linked from the report; a
         match counts correct as in the study (tolerance and position of ``st``)."""
-        from .viewer import write_html
-
         if not runs:
             return
-        (self.out / "pages").mkdir(exist_ok=True)
         links = []
         for i, (label, r, ref, qry, gt) in enumerate(runs):
             fn = f"pages/run{i}.html"
-            write_html(self.out / fn, r, ref, qry, gt, st.tolerance,
-                       title=f"{self.study}: {label}", position=st.position)
+            self._runs.append((fn, label, r, ref, qry, gt, st))
             self.pages.append(fn)
             links.append(f"[{label}]({fn})")
         self.h("Match browser")
@@ -756,13 +758,32 @@ class _Report:
                "reference, the trajectory; keys left/right and n/p): " + ", ".join(links) + ".")
 
     def write(self, results: dict[str, Any]) -> dict[str, Any]:
+        """Writes everything (report.md, results.json, tables, figures, pages) and
+        commits the folder; returns ``results`` with the file list."""
+        from .result import fresh_dir, replace_dir
+        from .viewer import write_html
+
         results["files"] = {"report": "report.md", "tables": self.tables, "figures": self.figures,
                             "pages": self.pages}
-        (self.out / "report.md").write_text("\n".join(self.lines).rstrip() + "\n", encoding="utf-8")
         text = json.dumps(_jsonable(results), indent=1)
         # one line per list of scalars: readable, and a tenth of the size
         text = _FLAT_LIST.sub(_flat, text)
-        (self.out / "results.json").write_text(text + "\n", encoding="utf-8")
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = fresh_dir(self.out.parent, f".{self.out.name}.tmp-")
+        try:
+            for fn, data in self._files.items():
+                (tmp / fn).write_bytes(data)
+            if self._runs:
+                (tmp / "pages").mkdir()
+            for fn, label, r, ref, qry, gt, st in self._runs:
+                write_html(tmp / fn, r, ref, qry, gt, st.tolerance,
+                           title=f"{self.study}: {label}", position=st.position)
+            (tmp / "report.md").write_text("\n".join(self.lines).rstrip() + "\n", encoding="utf-8")
+            (tmp / "results.json").write_text(text + "\n", encoding="utf-8")
+            replace_dir(tmp, self.out)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
         return results
 
 
