@@ -82,3 +82,48 @@ def test_learn_and_localise_nordland(tmp_path, capsys):
         ref = np.array([int(r["reference"]) for r in csv.DictReader(f)])
     recall = (np.abs(ref - np.arange(len(ref))) <= 1).mean()
     assert len(ref) == 894 and recall > 0.5, recall
+
+
+def _video(path, frames, fps):
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (64, 32))
+    for f in frames:
+        w.write(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
+    w.release()
+
+
+def test_localise_ground_truth_metrics_equal_batch(route, capsys):
+    tmp, ref, qry = route
+    (tmp / "gt.csv").write_text("query,reference\n" + "".join(f"{i},{i + 5}\n" for i in range(50)))
+    assert main(["learn", str(tmp / "ref"), "--out", str(tmp / "r.map"), "-q"]) == 0
+    assert main(["localise", "--map", str(tmp / "r.map"), str(tmp / "qry"), "--out",
+                 str(tmp / "loc"), "--gt", str(tmp / "gt.csv"), "--tolerance", "1"]) == 0
+    assert "precision" in capsys.readouterr().out
+    assert main(["match", str(tmp / "ref"), str(tmp / "qry"), "--out", str(tmp / "bat"), "-q",
+                 "--gt", str(tmp / "gt.csv"), "--tolerance", "1"]) == 0
+    online = json.loads((tmp / "loc" / "summary.json").read_text())["metrics"]
+    batch = json.loads((tmp / "bat" / "summary.json").read_text())["metrics"]
+    assert online == batch and online["recall"] > 0.5
+    assert main(["localise", "--map", str(tmp / "r.map"), str(tmp / "qry"), "--out",
+                 str(tmp / "x"), "--gt", str(tmp / "missing.csv"), "-q"]) == 2
+
+
+def test_localise_calibrates_speed_from_timestamps(tmp_path, capsys):
+    rng = np.random.default_rng(4)
+    ref = rng.integers(0, 256, (80, 32, 64), dtype=np.uint8)
+    qry = np.clip(ref[::2].astype(int) + rng.integers(-20, 20, (40, 32, 64)), 0, 255).astype(np.uint8)
+    _video(tmp_path / "ref.avi", ref, 10)
+    _video(tmp_path / "qry.avi", qry, 5)
+    assert main(["learn", str(tmp_path / "ref.avi"), "--out", str(tmp_path / "r.map"), "-q"]) == 0
+    assert main(["localise", "--map", str(tmp_path / "r.map"), str(tmp_path / "qry.avi"),
+                 "--out", str(tmp_path / "plain"), "-q"]) == 0
+    assert "--calibrate-speed" in capsys.readouterr().err  # the rates disagree with v_av = 1
+    assert main(["localise", "--map", str(tmp_path / "r.map"), str(tmp_path / "qry.avi"),
+                 "--out", str(tmp_path / "cal"), "--calibrate-speed", "-q"]) == 0
+    s = json.loads((tmp_path / "cal" / "summary.json").read_text())
+    assert abs(s["params"]["v_av"] - 2.0) < 1e-6
+    with open(tmp_path / "cal" / "matches.csv") as f:
+        rows = [r for r in csv.DictReader(f) if int(r["reference"]) >= 0]
+    ok = sum(abs(int(r["reference"]) - 2 * int(r["frame"])) <= 2 for r in rows)
+    assert ok >= 0.8 * len(rows)
+    assert main(["localise", "--map", str(tmp_path / "r.map"), str(tmp_path / "qry.avi"),
+                 "--out", str(tmp_path / "bad"), "--calibrate-speed", "--set", "v_av=2", "-q"]) == 2

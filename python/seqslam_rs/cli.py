@@ -25,7 +25,6 @@ import json
 import math
 import os
 import platform
-import secrets
 import shutil
 import signal
 import sys
@@ -207,6 +206,37 @@ def _int_at_least(lo: int, hi: int = MAX_INT) -> Callable[[str], int]:
     return parse
 
 
+def _gt_arguments(p: argparse.ArgumentParser) -> None:
+    """The ground-truth options, the same for every command that takes them."""
+    gt = p.add_argument_group("ground truth")
+    gt.add_argument("--gt", metavar="FILE",
+                    help='ground-truth file, or "aligned" for index-aligned traverses')
+    gt.add_argument("--gt-format", choices=GT_FORMATS, default="auto",
+                    help="auto (default): aligned for the word aligned, matrix for "
+                    ".npy/.npz, else csv")
+    gt.add_argument("--gt-one-based", action="store_true",
+                    help="the file's indices are 1-based (MATLAB, OpenSeqSLAM2)")
+    gt.add_argument("--tolerance", type=_int_at_least(0), metavar="N",
+                    help="frames either side of a correct reference still counted correct "
+                    "(default 2 for aligned, else 0)")
+
+
+def _check_gt_args(args: argparse.Namespace) -> None:
+    """Completes and checks the ground-truth options before any work (UsageError)."""
+    if args.gt is None and (args.gt_format != "auto" or args.tolerance is not None):
+        if args.gt_format == "aligned":
+            args.gt = "aligned"
+        else:
+            raise UsageError("--gt-format and --tolerance need --gt FILE (or --gt aligned)")
+    if args.gt is not None and args.gt != "aligned" and args.gt_format != "aligned":
+        if not os.path.isfile(os.path.expanduser(args.gt)):
+            what = "is not a regular file" if os.path.exists(os.path.expanduser(args.gt)) else "not found"
+            raise UsageError(f"--gt: ground-truth file {args.gt} {what}")
+        args.gt = os.path.expanduser(args.gt)
+    if args.gt_format == "aligned" and args.gt not in (None, "aligned"):
+        raise UsageError('--gt-format aligned takes no file: use --gt aligned')
+
+
 def _positive_seconds(text: str) -> float:
     """argparse type: a finite number of seconds > 0."""
     try:
@@ -278,17 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--calibrate-speed", action="store_true",
                     help="set v_av from the two videos' frame rates (paper IV.F): reference fps "
                     "/ query fps, the reference frames passed per query frame at equal speed")
-    gt = m.add_argument_group("ground truth")
-    gt.add_argument("--gt", metavar="FILE",
-                    help='ground-truth file, or "aligned" for index-aligned traverses')
-    gt.add_argument("--gt-format", choices=GT_FORMATS, default="auto",
-                    help="auto (default): aligned for the word aligned, matrix for "
-                    ".npy/.npz, else csv")
-    gt.add_argument("--gt-one-based", action="store_true",
-                    help="the file's indices are 1-based (MATLAB, OpenSeqSLAM2)")
-    gt.add_argument("--tolerance", type=_int_at_least(0), metavar="N",
-                    help="frames either side of a correct reference still counted correct "
-                    "(default 2 for aligned, else 0)")
+    _gt_arguments(m)
     ex = m.add_argument_group("execution")
     ex.add_argument("--max-memory", metavar="SIZE",
                     help="working-set budget of the blocked pipeline (per task on a cluster), "
@@ -959,18 +979,7 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
             f"match: the following arguments are required: {', '.join(missing)} "
             f"(see: {PROG} match --help)"
         )
-    if args.gt is None and (args.gt_format != "auto" or args.tolerance is not None):
-        if args.gt_format == "aligned":
-            args.gt = "aligned"
-        else:
-            raise UsageError("--gt-format and --tolerance need --gt FILE (or --gt aligned)")
-    if args.gt is not None and args.gt != "aligned" and args.gt_format != "aligned":
-        if not os.path.isfile(os.path.expanduser(args.gt)):
-            what = "is not a regular file" if os.path.exists(os.path.expanduser(args.gt)) else "not found"
-            raise UsageError(f"--gt: ground-truth file {args.gt} {what}")
-        args.gt = os.path.expanduser(args.gt)
-    if args.gt_format == "aligned" and args.gt not in (None, "aligned"):
-        raise UsageError('--gt-format aligned takes no file: use --gt aligned')
+    _check_gt_args(args)
     out = Path(os.path.expanduser(args.out))
     _check_out(out, args.overwrite)
     _check_execution(args)

@@ -15,6 +15,7 @@ import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -24,18 +25,22 @@ from .cli import (
     UsageError,
     _ArgError,
     _check_creatable,
+    _check_gt_args,
     _check_out,
     _commit,
     _common,
     _crop,
     _error,
+    _gt_arguments,
     _int_at_least,
+    _load_ground_truth,
     _mark_completed,
     _Parser,
     _resolve_params,
     _size,
     _source_kind,
     _versions,
+    _warn,
     run_command,
 )
 from .online import Localizer, Map, check_online
@@ -65,6 +70,12 @@ exists) and summary.json (parameters, timings, frames per second).
 examples:
   {PROG} localise --map night.map day.mp4 --out day
   {PROG} localise --map night.map day_frames/ --every 2 --set threshold=-1.0 --out day
+  {PROG} localise --map night.map day.mp4 --calibrate-speed --gt aligned --out day
+
+With --gt, summary.json and the last line also give precision and recall (the ground
+truth's indices are the map's templates and the stream's frames, before --every). When
+the map and the stream have timestamps whose frame rates differ from v_av, a warning
+suggests --calibrate-speed.
 """
 
 
@@ -86,6 +97,10 @@ def _parser(name: str) -> _Parser:
         p.add_argument("source", metavar="SOURCE", help="folder, glob pattern or video")
         p.add_argument("--map", required=True, metavar="FILE", help="map written by learn")
         p.add_argument("--out", "-o", required=True, metavar="DIR", help="output folder")
+        p.add_argument("--calibrate-speed", action="store_true",
+                       help="set v_av from the frame rates: the map's stored timestamps and the "
+                       "stream's (videos), map fps / stream fps (paper IV.F)")
+        _gt_arguments(p)
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override one parameter (repeatable)")
     p.add_argument("--crop", type=_crop, metavar="x0,y0,x1,y1",
@@ -157,9 +172,56 @@ def _learn(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fps(stamps: Any) -> float | None:
+    """Frames per second of increasing timestamps (seconds), or None."""
+    t = None if stamps is None else np.asarray(stamps, np.float64)
+    if t is None or len(t) < 2 or not np.isfinite(t).all() or not (np.diff(t) > 0).all():
+        return None
+    return float(1.0 / np.mean(np.diff(t)))
+
+
+def _speed(args: argparse.Namespace, params: Any, m: Map, stream: Any) -> tuple[Any, Any]:
+    """``params`` with ``v_av`` from the frame rates for --calibrate-speed, else as they
+    are with a warning when the rates disagree with ``v_av``; and the stream, unchanged
+    (its first two frames are read ahead for the stream's rate)."""
+    import itertools
+
+    from .camera import velocity_ratio
+
+    head = list(itertools.islice(stream, 2))
+    stream = itertools.chain(head, stream)
+    fps_map = _fps(m.timestamps)
+    fps_stream = _fps([t for _, t, _ in head]) if all(t is not None for _, t, _ in head) else None
+    if args.calibrate_speed:
+        if any(item.split("=", 1)[0].strip() == "v_av" for item in args.sets):
+            raise UsageError("--calibrate-speed sets v_av: do not also --set v_av")
+        if fps_map is None or fps_stream is None:
+            raise UsageError("--calibrate-speed: needs timestamps of the map (learned from a "
+                             "video) and of the stream (a video)")
+        return params.replace(v_av=velocity_ratio(fps_reference=fps_map, fps_query=fps_stream)), stream
+    if fps_map is not None and fps_stream is not None:
+        want = fps_map / fps_stream
+        if abs(want / params.v_av - 1) > 0.1:
+            _warn(f"the map was learned at {fps_map:.3g} frames/s and the stream runs at "
+                  f"{fps_stream:.3g}: v_av = {params.v_av:g} but the frame rates give "
+                  f"{want:.3g}; pass --calibrate-speed (or --set v_av={want:.3g})")
+    return params, stream
+
+
+class _Stream:
+    """What ground truth needs of the streamed traverse: its length and frame names."""
+
+    def __init__(self, names: list[Any]) -> None:
+        self.names, self.skipped = names, []
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+
 def _localise(args: argparse.Namespace, argv: list[str]) -> int:
     out = Path(args.out)
     _check_out(out, args.overwrite)
+    _check_gt_args(args)
     try:
         m = Map.load(args.map)
     except FileNotFoundError as e:
@@ -170,22 +232,30 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
 
     try:
         params = m.params.replace(**dict(parse_set(item) for item in args.sets))
-        loc = Localizer(params=params, map=m)
+        Localizer(params=params, map=m)  # checks the parameters against the map
     except (ConfigError, ValueError, TypeError) as e:
         raise UsageError(str(e)) from e
     h, w = m.frame_shape
     pre = Preprocess(size=(w, h), crop=args.crop, interpolation=args.interpolation)
+    stream = iter(_frames(args.source, pre, args.every))
+    params, stream = _speed(args, params, m, stream)
+    loc = Localizer(params=params, map=m)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = fresh_dir(out.parent, f".{out.name}.tmp-")
     t0 = time.perf_counter()
     n = matched = 0
+    names: list[Any] = []
+    rows: list[tuple[int, float, float, float, bool]] = []
     try:
         with open(tmp / "matches.csv", "w", newline="") as fh, \
                 _progress(args.quiet, None, "localise") as bar:
             writer = csv.writer(fh)
             writer.writerow(["frame", "name", "reference", "velocity", "score", "ratio", "matched"])
-            for name, _, frame in _frames(args.source, pre, args.every):
+            for name, _, frame in stream:
                 r = loc.step(frame)
+                names.append(name)
+                rows.append((-1, np.nan, np.nan, np.nan, False) if r is None else
+                            (r.reference_index, r.velocity, r.score, r.ratio, r.matched))
                 if r is None:
                     writer.writerow([n, name, -1, "", "", "", 0])
                 else:
@@ -214,8 +284,12 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
             "versions": _versions(),
             "frames": n,
             "matched": matched,
+            "ground_truth": None,
+            "metrics": None,
             "timings": {"total": elapsed, "frames_per_second": n / elapsed if elapsed else None},
         }
+        if args.gt is not None:
+            summary["ground_truth"], summary["metrics"] = _metrics(args, m, params, names, rows)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
         _commit(tmp, out, args.overwrite)
         _mark_completed(out)
@@ -227,7 +301,32 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
     if not args.quiet:
         print(f"localised {n} frames against {len(m)} templates: {matched} matched, "
               f"{n / elapsed:.0f} frames/s including decoding -> {out}")
+        mt = summary["metrics"]
+        if mt:
+            print(f"ground truth (+-{mt['tolerance']} frames, {mt['queries_with_truth']} frames): "
+                  f"precision {_fmt(mt['precision'])}, recall {_fmt(mt['recall'])}")
     return 0
+
+
+def _fmt(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.3f}"
+
+
+def _metrics(args: argparse.Namespace, m: Map, params: Any, names: list[Any],
+             rows: list[tuple[int, float, float, float, bool]]) -> tuple[dict, dict]:
+    """The ground truth's description and the single-match metrics of the stream."""
+    from .cli import summary_metrics
+    from .result import MatchResult
+
+    gt_args = argparse.Namespace(**vars(args))
+    gt_args.reference, gt_args.query = None, args.source
+    (gt, tol), info = _load_ground_truth(gt_args, _Stream(list(range(len(m)))), _Stream(names))
+    cols = list(zip(*rows))
+    result = MatchResult(
+        reference_index=np.asarray(cols[0], np.int64), velocity=np.asarray(cols[1], np.float32),
+        score=np.asarray(cols[2], np.float32), ratio=np.asarray(cols[3], np.float32),
+        matched=np.asarray(cols[4], bool), params=params, n_reference=len(m))
+    return info, summary_metrics(result, gt, tol)
 
 
 def main(argv: Sequence[str]) -> int:

@@ -58,7 +58,8 @@ pub fn make_templates<T: Pixel>(
         TemplateType::U8 => Templates::U8(try_with_capacity(frames.len(), "frames")?),
         TemplateType::F32 => Templates::F32(try_with_capacity(frames.len(), "frames")?),
     };
-    let step = items_per_step(4 * d, 1);
+    // About 16 operations per pixel (two passes over the patch, a division).
+    let step = items_per_step(16 * d, 1);
     for f0 in (0..shape.n).step_by(step) {
         let f1 = (f0 + step).min(shape.n);
         let part = FrameShape {
