@@ -4,12 +4,13 @@ Usage::
 
     python benches/bench.py [--quick] [--skip-numpy] [--out benches/results]
 
-Every workload times seqslam_rs and, where it is affordable, the numpy reference
-pipeline (``benches/numpy_reference.py``, OpenSeqSLAM semantics) on the same input and
-prints the ratio. Where the numpy run would take minutes (SAD at N = M = 5000), numpy
-is timed on a block of query rows and scaled linearly by the number of rows, which is
-exact for SAD's cost (say so in the table: "numpy (scaled)"). Peak memory is measured in
-a fresh subprocess (``ru_maxrss``) per workload. Results go to
+Every workload times seqslam_rs and the fastest numpy pipeline we could write
+(``benches/numpy_reference.py``, OpenSeqSLAM semantics) on the same input with the same
+preset (``openseqslam``), best of ``REPEAT`` on both sides, checks that both agree and
+prints the ratio. Only the slowest numpy SAD method (``cdist``, not the baseline) is timed
+on a block of query rows and scaled by the number of rows (exact for the SAD's cost),
+marked *extrapolated* in the table. Peak memory is measured in a fresh subprocess per
+workload. Results go to
 ``benches/results/<date>.json`` and ``docs/benchmarks.md``.
 """
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import importlib.util
 import json
 import os
 import platform
@@ -40,7 +42,12 @@ from seqslam_rs.groundtruth import aligned  # noqa: E402
 NORDLAND = HERE.parents[1] / "shared" / "datasets" / "nordland-trimmed"
 
 
-def best_of(f, repeat=3):
+#: Timed calls per measurement, the minimum kept, on both sides.
+REPEAT = 3
+OPENSEQSLAM = s.Params.preset("openseqslam")
+
+
+def best_of(f, repeat=REPEAT):
     """Minimum wall time of ``repeat`` calls (seconds) and the last result."""
     times, out = [], None
     for _ in range(repeat):
@@ -50,9 +57,14 @@ def best_of(f, repeat=3):
     return min(times), out
 
 
-def templates(n, seed):
-    frames = np.random.default_rng(seed).integers(0, 256, (n, 32, 64), dtype=np.uint8)
-    return frames, s.patch_normalise(frames)
+def route(n, seed):
+    """A random route of ``n`` frames and a noisy second traverse of it (so the search
+    has one right answer per query), as OpenSeqSLAM templates (``127 + round(z)``) that
+    both sides use."""
+    rng = np.random.default_rng(seed)
+    ref = rng.integers(0, 256, (n, 32, 64), dtype=np.uint8)
+    qry = np.clip(ref + rng.normal(0, 40, ref.shape), 0, 255).astype(np.uint8)
+    return (s.patch_normalise(ref, OPENSEQSLAM), s.patch_normalise(qry, OPENSEQSLAM))
 
 
 def nordland():
@@ -84,66 +96,94 @@ def peak_rss_mb(code: str) -> float:
     return int(out.stdout.split()[-1]) / 1024
 
 
-def bench_sad(n, skip_numpy, rows=200):
-    _, rt = templates(n, 1)
-    _, qt = templates(n, 2)
-    rec = {"workload": f"difference matrix {n}x{n}, 2048 px", "n": n}
+def bench_sad(rt, qt, skip_numpy, cdist_rows=1000):
+    """Rust at every SIMD level (all cores, and the best level on one thread) against each
+    exact numpy SAD of ``numpy_reference``; the ratio is against the fastest numpy."""
+    n = len(rt)
+    pairs = n * len(qt) * rt.shape[1]
+    rec = {"workload": f"difference matrix {n}x{len(qt)}, {rt.shape[1]} px", "n": n,
+           "pixel_pairs": pairs}
+    best = s.simd_levels()[-1]
     for level in s.simd_levels():
         if level == "scalar" and n > 2000:
             continue
-        t, _ = best_of(lambda lv=level: s.difference_matrix(rt, qt, simd=lv))
+        t, D = best_of(lambda lv=level: s.difference_matrix(rt, qt, OPENSEQSLAM, simd=lv))
         rec[f"rust_{level}_s"] = t
-    t_rust = rec[f"rust_{s.simd_levels()[-1]}_s"]
-    rec["rust_s"] = t_rust
-    rec["pixel_pairs_GBps"] = n * n * 2048 / t_rust / 1e9
+    rec["rust_s"] = rec[f"rust_{best}_s"]
+    rec["rust_1thread_s"], _ = best_of(lambda: s.difference_matrix(rt, qt, OPENSEQSLAM, n_threads=1))
+    rec["G_pairs_per_s"] = pairs / rec["rust_s"] / 1e9
+    rec["G_pairs_per_s_1thread"] = pairs / rec["rust_1thread_s"] / 1e9
     if not skip_numpy:
-        t, _ = best_of(lambda: ref.difference_matrix(rt, qt[:rows]), repeat=1)
-        rec["numpy_s"] = t * n / rows
-        rec["numpy_scaled_from_rows"] = rows
-        rec["ratio"] = rec["numpy_s"] / t_rust
+        numpy = {}
+        for method in ref.SAD_METHODS:
+            if method == "cdist" and importlib.util.find_spec("scipy") is None:
+                continue  # pip install ".[bench]"
+            # cdist is the slowest and not the baseline: timed on a block of query rows.
+            rows = cdist_rows if method == "cdist" and len(qt) > cdist_rows else len(qt)
+            t, Dn = best_of(lambda m=method, q=qt[:rows]: ref.difference_matrix(rt, q, m))
+            if not np.array_equal(Dn, D[:, :rows]):
+                raise AssertionError(f"numpy SAD ({method}) differs from seqslam_rs")
+            numpy[method] = {"s": t * len(qt) / rows, "extrapolated_from_query_rows":
+                             rows if rows < len(qt) else None}
+        rec["numpy_methods"] = numpy
+        fastest = min(numpy, key=lambda m: numpy[m]["s"])
+        rec["numpy_method"] = fastest
+        rec["numpy_s"] = numpy[fastest]["s"]
+        rec["numpy_extrapolated_from_query_rows"] = numpy[fastest]["extrapolated_from_query_rows"]
+        rec["ratio"] = rec["numpy_s"] / rec["rust_s"]
+        rec["ratio_rows_method"] = numpy["rows"]["s"] / rec["rust_s"]
     return rec
 
 
-def bench_pipeline(n, ds, skip_numpy):
-    _, rt = templates(n, 1)
-    _, qt = templates(n, 2)
-    rec = {"workload": f"difference + normalisation + search from templates {n}x{n}, ds={ds}",
-           "n": n, "ds": ds}
-    rec["rust_s"], _ = best_of(lambda: s.match_templates(rt, qt, ds=ds))
+def bench_pipeline(rt, qt, ds, skip_numpy, t_numpy_sad=None):
+    """``match_templates`` (openseqslam preset) against the numpy stages on the same
+    templates; numpy's time is the sum of its per-stage best times (``t_numpy_sad`` from
+    :func:`bench_sad` when it has been measured on the same templates)."""
+    n = len(rt)
+    rec = {"workload": f"difference + normalisation + search from templates {n}x{len(qt)}, ds={ds}, "
+           "openseqslam preset", "n": n, "ds": ds}
+    rec["rust_s"], r = best_of(lambda: s.match_templates(rt, qt, "openseqslam", ds=ds))
     if not skip_numpy:
-        t_sad = bench_sad(n, False)["numpy_s"] if n > 2000 else best_of(
-            lambda: ref.difference_matrix(rt, qt), repeat=1)[0]
-        D = s.difference_matrix(rt, qt)
-        t_enh, DD = best_of(lambda: ref.enhance(D), repeat=1)
-        t_search, _ = best_of(lambda: ref.search(DD, ds=ds), repeat=1)
-        rec["numpy_s"] = t_sad + t_enh + t_search
-        rec["numpy_parts_s"] = {"sad": t_sad, "enhance": t_enh, "search": t_search}
+        if t_numpy_sad is None:
+            t_numpy_sad, D = best_of(lambda: ref.difference_matrix(rt, qt, "levels"))
+        else:
+            D = s.difference_matrix(rt, qt, OPENSEQSLAM)
+        t_enh, DD = best_of(lambda: ref.enhance(D))
+        t_search, (idx, _) = best_of(lambda: ref.search(DD, ds=ds))
+        rec["numpy_s"] = t_numpy_sad + t_enh + t_search
+        rec["numpy_parts_s"] = {"sad": t_numpy_sad, "enhance": t_enh, "search": t_search}
         rec["ratio"] = rec["numpy_s"] / rec["rust_s"]
-    matrix_mb = n * n * 4 / 2**20
+        rec["numpy_agrees"] = float((idx == r.reference_index).mean())
+    matrix_mb = n * len(qt) * 4 / 2**20
     rec["matrix_MiB"] = matrix_mb
     setup = ("import numpy as np, seqslam_rs as s\n"
              f"rng = np.random.default_rng(0)\nf = rng.integers(0, 256, ({n}, 32, 64), dtype=np.uint8)\n"
-             "t = s.patch_normalise(f)\nq = t.copy()\n# --- measure\n")
-    rec["peak_extra_MiB"] = peak_rss_mb(setup + f"s.match_templates(t, q, ds={ds})\n")
+             "p = s.Params.preset('openseqslam')\nt = s.patch_normalise(f, p)\nq = t.copy()\n# --- measure\n")
+    rec["peak_extra_MiB"] = peak_rss_mb(setup + f"s.match_templates(t, q, 'openseqslam', ds={ds})\n")
     rec["peak_extra_keep_matrices_MiB"] = peak_rss_mb(
-        setup + f"r = s.match_templates(t, q, ds={ds}, keep_matrices=True)\n")
+        setup + f"r = s.match_templates(t, q, 'openseqslam', ds={ds}, keep_matrices=True)\n")
     return rec
 
 
 def bench_nordland(data, skip_numpy):
+    """Frames to matches on Nordland, both presets; numpy against the openseqslam preset."""
     summer, winter = data
-    rec = {"workload": "Nordland 3576 x 3576, in-memory frames to matches (paper preset)"}
-    rec["rust_s"], r = best_of(lambda: s.match(summer, winter))
-    rec["rust_openseqslam_s"], ro = best_of(lambda: s.match(summer, winter, "openseqslam"))
+    rec = {"workload": "Nordland 3576 x 3576, in-memory frames to matches (openseqslam preset)"}
+    rec["rust_s"], ro = best_of(lambda: s.match(summer, winter, "openseqslam"))
+    rec["rust_paper_s"], r = best_of(lambda: s.match(summer, winter))
     gt = aligned(len(summer), len(winter))
     rec["recall_pm2_paper"] = float(correct_matches(r, gt, tolerance=2).mean())
     rec["recall_pm2_openseqslam"] = float(correct_matches(ro, gt, tolerance=2).mean())
     if not skip_numpy:
-        t, idx = best_of(lambda: ref.pipeline(summer, winter, ds=10), repeat=1)
-        rec["numpy_s"] = t
-        rec["ratio"] = t / rec["rust_s"]
-        rec["ratio_openseqslam"] = t / rec["rust_openseqslam_s"]
-        rec["numpy_agrees_with_openseqslam_preset"] = float((idx == ro.reference_index).mean())
+        t_patch, (rt, qt) = best_of(lambda: (ref.patch_normalise(summer), ref.patch_normalise(winter)))
+        t_sad, D = best_of(lambda: ref.difference_matrix(rt, qt, "levels"))
+        t_enh, DD = best_of(lambda: ref.enhance(D))
+        t_search, (idx, _) = best_of(lambda: ref.search(DD, ds=10))
+        rec["numpy_parts_s"] = {"patch": t_patch, "sad": t_sad, "enhance": t_enh, "search": t_search}
+        rec["numpy_s"] = sum(rec["numpy_parts_s"].values())
+        rec["ratio"] = rec["numpy_s"] / rec["rust_s"]
+        rec["numpy_agrees"] = float((idx == ro.reference_index).mean())
+        rec["recall_pm2_numpy"] = float(correct_matches(idx, gt, tolerance=2).mean())
     return rec
 
 
@@ -196,36 +236,53 @@ def bench_cli():
     return recs
 
 
+def _threads_note(results) -> str:
+    m = results["machine"]
+    return (f"seqslam_rs uses all {m['cores']} cores unless a row says 1 thread; numpy runs its "
+            f"ufuncs on 1 thread and its BLAS (the `levels` SAD's GEMM) on {m['blas_threads']}")
+
+
 def markdown(results) -> str:
     lines = [
         "# Benchmarks",
         "",
-        f"Measured by `python benches/bench.py` on {results['machine']['cpu']} "
+        f"Made by `{results['command']}` on {results['machine']['cpu']} "
         f"({results['machine']['cores']} cores), SIMD levels {results['machine']['simd']}, "
-        f"{results['date']}. Best of 3 wall times. numpy = the vectorised reference pipeline "
-        "in `benches/numpy_reference.py` (OpenSeqSLAM semantics), timed in the same run.",
+        f"{results['date']}, commit {results['machine']['commit']}. Every time is the best of "
+        f"{REPEAT} wall times on both sides. numpy = the fastest numpy pipeline we could write "
+        "(`benches/numpy_reference.py`, OpenSeqSLAM semantics; SAD methods: uint8 max-min per "
+        "reference row (`rows`), scipy `cdist` cityblock, and a GEMM over level indicators "
+        "(`levels`, for templates with few values, as OpenSeqSLAM's are)), compared with "
+        "seqslam_rs's `openseqslam` preset on the same inputs, in the same run; every row "
+        f"checks that both sides agree. {_threads_note(results)}. A numpy time marked "
+        "*extrapolated* was measured on a block of query rows and scaled by the number of rows "
+        "(exact for the SAD's cost).",
         "",
         "| workload | seqslam_rs (s) | numpy (s) | ratio | notes |",
         "|---|---|---|---|---|",
     ]
     for r in results["batch"]:
         notes = []
-        if "pixel_pairs_GBps" in r:
-            notes.append(f"{r['pixel_pairs_GBps']:.0f} GB/s of pixel pairs")
+        if "G_pairs_per_s" in r:
+            notes.append(f"{r['G_pairs_per_s']:.0f} G pixel pairs/s; 1 thread "
+                         f"{r['rust_1thread_s']:.3f} s ({r['G_pairs_per_s_1thread']:.0f} G pairs/s)")
             notes += [f"{k[5:-2]} {v:.3f} s" for k, v in r.items()
-                      if k.startswith("rust_") and k.endswith("_s") and k != "rust_s"]
-        if "numpy_scaled_from_rows" in r:
-            notes.append(f"numpy scaled from {r['numpy_scaled_from_rows']} query rows")
+                      if k.startswith("rust_") and k.endswith("_s") and k not in ("rust_s", "rust_1thread_s")]
+        for m, v in r.get("numpy_methods", {}).items():
+            ext = (f", *extrapolated* from {v['extrapolated_from_query_rows']} query rows"
+                   if v["extrapolated_from_query_rows"] else "")
+            notes.append(f"numpy {m} {v['s']:.2f} s ({r['rust_s'] and v['s'] / r['rust_s']:.0f}x{ext})")
+        if "numpy_parts_s" in r:
+            notes.append("numpy stages " + ", ".join(f"{k} {v:.2f} s" for k, v in r["numpy_parts_s"].items()))
+        if "numpy_agrees" in r:
+            notes.append(f"numpy index = seqslam_rs on {100 * r['numpy_agrees']:.2f}% of queries")
         if "peak_extra_MiB" in r:
             notes.append(f"peak +{r['peak_extra_MiB']:.0f} MiB for a {r['matrix_MiB']:.0f} MiB matrix "
                          f"(+{r['peak_extra_keep_matrices_MiB']:.0f} MiB returning both matrices)")
         if "recall_pm2_paper" in r:
-            notes.append(f"recall +-2: paper {r['recall_pm2_paper']:.3f}, "
-                         f"openseqslam {r['recall_pm2_openseqslam']:.3f} "
-                         f"({r['rust_openseqslam_s']:.3f} s)")
-        if "numpy_agrees_with_openseqslam_preset" in r:
-            notes.append(f"numpy index = openseqslam preset on "
-                         f"{100 * r['numpy_agrees_with_openseqslam_preset']:.2f}% of queries")
+            notes.append(f"recall +-2 (`seqslam_rs.evaluate.correct_matches`, all queries): "
+                         f"openseqslam {r['recall_pm2_openseqslam']:.4f}, paper {r['recall_pm2_paper']:.4f} "
+                         f"(paper preset {r['rust_paper_s']:.3f} s, no numpy counterpart)")
         np_s = f"{r['numpy_s']:.2f}" if "numpy_s" in r else "-"
         ratio = f"{r['ratio']:.0f}x" if "ratio" in r else "-"
         lines.append(f"| {r['workload']} | {r['rust_s']:.3f} | {np_s} | {ratio} | {'; '.join(notes)} |")
@@ -256,7 +313,12 @@ def main() -> None:
         "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
                     "simd": s.simd_levels(), "python": platform.python_version(),
-                    "numpy": np.__version__, "seqslam_rs": s.__version__},
+                    "numpy": np.__version__, "seqslam_rs": s.__version__,
+                    # OpenBLAS's default is one thread per core.
+                    "blas_threads": int(os.environ.get("OPENBLAS_NUM_THREADS", os.cpu_count() or 1)),
+                    "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE,
+                                             capture_output=True, text=True).stdout.strip()},
+        "command": " ".join(["python", "benches/bench.py", *sys.argv[1:]]),
         "batch": [],
         "online": [],
         "cli": [],
@@ -267,8 +329,11 @@ def main() -> None:
             results["machine"]["cpu"] = cpu.split(":", 1)[1].strip()
     except (OSError, StopIteration):
         pass
-    steps = [lambda: bench_sad(n, a.skip_numpy), lambda: bench_pipeline(n, 10, a.skip_numpy),
-             lambda: bench_pipeline(n, 50, a.skip_numpy)]
+    rt, qt = route(n, 1)
+    sad = bench_sad(rt, qt, a.skip_numpy)
+    steps = [lambda: sad,
+             lambda: bench_pipeline(rt, qt, 10, a.skip_numpy, sad.get("numpy_s")),
+             lambda: bench_pipeline(rt, qt, 50, a.skip_numpy, sad.get("numpy_s"))]
     data = None if a.quick else nordland()
     if data is not None:
         steps.append(lambda: bench_nordland(data, a.skip_numpy))
