@@ -209,7 +209,7 @@ def report(res: dict) -> str:
         lines.append(
             f"| {name} | {r['run_s']:.1f} s | {r['peak_rss_mib'] / 1024:.2f} GiB "
             f"(templates {r['templates_mib'] / 1024:.2f} GiB) | {r['sad_floor_s']:.1f} s "
-            f"({r['sad_rate_gbs']:.0f} GB/s of pixel pairs) | {r['ratio_to_sad_floor']:.2f} "
+            f"({r['sad_rate_gbs']:.0f} G pixel pairs/s) | {r['ratio_to_sad_floor']:.2f} "
             f"| {r['pipeline_in_memory_s']:.1f} s | {r['ratio_to_in_memory_pipeline']:.2f} |"
         )
     lines += [
