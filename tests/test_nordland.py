@@ -8,11 +8,17 @@ import openseqslam_numpy
 import oracle
 
 import seqslam_rs as s
+from seqslam_rs.evaluate import correct_matches
+from seqslam_rs.groundtruth import aligned
+
+
+def _correct(index, tol=2):
+    """The library's count (-1, no sequence, is never correct), index-aligned truth."""
+    return correct_matches(index, aligned(len(index), len(index)), tolerance=tol)
 
 
 def _recall(index, tol=2):
-    # -1 (no sequence) is never correct, even for the first queries.
-    return float(((index >= 0) & (np.abs(index - np.arange(len(index))) <= tol)).mean())
+    return float(_correct(index, tol).mean())
 
 
 def test_openseqslam_preset_agrees_with_the_numpy_transcription(nordland):
@@ -23,7 +29,7 @@ def test_openseqslam_preset_agrees_with_the_numpy_transcription(nordland):
     assert agree >= 0.999, agree
     both = got.reference_index >= 0
     np.testing.assert_allclose(got.ratio[both], want["ratio"][both], rtol=1e-4, atol=1e-5)
-    assert 0.45 < _recall(got.reference_index) < 0.55  # measured 0.50 (docs/results.md)
+    assert 0.45 < _recall(got.reference_index) < 0.55  # measured 0.4997 (docs/results.md)
 
 
 def test_paper_preset_recall_and_quantisation(nordland):
@@ -35,11 +41,11 @@ def test_paper_preset_recall_and_quantisation(nordland):
     both = q.matched & f.matched
     assert both.sum() > 2000
     assert (q.reference_index[both] == f.reference_index[both]).mean() >= 0.995
-    right = (f.reference_index >= 0) & (np.abs(f.reference_index - np.arange(len(winter))) <= 2)
+    right = _correct(f.reference_index)
     assert (q.reference_index[right] == f.reference_index[right]).mean() >= 0.995
     # Ambiguous queries (neither right) may flip: all queries agree on ~95% (measured).
     assert (q.reference_index == f.reference_index).mean() > 0.93
-    assert _recall(q.reference_index) > 0.68  # measured 0.71 (docs/results.md)
+    assert _recall(q.reference_index) > 0.68  # measured 0.7106 (docs/results.md)
 
 
 def test_stages_against_the_oracle_on_real_frames(nordland):

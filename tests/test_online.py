@@ -10,6 +10,8 @@ import pytest
 
 import seqslam_rs as s
 from seqslam_rs import Localizer, Map, Params
+from seqslam_rs.evaluate import correct_matches
+from seqslam_rs.groundtruth import aligned
 
 
 def _route(n, seed=0, h=16, w=32):
@@ -55,7 +57,7 @@ def test_slam_on_nordland_night_then_day(nordland):
     summer, winter = nordland
     out = Localizer(r_recent=50).extend(np.concatenate([summer[:800], winter[:800]]))
     idx = _indices(out)[800:]
-    recall = (np.abs(idx - np.arange(800)) <= 2).mean()
+    recall = correct_matches(idx, aligned(800, 800), tolerance=2).mean()  # -1 never counts
     assert recall > 0.6, recall
 
 

@@ -12,6 +12,8 @@ from conftest import NORDLAND
 
 from seqslam_rs import Map, Params, match
 from seqslam_rs.cli import main
+from seqslam_rs.evaluate import correct_matches
+from seqslam_rs.groundtruth import aligned
 
 
 def _write_frames(folder, frames):
@@ -80,5 +82,5 @@ def test_learn_and_localise_nordland(tmp_path, capsys):
                  "--every", "4", "--out", str(tmp_path / "w"), "-q"]) == 0
     with open(tmp_path / "w" / "matches.csv") as f:
         ref = np.array([int(r["reference"]) for r in csv.DictReader(f)])
-    recall = (np.abs(ref - np.arange(len(ref))) <= 1).mean()
+    recall = correct_matches(ref, aligned(len(ref), len(ref)), tolerance=1).mean()  # -1 never counts
     assert len(ref) == 894 and recall > 0.5, recall
