@@ -183,3 +183,74 @@ def test_each_level_can_be_forced(level):
     r = s.match(ref, ref, simd=level, ds=5)
     ok = r.reference_index >= 0
     assert (r.reference_index[ok] == np.arange(30)[ok]).all()
+
+
+# Sizes that reach the vector bodies and leave remainders, at every level (the hypothesis
+# tests above stay small). On an AVX-512 machine the AVX2 kernels run only when forced.
+
+
+def _assert_same_bits(results: dict, fields) -> None:
+    first = next(iter(results.values()))
+    for level, got in results.items():
+        for f in fields:
+            np.testing.assert_array_equal(getattr(got, f), getattr(first, f), err_msg=f"{level} {f}")
+
+
+@pytest.mark.parametrize("n,m,d", [(64, 5, 64), (67, 13, 127), (300, 7, 2048 + 33), (7, 300, 191),
+                                   (131, 67, 65), (1, 300, 300)])
+@pytest.mark.parametrize("dtype", ["uint8", "float32"])
+def test_difference_matrix_vector_bodies_at_every_level(n, m, d, dtype):
+    # Register tiles of 6 x 4 (AVX-512 uint8) and 4 x 4 templates with partial tiles at
+    # both edges; pixels in 64-byte (zmm), 32-byte (ymm) or 16-float steps and a tail.
+    rng = np.random.default_rng(n * m + d)
+    if dtype == "uint8":
+        ref = rng.integers(0, 256, (n, d), dtype=np.uint8)
+        qry = rng.integers(0, 256, (m, d), dtype=np.uint8)
+    else:
+        ref = rng.normal(size=(n, d)).astype(np.float32)
+        qry = rng.normal(size=(m, d)).astype(np.float32)
+    want = oracle.difference_matrix(ref, qry, float(d))
+    mode = "openseqslam" if dtype == "uint8" else "paper"
+    got = {lv: s.difference_matrix(ref, qry, template_dtype=dtype, patch_mode=mode, simd=lv)
+           for lv in LEVELS}
+    for lv, g in got.items():
+        if dtype == "uint8":  # an exact integer sum, divided once
+            np.testing.assert_array_equal(g, want.astype(np.float32), err_msg=lv)
+        else:
+            np.testing.assert_allclose(g, want, rtol=1e-5, atol=1e-6, err_msg=lv)
+        np.testing.assert_array_equal(g, got[LEVELS[0]], err_msg=lv)
+
+
+@pytest.mark.parametrize("n", [64, 77, 141, 300])
+@pytest.mark.parametrize("window", sorted(WINDOWS))
+def test_search_vector_bodies_at_every_level(n, window):
+    # Each velocity searches n - (largest offset) anchors: >= 64 (one register chunk of
+    # chunk_avx512 / chunk_avx2) from n = 77 on, with a remainder of scalar anchors.
+    enhance, score = WINDOWS[window]
+    rng = np.random.default_rng(n)
+    m = 24
+    DD = rng.random((n, m)).astype(np.float32)
+    DD[rng.random((n, m)) < 0.05] = np.inf
+    p = s.Params(window=window, enhance=enhance, score=score, ds=6, vmin=0.8, vmax=1.2, vstep=0.1)
+    vs = s.trajectories(p)["velocities"]
+    want = oracle.search(DD.astype(np.float64), window, p.ds, vs, p.r_window, score)
+    got = {lv: s.search(DD, p, simd=lv) for lv in LEVELS}
+    for lv, g in got.items():
+        np.testing.assert_array_equal(g.reference_index, want["reference_index"], err_msg=lv)
+        valid = want["reference_index"] >= 0
+        assert valid.sum() >= m - 8
+        np.testing.assert_allclose(g.score[valid], want["score"][valid], rtol=1e-5, atol=1e-5)
+    _assert_same_bits(got, ["reference_index", "velocity", "score", "ratio", "matched"])
+
+
+@pytest.mark.parametrize("n", [64, 65, 131, 300])
+@pytest.mark.parametrize("r", [2, 10, 11, 32])
+def test_normalise_neighbourhood_vector_bodies_at_every_level(n, r):
+    # The paper interior runs 8 (zmm) or 4 (ymm) windows per step; n - r leaves remainders.
+    rng = np.random.default_rng(n + r)
+    D = (rng.random((n, 5)) * 3 + 100).astype(np.float32)
+    want = oracle.normalise_neighbourhood(D.astype(np.float64), r, "paper")
+    got = {lv: s.normalise_neighbourhood(D, r_window=r, simd=lv) for lv in LEVELS}
+    for lv, g in got.items():
+        np.testing.assert_allclose(g, want, rtol=1e-4, atol=2e-4, err_msg=lv)
+        np.testing.assert_array_equal(g, got[LEVELS[0]], err_msg=lv)

@@ -327,11 +327,18 @@ mod tests {
 
     #[test]
     fn paper_matches_two_pass() {
-        let row: Vec<f32> = (0..37).map(|i| ((i * 7919) % 101) as f32 / 10.0).collect();
+        // 8 (zmm) or 4 (ymm) windows per vector step, with remainders.
+        for n in [37, 64, 131, 300] {
+            paper_matches_two_pass_at(n);
+        }
+    }
+
+    fn paper_matches_two_pass_at(n: usize) {
+        let row: Vec<f32> = (0..n).map(|i| ((i * 7919) % 101) as f32 / 10.0).collect();
         let mut got = row.clone();
         for level in SimdLevel::available() {
             let mut g = row.clone();
-            normalise_neighbourhood(&mut g, 37, 10, EnhanceMode::Paper { eps: 1e-6 }, level, 1)
+            normalise_neighbourhood(&mut g, n, 10, EnhanceMode::Paper { eps: 1e-6 }, level, 1)
                 .unwrap();
             if level == SimdLevel::Scalar {
                 got = g;
@@ -339,8 +346,8 @@ mod tests {
                 assert_eq!(g, got);
             }
         }
-        for i in 0..37 {
-            let (lo, hi) = window(i, 5, 37);
+        for i in 0..n {
+            let (lo, hi) = window(i, 5, n);
             let w: Vec<f64> = row[lo..=hi].iter().map(|&v| v as f64).collect();
             let m = w.iter().sum::<f64>() / w.len() as f64;
             let s = (w.iter().map(|v| (v - m).powi(2)).sum::<f64>() / w.len() as f64).sqrt();

@@ -445,7 +445,15 @@ mod tests {
 
     #[test]
     fn every_level_matches_the_naive_sum() {
-        for &(nr, nc, d) in &[(1, 1, 1), (5, 7, 100), (9, 130, 2048), (3, 2, 65)] {
+        // Partial register tiles on both sides, pixels beyond whole vectors.
+        for &(nr, nc, d) in &[
+            (1, 1, 1),
+            (5, 7, 100),
+            (9, 130, 2048),
+            (3, 2, 65),
+            (67, 13, 2048 + 33),
+            (7, 300, 191),
+        ] {
             let rows = noise(nr * d, 1);
             let cols = noise(nc * d, 2);
             let naive: Vec<f32> = (0..nr)

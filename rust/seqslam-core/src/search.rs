@@ -672,7 +672,14 @@ mod tests {
 
     #[test]
     fn finds_a_diagonal_in_every_window_and_level() {
-        let (n, m) = (40usize, 30usize);
+        // From 77 references on, every velocity has >= 64 anchors: the vector chunk
+        // kernels run, with a scalar remainder.
+        for n in [40usize, 77, 141, 300] {
+            finds_the_diagonal(n, 30);
+        }
+    }
+
+    fn finds_the_diagonal(n: usize, m: usize) {
         let mut dd = vec![1.0f32; n * m];
         for j in 0..m {
             dd[j * n + j + 5] = 0.0; // query j sees reference j + 5
@@ -706,6 +713,41 @@ mod tests {
                     }
                 }
                 assert!(r.reference_index.iter().filter(|&&i| i >= 0).count() >= m - 15);
+            }
+        }
+    }
+
+    #[test]
+    fn every_level_has_the_scalar_bits() {
+        let opts = SearchOptions {
+            score: Score::Sum,
+            exclusion_half: 5,
+            floor_cell: 0.0,
+            criterion: Criterion::Ratio(0.9),
+        };
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for n in [64usize, 77, 141, 300] {
+            let m = 20;
+            let dd: Vec<f32> = crate::testutil::noise(n * m, n as u64)
+                .iter()
+                .map(|&v| v as f32 / 17.0)
+                .collect();
+            for window in [Window::Trailing, Window::Centred, Window::OpenSeqSlam] {
+                let t = Trajectories::new(window, 8, 0.8, 1.2, 0.1, 1.0).unwrap();
+                let want = search(&dd, n, &t, &opts, SimdLevel::Scalar, 1).unwrap();
+                assert!(want.reference_index.iter().any(|&i| i >= 0));
+                for level in SimdLevel::available() {
+                    let got = search(&dd, n, &t, &opts, level, 2).unwrap();
+                    assert_eq!(got.reference_index, want.reference_index, "{level:?} {n}");
+                    assert_eq!(got.matched, want.matched, "{level:?} {n}");
+                    for (g, w) in [
+                        (&got.score, &want.score),
+                        (&got.ratio, &want.ratio),
+                        (&got.velocity, &want.velocity),
+                    ] {
+                        assert_eq!(bits(g), bits(w), "{level:?} {window:?} {n}");
+                    }
+                }
             }
         }
     }
