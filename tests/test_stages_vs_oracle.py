@@ -59,18 +59,19 @@ def test_patch_normalise(x, p, mode, dtype):
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
 
 
+def _template_pair(rng, n, m, d, dtype):
+    """Random reference [n, d] and query [m, d] templates of ``dtype``."""
+    if dtype == "uint8":
+        return rng.integers(0, 256, (n, d), dtype=np.uint8), rng.integers(0, 256, (m, d), dtype=np.uint8)
+    return rng.normal(size=(n, d)).astype(np.float32), rng.normal(size=(m, d)).astype(np.float32)
+
+
 @SETTINGS
 @given(n=st.integers(1, 11), m=st.integers(1, 11), d=st.integers(1, 200),
        dtype=st.sampled_from(["uint8", "float32"]), seed=st.integers(0, 2**32 - 1),
        layout=st.sampled_from(["c", "fortran", "strided"]))
 def test_difference_matrix(n, m, d, dtype, seed, layout):
-    rng = np.random.default_rng(seed)
-    if dtype == "uint8":
-        ref = rng.integers(0, 256, (n, d), dtype=np.uint8)
-        qry = rng.integers(0, 256, (m, d), dtype=np.uint8)
-    else:
-        ref = rng.normal(size=(n, d)).astype(np.float32)
-        qry = rng.normal(size=(m, d)).astype(np.float32)
+    ref, qry = _template_pair(np.random.default_rng(seed), n, m, d, dtype)
     want = oracle.difference_matrix(ref, qry, float(d))
     results = []
     for level in LEVELS:
@@ -202,13 +203,7 @@ def _assert_same_bits(results: dict, fields) -> None:
 def test_difference_matrix_vector_bodies_at_every_level(n, m, d, dtype):
     # Register tiles of 6 x 4 (AVX-512 uint8) and 4 x 4 templates with partial tiles at
     # both edges; pixels in 64-byte (zmm), 32-byte (ymm) or 16-float steps and a tail.
-    rng = np.random.default_rng(n * m + d)
-    if dtype == "uint8":
-        ref = rng.integers(0, 256, (n, d), dtype=np.uint8)
-        qry = rng.integers(0, 256, (m, d), dtype=np.uint8)
-    else:
-        ref = rng.normal(size=(n, d)).astype(np.float32)
-        qry = rng.normal(size=(m, d)).astype(np.float32)
+    ref, qry = _template_pair(np.random.default_rng(n * m + d), n, m, d, dtype)
     want = oracle.difference_matrix(ref, qry, float(d))
     mode = "openseqslam" if dtype == "uint8" else "paper"
     got = {lv: s.difference_matrix(ref, qry, template_dtype=dtype, patch_mode=mode, simd=lv)
