@@ -67,6 +67,21 @@ def route(n, seed):
     return (s.patch_normalise(ref, OPENSEQSLAM), s.patch_normalise(qry, OPENSEQSLAM))
 
 
+def roofline():
+    """The machine's ceilings, measured now by the Rust microbenchmark
+    ``rust/seqslam-core/examples/roofline.rs``: register-only ``vpsadbw`` throughput per
+    level (G pixel pairs/s) and streaming read bandwidth (GB/s), each on 1 thread and on
+    every core (keys ``"1"`` and the core count)."""
+    cmd = ["cargo", "run", "--release", "-q", "-p", "seqslam-core", "--example", "roofline"]
+    out = subprocess.run(cmd, cwd=HERE.parent, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout)
+
+
+def best_roofline(a, b):
+    """Per figure the higher of two roofline runs (a busy machine only lowers them)."""
+    return {k: {t: max(v, b[k][t]) for t, v in a[k].items()} for k in a}
+
+
 def nordland():
     if not (NORDLAND / "summer").is_dir():
         return None
@@ -176,7 +191,9 @@ def bench_nordland(data, skip_numpy):
     rec["recall_pm2_openseqslam"] = float(correct_matches(ro, gt, tolerance=2).mean())
     if not skip_numpy:
         t_patch, (rt, qt) = best_of(lambda: (ref.patch_normalise(summer), ref.patch_normalise(winter)))
-        t_sad, D = best_of(lambda: ref.difference_matrix(rt, qt, "levels"))
+        sad = {m: best_of(lambda m=m: ref.difference_matrix(rt, qt, m)) for m in ("rows", "levels")}
+        rec["numpy_sad_methods_s"] = {m: t for m, (t, _) in sad.items()}
+        t_sad, D = min(sad.values(), key=lambda x: x[0])
         t_enh, DD = best_of(lambda: ref.enhance(D))
         t_search, (idx, _) = best_of(lambda: ref.search(DD, ds=10))
         rec["numpy_parts_s"] = {"patch": t_patch, "sad": t_sad, "enhance": t_enh, "search": t_search}
@@ -258,20 +275,45 @@ def markdown(results) -> str:
         "*extrapolated* was measured on a block of query rows and scaled by the number of rows "
         "(exact for the SAD's cost).",
         "",
-        "| workload | seqslam_rs (s) | numpy (s) | ratio | notes |",
-        "|---|---|---|---|---|",
     ]
+    roof = results.get("roofline")
+    all_t = str(results["machine"]["cores"])
+    if roof:
+        peaks = "; ".join(f"`vpsadbw` {k.rsplit('_', 1)[1]} {v['1']:.0f} G pixel pairs/s on 1 thread, "
+                          f"{v.get(all_t, v['1']):.0f} on {all_t}"
+                          for k, v in roof.items() if k.startswith("sad_"))
+        bw = roof["read_GB_per_s"]
+        lines += ["", f"Roofline, measured in the same run (`cargo run --release -p seqslam-core "
+                  f"--example roofline`, best of its runs at the start and the end): {peaks}; "
+                  f"streaming read {bw['1']:.1f} GB/s on 1 thread, {bw.get(all_t, bw['1']):.1f} "
+                  f"on {all_t}. SAD figures are given as a fraction of the peak at the same level "
+                  "and thread count, the online step as a fraction of the read bandwidth."]
+    lines += ["", "| workload | seqslam_rs (s) | numpy (s) | ratio | notes |", "|---|---|---|---|---|"]
+
+    def of_peak(g, level, threads):
+        key = f"sad_G_pairs_per_s_{level}"
+        if not roof or key not in roof or threads not in roof[key]:
+            return ""
+        return f" = {100 * g / roof[key][threads]:.0f}% of peak"
     for r in results["batch"]:
         notes = []
         if "G_pairs_per_s" in r:
-            notes.append(f"{r['G_pairs_per_s']:.0f} G pixel pairs/s; 1 thread "
-                         f"{r['rust_1thread_s']:.3f} s ({r['G_pairs_per_s_1thread']:.0f} G pairs/s)")
-            notes += [f"{k[5:-2]} {v:.3f} s" for k, v in r.items()
-                      if k.startswith("rust_") and k.endswith("_s") and k not in ("rust_s", "rust_1thread_s")]
+            best = results["machine"]["simd"][-1]
+            g_all = r["G_pairs_per_s"]
+            notes.append(f"{g_all:.0f} G pixel pairs/s{of_peak(g_all, best, all_t)}; "
+                         f"1 thread {r['rust_1thread_s']:.3f} s ({r['G_pairs_per_s_1thread']:.0f} G pairs/s"
+                         f"{of_peak(r['G_pairs_per_s_1thread'], best, '1')})")
+            for k, v in r.items():
+                if k.startswith("rust_") and k.endswith("_s") and k not in ("rust_s", "rust_1thread_s"):
+                    g = r["pixel_pairs"] / v / 1e9
+                    notes.append(f"{k[5:-2]} {v:.3f} s ({g:.0f} G pairs/s{of_peak(g, k[5:-2], all_t)})")
         for m, v in r.get("numpy_methods", {}).items():
             ext = (f", *extrapolated* from {v['extrapolated_from_query_rows']} query rows"
                    if v["extrapolated_from_query_rows"] else "")
             notes.append(f"numpy {m} {v['s']:.2f} s ({r['rust_s'] and v['s'] / r['rust_s']:.0f}x{ext})")
+        if "numpy_sad_methods_s" in r:
+            methods = r["numpy_sad_methods_s"].items()
+            notes.append("numpy SAD " + ", ".join(f"{k} {v:.2f} s" for k, v in methods))
         if "numpy_parts_s" in r:
             notes.append("numpy stages " + ", ".join(f"{k} {v:.2f} s" for k, v in r["numpy_parts_s"].items()))
         if "numpy_agrees" in r:
@@ -287,11 +329,12 @@ def markdown(results) -> str:
         ratio = f"{r['ratio']:.0f}x" if "ratio" in r else "-"
         lines.append(f"| {r['workload']} | {r['rust_s']:.3f} | {np_s} | {ratio} | {'; '.join(notes)} |")
     if results.get("online"):
-        lines += ["", "| online step | median (ms) | p99 (ms) | map bandwidth (GB/s) |",
-                  "|---|---|---|---|"]
+        lines += ["", f"| online step | median (ms) | p99 (ms) | map bandwidth (GB/s) | of the read "
+                  f"bandwidth on {all_t} threads |", "|---|---|---|---|---|"]
         for r in results["online"]:
+            frac = f"{100 * r['map_GBps'] / roof['read_GB_per_s'][all_t]:.0f}%" if roof else "-"
             lines.append(f"| {r['workload']} | {r['median_ms']:.3f} | {r['p99_ms']:.3f} | "
-                         f"{r['map_GBps']:.1f} |")
+                         f"{r['map_GBps']:.1f} | {frac} |")
     if results.get("cli"):
         lines += ["", "| command line | frames | map templates | frames/s (decoding included) |",
                   "|---|---|---|---|"]
@@ -329,6 +372,8 @@ def main() -> None:
             results["machine"]["cpu"] = cpu.split(":", 1)[1].strip()
     except (OSError, StopIteration):
         pass
+    results["roofline"] = roofline()
+    print(json.dumps({"roofline": results["roofline"]}), flush=True)
     rt, qt = route(n, 1)
     sad = bench_sad(rt, qt, a.skip_numpy)
     steps = [lambda: sad,
@@ -349,6 +394,7 @@ def main() -> None:
         for rec in bench_cli():
             print(json.dumps(rec), flush=True)
             results["cli"].append(rec)
+    results["roofline"] = best_roofline(results["roofline"], roofline())
     results["peak_rss_MiB_harness"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     a.out.mkdir(parents=True, exist_ok=True)
     name = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%d-%H%M") + ("-quick" if a.quick else "")
