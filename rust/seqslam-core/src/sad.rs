@@ -17,7 +17,8 @@ const COL_BLOCK: usize = 128;
 type Tile<'a, T> = [&'a [T]; TILE];
 /// `R` row templates against a [`Tile`] of column templates.
 type Rows<'a, T, const R: usize> = [&'a [T]; R];
-type Kernel<T, const R: usize> = fn(&Rows<T, R>, &Tile<T>) -> [[f64; TILE]; R];
+/// Final values `SAD / divisor` (float32) of a tile; `divisor` in float64.
+type Kernel<T, const R: usize> = fn(&Rows<T, R>, &Tile<T>, f64) -> [[f32; TILE]; R];
 
 fn check_sets(rows: usize, cols: usize, d: usize) -> Result<()> {
     if d == 0 {
@@ -53,7 +54,7 @@ fn drive<T: Sync, const R: usize>(
     rows: &[T],
     cols: &[T],
     d: usize,
-    divisor: f32,
+    divisor: f64,
     n_threads: usize,
     tile_r: Kernel<T, R>,
     tile1: Kernel<T, 1>,
@@ -67,18 +68,16 @@ fn drive<T: Sync, const R: usize>(
                 let ctile: Tile<T> =
                     std::array::from_fn(|i| template(cols, d, ct0 + i.min(nc - 1)));
                 let stride = out_rows.len() / row_set.len();
-                let mut put = |i: usize, sums: &[f64; TILE]| {
-                    let dst = &mut out_rows[i * stride + ct0 - out_c0..][..nc];
-                    for (o, s) in dst.iter_mut().zip(sums) {
-                        *o = (s / divisor as f64) as f32;
-                    }
+                let mut put = |i: usize, values: &[f32; TILE]| {
+                    out_rows[i * stride + ct0 - out_c0..][..nc].copy_from_slice(&values[..nc]);
                 };
                 if row_set.len() == 1 {
-                    put(0, &tile1(&[row_set[0]], &ctile)[0]);
+                    put(0, &tile1(&[row_set[0]], &ctile, divisor)[0]);
                 } else {
                     let rt: Rows<T, R> = std::array::from_fn(|i| row_set[i.min(row_set.len() - 1)]);
-                    for (i, sums) in tile_r(&rt, &ctile).iter().enumerate().take(row_set.len()) {
-                        put(i, sums);
+                    let values = tile_r(&rt, &ctile, divisor);
+                    for (i, v) in values.iter().enumerate().take(row_set.len()) {
+                        put(i, v);
                     }
                 }
             }
@@ -115,8 +114,14 @@ fn sad_u8_scalar(a: &[u8], b: &[u8]) -> u64 {
     a.iter().zip(b).map(|(&x, &y)| x.abs_diff(y) as u64).sum()
 }
 
-fn tile_u8_scalar<const R: usize>(r: &Rows<u8, R>, c: &Tile<u8>) -> [[f64; TILE]; R] {
-    std::array::from_fn(|i| std::array::from_fn(|j| sad_u8_scalar(r[i], c[j]) as f64))
+/// `sum / divisor` in float64, rounded once to float32 (exact sums give the correctly
+/// rounded ratio).
+fn scaled(sum: f64, divisor: f64) -> f32 {
+    (sum / divisor) as f32
+}
+
+fn tile_u8_scalar<const R: usize>(r: &Rows<u8, R>, c: &Tile<u8>, div: f64) -> [[f32; TILE]; R] {
+    std::array::from_fn(|i| std::array::from_fn(|j| scaled(sad_u8_scalar(r[i], c[j]) as f64, div)))
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -124,10 +129,50 @@ mod x86 {
     use super::{sad_u8_scalar, Rows, Tile, TILE};
     use std::arch::x86_64::*;
 
-    /// 4 x 4 tile with vpsadbw on 64-byte vectors: 16 accumulators + 8 loads fit in the
-    /// 32 zmm registers.
+    /// Exact float64 of 64-bit integers below 2^52: the integer as the mantissa of 2^52,
+    /// minus 2^52 (no AVX-512DQ needed).
+    #[target_feature(enable = "avx512f")]
+    fn u64_to_f64_512(v: __m512i) -> __m512d {
+        let magic = _mm512_set1_epi64(0x4330_0000_0000_0000);
+        _mm512_sub_pd(
+            _mm512_castsi512_pd(_mm512_or_si512(v, magic)),
+            _mm512_castsi512_pd(magic),
+        )
+    }
+
+    /// The lane sums of eight accumulators, in their order, as one vector: a transpose
+    /// tree of 14 shuffles and 7 adds instead of eight separate reductions.
+    #[target_feature(enable = "avx512f")]
+    fn lane_sums_8(a: [__m512i; 8]) -> __m512i {
+        // Level 1: within 128-bit lanes, [a_2p, a_2p+1] pairs of partial sums.
+        let pair = |x: __m512i, y: __m512i| {
+            _mm512_add_epi64(_mm512_unpacklo_epi64(x, y), _mm512_unpackhi_epi64(x, y))
+        };
+        let (p01, p23, p45, p67) = (
+            pair(a[0], a[1]),
+            pair(a[2], a[3]),
+            pair(a[4], a[5]),
+            pair(a[6], a[7]),
+        );
+        // Levels 2 and 3: 128-bit lanes (0, 2) and (1, 3) of both operands, added.
+        let halves = |x: __m512i, y: __m512i| {
+            _mm512_add_epi64(
+                _mm512_shuffle_i64x2::<0b10_00_10_00>(x, y),
+                _mm512_shuffle_i64x2::<0b11_01_11_01>(x, y),
+            )
+        };
+        halves(halves(p01, p23), halves(p45, p67))
+    }
+
+    /// 6 x 4 (or 4 x 4) tile with vpsadbw on 64-byte vectors: 24 accumulators + 5 loads of
+    /// the 32 zmm registers. The sums of each pair of rows are reduced, scaled and stored
+    /// eight at a time.
     #[target_feature(enable = "avx512f,avx512bw")]
-    pub fn tile_u8_avx512<const R: usize>(r: &Rows<u8, R>, c: &Tile<u8>) -> [[f64; TILE]; R] {
+    pub fn tile_u8_avx512<const R: usize>(
+        r: &Rows<u8, R>,
+        c: &Tile<u8>,
+        div: f64,
+    ) -> [[f32; TILE]; R] {
         let d = r[0].len();
         let chunks = d / 64;
         let mut acc = [[_mm512_setzero_si512(); TILE]; R];
@@ -145,22 +190,64 @@ mod x86 {
             }
         }
         let tail = chunks * 64;
-        std::array::from_fn(|i| {
-            std::array::from_fn(|j| {
-                (_mm512_reduce_add_epi64(acc[i][j]) as u64
-                    + sad_u8_scalar(&r[i][tail..], &c[j][tail..])) as f64
-            })
-        })
+        let divisor = _mm512_set1_pd(div);
+        let mut out = [[0f32; TILE]; R];
+        for p in 0..R.div_ceil(2) {
+            let rows = [2 * p, (2 * p + 1).min(R - 1)];
+            let mut sums = lane_sums_8(std::array::from_fn(|l| acc[rows[l / 4]][l % 4]));
+            if tail < d {
+                let t: [u64; 8] = std::array::from_fn(|l| {
+                    sad_u8_scalar(&r[rows[l / 4]][tail..], &c[l % 4][tail..])
+                });
+                // SAFETY: `t` is 64 bytes.
+                sums = _mm512_add_epi64(sums, unsafe { _mm512_loadu_si512(t.as_ptr().cast()) });
+            }
+            let v = _mm512_cvtpd_ps(_mm512_div_pd(u64_to_f64_512(sums), divisor));
+            let mut lanes = [0f32; 8];
+            // SAFETY: `lanes` is 32 bytes.
+            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), v) };
+            out[rows[0]].copy_from_slice(&lanes[..4]);
+            out[rows[1]].copy_from_slice(&lanes[4..]);
+        }
+        out
+    }
+
+    /// Exact float64 of 64-bit integers below 2^52, as [`u64_to_f64_512`].
+    #[target_feature(enable = "avx2")]
+    fn u64_to_f64_256(v: __m256i) -> __m256d {
+        let magic = _mm256_set1_epi64x(0x4330_0000_0000_0000);
+        _mm256_sub_pd(
+            _mm256_castsi256_pd(_mm256_or_si256(v, magic)),
+            _mm256_castsi256_pd(magic),
+        )
+    }
+
+    /// The lane sums of four accumulators, in their order, as one vector.
+    #[target_feature(enable = "avx2")]
+    fn lane_sums_4(a: [__m256i; 4]) -> __m256i {
+        let pair = |x: __m256i, y: __m256i| {
+            _mm256_add_epi64(_mm256_unpacklo_epi64(x, y), _mm256_unpackhi_epi64(x, y))
+        };
+        let (p01, p23) = (pair(a[0], a[1]), pair(a[2], a[3]));
+        _mm256_add_epi64(
+            _mm256_permute2x128_si256::<0x20>(p01, p23),
+            _mm256_permute2x128_si256::<0x31>(p01, p23),
+        )
     }
 
     /// Passes of up to 2 x 4 with vpsadbw on 32-byte vectors (8 accumulators + 6 loads of
-    /// the 16 ymm registers).
+    /// the 16 ymm registers); each row's four sums are reduced and scaled together.
     #[target_feature(enable = "avx2")]
-    pub fn tile_u8_avx2<const R: usize>(r: &Rows<u8, R>, c: &Tile<u8>) -> [[f64; TILE]; R] {
+    pub fn tile_u8_avx2<const R: usize>(
+        r: &Rows<u8, R>,
+        c: &Tile<u8>,
+        div: f64,
+    ) -> [[f32; TILE]; R] {
         let d = r[0].len();
         let chunks = d / 32;
         let tail = chunks * 32;
-        let mut out = [[0f64; TILE]; R];
+        let divisor = _mm256_set1_pd(div);
+        let mut out = [[0f32; TILE]; R];
         for half in 0..R.div_ceil(2) {
             let rows = [r[2 * half], r[(2 * half + 1).min(R - 1)]];
             let mut acc = [[_mm256_setzero_si256(); TILE]; 2];
@@ -178,14 +265,16 @@ mod x86 {
                 }
             }
             for i in 0..2.min(R - 2 * half) {
-                for j in 0..TILE {
-                    let mut lanes = [0u64; 4];
-                    // SAFETY: `lanes` is 32 bytes.
-                    unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast(), acc[i][j]) };
-                    let s: u64 =
-                        lanes.iter().sum::<u64>() + sad_u8_scalar(&rows[i][tail..], &c[j][tail..]);
-                    out[2 * half + i][j] = s as f64;
+                let mut sums = lane_sums_4(acc[i]);
+                if tail < d {
+                    let t: [u64; TILE] =
+                        std::array::from_fn(|j| sad_u8_scalar(&rows[i][tail..], &c[j][tail..]));
+                    // SAFETY: `t` is 32 bytes.
+                    sums = _mm256_add_epi64(sums, unsafe { _mm256_loadu_si256(t.as_ptr().cast()) });
                 }
+                let v = _mm256_cvtpd_ps(_mm256_div_pd(u64_to_f64_256(sums), divisor));
+                // SAFETY: a row of the output is 16 bytes.
+                unsafe { _mm_storeu_ps(out[2 * half + i].as_mut_ptr(), v) };
             }
         }
         out
@@ -203,7 +292,11 @@ mod x86 {
     /// 4 x 4 float32 tile: lane `l` of pair `(i, j)` sums `|r_i[k + l] - c_j[k + l]|` over
     /// 16-value chunks `k`, as the scalar kernel does.
     #[target_feature(enable = "avx512f")]
-    pub fn tile_f32_avx512<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>) -> [[f64; TILE]; R] {
+    pub fn tile_f32_avx512<const R: usize>(
+        r: &Rows<f32, R>,
+        c: &Tile<f32>,
+        div: f64,
+    ) -> [[f32; TILE]; R] {
         let d = r[0].len();
         let tail = d - d % 16;
         let mut acc = [[_mm512_setzero_ps(); TILE]; R];
@@ -221,18 +314,23 @@ mod x86 {
         }
         std::array::from_fn(|i| {
             std::array::from_fn(|j| {
-                super::finish_f32(lanes512(acc[i][j]), &r[i][tail..], &c[j][tail..]) as f64
+                let sum = super::finish_f32(lanes512(acc[i][j]), &r[i][tail..], &c[j][tail..]);
+                super::scaled(sum as f64, div)
             })
         })
     }
 
     /// As [`tile_f32_avx512`] with each 16-lane accumulator held as two ymm halves.
     #[target_feature(enable = "avx2")]
-    pub fn tile_f32_avx2<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>) -> [[f64; TILE]; R] {
+    pub fn tile_f32_avx2<const R: usize>(
+        r: &Rows<f32, R>,
+        c: &Tile<f32>,
+        div: f64,
+    ) -> [[f32; TILE]; R] {
         let d = r[0].len();
         let tail = d - d % 16;
         let sign = _mm256_set1_ps(-0.0);
-        let mut out = [[0f64; TILE]; R];
+        let mut out = [[0f32; TILE]; R];
         for i in 0..R {
             let mut acc = [[_mm256_setzero_ps(); 2]; TILE];
             for k in (0..tail).step_by(16) {
@@ -259,7 +357,8 @@ mod x86 {
                     _mm256_storeu_ps(lanes.as_mut_ptr(), acc[j][0]);
                     _mm256_storeu_ps(lanes.as_mut_ptr().add(8), acc[j][1]);
                 }
-                out[i][j] = super::finish_f32(lanes, &r[i][tail..], &c[j][tail..]) as f64;
+                let sum = super::finish_f32(lanes, &r[i][tail..], &c[j][tail..]);
+                out[i][j] = super::scaled(sum as f64, div);
             }
         }
         out
@@ -287,7 +386,7 @@ fn finish_f32(mut lanes: [f32; F32_LANES], r_tail: &[f32], c_tail: &[f32]) -> f3
             .sum::<f32>()
 }
 
-fn tile_f32_scalar<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>) -> [[f64; TILE]; R] {
+fn tile_f32_scalar<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>, div: f64) -> [[f32; TILE]; R] {
     let d = r[0].len();
     let tail = d - d % F32_LANES;
     std::array::from_fn(|i| {
@@ -301,7 +400,7 @@ fn tile_f32_scalar<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>) -> [[f64; TI
                     lanes[l] += (rc[l] - cc[l]).abs();
                 }
             }
-            finish_f32(lanes, &r[i][tail..], &c[j][tail..]) as f64
+            scaled(finish_f32(lanes, &r[i][tail..], &c[j][tail..]) as f64, div)
         })
     })
 }
@@ -310,10 +409,10 @@ fn kernels_u8<const R: usize>(level: SimdLevel) -> Kernel<u8, R> {
     match level {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: callers pass a level that `SimdLevel::resolve` checked.
-        SimdLevel::Avx512 => |r, c| unsafe { x86::tile_u8_avx512::<R>(r, c) },
+        SimdLevel::Avx512 => |r, c, d| unsafe { x86::tile_u8_avx512::<R>(r, c, d) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        SimdLevel::Avx2 => |r, c| unsafe { x86::tile_u8_avx2::<R>(r, c) },
+        SimdLevel::Avx2 => |r, c, d| unsafe { x86::tile_u8_avx2::<R>(r, c, d) },
         _ => tile_u8_scalar::<R>,
     }
 }
@@ -322,10 +421,10 @@ fn kernels_f32<const R: usize>(level: SimdLevel) -> Kernel<f32, R> {
     match level {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: callers pass a level that `SimdLevel::resolve` checked.
-        SimdLevel::Avx512 => |r, c| unsafe { x86::tile_f32_avx512::<R>(r, c) },
+        SimdLevel::Avx512 => |r, c, d| unsafe { x86::tile_f32_avx512::<R>(r, c, d) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        SimdLevel::Avx2 => |r, c| unsafe { x86::tile_f32_avx2::<R>(r, c) },
+        SimdLevel::Avx2 => |r, c, d| unsafe { x86::tile_f32_avx2::<R>(r, c, d) },
         _ => tile_f32_scalar::<R>,
     }
 }
@@ -366,7 +465,7 @@ pub fn sad_u8_into(
             rows,
             cols,
             d,
-            divisor,
+            divisor as f64,
             n_threads,
             kernels_u8::<6>(level),
             one,
@@ -376,7 +475,7 @@ pub fn sad_u8_into(
             rows,
             cols,
             d,
-            divisor,
+            divisor as f64,
             n_threads,
             kernels_u8::<TILE>(level),
             one,
@@ -418,7 +517,7 @@ pub fn sad_f32_into(
         rows,
         cols,
         d,
-        divisor,
+        divisor as f64,
         n_threads,
         kernels_f32::<TILE>(level),
         kernels_f32::<1>(level),
