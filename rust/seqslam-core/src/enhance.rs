@@ -47,7 +47,7 @@ fn window(i: usize, h: usize, n: usize) -> (usize, usize) {
 
 /// One paper cell from its window `w` (which holds `x`): two-pass float64 moments, the
 /// final z-score in float32. Plain adds and multiplies (no FMA), so the vector kernels
-/// below reproduce it bit for bit.
+/// below reproduce it bit for bit (their divisions by `n` are correctly rounded too).
 #[inline(always)]
 fn paper_cell(w: &[f32], x: f32, eps: f32) -> f32 {
     // Divisions, not products with 1/n: a constant window's mean is then exactly its value.
@@ -70,80 +70,122 @@ fn paper_cell(w: &[f32], x: f32, eps: f32) -> f32 {
 /// as the vector width allows; returns how many leading cells it did.
 type Interior = fn(&[f32], f32, &mut [f32]) -> usize;
 
+/// Cells per step of the interior loops: two vectors of independent windows, so the
+/// sequential sums of one hide the latency of the other's.
+#[cfg(target_arch = "x86_64")]
+const UNROLL: usize = 2;
+
 #[cfg(target_arch = "x86_64")]
 mod x86 {
+    use super::UNROLL;
     use std::arch::x86_64::*;
 
-    /// [`super::paper_cell`] for eight consecutive full windows of `W` values per step;
-    /// the window's values stay in registers between the two passes.
+    /// `a / n` correctly rounded without a division: `q = a * (1/n)` corrected once by its
+    /// exact FMA residual (Markstein), the bits of `a / n` (the divider was the bottleneck).
+    #[target_feature(enable = "avx512f")]
+    fn div_512(a: __m512d, n: __m512d, inv: __m512d) -> __m512d {
+        let q = _mm512_mul_pd(a, inv);
+        _mm512_fmadd_pd(_mm512_fnmadd_pd(q, n, a), inv, q)
+    }
+
+    /// [`div_512`] on four lanes.
+    #[target_feature(enable = "avx2,fma")]
+    fn div_256(a: __m256d, n: __m256d, inv: __m256d) -> __m256d {
+        let q = _mm256_mul_pd(a, inv);
+        _mm256_fmadd_pd(_mm256_fnmadd_pd(q, n, a), inv, q)
+    }
+
+    /// The raw values as float64 (exact), converted once instead of once per window.
+    #[inline(always)]
+    fn widened(raw: &[f32], m: usize, w: usize) -> Vec<f64> {
+        raw[..(m + w - 1).min(raw.len())]
+            .iter()
+            .map(|&v| v as f64)
+            .collect()
+    }
+
+    /// [`super::paper_cell`] for `8 * UNROLL` consecutive full windows of `W` values per
+    /// step, each lane's sums in the scalar cell's order.
     #[target_feature(enable = "avx512f")]
     pub fn interior_avx512<const W: usize>(raw: &[f32], eps: f32, out: &mut [f32]) -> usize {
         let m = out.len().min((raw.len() + 1).saturating_sub(W));
         let (n, epsv) = (_mm512_set1_pd(W as f64), _mm256_set1_ps(eps));
+        let inv = _mm512_set1_pd(1.0 / W as f64);
+        let x = widened(raw, m, W);
+        // SAFETY (loads): lanes i..i+8 of window k read x[i + k .. i + k + 8], and
+        // i + 8 - 1 + W - 1 < x.len() because i + 8 <= m and x.len() = m + W - 1.
+        let load = |i: usize| unsafe { _mm512_loadu_pd(x.as_ptr().add(i)) };
         let mut i = 0;
-        while i + 8 <= m {
-            // SAFETY: lanes i..i+8 of windows k < W read raw[i + k .. i + k + 8], and
-            // i + 8 - 1 + W - 1 < raw.len() because i + 8 <= m <= raw.len() + 1 - W.
-            let xs: [__m512d; W] = std::array::from_fn(|k| unsafe {
-                _mm512_cvtps_pd(_mm256_loadu_ps(raw.as_ptr().add(i + k)))
-            });
-            let mut s = _mm512_setzero_pd();
-            for x in &xs {
-                s = _mm512_add_pd(s, *x);
+        while i + 8 * UNROLL <= m {
+            let mut s = [_mm512_setzero_pd(); UNROLL];
+            for k in 0..W {
+                for (u, su) in s.iter_mut().enumerate() {
+                    *su = _mm512_add_pd(*su, load(i + 8 * u + k));
+                }
             }
-            let mean = _mm512_div_pd(s, n);
-            let mut q = _mm512_setzero_pd();
-            for x in &xs {
-                let d = _mm512_sub_pd(*x, mean);
-                q = _mm512_add_pd(q, _mm512_mul_pd(d, d));
+            let mean = s.map(|su| div_512(su, n, inv));
+            let mut q = [_mm512_setzero_pd(); UNROLL];
+            for k in 0..W {
+                for u in 0..UNROLL {
+                    let d = _mm512_sub_pd(load(i + 8 * u + k), mean[u]);
+                    q[u] = _mm512_add_pd(q[u], _mm512_mul_pd(d, d));
+                }
             }
-            let var = _mm512_div_pd(q, n);
-            let num = _mm512_cvtpd_ps(_mm512_sub_pd(xs[W / 2], mean));
-            let std = _mm256_sqrt_ps(_mm512_cvtpd_ps(var));
-            // SAFETY: i + 8 <= m <= out.len().
-            unsafe {
-                _mm256_storeu_ps(
-                    out.as_mut_ptr().add(i),
-                    _mm256_div_ps(num, _mm256_add_ps(std, epsv)),
-                )
-            };
-            i += 8;
+            for u in 0..UNROLL {
+                let var = div_512(q[u], n, inv);
+                let num = _mm512_cvtpd_ps(_mm512_sub_pd(load(i + 8 * u + W / 2), mean[u]));
+                let std = _mm256_sqrt_ps(_mm512_cvtpd_ps(var));
+                // SAFETY: i + 8 * UNROLL <= m <= out.len().
+                unsafe {
+                    _mm256_storeu_ps(
+                        out.as_mut_ptr().add(i + 8 * u),
+                        _mm256_div_ps(num, _mm256_add_ps(std, epsv)),
+                    )
+                };
+            }
+            i += 8 * UNROLL;
         }
         i
     }
 
-    /// As [`interior_avx512`], four windows per step.
-    #[target_feature(enable = "avx2")]
+    /// As [`interior_avx512`], `4 * UNROLL` windows per step.
+    #[target_feature(enable = "avx2,fma")]
     pub fn interior_avx2<const W: usize>(raw: &[f32], eps: f32, out: &mut [f32]) -> usize {
         let m = out.len().min((raw.len() + 1).saturating_sub(W));
         let (n, epsv) = (_mm256_set1_pd(W as f64), _mm_set1_ps(eps));
+        let inv = _mm256_set1_pd(1.0 / W as f64);
+        let x = widened(raw, m, W);
+        // SAFETY (loads): as in interior_avx512 with four lanes.
+        let load = |i: usize| unsafe { _mm256_loadu_pd(x.as_ptr().add(i)) };
         let mut i = 0;
-        while i + 4 <= m {
-            // SAFETY: as in interior_avx512 with four lanes.
-            let xs: [__m256d; W] = std::array::from_fn(|k| unsafe {
-                _mm256_cvtps_pd(_mm_loadu_ps(raw.as_ptr().add(i + k)))
-            });
-            let mut s = _mm256_setzero_pd();
-            for x in &xs {
-                s = _mm256_add_pd(s, *x);
+        while i + 4 * UNROLL <= m {
+            let mut s = [_mm256_setzero_pd(); UNROLL];
+            for k in 0..W {
+                for (u, su) in s.iter_mut().enumerate() {
+                    *su = _mm256_add_pd(*su, load(i + 4 * u + k));
+                }
             }
-            let mean = _mm256_div_pd(s, n);
-            let mut q = _mm256_setzero_pd();
-            for x in &xs {
-                let d = _mm256_sub_pd(*x, mean);
-                q = _mm256_add_pd(q, _mm256_mul_pd(d, d));
+            let mean = s.map(|su| div_256(su, n, inv));
+            let mut q = [_mm256_setzero_pd(); UNROLL];
+            for k in 0..W {
+                for u in 0..UNROLL {
+                    let d = _mm256_sub_pd(load(i + 4 * u + k), mean[u]);
+                    q[u] = _mm256_add_pd(q[u], _mm256_mul_pd(d, d));
+                }
             }
-            let var = _mm256_div_pd(q, n);
-            let num = _mm256_cvtpd_ps(_mm256_sub_pd(xs[W / 2], mean));
-            let std = _mm_sqrt_ps(_mm256_cvtpd_ps(var));
-            // SAFETY: i + 4 <= m <= out.len().
-            unsafe {
-                _mm_storeu_ps(
-                    out.as_mut_ptr().add(i),
-                    _mm_div_ps(num, _mm_add_ps(std, epsv)),
-                )
-            };
-            i += 4;
+            for u in 0..UNROLL {
+                let var = div_256(q[u], n, inv);
+                let num = _mm256_cvtpd_ps(_mm256_sub_pd(load(i + 4 * u + W / 2), mean[u]));
+                let std = _mm_sqrt_ps(_mm256_cvtpd_ps(var));
+                // SAFETY: i + 4 * UNROLL <= m <= out.len().
+                unsafe {
+                    _mm_storeu_ps(
+                        out.as_mut_ptr().add(i + 4 * u),
+                        _mm_div_ps(num, _mm_add_ps(std, epsv)),
+                    )
+                };
+            }
+            i += 4 * UNROLL;
         }
         i
     }

@@ -9,7 +9,7 @@ use std::sync::OnceLock;
 pub enum SimdLevel {
     /// Portable code, no explicit vector instructions.
     Scalar,
-    /// x86-64 AVX2.
+    /// x86-64 AVX2 with FMA.
     Avx2,
     /// x86-64 AVX-512 F + BW.
     Avx512,
@@ -44,7 +44,10 @@ impl SimdLevel {
         match self {
             SimdLevel::Scalar => true,
             #[cfg(target_arch = "x86_64")]
-            SimdLevel::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            SimdLevel::Avx2 => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
             #[cfg(target_arch = "x86_64")]
             SimdLevel::Avx512 => {
                 std::arch::is_x86_feature_detected!("avx512f")
