@@ -1,6 +1,7 @@
 //! Patch normalisation: a z-score within each non-overlapping `P x P` patch (eq. 2-3).
 
 use crate::error::{Error, Result};
+use crate::simd::SimdLevel;
 use crate::threads::for_row_chunks;
 
 /// Which definition of patch normalisation to apply (see `docs/algorithm.md`, section 1).
@@ -21,10 +22,18 @@ pub const Z_OFFSET: f64 = 128.0;
 pub trait Pixel: Copy + Send + Sync {
     /// The value as float64.
     fn to_f64(self) -> f64;
+    /// The frame as bytes when the pixels are uint8 (the fast path of [`normalise_u8`]).
+    fn bytes(frame: &[Self]) -> Option<&[u8]> {
+        let _ = frame;
+        None
+    }
 }
 impl Pixel for u8 {
     fn to_f64(self) -> f64 {
         self as f64
+    }
+    fn bytes(frame: &[u8]) -> Option<&[u8]> {
+        Some(frame)
     }
 }
 impl Pixel for f32 {
@@ -142,8 +151,57 @@ impl Stored for f32 {
     }
 }
 
-/// Normalises one frame into `out` (same length), writing `emit(z)` for every pixel of a
-/// normalised patch and `flat` for every pixel of a zero-variance patch.
+/// Normalises one patch into `out` (the frame's layout), writing `emit(z)` for every pixel
+/// of a normalised patch and `flat` for every pixel of a zero-variance patch.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn normalise_patch<T: Pixel, O: Stored>(
+    frame: &[T],
+    w: usize,
+    ys: std::ops::Range<usize>,
+    xs: std::ops::Range<usize>,
+    complete: bool,
+    mode: PatchMode,
+    out: &mut [O],
+    emit: &impl Fn(f64) -> O,
+    flat: O,
+) {
+    if mode == PatchMode::OpenSeqSlam && !complete {
+        for y in ys.clone() {
+            for x in xs.clone() {
+                out[y * w + x] = O::keep(frame[y * w + x].to_f64());
+            }
+        }
+        return;
+    }
+    let (mean, ss, n) = patch_moments(frame, w, &ys, &xs);
+    let std = patch_std(ss, n, mode);
+    for y in ys.clone() {
+        for x in xs.clone() {
+            out[y * w + x] = if std > 0.0 {
+                emit((frame[y * w + x].to_f64() - mean) / std)
+            } else {
+                flat
+            };
+        }
+    }
+}
+
+/// The patch's std from its sum of squared deviations over `n` pixels.
+#[inline(always)]
+fn patch_std(ss: f64, n: usize, mode: PatchMode) -> f64 {
+    let dof = match mode {
+        PatchMode::Paper => n as f64,
+        PatchMode::OpenSeqSlam => (n as f64 - 1.0).max(0.0),
+    };
+    if dof > 0.0 {
+        (ss / dof).sqrt()
+    } else {
+        0.0
+    }
+}
+
+/// Normalises one frame into `out` (same length), patch by patch.
 fn normalise_frame<T: Pixel, O: Stored>(
     frame: &[T],
     shape: FrameShape,
@@ -155,30 +213,147 @@ fn normalise_frame<T: Pixel, O: Stored>(
 ) {
     let w = shape.width;
     for_each_patch(shape.height, w, p, |ys, xs, complete| {
-        if mode == PatchMode::OpenSeqSlam && !complete {
-            for y in ys.clone() {
-                for x in xs.clone() {
-                    out[y * w + x] = O::keep(frame[y * w + x].to_f64());
-                }
-            }
-            return;
-        }
-        let (mean, ss, n) = patch_moments(frame, w, &ys, &xs);
-        let dof = match mode {
-            PatchMode::Paper => n as f64,
-            PatchMode::OpenSeqSlam => (n as f64 - 1.0).max(0.0),
-        };
-        let std = if dof > 0.0 { (ss / dof).sqrt() } else { 0.0 };
-        for y in ys.clone() {
-            for x in xs.clone() {
-                out[y * w + x] = if std > 0.0 {
-                    emit((frame[y * w + x].to_f64() - mean) / std)
-                } else {
-                    flat
-                };
-            }
-        }
+        normalise_patch(frame, w, ys, xs, complete, mode, out, &emit, flat)
     });
+}
+
+/// Side of the patches of the fast path.
+const FAST_P: usize = 8;
+
+/// The uint8 template value of a z-score (see [`normalise_u8`]).
+#[inline(always)]
+fn quantise(mode: PatchMode, z: f64) -> u8 {
+    match mode {
+        PatchMode::Paper => ((Z_SCALE * z).round_ties_even() + Z_OFFSET).clamp(0.0, 255.0) as u8,
+        PatchMode::OpenSeqSlam => saturate_u8(127.0 + z.round()),
+    }
+}
+
+/// The uint8 template value of a flat (zero-variance) patch.
+fn flat_u8(mode: PatchMode) -> u8 {
+    match mode {
+        PatchMode::Paper => Z_OFFSET as u8,
+        PatchMode::OpenSeqSlam => 0,
+    }
+}
+
+/// One complete 8 x 8 patch of a uint8 frame. Its moments come from integer sums: with
+/// 64 pixels the two-pass float64 moments are exact, so `sum x` and `sum x^2` give the
+/// same bits. With `CORRECTED` the per-pixel `(x - mean) / std` is a product with
+/// `1 / std` corrected by its exact FMA residual, the correctly rounded quotient (the
+/// same bits; callers enable FMA), so the pixel loop vectorises without divisions.
+#[inline(always)]
+fn patch8<const CORRECTED: bool>(
+    frame: &[u8],
+    w: usize,
+    y0: usize,
+    x0: usize,
+    mode: PatchMode,
+    out: &mut [u8],
+) {
+    let (mut s1, mut s2) = (0u32, 0u32);
+    for y in y0..y0 + FAST_P {
+        for &v in &frame[y * w + x0..][..FAST_P] {
+            s1 += v as u32;
+            s2 += v as u32 * v as u32;
+        }
+    }
+    let n = (FAST_P * FAST_P) as f64;
+    let mean = s1 as f64 / n;
+    let std = patch_std(s2 as f64 - s1 as f64 * s1 as f64 / n, FAST_P * FAST_P, mode);
+    if std <= 0.0 {
+        for y in y0..y0 + FAST_P {
+            out[y * w + x0..][..FAST_P].fill(flat_u8(mode));
+        }
+        return;
+    }
+    let inv = 1.0 / std;
+    for y in y0..y0 + FAST_P {
+        let (src, dst) = (
+            &frame[y * w + x0..][..FAST_P],
+            &mut out[y * w + x0..][..FAST_P],
+        );
+        for (o, &v) in dst.iter_mut().zip(src) {
+            let a = v as f64 - mean;
+            let z = if CORRECTED {
+                let q = a * inv;
+                (-q).mul_add(std, a).mul_add(inv, q)
+            } else {
+                a / std
+            };
+            *o = quantise(mode, z);
+        }
+    }
+}
+
+/// [`normalise_frame`] for uint8 frames and 8 x 8 patches: complete patches by [`patch8`]
+/// (plain loops, no closures, so all of it gets the caller's instruction set).
+#[inline(always)]
+fn normalise_frame8<const CORRECTED: bool>(
+    frame: &[u8],
+    shape: FrameShape,
+    mode: PatchMode,
+    out: &mut [u8],
+) {
+    let (h, w) = (shape.height, shape.width);
+    let (full_h, full_w) = (h / FAST_P * FAST_P, w / FAST_P * FAST_P);
+    for y0 in (0..full_h).step_by(FAST_P) {
+        for x0 in (0..full_w).step_by(FAST_P) {
+            patch8::<CORRECTED>(frame, w, y0, x0, mode, out);
+        }
+    }
+    if full_h < h || full_w < w {
+        let emit = |z| quantise(mode, z);
+        for_each_patch(h, w, FAST_P, |ys, xs, complete| {
+            if !complete {
+                normalise_patch(frame, w, ys, xs, complete, mode, out, &emit, flat_u8(mode));
+            }
+        });
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,fma")]
+fn normalise_frame8_avx512(frame: &[u8], shape: FrameShape, mode: PatchMode, out: &mut [u8]) {
+    normalise_frame8::<true>(frame, shape, mode, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn normalise_frame8_avx2(frame: &[u8], shape: FrameShape, mode: PatchMode, out: &mut [u8]) {
+    normalise_frame8::<true>(frame, shape, mode, out)
+}
+
+/// One frame into uint8 templates at `level` (uint8 pixels in 8 x 8 patches by the fast
+/// path, everything else by [`normalise_frame`]).
+fn normalise_frame_u8<T: Pixel>(
+    frame: &[T],
+    shape: FrameShape,
+    p: usize,
+    mode: PatchMode,
+    out: &mut [u8],
+    level: SimdLevel,
+) {
+    let Some(bytes) = T::bytes(frame).filter(|_| p == FAST_P) else {
+        return normalise_frame(
+            frame,
+            shape,
+            p,
+            mode,
+            out,
+            |z| quantise(mode, z),
+            flat_u8(mode),
+        );
+    };
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: callers pass a level that `SimdLevel::resolve` checked.
+        SimdLevel::Avx512 => unsafe { normalise_frame8_avx512(bytes, shape, mode, out) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        SimdLevel::Avx2 => unsafe { normalise_frame8_avx2(bytes, shape, mode, out) },
+        _ => normalise_frame8::<false>(bytes, shape, mode, out),
+    }
 }
 
 /// Patch-normalises frames `[n, H, W]` into uint8 templates `[n, H*W]` (row-major flatten).
@@ -193,32 +368,33 @@ pub fn normalise_u8<T: Pixel>(
     mode: PatchMode,
     n_threads: usize,
 ) -> Result<Vec<u8>> {
+    normalise_u8_at(
+        frames,
+        shape,
+        patch_size,
+        mode,
+        n_threads,
+        SimdLevel::best(),
+    )
+}
+
+/// [`normalise_u8`] at a given instruction set (the same bits at every level).
+fn normalise_u8_at<T: Pixel>(
+    frames: &[T],
+    shape: FrameShape,
+    patch_size: usize,
+    mode: PatchMode,
+    n_threads: usize,
+    level: SimdLevel,
+) -> Result<Vec<u8>> {
     check(frames.len(), shape, patch_size)?;
+    let level = SimdLevel::resolve(Some(level))?;
     let d = shape.pixels();
     let mut out = vec![0u8; shape.n * d];
     for_row_chunks(&mut out, d, n_threads, |first, chunk| {
         for (i, row) in chunk.chunks_mut(d).enumerate() {
             let frame = &frames[(first + i) * d..(first + i + 1) * d];
-            match mode {
-                PatchMode::Paper => normalise_frame(
-                    frame,
-                    shape,
-                    patch_size,
-                    mode,
-                    row,
-                    |z| ((Z_SCALE * z).round_ties_even() + Z_OFFSET).clamp(0.0, 255.0) as u8,
-                    Z_OFFSET as u8,
-                ),
-                PatchMode::OpenSeqSlam => normalise_frame(
-                    frame,
-                    shape,
-                    patch_size,
-                    mode,
-                    row,
-                    |z| saturate_u8(127.0 + z.round()),
-                    0,
-                ),
-            }
+            normalise_frame_u8(frame, shape, patch_size, mode, row, level);
         }
     });
     Ok(out)
@@ -295,6 +471,31 @@ mod tests {
         let out = normalise_u8(&frames, shape(1, 9, 10), 8, PatchMode::OpenSeqSlam, 2).unwrap();
         assert_eq!(out[8], frames[8]);
         assert_eq!(out[89], frames[89]);
+    }
+
+    #[test]
+    fn fast_path_has_the_generic_bits_at_every_level() {
+        // Complete 8 x 8 patches by the fast path, remainder strips by the generic code;
+        // noise, flat patches and two-level patches (exact half-way z-scores).
+        for (h, w) in [(32, 64), (37, 70), (8, 8), (9, 17)] {
+            let n = 6;
+            let s = shape(n, h, w);
+            let mut frames = crate::testutil::noise(n * h * w, (h * w) as u64);
+            frames[..h * w].fill(9);
+            for (i, v) in frames[h * w..2 * h * w].iter_mut().enumerate() {
+                *v = if i % 3 == 0 { 20 } else { 200 };
+            }
+            for mode in [PatchMode::Paper, PatchMode::OpenSeqSlam] {
+                let mut want = vec![0u8; frames.len()];
+                for (f, o) in frames.chunks(h * w).zip(want.chunks_mut(h * w)) {
+                    normalise_frame(f, s, 8, mode, o, |z| quantise(mode, z), flat_u8(mode));
+                }
+                for level in SimdLevel::available() {
+                    let got = normalise_u8_at(&frames, s, 8, mode, 2, level).unwrap();
+                    assert_eq!(got, want, "{mode:?} {level:?} {h}x{w}");
+                }
+            }
+        }
     }
 
     #[test]
