@@ -186,6 +186,12 @@ def bench_nordland(data, skip_numpy):
     rec = {"workload": "Nordland 3576 x 3576, in-memory frames to matches (openseqslam preset)"}
     rec["rust_s"], ro = best_of(lambda: s.match(summer, winter, "openseqslam"))
     rec["rust_paper_s"], r = best_of(lambda: s.match(summer, winter))
+    p = s.Params()
+    t_patch, (rt, qt) = best_of(lambda: (s.patch_normalise(summer, p), s.patch_normalise(winter, p)))
+    t_sad, D = best_of(lambda: s.difference_matrix(rt, qt, p))
+    t_enh, DD = best_of(lambda: s.normalise_neighbourhood(D, p))
+    t_search, _ = best_of(lambda: s.search(DD, p))
+    rec["rust_paper_stages_s"] = {"patch (both)": t_patch, "sad": t_sad, "enhance": t_enh, "search": t_search}
     gt = aligned(len(summer), len(winter))
     rec["recall_pm2_paper"] = float(correct_matches(r, gt, tolerance=2).mean())
     rec["recall_pm2_openseqslam"] = float(correct_matches(ro, gt, tolerance=2).mean())
@@ -311,6 +317,11 @@ def markdown(results) -> str:
             ext = (f", *extrapolated* from {v['extrapolated_from_query_rows']} query rows"
                    if v["extrapolated_from_query_rows"] else "")
             notes.append(f"numpy {m} {v['s']:.2f} s ({r['rust_s'] and v['s'] / r['rust_s']:.0f}x{ext})")
+        if "rust_paper_stages_s" in r:
+            st = r["rust_paper_stages_s"]
+            stages = ", ".join(f"{k} {1e3 * v:.0f} ms" for k, v in st.items())
+            notes.append(f"seqslam_rs paper stages, each alone: {stages}; match = "
+                         f"{r['rust_paper_s'] / st['sad']:.2f}x the SAD")
         if "numpy_sad_methods_s" in r:
             methods = r["numpy_sad_methods_s"].items()
             notes.append("numpy SAD " + ", ".join(f"{k} {v:.2f} s" for k, v in methods))
@@ -335,6 +346,7 @@ def markdown(results) -> str:
             frac = f"{100 * r['map_GBps'] / roof['read_GB_per_s'][all_t]:.0f}%" if roof else "-"
             lines.append(f"| {r['workload']} | {r['median_ms']:.3f} | {r['p99_ms']:.3f} | "
                          f"{r['map_GBps']:.1f} | {frac} |")
+    lines += targets(results)
     if results.get("cli"):
         lines += ["", "| command line | frames | map templates | frames/s (decoding included) |",
                   "|---|---|---|---|"]
@@ -342,6 +354,43 @@ def markdown(results) -> str:
             lines.append(f"| {r['workload']} | {r['frames']} | {r['map_templates']} | "
                          f"{r['frames_per_second']:.0f} |")
     return "\n".join(lines) + "\n"
+
+
+def targets(results) -> list[str]:
+    """Issue 9's targets against this run's figures, each said met or missed."""
+    roof, cores = results.get("roofline"), str(results["machine"]["cores"])
+    out = []
+
+    def line(what, value, target, ok):
+        out.append(f"- {what}: {value} (target {target}): **{'met' if ok else 'missed'}**")
+
+    for r in results["batch"]:
+        if "G_pairs_per_s" in r and roof and r["n"] >= 5000:
+            for level in ("avx512", "avx2"):
+                key = f"sad_G_pairs_per_s_{level}"
+                if f"rust_{level}_s" in r and key in roof:
+                    f = r["pixel_pairs"] / r[f"rust_{level}_s"] / 1e9 / roof[key][cores]
+                    line(f"SAD {r['n']}^2 x 2048 {level} on {cores} threads", f"{100 * f:.0f}% of peak",
+                         ">= 75%", f >= 0.75)
+            f1 = r["G_pairs_per_s_1thread"] / roof[f"sad_G_pairs_per_s_{results['machine']['simd'][-1]}"]["1"]
+            line("SAD on 1 thread", f"{100 * f1:.0f}% of peak", ">= 75%", f1 >= 0.75)
+        if "rust_paper_stages_s" in r:
+            x = r["rust_paper_s"] / r["rust_paper_stages_s"]["sad"]
+            line("Nordland frames to matches against the SAD alone (paper)", f"{x:.2f}x", "<= 1.2x", x <= 1.2)
+        if "ratio" in r and r.get("n") in (2000, 5000) and r.get("ds") == 10:
+            want = 50 if r["n"] == 2000 else 100
+            line(f"end to end from templates at N = M = {r['n']} against numpy", f"{r['ratio']:.0f}x",
+                 f">= {want}x", r["ratio"] >= want)
+    for r in results.get("online", []):
+        if r["n"] == 10000:
+            line("Localizer.step median at 10k templates", f"{r['median_ms']:.3f} ms", "<= 0.5 ms",
+                 r["median_ms"] <= 0.5)
+        if r["n"] == 100000 and roof:
+            stream = r["n"] * 2048 / (roof["read_GB_per_s"][cores] * 1e9) * 1e3
+            x = r["median_ms"] / stream
+            line("Localizer.step median at 100k templates against streaming the map once",
+                 f"{x:.2f}x ({stream:.1f} ms)", "<= 1.2x", x <= 1.2)
+    return ["", "Targets of issue 9, from the figures above:", "", *out] if out else []
 
 
 def main() -> None:
@@ -379,6 +428,9 @@ def main() -> None:
     steps = [lambda: sad,
              lambda: bench_pipeline(rt, qt, 10, a.skip_numpy, sad.get("numpy_s")),
              lambda: bench_pipeline(rt, qt, 50, a.skip_numpy, sad.get("numpy_s"))]
+    if not a.quick:
+        rt2, qt2 = route(2000, 2)
+        steps.append(lambda: bench_pipeline(rt2, qt2, 10, a.skip_numpy))
     data = None if a.quick else nordland()
     if data is not None:
         steps.append(lambda: bench_nordland(data, a.skip_numpy))
