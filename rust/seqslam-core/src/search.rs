@@ -449,6 +449,12 @@ fn best_over_velocities_body(
                 chunk(&srcs, i, best, best_v, vi as u32);
                 i += CHUNK;
             }
+            if i < len && len >= CHUNK {
+                // The remainder as one more chunk that overlaps the last: anchors already
+                // kept at this velocity get the same sum again, which is not `<` (no-op).
+                chunk(&srcs, len - CHUNK, best, best_v, vi as u32);
+                i = len;
+            }
             for a in i..len {
                 let mut x = srcs[0][a];
                 for src in &srcs[1..] {
