@@ -101,6 +101,17 @@ def test_normalise_neighbourhood(n, m, r, mode, alphabet, seed, f64):
     np.testing.assert_allclose(got[fin], want[fin], rtol=1e-4, atol=2e-4)
 
 
+def _assert_ratio_close(got, want, score, floor):
+    """Ratios ``(score - floor) / (second - floor)`` within their float32 conditioning: an
+    error of ~1e-5 in ``second`` moves the ratio by ``ratio * 1e-5 / |second - floor|``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        second = floor + (score - floor) / want
+        cond = np.where(np.isfinite(second), np.abs(want) * (1 + np.abs(second)) / np.abs(second - floor), 0)
+    tol = 1e-4 * np.abs(want) + 1e-5 + 1e-5 * np.nan_to_num(cond)
+    same = (got == want) | (np.isnan(got) & np.isnan(want))
+    assert (same | (np.abs(got - want) <= tol)).all(), (got, want)
+
+
 WINDOWS = {"trailing": ("paper", "mean"), "centred": ("paper", "mean"),
            "openseqslam": ("openseqslam", "sum")}
 
@@ -140,7 +151,9 @@ def test_search(n, m, ds, window, r, vmin, span, vstep, seed, with_inf):
         valid = want["reference_index"] >= 0
         np.testing.assert_allclose(got.velocity[valid], want["velocity"][valid], rtol=1e-6)
         np.testing.assert_allclose(got.score[valid], want["score"][valid], rtol=1e-5, atol=1e-5)
-        np.testing.assert_allclose(got.ratio[valid], want["ratio"][valid], rtol=1e-4, atol=1e-5)
+        length = ds + ds % 2 + 1 if window == "openseqslam" else ds
+        floor = oracle._score_floor(window, score, r, length)
+        _assert_ratio_close(got.ratio[valid], want["ratio"][valid], want["score"][valid], floor)
         assert np.isnan(got.score[~valid]).all() and not got.matched[~valid].any()
     event("traverses too short" if not lengths_fit else "compared")
     if not lengths_fit:
