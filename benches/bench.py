@@ -150,6 +150,14 @@ def bench_sad(rt, qt, skip_numpy, cdist_rows=1000):
     return rec
 
 
+def check_agreement(rec, least=0.999):
+    """Stops the run when numpy and seqslam_rs disagree (a ratio between different
+    computations would mean nothing)."""
+    if rec["numpy_agrees"] < least:
+        raise AssertionError(f"{rec['workload']}: numpy index = seqslam_rs on only "
+                             f"{100 * rec['numpy_agrees']:.2f}% of queries")
+
+
 def bench_pipeline(rt, qt, ds, skip_numpy, t_numpy_sad=None):
     """``match_templates`` (openseqslam preset) against the numpy stages on the same
     templates; numpy's time is the sum of its per-stage best times (``t_numpy_sad`` from
@@ -169,6 +177,7 @@ def bench_pipeline(rt, qt, ds, skip_numpy, t_numpy_sad=None):
         rec["numpy_parts_s"] = {"sad": t_numpy_sad, "enhance": t_enh, "search": t_search}
         rec["ratio"] = rec["numpy_s"] / rec["rust_s"]
         rec["numpy_agrees"] = float((idx == r.reference_index).mean())
+        check_agreement(rec)
     matrix_mb = n * len(qt) * 4 / 2**20
     rec["matrix_MiB"] = matrix_mb
     setup = ("import numpy as np, seqslam_rs as s\n"
@@ -206,6 +215,7 @@ def bench_nordland(data, skip_numpy):
         rec["numpy_s"] = sum(rec["numpy_parts_s"].values())
         rec["ratio"] = rec["numpy_s"] / rec["rust_s"]
         rec["numpy_agrees"] = float((idx == ro.reference_index).mean())
+        check_agreement(rec)
         rec["recall_pm2_numpy"] = float(correct_matches(idx, gt, tolerance=2).mean())
     return rec
 
@@ -340,8 +350,9 @@ def markdown(results) -> str:
         ratio = f"{r['ratio']:.0f}x" if "ratio" in r else "-"
         lines.append(f"| {r['workload']} | {r['rust_s']:.3f} | {np_s} | {ratio} | {'; '.join(notes)} |")
     if results.get("online"):
-        lines += ["", f"| online step | median (ms) | p99 (ms) | map bandwidth (GB/s) | of the read "
-                  f"bandwidth on {all_t} threads |", "|---|---|---|---|---|"]
+        lines += ["", "Maps that fit the caches can go beyond the streaming bandwidth (measured on a 1 GiB "
+                  "buffer).", "", f"| online step | median (ms) | p99 (ms) | map bandwidth (GB/s) | of the "
+                  f"read bandwidth on {all_t} threads |", "|---|---|---|---|---|"]
         for r in results["online"]:
             frac = f"{100 * r['map_GBps'] / roof['read_GB_per_s'][all_t]:.0f}%" if roof else "-"
             lines.append(f"| {r['workload']} | {r['median_ms']:.3f} | {r['p99_ms']:.3f} | "
