@@ -466,42 +466,76 @@ fn best_over_velocities_body(
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn best_avx512(
+/// The best score per anchor over the velocities, finished (divided by `L` for the mean)
+/// and selected: all of it at the caller's instruction set.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn span_body(
     rows: &[&[f32]],
     span: Span,
     traj: &Trajectories,
+    opts: &SearchOptions,
     allowed: Option<&[bool]>,
     s: &mut Scratch,
-) {
-    best_over_velocities_body(rows, span, traj, allowed, s, |r, i, b, bv, vi| {
-        x86::chunk_avx512(r, i, b, bv, vi)
-    })
+    edges: Option<&mut [f32]>,
+    chunk: impl Fn(&[&[f32]], usize, &mut [f32], &mut [u32], u32),
+) -> Partial {
+    best_over_velocities_body(rows, span, traj, allowed, s, chunk);
+    if opts.score == Score::Mean {
+        let l = traj.len() as f32;
+        for b in s.best.iter_mut() {
+            *b /= l;
+        }
+    }
+    partial(&s.best, &s.best_v, span.a0, opts.exclusion_half, edges)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+fn span_avx512(
+    rows: &[&[f32]],
+    span: Span,
+    traj: &Trajectories,
+    opts: &SearchOptions,
+    allowed: Option<&[bool]>,
+    s: &mut Scratch,
+    edges: Option<&mut [f32]>,
+) -> Partial {
+    span_body(
+        rows,
+        span,
+        traj,
+        opts,
+        allowed,
+        s,
+        edges,
+        |r, i, b, bv, vi| x86::chunk_avx512(r, i, b, bv, vi),
+    )
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn best_avx2(
+#[allow(clippy::too_many_arguments)]
+fn span_avx2(
     rows: &[&[f32]],
     span: Span,
     traj: &Trajectories,
+    opts: &SearchOptions,
     allowed: Option<&[bool]>,
     s: &mut Scratch,
-) {
-    best_over_velocities_body(rows, span, traj, allowed, s, |r, i, b, bv, vi| {
-        x86::chunk_avx2(r, i, b, bv, vi)
-    })
-}
-
-fn best_scalar(
-    rows: &[&[f32]],
-    span: Span,
-    traj: &Trajectories,
-    allowed: Option<&[bool]>,
-    s: &mut Scratch,
-) {
-    best_over_velocities_body(rows, span, traj, allowed, s, chunk_scalar)
+    edges: Option<&mut [f32]>,
+) -> Partial {
+    span_body(
+        rows,
+        span,
+        traj,
+        opts,
+        allowed,
+        s,
+        edges,
+        |r, i, b, bv, vi| x86::chunk_avx2(r, i, b, bv, vi),
+    )
 }
 
 /// Searches one query over the anchors of `span`: `rows` are the `L` normalised rows of
@@ -524,19 +558,12 @@ pub fn search_span(
     match level {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `resolve` checked that the CPU supports the level.
-        SimdLevel::Avx512 => unsafe { best_avx512(rows, span, traj, allowed, s) },
+        SimdLevel::Avx512 => unsafe { span_avx512(rows, span, traj, opts, allowed, s, edges) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        SimdLevel::Avx2 => unsafe { best_avx2(rows, span, traj, allowed, s) },
-        _ => best_scalar(rows, span, traj, allowed, s),
+        SimdLevel::Avx2 => unsafe { span_avx2(rows, span, traj, opts, allowed, s, edges) },
+        _ => span_body(rows, span, traj, opts, allowed, s, edges, chunk_scalar),
     }
-    if opts.score == Score::Mean {
-        let l = traj.len() as f32;
-        for b in s.best.iter_mut() {
-            *b /= l;
-        }
-    }
-    partial(&s.best, &s.best_v, span.a0, opts.exclusion_half, edges)
 }
 
 impl SearchOptions {

@@ -52,6 +52,7 @@ pub const EMPTY: Partial = Partial {
 /// The smallest value of `v` (`+inf` when empty), for values that are never NaN. Sixteen
 /// running minima, so that the compiler vectorises it: the selection passes over every
 /// anchor of every query.
+#[inline(always)]
 fn min_of(v: &[f32]) -> f32 {
     let pick = |a: f32, x: f32| if x < a { x } else { a };
     let mut acc = [f32::INFINITY; 16];
@@ -71,6 +72,7 @@ fn min_of(v: &[f32]) -> f32 {
 /// The partial of the per-anchor scores `best` (anchor `a0 + i`) and velocities `best_v`;
 /// with `edges = Some(buf)`, `buf` (length `2 e`) receives the scores of the first and the
 /// last `e` anchors (`+inf`-padded when the shard is shorter).
+#[inline(always)]
 pub fn partial(
     best: &[f32],
     best_v: &[u32],
