@@ -401,6 +401,12 @@ def targets(results) -> list[str]:
             x = r["median_ms"] / stream
             line("Localizer.step median at 100k templates against streaming the map once",
                  f"{x:.2f}x ({stream:.1f} ms)", "<= 1.2x", x <= 1.2)
+    if roof and cores != "1":
+        for k, v in roof.items():
+            if v[cores] < 1.5 * v["1"]:
+                out.append(f"- caution: the roofline's {k} on {cores} threads is less than 1.5x its 1-thread "
+                           "figure, so another process held a core during this run and the fractions "
+                           f"of that peak on {cores} threads are not trustworthy")
     return ["", "Targets of issue 9, from the figures above:", "", *out] if out else []
 
 
