@@ -368,7 +368,8 @@ def markdown(results) -> str:
 
 
 def targets(results) -> list[str]:
-    """Issue 9's targets against this run's figures, each said met or missed."""
+    """Issue 9's targets against this run's figures, each said met or missed, and a caution
+    when the roofline shows that another process held a core."""
     roof, cores = results.get("roofline"), str(results["machine"]["cores"])
     out = []
 
@@ -403,7 +404,8 @@ def targets(results) -> list[str]:
                  f"{x:.2f}x ({stream:.1f} ms)", "<= 1.2x", x <= 1.2)
     if roof and cores != "1":
         for k, v in roof.items():
-            if v[cores] < 1.5 * v["1"]:
+            # vpsadbw is register-only: it scales with the cores unless one is taken.
+            if k.startswith("sad_") and v[cores] < 1.5 * v["1"]:
                 out.append(f"- caution: the roofline's {k} on {cores} threads is less than 1.5x its 1-thread "
                            "figure, so another process held a core during this run and the fractions "
                            f"of that peak on {cores} threads are not trustworthy")
