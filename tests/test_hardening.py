@@ -92,10 +92,10 @@ def test_sigint_during_a_long_match_stops_within_half_a_second():
         import numpy as np
         from seqslam_rs import match
         rng = np.random.default_rng(0)
-        R = rng.integers(0, 256, (6000, 32, 64), dtype=np.uint8)
+        R = rng.integers(0, 256, (16000, 32, 64), dtype=np.uint8)
         sent = []
         def fire():
-            time.sleep(1.0)
+            time.sleep(0.5)
             sent.append(time.perf_counter())
             os.kill(os.getpid(), signal.SIGINT)
         threading.Thread(target=fire, daemon=True).start()

@@ -465,6 +465,12 @@ fn best_over_velocities_body(
                 chunk(&srcs, i, best, best_v, vi as u32);
                 i += CHUNK;
             }
+            if i < len && len >= CHUNK {
+                // The remainder as one more chunk that overlaps the last: anchors already
+                // kept at this velocity get the same sum again, which is not `<` (no-op).
+                chunk(&srcs, len - CHUNK, best, best_v, vi as u32);
+                i = len;
+            }
             for a in i..len {
                 let mut x = srcs[0][a];
                 for src in &srcs[1..] {
@@ -476,42 +482,76 @@ fn best_over_velocities_body(
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn best_avx512(
+/// The best score per anchor over the velocities, finished (divided by `L` for the mean)
+/// and selected: all of it at the caller's instruction set.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn span_body(
     rows: &[&[f32]],
     span: Span,
     traj: &Trajectories,
+    opts: &SearchOptions,
     allowed: Option<&[bool]>,
     s: &mut Scratch,
-) {
-    best_over_velocities_body(rows, span, traj, allowed, s, |r, i, b, bv, vi| {
-        x86::chunk_avx512(r, i, b, bv, vi)
-    })
+    edges: Option<&mut [f32]>,
+    chunk: impl Fn(&[&[f32]], usize, &mut [f32], &mut [u32], u32),
+) -> Partial {
+    best_over_velocities_body(rows, span, traj, allowed, s, chunk);
+    if opts.score == Score::Mean {
+        let l = traj.len() as f32;
+        for b in s.best.iter_mut() {
+            *b /= l;
+        }
+    }
+    partial(&s.best, &s.best_v, span.a0, opts.exclusion_half, edges)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+fn span_avx512(
+    rows: &[&[f32]],
+    span: Span,
+    traj: &Trajectories,
+    opts: &SearchOptions,
+    allowed: Option<&[bool]>,
+    s: &mut Scratch,
+    edges: Option<&mut [f32]>,
+) -> Partial {
+    span_body(
+        rows,
+        span,
+        traj,
+        opts,
+        allowed,
+        s,
+        edges,
+        |r, i, b, bv, vi| x86::chunk_avx512(r, i, b, bv, vi),
+    )
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn best_avx2(
+#[allow(clippy::too_many_arguments)]
+fn span_avx2(
     rows: &[&[f32]],
     span: Span,
     traj: &Trajectories,
+    opts: &SearchOptions,
     allowed: Option<&[bool]>,
     s: &mut Scratch,
-) {
-    best_over_velocities_body(rows, span, traj, allowed, s, |r, i, b, bv, vi| {
-        x86::chunk_avx2(r, i, b, bv, vi)
-    })
-}
-
-fn best_scalar(
-    rows: &[&[f32]],
-    span: Span,
-    traj: &Trajectories,
-    allowed: Option<&[bool]>,
-    s: &mut Scratch,
-) {
-    best_over_velocities_body(rows, span, traj, allowed, s, chunk_scalar)
+    edges: Option<&mut [f32]>,
+) -> Partial {
+    span_body(
+        rows,
+        span,
+        traj,
+        opts,
+        allowed,
+        s,
+        edges,
+        |r, i, b, bv, vi| x86::chunk_avx2(r, i, b, bv, vi),
+    )
 }
 
 /// Searches one query over the anchors of `span`: `rows` are the `L` normalised rows of
@@ -534,19 +574,12 @@ pub fn search_span(
     match level {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `resolve` checked that the CPU supports the level.
-        SimdLevel::Avx512 => unsafe { best_avx512(rows, span, traj, allowed, s) },
+        SimdLevel::Avx512 => unsafe { span_avx512(rows, span, traj, opts, allowed, s, edges) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
-        SimdLevel::Avx2 => unsafe { best_avx2(rows, span, traj, allowed, s) },
-        _ => best_scalar(rows, span, traj, allowed, s),
+        SimdLevel::Avx2 => unsafe { span_avx2(rows, span, traj, opts, allowed, s, edges) },
+        _ => span_body(rows, span, traj, opts, allowed, s, edges, chunk_scalar),
     }
-    if opts.score == Score::Mean {
-        let l = traj.len() as f32;
-        for b in s.best.iter_mut() {
-            *b /= l;
-        }
-    }
-    partial(&s.best, &s.best_v, span.a0, opts.exclusion_half, edges)
 }
 
 impl SearchOptions {
@@ -688,7 +721,14 @@ mod tests {
 
     #[test]
     fn finds_a_diagonal_in_every_window_and_level() {
-        let (n, m) = (40usize, 30usize);
+        // From 77 references on, every velocity has >= 64 anchors: the vector chunk
+        // kernels run, with a scalar remainder.
+        for n in [40usize, 77, 141, 300] {
+            finds_the_diagonal(n, 30);
+        }
+    }
+
+    fn finds_the_diagonal(n: usize, m: usize) {
         let mut dd = vec![1.0f32; n * m];
         for j in 0..m {
             dd[j * n + j + 5] = 0.0; // query j sees reference j + 5
@@ -722,6 +762,41 @@ mod tests {
                     }
                 }
                 assert!(r.reference_index.iter().filter(|&&i| i >= 0).count() >= m - 15);
+            }
+        }
+    }
+
+    #[test]
+    fn every_level_has_the_scalar_bits() {
+        let opts = SearchOptions {
+            score: Score::Sum,
+            exclusion_half: 5,
+            floor_cell: 0.0,
+            criterion: Criterion::Ratio(0.9),
+        };
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for n in [64usize, 77, 141, 300] {
+            let m = 20;
+            let dd: Vec<f32> = crate::testutil::noise(n * m, n as u64)
+                .iter()
+                .map(|&v| v as f32 / 17.0)
+                .collect();
+            for window in [Window::Trailing, Window::Centred, Window::OpenSeqSlam] {
+                let t = Trajectories::new(window, 8, 0.8, 1.2, 0.1, 1.0).unwrap();
+                let want = search(&dd, n, &t, &opts, SimdLevel::Scalar, 1).unwrap();
+                assert!(want.reference_index.iter().any(|&i| i >= 0));
+                for level in SimdLevel::available() {
+                    let got = search(&dd, n, &t, &opts, level, 2).unwrap();
+                    assert_eq!(got.reference_index, want.reference_index, "{level:?} {n}");
+                    assert_eq!(got.matched, want.matched, "{level:?} {n}");
+                    for (g, w) in [
+                        (&got.score, &want.score),
+                        (&got.ratio, &want.ratio),
+                        (&got.velocity, &want.velocity),
+                    ] {
+                        assert_eq!(bits(g), bits(w), "{level:?} {window:?} {n}");
+                    }
+                }
             }
         }
     }
