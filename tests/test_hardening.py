@@ -138,7 +138,7 @@ def test_patch_normalisation_is_scale_free_for_float_frames():
     rng = np.random.default_rng(2)
     fr = rng.random((3, 16, 24))
     want = _core.patch_normalise(fr, 8, "paper", "float32", 1)
-    for k in (1e155, 1e300, 1e-300, 1e-160):
+    for k in (1e155, 1e300, 1e-300, 1e-160, 1e-310):  # 1e-310: subnormal pixels
         got = _core.patch_normalise(fr * k, 8, "paper", "float32", 1)
         np.testing.assert_allclose(got, want, atol=1e-5)
 
