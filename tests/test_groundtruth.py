@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from seqslam_rs import groundtruth as G
 from seqslam_rs.groundtruth import (
     GroundTruth,
     aligned,
@@ -17,6 +18,7 @@ from seqslam_rs.groundtruth import (
     from_csv,
     from_lists,
     from_matrix,
+    from_positions,
 )
 
 DATASETS = Path(__file__).resolve().parents[1].parent / "shared" / "datasets"
@@ -328,6 +330,133 @@ def test_csv_pairs_round_trip(tmp_path_factory, n_ref, n_q, tol):
     lines = ["query,reference"] + [f"{q},{r}" for q, r in gt.pairs().tolist()]
     f.write_text("\n".join(lines) + "\n")
     assert from_csv(f, n_ref, n_q) == gt
+
+
+# ---------------------------------------------------------------------------------------
+# From positions
+# ---------------------------------------------------------------------------------------
+
+
+def _brute_force(ref: np.ndarray, qry: np.ndarray, radius: float) -> list[list[int]]:
+    """The N x M oracle: every reference within radius (squared distances, float64)."""
+    dx = ref[:, None, 0] - qry[None, :, 0]
+    dy = ref[:, None, 1] - qry[None, :, 1]
+    within = dx * dx + dy * dy <= radius * radius
+    return [np.flatnonzero(within[:, q]).tolist() for q in range(qry.shape[0])]
+
+
+def _random_route(rng, n):
+    """A random walk with uneven steps (0-20 m) and turns, metres."""
+    heading = np.cumsum(rng.normal(0, 0.3, n))
+    step = rng.uniform(0, 20, n)
+    return np.cumsum(np.column_stack([step * np.cos(heading), step * np.sin(heading)]), axis=0)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_from_positions_matches_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    ref = _random_route(rng, int(rng.integers(50, 400))) + rng.uniform(-1e6, 1e6, 2)
+    # the query revisits part of the route with lateral noise, then leaves it
+    m = int(rng.integers(30, 300))
+    start = int(rng.integers(0, ref.shape[0] // 2))
+    qry = ref[start : start + m] + rng.normal(0, 8, (min(m, ref.shape[0] - start), 2))
+    qry = np.vstack([qry, qry[-1] + rng.uniform(-2000, 2000, (10, 2))])
+    radius = float(rng.choice([2.0, 10.0, 25.0, 60.0]))
+    gt = from_positions(ref, qry, radius)
+    assert gt.n_reference == ref.shape[0] and gt.n_query == qry.shape[0]
+    assert [r.tolist() for r in gt.references] == _brute_force(ref, qry, radius)
+    np.testing.assert_array_equal(gt.reference_positions, ref)
+    np.testing.assert_array_equal(gt.query_positions, qry)
+    assert gt.has_positions and gt.n_with_truth < gt.n_query  # the last 10 left the route
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(st.tuples(st.integers(-60, 60), st.integers(-60, 60)), min_size=1, max_size=40),
+    st.lists(st.tuples(st.integers(-60, 60), st.integers(-60, 60)), min_size=1, max_size=40),
+    st.sampled_from([1.0, 5.0, 10.0, 25.0, 0.5, 13.0]),
+)
+def test_from_positions_integer_grid_boundaries(ref, qry, radius):
+    # integer coordinates put many pairs exactly at the radius (3-4-5, 5-12-13, 7-24-25...)
+    r, q = np.array(ref, dtype=np.float64), np.array(qry, dtype=np.float64)
+    gt = from_positions(r, q, radius)
+    assert [a.tolist() for a in gt.references] == _brute_force(r, q, radius)
+
+
+def test_from_positions_radius_is_inclusive():
+    ref = np.array([[0.0, 0.0], [25.0, 0.0], [15.0, 20.0], [0.0, -25.0], [25.000001, 0.0], [-17.7, -17.7]])
+    ref += [512345.0, 6654321.0]  # UTM-sized coordinates: the differences stay exact
+    gt = from_positions(ref, ref[:1], 25.0)
+    # 25 exactly (three ways) is within; 25.000001 is not; 17.7 * sqrt 2 = 25.03 is not
+    assert gt.references[0].tolist() == [0, 1, 2, 3]
+    assert from_positions(ref, ref[:1]) == gt  # 25 m is the default
+    assert from_positions(ref, ref[:1], 25.0001).references[0].tolist() == [0, 1, 2, 3, 4]
+
+
+def test_from_positions_tiny_radius_and_small_chunks(monkeypatch):
+    rng = np.random.default_rng(3)
+    ref = rng.uniform(-5e6, 5e6, (300, 2))
+    qry = np.vstack([ref[::3] + rng.uniform(-1e-3, 1e-3, (100, 2)), rng.uniform(-5e6, 5e6, (50, 2))])
+    # more cells per axis than the 2^30 cap: bigger cells, same answer
+    gt = from_positions(ref, qry, 1e-3)
+    assert [a.tolist() for a in gt.references] == _brute_force(ref, qry, 1e-3)
+    dense = _random_route(rng, 200)
+    want = from_positions(dense, dense, 30.0)
+    monkeypatch.setattr(G, "_CANDIDATES_PER_CHUNK", 5)  # many steps, some of one query
+    assert from_positions(dense, dense, 30.0) == want
+    assert [a.tolist() for a in want.references] == _brute_force(dense, dense, 30.0)
+
+
+def test_from_positions_100k_frames():
+    # a straight 1 m-spaced route and the query 0.5 m along: query j sees references
+    # j - 24 .. j + 25 (|i - j - 0.5| <= 25), clipped to the route
+    n = 100_000
+    ref = np.column_stack([np.arange(n, dtype=np.float64), np.zeros(n)])
+    gt = from_positions(ref, ref + [0.5, 0.0])
+    for j in (0, 1, 24, 25, 50_000, n - 26, n - 1):
+        assert gt.references[j].tolist() == list(range(max(0, j - 24), min(n, j + 26))), j
+    assert sum(r.size for r in gt.references) == 50 * n - sum(range(1, 25)) - sum(range(1, 26))
+
+
+def test_from_positions_errors():
+    good = np.zeros((3, 2))
+    with pytest.raises(ValueError, match=r"reference_xy: expected float \[N, 2\]"):
+        from_positions(np.zeros((3, 3)), good)
+    with pytest.raises(ValueError, match=r"query_xy: expected float \[N, 2\]"):
+        from_positions(good, np.zeros((0, 2)))
+    with pytest.raises(ValueError, match="query_xy: frame 1 has a non-finite position"):
+        from_positions(good, np.array([[0.0, 0.0], [np.nan, 1.0]]))
+    for bad in (0, -1, math.inf, "x"):
+        with pytest.raises(ValueError, match="radius must be a positive number"):
+            from_positions(good, good, bad)
+    with pytest.raises(ValueError, match="both reference_positions and query_positions"):
+        GroundTruth([[0]], 1, reference_positions=np.zeros((1, 2)))
+    with pytest.raises(ValueError, match=r"query_positions: expected float \[1, 2\]"):
+        GroundTruth([[0]], 1, reference_positions=np.zeros((1, 2)), query_positions=np.zeros((2, 2)))
+
+
+def test_distances_from_positions():
+    ref = np.array([[0.0, 0.0], [1.0, 0.0], [20.0, 0.0]])
+    qry = np.array([[0.0, 3.0], [500.0, 0.0]])
+    gt = from_positions(ref, qry, 5.0)
+    assert gt.references[0].tolist() == [0, 1] and not gt.has_truth(1)
+    assert gt.distance_metres(0, 2) == pytest.approx(math.hypot(20, 3))
+    assert gt.distance_metres(1, 0) == math.inf  # no truth
+    d = gt.position_distances([0, 0, 0, 1, 5], [0, 1, -1, 2, 0])
+    np.testing.assert_allclose(d[:2], [3.0, math.hypot(1, 3)])
+    assert math.isnan(d[2]) and d[3] == math.inf and math.isnan(d[4])
+    with pytest.raises(ValueError, match="no positions"):
+        aligned(3, 2).position_distances([0], [0])
+    assert gt != GroundTruth(gt.references, 3, 2)  # same pairs, no positions
+    with pytest.raises(ValueError):
+        gt.reference_positions[0, 0] = 1.0  # read-only
+
+
+def test_csv_non_utf8_names_the_line(tmp_path):
+    p = tmp_path / "gt.csv"
+    p.write_bytes(b"query,reference\n0,0\n1,\xff1\n")
+    with pytest.raises(ValueError, match=r"gt\.csv, line 3: expected UTF-8 text"):
+        from_csv(p, 3, 3)
 
 
 # ---------------------------------------------------------------------------------------

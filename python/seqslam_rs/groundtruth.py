@@ -5,12 +5,19 @@ One internal representation, :class:`GroundTruth`: for every query index ``q``
 (0-based, ``0 <= r < n_reference``), possibly empty (no truth for that query, e.g. a
 place the reference traverse never visited).
 
-Ground truth is by TRAVERSE INDEX, not by position: a pair ``(q, r)`` says "query frame
-``q`` shows the same place as reference frame ``r``". Nothing here computes positions.
-In particular a forward and a backward pass along one street are different places for
-visual place recognition (the camera sees the other side of every object), so they must
-not be matched by GPS distance; give such pairs only if you really want them counted as
-correct.
+Ground truth is by TRAVERSE INDEX: a pair ``(q, r)`` says "query frame ``q`` shows the
+same place as reference frame ``r``". It can be given as indices (the loaders below) or
+computed from positions (:func:`from_positions`): the correct references of query ``q``
+are then every reference frame within ``radius`` metres of it (25 m by default), and the
+ground truth keeps both traverses' positions so that errors in metres are measured
+between the actual positions (:meth:`GroundTruth.distance_metres`,
+:func:`seqslam_rs.evaluate.localisation_error` with ``metres=True``) instead of frames x
+:attr:`GroundTruth.metres_per_frame`. Positions ignore heading: a forward and a
+backward pass along one street are different places for visual place recognition (the
+camera sees the other side of every object) but lie within a few metres of each other, so
+:func:`from_positions` counts them as correct. Split such traverses into their passes, or
+build the truth from indices, unless you want them counted. Loaders of positions files
+(KITTI poses, GPS, x,y CSV) are in :mod:`seqslam_rs.positions`.
 
 The dense form (:meth:`GroundTruth.as_matrix`) has the same orientation as the
 difference matrix: bool ``[n_reference, n_query]``, rows = reference, columns = query.
@@ -25,7 +32,8 @@ file and line):
 * :func:`from_csv` - OpenSeqSLAM2 ``query,reference,tolerance`` rows or a list of all
   correct ``query,reference`` pairs, auto-detected;
 * :func:`from_matrix` - a dense ``[n_reference, n_query]`` bool or 0/0.5/1 matrix;
-* :func:`from_lists` - per-query lists of correct references.
+* :func:`from_lists` - per-query lists of correct references;
+* :func:`from_positions` - every reference within a radius of the query's position.
 """
 
 from __future__ import annotations
@@ -45,6 +53,7 @@ __all__ = [
     "from_csv",
     "from_matrix",
     "from_lists",
+    "from_positions",
 ]
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -74,6 +83,20 @@ def _check_mpf(v) -> float | None:
     return f
 
 
+def _positions(name: str, xy, n: int) -> np.ndarray | None:
+    """Validated read-only float64 copy of ``[n, 2]`` finite positions (or None)."""
+    if xy is None:
+        return None
+    a = np.array(xy, dtype=np.float64)
+    if a.shape != (n, 2):
+        raise ValueError(f"{name}: expected float [{n}, 2] positions in metres, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        i = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])
+        raise ValueError(f"{name}: frame {i} has a non-finite position {a[i].tolist()}")
+    a.setflags(write=False)
+    return a
+
+
 def _round_half_up(x: np.ndarray) -> np.ndarray:
     return np.floor(np.asarray(x, dtype=np.float64) + 0.5).astype(np.int64)
 
@@ -93,14 +116,18 @@ class GroundTruth:
         Number of frames of the query traverse; default ``len(references)`` (must match).
     metres_per_frame : float, optional
         Mean distance between consecutive REFERENCE frames, in metres, if known; used by
-        :meth:`distance_metres` to convert frame errors into metres.
+        :meth:`distance_metres` to convert frame errors into metres when there are no
+        positions.
     source : str
         Where the truth came from (for messages).
+    reference_positions, query_positions : float ``[n_reference, 2]`` and ``[n_query, 2]``, optional
+        Positions of every frame in metres, in one planar frame (both or neither); when
+        given, errors in metres are distances between them (:meth:`distance_metres`).
 
     The object is immutable; all indices are 0-based.
     """
 
-    __slots__ = ("_refs", "_n_reference", "_n_query", "_mpf", "_source")
+    __slots__ = ("_refs", "_n_reference", "_n_query", "_mpf", "_source", "_ref_xy", "_qry_xy")
 
     def __init__(
         self,
@@ -109,6 +136,9 @@ class GroundTruth:
         n_query: int | None = None,
         metres_per_frame: float | None = None,
         source: str = "",
+        *,
+        reference_positions: np.ndarray | None = None,
+        query_positions: np.ndarray | None = None,
     ) -> None:
         n_reference = _check_count("n_reference", n_reference)
         refs_in = list(references)
@@ -150,6 +180,10 @@ class GroundTruth:
         self._n_query = n_query
         self._mpf = _check_mpf(metres_per_frame)
         self._source = str(source)
+        if (reference_positions is None) != (query_positions is None):
+            raise ValueError("give both reference_positions and query_positions, or neither")
+        self._ref_xy = _positions("reference_positions", reference_positions, n_reference)
+        self._qry_xy = _positions("query_positions", query_positions, n_query)
 
     # -- properties -----------------------------------------------------------------
     @property
@@ -166,6 +200,23 @@ class GroundTruth:
     def metres_per_frame(self) -> float | None:
         """Metres between consecutive reference frames, or None if unknown."""
         return self._mpf
+
+    @property
+    def reference_positions(self) -> np.ndarray | None:
+        """Read-only float64 ``[n_reference, 2]`` positions (metres) of the reference
+        frames, or None."""
+        return self._ref_xy
+
+    @property
+    def query_positions(self) -> np.ndarray | None:
+        """Read-only float64 ``[n_query, 2]`` positions (metres) of the query frames, or
+        None."""
+        return self._qry_xy
+
+    @property
+    def has_positions(self) -> bool:
+        """True when the frames' positions are known (errors in metres come from them)."""
+        return self._ref_xy is not None
 
     @property
     def source(self) -> str:
@@ -194,6 +245,10 @@ class GroundTruth:
             self._n_reference == other._n_reference
             and self._n_query == other._n_query
             and self._mpf == other._mpf
+            and all(
+                (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
+                for a, b in ((self._ref_xy, other._ref_xy), (self._qry_xy, other._qry_xy))
+            )
             and all(np.array_equal(a, b) for a, b in zip(self._refs, other._refs, strict=False))
         )
 
@@ -205,7 +260,7 @@ class GroundTruth:
         return (
             f"GroundTruth(n_reference={self._n_reference}, n_query={self._n_query}, "
             f"queries_with_truth={self.n_with_truth}, pairs={n_pairs}, "
-            f"metres_per_frame={self._mpf}{src})"
+            f"metres_per_frame={self._mpf}, positions={self.has_positions}{src})"
         )
 
     # -- queries --------------------------------------------------------------------
@@ -256,11 +311,36 @@ class GroundTruth:
         return best
 
     def distance_metres(self, query: int, reference: int) -> float:
-        """:meth:`nearest` times :attr:`metres_per_frame` (metres); raises ValueError if
-        ``metres_per_frame`` is unknown."""
+        """Localisation error in metres of matching ``query`` to ``reference`` (0-based):
+        with positions, the distance between their positions (:meth:`position_distances`);
+        otherwise :meth:`nearest` times :attr:`metres_per_frame`. ``inf`` if the query has
+        no truth. Raises ValueError when neither positions nor ``metres_per_frame`` are
+        known."""
+        q, r = self._q(query), self._r(reference)
+        if self._ref_xy is not None:
+            return float(self.position_distances(np.array([q]), np.array([r]))[0])
         if self._mpf is None:
             raise ValueError("metres_per_frame is unknown for this ground truth")
-        return self.nearest(query, reference) * self._mpf
+        return self.nearest(q, r) * self._mpf
+
+    def position_distances(self, queries, references) -> np.ndarray:
+        """Distance in metres between the positions of query ``queries[k]`` and reference
+        ``references[k]`` (integer arrays of one shape, 0-based): float64 of that shape,
+        ``inf`` where the query has no truth, NaN where an index is negative (no match) or
+        out of range. Raises ValueError when the ground truth has no positions."""
+        if self._ref_xy is None or self._qry_xy is None:
+            raise ValueError("this ground truth has no positions")
+        q = np.asarray(queries, dtype=np.int64)
+        r = np.asarray(references, dtype=np.int64)
+        if q.shape != r.shape:
+            raise ValueError(f"queries {q.shape} and references {r.shape} must have the same shape")
+        ok = (q >= 0) & (q < self._n_query) & (r >= 0) & (r < self._n_reference)
+        qq, rr = q[ok], r[ok]
+        d = np.hypot(*(self._ref_xy[rr] - self._qry_xy[qq]).T)
+        has = np.array([a.size > 0 for a in self._refs], dtype=bool)
+        out = np.full(q.shape, np.nan)
+        out[ok] = np.where(has[qq], d, np.inf)
+        return out
 
     def as_matrix(self) -> np.ndarray:
         """Dense bool ``[n_reference, n_query]`` (rows = reference, columns = query,
@@ -387,21 +467,29 @@ def _is_number(s: str) -> bool:
         return False
 
 
-def _read_table(path: str) -> tuple[list[str] | None, list[tuple[int, list[str]]]]:
-    """Rows of a small delimited text file: (header or None, [(line_number, fields)]).
-    Blank lines and lines starting with '#' are skipped; line numbers are 1-based."""
+def _read_table(path: str) -> tuple[tuple[int, list[str]] | None, list[tuple[int, list[str]]]]:
+    """Rows of a small delimited text file: (``(line_number, header)`` or None,
+    ``[(line_number, fields)]``). The header is the first row that is not all numbers,
+    lower-cased and unquoted. Blank lines and lines starting with '#' are skipped; line
+    numbers are 1-based."""
     if not os.path.isfile(path):
         raise FileNotFoundError(f"ground-truth file not found: {path}")
-    header: list[str] | None = None
-    rows: list[tuple[int, list[str]]] = []
     try:
-        with open(path, encoding="utf-8-sig", newline="") as fh:
-            lines = fh.readlines()
-    except UnicodeDecodeError as e:
-        raise ValueError(f"{path}: expected UTF-8 text, found an invalid byte at offset {e.start}") from None
+        with open(path, "rb") as fh:
+            data = fh.read()
     except OSError as e:
         raise ValueError(f"cannot read ground-truth file {path}: {e.strerror or e}") from e
-    for lineno, raw in enumerate(lines, start=1):
+    header: tuple[int, list[str]] | None = None
+    rows: list[tuple[int, list[str]]] = []
+    # decoded line by line so that a bad byte is reported with its line
+    for lineno, raw_bytes in enumerate(data.removeprefix(b"\xef\xbb\xbf").splitlines(), start=1):
+        try:
+            raw = raw_bytes.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise ValueError(
+                f"{path}, line {lineno}: expected UTF-8 text, found an invalid byte at "
+                f"column {e.start + 1}"
+            ) from None
         line = raw.strip()
         if not line or line.startswith("#"):
             continue
@@ -409,7 +497,7 @@ def _read_table(path: str) -> tuple[list[str] | None, list[tuple[int, list[str]]
         while fields and fields[-1] == "":
             fields.pop()  # trailing delimiter
         if header is None and not rows and not all(_is_number(f) for f in fields):
-            header = [f.strip().strip('"').strip("'").lower() for f in fields]
+            header = (lineno, [f.strip().strip('"').strip("'").lower() for f in fields])
             continue
         rows.append((lineno, fields))
     return header, rows
@@ -514,7 +602,7 @@ def _load_pairs_source(
         if not rows:
             raise ValueError(f"{path}: no data rows")
         ncol = len(rows[0][1])
-        cols = _columns(header, ncol, path, allowed)
+        cols = _columns(None if header is None else header[1], ncol, path, allowed)
         items = [(f"{path}, line {ln}", f) for ln, f in rows]
         return _parse_pairs(items, cols, n_reference, n_query, one_based), path
     a = np.asarray(source)
@@ -802,3 +890,107 @@ def from_lists(
                 )
             bands.append((q, r - tol, r + tol))
     return _from_bands(n_reference, n_query, bands, _check_mpf(metres_per_frame), "lists")
+
+
+# ---------------------------------------------------------------------------------------
+# From positions
+# ---------------------------------------------------------------------------------------
+
+_CANDIDATES_PER_CHUNK = 1 << 22  # candidate pairs per step: bounds the working memory (~200 MB)
+
+
+def from_positions(reference_xy, query_xy, radius: float = 25.0) -> GroundTruth:
+    """Ground truth from positions: the correct references of query ``q`` are every
+    reference ``r`` with ``(x_r - x_q)^2 + (y_r - y_q)^2 <= radius^2`` (float64).
+
+    Parameters
+    ----------
+    reference_xy, query_xy : float ``[N, 2]`` and ``[M, 2]``
+        Positions of every reference and query frame in metres, in ONE planar frame (see
+        :mod:`seqslam_rs.positions` for loaders); finite.
+    radius : float
+        Metres, > 0; 25 m by default, the usual choice for driving datasets.
+
+    The result keeps both position arrays (:attr:`GroundTruth.reference_positions`,
+    :attr:`GroundTruth.query_positions`), so errors in metres are distances between them.
+    A query with no reference within ``radius`` has no truth. Heading is ignored: see the
+    module docstring on forward and backward passes.
+
+    Cost: O((N + M) log N + P) time for P candidate pairs, and bounded memory (no N x M
+    matrix): references are bucketed into square cells of side >= ``radius``, so a
+    query's neighbours lie in its cell or the 8 around it.
+    """
+    arrays = []
+    for name, xy in (("reference_xy", reference_xy), ("query_xy", query_xy)):
+        a = np.asarray(xy, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] == 0:
+            raise ValueError(f"{name}: expected float [N, 2] positions in metres, got shape {a.shape}")
+        positions = _positions(name, a, a.shape[0])
+        assert positions is not None
+        arrays.append(positions)
+    ref, qry = arrays
+    try:
+        rad = float(radius)
+    except (TypeError, ValueError):
+        raise ValueError(f"radius must be a positive number of metres, got {radius!r}") from None
+    if not math.isfinite(rad) or rad <= 0:
+        raise ValueError(f"radius must be a positive number of metres, got {radius!r}")
+
+    lo = np.minimum(ref.min(axis=0), qry.min(axis=0))
+    span = float((np.maximum(ref.max(axis=0), qry.max(axis=0)) - lo).max())
+    mag = float(max(np.abs(ref).max(), np.abs(qry).max()))
+    # a margin over the radius for the rounding of (x - lo) / cell; at most 2^30 cells per
+    # axis so that the cell keys fit int64 whatever the radius
+    cell = max(rad * (1 + 1e-6) + 1e-9 * mag, span / 2**30)
+    cr = np.floor((ref - lo) / cell).astype(np.int64) + 1  # +1: neighbour -1 stays >= 0
+    cq = np.floor((qry - lo) / cell).astype(np.int64) + 1
+    ny = int(max(cr[:, 1].max(), cq[:, 1].max())) + 2
+    key_r = cr[:, 0] * ny + cr[:, 1]
+    order = np.argsort(key_r, kind="stable")
+    sorted_keys = key_r[order]
+    starts, stops = [], []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            k = (cq[:, 0] + dx) * ny + (cq[:, 1] + dy)
+            starts.append(np.searchsorted(sorted_keys, k, side="left"))
+            stops.append(np.searchsorted(sorted_keys, k, side="right"))
+    start = np.stack(starts)  # [9, M]: each query's candidates are 9 runs of `order`
+    length = np.stack(stops) - start
+
+    m = qry.shape[0]
+    r2 = rad * rad
+    found_q, found_r = [], []
+    per_query = np.cumsum(length.sum(axis=0))
+    q0 = 0
+    while q0 < m:
+        # the largest chunk of queries within the candidate budget (at least one query)
+        base = per_query[q0 - 1] if q0 else 0
+        q1 = max(q0 + 1, int(np.searchsorted(per_query, base + _CANDIDATES_PER_CHUNK, side="right")))
+        ln = length[:, q0:q1].ravel()
+        st = start[:, q0:q1].ravel()
+        qs = np.tile(np.arange(q0, q1), 9)
+        total = int(ln.sum())
+        if total:
+            first = np.cumsum(ln) - ln
+            cand_q = np.repeat(qs, ln)
+            cand_r = order[np.repeat(st, ln) + (np.arange(total) - np.repeat(first, ln))]
+            dx = ref[cand_r, 0] - qry[cand_q, 0]
+            dy = ref[cand_r, 1] - qry[cand_q, 1]
+            keep = dx * dx + dy * dy <= r2
+            found_q.append(cand_q[keep])
+            found_r.append(cand_r[keep])
+        q0 = q1
+    fq = np.concatenate(found_q) if found_q else np.zeros(0, dtype=np.int64)
+    fr = np.concatenate(found_r) if found_r else np.zeros(0, dtype=np.int64)
+    srt = np.lexsort((fr, fq))
+    fq, fr = fq[srt], fr[srt]
+    bounds = np.searchsorted(fq, np.arange(m + 1))
+    refs = [fr[bounds[q] : bounds[q + 1]] for q in range(m)]
+    return GroundTruth(
+        refs,
+        ref.shape[0],
+        m,
+        source=f"from_positions(radius={rad:g} m)",
+        reference_positions=ref,
+        query_positions=qry,
+    )
