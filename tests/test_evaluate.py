@@ -170,6 +170,85 @@ def test_metres_and_tolerance_in_metres(case):
         ev.localisation_error(r, G.from_lists([[q] for q in range(6)], 10), metres=True)
 
 
+# Uneven spacing: reference frames 1 m and 19 m apart in turn (mean 9 m), the queries at
+# the positions of references 0..5, truth q <-> q (radius 0.5 m).
+UNEVEN_X = np.array([0, 1, 20, 21, 40, 41, 60, 61, 80, 81], dtype=np.float64)
+
+
+@pytest.fixture
+def uneven():
+    ref = np.column_stack([UNEVEN_X, np.zeros(10)])
+    gt = G.from_positions(ref, ref[:6], radius=0.5)
+    assert [r.tolist() for r in gt.references] == [[q] for q in range(6)]
+    return _result([0, 5, 2, 3, -1, 8], SCORE), gt
+
+
+def test_metres_from_positions_not_mean_spacing(uneven):
+    r, gt = uneven
+    # q1 matched 5: |41 - 1| = 40 m (4 frames x 9 m would say 36); q5 matched 8: |80 - 41|
+    err_m = ev.localisation_error(r, gt, metres=True)
+    np.testing.assert_array_equal(err_m[[0, 1, 2, 3, 5]], [0.0, 40.0, 0.0, 0.0, 39.0])
+    assert math.isnan(err_m[4])
+    # metres_per_frame is not used when there are positions
+    np.testing.assert_array_equal(
+        ev.localisation_error(r, gt, metres=True, metres_per_frame=9.0), err_m, strict=True
+    )
+    np.testing.assert_array_equal(ev.localisation_error(r, gt)[[1, 5]], [4.0, 3.0])  # frames
+    ok = ev.correct_matches(r, gt, tolerance_m=39.5)
+    np.testing.assert_array_equal(ok, [True, False, True, True, False, True])
+    # the same truth without positions: the mean-spacing approximation
+    flat = G.GroundTruth(gt.references, 10, metres_per_frame=9.0)
+    np.testing.assert_array_equal(ev.localisation_error(r, flat, metres=True)[[1, 5]], [36.0, 27.0])
+    np.testing.assert_array_equal(
+        ev.correct_matches(r, flat, tolerance_m=39.5), [True, True, True, True, False, True]
+    )
+
+
+def test_metres_from_positions_no_truth_is_inf():
+    ref = np.column_stack([UNEVEN_X, np.zeros(10)])
+    qry = np.array([[0.0, 0.0], [0.0, 500.0]])  # query 1 is far from the route
+    gt = G.from_positions(ref, qry, 25.0)
+    e = ev.localisation_error(np.array([0, 0]), gt, metres=True)
+    assert e[0] == 0.0 and e[1] == math.inf
+    assert ev.correct_matches(np.array([0, 0]), gt, tolerance_m=1e6).tolist() == [True, False]
+
+
+def test_evaluate_mean_and_max_metres_from_positions(uneven):
+    r, gt = uneven
+    e = ev.evaluate(r, gt, large_error=4, metres_per_frame=9.0)
+    assert e.metres_from_positions and e.summary()["metres_from_positions"] is True
+    nle = e.no_large_errors
+    # every match accepted (errors 0, 4, 0, 0, 3 frames <= 4): metres 0, 40, 0, 0, 39
+    assert nle.n_accepted == 5 and nle.mean_error == pytest.approx(7 / 5)
+    assert nle.mean_error_m == pytest.approx(79 / 5) and nle.max_error_m == 40.0
+    np.testing.assert_array_equal(e.error_m, ev.localisation_error(r, gt, metres=True))
+    np.testing.assert_array_equal(e.correct, [True, False, True, True, False, False])
+    # without positions the summary says so and uses frames x metres_per_frame
+    flat = ev.evaluate(r, G.GroundTruth(gt.references, 10), large_error=4, metres_per_frame=9.0)
+    assert not flat.metres_from_positions
+    assert flat.no_large_errors.mean_error_m == pytest.approx(7 / 5 * 9.0)
+    assert flat.no_large_errors.max_error_m == 36.0
+    none = ev.evaluate(r, G.GroundTruth(gt.references, 10), large_error=4)
+    assert none.error_m is None and none.no_large_errors.mean_error_m is None
+
+
+def test_centre_metres_from_positions():
+    # the query drives the same route in a lane 3 m to the side: identical images, so
+    # every match is exact and its error in metres is the lane offset, at the centre too
+    frames = _route()
+    step = np.where(np.arange(60) % 2, 1.0, 19.0)
+    ref = np.column_stack([np.cumsum(step), np.zeros(60)])
+    gt = G.from_positions(ref, ref + [0.0, 3.0], radius=5.0)
+    for preset in ("paper", "openseqslam"):
+        r = s.match(frames, frames, preset)
+        ok = r.reference_index >= 0
+        assert ok.sum() > 40
+        for where in ("reported", "centre"):
+            e = ev.localisation_error(r, gt, where, metres=True)
+            np.testing.assert_allclose(e[ok], 3.0)
+            assert np.isnan(e[~ok]).all()
+
+
 def _route(n=60, seed=0):
     rng = np.random.default_rng(seed)
     return rng.integers(0, 256, (n, 16, 32), dtype=np.uint8)

@@ -13,9 +13,13 @@ Per query ``j`` with a match (``reference_index[j] >= 0``):
   ``position="centre"`` it is measured, as the paper does (Milford, Turner and Corke,
   ICRA 2013), between the frames at the **centre of the matched sequence**: the query
   frame at the middle of the sequence window and the reference frame the best trajectory
-  visits there (for an even sequence length, the mean of the two middle pairs). Metres =
-  frames x ``metres_per_frame`` (the mean reference frame spacing, from the ground truth
-  or given explicitly). ``inf`` when the query has no truth, NaN when it has no match.
+  visits there (for an even sequence length, the mean of the two middle pairs). Metres:
+  when the ground truth has positions (:func:`seqslam_rs.groundtruth.from_positions`),
+  the distance between the positions of the query frame and the matched reference frame
+  (at the same pair(s)); otherwise frames x ``metres_per_frame`` (the mean reference frame
+  spacing, from the ground truth or given explicitly), an approximation that is wrong
+  wherever the spacing is uneven. ``inf`` when the query has no truth, NaN when it has no
+  match.
   The functions here default to ``position="reported"`` (they also take plain index
   arrays); the studies (:mod:`seqslam_rs.studies`) default to ``"centre"``.
 * **correct**: error ``<= tolerance`` frames (or ``<= tolerance_m`` metres).
@@ -279,7 +283,12 @@ def localisation_error(
     metres_per_frame: float | None = None,
 ) -> np.ndarray:
     """Localisation error of every query's match (float64 ``[M]``): frames, or metres with
-    ``metres=True`` (x ``metres_per_frame``, default ``gt.metres_per_frame``).
+    ``metres=True``.
+
+    Metres: when ``gt.has_positions``, the distance between the positions of the query and
+    of the matched reference (:meth:`GroundTruth.position_distances`; ``metres_per_frame``
+    is then not used); otherwise the frame error x ``metres_per_frame`` (default
+    ``gt.metres_per_frame``).
 
     ``position="centre"`` measures it at the centre of the matched sequence, as the paper
     does; with an even sequence length it is the mean of the errors of the two middle pairs.
@@ -287,17 +296,24 @@ def localisation_error(
     """
     _choice("position", position, POSITIONS)
     if position == "reported":
-        err = np.abs(match_offsets(result, gt, "reported"))
+        idx = _reference_index(result)
+        _check_gt(gt, idx.shape[0])
+        pairs = [(np.arange(idx.shape[0]), idx)]
     else:
         if not isinstance(result, MatchResult):
             raise TypeError("position='centre' needs a MatchResult (velocity and parameters)")
         _check_gt(gt, len(result))
-        parts = [np.abs(signed_offsets(gt, q, r)) for q, r in _centre_pairs(result)]
-        err = np.mean(parts, axis=0)
+        pairs = _centre_pairs(result)
+    if metres and gt.has_positions:
+        return np.mean([gt.position_distances(q, r) for q, r in pairs], axis=0)
+    err = np.mean([np.abs(signed_offsets(gt, q, r)) for q, r in pairs], axis=0)
     if metres:
         mpf = _mpf(gt, metres_per_frame)
         if mpf is None:
-            raise ValueError("metres_per_frame is unknown: pass it or set it on the ground truth")
+            raise ValueError(
+                "metres_per_frame is unknown and the ground truth has no positions: pass "
+                "metres_per_frame, set it on the ground truth or use groundtruth.from_positions"
+            )
         err = err * mpf
     return err
 
@@ -312,17 +328,22 @@ def correct_matches(
     position: str = "reported",
 ) -> np.ndarray:
     """bool ``[M]``: the query has a match whose localisation error is ``<= tolerance``
-    frames, or ``<= tolerance_m`` metres when that is given (then ``tolerance`` is ignored
-    and ``metres_per_frame`` or ``gt.metres_per_frame`` is needed)."""
+    frames, or ``<= tolerance_m`` metres when that is given (then ``tolerance`` is ignored;
+    metres as :func:`localisation_error` computes them: from the positions of a ground
+    truth that has them, else frames x ``metres_per_frame`` or ``gt.metres_per_frame``)."""
     tol = _nonneg("tolerance", tolerance)
     tol_m = _nonneg("tolerance_m", tolerance_m)
-    err = localisation_error(result, gt, position)
+    if tol_m is not None:
+        if not gt.has_positions and _mpf(gt, metres_per_frame) is None:
+            raise ValueError(
+                "tolerance_m needs metres_per_frame (argument or ground truth) or a ground "
+                "truth with positions"
+            )
+        err = localisation_error(result, gt, position, metres=True, metres_per_frame=metres_per_frame)
+        tol = tol_m
+    else:
+        err = localisation_error(result, gt, position)
     with np.errstate(invalid="ignore"):
-        if tol_m is not None:
-            mpf = _mpf(gt, metres_per_frame)
-            if mpf is None:
-                raise ValueError("tolerance_m needs metres_per_frame (argument or ground truth)")
-            return np.isfinite(err) & (err * mpf <= tol_m)
         return np.isfinite(err) & (err <= tol)
 
 
@@ -546,6 +567,7 @@ def max_recall_without_large_errors(
     *,
     correct: Any = None,
     metres_per_frame: float | None = None,
+    errors_m: Any = None,
 ) -> OperatingPoint:
     """The paper's operating point (Tables III and IV): the largest threshold at which no
     accepted match has a **large** localisation error (``error > large_error`` frames; a
@@ -554,12 +576,17 @@ def max_recall_without_large_errors(
     ``recall`` = accepted / ``denominator`` (every accepted match is then localised within
     ``large_error``); ``precision`` and ``n_correct`` count the accepted matches that are
     ``correct`` (default: ``error <= large_error``, so precision is 1). Mean and maximum
-    error are over the accepted matches, in frames (and metres with ``metres_per_frame``).
+    error are over the accepted matches, in frames, and in metres from ``errors_m``
+    (float ``[M]``, metres per query, e.g. from positions) or else frames x
+    ``metres_per_frame`` when either is given.
     """
     v = np.asarray(values, dtype=np.float64).ravel()
     e = np.asarray(errors, dtype=np.float64).ravel()
     if v.shape != e.shape:
         raise ValueError(f"values {v.shape} and errors {e.shape} must have the same length")
+    em = None if errors_m is None else np.asarray(errors_m, dtype=np.float64).ravel()
+    if em is not None and em.shape != e.shape:
+        raise ValueError(f"errors_m {em.shape} and errors {e.shape} must have the same length")
     large = _nonneg("large_error", large_error)
     assert large is not None
     if correct is None:
@@ -588,12 +615,16 @@ def max_recall_without_large_errors(
         value = -math.inf
         thr = float(distinct[0]) if distinct.size else -math.inf
         mean_e = max_e = math.nan
+    mean_m = max_m = None
+    if em is not None:
+        mean_m, max_m = (float(em[acc].mean()), float(em[acc].max())) if n_ok else (math.nan, math.nan)
+    elif metres_per_frame is not None:
+        mean_m, max_m = mean_e * metres_per_frame, max_e * metres_per_frame
     n_correct = int(c[acc].sum())
     recall = n_ok / float(denominator)
     precision = n_correct / n_ok if n_ok else 1.0
     rc = n_correct / float(denominator)
     f1 = 2 * precision * rc / (precision + rc) if precision + rc > 0 else 0.0
-    mpf = metres_per_frame
     return OperatingPoint(
         threshold=thr,
         value=value,
@@ -604,8 +635,8 @@ def max_recall_without_large_errors(
         n_correct=n_correct,
         mean_error=mean_e,
         max_error=max_e,
-        mean_error_m=None if mpf is None else mean_e * mpf,
-        max_error_m=None if mpf is None else max_e * mpf,
+        mean_error_m=mean_m,
+        max_error_m=max_m,
     )
 
 
@@ -630,7 +661,12 @@ def max_achievable_recall(
 
 @dataclass
 class Evaluation:
-    """All metrics of one result against one ground truth (see :func:`evaluate`)."""
+    """All metrics of one result against one ground truth (see :func:`evaluate`).
+
+    ``error`` is in frames; ``error_m`` in metres (float64 ``[M]``, see
+    :func:`localisation_error`) when the ground truth has positions or a
+    ``metres_per_frame`` is known, else None; ``metres_from_positions`` says which.
+    """
 
     n_query: int
     n_reference: int
@@ -657,6 +693,8 @@ class Evaluation:
     median_offset: float
     recall_at_k: dict[int, float] | None = None
     recall_at_k_single: dict[int, float] | None = None
+    error_m: np.ndarray | None = None
+    metres_from_positions: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
@@ -673,6 +711,7 @@ class Evaluation:
             "tolerance": self.tolerance,
             "large_error": self.large_error,
             "metres_per_frame": self.metres_per_frame,
+            "metres_from_positions": self.metres_from_positions,
             "auc": self.auc,
             "max_achievable_recall": self.max_achievable_recall,
             "recall_at_100p": self.recall_at_100p.to_dict(),
@@ -719,7 +758,8 @@ def evaluate(
         statistic: ``"score"`` or ``"ratio"`` (default ``result.params.criterion``).
         denominator: ``"with_truth"`` or ``"all"`` (see the module docstring).
         position: ``"reported"`` or ``"centre"`` (where the error is measured).
-        metres_per_frame: overrides ``gt.metres_per_frame`` for the errors in metres.
+        metres_per_frame: overrides ``gt.metres_per_frame`` for the errors in metres; not
+            used when the ground truth has positions (errors in metres come from them).
         ks: recall@K for these K: ``recall_at_k`` over the K best distinct sequence
             anchors (:func:`sequence_recall_at_k`, on ``result.normalised``) and
             ``recall_at_k_single`` over the K best single images (``result.difference``).
@@ -734,11 +774,22 @@ def evaluate(
     mpf = _mpf(gt, metres_per_frame)
     off = match_offsets(result, gt, position)
     err = localisation_error(result, gt, position)
+    err_m = None
+    if gt.has_positions or mpf is not None:
+        err_m = localisation_error(result, gt, position, metres=True, metres_per_frame=mpf)
     with np.errstate(invalid="ignore"):
         ok = np.isfinite(err) & (err <= tol)
     den = recall_denominator(gt, denominator)
     curve = pr_curve(vals, ok, den, name)
-    nle = max_recall_without_large_errors(vals, err, den, large, correct=ok, metres_per_frame=mpf)
+    nle = max_recall_without_large_errors(
+        vals,
+        err,
+        den,
+        large,
+        correct=ok,
+        metres_per_frame=None if gt.has_positions else mpf,
+        errors_m=err_m if gt.has_positions else None,
+    )
     fin = np.isfinite(off)
     rk = rk1 = None
     if ks:
@@ -772,6 +823,8 @@ def evaluate(
         median_offset=float(np.median(off[fin])) if fin.any() else math.nan,
         recall_at_k=rk,
         recall_at_k_single=rk1,
+        error_m=err_m,
+        metres_from_positions=gt.has_positions,
     )
 
 
