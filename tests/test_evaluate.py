@@ -232,6 +232,19 @@ def test_evaluate_mean_and_max_metres_from_positions(uneven):
     assert none.error_m is None and none.no_large_errors.mean_error_m is None
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_tolerance_m_at_the_radius_is_the_truth(seed):
+    rng = np.random.default_rng(seed)
+    # integer positions: many pairs exactly at the radius
+    ref = rng.integers(-40, 40, (80, 2)).astype(np.float64)
+    qry = rng.integers(-40, 40, (50, 2)).astype(np.float64)
+    gt = G.from_positions(ref, qry, radius=10.0)
+    idx = rng.integers(-1, 80, 50)
+    want = [i >= 0 and gt.is_correct(q, int(i)) for q, i in enumerate(idx)]
+    np.testing.assert_array_equal(ev.correct_matches(idx, gt, tolerance_m=10.0), want)
+    np.testing.assert_array_equal(ev.correct_matches(idx, gt, tolerance=0), want)
+
+
 def test_centre_metres_from_positions():
     # the query drives the same route in a lane 3 m to the side: identical images, so
     # every match is exact and its error in metres is the lane offset, at the centre too

@@ -336,7 +336,9 @@ class GroundTruth:
             raise ValueError(f"queries {q.shape} and references {r.shape} must have the same shape")
         ok = (q >= 0) & (q < self._n_query) & (r >= 0) & (r < self._n_reference)
         qq, rr = q[ok], r[ok]
-        d = np.hypot(*(self._ref_xy[rr] - self._qry_xy[qq]).T)
+        diff = self._ref_xy[rr] - self._qry_xy[qq]
+        # the expression from_positions compares with radius^2
+        d = np.sqrt(diff[:, 0] * diff[:, 0] + diff[:, 1] * diff[:, 1])
         has = np.array([a.size > 0 for a in self._refs], dtype=bool)
         out = np.full(q.shape, np.nan)
         out[ok] = np.where(has[qq], d, np.inf)
