@@ -122,6 +122,7 @@ def test_search(n, m, ds, window, r, vmin, span, vstep, seed, with_inf):
                  vmax=vmin + span, vstep=vstep, r_window=r, r_exclude=r)
     vs = s.trajectories(p)["velocities"]
     np.testing.assert_allclose(vs, oracle.velocities(window, ds, vmin, vmin + span, vstep, 1.0))
+    floor = oracle._score_floor(window, score, r, len(s.trajectories(p)["query_offsets"]))
     try:
         want = oracle.search(DD.astype(np.float64), window, ds, vs, r, score)
     except ValueError:
@@ -139,7 +140,17 @@ def test_search(n, m, ds, window, r, vmin, span, vstep, seed, with_inf):
         valid = want["reference_index"] >= 0
         np.testing.assert_allclose(got.velocity[valid], want["velocity"][valid], rtol=1e-6)
         np.testing.assert_allclose(got.score[valid], want["score"][valid], rtol=1e-5, atol=1e-5)
-        np.testing.assert_allclose(got.ratio[valid], want["ratio"][valid], rtol=1e-4, atol=1e-5)
+        # ratio = (score - floor) / (second - floor): the float32 rounding of score and second
+        # (a few ulps, < 5e-7 for these cells) is amplified by 1 / |second - floor|, which an
+        # unconstrained DD (scores may fall below the z-score floor) can make tiny
+        rw = want["ratio"][valid].astype(np.float64)
+        gr = got.ratio[valid].astype(np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            den = np.abs((want["score"][valid] - floor) / rw)
+            amp = np.where((rw != 0) & np.isfinite(den), 5e-7 * (1 + np.abs(rw)) / den, 0.0)
+            close = (gr == rw) | (np.abs(gr - rw) <= 1e-4 * np.abs(rw) + 1e-5 + amp)
+        np.testing.assert_array_equal(np.isnan(gr), np.isnan(rw))  # 0/0 where second == floor
+        assert np.all(close | np.isnan(rw)), (gr, rw)
         assert np.isnan(got.score[~valid]).all() and not got.matched[~valid].any()
     event("traverses too short" if not lengths_fit else "compared")
     if not lengths_fit:
