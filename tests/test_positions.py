@@ -112,7 +112,12 @@ def test_gps_to_local_error_bound(dist_km, bound):
     dlat = math.degrees(25.0 / m1)
     xy = P.gps_to_local(np.array([[lat1, 7.0], [lat1 + dlat, 7.0]]), origin=(lat0, 7.0))
     rel = abs(np.hypot(*(xy[1] - xy[0])) - 25.0) / 25.0
-    assert rel < bound
+    assert bound / 4 < rel < bound
+    # across the direction to the origin (east-west here, N cos(lat) dlon) it is exact
+    n1 = P.WGS84_A / math.sqrt(1 - e2 * math.sin(math.radians(lat1)) ** 2)
+    dlon = math.degrees(25.0 / (n1 * math.cos(math.radians(lat1))))
+    xy = P.gps_to_local(np.array([[lat1, 7.0], [lat1, 7.0 + dlon]]), origin=(lat0, 7.0))
+    assert abs(np.hypot(*(xy[1] - xy[0])) - 25.0) / 25.0 < 1e-10
 
 
 def test_gps_to_local_checks_its_arguments():
