@@ -134,6 +134,7 @@ def test_search(n, m, ds, window, r, vmin, span, vstep, seed, with_inf):
                  vmax=vmin + span, vstep=vstep, r_window=r, r_exclude=r)
     vs = s.trajectories(p)["velocities"]
     np.testing.assert_allclose(vs, oracle.velocities(window, ds, vmin, vmin + span, vstep, 1.0))
+    floor = oracle._score_floor(window, score, r, len(s.trajectories(p)["query_offsets"]))
     try:
         want = oracle.search(DD.astype(np.float64), window, ds, vs, r, score)
     except ValueError:
