@@ -12,7 +12,7 @@ cargo clippy --workspace --all-targets --quiet -- -D warnings
 echo "== cargo test (core crate)"
 cargo test -p seqslam-core --release --quiet
 echo "== ruff"
-ruff check python tests benches
+ruff check python tests benches examples
 echo "== mypy stubtest of seqslam_rs._core"
 python -m mypy.stubtest seqslam_rs._core
 echo "== browser for the match-browser test (Debian's chromium and chromium-driver)"
