@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Every check CI runs, in one place: Rust tests, Rust lints and formatting, the Python
-# lint, the stub check of the compiled module, and the whole pytest suite.
+# lint, the stub check of the compiled module, the API reference build and the whole
+# pytest suite.
 # Run after `pip install ".[test]"` (the README's second command does both).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -12,9 +13,13 @@ cargo clippy --workspace --all-targets --quiet -- -D warnings
 echo "== cargo test (core crate)"
 cargo test -p seqslam-core --release --quiet
 echo "== ruff"
-ruff check python tests benches examples
+ruff check python tests benches examples scripts
 echo "== mypy stubtest of seqslam_rs._core"
 python -m mypy.stubtest seqslam_rs._core
+echo "== API reference (pdoc, warnings are errors)"
+api_out=$(mktemp -d)
+python scripts/api_docs.py "$api_out"
+rm -rf "$api_out"
 echo "== browser for the match-browser test (Debian's chromium and chromium-driver)"
 if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; then
     sudo=""
