@@ -545,11 +545,12 @@ pub fn match_templates(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::enhance::{normalise_neighbourhood, EnhanceMode};
+    use crate::enhance::EnhanceMode;
     use crate::params::{SadScale, TemplateType};
     use crate::patch::PatchMode;
     use crate::search::{search, Score, SearchOptions, Trajectories, Window};
     use crate::select::{merge, Criterion, ShardPart};
+    use crate::stages::normalise_neighbourhood;
     use crate::templates::TemplatesRef;
     use crate::testutil::noise;
 
@@ -585,7 +586,16 @@ mod tests {
         let (n, m) = (src.n_ref(), src.n_query());
         let mut dt = vec![0f32; n * m];
         src.fill(0, m, 0, n, &mut dt, SimdLevel::best(), 2).unwrap();
-        normalise_neighbourhood(&mut dt, n, p.r_window, p.enhance, SimdLevel::best(), 2).unwrap();
+        normalise_neighbourhood(
+            &mut dt,
+            n,
+            p.r_window,
+            p.enhance,
+            SimdLevel::best(),
+            2,
+            &mut |_, _| Ok(()),
+        )
+        .unwrap();
         search(&dt, n, &p.trajectories, &p.search, SimdLevel::best(), 2).unwrap()
     }
 

@@ -6,9 +6,8 @@
 //! row segment starts, so query blocks and reference shards (`crate::blocked`) give the
 //! same matrix as a whole-row pass. The cost is `O(r_window)` per cell.
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::simd::SimdLevel;
-use crate::threads::for_row_chunks;
 
 /// Which definition to apply (see `docs/algorithm.md`, section 3).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -334,47 +333,6 @@ pub fn normalise_row(row: &mut [f32], r_window: usize, eps: f64, level: SimdLeve
     Ok(())
 }
 
-/// Normalises every query row of `dt` (`[n_query, n_ref]`, row-major) over the window of
-/// `r_window // 2` references on each side, then applies OpenSeqSLAM's global shift.
-/// Input must be finite.
-pub fn normalise_neighbourhood(
-    dt: &mut [f32],
-    n_ref: usize,
-    r_window: usize,
-    mode: EnhanceMode,
-    level: SimdLevel,
-    n_threads: usize,
-) -> Result<()> {
-    let level = SimdLevel::resolve(Some(level))?;
-    if r_window < 1 {
-        return Err(Error::invalid("r_window", "an integer >= 1, got 0"));
-    }
-    if n_ref == 0 || dt.is_empty() || !dt.len().is_multiple_of(n_ref) {
-        return Err(Error::invalid(
-            "matrix",
-            format!("a non-empty matrix with {n_ref} references per query"),
-        ));
-    }
-    for_row_chunks(dt, n_ref, n_threads, |_, chunk| {
-        let mut raw = Vec::with_capacity(n_ref);
-        for row in chunk.chunks_mut(n_ref) {
-            raw.clear();
-            raw.extend_from_slice(row);
-            let seg = Segment {
-                raw: &raw,
-                c0: 0,
-                n_ref,
-            };
-            normalise_segment(seg, 0, row, r_window, mode, level);
-        }
-    });
-    if mode.needs_global_min() {
-        let min = finite_min(dt);
-        for_row_chunks(dt, n_ref, n_threads, |_, chunk| shift_by_min(chunk, min));
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -392,8 +350,16 @@ mod tests {
         let mut got = row.clone();
         for level in SimdLevel::available() {
             let mut g = row.clone();
-            normalise_neighbourhood(&mut g, n, 10, EnhanceMode::Paper { eps: 1e-6 }, level, 1)
-                .unwrap();
+            crate::stages::normalise_neighbourhood(
+                &mut g,
+                n,
+                10,
+                EnhanceMode::Paper { eps: 1e-6 },
+                level,
+                1,
+                &mut |_, _| Ok(()),
+            )
+            .unwrap();
             if level == SimdLevel::Scalar {
                 got = g;
             } else {
@@ -414,13 +380,14 @@ mod tests {
     fn openseqslam_constant_window_is_inf_and_min_is_zero() {
         let mut m = vec![1.0f32; 20];
         m.extend((0..20).map(|i| i as f32));
-        normalise_neighbourhood(
+        crate::stages::normalise_neighbourhood(
             &mut m,
             20,
             10,
             EnhanceMode::OpenSeqSlam,
             SimdLevel::Scalar,
             2,
+            &mut |_, _| Ok(()),
         )
         .unwrap();
         assert!(m[..20].iter().all(|v| v.is_infinite()));

@@ -76,8 +76,10 @@ pub fn make_templates<T: Pixel>(
     Ok(out)
 }
 
-/// Neighbourhood normalisation of a query-major matrix `[n_query, n_ref]` in place (see
-/// `crate::enhance`), `progress(done rows, n_query)` between steps of rows.
+/// Neighbourhood normalisation of a query-major matrix `[n_query, n_ref]` in place, every
+/// row over the window of `r_window // 2` references on each side (see `crate::enhance`),
+/// then OpenSeqSLAM's global shift; `progress(done rows, n_query)` between steps of rows.
+/// Input must be finite.
 #[allow(clippy::too_many_arguments)]
 pub fn normalise_neighbourhood(
     dt: &mut [f32],
@@ -86,6 +88,22 @@ pub fn normalise_neighbourhood(
     mode: EnhanceMode,
     level: SimdLevel,
     n_threads: usize,
+    progress: Progress<'_>,
+) -> Result<()> {
+    let window = (r_window / 2 * 2 + 1).min(n_ref.max(1));
+    let step = items_per_step(n_ref * window, 1);
+    normalise_in_steps(dt, n_ref, r_window, mode, level, n_threads, step, progress)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn normalise_in_steps(
+    dt: &mut [f32],
+    n_ref: usize,
+    r_window: usize,
+    mode: EnhanceMode,
+    level: SimdLevel,
+    n_threads: usize,
+    step: usize,
     progress: Progress<'_>,
 ) -> Result<()> {
     let level = SimdLevel::resolve(Some(level))?;
@@ -99,9 +117,7 @@ pub fn normalise_neighbourhood(
         ));
     }
     let n_query = dt.len() / n_ref;
-    let window = (r_window / 2 * 2 + 1).min(n_ref);
-    let step = items_per_step(n_ref * window, 1);
-    for q0 in (0..n_query).step_by(step) {
+    for q0 in (0..n_query).step_by(step.max(1)) {
         let q1 = (q0 + step).min(n_query);
         for_row_chunks(
             &mut dt[q0 * n_ref..q1 * n_ref],
@@ -226,25 +242,20 @@ mod tests {
         let raw: Vec<f32> = noise(n * m, 9).iter().map(|&v| v as f32).collect();
         for mode in [EnhanceMode::Paper { eps: 1e-6 }, EnhanceMode::OpenSeqSlam] {
             let mut whole = raw.clone();
-            crate::enhance::normalise_neighbourhood(&mut whole, n, 10, mode, SimdLevel::best(), 2)
-                .unwrap();
-            let mut stepped = raw.clone();
-            let mut calls = 0;
-            normalise_neighbourhood(
-                &mut stepped,
-                n,
-                10,
-                mode,
-                SimdLevel::best(),
-                2,
-                &mut |_, _| {
+            let one = m; // every query row in one step
+            let level = SimdLevel::best();
+            normalise_in_steps(&mut whole, n, 10, mode, level, 2, one, &mut |_, _| Ok(())).unwrap();
+            for step in [1, 2, 7] {
+                let mut stepped = raw.clone();
+                let mut calls = 0;
+                normalise_in_steps(&mut stepped, n, 10, mode, level, 2, step, &mut |_, _| {
                     calls += 1;
                     Ok(())
-                },
-            )
-            .unwrap();
-            assert_eq!(whole, stepped);
-            assert!(calls >= 1);
+                })
+                .unwrap();
+                assert_eq!(whole, stepped);
+                assert_eq!(calls, m.div_ceil(step));
+            }
         }
         for window in [Window::Trailing, Window::Centred, Window::OpenSeqSlam] {
             let traj = Trajectories::new(window, 6, 0.8, 1.2, 0.1, 1.0).unwrap();
