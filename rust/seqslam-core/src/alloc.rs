@@ -11,6 +11,31 @@ pub fn try_filled<T: Clone>(n: usize, value: T, what: &str) -> Result<Vec<T>> {
     Ok(v)
 }
 
+/// Numbers whose all-zero bit pattern is the value 0.
+pub trait Zero: Copy {}
+impl Zero for f32 {}
+impl Zero for f64 {}
+impl Zero for u8 {}
+
+/// A vector of `n` zeros, or an out-of-memory error naming `what`. The memory comes zeroed
+/// from the allocator (fresh pages of a large buffer cost nothing until they are written),
+/// so a gigabyte buffer is ready at once, not after a pass of stores.
+pub fn try_zeros<T: Zero>(n: usize, what: &str) -> Result<Vec<T>> {
+    let oom = || Error::out_of_memory(what, n as u128 * size_of::<T>() as u128);
+    if n == 0 || size_of::<T>() == 0 {
+        return Ok(Vec::new());
+    }
+    let layout = std::alloc::Layout::array::<T>(n).map_err(|_| oom())?;
+    // SAFETY: the layout has a non-zero size; a null pointer is an allocation failure.
+    let ptr = unsafe { std::alloc::alloc_zeroed(layout) } as *mut T;
+    if ptr.is_null() {
+        return Err(oom());
+    }
+    // SAFETY: `ptr` was allocated by the global allocator with the layout of `[T; n]`, and
+    // all-zero bits are a valid `T` (`Zero`), so all `n` values are initialised.
+    Ok(unsafe { Vec::from_raw_parts(ptr, n, n) })
+}
+
 /// An empty vector with room for `n` values, or an out-of-memory error naming `what`.
 pub fn try_with_capacity<T>(n: usize, what: &str) -> Result<Vec<T>> {
     let mut v = Vec::new();
@@ -55,6 +80,12 @@ mod tests {
         let mut v = vec![1u8];
         assert!(try_grow(&mut v, usize::MAX - 8, "learned").is_err());
         assert_eq!(try_filled(3, 7u8, "a").unwrap(), vec![7, 7, 7]);
+        assert_eq!(try_zeros::<f32>(5, "z").unwrap(), vec![0.0; 5]);
+        assert!(try_zeros::<u8>(0, "z").unwrap().is_empty());
+        assert_eq!(
+            try_zeros::<f64>(usize::MAX / 4, "z").unwrap_err().kind,
+            ErrorKind::OutOfMemory
+        );
         assert_eq!(try_collect(0..10, 4, "b").unwrap(), vec![0, 1, 2, 3]);
     }
 }

@@ -13,7 +13,7 @@
 //! Working set (bytes): `4 (B + H) W + T (4 W + 8 A)` for `B` queries per block, `H` halo
 //! rows, `W` raw columns, `T` threads and `A` anchors; see `docs/algorithm.md`.
 
-use crate::alloc::{cells, try_filled};
+use crate::alloc::{cells, try_filled, try_zeros};
 use crate::differences::{Differences, TemplateDifferences};
 use crate::enhance::{finite_min, normalise_segment, shift_by_min, Segment};
 use crate::error::{fmt_bytes, Error, Result};
@@ -207,7 +207,7 @@ pub fn raw_matrix(
 ) -> Result<Vec<f32>> {
     let level = SimdLevel::resolve(Some(level))?;
     let (n_ref, n_query) = (src.n_ref(), src.n_query());
-    let mut out = try_filled(cells(n_query, n_ref, "reference")?, 0.0, "reference")?;
+    let mut out = try_zeros(cells(n_query, n_ref, "reference")?, "reference")?;
     let step = rows_per_check(n_ref * src.cost());
     for q0 in (0..n_query).step_by(step) {
         let q1 = (q0 + step).min(n_query);
@@ -248,7 +248,7 @@ pub fn normalised_min(
     (l.before, l.after) = (0, 0);
     l.block = l.block.min(job.q1 - job.q0);
     let w = l.c1 - l.c0;
-    let mut buf = try_filled(l.block * w, 0.0, "max_memory")?;
+    let mut buf = try_zeros(l.block * w, "max_memory")?;
     let mut min = f32::INFINITY;
     for b0 in (job.q0..job.q1).step_by(l.block) {
         let b1 = (b0 + l.block).min(job.q1);
@@ -356,10 +356,10 @@ pub fn run_job(
     })?;
     let mut out = JobResult {
         partials: try_filled(n_jobs, EMPTY, "query")?,
-        edges: try_filled(n_edges, 0.0, "edges")?,
+        edges: try_zeros(n_edges, "edges")?,
     };
     let w = l.c1 - l.c0;
-    let mut buf = try_filled((l.block + l.before + l.after) * w, 0.0, "max_memory")?;
+    let mut buf = try_zeros((l.block + l.before + l.after) * w, "max_memory")?;
     let span = Span {
         col0: l.n0,
         n_ref,
@@ -488,8 +488,8 @@ pub fn match_source(
             .checked_mul(n_query)
             .ok_or_else(|| Error::invalid("keep_matrices", "matrices that fit in memory"))?;
         (
-            try_filled(cells, 0.0, "keep_matrices")?,
-            try_filled(cells, 0.0, "keep_matrices")?,
+            try_zeros(cells, "keep_matrices")?,
+            try_zeros(cells, "keep_matrices")?,
         )
     } else {
         (Vec::new(), Vec::new())

@@ -1,6 +1,6 @@
 //! Patch normalisation: a z-score within each non-overlapping `P x P` patch (eq. 2-3).
 
-use crate::alloc::try_filled;
+use crate::alloc::try_zeros;
 use crate::error::{Error, Result};
 use crate::simd::SimdLevel;
 use crate::threads::for_row_chunks;
@@ -422,7 +422,7 @@ fn normalise_u8_at<T: Pixel>(
     check(frames.len(), shape, patch_size)?;
     let level = SimdLevel::resolve(Some(level))?;
     let d = shape.pixels();
-    let mut out = try_filled(frames.len(), 0u8, "frames")?;
+    let mut out = try_zeros(frames.len(), "frames")?;
     for_row_chunks(&mut out, d, n_threads, |first, chunk| {
         for (i, row) in chunk.chunks_mut(d).enumerate() {
             let frame = &frames[(first + i) * d..(first + i + 1) * d];
@@ -442,7 +442,7 @@ pub fn normalise_f32<T: Pixel>(
 ) -> Result<Vec<f32>> {
     check(frames.len(), shape, patch_size)?;
     let d = shape.pixels();
-    let mut out = try_filled(frames.len(), 0f32, "frames")?;
+    let mut out = try_zeros(frames.len(), "frames")?;
     for_row_chunks(&mut out, d, n_threads, |first, chunk| {
         for (i, row) in chunk.chunks_mut(d).enumerate() {
             let frame = &frames[(first + i) * d..(first + i + 1) * d];

@@ -5,7 +5,7 @@
 //! divided in float64 so the uint8 result is the correctly rounded float32 of the exact ratio.
 //! The pipeline passes queries as `rows` and references as `cols` (query-major layout).
 
-use crate::alloc::{cells, try_filled};
+use crate::alloc::{cells, try_zeros};
 use crate::error::{Error, Result};
 use crate::simd::SimdLevel;
 use crate::threads::for_row_chunks;
@@ -441,9 +441,8 @@ pub fn sad_u8(
     n_threads: usize,
 ) -> Result<Vec<f32>> {
     check_sets(rows.len(), cols.len(), d)?;
-    let mut out = try_filled(
+    let mut out = try_zeros(
         cells(rows.len() / d, cols.len() / d, "reference")?,
-        0f32,
         "reference",
     )?;
     sad_u8_into(rows, cols, d, divisor, level, n_threads, &mut out)?;
@@ -500,9 +499,8 @@ pub fn sad_f32(
     n_threads: usize,
 ) -> Result<Vec<f32>> {
     check_sets(rows.len(), cols.len(), d)?;
-    let mut out = try_filled(
+    let mut out = try_zeros(
         cells(rows.len() / d, cols.len() / d, "reference")?,
-        0f32,
         "reference",
     )?;
     sad_f32_into(rows, cols, d, divisor, level, n_threads, &mut out)?;
