@@ -146,3 +146,22 @@ def test_large_matrix_is_block_averaged_on_the_original_axes():
     assert img.shape == (434, 350)  # ceil(1300 / 3), 700 / 2
     assert np.isclose(img[1, 1], m[3:6, 2:4].mean())
     assert ax.get_xlim() == (-0.5, 699.5) and ax.get_ylim() == (-0.5, 1299.5)
+
+
+def test_zoom_keeps_the_lag_visible_despite_a_far_wrong_match():
+    from seqslam_rs import groundtruth as G
+
+    idx = np.arange(400) + 3  # a lag of 3 frames
+    idx[120] = 390  # one far wrong match inside the zoom
+    fig = plots.plot_matches(idx, G.aligned(400, 400), tolerance=1, zoom=(100, 150))
+    lo, hi = fig.axes[1].get_ylim()
+    assert lo >= 90 and hi <= 220, (lo, hi)  # the band and the lagged matches, not ref 390
+
+
+def test_pooled_normalised_matrix_has_contrast():
+    rng = np.random.default_rng(3)
+    z = rng.standard_normal((1800, 1800)).astype(np.float32)
+    fig = plots.plot_difference_matrix(None, z, max_pixels=300)
+    im = fig.axes[0].images[0]
+    lo, hi = im.get_clim()
+    assert hi - lo < 1.0  # limits of the 6x6 block means (std 1/6), not of the cells (+-2.3)

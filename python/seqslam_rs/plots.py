@@ -148,7 +148,8 @@ def plot_difference_matrix(
 
     Args:
         difference, normalised: float ``[N, M]`` (either may be None, not both). Colours are
-            clipped to the 1st-99th percentile of the finite cells; ``+inf`` cells are blank.
+            clipped to the 1st-99th percentile of the finite cells shown (block means when
+            pooled); ``+inf`` cells are blank.
         result: a :class:`MatchResult` or reference indices ``[M]`` (-1 = none) to overlay.
         accepted: bool ``[M]`` of accepted matches (default ``result.matched``; every match
             when indices are given); accepted matches are drawn filled, the others hollow.
@@ -175,8 +176,11 @@ def plot_difference_matrix(
         m = np.asarray(m, dtype=np.float32)
         if m.ndim != 2:
             raise ValueError(f"{name}: expected a matrix [N, M], got shape {m.shape}")
-        vmin, vmax = colour_limits(m)
-        shown = np.ma.masked_invalid(pool_blocks(m, max_pixels))
+        pooled = pool_blocks(m, max_pixels)
+        # Limits of what is shown: block means of z-scores span far less than the cells do,
+        # so limits from the cells would paint a pooled normalised matrix in one colour.
+        vmin, vmax = colour_limits(pooled)
+        shown = np.ma.masked_invalid(pooled)
         im = ax.imshow(
             shown,
             origin="lower",
@@ -190,7 +194,7 @@ def plot_difference_matrix(
         fig.colorbar(im, ax=ax, shrink=0.85, label="difference (lower = more similar)")
         if gt is not None:
             pq = gt.pairs()
-            ax.plot(pq[:, 0], pq[:, 1], ",", color="0.85", label="ground truth")
+            ax.plot(pq[:, 0], pq[:, 1], ",", color="tab:cyan", label="ground truth")
         if idx is not None:
             q = np.arange(idx.shape[0])
             v = idx >= 0
@@ -317,9 +321,18 @@ def plot_matches(
                 xq = np.arange(idx.shape[0]) if x_map.get(label) is None else np.asarray(x_map[label])
                 sel = (xq >= q0) & (xq <= q1) & (idx >= 0)
                 ys.extend(idx[sel].tolist())
+            truth: list[float] = []
             if gt is not None:
                 for r in gt.references[max(int(q0), 0) : int(q1) + 1]:
-                    ys.extend(r.tolist())
+                    truth.extend(r.tolist())
+            if truth:
+                # Around the truth, with the matches near it (a lag shows as an offset); a
+                # far wrong match would squash the lag into a flat line, so it is left out.
+                reach = max(q1 - q0, 10.0)
+                near = [y for y in ys if min(truth) - reach <= y <= max(truth) + reach]
+                ys = truth + near
+            elif ys:
+                ys = list(np.percentile(ys, [5, 95]))  # robust to a few outliers
             if ys:
                 ax.set_ylim(min(ys) - 2 - tolerance, max(ys) + 2 + tolerance)
             ax.set_title(f"zoom: queries {q0:g}-{q1:g}")
