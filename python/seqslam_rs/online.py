@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,8 +26,9 @@ from .mapfile import FORMAT_VERSION as MAP_FORMAT_VERSION
 from .mapfile import MapContents, read_map, write_map
 from .memory import available_memory, format_size
 from .params import Params, check_int, resolve_simd, resolve_threads
+from .result import MatchResult
 
-__all__ = ["Map", "Localizer", "Match", "MAP_FORMAT_VERSION", "check_online"]
+__all__ = ["Map", "Localizer", "Match", "MAP_FORMAT_VERSION", "check_online", "stream_result"]
 
 # Fields that shape the templates: a map only serves parameters that agree on them.
 _TEMPLATE_FIELDS = ("patch_size", "patch_mode", "template_dtype")
@@ -62,6 +63,18 @@ class Match:
     score: float
     ratio: float
     matched: bool
+
+
+def stream_result(matches: Sequence[Match | None], params: Params, n_reference: int) -> MatchResult:
+    """The matches of a stream (one entry per frame, ``None`` before a full sequence) as a
+    :class:`~seqslam_rs.result.MatchResult` without matrices, for evaluation and pages."""
+    rows = [(-1, np.nan, np.nan, np.nan, False) if m is None else
+            (m.reference_index, m.velocity, m.score, m.ratio, m.matched) for m in matches]
+    cols = list(zip(*rows)) if rows else [()] * 5
+    return MatchResult(
+        reference_index=np.asarray(cols[0], np.int64), velocity=np.asarray(cols[1], np.float32),
+        score=np.asarray(cols[2], np.float32), ratio=np.asarray(cols[3], np.float32),
+        matched=np.asarray(cols[4], bool), params=params, n_reference=n_reference)
 
 
 @dataclass

@@ -43,7 +43,7 @@ from .cli import (
     _warn,
     run_command,
 )
-from .online import Localizer, Map, check_online
+from .online import Localizer, Map, check_online, stream_result
 from .result import fresh_dir
 
 __all__ = ["main"]
@@ -245,7 +245,7 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
     t0 = time.perf_counter()
     n = matched = 0
     names: list[Any] = []
-    rows: list[tuple[int, float, float, float, bool]] = []
+    steps: list[Any] = []
     try:
         with open(tmp / "matches.csv", "w", newline="") as fh, \
                 _progress(args.quiet, None, "localise") as bar:
@@ -254,8 +254,7 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
             for name, _, frame in stream:
                 r = loc.step(frame)
                 names.append(name)
-                rows.append((-1, np.nan, np.nan, np.nan, False) if r is None else
-                            (r.reference_index, r.velocity, r.score, r.ratio, r.matched))
+                steps.append(r)
                 if r is None:
                     writer.writerow([n, name, -1, "", "", "", 0])
                 else:
@@ -289,7 +288,7 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
             "timings": {"total": elapsed, "frames_per_second": n / elapsed if elapsed else None},
         }
         if args.gt is not None:
-            summary["ground_truth"], summary["metrics"] = _metrics(args, m, params, names, rows)
+            summary["ground_truth"], summary["metrics"] = _metrics(args, m, params, names, steps)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
         _commit(tmp, out, args.overwrite)
         _mark_completed(out)
@@ -313,20 +312,14 @@ def _fmt(x: float | None) -> str:
 
 
 def _metrics(args: argparse.Namespace, m: Map, params: Any, names: list[Any],
-             rows: list[tuple[int, float, float, float, bool]]) -> tuple[dict, dict]:
+             steps: list[Any]) -> tuple[dict, dict]:
     """The ground truth's description and the single-match metrics of the stream."""
     from .cli import summary_metrics
-    from .result import MatchResult
 
     gt_args = argparse.Namespace(**vars(args))
     gt_args.reference, gt_args.query = None, args.source
     (gt, tol), info = _load_ground_truth(gt_args, _Stream(list(range(len(m)))), _Stream(names))
-    cols = list(zip(*rows))
-    result = MatchResult(
-        reference_index=np.asarray(cols[0], np.int64), velocity=np.asarray(cols[1], np.float32),
-        score=np.asarray(cols[2], np.float32), ratio=np.asarray(cols[3], np.float32),
-        matched=np.asarray(cols[4], bool), params=params, n_reference=len(m))
-    return info, summary_metrics(result, gt, tol)
+    return info, summary_metrics(stream_result(steps, params, len(m)), gt, tol)
 
 
 def main(argv: Sequence[str]) -> int:

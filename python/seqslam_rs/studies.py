@@ -699,7 +699,8 @@ class _Report:
         self.figures: list[str] = []
         self.pages: list[str] = []
         self._files: dict[str, bytes] = {}
-        self._runs: list[tuple[str, str, MatchResult, Any, Any, Any, Settings]] = []
+        self._runs: list[tuple[str, str, MatchResult, Any, Any, Any]] = []
+        self._run_settings: Settings | None = None
 
     def h(self, text: str, level: int = 2) -> None:
         self.lines += ["#" * level + " " + text, ""]
@@ -748,9 +749,10 @@ class _Report:
         if not runs:
             return
         links = []
+        self._run_settings = st
         for i, (label, r, ref, qry, gt) in enumerate(runs):
             fn = f"pages/run{i}.html"
-            self._runs.append((fn, label, r, ref, qry, gt, st))
+            self._runs.append((fn, label, r, ref, qry, gt))
             self.pages.append(fn)
             links.append(f"[{label}]({fn})")
         self.h("Match browser")
@@ -773,11 +775,12 @@ class _Report:
         try:
             for fn, data in self._files.items():
                 (tmp / fn).write_bytes(data)
-            if self._runs:
+            st = self._run_settings
+            if st is not None:
                 (tmp / "pages").mkdir()
-            for fn, label, r, ref, qry, gt, st in self._runs:
-                write_html(tmp / fn, r, ref, qry, gt, st.tolerance,
-                           title=f"{self.study}: {label}", position=st.position)
+                for fn, label, r, ref, qry, gt in self._runs:
+                    write_html(tmp / fn, r, ref, qry, gt, st.tolerance,
+                               title=f"{self.study}: {label}", position=st.position)
             (tmp / "report.md").write_text("\n".join(self.lines).rstrip() + "\n", encoding="utf-8")
             (tmp / "results.json").write_text(text + "\n", encoding="utf-8")
             replace_dir(tmp, self.out)

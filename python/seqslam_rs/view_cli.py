@@ -128,22 +128,18 @@ def _ground_truth(folder: Path, summary: dict, ref: Any, qry: Any) -> tuple[Any,
 
 
 def _localise_result(folder: Path, summary: dict) -> Any:
-    """A MatchResult from a localise folder's matches.csv (no matrices)."""
+    """A MatchResult from a localise folder's matches.csv (no matrices), and the names."""
+    from .online import Match, stream_result
     from .params import Params
-    from .result import MatchResult
 
     with open(folder / "matches.csv", newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
-    num = lambda v: float(v) if v not in ("", None) else np.nan  # noqa: E731
-    return MatchResult(
-        reference_index=np.array([int(r["reference"]) for r in rows], np.int64),
-        velocity=np.array([num(r["velocity"]) for r in rows], np.float32),
-        score=np.array([num(r["score"]) for r in rows], np.float32),
-        ratio=np.array([num(r["ratio"]) for r in rows], np.float32),
-        matched=np.array([r["matched"] == "1" for r in rows], bool),
-        params=Params.from_dict(summary["params"]),
-        n_reference=int(summary["map"]["templates"]),
-    ), [r["name"] for r in rows]
+    # A row with no velocity is a frame before the first full sequence.
+    steps = [None if r["velocity"] == "" else
+             Match(int(r["frame"]), int(r["reference"]), float(r["velocity"]), float(r["score"]),
+                   float(r["ratio"]), r["matched"] == "1") for r in rows]
+    params = Params.from_dict(summary["params"])
+    return stream_result(steps, params, int(summary["map"]["templates"])), [r["name"] for r in rows]
 
 
 def write_page(folder: Path, out: Path, quiet: bool = True) -> Path:

@@ -15,7 +15,7 @@
 
 use crate::alloc::{cells, try_filled, try_zeros};
 use crate::differences::{Differences, TemplateDifferences};
-use crate::enhance::{finite_min, normalise_segment, shift_by_min, Segment};
+use crate::enhance::{finite_min, normalise_rows, shift_by_min, RowSpan, Segment};
 use crate::error::{fmt_bytes, Error, Result};
 use crate::params::Params;
 use crate::search::{search_span, Matches, Scratch, Span};
@@ -136,14 +136,11 @@ pub fn layout(
     Ok(l)
 }
 
-/// Values compared between two checks for an interruption (about 10 ms of SAD): a long
-/// block is filled and searched in steps, so that Ctrl-C is seen within a fraction of a second.
-const CHECK_WORK: usize = 1 << 30;
-
-/// Rows of `work_per_row` values each per step between two checks (at least 16, so that
-/// the kernels keep their register tiles full).
-fn rows_per_check(work_per_row: usize) -> usize {
-    (CHECK_WORK / work_per_row.max(1)).max(16)
+/// Rows of a fill per step between two interruption checks, for `values` compared per row
+/// (at least 16, so that the kernels keep their register tiles full). A compared value costs
+/// about an eighth of a step unit: the SAD kernels compare a vector of them per instruction.
+fn fill_step(values: usize) -> usize {
+    items_per_step(values / 8, 16)
 }
 
 /// Fills rows `r0 .. r1` of `buf` with normalised differences: raw columns `c0 .. c1` are
@@ -166,8 +163,14 @@ fn normalised_rows(
     let w = l.c1 - l.c0;
     // The fill compares `cost` values per cell; the normalisation reads a window per cell.
     let window = (params.r_window / 2 * 2 + 1).min(src.n_ref());
-    let step = rows_per_check(w * src.cost()).min(items_per_step(w * window, 16));
-    let n_ref = src.n_ref();
+    let step = fill_step(w * src.cost()).min(items_per_step(w * window, 16));
+    let span = RowSpan {
+        w,
+        c0: l.c0,
+        n_ref: src.n_ref(),
+        n0: l.n0,
+        n_out: l.n1 - l.n0,
+    };
     for s0 in (r0..r1).step_by(step) {
         let s1 = (s0 + step).min(r1);
         let rows = &mut buf[(s0 - r0) * w..(s1 - r0) * w];
@@ -175,23 +178,15 @@ fn normalised_rows(
         if let Some(dst) = raw_copy.as_deref_mut() {
             dst[(s0 - r0) * w..(s1 - r0) * w].copy_from_slice(rows);
         }
-        for_row_chunks(rows, w, n_threads, |_, chunk| {
-            let mut raw = Vec::with_capacity(w);
-            for row in chunk.chunks_mut(w) {
-                raw.clear();
-                raw.extend_from_slice(row);
-                let seg = Segment {
-                    raw: &raw,
-                    c0: l.c0,
-                    n_ref,
-                };
-                let out = &mut row[..l.n1 - l.n0];
-                normalise_segment(seg, l.n0, out, params.r_window, params.enhance, level);
-                if let Some(m) = shift {
-                    shift_by_min(out, m);
-                }
-            }
-        });
+        normalise_rows(
+            rows,
+            span,
+            params.r_window,
+            params.enhance,
+            shift,
+            level,
+            n_threads,
+        );
         check()?;
     }
     Ok(())
@@ -208,7 +203,7 @@ pub fn raw_matrix(
     let level = SimdLevel::resolve(Some(level))?;
     let (n_ref, n_query) = (src.n_ref(), src.n_query());
     let mut out = try_zeros(cells(n_query, n_ref, "reference")?, "reference")?;
-    let step = rows_per_check(n_ref * src.cost());
+    let step = fill_step(n_ref * src.cost());
     for q0 in (0..n_query).step_by(step) {
         let q1 = (q0 + step).min(n_query);
         src.fill(

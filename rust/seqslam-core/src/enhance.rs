@@ -8,6 +8,7 @@
 
 use crate::error::Result;
 use crate::simd::SimdLevel;
+use crate::threads::for_row_chunks;
 
 /// Which definition to apply (see `docs/algorithm.md`, section 3).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -261,6 +262,52 @@ impl Segment<'_> {
         let h = r_window / 2;
         (n0.saturating_sub(h), n1.saturating_add(h).min(n_ref))
     }
+}
+
+/// Where the rows of a block lie in the matrix, for [`normalise_rows`].
+#[derive(Debug, Clone, Copy)]
+pub struct RowSpan {
+    /// Values per row in the buffer: the raw global columns `c0 .. c0 + w`.
+    pub w: usize,
+    /// Global column of the first raw value.
+    pub c0: usize,
+    /// References of the whole row (the windows are clipped to it).
+    pub n_ref: usize,
+    /// Global column of the first normalised value.
+    pub n0: usize,
+    /// Normalised values per row, written from the row's start.
+    pub n_out: usize,
+}
+
+/// Normalises rows of raw differences in place (`rows`: whole rows of `span.w` values):
+/// each row then holds its normalised columns `n0 .. n0 + n_out` from its start, minus
+/// `shift` when given (OpenSeqSLAM's global minimum). The one row loop of every caller.
+pub fn normalise_rows(
+    rows: &mut [f32],
+    span: RowSpan,
+    r_window: usize,
+    mode: EnhanceMode,
+    shift: Option<f32>,
+    level: SimdLevel,
+    n_threads: usize,
+) {
+    for_row_chunks(rows, span.w, n_threads, |_, chunk| {
+        let mut raw = Vec::with_capacity(span.w);
+        for row in chunk.chunks_mut(span.w) {
+            raw.clear();
+            raw.extend_from_slice(row);
+            let seg = Segment {
+                raw: &raw,
+                c0: span.c0,
+                n_ref: span.n_ref,
+            };
+            let out = &mut row[..span.n_out];
+            normalise_segment(seg, span.n0, out, r_window, mode, level);
+            if let Some(m) = shift {
+                shift_by_min(out, m);
+            }
+        }
+    });
 }
 
 /// Normalises the global columns `[n0, n0 + out.len())` of a row segment into `out`

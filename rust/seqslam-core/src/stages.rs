@@ -7,7 +7,7 @@
 
 use crate::alloc::{try_filled, try_with_capacity};
 use crate::blocked::Progress;
-use crate::enhance::{finite_min, normalise_segment, shift_by_min, EnhanceMode, Segment};
+use crate::enhance::{finite_min, normalise_rows, shift_by_min, EnhanceMode, RowSpan};
 use crate::error::{Error, Result};
 use crate::params::TemplateType;
 use crate::patch::{normalise_f32, normalise_u8, FrameShape, PatchMode, Pixel};
@@ -117,26 +117,18 @@ fn normalise_in_steps(
         ));
     }
     let n_query = dt.len() / n_ref;
+    // Whole rows: every column read and written.
+    let span = RowSpan {
+        w: n_ref,
+        c0: 0,
+        n_ref,
+        n0: 0,
+        n_out: n_ref,
+    };
     for q0 in (0..n_query).step_by(step.max(1)) {
         let q1 = (q0 + step).min(n_query);
-        for_row_chunks(
-            &mut dt[q0 * n_ref..q1 * n_ref],
-            n_ref,
-            n_threads,
-            |_, chunk| {
-                let mut raw = Vec::with_capacity(n_ref);
-                for row in chunk.chunks_mut(n_ref) {
-                    raw.clear();
-                    raw.extend_from_slice(row);
-                    let seg = Segment {
-                        raw: &raw,
-                        c0: 0,
-                        n_ref,
-                    };
-                    normalise_segment(seg, 0, row, r_window, mode, level);
-                }
-            },
-        );
+        let rows = &mut dt[q0 * n_ref..q1 * n_ref];
+        normalise_rows(rows, span, r_window, mode, None, level, n_threads);
         progress(q1, n_query)?;
     }
     if mode.needs_global_min() {
