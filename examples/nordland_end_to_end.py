@@ -38,7 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA, help="folder with summer/ and winter/")
     ap.add_argument("--frames", type=int, default=None, help="use the first N frames of each season")
-    ap.add_argument("--tolerance", type=int, default=2, help="frames of error still counted correct")
+    ap.add_argument("--tolerance", type=int, default=evaluate.DEFAULT_TOLERANCE,
+                    help="frames of error still counted correct")
     ap.add_argument("--out", type=Path, default=None, help="output folder (default: a new temporary one)")
     args = ap.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="seqslam-nordland-"))

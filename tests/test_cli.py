@@ -270,6 +270,52 @@ def test_gt_with_every_maps_source_indices(tmp_path, folders):
     assert m["recall"] == pytest.approx((N // 2 - 4) / (N // 2))  # all but the first ds-1
 
 
+def _write_xy(path: Path, metres: np.ndarray) -> Path:
+    path.write_text("x,y\n" + "".join(f"{x:.3f},0\n" for x in metres))
+    return path
+
+
+def test_gt_positions_give_radius_truth_and_errors_in_metres(tmp_path, folders, route, capsys):
+    ref, qry = folders
+    # 10 m between reference frames; the query's true route positions
+    ref_xy = _write_xy(tmp_path / "ref.csv", np.arange(N) * 10.0)
+    qry_xy = _write_xy(tmp_path / "qry.csv", route.positions * 10.0)
+    out = tmp_path / "out"
+    rc, stdout, _ = _run(["match", ref, qry, "--gt-positions", ref_xy, qry_xy, "--radius", "15",
+                          "--set", "threshold=1e9", "--out", out], capsys)
+    assert rc == 0 and "errors of the matches" in stdout
+    s = _summary(out)
+    m, info = s["metrics"], s["ground_truth"]
+    assert info["format"] == "positions" and info["radius_m"] == 15 and m["tolerance"] == 0
+    idx = np.array([int(r["reference"]) for r in _read_csv(out / "matches.csv")[1]])
+    err = np.abs(idx * 10.0 - route.positions * 10.0)[idx >= 0]
+    assert m["mean_error_m"] == pytest.approx(err.mean(), abs=0.01)
+    assert m["max_error_m"] == pytest.approx(err.max(), abs=0.01)
+    assert m["correct_matches"] == int((err <= 15).sum())
+    # --every keeps the source frames' positions: every second row of the files
+    out2 = tmp_path / "out2"
+    assert _run(["match", ref, ref, "--gt-positions", ref_xy, ref_xy, "--every", "2",
+                 "--set", "ds=5", "--out", out2, "-q"]) == 0
+    assert _summary(out2)["metrics"]["queries_with_truth"] == N // 2
+
+
+@pytest.mark.parametrize("extra, text", [
+    (["--radius", "10"], "--radius and --positions-format need --gt-positions"),
+    (["--gt", "aligned", "--gt-positions", "{r}", "{r}"], "--gt-positions replaces --gt"),
+    (["--gt-positions", "{r}", "{short}"], "has 5 positions, the query has 40 source frames"),
+    (["--gt-positions", "{r}", "{nope}"], "not found"),
+])
+def test_gt_positions_usage_errors(tmp_path, folders, capsys, extra, text):
+    ref, qry = folders
+    files = {"r": _write_xy(tmp_path / "r.csv", np.arange(N) * 10.0),
+             "short": _write_xy(tmp_path / "short.csv", np.arange(5) * 10.0),
+             "nope": tmp_path / "nope.csv"}
+    args = [a.format(**files) for a in extra]
+    rc, _, err = _run(["match", ref, qry, *args, "--out", tmp_path / "o", "-q"], capsys)
+    assert rc == 2 and text in _error_line(err)
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize("content, text", [
     ("query,reference\n0,999\n", "out of range"),
     ("1,2,3,4\n", "columns"),
@@ -651,8 +697,9 @@ def test_nordland_first_300_summer_vs_winter(tmp_path):
 def test_corridor_with_pair_ground_truth(tmp_path):
     corridor = _dataset("corridor")
     out = tmp_path / "corridor"
+    # tolerance 0: the file lists every correct reference (VPR-Bench's convention)
     args = ["match", corridor / "ref", corridor / "query", "--gt",
-            corridor / "ground_truth.csv", "--out", out, "-q"]
+            corridor / "ground_truth.csv", "--tolerance", "0", "--out", out, "-q"]
     assert _run(args) == 0
     s = _summary(out)
     m = s["metrics"]

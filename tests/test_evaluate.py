@@ -271,11 +271,11 @@ def _route(n=60, seed=0):
 def test_centre_error_and_offset(preset):
     ref = _route()
     r = s.match(ref, ref, preset)
-    gt = G.aligned(60, 60, 0)
+    gt = G.aligned(60, 60)
     ok = r.reference_index >= 0
     assert np.all(ev.localisation_error(r, gt, "centre")[ok] == 0)
     # truth shifted by +2 reference frames: every match is 2 frames behind it
-    g2 = G.aligned(60, 60, 0, offset=2)
+    g2 = G.aligned(60, 60, offset=2)
     off = ev.match_offsets(r, g2, "centre")
     fin = np.isfinite(off)
     assert fin.sum() > 40 and np.all(off[fin] == -2)
@@ -307,9 +307,9 @@ def test_recall_at_k_hand_matrix():
         dtype=np.float32,
     )
     gt = G.from_lists([[0], [1], [2]], 5)
-    # ranks of the truth: q0 rank 1, q1 rank 1 (tie with nothing), q2: 0.4 is 4th
-    assert ev.recall_at_k(m, gt, (1, 2, 3, 4)) == {1: 2 / 3, 2: 2 / 3, 3: 2 / 3, 4: 1.0}
-    np.testing.assert_array_equal(ev.frame_ranks(m, gt), [1, 1, 4])
+    # ranks of the truth: q0 rank 1, q1 rank 1 (tie with nothing), q2: 0.4 is 4th (tolerance 0: exact)
+    assert ev.recall_at_k(m, gt, (1, 2, 3, 4), tolerance=0) == {1: 2 / 3, 2: 2 / 3, 3: 2 / 3, 4: 1.0}
+    np.testing.assert_array_equal(ev.frame_ranks(m, gt, tolerance=0), [1, 1, 4])
     np.testing.assert_array_equal(ev.top_k_indices(m, 2)[:, 2], [4, 1])
     # with exclusion 1, the second pick of q2 cannot be row 3 (next to row 4): it is row 1
     np.testing.assert_array_equal(ev.top_k_indices(m, 2, exclude=1)[:, 2], [4, 1])
@@ -323,7 +323,7 @@ def test_sequence_recall_at_1_is_the_accept_all_recall():
     ref = _route(80, 1)
     qry = np.clip(ref.astype(int) + np.random.default_rng(2).integers(-60, 60, ref.shape), 0, 255)
     r = s.match(ref, qry.astype(np.uint8), keep_matrices=True)
-    gt = G.aligned(80, 80, 0)
+    gt = G.aligned(80, 80)
     e = ev.evaluate(r, gt, tolerance=1, ks=(1, 3))
     assert e.recall_at_k[1] == pytest.approx(e.accept_all.recall)
     assert e.recall_at_k[3] >= e.recall_at_k[1]
@@ -347,7 +347,7 @@ def test_known_rank_histogram_and_summary():
 def test_frame_matching_analysis_four_conditions():
     ref = _route(30, 7)
     qry = np.clip(ref.astype(np.int32) // 2 + 40, 0, 255).astype(np.uint8)  # darker, same places
-    gt = G.aligned(30, 30, 0)
+    gt = G.aligned(30, 30)
     fm = ev.frame_matching_analysis(ref, qry, gt, keep_matrices=True)
     assert set(fm.ranks) == set(ev.RANK_CONDITIONS)
     # patch normalisation removes the gain/offset change: every query is rank 1
@@ -372,9 +372,24 @@ def test_correct_mask_dilation():
 def test_nordland_summer_winter(nordland):
     summer, winter = nordland
     r = s.match(summer, winter, keep_matrices=True)
-    gt = G.aligned(len(summer), len(winter), 0)
+    gt = G.aligned(len(summer), len(winter))
     e = ev.evaluate(r, gt, tolerance=2, ks=(1, 5))
     assert e.max_achievable_recall == pytest.approx((3576 - 9) / 3576)
     assert e.recall_at_k[1] == pytest.approx(e.accept_all.recall)
     assert 0.5 < e.auc < e.max_achievable_recall
     assert e.recall_at_100p.precision == 1.0 and e.recall_at_100p.recall > 0.3
+
+
+def test_one_default_tolerance():
+    # 2 frames for truth given as indices, 0 for truth from positions (the radius is one)
+    idx = np.array([0, 3, 6, 9])
+    gt = G.aligned(12, 4, velocity=2.0)  # query q is reference 2q: errors 0, 1, 2, 3
+    assert ev.DEFAULT_TOLERANCE == 2 and ev.resolve_tolerance(gt) == 2
+    np.testing.assert_array_equal(ev.correct_matches(idx, gt), [True, True, True, False])
+    np.testing.assert_array_equal(ev.correct_matches(idx, gt, tolerance=0), [True, False, False, False])
+    xy = np.column_stack([np.arange(12.0) * 10, np.zeros(12)])
+    gp = G.from_positions(xy, xy[::2][:4], radius=5.0)  # 10 m per reference frame
+    assert ev.resolve_tolerance(gp) == 0
+    np.testing.assert_array_equal(ev.correct_matches(idx, gp), [True, False, False, False])
+    with pytest.raises(ValueError, match="tolerance"):
+        ev.resolve_tolerance(gt, -1)

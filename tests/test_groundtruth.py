@@ -89,21 +89,17 @@ def test_groundtruth_validation():
 
 
 def test_aligned():
-    gt = aligned(10, 12, 2)
-    assert refs(gt, 0) == [0, 1, 2]
-    assert refs(gt, 5) == [3, 4, 5, 6, 7]
-    assert refs(gt, 10) == [8, 9]  # clipped band
-    assert refs(gt, 11) == [9]
-    assert aligned(10, 13, 2).has_truth(11) and not aligned(10, 13, 2).has_truth(12)
-    assert refs(aligned(5, 5, 0), 3) == [3]
-    half = aligned(10, 20, 0, velocity=0.5)  # reference advances 0.5 per query frame
+    gt = aligned(10, 12)
+    assert refs(gt, 0) == [0] and refs(gt, 5) == [5] and refs(gt, 9) == [9]
+    assert not gt.has_truth(10) and not gt.has_truth(11)  # beyond the reference traverse
+    half = aligned(10, 20, velocity=0.5)  # reference advances 0.5 per query frame
     assert [int(half.references[q][0]) for q in range(6)] == [0, 1, 1, 2, 2, 3]  # half up
-    off = aligned(10, 5, 1, offset=3)
-    assert refs(off, 0) == [2, 3, 4]
-    with pytest.raises(ValueError, match="tolerance"):
-        aligned(5, 5, -1)
+    off = aligned(10, 5, offset=3)
+    assert refs(off, 0) == [3]
+    with pytest.raises(TypeError):
+        aligned(5, 5, 1)  # the tolerance is an argument of the evaluation, not of the truth
     with pytest.raises(ValueError, match="velocity"):
-        aligned(5, 5, 1, velocity=0)
+        aligned(5, 5, velocity=0)
 
 
 # ---------------------------------------------------------------------------------------
@@ -121,8 +117,8 @@ def test_correspondences_interpolation_array():
     assert refs(gt, 13) == [21]  # 20.5 -> 21 (half up)
     assert refs(gt, 14) == [21]
     assert not gt.has_truth(15)  # after the last pair
-    wide = from_correspondences([[0, 0], [4, 4]], 10, 5, tolerance=1)
-    assert refs(wide, 0) == [0, 1] and refs(wide, 2) == [1, 2, 3]
+    diag = from_correspondences([[0, 0], [4, 4]], 10, 5)
+    assert [refs(diag, q) for q in range(5)] == [[0], [1], [2], [3], [4]]
 
 
 def test_correspondences_csv_unsorted_header_one_based(tmp_path):
@@ -164,8 +160,6 @@ def test_csv_oss2_three_columns_one_based(tmp_path):
     assert refs(gt, 0) == [0, 1, 2]
     assert refs(gt, 2) == [4, 8, 9]  # two rows united; band clipped at the end
     assert not gt.has_truth(1) and not gt.has_truth(3)
-    with pytest.raises(ValueError, match="tolerance"):
-        from_csv(f, 10, 4, one_based=True, tolerance=1)
 
 
 def test_csv_oss2_zero_based_hint(tmp_path):
@@ -178,8 +172,6 @@ def test_csv_pair_list_with_header(tmp_path):
     f = _write(tmp_path / "pairs.csv", "query,reference\n0,0\n0,1\n2,3\n")
     gt = from_csv(f, 5, 3)
     assert refs(gt, 0) == [0, 1] and not gt.has_truth(1) and refs(gt, 2) == [3]
-    gt2 = from_csv(f, 5, 3, tolerance=1)
-    assert refs(gt2, 0) == [0, 1, 2] and refs(gt2, 2) == [2, 3, 4]
 
 
 @pytest.mark.parametrize(
@@ -273,8 +265,6 @@ def test_lists_sequence_mapping_one_based():
     assert gm == gt
     g1 = from_lists({1: [1, 2], 4: [5]}, 5, 4, one_based=True)
     assert g1 == gt
-    gt_tol = from_lists([[2]], 5, tolerance=1)
-    assert refs(gt_tol, 0) == [1, 2, 3]
 
 
 def test_lists_errors():
@@ -323,9 +313,9 @@ def test_representations_agree(t, data):
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.integers(2, 40), st.integers(2, 40), st.integers(0, 3))
-def test_csv_pairs_round_trip(tmp_path_factory, n_ref, n_q, tol):
-    gt = aligned(n_ref, n_q, tol)
+@given(st.integers(2, 40), st.integers(2, 40), st.integers(-1, 1))
+def test_csv_pairs_round_trip(tmp_path_factory, n_ref, n_q, offset):
+    gt = aligned(n_ref, n_q, offset=offset)
     f = tmp_path_factory.mktemp("rt") / "pairs.csv"
     lines = ["query,reference"] + [f"{q},{r}" for q, r in gt.pairs().tolist()]
     f.write_text("\n".join(lines) + "\n")

@@ -23,7 +23,7 @@ def tiny():
     ref = rng.integers(0, 256, (40, 16, 32), dtype=np.uint8)
     qry = np.clip(ref.astype(int) + rng.integers(-40, 40, ref.shape), 0, 255).astype(np.uint8)
     r = s.match(ref, qry, keep_matrices=True)
-    gt = G.aligned(40, 40, 0)
+    gt = G.aligned(40, 40)
     return ref, qry, r, gt
 
 

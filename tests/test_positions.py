@@ -219,3 +219,27 @@ def test_loaders_fuzz(tmp_path, kind):
             assert got.shape[0] == len(lines) - 1 and (text == "" or text.startswith("#")), bad
             np.testing.assert_array_equal(got, clean[keep])
     assert refused > 100
+
+
+def test_load_pair_detects_the_format_and_shares_one_frame(tmp_path):
+    rng = np.random.default_rng(3)
+    for kind, text in (("kitti", _kitti_text), ("xy", _xy_text), ("gps", _gps_text)):
+        a, b = tmp_path / f"a_{kind}.txt", tmp_path / f"b_{kind}.txt"
+        for path, n in ((a, 6), (b, 4)):
+            lines, header = text(rng, n)
+            path.write_text("\n".join(([header] if header else []) + lines) + "\n")
+        assert P.detect_format(a) == kind
+        ra, rb = P.load_pair(a, b)
+        assert ra.shape == (6, 2) and rb.shape == (4, 2)
+        if kind == "gps":  # both projected about the reference's first position
+            la, lb = P.load_gps_csv(a), P.load_gps_csv(b)
+            np.testing.assert_array_equal(ra, P.gps_to_local(la, origin=la[0]))
+            np.testing.assert_array_equal(rb, P.gps_to_local(lb, origin=la[0]))
+        else:
+            np.testing.assert_array_equal(ra, (P.load_kitti_poses if kind == "kitti" else P.load_xy_csv)(a))
+    with pytest.raises(ValueError, match=r"b_xy\.txt.*'xy'.*a_kitti\.txt.*'kitti'"):
+        P.load_pair(tmp_path / "a_kitti.txt", tmp_path / "b_xy.txt")
+    with pytest.raises(ValueError, match="format"):
+        P.load_pair(tmp_path / "a_xy.txt", tmp_path / "b_xy.txt", format="utm")
+    with pytest.raises(FileNotFoundError):
+        P.load_pair(tmp_path / "nope.txt", tmp_path / "b_xy.txt")

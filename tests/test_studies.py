@@ -262,7 +262,7 @@ def test_sweep_end_to_end(folders, tmp_path, param, values, stage):
     a = load_folder(ref, Preprocess(size=size), progress=False).frames
     b = load_folder(qry, Preprocess(size=size), progress=False).frames
     r = s.match(a, b, params=s.Params.from_dict(last["params"]))
-    e = ev.evaluate(r, G.aligned(40, 40, 0), tolerance=1)
+    e = ev.evaluate(r, G.aligned(40, 40), tolerance=1)
     assert last["evaluation"]["auc"] == pytest.approx(e.auc)
     assert last["evaluation"]["recall_at_100p"]["recall"] == pytest.approx(e.recall_at_100p.recall)
 

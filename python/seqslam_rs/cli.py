@@ -39,7 +39,9 @@ from typing import Any
 
 import numpy as np
 
+from .evaluate import DEFAULT_TOLERANCE, localisation_error, resolve_tolerance
 from .params import MAX_INT, MAX_THREADS, PRESETS, Params, resolve_simd, resolve_threads
+from .positions import FORMATS
 from .result import MatchResult, fresh_dir, replace_dir
 
 __all__ = [
@@ -127,16 +129,21 @@ TOML and exits; docs/algorithm.md defines every field.
 ground truth (--gt): "aligned" (query i is reference i, e.g. Nordland), a CSV of
 query,reference pairs (e.g. VPR-Bench Corridor) or OpenSeqSLAM2 query,reference,tolerance
 rows, sparse correspondences (--gt-format correspondences, interpolated) or a .npy/.npz
-matrix [n_reference, n_query]. A match is correct when it lies within --tolerance
-reference frames of a correct reference (default 2 for aligned, else 0: files carry
-their own bands). precision = correct matches / matches; recall = correct matches /
-queries with ground truth; fraction_correct_with_sequence = correct best matches / queries
-with a full sequence (ignores the threshold). With --every or --skip-bad, the indices of
+matrix [n_reference, n_query]; or positions (--gt-positions REF_FILE QUERY_FILE: KITTI
+poses, GPS latitude/longitude or x,y metres, one row per source frame), where the correct
+references of a query lie within --radius metres (default 25) and errors are reported in
+metres too. A match is correct when it lies within --tolerance reference frames of a
+correct reference (default 2 frames, 0 with --gt-positions: the radius is the tolerance;
+seqslam_rs.evaluate.DEFAULT_TOLERANCE is the one default). precision = correct matches /
+matches; recall = correct matches / queries with ground truth;
+fraction_correct_with_sequence = correct best matches / queries with a full sequence
+(ignores the threshold). With --every or --skip-bad, the indices of
 the file refer to the source frames and are mapped onto the loaded ones.
 
 examples:
   {PROG} match summer/ winter/ --gt aligned --tolerance 2 --out nordland
   {PROG} match corridor/ref corridor/query --gt corridor/ground_truth.csv --out corridor
+  {PROG} match day/ night/ --gt-positions day_gps.csv night_gps.csv --radius 25 --out run2
   {PROG} match day.mp4 night.mp4 --every 5 --crop 0,0,1280,600 --size 64x32 --out run1
   {PROG} match "ref/*.png" "qry/*.png" --preset openseqslam --set ds=20 --out run2
   {PROG} match ref/ qry/ --config params.toml --set vmax=1.3 --skip-bad --out run3
@@ -216,13 +223,37 @@ def _gt_arguments(p: argparse.ArgumentParser) -> None:
                     ".npy/.npz, else csv")
     gt.add_argument("--gt-one-based", action="store_true",
                     help="the file's indices are 1-based (MATLAB, OpenSeqSLAM2)")
+    gt.add_argument("--gt-positions", nargs=2, metavar=("REF_FILE", "QUERY_FILE"),
+                    help="ground truth from the positions of every source frame of each "
+                    "traverse (KITTI poses, GPS CSV or x,y CSV)")
+    gt.add_argument("--positions-format", choices=FORMATS, default="auto",
+                    help="format of the --gt-positions files (default: detected)")
+    gt.add_argument("--radius", type=_positive_metres, metavar="M",
+                    help="with --gt-positions: references within M metres are correct "
+                    "(default 25)")
     gt.add_argument("--tolerance", type=_int_at_least(0), metavar="N",
                     help="frames either side of a correct reference still counted correct "
-                    "(default 2 for aligned, else 0)")
+                    f"(default {DEFAULT_TOLERANCE}, 0 with --gt-positions)")
+
+
+def _has_gt(args: argparse.Namespace) -> bool:
+    """The command was given ground truth (--gt or --gt-positions)."""
+    return args.gt is not None or args.gt_positions is not None
 
 
 def _check_gt_args(args: argparse.Namespace) -> None:
     """Completes and checks the ground-truth options before any work (UsageError)."""
+    if args.gt_positions is not None:
+        if args.gt is not None or args.gt_format != "auto":
+            raise UsageError("--gt-positions replaces --gt and --gt-format: give one of them")
+        for name in args.gt_positions:
+            if not os.path.isfile(os.path.expanduser(name)):
+                what = "is not a regular file" if os.path.exists(os.path.expanduser(name)) else "not found"
+                raise UsageError(f"--gt-positions: position file {name} {what}")
+        args.gt_positions = [os.path.expanduser(n) for n in args.gt_positions]
+        return
+    if args.radius is not None or args.positions_format != "auto":
+        raise UsageError("--radius and --positions-format need --gt-positions REF_FILE QUERY_FILE")
     if args.gt is None and (args.gt_format != "auto" or args.tolerance is not None):
         if args.gt_format == "aligned":
             args.gt = "aligned"
@@ -235,6 +266,17 @@ def _check_gt_args(args: argparse.Namespace) -> None:
         args.gt = os.path.expanduser(args.gt)
     if args.gt_format == "aligned" and args.gt not in (None, "aligned"):
         raise UsageError('--gt-format aligned takes no file: use --gt aligned')
+
+
+def _positive_metres(text: str) -> float:
+    """argparse type: a finite number of metres > 0."""
+    try:
+        x = float(text)
+    except ValueError:
+        x = math.nan
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"expected a number of metres > 0, got {text!r}")
+    return x
 
 
 def _positive_seconds(text: str) -> float:
@@ -583,9 +625,42 @@ def _source_positions(spec: str | None, traverse: Any, every: int) -> tuple[np.n
     return np.asarray([index[x] for x in names], dtype=np.int64), len(all_names)
 
 
+def _positions_truth(args: argparse.Namespace, ref: Any, qry: Any) -> tuple[Any, dict]:
+    """Ground truth from --gt-positions: rows of the files are source frames."""
+    from . import groundtruth as G
+    from .positions import load_pair
+
+    pos_r, n_r = _source_positions(args.reference, ref, args.every)
+    pos_q, n_q = _source_positions(args.query, qry, args.every)
+    ref_file, qry_file = args.gt_positions
+    try:
+        ref_xy, qry_xy = load_pair(ref_file, qry_file, args.positions_format)
+    except (ValueError, OSError) as e:
+        raise UsageError(f"--gt-positions: {e}") from e
+    for name, xy, n, role in ((ref_file, ref_xy, n_r, "reference"), (qry_file, qry_xy, n_q, "query")):
+        if len(xy) != n:
+            raise UsageError(f"--gt-positions: {name} has {len(xy)} positions, the {role} has "
+                             f"{n} source frames (one row per source frame expected)")
+    radius = 25.0 if args.radius is None else args.radius
+    gt = G.from_positions(ref_xy[pos_r], qry_xy[pos_q], radius=radius)
+    tol = resolve_tolerance(gt, args.tolerance)
+    info = {
+        "source": [ref_file, qry_file],
+        "format": "positions",
+        "positions_format": args.positions_format,
+        "radius_m": radius,
+        "tolerance": tol,
+        "one_based": False,
+        "queries_with_truth": int(gt.n_with_truth),
+    }
+    return (gt, tol), info
+
+
 def _load_ground_truth(args: argparse.Namespace, ref: Any, qry: Any) -> tuple[Any, dict]:
     from . import groundtruth as G
 
+    if getattr(args, "gt_positions", None) is not None:
+        return _positions_truth(args, ref, qry)
     fmt = args.gt_format
     spec = args.gt
     if fmt == "auto":
@@ -595,7 +670,6 @@ def _load_ground_truth(args: argparse.Namespace, ref: Any, qry: Any) -> tuple[An
             fmt = "matrix"
         else:
             fmt = "csv"
-    tol = args.tolerance if args.tolerance is not None else (2 if fmt == "aligned" else 0)
     pos_r, n_r = _source_positions(args.reference, ref, args.every)
     pos_q, n_q = _source_positions(args.query, qry, args.every)
     try:
@@ -620,6 +694,7 @@ def _load_ground_truth(args: argparse.Namespace, ref: Any, qry: Any) -> tuple[An
             for pq in pos_q
         ]
         gt = G.GroundTruth(refs, len(ref), len(qry), source=src.source)
+    tol = resolve_tolerance(gt, args.tolerance)
     info = {
         "source": spec if fmt != "aligned" else "aligned",
         "format": fmt,
@@ -635,18 +710,21 @@ def _load_ground_truth(args: argparse.Namespace, ref: Any, qry: Any) -> tuple[An
 # ---------------------------------------------------------------------------------------
 
 
-def summary_metrics(result: MatchResult, gt: Any, tolerance: int = 0) -> dict[str, Any]:
+def summary_metrics(result: MatchResult, gt: Any, tolerance: float | None = None) -> dict[str, Any]:
     """Single-match metrics of ``result`` against the ground truth ``gt``.
 
     A query's match is correct when its reference lies within ``tolerance`` frames of a
-    correct reference (``gt.nearest(q, r) <= tolerance``).
+    correct reference (``gt.nearest(q, r) <= tolerance``; default
+    :func:`seqslam_rs.evaluate.resolve_tolerance`).
 
     Returns a dict: ``tolerance``, ``queries``, ``queries_with_truth``,
     ``queries_with_sequence``, ``matched`` (all matched queries), ``matched_with_truth``,
     ``correct_matches``, ``precision`` (correct matches / matched; ``None`` when nothing is
     matched), ``recall`` (correct matches / queries with truth), ``correct_with_sequence``
     and ``fraction_correct_with_sequence`` (correct best matches, matched or not / queries
-    with a full sequence).
+    with a full sequence). With positions in ``gt`` also ``mean_error_m``,
+    ``median_error_m`` and ``max_error_m``: distances between the query's and its matched
+    reference's positions over the matched queries with truth (``None`` when there are none).
     """
     idx = np.asarray(result.reference_index)
     matched = np.asarray(result.matched, dtype=bool)
@@ -656,6 +734,7 @@ def summary_metrics(result: MatchResult, gt: Any, tolerance: int = 0) -> dict[st
             f"the ground truth is for {gt.n_reference} reference x {gt.n_query} query frames, "
             f"the result for {result.n_reference} x {m}"
         )
+    tolerance = resolve_tolerance(gt, tolerance)
     has_seq = idx >= 0
     has_truth = np.array([r.size > 0 for r in gt.references], dtype=bool)
     correct = np.zeros(m, dtype=bool)
@@ -665,8 +744,13 @@ def summary_metrics(result: MatchResult, gt: Any, tolerance: int = 0) -> dict[st
     n_truth = int(has_truth.sum())
     n_seq = int(has_seq.sum())
     tp = int((correct & matched).sum())
+    metres: dict[str, float | None] = {}
+    if gt.has_positions:
+        err = localisation_error(idx, gt, metres=True)[matched & has_truth & has_seq]
+        for key, f in (("mean_error_m", np.mean), ("median_error_m", np.median), ("max_error_m", np.max)):
+            metres[key] = float(f(err)) if err.size else None
     return {
-        "tolerance": int(tolerance),
+        "tolerance": tolerance,
         "queries": m,
         "queries_with_truth": n_truth,
         "queries_with_sequence": n_seq,
@@ -677,6 +761,7 @@ def summary_metrics(result: MatchResult, gt: Any, tolerance: int = 0) -> dict[st
         "recall": tp / n_truth if n_truth else None,
         "correct_with_sequence": int(correct.sum()),
         "fraction_correct_with_sequence": int(correct.sum()) / n_seq if n_seq else None,
+        **metres,
     }
 
 
@@ -1004,7 +1089,7 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
         summary["params"] = params.to_dict()
 
     gt_pair, gt_info = (None, None)
-    if args.gt is not None:
+    if _has_gt(args):
         gt_pair, gt_info = _load_ground_truth(args, ref, qry)
 
     t = time.perf_counter()
@@ -1127,9 +1212,12 @@ def _report_match(out: Path, ref: Any, qry: Any, summary: dict, t_match: float) 
           f"sequence) in {t_match:.2f} s")
     m = summary.get("metrics")
     if m:
-        print(f"ground truth (+-{m['tolerance']} frames, {m['queries_with_truth']} queries): "
+        print(f"ground truth (+-{m['tolerance']:g} frames, {m['queries_with_truth']} queries): "
               f"precision {_pct(m['precision'])}, recall {_pct(m['recall'])}, "
               f"correct with a sequence {_pct(m['fraction_correct_with_sequence'])}")
+        if m.get("mean_error_m") is not None:
+            print(f"errors of the matches: mean {m['mean_error_m']:.1f} m, median "
+                  f"{m['median_error_m']:.1f} m, max {m['max_error_m']:.1f} m")
     print(f"wrote {out}")
 
 

@@ -22,7 +22,9 @@ Per query ``j`` with a match (``reference_index[j] >= 0``):
   match.
   The functions here default to ``position="reported"`` (they also take plain index
   arrays); the studies (:mod:`seqslam_rs.studies`) default to ``"centre"``.
-* **correct**: error ``<= tolerance`` frames (or ``<= tolerance_m`` metres).
+* **correct**: error ``<= tolerance`` frames (or ``<= tolerance_m`` metres). Every function
+  here, every command and every study defaults to :data:`DEFAULT_TOLERANCE` (2 frames), or
+  0 for ground truth from positions (:func:`resolve_tolerance`).
 
 Precision-recall sweeps a decision threshold ``t`` over a statistic (``score`` or
 ``ratio``): a query is *accepted* when it has a match and ``statistic < t``. Accepted
@@ -62,6 +64,7 @@ from .params import Params
 from .result import MatchResult
 
 __all__ = [
+    "DEFAULT_TOLERANCE",
     "DENOMINATORS",
     "STATISTICS",
     "POSITIONS",
@@ -70,6 +73,7 @@ __all__ = [
     "PRCurve",
     "Evaluation",
     "FrameMatching",
+    "resolve_tolerance",
     "recall_denominator",
     "signed_offsets",
     "match_offsets",
@@ -95,6 +99,14 @@ __all__ = [
     "raw_templates",
     "frame_matching_analysis",
 ]
+
+#: Frames either side of a correct reference that still count as correct: the default of
+#: every function, command and study of seqslam_rs (``tolerance=None``, no ``--tolerance``)
+#: for ground truth given as frame indices (2 frames is the usual convention for
+#: index-aligned routes such as Nordland). Truth from positions (references within a radius)
+#: is a tolerance already, so there the default is 0. Set it with ``tolerance=`` /
+#: ``--tolerance``; the ground-truth constructors take none.
+DEFAULT_TOLERANCE: int = 2
 
 #: Recall denominators: every query, or the queries that have ground truth.
 DENOMINATORS: tuple[str, ...] = ("with_truth", "all")
@@ -128,6 +140,17 @@ def _nonneg(name: str, value: float | None) -> float | None:
     v = float(value)
     if not math.isfinite(v) or v < 0:
         raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+    return v
+
+
+def resolve_tolerance(gt: GroundTruth, tolerance: float | None = None) -> float:
+    """The tolerance in frames used against ``gt``: ``tolerance`` when given (finite,
+    >= 0), else :data:`DEFAULT_TOLERANCE`, or 0 when ``gt`` comes from positions (its radius
+    is the tolerance)."""
+    if tolerance is None:
+        return 0.0 if gt.has_positions else float(DEFAULT_TOLERANCE)
+    v = _nonneg("tolerance", tolerance)
+    assert v is not None
     return v
 
 
@@ -321,7 +344,7 @@ def localisation_error(
 def correct_matches(
     result: MatchResult | np.ndarray | Sequence[int],
     gt: GroundTruth,
-    tolerance: float = 0,
+    tolerance: float | None = None,
     *,
     tolerance_m: float | None = None,
     metres_per_frame: float | None = None,
@@ -331,7 +354,7 @@ def correct_matches(
     frames, or ``<= tolerance_m`` metres when that is given (then ``tolerance`` is ignored;
     metres as :func:`localisation_error` computes them: from the positions of a ground
     truth that has them, else frames x ``metres_per_frame`` or ``gt.metres_per_frame``)."""
-    tol = _nonneg("tolerance", tolerance)
+    tol = resolve_tolerance(gt, tolerance)
     tol_m = _nonneg("tolerance_m", tolerance_m)
     if tol_m is not None:
         if not gt.has_positions and _mpf(gt, metres_per_frame) is None:
@@ -517,7 +540,7 @@ def precision_recall(
     result: MatchResult,
     gt: GroundTruth,
     *,
-    tolerance: float = 0,
+    tolerance: float | None = None,
     statistic: str | None = None,
     denominator: str = "with_truth",
     position: str = "reported",
@@ -740,7 +763,7 @@ def evaluate(
     result: MatchResult,
     gt: GroundTruth,
     *,
-    tolerance: float = 0,
+    tolerance: float | None = None,
     large_error: float | None = None,
     statistic: str | None = None,
     denominator: str = "with_truth",
@@ -753,7 +776,8 @@ def evaluate(
     Args:
         result: a :class:`MatchResult` (with ``keep_matrices=True`` if ``ks`` is given).
         gt: the ground truth, ``gt.n_query == len(result)``.
-        tolerance: a match is correct when its error is ``<= tolerance`` frames.
+        tolerance: a match is correct when its error is ``<= tolerance`` frames (default
+            :func:`resolve_tolerance`: 2 frames, 0 for truth from positions).
         large_error: an error ``> large_error`` frames is "large" (default ``tolerance``).
         statistic: ``"score"`` or ``"ratio"`` (default ``result.params.criterion``).
         denominator: ``"with_truth"`` or ``"all"`` (see the module docstring).
@@ -764,7 +788,7 @@ def evaluate(
             anchors (:func:`sequence_recall_at_k`, on ``result.normalised``) and
             ``recall_at_k_single`` over the K best single images (``result.difference``).
     """
-    tol = _nonneg("tolerance", tolerance)
+    tol = resolve_tolerance(gt, tolerance)
     assert tol is not None
     large = tol if large_error is None else _nonneg("large_error", large_error)
     assert large is not None
@@ -833,10 +857,10 @@ def evaluate(
 # ---------------------------------------------------------------------------------------
 
 
-def correct_mask(gt: GroundTruth, tolerance: int = 0) -> np.ndarray:
+def correct_mask(gt: GroundTruth, tolerance: int | None = None) -> np.ndarray:
     """bool ``[N, M]`` (rows = reference): True where reference ``i`` is within
     ``tolerance`` frames of a correct reference of query ``j``."""
-    tol = int(_nonneg("tolerance", tolerance) or 0)
+    tol = int(resolve_tolerance(gt, tolerance))
     m = gt.as_matrix()
     if tol == 0:
         return m
@@ -932,7 +956,7 @@ def recall_at_k(
     gt: GroundTruth,
     ks: Sequence[int] = (1, 5, 10),
     *,
-    tolerance: float = 0,
+    tolerance: float | None = None,
     exclude: int = 0,
     denominator: str = "with_truth",
 ) -> dict[int, float]:
@@ -945,7 +969,7 @@ def recall_at_k(
     ks = [int(k) for k in ks]
     if not ks or min(ks) < 1:
         raise ValueError(f"ks: expected integers >= 1, got {ks}")
-    tol = _nonneg("tolerance", tolerance)
+    tol = resolve_tolerance(gt, tolerance)
     top = top_k_indices(a, max(ks), exclude)
     return _recall_from_top(top, gt, ks, tol or 0.0, denominator)
 
@@ -955,7 +979,7 @@ def sequence_recall_at_k(
     gt: GroundTruth,
     ks: Sequence[int] = (1, 5, 10),
     *,
-    tolerance: float = 0,
+    tolerance: float | None = None,
     denominator: str = "with_truth",
 ) -> dict[int, float]:
     """Recall@K of sequence matching: the K best distinct anchors of every query by
@@ -974,7 +998,7 @@ def sequence_recall_at_k(
     s = sequence_scores(result.normalised, result.params)
     top = top_k_indices(s, max(ks), result.params.r_exclude // 2)
     rep = int(trajectories(result.params)["report_offset"])
-    tol = _nonneg("tolerance", tolerance)
+    tol = resolve_tolerance(gt, tolerance)
     return _recall_from_top(top, gt, ks, tol or 0.0, denominator, offset=rep)
 
 
@@ -983,7 +1007,7 @@ def sequence_recall_at_k(
 # ---------------------------------------------------------------------------------------
 
 
-def frame_ranks(matrix: np.ndarray, gt: GroundTruth, tolerance: int = 0) -> np.ndarray:
+def frame_ranks(matrix: np.ndarray, gt: GroundTruth, tolerance: int | None = None) -> np.ndarray:
     """Rank of the true reference of every query in a difference matrix ``[N, M]``
     (lower = more similar): ``1 +`` the number of references strictly more similar than the
     most similar correct one (correct = within ``tolerance`` frames of the truth), so rank 1
@@ -991,7 +1015,7 @@ def frame_ranks(matrix: np.ndarray, gt: GroundTruth, tolerance: int = 0) -> np.n
     the query has no truth."""
     a = np.asarray(matrix, dtype=np.float32)
     _check_gt(gt, a.shape[1], a.shape[0])
-    mask = correct_mask(gt, int(tolerance))
+    mask = correct_mask(gt, tolerance)
     best = np.where(mask, a, np.inf).min(axis=0)
     ranks = 1 + (a < best[None, :]).sum(axis=0)
     return np.where(mask.any(axis=0), ranks, 0).astype(np.int64)
@@ -1083,7 +1107,7 @@ def frame_matching_analysis(
     gt: GroundTruth,
     *,
     params: Params | None = None,
-    tolerance: int = 0,
+    tolerance: int | None = None,
     keep_matrices: bool = False,
     fractions: Sequence[float] = (0.1, 0.2, 0.5),
 ) -> FrameMatching:
@@ -1124,6 +1148,6 @@ def frame_matching_analysis(
         summary=summary,
         n_reference=n,
         params=p,
-        tolerance=int(tolerance),
+        tolerance=int(resolve_tolerance(gt, tolerance)),
         matrices=mats if keep_matrices else None,
     )

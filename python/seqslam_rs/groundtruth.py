@@ -25,8 +25,8 @@ difference matrix: bool ``[n_reference, n_query]``, rows = reference, columns = 
 Loaders (all validate indices against the traverse lengths; errors from files name the
 file and line):
 
-* :func:`aligned` - index-aligned traverses (query ``i`` ~ reference ``i``), with a
-  tolerance band (and optionally a constant velocity ratio / offset);
+* :func:`aligned` - index-aligned traverses (query ``i`` ~ reference ``i``, optionally
+  with a constant velocity ratio / offset);
 * :func:`from_correspondences` - sparse hand-picked ``(query, reference)`` pairs,
   linearly interpolated in between (paper section IV.D);
 * :func:`from_csv` - OpenSeqSLAM2 ``query,reference,tolerance`` rows or a list of all
@@ -34,6 +34,11 @@ file and line):
 * :func:`from_matrix` - a dense ``[n_reference, n_query]`` bool or 0/0.5/1 matrix;
 * :func:`from_lists` - per-query lists of correct references;
 * :func:`from_positions` - every reference within a radius of the query's position.
+
+Every constructor gives the exact truth; the tolerance (frames either side of a correct
+reference still counted correct) is set in one place, when matches are evaluated:
+``tolerance=`` of :mod:`seqslam_rs.evaluate` (and ``--tolerance`` of the commands), default
+:data:`seqslam_rs.evaluate.DEFAULT_TOLERANCE` = 2 frames, 0 for truth from positions.
 """
 
 from __future__ import annotations
@@ -62,12 +67,6 @@ PathLike = Union[str, "os.PathLike[str]"]
 def _check_count(name: str, v) -> int:
     if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 1:
         raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-    return int(v)
-
-
-def _check_tolerance(v) -> int:
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 0:
-        raise ValueError(f"tolerance must be an integer >= 0 (frames), got {v!r}")
     return int(v)
 
 
@@ -392,18 +391,17 @@ def _from_bands(
 def aligned(
     n_reference: int,
     n_query: int,
-    tolerance: int = 0,
     *,
     velocity: float = 1.0,
     offset: float = 0.0,
     metres_per_frame: float | None = None,
 ) -> GroundTruth:
-    """Truth for index-aligned traverses: query ``i`` matches references
-    ``c - tolerance .. c + tolerance`` with ``c = i`` (0-based, clipped to the reference
-    traverse; a query whose whole band falls outside has no truth).
+    """Truth for index-aligned traverses: query ``i`` matches reference ``c = i`` (0-based;
+    a query whose ``c`` falls outside the reference traverse has no truth).
 
     Frame-synchronised recordings such as Nordland (same file name = same place) use
-    this with a tolerance of a few frames.
+    this; the tolerance of a few frames is applied when matches are evaluated
+    (``seqslam_rs.evaluate``, default 2 frames).
 
     Generalisation: ``c = round_half_up(offset + velocity * i)``, for traverses at a
     constant velocity ratio (``velocity`` reference frames per query frame, see
@@ -412,7 +410,6 @@ def aligned(
     """
     n_reference = _check_count("n_reference", n_reference)
     n_query = _check_count("n_query", n_query)
-    tol = _check_tolerance(tolerance)
     v = float(velocity)
     if not math.isfinite(v) or v <= 0:
         raise ValueError(f"velocity must be a positive number, got {velocity!r}")
@@ -423,9 +420,9 @@ def aligned(
     return _from_bands(
         n_reference,
         n_query,
-        ((q, c - tol, c + tol) for q, c in enumerate(centres)),
+        ((q, c, c) for q, c in enumerate(centres)),
         _check_mpf(metres_per_frame),
-        f"aligned(tolerance={tol}, velocity={v:g}, offset={off:g})",
+        f"aligned(velocity={v:g}, offset={off:g})",
     )
 
 
@@ -633,7 +630,6 @@ def from_csv(
     n_query: int,
     *,
     one_based: bool = False,
-    tolerance: int = 0,
     metres_per_frame: float | None = None,
 ) -> GroundTruth:
     """Load ground truth from a CSV file, auto-detecting the format.
@@ -644,12 +640,10 @@ def from_csv(
 
     * **3 columns - OpenSeqSLAM2** ``query,reference,tolerance`` rows: query ``q``
       matches references ``reference - tolerance .. reference + tolerance`` (clipped to
-      the traverse); several rows for one query are united. The ``tolerance`` argument
-      must be 0 (each row carries its own).
+      the traverse); several rows for one query are united.
     * **2 columns - pair list** ``query,reference``: one row per correct pair, e.g. the
       VPR-Bench Corridor file (header ``query,reference``, each query listed with its
-      3-5 neighbouring references). Every pair is widened by ``tolerance`` frames
-      (default 0). For SPARSE pairs to interpolate between, use
+      3-5 neighbouring references). For SPARSE pairs to interpolate between, use
       :func:`from_correspondences` instead.
 
     Parameters
@@ -661,8 +655,6 @@ def from_csv(
         ``False`` (default): indices in the file are 0-based (Python, VPR-Bench).
         ``True``: 1-based, as written by MATLAB tools such as OpenSeqSLAM2 (its sample
         ``sample_ground_truth.csv`` starts ``1,1,15``); 1 is subtracted on reading.
-    tolerance : int
-        Extra band for pair lists (frames, >= 0).
     metres_per_frame : float, optional
         Stored on the result.
 
@@ -673,17 +665,10 @@ def from_csv(
     """
     n_reference = _check_count("n_reference", n_reference)
     n_query = _check_count("n_query", n_query)
-    tol = _check_tolerance(tolerance)
     rows, src = _load_pairs_source(os.fspath(path), n_reference, n_query, bool(one_based), (2, 3))
-    three = rows[0][3] is not None
-    if three and tol:
-        raise ValueError(
-            f"{src}: the file has a tolerance column (OpenSeqSLAM2 format); do not also "
-            f"pass tolerance={tol}"
-        )
     bands = []
     for _, q, r, t in rows:
-        half = t if t is not None else tol
+        half = t or 0
         bands.append((q, r - half, r + half))
     return _from_bands(n_reference, n_query, bands, _check_mpf(metres_per_frame), src)
 
@@ -692,7 +677,6 @@ def from_correspondences(
     source,
     n_reference: int,
     n_query: int,
-    tolerance: int = 0,
     *,
     one_based: bool = False,
     metres_per_frame: float | None = None,
@@ -701,9 +685,8 @@ def from_correspondences(
 
     Given pairs ``(q_a, r_a)``, ``(q_b, r_b)`` with consecutive query indices
     ``q_a < q_b`` (after sorting by query), every query ``q_a <= q <= q_b`` gets the
-    centre ``c = round_half_up(r_a + (r_b - r_a) * (q - q_a) / (q_b - q_a))`` and the
-    references ``c - tolerance .. c + tolerance`` (clipped to the traverse), as in the
-    paper (section IV.D: frame correspondences picked by hand, interpolated in
+    correct reference ``c = round_half_up(r_a + (r_b - r_a) * (q - q_a) / (q_b - q_a))``, as
+    in the paper (section IV.D: frame correspondences picked by hand, interpolated in
     between). Queries before the first or after the last pair have NO truth.
 
     Parameters
@@ -713,8 +696,6 @@ def from_correspondences(
         named; ``#`` comments), or an int array ``[K, 2]`` of (query, reference) rows.
     n_reference, n_query : int
         Traverse lengths (indices are validated against them).
-    tolerance : int
-        Half-width of the band of correct references, in frames (>= 0).
     one_based : bool
         Indices in ``source`` are 1-based (MATLAB); default False (0-based).
     metres_per_frame : float, optional
@@ -725,7 +706,6 @@ def from_correspondences(
     """
     n_reference = _check_count("n_reference", n_reference)
     n_query = _check_count("n_query", n_query)
-    tol = _check_tolerance(tolerance)
     src = os.fspath(source) if isinstance(source, (str, os.PathLike)) else source
     rows, desc = _load_pairs_source(src, n_reference, n_query, bool(one_based), (2,))
     rows = sorted(rows, key=lambda x: x[1])
@@ -735,11 +715,11 @@ def from_correspondences(
     bands = []
     if len(rows) == 1:
         _, q, r, _ = rows[0]
-        bands.append((q, r - tol, r + tol))
+        bands.append((q, r, r))
     for (_, qa, ra, _), (_, qb, rb, _) in zip(rows, rows[1:], strict=False):
         qs = np.arange(qa, qb + 1)
         cs = _round_half_up(ra + (rb - ra) * (qs - qa) / (qb - qa))
-        bands.extend((int(q), int(c) - tol, int(c) + tol) for q, c in zip(qs, cs, strict=False))
+        bands.extend((int(q), int(c), int(c)) for q, c in zip(qs, cs, strict=False))
     return _from_bands(n_reference, n_query, bands, _check_mpf(metres_per_frame), desc)
 
 
@@ -831,7 +811,6 @@ def from_lists(
     n_reference: int,
     n_query: int | None = None,
     *,
-    tolerance: int = 0,
     one_based: bool = False,
     metres_per_frame: float | None = None,
 ) -> GroundTruth:
@@ -846,8 +825,6 @@ def from_lists(
         to absent queries.
     n_reference : int
     n_query : int, optional
-    tolerance : int
-        Widen each listed reference to ``r - tolerance .. r + tolerance`` (clipped).
     one_based : bool
         Query keys (mappings) and reference values are 1-based; default False.
     metres_per_frame : float, optional
@@ -855,7 +832,6 @@ def from_lists(
     Raises ``ValueError`` naming the query for an out-of-range or non-integer value.
     """
     n_reference = _check_count("n_reference", n_reference)
-    tol = _check_tolerance(tolerance)
     shift = 1 if one_based else 0
     if isinstance(lists, Mapping):
         if n_query is None:
@@ -890,7 +866,7 @@ def from_lists(
                 raise _range_error(
                     f"query {label}", "reference", r_raw, n_reference, bool(one_based)
                 )
-            bands.append((q, r - tol, r + tol))
+            bands.append((q, r, r))
     return _from_bands(n_reference, n_query, bands, _check_mpf(metres_per_frame), "lists")
 
 

@@ -32,6 +32,7 @@ from .cli import (
     _crop,
     _error,
     _gt_arguments,
+    _has_gt,
     _int_at_least,
     _load_ground_truth,
     _mark_completed,
@@ -287,7 +288,7 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
             "metrics": None,
             "timings": {"total": elapsed, "frames_per_second": n / elapsed if elapsed else None},
         }
-        if args.gt is not None:
+        if _has_gt(args):
             summary["ground_truth"], summary["metrics"] = _metrics(args, m, params, names, steps)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
         _commit(tmp, out, args.overwrite)
@@ -302,7 +303,7 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
               f"{n / elapsed:.0f} frames/s including decoding -> {out}")
         mt = summary["metrics"]
         if mt:
-            print(f"ground truth (+-{mt['tolerance']} frames, {mt['queries_with_truth']} frames): "
+            print(f"ground truth (+-{mt['tolerance']:g} frames, {mt['queries_with_truth']} frames): "
                   f"precision {_fmt(mt['precision'])}, recall {_fmt(mt['recall'])}")
     return 0
 

@@ -38,12 +38,18 @@ __all__ = [
     "load_xy_csv",
     "load_gps_csv",
     "gps_to_local",
+    "FORMATS",
+    "detect_format",
+    "load_pair",
 ]
 
 #: WGS-84 semi-major axis, metres.
 WGS84_A = 6378137.0
 #: WGS-84 flattening.
 WGS84_F = 1.0 / 298.257223563
+
+#: Position file formats of :func:`load_pair` (``auto`` detects one of the others).
+FORMATS: tuple[str, ...] = ("auto", "kitti", "gps", "xy")
 
 _X_NAMES = ("x", "east", "easting", "e")
 _Y_NAMES = ("y", "north", "northing", "n")
@@ -223,3 +229,50 @@ def gps_to_local(latlon: np.ndarray, origin: Sequence[float] | np.ndarray | None
         + math.cos(lat0) * d[:, 2]
     )
     return np.column_stack([east, north])
+
+
+def detect_format(path: PathLike) -> str:
+    """The format of a position file: ``"kitti"`` (no header, 12 values per row),
+    ``"gps"`` (a header naming latitude and longitude columns) or ``"xy"`` (anything
+    else: two numbers per row, or a header naming x/y columns)."""
+    _, header, rows = _table(path)
+    if header is None:
+        return "kitti" if len(rows[0][1]) == 12 else "xy"
+    cols = header[1]
+    if any(c in _LAT_NAMES for c in cols) and any(c in _LON_NAMES for c in cols):
+        return "gps"
+    return "xy"
+
+
+def load_pair(reference: PathLike, query: PathLike, format: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+    """The positions of a reference and a query traverse in ONE planar frame, metres.
+
+    Parameters
+    ----------
+    reference, query : path
+        One position file per traverse, one row per source frame (image file in sorted
+        order, or video frame), 0-based.
+    format : ``"auto"``, ``"kitti"``, ``"gps"`` or ``"xy"``
+        ``auto`` (default) detects each file's format (:func:`detect_format`); both files
+        must have the same one. GPS latitudes/longitudes are projected
+        (:func:`gps_to_local`) about the reference's first position, so both traverses
+        share that origin.
+
+    Returns float64 ``([N, 2], [M, 2])``. Raises ValueError naming the file for a format
+    mismatch or a malformed file, FileNotFoundError for a missing one.
+    """
+    if format not in FORMATS:
+        raise ValueError(f"format: expected one of {list(FORMATS)}, got {format!r}")
+    fmts = [format if format != "auto" else detect_format(p) for p in (reference, query)]
+    if fmts[0] != fmts[1]:
+        raise ValueError(
+            f"{os.fspath(query)}: detected position format {fmts[1]!r}, but the reference "
+            f"{os.fspath(reference)} is {fmts[0]!r}; both traverses need the same format"
+        )
+    fmt = fmts[0]
+    if fmt == "kitti":
+        return load_kitti_poses(reference), load_kitti_poses(query)
+    if fmt == "xy":
+        return load_xy_csv(reference), load_xy_csv(query)
+    ref_ll, qry_ll = load_gps_csv(reference), load_gps_csv(query)
+    return gps_to_local(ref_ll, origin=ref_ll[0]), gps_to_local(qry_ll, origin=ref_ll[0])

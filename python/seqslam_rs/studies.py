@@ -503,7 +503,7 @@ def _truth(
     n_r, n_q = len(ref), len(qry)
     plain_both = ref.chain.real and qry.chain.real
     if st.truth == "aligned" and plain_both:
-        return gtm.aligned(n_r, n_q, 0, metres_per_frame=mpf)
+        return gtm.aligned(n_r, n_q, metres_per_frame=mpf)
     qi = _round_half_up(qry.plain_index(at))
     ri = _round_half_up(ref.plain_index(at))
     if st.truth == "aligned":
@@ -1192,7 +1192,7 @@ def blur(
     span = max(10, len(ref) // 8)
     fig = plots.plot_matches(
         {k: r.reference_index for k, r in results_by_label.items()},
-        gtm.aligned(len(ref), len(ref), 0),
+        gtm.aligned(len(ref), len(ref)),
         x=x_by_label,
         zoom=(mid - span // 2, mid + span // 2),
         xlabel="query exposure end (reference frame units)",

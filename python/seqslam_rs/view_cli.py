@@ -113,7 +113,12 @@ def _ground_truth(folder: Path, summary: dict, ref: Any, qry: Any) -> tuple[Any,
     spec = info["source"]
     if summary["command"] == "demo":
         spec = str(folder / spec)
-    args = SimpleNamespace(gt=spec, gt_format=info.get("format", "auto"),
+    positions = info.get("format") == "positions"
+    args = SimpleNamespace(gt=None if positions else spec,
+                           gt_format="auto" if positions else info.get("format", "auto"),
+                           gt_positions=spec if positions else None,
+                           positions_format=info.get("positions_format", "auto"),
+                           radius=info.get("radius_m"),
                            tolerance=info.get("tolerance"), gt_one_based=info.get("one_based", False),
                            reference=summary["inputs"]["reference"].get("source"),
                            query=summary["inputs"]["query"].get("source"),
