@@ -384,12 +384,31 @@ def test_one_default_tolerance():
     # 2 frames for truth given as indices, 0 for truth from positions (the radius is one)
     idx = np.array([0, 3, 6, 9])
     gt = G.aligned(12, 4, velocity=2.0)  # query q is reference 2q: errors 0, 1, 2, 3
-    assert ev.DEFAULT_TOLERANCE == 2 and ev.resolve_tolerance(gt) == 2
+    assert ev.DEFAULT_TOLERANCE == 2 and ev.resolve_tolerance(positions=gt.has_positions) == 2
     np.testing.assert_array_equal(ev.correct_matches(idx, gt), [True, True, True, False])
     np.testing.assert_array_equal(ev.correct_matches(idx, gt, tolerance=0), [True, False, False, False])
     xy = np.column_stack([np.arange(12.0) * 10, np.zeros(12)])
     gp = G.from_positions(xy, xy[::2][:4], radius=5.0)  # 10 m per reference frame
-    assert ev.resolve_tolerance(gp) == 0
+    assert ev.resolve_tolerance(positions=gp.has_positions) == 0
     np.testing.assert_array_equal(ev.correct_matches(idx, gp), [True, False, False, False])
     with pytest.raises(ValueError, match="tolerance"):
-        ev.resolve_tolerance(gt, -1)
+        ev.resolve_tolerance(-1, gt.has_positions)
+
+
+def test_large_errors_in_metres():
+    # reference frames 10 m apart, but frame 5 -> 6 is a 100 m gap: a one-frame error
+    # there is small in frames and large in metres
+    xs = np.array([0, 10, 20, 30, 40, 50, 150, 160, 170, 180], dtype=float)
+    xy = np.column_stack([xs, np.zeros(10)])
+    gt = G.from_positions(xy, xy, radius=1.0)
+    idx = np.arange(10)
+    idx[6] = 5  # 100 m off, 1 frame off
+    vals = np.linspace(-2, -1, 10)  # query 6 is the 7th most confident
+    err = ev.localisation_error(idx, gt)
+    err_m = ev.localisation_error(idx, gt, metres=True)
+    frames = ev.max_recall_without_large_errors(vals, err, 10, 1.0, errors_m=err_m)
+    metres = ev.max_recall_without_large_errors(vals, err, 10, 1.0, errors_m=err_m, large_error_m=50.0)
+    assert frames.n_accepted == 10 and frames.max_error == 1.0
+    assert metres.n_accepted == 6 and metres.max_error_m == 0.0
+    with pytest.raises(ValueError, match="large_error_m needs errors_m"):
+        ev.max_recall_without_large_errors(vals, err, 10, 1.0, large_error_m=50.0)

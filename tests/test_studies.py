@@ -53,17 +53,22 @@ def folders(tmp_path_factory):
     return ref, qry, root / "gt.csv"
 
 
-@pytest.fixture(scope="module")
-def video(tmp_path_factory):
-    """A dense MJPG video: 90 frames at 25 fps, a smooth scene moving 1 px per frame."""
-    path = tmp_path_factory.mktemp("video") / "drive.avi"
-    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (W, H))
+def _write_video(path: Path, frames: list[np.ndarray], fps: float) -> Path:
+    """An MJPG video of grey frames (stored as BGR)."""
+    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (W, H))
     assert wr.isOpened()
-    for f in _frames(90, 1, seed=3, sigma=4.0):
+    for f in frames:
         g = np.clip(f, 0, 255).astype(np.uint8)
         wr.write(cv2.merge([g, g, g]))
     wr.release()
     return path
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory):
+    """A dense MJPG video: 90 frames at 25 fps, a smooth scene moving 1 px per frame."""
+    frames = _frames(90, 1, seed=3, sigma=4.0)
+    return _write_video(tmp_path_factory.mktemp("video") / "drive.avi", frames, 25.0)
 
 
 def _check(out: Path, keys: set[str], n_png: int) -> dict:
@@ -99,6 +104,8 @@ def test_blur_end_to_end(video, tmp_path):
         "40",
         "200",
         "400",
+        "--every",
+        "1",
         "--tolerance",
         "1",
         "--large-error",
@@ -112,6 +119,10 @@ def test_blur_end_to_end(video, tmp_path):
     assert res["command"] == shlex.join(["python", "-m", "seqslam_rs", "study", *argv])
     assert res["fps"] == pytest.approx(25.0)
     assert res["metres_per_frame"] == pytest.approx(20 / 25)
+    proto = res["protocol"]
+    assert proto["name"] == "custom"
+    assert proto["differences"] == ["reference frames", "exposures", "sequence length ds"]
+    assert "**Custom protocol**" in (out / "report.md").read_text()
     runs = res["runs"]
     assert [r["k"] for r in runs] == [1, 5, 10]
     assert [r["n_query"] for r in runs] == [90, 86, 81]
@@ -129,6 +140,40 @@ def test_blur_end_to_end(video, tmp_path):
     assert runs[1]["truth_end"]["no_large_errors"]["mean_error_m"] is not None
     for name in ("exposures_truth_end.csv", "exposures_truth_centre.csv", "lag.csv"):
         assert (out / name).is_file()
+
+
+@pytest.fixture(scope="module")
+def long_video(tmp_path_factory):
+    """A dense MJPG video of two minutes: 1200 frames at 10 fps, the scene moving 1 px per
+    frame (10 px per second)."""
+    frames = _frames(1200, 1, seed=5, sigma=4.0)
+    return _write_video(tmp_path_factory.mktemp("long") / "drive.avi", frames, 10.0)
+
+
+def test_blur_defaults_follow_the_paper_protocol(long_video, video, tmp_path, capsys):
+    out = tmp_path / "blur"
+    assert studies.main(["blur", str(long_video), "--out", str(out), "--no-progress", "--ks"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["protocol"]["name"] == "paper" and res["protocol"]["differences"] == []
+    # the reference at 1 frame/s, ds = 50, v_av = 1 from the two frame rates (both 1/s)
+    assert res["settings"]["every"] == 10 and res["params"]["ds"] == 50
+    assert res["params"]["v_av"] == pytest.approx(1.0)
+    runs = res["runs"]
+    assert [r["exposure_ms"] for r in runs] == list(studies.PAPER_EXPOSURES_MS)
+    assert runs[0]["k"] == 1 and runs[-1]["k"] == 100
+    assert res["settings"]["tolerance"] is None
+    assert runs[0]["truth_centre"]["tolerance"] == ev.DEFAULT_TOLERANCE
+    report = (out / "report.md").read_text()
+    assert "**The paper's protocol** (Section IV)." in report
+    # 132 ms: every query with a full sequence is localised at 100% precision
+    c0 = runs[0]["truth_centre"]
+    assert c0["recall_at_100p"]["recall"] == pytest.approx(c0["max_achievable_recall"])
+    # a 90-frame clip is too short for the protocol: a usage error before any work
+    rc = studies.main(["blur", str(video), "--out", str(tmp_path / "short"), "--no-progress"])
+    assert rc == 2 and "too few for sequences of ds = 50" in capsys.readouterr().err
+    assert not (tmp_path / "short").exists()
+    with pytest.raises(studies.UsageError, match="every or reference_fps"):
+        studies.blur(video, tmp_path / "x", every=2, reference_fps=1.0)
 
 
 def test_daynight_real_and_simulated(folders, tmp_path):
@@ -168,6 +213,52 @@ def test_daynight_real_and_simulated(folders, tmp_path):
     assert studies.main(argv) == 0
     res2 = json.loads((out2 / "results.json").read_text())
     assert [r["evaluation"]["auc"] for r in res2["runs"]] == [r["evaluation"]["auc"] for r in res["runs"]]
+
+
+def test_daynight_calibrates_v_av_from_the_frame_rates(tmp_path):
+    """The same drive filmed at 20 fps (reference) and 10 fps (query): each query frame
+    advances 2 reference frames, and the study finds it from the two videos' rates."""
+    frames = _frames(240, 1, seed=3, sigma=4.0)
+    paths = {"ref": _write_video(tmp_path / "ref.avi", frames, 20.0),
+             "qry": _write_video(tmp_path / "qry.avi", frames[::2], 10.0)}
+    gt = tmp_path / "gt.csv"  # query q is reference 2q
+    gt.write_text("query,reference\n" + "".join(f"{q},{2 * q}\n" for q in range(120)))
+    kw = dict(size=(32, 16), overrides={"ds": 8}, truth=str(gt), progress=False, ks=(), pairs=0)
+    res = studies.daynight(paths["ref"], paths["qry"], tmp_path / "cal", **kw)
+    assert res["runs"][0]["v_av"] == pytest.approx(2.0)
+    assert res["protocol"]["name"] == "paper"
+    e = res["runs"][0]["evaluation"]
+    assert e["recall_at_100p"]["recall"] == pytest.approx(e["max_achievable_recall"])
+    # v_av set by hand is a deviation from the protocol, and recorded as one
+    kw["overrides"] = {"ds": 8, "v_av": 1.0}
+    res1 = studies.daynight(paths["ref"], paths["qry"], tmp_path / "set", **kw)
+    assert res1["runs"][0]["v_av"] == 1.0 and res1["protocol"]["differences"] == ["V_av"]
+
+
+def test_studies_take_positions(folders, tmp_path):
+    ref, qry, _ = folders
+    # 10 m between places; the query's file lists the same places
+    xy = tmp_path / "xy.csv"
+    xy.write_text("x,y\n" + "".join(f"{10.0 * i},0\n" for i in range(40)))
+    out = tmp_path / "pos"
+    argv = ["daynight", "--reference", str(ref), "--query", str(qry), "--out", str(out),
+            "--gt-positions", str(xy), str(xy), "--radius", "15", "--large-error-m", "15", *COMMON]
+    assert studies.main(argv) == 0
+    res = json.loads((out / "results.json").read_text())
+    e = res["runs"][0]["evaluation"]
+    assert e["metres_from_positions"] and e["tolerance"] == 0 and e["large_error_m"] == 15
+    assert e["n_with_truth"] == 40 and e["no_large_errors"]["max_error_m"] <= 10.0
+    report = (out / "report.md").read_text()
+    assert "mean error (m)" in report and "within 15 m of the query's position" in report
+    # the rendered command reproduces the run
+    assert "--gt-positions" in res["command"]
+    # a position file too short for the traverse is a usage error naming it
+    short = tmp_path / "short.csv"
+    short.write_text("x,y\n0,0\n10,0\n")
+    argv[argv.index("--gt-positions") + 2] = str(short)
+    argv[argv.index("--out") + 1] = str(tmp_path / "bad")
+    assert studies.main(argv) == 2
+    assert not (tmp_path / "bad").exists()
 
 
 def test_daynight_truth_file_and_long_exposure(folders, tmp_path):

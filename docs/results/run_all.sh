@@ -1,6 +1,8 @@
 #!/bin/sh
 # Regenerates every report under docs/results/ (run from the repository root; the
 # datasets are read from ../shared/datasets). Each report.md also records its own command.
+# Corridor's ground truth lists every correct reference of a query, so its runs count
+# matches with --tolerance 0 (VPR-Bench's convention) instead of the default 2 frames.
 set -e
 D=../shared/datasets
 N=$D/nordland-trimmed
@@ -8,9 +10,10 @@ C=$D/corridor
 V=$D/dashcam-solidwhiteright/solidWhiteRight.mp4
 R=docs/results
 
-# Study 1: blur (dense 25 fps dash-cam video)
+# Study 1: blur (dense 25 fps dash-cam video). The clip lasts 8.8 s, too short for the
+# paper's protocol (the reference at 1 frame/s, ds = 50): a custom one, as its report says.
 python -m seqslam_rs study blur "$V" --out $R/blur-dashcam --exposures-ms 40 200 400 1000 2000 \
-    --every 2 --tolerance 2 --large-error 15 --name "dash-cam solidWhiteRight"
+    --every 2 --set ds=10 --tolerance 2 --large-error 15 --name "dash-cam solidWhiteRight"
 
 # Studies 2-4: day/night, real and simulated
 python -m seqslam_rs study daynight --reference $N/summer --query $N/winter --out $R/daynight-nordland \
@@ -28,7 +31,7 @@ python -m seqslam_rs study daynight --reference "$V" --out $R/daynight-dashcam \
     --condition "night, 1000 ms=long:ms=1000+dark:exposure=0.000075,gain=3333" \
     --condition "night, 2000 ms=long:ms=2000+dark:exposure=0.00015,gain=1667"
 python -m seqslam_rs study daynight --reference $C/ref --query $C/query --truth $C/ground_truth.csv \
-    --out $R/daynight-corridor --size 64x48 --large-error 2 --name "Corridor" \
+    --out $R/daynight-corridor --size 64x48 --tolerance 0 --large-error 2 --name "Corridor" \
     --condition "query=real" \
     --condition "query, simulated dark=dark:exposure=0.02,gain=12"
 
@@ -36,7 +39,7 @@ python -m seqslam_rs study daynight --reference $C/ref --query $C/query --truth 
 python -m seqslam_rs study ranks --reference $N/summer --query $N/winter --out $R/ranks-nordland \
     --name "Nordland summer->winter"
 python -m seqslam_rs study ranks --reference $C/ref --query $C/query --truth $C/ground_truth.csv \
-    --out $R/ranks-corridor --size 64x48 --name "Corridor"
+    --out $R/ranks-corridor --size 64x48 --tolerance 0 --name "Corridor"
 python -m seqslam_rs study ranks --reference "$V" --out $R/ranks-dashcam-night40ms --every 2 \
     --effects-size 320x180 --query-sim "dark:exposure=0.000003,gain=83333" \
     --name "dash-cam day->night 40 ms (simulated)"
@@ -60,7 +63,7 @@ python -m seqslam_rs study compare --reference $N/summer --query $N/winter --out
     --config paper --config openseqslam --config "centred=paper,window=centred" \
     --config "ds 20=paper,ds=20" --config "float32=paper,template_dtype=float32"
 python -m seqslam_rs study compare --reference $C/ref --query $C/query --truth $C/ground_truth.csv \
-    --out $R/compare-corridor --size 64x48 --large-error 2 --name "Corridor" \
+    --out $R/compare-corridor --size 64x48 --tolerance 0 --large-error 2 --name "Corridor" \
     --config paper --config openseqslam --config "P 4=paper,patch_size=4" \
     --config "R_window 40=paper,r_window=40"
 python docs/results/make_index.py

@@ -39,6 +39,7 @@ import cv2
 import numpy as np
 
 __all__ = [
+    "frame_rate",
     "LUMA_WEIGHTS",
     "INTERPOLATIONS",
     "to_grey",
@@ -660,6 +661,16 @@ def _mean_spacing(name: str, value) -> float:
     if a.ndim != 1 or a.size == 0:
         raise ValueError(f"{name} must be a number or a 1-D array of spacings, got shape {a.shape}")
     return _check_positive_finite(f"mean of {name}", float(a.mean()))
+
+
+def frame_rate(timestamps) -> float | None:
+    """Frames per second of a traverse from its frame timestamps (seconds, ``[N]``):
+    ``1 / mean(diff(timestamps))``; None without timestamps, with fewer than 2, or when
+    they are not finite and strictly increasing (e.g. folders of images)."""
+    t = None if timestamps is None else np.asarray(timestamps, np.float64)
+    if t is None or t.ndim != 1 or len(t) < 2 or not np.isfinite(t).all() or not (np.diff(t) > 0).all():
+        return None
+    return float(1.0 / np.mean(np.diff(t)))
 
 
 def velocity_ratio(

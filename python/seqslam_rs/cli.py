@@ -60,7 +60,6 @@ MAX_FRAME_PIXELS = 1 << 20
 SUMMARY_FORMAT = "seqslam_rs.summary"
 SUMMARY_VERSION = 1
 DEMO_OUT = "seqslam-demo-output"
-DEMO_TOLERANCE = 2
 DEMO_MIN_RECALL = 0.8  # at the default size: measured 0.84-0.96 over seeds 0-15
 DEMO_FRAMES = 300
 DEMO_KEEP_MATRICES = 2_000_000  # keep the [N, M] matrices in result.npz up to this size
@@ -154,7 +153,7 @@ _DEMO_EPILOG = f"""\
 Generates a synthetic street (buildings, windows, trees, kerbs: structure at several
 scales), films it on a bright day (with cast shadows) and again in the evening at 0.9-1.1x
 the speed (dim light, street lamps, contrast change, blur, sensor noise in the dark),
-matches the two with the paper preset and reports the recall within +-{DEMO_TOLERANCE}
+matches the two with the paper preset and reports the recall within +-{DEFAULT_TOLERANCE}
 frames of the known ground truth. Nothing is downloaded. The output folder (default
 ./{DEMO_OUT}) holds what `{PROG} match` writes, plus the frames, ground_truth.csv and,
 when matplotlib is installed, matches.png.
@@ -643,7 +642,7 @@ def _positions_truth(args: argparse.Namespace, ref: Any, qry: Any) -> tuple[Any,
                              f"{n} source frames (one row per source frame expected)")
     radius = 25.0 if args.radius is None else args.radius
     gt = G.from_positions(ref_xy[pos_r], qry_xy[pos_q], radius=radius)
-    tol = resolve_tolerance(gt, args.tolerance)
+    tol = resolve_tolerance(args.tolerance, gt.has_positions)
     info = {
         "source": [ref_file, qry_file],
         "format": "positions",
@@ -694,7 +693,7 @@ def _load_ground_truth(args: argparse.Namespace, ref: Any, qry: Any) -> tuple[An
             for pq in pos_q
         ]
         gt = G.GroundTruth(refs, len(ref), len(qry), source=src.source)
-    tol = resolve_tolerance(gt, args.tolerance)
+    tol = resolve_tolerance(args.tolerance, gt.has_positions)
     info = {
         "source": spec if fmt != "aligned" else "aligned",
         "format": fmt,
@@ -734,7 +733,7 @@ def summary_metrics(result: MatchResult, gt: Any, tolerance: float | None = None
             f"the ground truth is for {gt.n_reference} reference x {gt.n_query} query frames, "
             f"the result for {result.n_reference} x {m}"
         )
-    tolerance = resolve_tolerance(gt, tolerance)
+    tolerance = resolve_tolerance(tolerance, gt.has_positions)
     has_seq = idx >= 0
     has_truth = np.array([r.size > 0 for r in gt.references], dtype=bool)
     correct = np.zeros(m, dtype=bool)
@@ -1177,16 +1176,16 @@ def _match_frames(args: argparse.Namespace, ref: np.ndarray, qry: np.ndarray, pa
 
 def _calibrate_speed(params: Params, sets: list[str], ref: Any, qry: Any) -> Params:
     """``params`` with ``v_av`` from the traverses' frame rates (timestamps of videos)."""
-    from .camera import velocity_ratio
+    from .camera import frame_rate, velocity_ratio
 
     if any(item.split("=", 1)[0].strip() == "v_av" for item in sets):
         raise UsageError("--calibrate-speed sets v_av: do not also --set v_av")
     rates = []
     for what, t in (("reference", ref), ("query", qry)):
-        stamps = None if t.timestamps is None else np.asarray(t.timestamps, np.float64)
-        if stamps is None or len(stamps) < 2 or not np.isfinite(stamps).all():
+        rate = frame_rate(t.timestamps)
+        if rate is None:
             raise UsageError(f"--calibrate-speed: the {what} has no frame timestamps (use videos)")
-        rates.append(1.0 / float(np.mean(np.diff(stamps))))
+        rates.append(rate)
     return params.replace(v_av=velocity_ratio(fps_reference=rates[0], fps_query=rates[1]))
 
 
@@ -1268,11 +1267,11 @@ def _cmd_demo(args: argparse.Namespace, argv: list[str]) -> int:
     t_match = time.perf_counter() - t
     result.extra = {"reference_source": "demo day", "query_source": "demo evening",
                     "seed": args.seed}
-    metrics = summary_metrics(result, gt, DEMO_TOLERANCE)
+    metrics = summary_metrics(result, gt, DEFAULT_TOLERANCE)
 
     summary.update({
         "title": f"seqslam-rs demo (seed {args.seed}): recall {_pct(metrics['recall'])} "
-                 f"within +-{DEMO_TOLERANCE} frames",
+                 f"within +-{DEFAULT_TOLERANCE} frames",
         "inputs": {
             "reference": {"source": "synthetic day", "kind": "synthetic", "frames": len(ref),
                           "size": list(ref.size), "seed": args.seed,
@@ -1290,7 +1289,7 @@ def _cmd_demo(args: argparse.Namespace, argv: list[str]) -> int:
                     "match": t_match},
         "results": _results(result),
         "ground_truth": {"source": "ground_truth.csv", "format": "csv",
-                         "tolerance": DEMO_TOLERANCE, "one_based": False,
+                         "tolerance": DEFAULT_TOLERANCE, "one_based": False,
                          "queries_with_truth": int(gt.n_with_truth)},
         "metrics": metrics,
     })
@@ -1311,11 +1310,11 @@ def _cmd_demo(args: argparse.Namespace, argv: list[str]) -> int:
             for q, r in route.truth_pairs():
                 fh.write(f"{int(q)},{int(r)}\n")
         files = ["frames/reference/", "frames/query/", "ground_truth.csv"]
-        return files + _html_page(result, ref, qry, gt, DEMO_TOLERANCE, summary["title"])(folder)
+        return files + _html_page(result, ref, qry, gt, DEFAULT_TOLERANCE, summary["title"])(folder)
 
     small = len(ref) * len(qry) <= DEMO_KEEP_MATRICES
     write_output(out, result, summary, overwrite=args.overwrite, keep_matrices=small,
-                 plot=True, gt=gt, tolerance=DEMO_TOLERANCE, extra=extra, t_start=t_start)
+                 plot=True, gt=gt, tolerance=DEFAULT_TOLERANCE, extra=extra, t_start=t_start)
     elapsed = time.perf_counter() - t_start
     recall = metrics["recall"] or 0.0
     if not quiet:
@@ -1327,7 +1326,7 @@ def _cmd_demo(args: argparse.Namespace, argv: list[str]) -> int:
         print(f"  matched {metrics['matched']} of {metrics['queries']} queries with the paper "
               f"preset ({metrics['queries_with_sequence']} with a full sequence of "
               f"{params.ds} frames)")
-        print(f"  recall {recall:.3f} within +-{DEMO_TOLERANCE} frames of the ground truth "
+        print(f"  recall {recall:.3f} within +-{DEFAULT_TOLERANCE} frames of the ground truth "
               f"(precision {_pct(metrics['precision'])}, {metrics['correct_matches']} of "
               f"{metrics['queries_with_truth']} queries found)")
         print(f"  took {elapsed:.2f} s (generate {t_gen:.2f} s, match {t_match:.3f} s, "
@@ -1337,7 +1336,7 @@ def _cmd_demo(args: argparse.Namespace, argv: list[str]) -> int:
         print(f"  browse the matches: open {shown / 'index.html'} in a browser")
         print(f"  next: {PROG} match {shown / 'frames' / 'reference'} "
               f"{shown / 'frames' / 'query'} --gt {shown / 'ground_truth.csv'} "
-              f"--tolerance {DEMO_TOLERANCE} --out my-first-match")
+              f"--tolerance {DEFAULT_TOLERANCE} --out my-first-match")
     if args.frames == DEMO_FRAMES and recall < DEMO_MIN_RECALL:
         _error(f"the demo found only {recall:.3f} of the route (expected at least "
                f"{DEMO_MIN_RECALL}): this installation may be broken")

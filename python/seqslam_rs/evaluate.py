@@ -143,12 +143,12 @@ def _nonneg(name: str, value: float | None) -> float | None:
     return v
 
 
-def resolve_tolerance(gt: GroundTruth, tolerance: float | None = None) -> float:
-    """The tolerance in frames used against ``gt``: ``tolerance`` when given (finite,
-    >= 0), else :data:`DEFAULT_TOLERANCE`, or 0 when ``gt`` comes from positions (its radius
-    is the tolerance)."""
+def resolve_tolerance(tolerance: float | None = None, positions: bool = False) -> float:
+    """The tolerance in frames: ``tolerance`` when given (finite, >= 0), else
+    :data:`DEFAULT_TOLERANCE`, or 0 when the ground truth comes from positions
+    (``positions=True``, e.g. ``gt.has_positions``: its radius is the tolerance)."""
     if tolerance is None:
-        return 0.0 if gt.has_positions else float(DEFAULT_TOLERANCE)
+        return 0.0 if positions else float(DEFAULT_TOLERANCE)
     v = _nonneg("tolerance", tolerance)
     assert v is not None
     return v
@@ -354,7 +354,7 @@ def correct_matches(
     frames, or ``<= tolerance_m`` metres when that is given (then ``tolerance`` is ignored;
     metres as :func:`localisation_error` computes them: from the positions of a ground
     truth that has them, else frames x ``metres_per_frame`` or ``gt.metres_per_frame``)."""
-    tol = resolve_tolerance(gt, tolerance)
+    tol = resolve_tolerance(tolerance, gt.has_positions)
     tol_m = _nonneg("tolerance_m", tolerance_m)
     if tol_m is not None:
         if not gt.has_positions and _mpf(gt, metres_per_frame) is None:
@@ -591,10 +591,12 @@ def max_recall_without_large_errors(
     correct: Any = None,
     metres_per_frame: float | None = None,
     errors_m: Any = None,
+    large_error_m: float | None = None,
 ) -> OperatingPoint:
     """The paper's operating point (Tables III and IV): the largest threshold at which no
-    accepted match has a **large** localisation error (``error > large_error`` frames; a
-    query without truth, error ``inf``, always counts as large).
+    accepted match has a **large** localisation error (``error > large_error`` frames, or
+    ``errors_m > large_error_m`` metres when that is given; a query without truth, error
+    ``inf``, always counts as large).
 
     ``recall`` = accepted / ``denominator`` (every accepted match is then localised within
     ``large_error``); ``precision`` and ``n_correct`` count the accepted matches that are
@@ -612,13 +614,18 @@ def max_recall_without_large_errors(
         raise ValueError(f"errors_m {em.shape} and errors {e.shape} must have the same length")
     large = _nonneg("large_error", large_error)
     assert large is not None
+    large_m = _nonneg("large_error_m", large_error_m)
+    if large_m is not None and em is None:
+        raise ValueError("large_error_m needs errors_m (metres per query)")
+    # the errors a large error is judged on, and its bound
+    judged, bound = (e, large) if large_m is None else (em, large_m)
     if correct is None:
-        c = np.isfinite(e) & (e <= large)
+        c = np.isfinite(judged) & (judged <= bound)
     else:
         c = np.asarray(correct, dtype=bool).ravel()
     v = np.where(np.isnan(e), np.nan, v)  # no match: never accepted
     order, distinct, ends = _groups(v)
-    bad = ~(e[order] <= large)  # inf and > large
+    bad = ~(judged[order] <= bound)  # inf and > bound
     n_ok = order.size
     if bad.any():
         first_bad = int(np.argmax(bad))
@@ -718,6 +725,7 @@ class Evaluation:
     recall_at_k_single: dict[int, float] | None = None
     error_m: np.ndarray | None = None
     metres_from_positions: bool = False
+    large_error_m: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
@@ -733,6 +741,7 @@ class Evaluation:
             "position": self.position,
             "tolerance": self.tolerance,
             "large_error": self.large_error,
+            "large_error_m": self.large_error_m,
             "metres_per_frame": self.metres_per_frame,
             "metres_from_positions": self.metres_from_positions,
             "auc": self.auc,
@@ -765,6 +774,7 @@ def evaluate(
     *,
     tolerance: float | None = None,
     large_error: float | None = None,
+    large_error_m: float | None = None,
     statistic: str | None = None,
     denominator: str = "with_truth",
     position: str = "reported",
@@ -779,6 +789,8 @@ def evaluate(
         tolerance: a match is correct when its error is ``<= tolerance`` frames (default
             :func:`resolve_tolerance`: 2 frames, 0 for truth from positions).
         large_error: an error ``> large_error`` frames is "large" (default ``tolerance``).
+        large_error_m: a large error in metres instead: an error ``> large_error_m``
+            metres (needs positions in ``gt`` or ``metres_per_frame``).
         statistic: ``"score"`` or ``"ratio"`` (default ``result.params.criterion``).
         denominator: ``"with_truth"`` or ``"all"`` (see the module docstring).
         position: ``"reported"`` or ``"centre"`` (where the error is measured).
@@ -788,7 +800,7 @@ def evaluate(
             anchors (:func:`sequence_recall_at_k`, on ``result.normalised``) and
             ``recall_at_k_single`` over the K best single images (``result.difference``).
     """
-    tol = resolve_tolerance(gt, tolerance)
+    tol = resolve_tolerance(tolerance, gt.has_positions)
     assert tol is not None
     large = tol if large_error is None else _nonneg("large_error", large_error)
     assert large is not None
@@ -805,14 +817,18 @@ def evaluate(
         ok = np.isfinite(err) & (err <= tol)
     den = recall_denominator(gt, denominator)
     curve = pr_curve(vals, ok, den, name)
+    if large_error_m is not None and err_m is None:
+        raise ValueError("large_error_m needs errors in metres: ground truth from positions or "
+                         "metres_per_frame")
     nle = max_recall_without_large_errors(
         vals,
         err,
         den,
         large,
         correct=ok,
-        metres_per_frame=None if gt.has_positions else mpf,
-        errors_m=err_m if gt.has_positions else None,
+        metres_per_frame=None if gt.has_positions or large_error_m is not None else mpf,
+        errors_m=err_m if gt.has_positions or large_error_m is not None else None,
+        large_error_m=large_error_m,
     )
     fin = np.isfinite(off)
     rk = rk1 = None
@@ -832,6 +848,7 @@ def evaluate(
         position=position,
         tolerance=tol,
         large_error=large,
+        large_error_m=_nonneg("large_error_m", large_error_m),
         metres_per_frame=mpf,
         correct=ok,
         error=err,
@@ -860,7 +877,7 @@ def evaluate(
 def correct_mask(gt: GroundTruth, tolerance: int | None = None) -> np.ndarray:
     """bool ``[N, M]`` (rows = reference): True where reference ``i`` is within
     ``tolerance`` frames of a correct reference of query ``j``."""
-    tol = int(resolve_tolerance(gt, tolerance))
+    tol = int(resolve_tolerance(tolerance, gt.has_positions))
     m = gt.as_matrix()
     if tol == 0:
         return m
@@ -969,7 +986,7 @@ def recall_at_k(
     ks = [int(k) for k in ks]
     if not ks or min(ks) < 1:
         raise ValueError(f"ks: expected integers >= 1, got {ks}")
-    tol = resolve_tolerance(gt, tolerance)
+    tol = resolve_tolerance(tolerance, gt.has_positions)
     top = top_k_indices(a, max(ks), exclude)
     return _recall_from_top(top, gt, ks, tol or 0.0, denominator)
 
@@ -998,7 +1015,7 @@ def sequence_recall_at_k(
     s = sequence_scores(result.normalised, result.params)
     top = top_k_indices(s, max(ks), result.params.r_exclude // 2)
     rep = int(trajectories(result.params)["report_offset"])
-    tol = resolve_tolerance(gt, tolerance)
+    tol = resolve_tolerance(tolerance, gt.has_positions)
     return _recall_from_top(top, gt, ks, tol or 0.0, denominator, offset=rep)
 
 
@@ -1148,6 +1165,6 @@ def frame_matching_analysis(
         summary=summary,
         n_reference=n,
         params=p,
-        tolerance=int(resolve_tolerance(gt, tolerance)),
+        tolerance=int(resolve_tolerance(tolerance, gt.has_positions)),
         matrices=mats if keep_matrices else None,
     )

@@ -173,26 +173,18 @@ def _learn(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fps(stamps: Any) -> float | None:
-    """Frames per second of increasing timestamps (seconds), or None."""
-    t = None if stamps is None else np.asarray(stamps, np.float64)
-    if t is None or len(t) < 2 or not np.isfinite(t).all() or not (np.diff(t) > 0).all():
-        return None
-    return float(1.0 / np.mean(np.diff(t)))
-
-
 def _speed(args: argparse.Namespace, params: Any, m: Map, stream: Any) -> tuple[Any, Any]:
     """``params`` with ``v_av`` from the frame rates for --calibrate-speed, else as they
     are with a warning when the rates disagree with ``v_av``; and the stream, unchanged
     (its first two frames are read ahead for the stream's rate)."""
     import itertools
 
-    from .camera import velocity_ratio
+    from .camera import frame_rate, velocity_ratio
 
     head = list(itertools.islice(stream, 2))
     stream = itertools.chain(head, stream)
-    fps_map = _fps(m.timestamps)
-    fps_stream = _fps([t for _, t, _ in head]) if all(t is not None for _, t, _ in head) else None
+    fps_map = frame_rate(m.timestamps)
+    fps_stream = frame_rate([t for _, t, _ in head]) if all(t is not None for _, t, _ in head) else None
     if args.calibrate_speed:
         if any(item.split("=", 1)[0].strip() == "v_av" for item in args.sets):
             raise UsageError("--calibrate-speed sets v_av: do not also --set v_av")

@@ -5,7 +5,7 @@ Every study writes a folder with ``report.md`` (the tables, the figures and the 
 command that reproduces it, plus the Python equivalent), the tables as CSV, the figures
 as PNG and ``results.json`` with every number. From the command line::
 
-    python -m seqslam_rs study blur VIDEO --out DIR [options]
+    python -m seqslam_rs study blur VIDEO --out DIR [options]      # the paper's protocol
     python -m seqslam_rs study daynight --reference SRC --query SRC --out DIR [options]
     python -m seqslam_rs study ranks --reference SRC --query SRC --out DIR [options]
     python -m seqslam_rs study sweep --reference SRC --query SRC --param ds --values 5 10 20 --out DIR
@@ -48,8 +48,21 @@ ground truth uses (``centre`` by default; the blur study reports both).
 Ground truth (``--truth``): ``aligned`` (default: the same frame index of the plain
 traverses is the same place, e.g. Nordland), or a file for the plain traverses (as loaded
 with ``--every``): ``.csv`` (:func:`seqslam_rs.groundtruth.from_csv`), ``.npy``/``.npz``
-(:func:`~seqslam_rs.groundtruth.from_matrix`). It is exact; a match is correct when its
-error is at most ``--tolerance`` frames (so "aligned with a tolerance").
+(:func:`~seqslam_rs.groundtruth.from_matrix`); or positions (``--gt-positions REF_FILE
+QUERY_FILE``: KITTI poses, GPS or x,y CSV, one row per source frame, interpolated at each
+loaded frame's source index), where every reference within ``--radius`` metres (25) is
+correct and errors are in metres between the positions. The truth is exact; a match is
+correct when its error is at most ``--tolerance`` frames (default
+:data:`seqslam_rs.evaluate.DEFAULT_TOLERANCE` = 2, 0 with positions); a large error is one
+above ``--large-error`` frames (default the tolerance) or ``--large-error-m`` metres.
+
+Protocol: the defaults follow the paper's (Section IV). ``blur`` samples the reference at
+1 frame/s (``--reference-fps``), simulates exposures from 132 ms to 10 s and searches
+sequences of ``ds = 50``; every study takes ``v_av`` from the frame rates of the traverses
+(their timestamps: videos) unless ``--set v_av=`` gives it, and measures the localisation
+error at the centre of the matched sequence. Each report has a Protocol section listing
+every element, what the run used and whether that follows the paper (``results.json``:
+``protocol``, ``"paper"`` or ``"custom"`` with the differences).
 """
 
 from __future__ import annotations
@@ -81,6 +94,7 @@ from .camera import DarkCamera, LongExposure, Preprocess
 from .io import VIDEO_EXTENSIONS, Traverse, list_images, load_traverse, read_image
 from .matching import difference_matrix, match, normalise_neighbourhood, patch_normalise, search
 from .params import PRESETS, Params
+from .positions import FORMATS, load_pair
 from .result import MatchResult
 
 __all__ = [
@@ -306,13 +320,22 @@ class Settings:
         preset, overrides: the :class:`Params` (``--preset``, ``--set KEY=VALUE``).
         truth: ``"aligned"`` or a ground-truth file of the plain traverses.
         one_based: the truth file's indices are 1-based.
-        tolerance: a match is correct when its error is ``<= tolerance`` frames.
-        large_error: an error ``> large_error`` frames is "large" (default ``tolerance``).
+        tolerance: a match is correct when its error is ``<= tolerance`` frames (default
+            :data:`seqslam_rs.evaluate.DEFAULT_TOLERANCE`, 0 with ``positions``).
+        large_error: an error ``> large_error`` frames is "large" (default the tolerance).
+        large_error_m: a large error in metres instead (needs ``positions``,
+            ``metres_per_frame`` or the blur study's ``speed``).
         denominator: recall denominator, ``"with_truth"`` or ``"all"``.
         statistic: ``"score"`` or ``"ratio"`` swept for PR (default the criterion).
         position: error measured at the ``"centre"`` of the matched sequence (the paper)
             or at the ``"reported"`` pair.
         metres_per_frame: mean reference frame spacing, for errors in metres.
+        positions: ``(reference_file, query_file)``: positions of every source frame of
+            the reference and the query source (KITTI poses, GPS or x,y CSV,
+            :func:`seqslam_rs.positions.load_pair`); the truth is then every reference
+            within ``radius`` metres, and errors are in metres between the positions.
+        positions_format: ``"auto"`` (detected), ``"kitti"``, ``"gps"`` or ``"xy"``.
+        radius: metres, with ``positions`` (default 25).
         ks: K values of recall@K (empty = none).
         effects_size: working resolution ``(w, h)`` of the effects (default: the source's).
         truth_at: ``"centre"`` or ``"end"`` of a long exposure for the ground truth.
@@ -326,12 +349,16 @@ class Settings:
     overrides: dict[str, Any] = field(default_factory=dict)
     truth: str = "aligned"
     one_based: bool = False
-    tolerance: float = 0.0
+    tolerance: float | None = None
     large_error: float | None = None
+    large_error_m: float | None = None
     denominator: str = "with_truth"
     statistic: str | None = None
     position: str = "centre"
     metres_per_frame: float | None = None
+    positions: tuple[str, str] | None = None
+    positions_format: str = "auto"
+    radius: float = 25.0
     ks: tuple[int, ...] = (1, 5, 10)
     effects_size: tuple[int, int] | None = None
     truth_at: str = "centre"
@@ -358,11 +385,25 @@ class Settings:
                 raise UsageError(f"{name}: expected one of {list(opts)}, got {getattr(self, name)!r}")
         if self.statistic is not None and self.statistic not in ev.STATISTICS:
             raise UsageError(f"statistic: expected one of {list(ev.STATISTICS)}, got {self.statistic!r}")
-        for name in ("tolerance", "large_error", "metres_per_frame"):
+        for name in ("tolerance", "large_error", "large_error_m", "metres_per_frame"):
             v = getattr(self, name)
             if v is not None and (not math.isfinite(float(v)) or float(v) < 0):
                 raise UsageError(f"{name}: expected a number >= 0, got {v!r}")
-        self.tolerance = float(self.tolerance)
+        if not (math.isfinite(float(self.radius)) and float(self.radius) > 0):
+            raise UsageError(f"radius: expected a number of metres > 0, got {self.radius!r}")
+        if self.positions_format not in FORMATS:
+            raise UsageError(
+                f"positions_format: expected one of {list(FORMATS)}, got {self.positions_format!r}"
+            )
+        if self.positions is not None:
+            if isinstance(self.positions, (str, os.PathLike)) or len(self.positions) != 2:
+                raise UsageError(f"positions: expected (reference_file, query_file), got {self.positions!r}")
+            self.positions = (os.fspath(self.positions[0]), os.fspath(self.positions[1]))
+            for f in self.positions:
+                if not os.path.isfile(f):
+                    raise FileNotFoundError(f"positions: position file not found: {f}")
+            if self.truth != "aligned":
+                raise UsageError("positions replace truth: give one of them")
         self.ks = tuple(int(k) for k in self.ks)
         if any(k < 1 for k in self.ks):
             raise UsageError(f"ks: expected integers >= 1, got {self.ks}")
@@ -372,8 +413,14 @@ class Settings:
         return _params(self.preset, self.overrides)
 
     @property
+    def tol(self) -> float:
+        """The tolerance in frames (:func:`seqslam_rs.evaluate.resolve_tolerance`)."""
+        return ev.resolve_tolerance(self.tolerance, self.positions is not None)
+
+    @property
     def large(self) -> float:
-        return self.tolerance if self.large_error is None else float(self.large_error)
+        """The large-error bound in frames (the tolerance unless ``large_error`` is set)."""
+        return self.tol if self.large_error is None else float(self.large_error)
 
 
 _SETTINGS_DEFAULTS = {f.name: Settings.__dataclass_fields__[f.name] for f in fields(Settings)}
@@ -442,6 +489,17 @@ class _Loader:
         self.st = st
         self.pre = Preprocess(size=st.size)
         self._cache: dict[tuple[str, str], _Loaded] = {}
+        self._positions: tuple[np.ndarray, np.ndarray] | None = None
+
+    def positions(self) -> tuple[np.ndarray, np.ndarray]:
+        """The positions of every source frame of the reference and the query, metres."""
+        if self._positions is None:
+            assert self.st.positions is not None
+            try:
+                self._positions = load_pair(*self.st.positions, format=self.st.positions_format)
+            except ValueError as e:
+                raise UsageError(f"positions: {e}") from e
+        return self._positions
 
     def load(self, source: str, chain: Chain | str = "real", label: str = "") -> _Loaded:
         chain = parse_chain(chain) if isinstance(chain, str) else chain
@@ -488,6 +546,28 @@ def _round_half_up(x: np.ndarray) -> np.ndarray:
     return np.floor(np.asarray(x, dtype=np.float64) + 0.5).astype(np.int64)
 
 
+def _truth_desc(st: Settings) -> str:
+    """What the ground truth of a study is, for its report."""
+    if st.positions is not None:
+        return (f"positions (`{st.positions[0]}`, `{st.positions[1]}`): every reference within "
+                f"{st.radius:g} m of the query")
+    return "aligned (the same frame index is the same place)" if st.truth == "aligned" else f"`{st.truth}`"
+
+
+def _frame_positions(t: _Loaded, xy: np.ndarray, st: Settings, at: str, path: str) -> np.ndarray:
+    """float64 ``[len(t), 2]``: the position of every loaded frame, interpolated between
+    the rows (source frames) of its position file at the frame's source index."""
+    native = t.plain_index(at) * st.every
+    if native.size and native.max() > len(xy) - 0.5:
+        raise UsageError(
+            f"positions: {path} has {len(xy)} rows, but {t.source} has a frame at source index "
+            f"{native.max():g} (one row per source frame expected)"
+        )
+    rows = np.arange(len(xy), dtype=np.float64)
+    c = np.clip(native, 0.0, len(xy) - 1.0)
+    return np.column_stack([np.interp(c, rows, xy[:, 0]), np.interp(c, rows, xy[:, 1])])
+
+
 def _truth(
     st: Settings,
     loader: _Loader,
@@ -499,6 +579,13 @@ def _truth(
     """Ground truth between two loaded (possibly simulated) traverses, from the truth of
     their plain traverses."""
     at = at or st.truth_at
+    if st.positions is not None:
+        rxy, qxy = loader.positions()
+        return gtm.from_positions(
+            _frame_positions(ref, rxy, st, at, st.positions[0]),
+            _frame_positions(qry, qxy, st, at, st.positions[1]),
+            radius=st.radius,
+        )
     mpf = metres_per_frame if metres_per_frame is not None else st.metres_per_frame
     n_r, n_q = len(ref), len(qry)
     plain_both = ref.chain.real and qry.chain.real
@@ -584,7 +671,7 @@ def _render(
     if command is None:
         args = ["python", "-m", "seqslam_rs", "study", study] + [os.fspath(p) for p in positional]
         for k, v in changed.items():
-            flag = "--" + k.replace("_", "-")
+            flag = "--gt-positions" if k == "positions" else "--" + k.replace("_", "-")
             if k == "overrides":
                 for kk, vv in v.items():
                     args += ["--set", f"{kk}={vv}"]
@@ -779,7 +866,7 @@ class _Report:
             if st is not None:
                 (tmp / "pages").mkdir()
                 for fn, label, r, ref, qry, gt in self._runs:
-                    write_html(tmp / fn, r, ref, qry, gt, st.tolerance,
+                    write_html(tmp / fn, r, ref, qry, gt, st.tol,
                                title=f"{self.study}: {label}", position=st.position)
             (tmp / "report.md").write_text("\n".join(self.lines).rstrip() + "\n", encoding="utf-8")
             (tmp / "results.json").write_text(text + "\n", encoding="utf-8")
@@ -813,11 +900,18 @@ def _definitions(rep: _Report, st: Settings, extra: str = "") -> None:
         else "reported (query, reference) pair"
     )
     rep.h("Definitions")
+    truth = (
+        f"its matched reference lies within {st.radius:g} m of the query's position (ground "
+        "truth from positions)" + (f" or within {st.tol:g} frames of such a reference" if st.tol else "")
+        if st.positions is not None
+        else f"its localisation error is at most {st.tol:g} frames"
+    )
+    large = f"{st.large_error_m:g} m" if st.large_error_m is not None else f"{st.large:g} frames"
     lines = [
-        f"- A match is **correct** when its localisation error is at most {st.tolerance:g} "
-        f"frames. The error is the ground-truth distance (reference frames) between the matched "
-        f"reference and the closest correct one, measured at the "
-        f"{where}.",
+        f"- A match is **correct** when {truth}. The error is the ground-truth distance "
+        f"(reference frames) between the matched reference and the closest correct one, "
+        f"measured at the {where}"
+        + ("; in metres, the distance between the two frames' positions." if st.positions else "."),
         f"- Precision-recall: the threshold is swept over the per-query "
         f"{st.statistic or 'criterion statistic (score for the paper preset, ratio for openseqslam)'}"
         f" (lower = more confident). Recall denominator: **{den}**; queries without a full "
@@ -825,7 +919,7 @@ def _definitions(rep: _Report, st: Settings, extra: str = "") -> None:
         "- AUC: `np.trapezoid(precision, recall)` over the curve starting at (recall 0, precision 1).",
         "- *Recall@100%P*: largest recall with no false positive.",
         f"- *Max recall w/o large errors* (the paper's Tables III-IV): the largest threshold at "
-        f"which no accepted match has an error > {st.large:g} frames (a query without truth "
+        f"which no accepted match has an error > {large} (a query without truth "
         "counts as a large error); recall = accepted / denominator, with the mean and maximum "
         "error of the accepted matches.",
     ]
@@ -838,6 +932,57 @@ def _definitions(rep: _Report, st: Settings, extra: str = "") -> None:
     if extra:
         lines.append(extra)
     rep.p("\n".join(lines))
+
+
+def _protocol(rep: _Report, elements: Sequence[tuple[str, str, str, bool]]) -> dict[str, Any]:
+    """Writes the report's Protocol section: for each element of the paper's protocol
+    (Section IV) ``(element, this run, the paper, follows)``; returns it for results.json
+    (``name`` is ``"paper"`` when every element follows the paper, else ``"custom"``)."""
+    differ = [name for name, _, _, ok in elements if not ok]
+    rep.h("Protocol")
+    if differ:
+        rep.p(f"**Custom protocol**: differs from the paper's (Section IV) in {', '.join(differ)}.")
+    else:
+        rep.p("**The paper's protocol** (Section IV).")
+    rep.table(
+        ["element", "this run", "the paper", "follows the paper"],
+        [[n, used, paper, "yes" if ok else "**no**"] for n, used, paper, ok in elements],
+    )
+    return {
+        "name": "custom" if differ else "paper",
+        "differences": differ,
+        "elements": [{"element": n, "used": u, "paper": pp, "follows": ok} for n, u, pp, ok in elements],
+    }
+
+
+def _error_elements(st: Settings) -> list[tuple[str, str, str, bool]]:
+    """The protocol elements of the evaluation shared by every study."""
+    where = "centre of the matched sequence" if st.position == "centre" else "reported pair"
+    if st.positions is not None:
+        correct = f"within {st.radius:g} m (positions)"
+    else:
+        correct = f"within {st.tol:g} frames"
+    large = f"> {st.large_error_m:g} m" if st.large_error_m is not None else f"> {st.large:g} frames"
+    return [
+        ("localisation error measured at", where, "centre of the matched sequence", st.position == "centre"),
+        ("correct match", correct, "frames or metres", True),
+        ("large error", large, "frames or metres", True),
+    ]
+
+
+def _calibrate(st: Settings, p: Params, ref: _Loaded, qry: _Loaded) -> tuple[Params, str, bool]:
+    """``p`` with ``v_av`` from the frame rates of the two traverses as loaded (their frame
+    timestamps: videos), unless ``--set v_av`` gave it; with a description of where ``v_av``
+    came from and whether that follows the paper (the frame-rate calibration)."""
+    from .camera import frame_rate, velocity_ratio
+
+    if "v_av" in st.overrides:
+        return p, f"{p.v_av:g} (set)", False
+    fr, fq = frame_rate(ref.traverse.timestamps), frame_rate(qry.traverse.timestamps)
+    if fr is None or fq is None:
+        return p, f"{p.v_av:g} (the preset's: no frame rates, not videos)", True
+    v = velocity_ratio(fps_reference=fr, fps_query=fq)
+    return p.replace(v_av=v), f"{v:.3g} from the frame rates ({fr:.3g} / {fq:.3g} frames/s)", True
 
 
 def _params_table(rep: _Report, params: Mapping[str, Params]) -> None:
@@ -884,7 +1029,7 @@ def _eval_row(e: ev.Evaluation, with_k: bool, ks: Sequence[int]) -> list[str]:
         _fmt(nle.mean_error, 2),
         _fmt(nle.max_error, 1),
     ]
-    if e.metres_per_frame is not None:
+    if e.metres_per_frame is not None or e.metres_from_positions:
         row += [_fmt(nle.mean_error_m, 1), _fmt(nle.max_error_m, 1)]
     if with_k and e.recall_at_k is not None and e.recall_at_k_single is not None:
         row += [
@@ -919,8 +1064,9 @@ def _evaluate(
     return ev.evaluate(
         r,
         gt,
-        tolerance=st.tolerance,
+        tolerance=st.tol,
         large_error=st.large,
+        large_error_m=st.large_error_m,
         statistic=st.statistic,
         denominator=st.denominator,
         position=st.position,
@@ -981,14 +1127,37 @@ def _eval_json(e: ev.Evaluation) -> dict[str, Any]:
 # Study 1: blur
 # ---------------------------------------------------------------------------------------
 
-_BLUR_DEFAULTS: dict[str, Any] = {"exposures_ms": [40, 200, 400, 1000, 2000], "speed": None, "fps": None}
+#: Study 1 of the paper (Section IV): exposures from 132 ms to 10 s, ...
+PAPER_EXPOSURES_MS: tuple[float, ...] = (132, 250, 500, 1000, 2000, 5000, 10000)
+#: ... the reference video sampled at 1 frame per second, ...
+PAPER_REFERENCE_FPS: float = 1.0
+#: ... and sequences of ds = 50 frames.
+PAPER_BLUR_DS: int = 50
+
+_BLUR_DEFAULTS: dict[str, Any] = {
+    "exposures_ms": list(PAPER_EXPOSURES_MS),
+    "reference_fps": None,
+    "speed": None,
+    "fps": None,
+}
+
+
+def _positive(name: str, v: Any) -> float:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        x = math.nan
+    if not (math.isfinite(x) and x > 0):
+        raise UsageError(f"{name}: expected a positive number, got {v!r}")
+    return x
 
 
 def blur(
     video: str | os.PathLike,
     out: str | os.PathLike,
     *,
-    exposures_ms: Sequence[float] = (40, 200, 400, 1000, 2000),
+    exposures_ms: Sequence[float] = PAPER_EXPOSURES_MS,
+    reference_fps: float | None = None,
     speed: float | None = None,
     fps: float | None = None,
     command: str | None = None,
@@ -996,19 +1165,31 @@ def blur(
 ) -> dict[str, Any]:
     """Study 1: motion blur of long exposures, simulated from a dense video.
 
-    The reference is the plain video (``every``-th frame); each query traverse is the same
-    video seen through a ``LongExposure`` of ``exposures_ms`` (moving average of
-    ``k = round(ms * fps / 1000)`` frames). Recall and errors are reported with the ground
-    truth at the exposure's **end** (the frame's time stamp: what an online localiser must
-    report) and at its **centre** (lag removed), and the lag itself: the mean signed offset
-    of the matches from the exposure end (expected ``-(k - 1) / 2`` frames).
+    The reference is the plain video sampled at ``reference_fps``; each query traverse is
+    the same video seen through a ``LongExposure`` of ``exposures_ms`` (moving average of
+    ``k = round(ms * fps / 1000)`` consecutive video frames), sampled at the same spacing.
+    Recall and errors are reported with the ground truth at the exposure's **end** (the
+    frame's time stamp: what an online localiser must report) and at its **centre** (lag
+    removed), and the lag itself: the mean signed offset of the matches from the exposure
+    end (expected ``-(k - 1) / 2`` video frames).
+
+    The defaults are the paper's protocol (Section IV): the reference at 1 frame/s,
+    exposures from 132 ms to 10 s, ``ds = 50``, ``v_av`` from the frame rates, errors at
+    the centre of the matched sequence, correct within the tolerance
+    (:data:`seqslam_rs.evaluate.DEFAULT_TOLERANCE` frames); the report's Protocol section
+    lists each element and whether the run follows it. ``every`` (in ``settings``) instead
+    of ``reference_fps`` keeps every ``every``-th video frame; ``overrides`` (``--set``)
+    ``ds=`` or ``v_av=`` replace the protocol's.
 
     Args:
-        video: a video file (dense: consecutive frames overlap strongly).
+        video: a video file (dense: consecutive frames overlap strongly), at least
+            ``ds + 1`` reference frames long.
         out: output folder.
         exposures_ms: simulated exposure times, milliseconds.
+        reference_fps: reference frames per second of video (default 1; not with
+            ``every``).
         speed: vehicle speed in m/s, for errors in metres (``speed * every / fps`` metres
-            per reference frame); or give ``metres_per_frame``.
+            per reference frame); or give ``metres_per_frame`` or ``positions``.
         fps: frame rate of the video (default: read from the file).
         command: the command line recorded in the report (default: rendered from the
             arguments).
@@ -1018,32 +1199,49 @@ def blur(
         The dict written to ``results.json``.
     """
     t0 = time.perf_counter()
-    st = _settings(settings)
     video = _src(video)
     if not os.path.exists(video):
         raise FileNotFoundError(f"blur: video file not found: {video}")
     if not _is_video(video):
         raise UsageError(f"blur: {video} is not a video file ({', '.join(VIDEO_EXTENSIONS)})")
+    native = _positive("fps", fps) if fps is not None else _video_fps(video)
+    if native is None:
+        raise UsageError("blur: the video reports no frame rate; pass fps")
+    if "every" in settings:
+        if reference_fps is not None:
+            raise UsageError("blur: give every or reference_fps, not both")
+    else:
+        rate = PAPER_REFERENCE_FPS if reference_fps is None else _positive("reference_fps", reference_fps)
+        if rate > native:
+            raise UsageError(f"reference_fps: {rate:g} exceeds the video's {native:g} frames/s")
+        settings["every"] = max(1, int(round(native / rate)))
+    settings["overrides"] = {"ds": PAPER_BLUR_DS, **parse_overrides(settings.get("overrides"))}
+    st = _settings(settings)
     exps = [float(e) for e in exposures_ms]
     if not exps or min(exps) <= 0:
         raise UsageError(f"exposures_ms: expected positive numbers, got {exposures_ms!r}")
     opts = {
         "exposures_ms": [_num(e) for e in exps],
+        "reference_fps": None,
         "speed": speed,
         "fps": fps,
         **{f.name: getattr(st, f.name) for f in fields(Settings)},
     }
     opts["overrides"] = dict(st.overrides)
     cmd, py = _render("blur", [video, out], opts, _BLUR_DEFAULTS, command)
-    native = fps or _video_fps(video)
-    if native is None:
-        raise UsageError("blur: the video reports no frame rate; pass fps")
     mpf = st.metres_per_frame
     if speed is not None:
         mpf = float(speed) * st.every / native
     p = st.params
     loader = _Loader(st)
     ref = loader.load(video, "real", "reference")
+    if len(ref) <= p.ds:
+        raise UsageError(
+            f"blur: {video} gives {len(ref)} reference frames (1 every {st.every} of its video "
+            f"frames at {native:g} frames/s), too few for sequences of ds = {p.ds}: use a longer "
+            "video, or a denser reference (--every N or --reference-fps HZ) and a shorter "
+            "sequence (--set ds=K)"
+        )
     name = _dataset_name(st, video)
     rep = _Report(out, "blur", f"Study 1 (blur): simulated long exposures, {name}")
     _header(
@@ -1068,7 +1266,8 @@ def blur(
         loaded.append((f"query {_num_str(ms)} ms", q))
         gt_end = _truth(st, loader, ref, q, "end", mpf)
         gt_c = _truth(st, loader, ref, q, "centre", mpf)
-        r, secs = _match(ref.frames, q.frames, p, keep)
+        p_run, v_desc, v_ok = _calibrate(st, p, ref, q)
+        r, secs = _match(ref.frames, q.frames, p_run, keep)
         pages.append((f"{_num_str(ms)} ms", r, ref, q, gt_c))
         e_end = _evaluate(r, gt_end, st, mpf)
         e_c = _evaluate(r, gt_c, st, mpf)
@@ -1105,6 +1304,21 @@ def blur(
             }
         )
 
+    ref_rate = native / st.every
+    lo, hi = min(exps), max(exps)
+    protocol = _protocol(
+        rep,
+        [
+            ("reference frames", f"1 every {st.every} video frames ({ref_rate:.3g} per second)",
+             f"{PAPER_REFERENCE_FPS:g} frame/s", abs(ref_rate / PAPER_REFERENCE_FPS - 1) <= 0.05),
+            ("exposures", f"{_num_str(lo)} ms to {_num_str(hi)} ms ({len(exps)})", "132 ms to 10 s",
+             abs(lo / PAPER_EXPOSURES_MS[0] - 1) <= 0.05 and abs(hi / PAPER_EXPOSURES_MS[-1] - 1) <= 0.05),
+            ("sequence length ds", str(p.ds), str(PAPER_BLUR_DS), p.ds == PAPER_BLUR_DS),
+            ("V_av", v_desc, "from the frame rates", v_ok),
+            *_error_elements(st),
+        ],
+    )
+    p = p_run
     rep.h("Inputs")
     inputs = _inputs(
         rep,
@@ -1116,7 +1330,7 @@ def blur(
     _params_table(rep, {"all": p})
     rep.h("Results")
     ks = st.ks
-    metres = mpf is not None
+    metres = mpf is not None or st.positions is not None
     rows = [
         [lab, str(run["k"])] + _eval_row(evals_end[lab], True, ks)
         for lab, run in zip(evals_end, runs, strict=True)
@@ -1249,7 +1463,8 @@ def blur(
     rep.browser(pages, st)
     res = _meta("blur", cmd, py, st, t0)
     res.update(
-        {"inputs": inputs, "fps": native, "metres_per_frame": mpf, "params": p.to_dict(), "runs": runs}
+        {"inputs": inputs, "fps": native, "metres_per_frame": mpf, "params": p.to_dict(),
+         "protocol": protocol, "runs": runs}
     )
     return rep.write(res)
 
@@ -1321,11 +1536,15 @@ def daynight(
     evals: dict[str, ev.Evaluation] = {}
     runs, loaded, results = [], [], {}
     gts = {}
+    run_params: dict[str, Params] = {}
+    v_avs: list[tuple[str, bool]] = []
     for lab, spec in tqdm(list(conds.items()), desc="conditions", disable=not st.progress):
         q = loader.load(query, spec, lab)
         loaded.append((f"query: {lab}", q))
         gt = _truth(st, loader, ref, q)
-        r, secs = _match(ref.frames, q.frames, p, keep)
+        run_params[lab], v_desc, v_ok = _calibrate(st, p, ref, q)
+        v_avs.append((f"{lab}: {v_desc}", v_ok))
+        r, secs = _match(ref.frames, q.frames, run_params[lab], keep)
         e = _evaluate(r, gt, st)
         evals[lab], results[lab], gts[lab] = e, r, gt
         runs.append(
@@ -1334,17 +1553,25 @@ def daynight(
                 "chain": spec,
                 "n_query": len(q),
                 "match_seconds": secs,
+                "v_av": run_params[lab].v_av,
                 "evaluation": _eval_json(e),
             }
         )
+    protocol = _protocol(
+        rep,
+        [
+            ("V_av", "; ".join(d for d, _ in v_avs), "from the frame rates", all(ok for _, ok in v_avs)),
+            *_error_elements(st),
+        ],
+    )
     rep.h("Inputs")
-    gt_desc = "aligned (the same frame index is the same place)" if st.truth == "aligned" else f"`{st.truth}`"
+    gt_desc = _truth_desc(st)
     if any(not q.chain.real for _, q in loaded) or not ref.chain.real:
         gt_desc += f", mapped to the simulated traverses by frame time (truth at the exposure {st.truth_at})"
     inputs = _inputs(rep, [("reference", ref)] + loaded, gt_desc)
-    _params_table(rep, {"all": p})
+    _params_table(rep, run_params)
     rep.h("Results")
-    metres = st.metres_per_frame is not None
+    metres = st.metres_per_frame is not None or st.positions is not None
     rows = [[lab] + _eval_row(e, True, st.ks) for lab, e in evals.items()]
     rep.table(["condition"] + _eval_headers(metres, st.ks), rows, "conditions")
     from . import plots
@@ -1368,7 +1595,7 @@ def daynight(
         fig = plots.plot_matches(
             r,
             gts[lab],
-            tolerance=st.tolerance,
+            tolerance=st.tol,
             accepted=acc,
             correct=e.correct,
             title=f"{lab} ({name})",
@@ -1409,7 +1636,7 @@ def daynight(
     rep.browser([(lab, results[lab], ref, q, gts[lab])
                  for (lab, q) in zip(results, [q for _, q in loaded])], st)
     res = _meta("daynight", cmd, py, st, t0)
-    res.update({"inputs": inputs, "params": p.to_dict(), "runs": runs})
+    res.update({"inputs": inputs, "params": p.to_dict(), "protocol": protocol, "runs": runs})
     return rep.write(res)
 
 
@@ -1496,7 +1723,7 @@ def ranks(
     qry = loader.load(query, query_sim, "query")
     gt = _truth(st, loader, ref, qry)
     name = st.name or _dataset_name(st, reference)
-    fm = ev.frame_matching_analysis(ref.frames, qry.frames, gt, params=p, tolerance=int(round(st.tolerance)))
+    fm = ev.frame_matching_analysis(ref.frames, qry.frames, gt, params=p, tolerance=int(st.tol))
     rep = _Report(out, "ranks", f"Frame-matching analysis (paper Section V.E): {name}")
     _header(
         rep,
@@ -1506,11 +1733,23 @@ def ranks(
         "For every query, the rank of its true reference among all references by "
         "single-image difference, under four conditions.",
     )
+    protocol = _protocol(
+        rep,
+        [
+            ("ranked", f"each query against all {len(ref)} references, single images",
+             "all templates, single images", True),
+            ("conditions", "raw / patch-normalised SAD, without / with neighbourhood normalisation",
+             "the same four (Figs. 9-10)", True),
+            ("true reference", f"within {int(st.tol)} frames of a correct one"
+             + (f" (within {st.radius:g} m)" if st.positions is not None else ""),
+             "frames or metres", True),
+        ],
+    )
     rep.h("Inputs")
     inputs = _inputs(
         rep,
         [("reference", ref), ("query", qry)],
-        "aligned (the same frame index is the same place)" if st.truth == "aligned" else f"`{st.truth}`",
+        _truth_desc(st),
     )
     rep.p(
         "Conditions: **raw** = SAD of the raw grey frames as float32 / 255 (mean absolute grey "
@@ -1518,7 +1757,7 @@ def ranks(
         f"templates (P = {fm.params.patch_size}, mean absolute z difference per pixel); "
         f"**+ neighbourhood** = after the local neighbourhood normalisation (R_window = "
         f"{fm.params.r_window}, `{fm.params.enhance}`). Rank 1 = the most similar reference is "
-        f"correct (within {int(round(st.tolerance))} frames); ties count in the query's favour."
+        f"correct (within {int(st.tol)} frames); ties count in the query's favour."
     )
     rep.h("Results")
     n = len(ref)
@@ -1576,7 +1815,8 @@ def ranks(
     rep.h("Definitions")
     rep.p(f"- Within the top f%: rank <= f x {n}.\n- Queries without ground truth are left out.")
     res = _meta("ranks", cmd, py, st, t0)
-    res.update({"inputs": inputs, "params": fm.params.to_dict(), "analysis": fm.to_dict(bins)})
+    res.update({"inputs": inputs, "params": fm.params.to_dict(), "protocol": protocol,
+                "analysis": fm.to_dict(bins)})
     cum = {}
     for c, r in fm.ranks.items():
         rk, frac = ev.cumulative_ranks(r, n)
@@ -1722,7 +1962,7 @@ def sweep(
     inputs = _inputs(
         rep,
         loaded_inputs,
-        "aligned (the same frame index is the same place)" if st.truth == "aligned" else f"`{st.truth}`",
+        _truth_desc(st),
     )
     _params_table(rep, {"base": base})
     reuse = {
@@ -1736,7 +1976,7 @@ def sweep(
         "first value's includes computing what is reused; loading frames is not included)."
     )
     rep.h("Results")
-    metres = st.metres_per_frame is not None
+    metres = st.metres_per_frame is not None or st.positions is not None
     rows = [
         [lab] + _eval_row(e, True, st.ks) + [_fmt(run["seconds"], 3)]
         for (lab, e), run in zip(evals.items(), runs, strict=True)
@@ -1861,7 +2101,7 @@ def compare(
     inputs = _inputs(
         rep,
         [("reference", ref), ("query", qry)],
-        "aligned (the same frame index is the same place)" if st.truth == "aligned" else f"`{st.truth}`",
+        _truth_desc(st),
     )
     rep.table(
         ["label", "specification", "PR statistic"],
@@ -1869,7 +2109,7 @@ def compare(
     )
     _params_table(rep, {k: p for k, (p, _) in cfgs.items()})
     rep.h("Results")
-    metres = st.metres_per_frame is not None
+    metres = st.metres_per_frame is not None or st.positions is not None
     rows = [
         [lab] + _eval_row(e, True, st.ks) + [_fmt(run["match_seconds"], 3)]
         for (lab, e), run in zip(evals.items(), runs, strict=True)
@@ -1894,7 +2134,7 @@ def compare(
         acc = (np.asarray(r.reference_index) >= 0) & (stat < e.no_large_errors.threshold)
         rep.figure(
             plots.plot_matches(
-                r, gt, tolerance=st.tolerance, accepted=acc, correct=e.correct, title=f"{lab} ({name})"
+                r, gt, tolerance=st.tol, accepted=acc, correct=e.correct, title=f"{lab} ({name})"
             ),
             f"matches_{i}",
             f"{lab}: matches over the ground truth at the max-recall-without-large-errors threshold.",
@@ -1918,7 +2158,8 @@ def _add_common(p: argparse.ArgumentParser, sources: bool = True) -> None:
     p.add_argument("--out", "-o", required=True, help="output folder (created)")
     g = p.add_argument_group("common options")
     g.add_argument("--size", default="64x32", help="frame size WIDTHxHEIGHT (default 64x32)")
-    g.add_argument("--every", type=int, default=1, help="keep every N-th frame (default 1)")
+    g.add_argument("--every", type=int, default=None,
+                   help="keep every N-th frame (default 1; blur: the --reference-fps spacing)")
     g.add_argument("--preset", default="paper", choices=sorted(PRESETS))
     g.add_argument(
         "--set",
@@ -1931,7 +2172,11 @@ def _add_common(p: argparse.ArgumentParser, sources: bool = True) -> None:
     g.add_argument("--truth", default="aligned", help="'aligned' (default) or a ground-truth .csv/.npy file")
     g.add_argument("--one-based", action="store_true", help="the truth file is 1-based")
     g.add_argument(
-        "--tolerance", type=float, default=0.0, help="a match is correct within this many frames (default 0)"
+        "--tolerance",
+        type=float,
+        default=None,
+        help=f"a match is correct within this many frames (default {ev.DEFAULT_TOLERANCE}, "
+        "0 with --gt-positions)",
     )
     g.add_argument(
         "--large-error",
@@ -1939,6 +2184,26 @@ def _add_common(p: argparse.ArgumentParser, sources: bool = True) -> None:
         default=None,
         help="errors above this many frames are large (default: the tolerance)",
     )
+    g.add_argument(
+        "--large-error-m",
+        type=float,
+        default=None,
+        help="errors above this many metres are large (needs metres: --gt-positions, "
+        "--metres-per-frame or blur's --speed)",
+    )
+    g.add_argument(
+        "--gt-positions",
+        dest="positions",
+        nargs=2,
+        default=None,
+        metavar=("REF_FILE", "QUERY_FILE"),
+        help="ground truth from the positions of every source frame (KITTI poses, GPS or x,y "
+        "CSV; for blur give the video's file twice): references within --radius are correct",
+    )
+    g.add_argument("--positions-format", default="auto", choices=FORMATS,
+                   help="format of the --gt-positions files (default: detected)")
+    g.add_argument("--radius", type=float, default=25.0,
+                   help="metres, with --gt-positions (default 25)")
     g.add_argument(
         "--denominator",
         default="with_truth",
@@ -1985,7 +2250,10 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="study", required=True, metavar="STUDY")
     p = sub.add_parser("blur", help="Study 1: simulated long exposures of a dense video")
     p.add_argument("video", help="a dense video file")
-    p.add_argument("--exposures-ms", type=float, nargs="+", default=[40, 200, 400, 1000, 2000])
+    p.add_argument("--exposures-ms", type=float, nargs="+", default=list(PAPER_EXPOSURES_MS),
+                   help="simulated exposures (default the paper's: 132 250 500 1000 2000 5000 10000)")
+    p.add_argument("--reference-fps", type=float, default=None,
+                   help="reference frames per second of video (default 1, the paper's; not with --every)")
     p.add_argument("--speed", type=float, default=None, help="speed in m/s (errors in metres)")
     p.add_argument("--fps", type=float, default=None, help="video frame rate (default: the file's)")
     _add_common(p, sources=False)
@@ -2047,6 +2315,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         common = {k: kw.pop(k) for k in _SETTING_NAMES if k in kw}
         common["ks"] = tuple(common.get("ks") or ())
+        if common.get("every") is None:  # not given: the study's default spacing
+            common.pop("every", None)
         if study == "blur":
             blur(kw.pop("video"), kw.pop("out"), command=command, **kw, **common)
         elif study == "daynight":
