@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from .errors import UsageError
 from .evaluate import DEFAULT_TOLERANCE, localisation_error, resolve_tolerance
 from .params import MAX_INT, MAX_THREADS, PRESETS, Params, resolve_simd, resolve_threads
 from .positions import FORMATS
@@ -72,10 +73,6 @@ DELEGATED: dict[str, tuple[str, bool, str]] = {
     "localise": ("seqslam_rs.online_cli", True, "localise frames against a map, online"),
     "view": ("seqslam_rs.view_cli", False, "browse the matches of a run in an HTML page"),
 }
-
-
-class UsageError(Exception):
-    """Bad usage: invalid options, parameters or input paths (exit code 2)."""
 
 
 class _ArgError(Exception):
@@ -1039,11 +1036,11 @@ def _names(traverse: Any) -> list[Any]:
 
 
 def _resolve_params(args: argparse.Namespace) -> tuple[Params, str]:
-    from .config import ConfigError, resolve_params
+    from .config import resolve_params
 
     try:
         return resolve_params(args.preset, args.config, args.sets)
-    except (ConfigError, ValueError, TypeError) as e:
+    except (ValueError, TypeError) as e:
         raise UsageError(str(e)) from e
 
 

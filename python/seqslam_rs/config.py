@@ -25,20 +25,16 @@ from collections.abc import Iterable, Mapping
 from dataclasses import fields
 from typing import Any
 
+from .errors import UsageError
 from .params import Params
 
 __all__ = [
-    "ConfigError",
     "load_toml",
     "dumps_params",
     "parse_value",
     "parse_set",
     "resolve_params",
 ]
-
-
-class ConfigError(ValueError):
-    """A parameter file or ``--set`` option that cannot be used (the message says why)."""
 
 
 def _toml_module() -> Any:
@@ -48,7 +44,7 @@ def _toml_module() -> Any:
         try:
             import tomli as tomllib  # type: ignore[no-redef]
         except ModuleNotFoundError:
-            raise ConfigError(
+            raise UsageError(
                 "reading TOML needs Python 3.11 or newer, or the tomli package on Python 3.10 "
                 "(pip install tomli)"
             ) from None
@@ -58,23 +54,23 @@ def _toml_module() -> Any:
 def load_toml(path: str | os.PathLike) -> dict[str, Any]:
     """The parsed contents of the TOML file ``path``.
 
-    Raises :class:`ConfigError` naming the file when it is missing, unreadable or not
+    Raises :class:`UsageError` naming the file when it is missing, unreadable or not
     valid TOML.
     """
     p = os.fspath(path)
     if not os.path.isfile(p):
         what = "is not a regular file" if os.path.exists(p) else "not found"
-        raise ConfigError(f"parameter file {p} {what}")
+        raise UsageError(f"parameter file {p} {what}")
     toml = _toml_module()
     try:
         with open(p, "rb") as fh:
             return dict(toml.load(fh))
     except OSError as e:
-        raise ConfigError(f"cannot read parameter file {p}: {e.strerror or e}") from e
+        raise UsageError(f"cannot read parameter file {p}: {e.strerror or e}") from e
     except toml.TOMLDecodeError as e:
-        raise ConfigError(f"{p}: invalid TOML: {e}") from e
+        raise UsageError(f"{p}: invalid TOML: {e}") from e
     except UnicodeDecodeError as e:
-        raise ConfigError(f"{p}: invalid TOML: not UTF-8 text (byte {e.start})") from None
+        raise UsageError(f"{p}: invalid TOML: not UTF-8 text (byte {e.start})") from None
 
 
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
@@ -162,11 +158,11 @@ def parse_value(text: str) -> Any:
 
 
 def parse_set(item: str) -> tuple[str, Any]:
-    """``"key=value"`` -> ``(key, parsed value)``; :class:`ConfigError` if there is no ``=``."""
+    """``"key=value"`` -> ``(key, parsed value)``; :class:`UsageError` if there is no ``=``."""
     key, sep, value = item.partition("=")
     key = key.strip()
     if not sep or not key:
-        raise ConfigError(f"--set {item!r}: expected key=value, e.g. --set ds=20")
+        raise UsageError(f"--set {item!r}: expected key=value, e.g. --set ds=20")
     return key, parse_value(value)
 
 
@@ -185,7 +181,7 @@ def resolve_params(
         sets: ``"key=value"`` strings (or ``(key, value)`` pairs) applied last, in order.
 
     Raises:
-        ConfigError: an unreadable or invalid file, a malformed ``--set``.
+        UsageError: an unreadable or invalid file, a malformed ``--set``.
         ValueError: an unknown key or invalid value (from :class:`Params`; the message
             starts with the key).
     """
@@ -199,7 +195,7 @@ def resolve_params(
             data = load_toml(source)
     file_preset = data.pop("preset", None)
     if file_preset is not None and not isinstance(file_preset, str):
-        raise ConfigError(f"preset: expected a preset name string, got {file_preset!r}")
+        raise UsageError(f"preset: expected a preset name string, got {file_preset!r}")
     name = preset or file_preset or "paper"
     try:
         params = Params.from_dict(data, base=Params.preset(name))
@@ -211,7 +207,7 @@ def resolve_params(
     for item in sets:
         key, value = parse_set(item) if isinstance(item, str) else item
         if key == "preset":
-            raise ConfigError("--set preset=...: use --preset NAME to choose the preset")
+            raise UsageError("--set preset=...: use --preset NAME to choose the preset")
         changes[key] = value
     if changes:
         params = params.replace(**changes)

@@ -221,12 +221,12 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
         raise UsageError(f"--map: no such file: {args.map}") from e
     except ValueError as e:
         raise UsageError(f"--map: {e}") from e
-    from .config import ConfigError, parse_set
+    from .config import parse_set
 
     try:
         params = m.params.replace(**dict(parse_set(item) for item in args.sets))
         Localizer(params=params, map=m)  # checks the parameters against the map
-    except (ConfigError, ValueError, TypeError) as e:
+    except (ValueError, TypeError) as e:
         raise UsageError(str(e)) from e
     h, w = m.frame_shape
     pre = Preprocess(size=(w, h), crop=args.crop, interpolation=args.interpolation)

@@ -1,0 +1,385 @@
+"""Study 1 of the paper: motion blur of long exposures, simulated from a dense video."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import fields
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm  # type: ignore[import-untyped]
+
+from .. import evaluate as ev
+from .. import groundtruth as gtm
+from ..errors import UsageError
+from ..io import VIDEO_EXTENSIONS
+from ..result import MatchResult
+from .report import (
+    _dataset_name,
+    _definitions,
+    _error_elements,
+    _eval_headers,
+    _eval_json,
+    _eval_row,
+    _fmt,
+    _header,
+    _inputs,
+    _meta,
+    _num,
+    _num_str,
+    _params_table,
+    _protocol,
+    _render,
+    _Report,
+)
+from .settings import Settings, _settings
+from .specs import parse_chain, parse_overrides
+from .traverses import _calibrate, _evaluate, _is_video, _Loader, _match, _src, _truth, _video_fps
+
+# ---------------------------------------------------------------------------------------
+# Study 1: blur
+# ---------------------------------------------------------------------------------------
+
+#: Study 1 of the paper (Section IV): exposures from 132 ms to 10 s, ...
+PAPER_EXPOSURES_MS: tuple[float, ...] = (132, 250, 500, 1000, 2000, 5000, 10000)
+#: ... the reference video sampled at 1 frame per second, ...
+PAPER_REFERENCE_FPS: float = 1.0
+#: ... and sequences of ds = 50 frames.
+PAPER_BLUR_DS: int = 50
+
+_BLUR_DEFAULTS: dict[str, Any] = {
+    "exposures_ms": list(PAPER_EXPOSURES_MS),
+    "reference_fps": None,
+    "speed": None,
+    "fps": None,
+}
+
+
+def _positive(name: str, v: Any) -> float:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        x = math.nan
+    if not (math.isfinite(x) and x > 0):
+        raise UsageError(f"{name}: expected a positive number, got {v!r}")
+    return x
+
+
+def blur(
+    video: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    exposures_ms: Sequence[float] = PAPER_EXPOSURES_MS,
+    reference_fps: float | None = None,
+    speed: float | None = None,
+    fps: float | None = None,
+    command: str | None = None,
+    **settings: Any,
+) -> dict[str, Any]:
+    """Study 1: motion blur of long exposures, simulated from a dense video.
+
+    The reference is the plain video sampled at ``reference_fps``; each query traverse is
+    the same video seen through a ``LongExposure`` of ``exposures_ms`` (moving average of
+    ``k = round(ms * fps / 1000)`` consecutive video frames), sampled at the same spacing.
+    Recall and errors are reported with the ground truth at the exposure's **end** (the
+    frame's time stamp: what an online localiser must report) and at its **centre** (lag
+    removed), and the lag itself: the mean signed offset of the matches from the exposure
+    end (expected ``-(k - 1) / 2`` video frames).
+
+    The defaults are the paper's protocol (Section IV): the reference at 1 frame/s,
+    exposures from 132 ms to 10 s, ``ds = 50``, ``v_av`` from the frame rates, errors at
+    the centre of the matched sequence, correct within the tolerance
+    (:data:`seqslam_rs.evaluate.DEFAULT_TOLERANCE` frames); the report's Protocol section
+    lists each element and whether the run follows it. ``every`` (in ``settings``) instead
+    of ``reference_fps`` keeps every ``every``-th video frame; ``overrides`` (``--set``)
+    ``ds=`` or ``v_av=`` replace the protocol's.
+
+    Args:
+        video: a video file (dense: consecutive frames overlap strongly), at least
+            ``ds + 1`` reference frames long.
+        out: output folder.
+        exposures_ms: simulated exposure times, milliseconds.
+        reference_fps: reference frames per second of video (default 1; not with
+            ``every``).
+        speed: vehicle speed in m/s, for errors in metres (``speed * every / fps`` metres
+            per reference frame); or give ``metres_per_frame`` or ``positions``.
+        fps: frame rate of the video (default: read from the file).
+        command: the command line recorded in the report (default: rendered from the
+            arguments).
+        **settings: the common options of :class:`Settings`.
+
+    Returns:
+        The dict written to ``results.json``.
+    """
+    t0 = time.perf_counter()
+    video = _src(video)
+    if not os.path.exists(video):
+        raise FileNotFoundError(f"blur: video file not found: {video}")
+    if not _is_video(video):
+        raise UsageError(f"blur: {video} is not a video file ({', '.join(VIDEO_EXTENSIONS)})")
+    native = _positive("fps", fps) if fps is not None else _video_fps(video)
+    if native is None:
+        raise UsageError("blur: the video reports no frame rate; pass fps")
+    if "every" in settings:
+        if reference_fps is not None:
+            raise UsageError("blur: give every or reference_fps, not both")
+    else:
+        rate = PAPER_REFERENCE_FPS if reference_fps is None else _positive("reference_fps", reference_fps)
+        if rate > native:
+            raise UsageError(f"reference_fps: {rate:g} exceeds the video's {native:g} frames/s")
+        settings["every"] = max(1, int(round(native / rate)))
+    settings["overrides"] = {"ds": PAPER_BLUR_DS, **parse_overrides(settings.get("overrides"))}
+    st = _settings(settings)
+    exps = [float(e) for e in exposures_ms]
+    if not exps or min(exps) <= 0:
+        raise UsageError(f"exposures_ms: expected positive numbers, got {exposures_ms!r}")
+    opts = {
+        "exposures_ms": [_num(e) for e in exps],
+        "reference_fps": None,
+        "speed": speed,
+        "fps": fps,
+        **{f.name: getattr(st, f.name) for f in fields(Settings)},
+    }
+    opts["overrides"] = dict(st.overrides)
+    cmd, py = _render("blur", [video, out], opts, _BLUR_DEFAULTS, command)
+    mpf = st.metres_per_frame
+    if speed is not None:
+        mpf = float(speed) * st.every / native
+    p = st.params
+    loader = _Loader(st)
+    ref = loader.load(video, "real", "reference")
+    if len(ref) <= p.ds:
+        raise UsageError(
+            f"blur: {video} gives {len(ref)} reference frames (1 every {st.every} of its video "
+            f"frames at {native:g} frames/s), too few for sequences of ds = {p.ds}: use a longer "
+            "video, or a denser reference (--every N or --reference-fps HZ) and a shorter "
+            "sequence (--set ds=K)"
+        )
+    name = _dataset_name(st, video)
+    rep = _Report(out, "blur", f"Study 1 (blur): simulated long exposures, {name}")
+    _header(
+        rep,
+        "blur",
+        cmd,
+        py,
+        "Long exposures simulated by averaging consecutive frames of a dense video, "
+        "matched back to the plain video (the fixed-exposure reference).",
+    )
+    keep = bool(st.ks)
+    runs = []
+    evals_end: dict[str, ev.Evaluation] = {}
+    evals_c: dict[str, ev.Evaluation] = {}
+    results_by_label: dict[str, MatchResult] = {}
+    pages: list[tuple[str, MatchResult, Any, Any, Any]] = []
+    x_by_label: dict[str, np.ndarray] = {}
+    loaded = []
+    for ms in tqdm(exps, desc="exposures", disable=not st.progress):
+        chain = parse_chain(f"long:ms={_num_str(ms)},fps={_num_str(native)}")
+        q = loader.load(video, chain, f"{_num_str(ms)} ms")
+        loaded.append((f"query {_num_str(ms)} ms", q))
+        gt_end = _truth(st, loader, ref, q, "end", mpf)
+        gt_c = _truth(st, loader, ref, q, "centre", mpf)
+        p_run, v_desc, v_ok = _calibrate(st, p, ref, q)
+        r, secs = _match(ref.frames, q.frames, p_run, keep)
+        pages.append((f"{_num_str(ms)} ms", r, ref, q, gt_c))
+        e_end = _evaluate(r, gt_end, st, mpf)
+        e_c = _evaluate(r, gt_c, st, mpf)
+        lab = f"{_num_str(ms)} ms"
+        evals_end[lab], evals_c[lab] = e_end, e_c
+        results_by_label[lab] = r
+        x_by_label[lab] = q.end_index
+        off_end = ev.match_offsets(r, gt_end, st.position) * st.every  # native frames
+        off_c = ev.match_offsets(r, gt_c, st.position) * st.every
+        fin = np.isfinite(off_end)
+        inl = fin & (np.abs(off_c) <= st.large * st.every)
+        k = q.k
+        lag = {
+            "k": k,
+            "expected_lag_frames": -(k - 1) / 2,
+            "expected_lag_ms": -(k - 1) / 2 * 1000 / native,
+            "mean_lag_frames_inliers": float(off_end[inl].mean()) if inl.any() else None,
+            "median_lag_frames_all": float(np.median(off_end[fin])) if fin.any() else None,
+            "mean_lag_frames_all": float(off_end[fin].mean()) if fin.any() else None,
+            "n_inliers": int(inl.sum()),
+            "n_matched": int(fin.sum()),
+        }
+        if lag["mean_lag_frames_inliers"] is not None:
+            lag["mean_lag_ms_inliers"] = lag["mean_lag_frames_inliers"] * 1000 / native
+        runs.append(
+            {
+                "exposure_ms": ms,
+                "k": k,
+                "n_query": len(q),
+                "match_seconds": secs,
+                "truth_end": _eval_json(e_end),
+                "truth_centre": _eval_json(e_c),
+                "lag": lag,
+            }
+        )
+
+    ref_rate = native / st.every
+    lo, hi = min(exps), max(exps)
+    protocol = _protocol(
+        rep,
+        [
+            ("reference frames", f"1 every {st.every} video frames ({ref_rate:.3g} per second)",
+             f"{PAPER_REFERENCE_FPS:g} frame/s", abs(ref_rate / PAPER_REFERENCE_FPS - 1) <= 0.05),
+            ("exposures", f"{_num_str(lo)} ms to {_num_str(hi)} ms ({len(exps)})", "132 ms to 10 s",
+             abs(lo / PAPER_EXPOSURES_MS[0] - 1) <= 0.05 and abs(hi / PAPER_EXPOSURES_MS[-1] - 1) <= 0.05),
+            ("sequence length ds", str(p.ds), str(PAPER_BLUR_DS), p.ds == PAPER_BLUR_DS),
+            ("V_av", v_desc, "from the frame rates", v_ok),
+            *_error_elements(st),
+        ],
+    )
+    p = p_run
+    rep.h("Inputs")
+    inputs = _inputs(
+        rep,
+        [("reference", ref)] + loaded,
+        f"the plain video frame at the same time (aligned, every {st.every}); "
+        f"{st.every} video frame(s) per reference frame at {native:g} fps"
+        + (f"; {mpf:g} m per reference frame" if mpf else ""),
+    )
+    _params_table(rep, {"all": p})
+    rep.h("Results")
+    ks = st.ks
+    metres = mpf is not None or st.positions is not None
+    rows = [
+        [lab, str(run["k"])] + _eval_row(evals_end[lab], True, ks)
+        for lab, run in zip(evals_end, runs, strict=True)
+    ]
+    rep.table(
+        ["exposure", "k frames"] + _eval_headers(metres, ks),
+        rows,
+        "exposures_truth_end",
+        "**Ground truth at the exposure end** (the frame's time stamp; includes the lag). "
+        "Errors in reference frames.",
+    )
+    rows = [
+        [lab, str(run["k"])] + _eval_row(evals_c[lab], True, ks)
+        for lab, run in zip(evals_c, runs, strict=True)
+    ]
+    rep.table(
+        ["exposure", "k frames"] + _eval_headers(metres, ks),
+        rows,
+        "exposures_truth_centre",
+        "**Ground truth at the exposure centre** (the lag removed).",
+    )
+    rows = []
+    for lab, run in zip(evals_end, runs, strict=True):
+        lg = run["lag"]
+        rows.append(
+            [
+                lab,
+                str(lg["k"]),
+                _fmt(lg["expected_lag_frames"], 1),
+                _fmt(lg.get("mean_lag_frames_inliers"), 2),
+                _fmt(lg["median_lag_frames_all"], 1),
+                _fmt(lg["expected_lag_ms"], 0),
+                _fmt(lg.get("mean_lag_ms_inliers"), 0),
+                f"{lg['n_inliers']}/{lg['n_matched']}",
+            ]
+        )
+    rep.table(
+        [
+            "exposure",
+            "k",
+            "expected lag (video frames)",
+            "measured mean lag (inliers)",
+            "median lag (all matches)",
+            "expected lag (ms)",
+            "measured lag (ms)",
+            "inliers/matches",
+        ],
+        rows,
+        "lag",
+        "**Lag**: signed offset of the matched reference from the exposure end, in video "
+        "frames (negative = the match lies behind the time stamp). A long exposure's "
+        "frame is the mean of the last k frames, so its content is centred "
+        "(k - 1)/2 frames back. *Inliers*: matches within the large-error bound "
+        f"({st.large:g} reference frames) of the exposure centre.",
+    )
+    from .. import plots
+
+    rep.figure(
+        plots.plot_pr_curves(
+            {k: e.curve for k, e in evals_end.items()}, title=f"PR, truth at exposure end ({name})"
+        ),
+        "pr_truth_end",
+        "Precision-recall per exposure, ground truth at the exposure end.",
+    )
+    rep.figure(
+        plots.plot_pr_curves(
+            {k: e.curve for k, e in evals_c.items()}, title=f"PR, truth at exposure centre ({name})"
+        ),
+        "pr_truth_centre",
+        "Precision-recall per exposure, ground truth at the exposure centre.",
+    )
+    mid = len(ref) // 2
+    span = max(10, len(ref) // 8)
+    fig = plots.plot_matches(
+        {k: r.reference_index for k, r in results_by_label.items()},
+        gtm.aligned(len(ref), len(ref)),
+        x=x_by_label,
+        zoom=(mid - span // 2, mid + span // 2),
+        xlabel="query exposure end (reference frame units)",
+        show_rejected=False,
+        title=f"Matches per exposure: the lag (cf. paper Fig. 5), {name}",
+    )
+    rep.figure(
+        fig,
+        "matches_lag",
+        "Matched reference against the query's exposure end; the grey band is the "
+        "time stamp (end) truth. Longer exposures match further back.",
+    )
+    fig = plots.plot_sweep(
+        exps,
+        {
+            "lag (video frames)": {
+                "measured mean (inliers)": [r["lag"]["mean_lag_frames_inliers"] for r in runs],
+                "median (all matches)": [r["lag"]["median_lag_frames_all"] for r in runs],
+                "expected -(k-1)/2": [r["lag"]["expected_lag_frames"] for r in runs],
+            },
+            "recall": {
+                "recall@100%P, truth at end": [e.recall_at_100p.recall for e in evals_end.values()],
+                "recall@100%P, truth at centre": [e.recall_at_100p.recall for e in evals_c.values()],
+                "max recall w/o large errors, end": [e.no_large_errors.recall for e in evals_end.values()],
+            },
+        },
+        xlabel="exposure (ms)",
+        title=f"Blur study: lag and recall against exposure ({name})",
+    )
+    rep.figure(fig, "lag_and_recall", "Lag and recall against the exposure time.")
+    longest = list(results_by_label)[-1]
+    r_long = results_by_label[longest]
+    if r_long.difference is not None:
+        fig = plots.plot_difference_matrix(
+            r_long.difference,
+            r_long.normalised,
+            r_long,
+            title=f"{longest} exposure ({name})",
+            accepted=evals_c[longest].correct,
+            labels=("correct (centre truth)", "wrong"),
+        )
+        rep.figure(
+            fig,
+            "matrix_longest",
+            f"Difference matrices of the {longest} exposure, raw and normalised, with the "
+            "matches (filled: correct against the centre truth).",
+        )
+    _definitions(
+        rep,
+        st,
+        "- Errors are in reference frames (one reference frame = "
+        f"{st.every} video frame(s)); lags in video frames.",
+    )
+    rep.browser(pages, st)
+    res = _meta("blur", cmd, py, st, t0)
+    res.update(
+        {"inputs": inputs, "fps": native, "metres_per_frame": mpf, "params": p.to_dict(),
+         "protocol": protocol, "runs": runs}
+    )
+    return rep.write(res)

@@ -1,0 +1,160 @@
+"""Several presets or parameter sets on the same data."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import fields
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm  # type: ignore[import-untyped]
+
+from .. import evaluate as ev
+from ..errors import UsageError
+from ..params import Params
+from ..result import MatchResult
+from .report import (
+    _dataset_name,
+    _definitions,
+    _eval_headers,
+    _eval_json,
+    _eval_row,
+    _fmt,
+    _header,
+    _inputs,
+    _meta,
+    _params_table,
+    _render_two,
+    _Report,
+)
+from .settings import Settings, _settings
+from .specs import parse_config
+from .traverses import _evaluate, _Loader, _match, _src, _truth, _truth_desc
+
+# ---------------------------------------------------------------------------------------
+# Compare presets / parameter sets
+# ---------------------------------------------------------------------------------------
+
+_CMP_DEFAULTS: dict[str, Any] = {"configs": None, "reference_sim": "real", "query_sim": "real"}
+
+
+def compare(
+    reference: str | os.PathLike,
+    query: str | os.PathLike | None,
+    out: str | os.PathLike,
+    *,
+    configs: Mapping[str, str | Params] | Sequence[str | Params] = ("paper", "openseqslam"),
+    reference_sim: str = "real",
+    query_sim: str = "real",
+    command: str | None = None,
+    **settings: Any,
+) -> dict[str, Any]:
+    """Several presets or parameter sets on the same data in one report.
+
+    ``configs``: ``{label: spec}`` or a list of specs ``"[LABEL=]PRESET[,KEY=VALUE...]"``
+    (see :func:`parse_config`) or :class:`Params`. ``overrides`` (``--set``) apply to every
+    configuration on top of its own; ``preset`` is not used. Each configuration is evaluated
+    on its own criterion's statistic unless ``statistic`` is given.
+    """
+    t0 = time.perf_counter()
+    st = _settings(settings)
+    reference = _src(reference)
+    query = reference if query is None else _src(query)
+    items: list[tuple[str | None, str | Params]]
+    if isinstance(configs, Mapping):
+        items = [(str(k), v) for k, v in configs.items()]
+    else:
+        items = [(None, c) for c in configs]
+    if not items:
+        raise UsageError("configs: expected at least one configuration")
+    cfgs: dict[str, tuple[Params, str]] = {}
+    for lab, spec in items:
+        label, prm, text = parse_config(spec, lab)
+        if st.overrides:
+            try:
+                prm = prm.replace(**st.overrides)
+            except (ValueError, TypeError) as exc:
+                raise UsageError(str(exc)) from None
+        if label in cfgs:
+            raise UsageError(f"configs: duplicate label {label!r}")
+        cfgs[label] = (prm, text)
+    opts = {
+        "configs": {k: t for k, (_, t) in cfgs.items()},
+        "reference_sim": reference_sim,
+        "query_sim": query_sim,
+        **{f.name: getattr(st, f.name) for f in fields(Settings)},
+    }
+    opts.pop("preset")
+    cmd, py = _render_two("compare", reference, query, out, opts, _CMP_DEFAULTS, command)
+    loader = _Loader(st)
+    ref = loader.load(reference, reference_sim, "reference")
+    qry = loader.load(query, query_sim, "query")
+    gt = _truth(st, loader, ref, qry)
+    name = st.name or _dataset_name(st, reference)
+    evals: dict[str, ev.Evaluation] = {}
+    results: dict[str, MatchResult] = {}
+    runs = []
+    for lab, (prm, text) in tqdm(list(cfgs.items()), desc="configs", disable=not st.progress):
+        r, secs = _match(ref.frames, qry.frames, prm, bool(st.ks))
+        e = _evaluate(r, gt, st)
+        evals[lab], results[lab] = e, r
+        runs.append(
+            {
+                "label": lab,
+                "spec": text,
+                "params": prm.to_dict(),
+                "match_seconds": secs,
+                "evaluation": _eval_json(e),
+            }
+        )
+    rep = _Report(out, "compare", f"Comparison of parameter sets: {name}")
+    _header(rep, "compare", cmd, py, "Several presets or parameter sets on the same data.")
+    rep.h("Inputs")
+    inputs = _inputs(
+        rep,
+        [("reference", ref), ("query", qry)],
+        _truth_desc(st),
+    )
+    rep.table(
+        ["label", "specification", "PR statistic"],
+        [[k, f"`{t}`", evals[k].statistic] for k, (_, t) in cfgs.items()],
+    )
+    _params_table(rep, {k: p for k, (p, _) in cfgs.items()})
+    rep.h("Results")
+    metres = st.metres_per_frame is not None or st.positions is not None
+    rows = [
+        [lab] + _eval_row(e, True, st.ks) + [_fmt(run["match_seconds"], 3)]
+        for (lab, e), run in zip(evals.items(), runs, strict=True)
+    ]
+    rep.table(["configuration"] + _eval_headers(metres, st.ks) + ["match seconds"], rows, "compare")
+    from .. import plots
+
+    rep.figure(
+        plots.plot_pr_curves(
+            {k: e.curve for k, e in evals.items()},
+            points={k: e.recall_at_100p for k, e in evals.items()},
+            title=f"Precision-recall ({name})",
+        ),
+        "pr_curves",
+        "Precision-recall per configuration (dots: recall at 100% "
+        "precision). Note that the curves sweep each configuration's own "
+        "statistic.",
+    )
+    for i, (lab, r) in enumerate(results.items()):
+        e = evals[lab]
+        stat = np.nan_to_num(np.asarray(getattr(r, e.statistic), dtype=float), nan=np.inf)
+        acc = (np.asarray(r.reference_index) >= 0) & (stat < e.no_large_errors.threshold)
+        rep.figure(
+            plots.plot_matches(
+                r, gt, tolerance=st.tol, accepted=acc, correct=e.correct, title=f"{lab} ({name})"
+            ),
+            f"matches_{i}",
+            f"{lab}: matches over the ground truth at the max-recall-without-large-errors threshold.",
+        )
+    _definitions(rep, st)
+    rep.browser([(lab, results[lab], ref, qry, gt) for lab in results], st)
+    res = _meta("compare", cmd, py, st, t0)
+    res.update({"inputs": inputs, "runs": runs})
+    return rep.write(res)

@@ -1,0 +1,221 @@
+"""Studies 2-4 of the paper: templates from one traverse, localisation in others, real or
+simulated."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import fields
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm  # type: ignore[import-untyped]
+
+from .. import evaluate as ev
+from ..errors import UsageError
+from ..params import Params
+from .report import (
+    _dataset_name,
+    _definitions,
+    _error_elements,
+    _eval_headers,
+    _eval_json,
+    _eval_row,
+    _example_pairs,
+    _header,
+    _inputs,
+    _meta,
+    _params_table,
+    _protocol,
+    _render_two,
+    _Report,
+)
+from .settings import Settings, _settings
+from .specs import parse_chain
+from .traverses import _calibrate, _evaluate, _Loader, _match, _src, _truth, _truth_desc
+
+# ---------------------------------------------------------------------------------------
+# Studies 2-4: day/night (any combination of real and simulated conditions)
+# ---------------------------------------------------------------------------------------
+
+_DN_DEFAULTS: dict[str, Any] = {"conditions": None, "reference_sim": "real", "pairs": 4}
+
+
+def daynight(
+    reference: str | os.PathLike,
+    query: str | os.PathLike | None,
+    out: str | os.PathLike,
+    *,
+    conditions: Mapping[str, str] | Sequence[str] | None = None,
+    reference_sim: str = "real",
+    pairs: int = 4,
+    command: str | None = None,
+    **settings: Any,
+) -> dict[str, Any]:
+    """Studies 2-4: templates learned from one traverse, localisation in others.
+
+    Args:
+        reference: the reference source (folder, glob or video).
+        query: the default source of the query conditions (None: the reference itself,
+            e.g. to localise in simulated night versions of the day traverse).
+        out: output folder.
+        conditions: ``{label: chain}`` (or ``["label=chain", ...]``); each is one query
+            traverse: ``"real"`` = the query source as recorded, or an effect chain (module
+            docstring), e.g. ``"long:ms=1000+dark:exposure=0.25,gain=1"``. Default
+            ``{"query": "real"}``.
+        reference_sim: an effect chain for the reference (default ``"real"``).
+        pairs: number of example frame pairs shown per condition.
+        **settings: the common options of :class:`Settings`.
+    """
+    t0 = time.perf_counter()
+    st = _settings(settings)
+    reference = _src(reference)
+    query = reference if query is None else _src(query)
+    conds = _conditions(conditions)
+    opts = {
+        "query": None,
+        "conditions": conds,
+        "reference_sim": reference_sim,
+        "pairs": pairs,
+        **{f.name: getattr(st, f.name) for f in fields(Settings)},
+    }
+    cmd, py = _render_two("daynight", reference, query, out, opts, _DN_DEFAULTS, command)
+    p = st.params
+    loader = _Loader(st)
+    ref = loader.load(reference, reference_sim, "reference")
+    name = st.name or _dataset_name(st, reference)
+    rep = _Report(out, "daynight", f"Day/night study: {name}")
+    _header(
+        rep,
+        "daynight",
+        cmd,
+        py,
+        "Templates learned from one traverse, localisation in other traverses, real or "
+        "simulated (paper Studies 2-4).",
+    )
+    keep = True
+    evals: dict[str, ev.Evaluation] = {}
+    runs, loaded, results = [], [], {}
+    gts = {}
+    run_params: dict[str, Params] = {}
+    v_avs: list[tuple[str, bool]] = []
+    for lab, spec in tqdm(list(conds.items()), desc="conditions", disable=not st.progress):
+        q = loader.load(query, spec, lab)
+        loaded.append((f"query: {lab}", q))
+        gt = _truth(st, loader, ref, q)
+        run_params[lab], v_desc, v_ok = _calibrate(st, p, ref, q)
+        v_avs.append((f"{lab}: {v_desc}", v_ok))
+        r, secs = _match(ref.frames, q.frames, run_params[lab], keep)
+        e = _evaluate(r, gt, st)
+        evals[lab], results[lab], gts[lab] = e, r, gt
+        runs.append(
+            {
+                "condition": lab,
+                "chain": spec,
+                "n_query": len(q),
+                "match_seconds": secs,
+                "v_av": run_params[lab].v_av,
+                "evaluation": _eval_json(e),
+            }
+        )
+    protocol = _protocol(
+        rep,
+        [
+            ("V_av", "; ".join(d for d, _ in v_avs), "from the frame rates", all(ok for _, ok in v_avs)),
+            *_error_elements(st),
+        ],
+    )
+    rep.h("Inputs")
+    gt_desc = _truth_desc(st)
+    if any(not q.chain.real for _, q in loaded) or not ref.chain.real:
+        gt_desc += f", mapped to the simulated traverses by frame time (truth at the exposure {st.truth_at})"
+    inputs = _inputs(rep, [("reference", ref)] + loaded, gt_desc)
+    _params_table(rep, run_params)
+    rep.h("Results")
+    metres = st.metres_per_frame is not None or st.positions is not None
+    rows = [[lab] + _eval_row(e, True, st.ks) for lab, e in evals.items()]
+    rep.table(["condition"] + _eval_headers(metres, st.ks), rows, "conditions")
+    from .. import plots
+
+    rep.figure(
+        plots.plot_pr_curves(
+            {k: e.curve for k, e in evals.items()},
+            points={k: e.recall_at_100p for k, e in evals.items()},
+            title=f"Precision-recall ({name})",
+        ),
+        "pr_curves",
+        "Precision-recall per condition (dots: recall at 100% precision).",
+    )
+    for i, (lab, r) in enumerate(results.items()):
+        e = evals[lab]
+        acc = np.zeros(len(r), dtype=bool)
+        acc[:] = (np.asarray(r.reference_index) >= 0) & (
+            np.nan_to_num(np.asarray(getattr(r, e.statistic), dtype=float), nan=np.inf)
+            < e.no_large_errors.threshold
+        )
+        fig = plots.plot_matches(
+            r,
+            gts[lab],
+            tolerance=st.tol,
+            accepted=acc,
+            correct=e.correct,
+            title=f"{lab} ({name})",
+        )
+        rep.figure(
+            fig,
+            f"matches_{i}",
+            f"{lab}: matches over the ground truth (cf. paper Figs. 4 and 8), accepted at the "
+            "threshold of the maximum recall without large errors; grey dots are rejected.",
+        )
+        fig = plots.plot_difference_matrix(
+            r.difference, r.normalised, r, accepted=acc, title=f"{lab} ({name})"
+        )
+        rep.figure(
+            fig,
+            f"matrix_{i}",
+            f"{lab}: raw and normalised difference matrices with the matches (filled = accepted).",
+        )
+        ex = _example_pairs(r, e, pairs)
+        if ex:
+            q = loaded[i][1]
+            fig = plots.plot_frame_pairs(
+                q.frames,
+                ref.frames,
+                [(a, b) for a, b, _ in ex],
+                p,
+                labels=[c for _, _, c in ex],
+                title=f"{lab}: matched frames",
+            )
+            rep.figure(
+                fig,
+                f"pairs_{i}",
+                f"{lab}: query frames and their matched reference "
+                "frames, with the patch-normalised versions (cf. paper "
+                "Figs. 6-7).",
+            )
+    _definitions(rep, st)
+    rep.browser([(lab, results[lab], ref, q, gts[lab])
+                 for (lab, q) in zip(results, [q for _, q in loaded])], st)
+    res = _meta("daynight", cmd, py, st, t0)
+    res.update({"inputs": inputs, "params": p.to_dict(), "protocol": protocol, "runs": runs})
+    return rep.write(res)
+
+
+def _conditions(conditions: Mapping[str, str] | Sequence[str] | None) -> dict[str, str]:
+    if conditions is None:
+        return {"query": "real"}
+    if isinstance(conditions, Mapping):
+        out = {str(k): str(v) for k, v in conditions.items()}
+    else:
+        out = {}
+        for c in conditions:
+            lab, sep, spec = str(c).partition("=")
+            if not sep:
+                lab, spec = str(c), str(c)
+            out[lab.strip()] = spec.strip()
+    if not out:
+        raise UsageError("conditions: expected at least one condition")
+    for spec in out.values():
+        parse_chain(spec)
+    return out

@@ -1,0 +1,164 @@
+"""The frame-matching analysis of the paper's Section V.E."""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import fields
+from typing import Any
+
+import numpy as np
+
+from .. import evaluate as ev
+from ..errors import UsageError
+from .report import _dataset_name, _fmt, _header, _inputs, _meta, _protocol, _render_two, _Report
+from .settings import Settings, _settings
+from .traverses import _Loader, _src, _truth, _truth_desc
+
+# ---------------------------------------------------------------------------------------
+# Frame-matching analysis (Section V.E)
+# ---------------------------------------------------------------------------------------
+
+_RANKS_DEFAULTS: dict[str, Any] = {"reference_sim": "real", "query_sim": "real", "bins": 50, "pairs": 4}
+
+
+def ranks(
+    reference: str | os.PathLike,
+    query: str | os.PathLike | None,
+    out: str | os.PathLike,
+    *,
+    reference_sim: str = "real",
+    query_sim: str = "real",
+    bins: int = 50,
+    pairs: int = 4,
+    command: str | None = None,
+    **settings: Any,
+) -> dict[str, Any]:
+    """The frame-matching analysis of the paper's Section V.E: for every query, the rank of
+    its true reference among all references by single-image difference under four
+    conditions (raw grey SAD, patch-normalised SAD, each with and without the neighbourhood
+    normalisation; see :func:`seqslam_rs.evaluate.frame_matching_analysis`), with
+    histograms (Fig. 9), cumulative match-rank curves (Fig. 10) and % correct at rank 1 and
+    within the top 10/20/50% of the references. ``tolerance`` frames count as the truth.
+    """
+    t0 = time.perf_counter()
+    st = _settings(settings)
+    reference = _src(reference)
+    query = reference if query is None else _src(query)
+    if int(bins) < 1:
+        raise UsageError(f"bins: expected an integer >= 1, got {bins!r}")
+    opts = {
+        "reference_sim": reference_sim,
+        "query_sim": query_sim,
+        "bins": bins,
+        "pairs": pairs,
+        **{f.name: getattr(st, f.name) for f in fields(Settings)},
+    }
+    cmd, py = _render_two("ranks", reference, query, out, opts, _RANKS_DEFAULTS, command)
+    p = st.params
+    loader = _Loader(st)
+    ref = loader.load(reference, reference_sim, "reference")
+    qry = loader.load(query, query_sim, "query")
+    gt = _truth(st, loader, ref, qry)
+    name = st.name or _dataset_name(st, reference)
+    fm = ev.frame_matching_analysis(ref.frames, qry.frames, gt, params=p, tolerance=int(st.tol))
+    rep = _Report(out, "ranks", f"Frame-matching analysis (paper Section V.E): {name}")
+    _header(
+        rep,
+        "ranks",
+        cmd,
+        py,
+        "For every query, the rank of its true reference among all references by "
+        "single-image difference, under four conditions.",
+    )
+    protocol = _protocol(
+        rep,
+        [
+            ("ranked", f"each query against all {len(ref)} references, single images",
+             "all templates, single images", True),
+            ("conditions", "raw / patch-normalised SAD, without / with neighbourhood normalisation",
+             "the same four (Figs. 9-10)", True),
+            ("true reference", f"within {int(st.tol)} frames of a correct one"
+             + (f" (within {st.radius:g} m)" if st.positions is not None else ""),
+             "frames or metres", True),
+        ],
+    )
+    rep.h("Inputs")
+    inputs = _inputs(
+        rep,
+        [("reference", ref), ("query", qry)],
+        _truth_desc(st),
+    )
+    rep.p(
+        "Conditions: **raw** = SAD of the raw grey frames as float32 / 255 (mean absolute grey "
+        "difference per pixel, full scale = 1); **patch** = SAD of float32 patch-normalised "
+        f"templates (P = {fm.params.patch_size}, mean absolute z difference per pixel); "
+        f"**+ neighbourhood** = after the local neighbourhood normalisation (R_window = "
+        f"{fm.params.r_window}, `{fm.params.enhance}`). Rank 1 = the most similar reference is "
+        f"correct (within {int(st.tol)} frames); ties count in the query's favour."
+    )
+    rep.h("Results")
+    n = len(ref)
+    rows = []
+    for c, label in ev.RANK_CONDITIONS.items():
+        s = fm.summary[c]
+        rows.append(
+            [label, s["n_queries"], _fmt(s["pct_rank1"], 1)]
+            + [_fmt(v, 1) for v in s["pct_within"].values()]
+            + [_fmt(s["median_rank"], 1), _fmt(s["mean_rank"], 1)]
+        )
+    fr = list(fm.summary["raw"]["pct_within"])
+    rep.table(
+        ["condition", "queries", "% rank 1"]
+        + [f"% within top {f}" for f in fr]
+        + ["median rank", "mean rank"],
+        rows,
+        "ranks",
+        f"Rank of the true reference among {n} references.",
+    )
+    from .. import plots
+
+    rep.figure(
+        plots.plot_rank_histograms(fm, n, bins=bins, title=f"Rank histograms ({name})"),
+        "rank_histograms",
+        "Histograms of the rank of the true reference (cf. paper Fig. 9).",
+    )
+    rep.figure(
+        plots.plot_cumulative_ranks(fm, n, title=f"Cumulative match rank ({name})"),
+        "cumulative_ranks",
+        "Cumulative match-rank curves (cf. paper Fig. 10).",
+    )
+    rep.figure(
+        plots.plot_cumulative_ranks(
+            fm, n, percent_of_references=False, log=True, title=f"Cumulative match rank, log scale ({name})"
+        ),
+        "cumulative_ranks_log",
+        "The same curves against the rank, log scale.",
+    )
+    q_truth = np.flatnonzero(fm.ranks["raw"] > 0)
+    if pairs > 0 and q_truth.size:
+        qs = q_truth[np.linspace(0, q_truth.size - 1, min(pairs, q_truth.size)).round().astype(int)]
+        prs, labs = [], []
+        for qq in np.unique(qs):
+            prs.append((int(qq), int(gt.references[qq][0])))
+            labs.append(f"(rank {fm.ranks['patch'][qq]} patch, {fm.ranks['raw'][qq]} raw)")
+        fig = plots.plot_frame_pairs(
+            qry.frames, ref.frames, prs, p, labels=labs, title="queries and their true references"
+        )
+        rep.figure(
+            fig,
+            "pairs",
+            "Queries and their true reference frames, raw and patch-normalised (cf. paper Figs. 6-7).",
+        )
+    rep.h("Definitions")
+    rep.p(f"- Within the top f%: rank <= f x {n}.\n- Queries without ground truth are left out.")
+    res = _meta("ranks", cmd, py, st, t0)
+    res.update({"inputs": inputs, "params": fm.params.to_dict(), "protocol": protocol,
+                "analysis": fm.to_dict(bins)})
+    cum = {}
+    for c, r in fm.ranks.items():
+        rk, frac = ev.cumulative_ranks(r, n)
+        pts = np.unique(np.r_[np.geomspace(1, n, 60).round().astype(int), n])
+        cum[c] = {"rank": pts.tolist(), "fraction": frac[pts - 1].tolist()}
+    res["cumulative"] = cum
+    return rep.write(res)

@@ -1,0 +1,521 @@
+"""The report of a study: the rendered command, number formatting, the report folder
+(markdown, tables, figures, results.json, match browser pages) and the sections every
+study shares."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import os
+import platform
+import re
+import shlex
+import shutil
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import evaluate as ev
+from ..params import PRESETS, Params
+from ..result import MatchResult
+from .settings import _SETTINGS_DEFAULTS, Settings
+from .traverses import _Loaded
+
+# ---------------------------------------------------------------------------------------
+# Command rendering (the exact command and the Python equivalent of every report)
+# ---------------------------------------------------------------------------------------
+
+
+def _default_of(name: str, defaults: Mapping[str, Any]) -> Any:
+    if name in defaults:
+        return defaults[name]
+    f = _SETTINGS_DEFAULTS.get(name)
+    if f is None:
+        return None
+    if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+        return f.default_factory()  # type: ignore[misc]
+    return f.default
+
+
+def _cli_value(name: str, v: Any) -> list[str]:
+    if name in ("size", "effects_size"):
+        return [f"{v[0]}x{v[1]}"]
+    if isinstance(v, (list, tuple)):
+        return [_num_str(x) for x in v]
+    return [_num_str(v)]
+
+
+def _num_str(v: Any) -> str:
+    if isinstance(v, float) and v.is_integer():
+        return str(int(v))
+    return str(v)
+
+
+def _render(
+    study: str,
+    positional: Sequence[Any],
+    opts: Mapping[str, Any],
+    defaults: Mapping[str, Any],
+    command: str | None,
+) -> tuple[str, str]:
+    """(shell command, Python equivalent) for the non-default options."""
+    changed = {}
+    for k, v in opts.items():
+        d = _default_of(k, defaults)
+        same = v == d or (
+            isinstance(v, (list, tuple)) and isinstance(d, (list, tuple)) and list(v) == list(d)
+        )
+        if not same and v is not None:
+            changed[k] = v
+    if command is None:
+        args = ["python", "-m", "seqslam_rs", "study", study] + [os.fspath(p) for p in positional]
+        for k, v in changed.items():
+            flag = "--gt-positions" if k == "positions" else "--" + k.replace("_", "-")
+            if k == "overrides":
+                for kk, vv in v.items():
+                    args += ["--set", f"{kk}={vv}"]
+            elif k in ("conditions", "configs"):
+                for kk, vv in v.items():
+                    args += ["--" + k[:-1], f"{kk}={vv}"]
+            elif k == "progress":
+                args.append("--no-progress")
+            elif isinstance(v, bool):
+                args.append(flag)
+            else:
+                args += [flag] + _cli_value(k, v)
+        command = shlex.join(args)
+    pos = ", ".join(repr(os.fspath(p)) for p in positional)
+    kws = ", ".join(f"{k}={_py(v)}" for k, v in changed.items())
+    call = ", ".join(x for x in (pos, kws) if x)
+    py = f"from seqslam_rs import studies\n\nstudies.{study}({call})"
+    return command, py
+
+
+def _py(v: Any) -> str:
+    if isinstance(v, tuple):
+        return repr(list(v))
+    if isinstance(v, float) and v.is_integer():
+        return repr(int(v))
+    return repr(v)
+
+
+# ---------------------------------------------------------------------------------------
+# Report writing
+# ---------------------------------------------------------------------------------------
+
+
+def _fmt(v: Any, digits: int = 3) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, (bool, np.bool_)):
+        return str(bool(v))
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        if math.isnan(v):
+            return "-"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return f"{v:.{digits}f}"
+    return str(v)
+
+
+def _pct(v: float | None) -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100 * v:.1f}%"
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, Mapping):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.floating, float)):
+        f = float(x)
+        return None if math.isnan(f) else (("inf" if f > 0 else "-inf") if math.isinf(f) else f)
+    if isinstance(x, (np.bool_,)):
+        return bool(x)
+    if isinstance(x, Path):
+        return os.fspath(x)
+    return x
+
+
+_FLAT_LIST = re.compile(r"\[((?:\s*(?:-?[0-9][0-9.eE+-]*|null|true|false|\"[^\"\[\]{}]*\"),?)+)\s*\]")
+
+
+def _png_bytes(fig: Any, dpi: int = 110, limit: int = 250_000) -> bytes:
+    """A figure as PNG; one larger than ``limit`` bytes (the noisy difference matrices)
+    becomes a 256-colour palette PNG instead, about a third of the size."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    data = buf.getvalue()
+    if len(data) <= limit:
+        return data
+    try:
+        from PIL import Image
+    except ImportError:  # pragma: no cover - Pillow comes with matplotlib
+        return data
+    out = io.BytesIO()
+    with Image.open(io.BytesIO(data)) as im:
+        q = im.convert("RGB").quantize(colors=256, method=Image.Quantize.FASTOCTREE)
+        q.save(out, format="png", optimize=True)
+    return out.getvalue()
+
+
+def _flat(m: re.Match) -> str:
+    try:
+        return json.dumps(json.loads("[" + m.group(1) + "]"))
+    except ValueError:  # pragma: no cover - an odd string: keep the original lines
+        return m.group(0)
+
+
+class _Report:
+    """A study's report, built in memory and written by :meth:`write` into a temporary
+    folder beside ``out`` that then replaces ``out``: a study that fails or is
+    interrupted leaves no partial folder (an earlier ``out`` stays as it was)."""
+
+    def __init__(self, out: str | os.PathLike, study: str, title: str) -> None:
+        self.out = Path(out)
+        self.study = study
+        self.lines: list[str] = [f"# {title}", ""]
+        self.tables: list[str] = []
+        self.figures: list[str] = []
+        self.pages: list[str] = []
+        self._files: dict[str, bytes] = {}
+        self._runs: list[tuple[str, str, MatchResult, Any, Any, Any]] = []
+        self._run_settings: Settings | None = None
+
+    def h(self, text: str, level: int = 2) -> None:
+        self.lines += ["#" * level + " " + text, ""]
+
+    def p(self, text: str) -> None:
+        self.lines += [text, ""]
+
+    def code(self, text: str, lang: str = "") -> None:
+        self.lines += [f"```{lang}", text, "```", ""]
+
+    def table(
+        self,
+        headers: Sequence[str],
+        rows: Sequence[Sequence[Any]],
+        name: str | None = None,
+        caption: str | None = None,
+    ) -> None:
+        if caption:
+            self.p(caption)
+        self.lines.append("| " + " | ".join(headers) + " |")
+        self.lines.append("|" + "|".join("---" for _ in headers) + "|")
+        for r in rows:
+            self.lines.append("| " + " | ".join(str(c) for c in r) + " |")
+        self.lines.append("")
+        if name:
+            fn = f"{name}.csv"
+            buf = io.StringIO(newline="")
+            w = csv.writer(buf)
+            w.writerow(headers)
+            w.writerows(rows)
+            self._files[fn] = buf.getvalue().encode("utf-8")
+            self.tables.append(fn)
+            self.p(f"(Table file: [`{fn}`]({fn}).)")
+
+    def figure(self, fig: Any, name: str, caption: str) -> None:
+        fn = f"{name}.png"
+        self._files[fn] = _png_bytes(fig)
+        self.figures.append(fn)
+        self.lines += [f"![{caption}]({fn})", "", f"*{caption}*", ""]
+
+    def browser(self, runs: Sequence[tuple[str, MatchResult, Any, Any, Any]],
+                st: Settings) -> None:
+        """One match-browser page (:mod:`seqslam_rs.viewer`) per ``(label, result,
+        reference, query, ground truth)`` run in ``pages/``, linked from the report; a
+        match counts correct as in the study (tolerance and position of ``st``)."""
+        if not runs:
+            return
+        links = []
+        self._run_settings = st
+        for i, (label, r, ref, qry, gt) in enumerate(runs):
+            fn = f"pages/run{i}.html"
+            self._runs.append((fn, label, r, ref, qry, gt))
+            self.pages.append(fn)
+            links.append(f"[{label}]({fn})")
+        self.h("Match browser")
+        self.p("One page per run to browse every query (its frame, the matched and the true "
+               "reference, the trajectory; keys left/right and n/p): " + ", ".join(links) + ".")
+
+    def write(self, results: dict[str, Any]) -> dict[str, Any]:
+        """Writes everything (report.md, results.json, tables, figures, pages) and
+        commits the folder; returns ``results`` with the file list."""
+        from ..result import fresh_dir, replace_dir
+        from ..viewer import write_html
+
+        results["files"] = {"report": "report.md", "tables": self.tables, "figures": self.figures,
+                            "pages": self.pages}
+        text = json.dumps(_jsonable(results), indent=1)
+        # one line per list of scalars: readable, and a tenth of the size
+        text = _FLAT_LIST.sub(_flat, text)
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = fresh_dir(self.out.parent, f".{self.out.name}.tmp-")
+        try:
+            for fn, data in self._files.items():
+                (tmp / fn).write_bytes(data)
+            st = self._run_settings
+            if st is not None:
+                (tmp / "pages").mkdir()
+                for fn, label, r, ref, qry, gt in self._runs:
+                    write_html(tmp / fn, r, ref, qry, gt, st.tol,
+                               title=f"{self.study}: {label}", position=st.position)
+            (tmp / "report.md").write_text("\n".join(self.lines).rstrip() + "\n", encoding="utf-8")
+            (tmp / "results.json").write_text(text + "\n", encoding="utf-8")
+            replace_dir(tmp, self.out)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return results
+
+
+def _header(rep: _Report, study: str, command: str, python: str, what: str) -> None:
+    from .. import __version__
+
+    rep.p(what)
+    rep.p(
+        f"Generated by `seqslam_rs.studies.{study}` (seqslam_rs {__version__}). Every number "
+        "below was computed by this run and is also in [`results.json`](results.json)."
+    )
+    rep.h("Reproduce")
+    rep.p("From the repository root:")
+    rep.code(command, "sh")
+    rep.p("or from Python:")
+    rep.code(python, "python")
+
+
+def _definitions(rep: _Report, st: Settings, extra: str = "") -> None:
+    den = "queries with ground truth" if st.denominator == "with_truth" else "all queries"
+    where = (
+        "centre of the matched sequence (as the paper does)"
+        if st.position == "centre"
+        else "reported (query, reference) pair"
+    )
+    rep.h("Definitions")
+    truth = (
+        f"its matched reference lies within {st.radius:g} m of the query's position (ground "
+        "truth from positions)" + (f" or within {st.tol:g} frames of such a reference" if st.tol else "")
+        if st.positions is not None
+        else f"its localisation error is at most {st.tol:g} frames"
+    )
+    large = f"{st.large_error_m:g} m" if st.large_error_m is not None else f"{st.large:g} frames"
+    lines = [
+        f"- A match is **correct** when {truth}. The error is the ground-truth distance "
+        f"(reference frames) between the matched reference and the closest correct one, "
+        f"measured at the {where}"
+        + ("; in metres, the distance between the two frames' positions." if st.positions else "."),
+        f"- Precision-recall: the threshold is swept over the per-query "
+        f"{st.statistic or 'criterion statistic (score for the paper preset, ratio for openseqslam)'}"
+        f" (lower = more confident). Recall denominator: **{den}**; queries without a full "
+        "sequence (the first frames) stay in it, so the *maximum achievable recall* is below 100%.",
+        "- AUC: `np.trapezoid(precision, recall)` over the curve starting at (recall 0, precision 1).",
+        "- *Recall@100%P*: largest recall with no false positive.",
+        f"- *Max recall w/o large errors* (the paper's Tables III-IV): the largest threshold at "
+        f"which no accepted match has an error > {large} (a query without truth "
+        "counts as a large error); recall = accepted / denominator, with the mean and maximum "
+        "error of the accepted matches.",
+    ]
+    if st.ks:
+        lines.append(
+            "- *Recall@K*: a correct reference among the K best distinct sequence anchors "
+            "(anchors farther apart than `r_exclude // 2`), or among the K best single images "
+            "(raw difference matrix)."
+        )
+    if extra:
+        lines.append(extra)
+    rep.p("\n".join(lines))
+
+
+def _protocol(rep: _Report, elements: Sequence[tuple[str, str, str, bool]]) -> dict[str, Any]:
+    """Writes the report's Protocol section: for each element of the paper's protocol
+    (Section IV) ``(element, this run, the paper, follows)``; returns it for results.json
+    (``name`` is ``"paper"`` when every element follows the paper, else ``"custom"``)."""
+    differ = [name for name, _, _, ok in elements if not ok]
+    rep.h("Protocol")
+    if differ:
+        rep.p(f"**Custom protocol**: differs from the paper's (Section IV) in {', '.join(differ)}.")
+    else:
+        rep.p("**The paper's protocol** (Section IV).")
+    rep.table(
+        ["element", "this run", "the paper", "follows the paper"],
+        [[n, used, paper, "yes" if ok else "**no**"] for n, used, paper, ok in elements],
+    )
+    return {
+        "name": "custom" if differ else "paper",
+        "differences": differ,
+        "elements": [{"element": n, "used": u, "paper": pp, "follows": ok} for n, u, pp, ok in elements],
+    }
+
+
+def _error_elements(st: Settings) -> list[tuple[str, str, str, bool]]:
+    """The protocol elements of the evaluation shared by every study."""
+    where = "centre of the matched sequence" if st.position == "centre" else "reported pair"
+    if st.positions is not None:
+        correct = f"within {st.radius:g} m (positions)"
+    else:
+        correct = f"within {st.tol:g} frames"
+    large = f"> {st.large_error_m:g} m" if st.large_error_m is not None else f"> {st.large:g} frames"
+    return [
+        ("localisation error measured at", where, "centre of the matched sequence", st.position == "centre"),
+        ("correct match", correct, "frames or metres", True),
+        ("large error", large, "frames or metres", True),
+    ]
+
+
+
+
+def _params_table(rep: _Report, params: Mapping[str, Params]) -> None:
+    base = PRESETS["paper"]
+    names = [f.name for f in fields(Params)]
+    diffs = sorted({n for p in params.values() for n in names if getattr(p, n) != getattr(base, n)})
+    if not diffs:
+        rep.p("Parameters: the `paper` preset (Table II of the paper), unchanged.")
+        return
+    rep.p("Parameters (the fields that differ from the `paper` preset in at least one run):")
+    rows = [[lab] + [_fmt(getattr(p, n), 4) for n in diffs] for lab, p in params.items()]
+    rep.table(["run"] + diffs, rows)
+
+
+def _inputs(rep: _Report, items: Sequence[tuple[str, _Loaded]], gt_desc: str) -> list[dict]:
+    rows, out = [], []
+    for role, t in items:
+        fr = t.frames
+        rows.append([role, f"`{t.source}`", t.chain.spec, len(t), f"{fr.shape[2]}x{fr.shape[1]}"])
+        out.append(
+            {
+                "role": role,
+                "source": t.source,
+                "chain": t.chain.spec,
+                "frames": len(t),
+                "size": [int(fr.shape[2]), int(fr.shape[1])],
+                "k": t.k,
+            }
+        )
+    rep.table(["role", "source", "simulation", "frames", "size"], rows)
+    rep.p(f"Ground truth: {gt_desc}.")
+    return out
+
+
+def _eval_row(e: ev.Evaluation, with_k: bool, ks: Sequence[int]) -> list[str]:
+    nle = e.no_large_errors
+    row = [
+        str(e.n_query),
+        _pct(e.max_achievable_recall),
+        _fmt(e.auc),
+        _pct(e.recall_at_100p.recall),
+        f"{_fmt(e.best_f1.f1)} (P {_pct(e.best_f1.precision)}, R {_pct(e.best_f1.recall)})",
+        _pct(nle.recall),
+        _fmt(nle.mean_error, 2),
+        _fmt(nle.max_error, 1),
+    ]
+    if e.metres_per_frame is not None or e.metres_from_positions:
+        row += [_fmt(nle.mean_error_m, 1), _fmt(nle.max_error_m, 1)]
+    if with_k and e.recall_at_k is not None and e.recall_at_k_single is not None:
+        row += [
+            " / ".join(_pct(e.recall_at_k[k]) for k in ks),
+            " / ".join(_pct(e.recall_at_k_single[k]) for k in ks),
+        ]
+    return row
+
+
+def _eval_headers(metres: bool, ks: Sequence[int]) -> list[str]:
+    h = [
+        "queries",
+        "max achievable recall",
+        "AUC",
+        "recall@100%P",
+        "best F1",
+        "max recall w/o large errors",
+        "mean error (frames)",
+        "max error (frames)",
+    ]
+    if metres:
+        h += ["mean error (m)", "max error (m)"]
+    if ks:
+        kk = "/".join(str(k) for k in ks)
+        h += [f"recall@{kk} (sequences)", f"recall@{kk} (single image)"]
+    return h
+
+
+
+
+def _example_pairs(r: MatchResult, e: ev.Evaluation, n: int) -> list[tuple[int, int, str]]:
+    """Up to n (query, matched reference, label) pairs spread over the traverse."""
+    idx = r.reference_index
+    cand = np.flatnonzero(idx >= 0)
+    if n <= 0 or cand.size == 0:
+        return []
+    pick = cand[np.linspace(0, cand.size - 1, min(n, cand.size)).round().astype(int)]
+    out = []
+    for q in np.unique(pick):
+        lab = "correct" if e.correct[q] else "wrong"
+        out.append((int(q), int(idx[q]), f"({lab})"))
+    return out
+
+
+def _dataset_name(st: Settings, source: str) -> str:
+    if st.name:
+        return st.name
+    p = Path(source)
+    return p.stem if p.suffix else (p.parent.name + "/" + p.name if p.parent.name else p.name)
+
+
+def _meta(study: str, command: str, python: str, st: Settings, t0: float) -> dict[str, Any]:
+    from .. import __version__
+
+    return {
+        "study": study,
+        "command": command,
+        "python": python,
+        "settings": {f.name: getattr(st, f.name) for f in fields(Settings)},
+        "versions": {"seqslam_rs": __version__, "numpy": np.__version__, "python": platform.python_version()},
+        "elapsed_s": time.perf_counter() - t0,
+    }
+
+
+#: PR curves longer than this are thinned in results.json (the metrics use the full curve).
+CURVE_POINTS = 1000
+
+
+def _eval_json(e: ev.Evaluation) -> dict[str, Any]:
+    return e.to_dict(curve=True, max_points=CURVE_POINTS)
+
+
+
+
+def _num(x: float) -> float | int:
+    return int(x) if float(x).is_integer() else float(x)
+
+
+
+
+def _render_two(
+    study: str,
+    reference: str,
+    query: str | None,
+    out: Any,
+    opts: dict[str, Any],
+    defaults: dict[str, Any],
+    command: str | None,
+) -> tuple[str, str]:
+    """Renders studies that take --reference/--query options rather than positionals."""
+    opts = dict(opts)
+    opts.pop("query", None)
+    ordered = {"reference": reference, "query": query, "out": os.fspath(out)}
+    ordered.update(opts)
+    ordered["overrides"] = dict(opts.get("overrides") or {})
+    return _render(study, [], ordered, defaults, command)

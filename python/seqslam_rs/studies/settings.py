@@ -1,0 +1,142 @@
+"""The options shared by every study (:class:`Settings`)."""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from .. import evaluate as ev
+from ..errors import UsageError
+from ..params import PRESETS, Params
+from ..positions import FORMATS
+from .specs import _params, parse_overrides, parse_size
+
+# ---------------------------------------------------------------------------------------
+# Settings shared by all studies
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class Settings:
+    """Options shared by every study (keyword arguments of the study functions).
+
+    Attributes:
+        size: frame size ``(Rx, Ry)`` after preprocessing (``--size 64x32``).
+        every: keep every ``every``-th frame of each source (after the effects).
+        preset, overrides: the :class:`Params` (``--preset``, ``--set KEY=VALUE``).
+        truth: ``"aligned"`` or a ground-truth file of the plain traverses.
+        one_based: the truth file's indices are 1-based.
+        tolerance: a match is correct when its error is ``<= tolerance`` frames (default
+            :data:`seqslam_rs.evaluate.DEFAULT_TOLERANCE`, 0 with ``positions``).
+        large_error: an error ``> large_error`` frames is "large" (default the tolerance).
+        large_error_m: a large error in metres instead (needs ``positions``,
+            ``metres_per_frame`` or the blur study's ``speed``).
+        denominator: recall denominator, ``"with_truth"`` or ``"all"``.
+        statistic: ``"score"`` or ``"ratio"`` swept for PR (default the criterion).
+        position: error measured at the ``"centre"`` of the matched sequence (the paper)
+            or at the ``"reported"`` pair.
+        metres_per_frame: mean reference frame spacing, for errors in metres.
+        positions: ``(reference_file, query_file)``: positions of every source frame of
+            the reference and the query source (KITTI poses, GPS or x,y CSV,
+            :func:`seqslam_rs.positions.load_pair`); the truth is then every reference
+            within ``radius`` metres, and errors are in metres between the positions.
+        positions_format: ``"auto"`` (detected), ``"kitti"``, ``"gps"`` or ``"xy"``.
+        radius: metres, with ``positions`` (default 25).
+        ks: K values of recall@K (empty = none).
+        effects_size: working resolution ``(w, h)`` of the effects (default: the source's).
+        truth_at: ``"centre"`` or ``"end"`` of a long exposure for the ground truth.
+        progress: show tqdm progress bars.
+        name: dataset name used in titles (default: from the source path).
+    """
+
+    size: tuple[int, int] = (64, 32)
+    every: int = 1
+    preset: str = "paper"
+    overrides: dict[str, Any] = field(default_factory=dict)
+    truth: str = "aligned"
+    one_based: bool = False
+    tolerance: float | None = None
+    large_error: float | None = None
+    large_error_m: float | None = None
+    denominator: str = "with_truth"
+    statistic: str | None = None
+    position: str = "centre"
+    metres_per_frame: float | None = None
+    positions: tuple[str, str] | None = None
+    positions_format: str = "auto"
+    radius: float = 25.0
+    ks: tuple[int, ...] = (1, 5, 10)
+    effects_size: tuple[int, int] | None = None
+    truth_at: str = "centre"
+    progress: bool = True
+    name: str | None = None
+
+    def __post_init__(self) -> None:
+        self.size = parse_size(self.size)
+        if self.effects_size is not None:
+            self.effects_size = parse_size(self.effects_size)
+        if isinstance(self.every, bool) or int(self.every) != self.every or self.every < 1:
+            raise UsageError(f"every: expected an integer >= 1, got {self.every!r}")
+        self.every = int(self.every)
+        self.overrides = parse_overrides(self.overrides)
+        if self.preset not in PRESETS:
+            raise UsageError(f"preset: expected one of {sorted(PRESETS)}, got {self.preset!r}")
+        _params(self.preset, self.overrides)
+        for name, opts in (
+            ("denominator", ev.DENOMINATORS),
+            ("position", ev.POSITIONS),
+            ("truth_at", ("centre", "end")),
+        ):
+            if getattr(self, name) not in opts:
+                raise UsageError(f"{name}: expected one of {list(opts)}, got {getattr(self, name)!r}")
+        if self.statistic is not None and self.statistic not in ev.STATISTICS:
+            raise UsageError(f"statistic: expected one of {list(ev.STATISTICS)}, got {self.statistic!r}")
+        for name in ("tolerance", "large_error", "large_error_m", "metres_per_frame"):
+            v = getattr(self, name)
+            if v is not None and (not math.isfinite(float(v)) or float(v) < 0):
+                raise UsageError(f"{name}: expected a number >= 0, got {v!r}")
+        if not (math.isfinite(float(self.radius)) and float(self.radius) > 0):
+            raise UsageError(f"radius: expected a number of metres > 0, got {self.radius!r}")
+        if self.positions_format not in FORMATS:
+            raise UsageError(
+                f"positions_format: expected one of {list(FORMATS)}, got {self.positions_format!r}"
+            )
+        if self.positions is not None:
+            if isinstance(self.positions, (str, os.PathLike)) or len(self.positions) != 2:
+                raise UsageError(f"positions: expected (reference_file, query_file), got {self.positions!r}")
+            self.positions = (os.fspath(self.positions[0]), os.fspath(self.positions[1]))
+            for f in self.positions:
+                if not os.path.isfile(f):
+                    raise FileNotFoundError(f"positions: position file not found: {f}")
+            if self.truth != "aligned":
+                raise UsageError("positions replace truth: give one of them")
+        self.ks = tuple(int(k) for k in self.ks)
+        if any(k < 1 for k in self.ks):
+            raise UsageError(f"ks: expected integers >= 1, got {self.ks}")
+
+    @property
+    def params(self) -> Params:
+        return _params(self.preset, self.overrides)
+
+    @property
+    def tol(self) -> float:
+        """The tolerance in frames (:func:`seqslam_rs.evaluate.resolve_tolerance`)."""
+        return ev.resolve_tolerance(self.tolerance, self.positions is not None)
+
+    @property
+    def large(self) -> float:
+        """The large-error bound in frames (the tolerance unless ``large_error`` is set)."""
+        return self.tol if self.large_error is None else float(self.large_error)
+
+
+_SETTINGS_DEFAULTS = {f.name: Settings.__dataclass_fields__[f.name] for f in fields(Settings)}
+
+
+def _settings(kw: dict[str, Any]) -> Settings:
+    names = {f.name for f in fields(Settings)}
+    bad = sorted(set(kw) - names)
+    if bad:
+        raise TypeError(f"unknown option(s) {bad}; the common options are {sorted(names)}")
+    return Settings(**kw)

@@ -1,0 +1,234 @@
+"""One parameter over a list of values, recomputing only what changes."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import fields
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm  # type: ignore[import-untyped]
+
+from .. import evaluate as ev
+from .. import groundtruth as gtm
+from ..errors import UsageError
+from ..matching import difference_matrix, match, normalise_neighbourhood, patch_normalise, search
+from ..result import MatchResult
+from .report import (
+    _dataset_name,
+    _definitions,
+    _eval_headers,
+    _eval_json,
+    _eval_row,
+    _fmt,
+    _header,
+    _inputs,
+    _meta,
+    _num_str,
+    _params_table,
+    _render_two,
+    _Report,
+)
+from .settings import Settings, _settings
+from .specs import _FIELD_TYPES, _field_value, parse_size
+from .traverses import _evaluate, _Loaded, _Loader, _src, _truth, _truth_desc
+
+_TEMPLATE_FIELDS = {"patch_size", "patch_mode", "template_dtype", "sad_scale", "n_threads", "simd"}
+#: Params fields of the neighbourhood normalisation (the difference matrix is reused).
+_ENHANCE_FIELDS = {"r_window", "enhance", "eps"}
+
+
+# ---------------------------------------------------------------------------------------
+# Parameter sweep
+# ---------------------------------------------------------------------------------------
+
+_SWEEP_DEFAULTS: dict[str, Any] = {
+    "param": None,
+    "values": None,
+    "reference_sim": "real",
+    "query_sim": "real",
+}
+
+
+def sweep(
+    reference: str | os.PathLike,
+    query: str | os.PathLike | None,
+    out: str | os.PathLike,
+    *,
+    param: str,
+    values: Sequence[Any],
+    reference_sim: str = "real",
+    query_sim: str = "real",
+    command: str | None = None,
+    **settings: Any,
+) -> dict[str, Any]:
+    """One parameter over a list of values: AUC, recall at 100% precision, the max recall
+    without large errors and its errors, against the value.
+
+    ``param`` is any :class:`Params` field or ``"size"`` (values ``"64x32"`` or
+    ``(64, 32)``: frames are reloaded at each size). Only what changes is recomputed:
+    search parameters (``ds``, ``vmin``, ...) reuse one normalised matrix
+    (``keep_matrices=True``, then :func:`seqslam_rs.search` per value), ``r_window``,
+    ``enhance`` and ``eps`` reuse one difference matrix.
+    """
+    t0 = time.perf_counter()
+    st = _settings(settings)
+    reference = _src(reference)
+    query = reference if query is None else _src(query)
+    if param != "size" and param not in _FIELD_TYPES:
+        raise UsageError(f"param: expected 'size' or a Params field {sorted(_FIELD_TYPES)}, got {param!r}")
+    if not values:
+        raise UsageError("values: expected at least one value")
+    if param == "size":
+        vals: list[Any] = [parse_size(v) for v in values]
+    else:
+        vals = [_field_value(param, v) for v in values]
+    opts = {
+        "param": param,
+        "values": [f"{v[0]}x{v[1]}" for v in vals] if param == "size" else list(vals),
+        "reference_sim": reference_sim,
+        "query_sim": query_sim,
+        **{f.name: getattr(st, f.name) for f in fields(Settings)},
+    }
+    cmd, py = _render_two("sweep", reference, query, out, opts, _SWEEP_DEFAULTS, command)
+    base = st.params
+    name = st.name or _dataset_name(st, reference)
+    stage = (
+        "size"
+        if param == "size"
+        else "templates"
+        if param in _TEMPLATE_FIELDS
+        else "enhance"
+        if param in _ENHANCE_FIELDS
+        else "search"
+    )
+    runs = []
+    evals: dict[str, ev.Evaluation] = {}
+    pages: list[tuple[str, MatchResult, Any, Any, Any]] = []
+    labels = [f"{v[0]}x{v[1]}" if param == "size" else _num_str(v) for v in vals]
+    cache: dict[tuple[int, int], tuple[_Loader, _Loaded, _Loaded, gtm.GroundTruth]] = {}
+    mats: dict[str, np.ndarray] = {}
+    loaded_inputs: list[tuple[str, _Loaded]] = []
+    gt_first = None
+    for lab, v in tqdm(list(zip(labels, vals, strict=True)), desc=f"sweep {param}", disable=not st.progress):
+        if param == "size":
+            sst = dataclasses.replace(st, size=v)
+            p = base
+        else:
+            sst = st
+            try:
+                p = base.replace(**{param: v})
+            except (ValueError, TypeError) as exc:
+                raise UsageError(f"{param}={v!r}: {exc}") from None
+        key = sst.size
+        if key not in cache:
+            loader = _Loader(sst)
+            ref = loader.load(reference, reference_sim, "reference")
+            qry = loader.load(query, query_sim, "query")
+            cache[key] = (loader, ref, qry, _truth(sst, loader, ref, qry))
+        loader, ref, qry, gt = cache[key]
+        if gt_first is None:
+            gt_first = gt
+            loaded_inputs = [("reference", ref), ("query", qry)]
+        t1 = time.perf_counter()
+        if stage == "search":
+            if "normalised" not in mats:
+                r0 = match(ref.frames, qry.frames, params=base, keep_matrices=True)
+                assert r0.normalised is not None and r0.difference is not None
+                mats["normalised"] = np.ascontiguousarray(r0.normalised)
+                mats["difference"] = r0.difference
+            r = search(mats["normalised"], p)
+            r.difference, r.normalised = mats["difference"], mats["normalised"]
+        elif stage == "enhance":
+            if "difference" not in mats:
+                tr, tq = patch_normalise(ref.frames, base), patch_normalise(qry.frames, base)
+                mats["difference"] = difference_matrix(tr, tq, base)
+            nm = normalise_neighbourhood(mats["difference"], p)
+            r = search(nm, p)
+            r.difference, r.normalised = mats["difference"], nm
+        else:
+            r = match(ref.frames, qry.frames, params=p, keep_matrices=bool(st.ks))
+        secs = time.perf_counter() - t1
+        pages.append((str(lab), r, ref, qry, gt))
+        e = _evaluate(r, gt, st)
+        evals[lab] = e
+        runs.append(
+            {
+                "value": lab if param == "size" else v,
+                "seconds": secs,
+                "params": p.to_dict(),
+                "size": list(sst.size),
+                "evaluation": _eval_json(e),
+            }
+        )
+    rep = _Report(out, "sweep", f"Parameter sweep: {param}, {name}")
+    _header(
+        rep,
+        "sweep",
+        cmd,
+        py,
+        f"SeqSLAM with `{param}` swept over {', '.join(labels)}; everything else fixed.",
+    )
+    rep.h("Inputs")
+    assert gt_first is not None
+    inputs = _inputs(
+        rep,
+        loaded_inputs,
+        _truth_desc(st),
+    )
+    _params_table(rep, {"base": base})
+    reuse = {
+        "search": "one normalised matrix (match with keep_matrices=True), then `seqslam_rs.search` per value",
+        "enhance": "one difference matrix, then `normalise_neighbourhood` and `search` per value",
+        "templates": "the frames, loaded once; the whole pipeline per value",
+        "size": "nothing: the frames are reloaded at each size",
+    }[stage]
+    rep.p(
+        f"Reused across values: {reuse}. *seconds* is the computation time of each value (the "
+        "first value's includes computing what is reused; loading frames is not included)."
+    )
+    rep.h("Results")
+    metres = st.metres_per_frame is not None or st.positions is not None
+    rows = [
+        [lab] + _eval_row(e, True, st.ks) + [_fmt(run["seconds"], 3)]
+        for (lab, e), run in zip(evals.items(), runs, strict=True)
+    ]
+    rep.table([param] + _eval_headers(metres, st.ks) + ["seconds"], rows, "sweep")
+    from .. import plots
+
+    numeric = param != "size" and all(isinstance(v, (int, float)) for v in vals)
+    xs = vals if numeric else labels
+    panels: dict[str, dict[str, list[Any]]] = {
+        "AUC / recall": {
+            "AUC": [e.auc for e in evals.values()],
+            "recall@100%P": [e.recall_at_100p.recall for e in evals.values()],
+            "max recall w/o large errors": [e.no_large_errors.recall for e in evals.values()],
+            "best F1": [e.best_f1.f1 for e in evals.values()],
+        },
+        "error at that point (frames)": {
+            "mean error": [e.no_large_errors.mean_error for e in evals.values()],
+            "max error": [e.no_large_errors.max_error for e in evals.values()],
+        },
+    }
+    rep.figure(
+        plots.plot_sweep(xs, panels, xlabel=param, title=f"Sweep of {param} ({name})"),
+        "sweep",
+        f"AUC, recall and error against {param}.",
+    )
+    rep.figure(
+        plots.plot_pr_curves(
+            {f"{param}={k}": e.curve for k, e in evals.items()}, title=f"PR curves, {param} sweep ({name})"
+        ),
+        "pr_curves",
+        "Precision-recall for every value.",
+    )
+    _definitions(rep, st)
+    rep.browser(pages, st)
+    res = _meta("sweep", cmd, py, st, t0)
+    res.update(
+        {"inputs": inputs, "param": param, "stage": stage, "base_params": base.to_dict(), "runs": runs}
+    )
+    return rep.write(res)

@@ -1,0 +1,255 @@
+"""Loading the traverses of a study (plain and simulated), their ground truth and frame
+rates, and matching and evaluating them."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .. import evaluate as ev
+from .. import groundtruth as gtm
+from ..camera import Preprocess
+from ..errors import UsageError
+from ..io import VIDEO_EXTENSIONS, Traverse, list_images, load_traverse, read_image
+from ..matching import match
+from ..params import Params
+from ..positions import load_pair
+from ..result import MatchResult
+from .settings import Settings
+from .specs import Chain, _build_effects, parse_chain
+
+# ---------------------------------------------------------------------------------------
+# Loading traverses (plain and simulated) and their ground truth
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Loaded:
+    """A loaded traverse and, per frame, its position in the plain traverse of its source."""
+
+    label: str
+    source: str
+    chain: Chain
+    traverse: Traverse
+    end_index: np.ndarray  # float64 [n]: plain-traverse index of the last frame integrated
+    shift: float  # content shift in plain frames: centre = end - shift
+    k: int  # frames per exposure
+    fps: float | None
+
+    def __len__(self) -> int:
+        return len(self.traverse)
+
+    @property
+    def frames(self) -> np.ndarray:
+        return self.traverse.frames
+
+    def plain_index(self, at: str) -> np.ndarray:
+        return self.end_index - (self.shift if at == "centre" else 0.0)
+
+
+def _is_video(source: str) -> bool:
+    return os.path.isfile(source) and os.path.splitext(source)[1].lower() in VIDEO_EXTENSIONS
+
+
+def _video_fps(path: str) -> float | None:
+    import cv2
+
+    cap = cv2.VideoCapture(path)
+    try:
+        f = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+    finally:
+        cap.release()
+    return f if math.isfinite(f) and 0 < f < 10000 else None
+
+
+def _src(source: Any) -> str:
+    if isinstance(source, (list, tuple)):
+        raise UsageError("sources must be one folder, glob pattern or video path")
+    return os.fspath(source)
+
+
+class _Loader:
+    def __init__(self, st: Settings) -> None:
+        self.st = st
+        self.pre = Preprocess(size=st.size)
+        self._cache: dict[tuple[str, str], _Loaded] = {}
+        self._positions: tuple[np.ndarray, np.ndarray] | None = None
+
+    def positions(self) -> tuple[np.ndarray, np.ndarray]:
+        """The positions of every source frame of the reference and the query, metres."""
+        if self._positions is None:
+            assert self.st.positions is not None
+            try:
+                self._positions = load_pair(*self.st.positions, format=self.st.positions_format)
+            except ValueError as e:
+                raise UsageError(f"positions: {e}") from e
+        return self._positions
+
+    def load(self, source: str, chain: Chain | str = "real", label: str = "") -> _Loaded:
+        chain = parse_chain(chain) if isinstance(chain, str) else chain
+        src = chain.source or source
+        key = (src, chain.spec)
+        if key in self._cache:
+            got = self._cache[key]
+            return dataclasses.replace(got, label=label or got.label)
+        st = self.st
+        video = _is_video(src)
+        fps = _video_fps(src) if video else None
+        objs, shift = _build_effects(chain, fps)
+        k = int(round(2 * shift)) + 1
+        if not objs:
+            tr = load_traverse(src, self.pre, every=st.every, progress=st.progress)
+            end = np.arange(len(tr), dtype=np.float64)
+        elif video:
+            tr = load_traverse(
+                src,
+                self.pre,
+                every=st.every,
+                progress=st.progress,
+                effects=objs,
+                effects_size=st.effects_size,
+            )
+            end = np.asarray(tr.names, dtype=np.float64) / st.every
+        else:
+            paths, _, _ = list_images(src)
+            if st.effects_size is not None:
+                work = st.effects_size
+            else:
+                h, w = read_image(paths[0]).shape[:2]
+                work = (w, h)
+            base = load_traverse(src, Preprocess(size=work), progress=st.progress)
+            tr = load_traverse(base.frames, self.pre, every=st.every, effects=objs, progress=st.progress)
+            end = np.asarray(tr.names, dtype=np.float64) / st.every
+            tr.source = base.source
+        out = _Loaded(label or chain.spec, src, chain, tr, end, shift / st.every, k, fps)
+        self._cache[key] = out
+        return out
+
+
+def _round_half_up(x: np.ndarray) -> np.ndarray:
+    return np.floor(np.asarray(x, dtype=np.float64) + 0.5).astype(np.int64)
+
+
+def _truth_desc(st: Settings) -> str:
+    """What the ground truth of a study is, for its report."""
+    if st.positions is not None:
+        return (f"positions (`{st.positions[0]}`, `{st.positions[1]}`): every reference within "
+                f"{st.radius:g} m of the query")
+    return "aligned (the same frame index is the same place)" if st.truth == "aligned" else f"`{st.truth}`"
+
+
+def _frame_positions(t: _Loaded, xy: np.ndarray, st: Settings, at: str, path: str) -> np.ndarray:
+    """float64 ``[len(t), 2]``: the position of every loaded frame, interpolated between
+    the rows (source frames) of its position file at the frame's source index."""
+    native = t.plain_index(at) * st.every
+    if native.size and native.max() > len(xy) - 0.5:
+        raise UsageError(
+            f"positions: {path} has {len(xy)} rows, but {t.source} has a frame at source index "
+            f"{native.max():g} (one row per source frame expected)"
+        )
+    rows = np.arange(len(xy), dtype=np.float64)
+    c = np.clip(native, 0.0, len(xy) - 1.0)
+    return np.column_stack([np.interp(c, rows, xy[:, 0]), np.interp(c, rows, xy[:, 1])])
+
+
+def _truth(
+    st: Settings,
+    loader: _Loader,
+    ref: _Loaded,
+    qry: _Loaded,
+    at: str | None = None,
+    metres_per_frame: float | None = None,
+) -> gtm.GroundTruth:
+    """Ground truth between two loaded (possibly simulated) traverses, from the truth of
+    their plain traverses."""
+    at = at or st.truth_at
+    if st.positions is not None:
+        rxy, qxy = loader.positions()
+        return gtm.from_positions(
+            _frame_positions(ref, rxy, st, at, st.positions[0]),
+            _frame_positions(qry, qxy, st, at, st.positions[1]),
+            radius=st.radius,
+        )
+    mpf = metres_per_frame if metres_per_frame is not None else st.metres_per_frame
+    n_r, n_q = len(ref), len(qry)
+    plain_both = ref.chain.real and qry.chain.real
+    if st.truth == "aligned" and plain_both:
+        return gtm.aligned(n_r, n_q, metres_per_frame=mpf)
+    qi = _round_half_up(qry.plain_index(at))
+    ri = _round_half_up(ref.plain_index(at))
+    if st.truth == "aligned":
+        plain_refs: Callable[[int], Sequence[int]] = lambda p: [p]  # noqa: E731
+        desc = "aligned (same plain frame index = same place)"
+    else:
+        n_pr = len(ref) if ref.chain.real else len(loader.load(ref.source))
+        n_pq = len(qry) if qry.chain.real else len(loader.load(qry.source))
+        plain = _truth_file(st, n_pr, n_pq)
+        if plain_both:
+            return gtm.GroundTruth(plain.references, n_r, n_q, mpf, plain.source)
+
+        def plain_refs(p: int) -> Sequence[int]:
+            return plain.references[p].tolist() if 0 <= p < plain.n_query else []
+
+        desc = plain.source
+    inverse: dict[int, list[int]] = {}
+    for i, p in enumerate(ri.tolist()):
+        inverse.setdefault(p, []).append(i)
+    lists = [[i for p in plain_refs(int(q)) for i in inverse.get(int(p), [])] for q in qi]
+    return gtm.GroundTruth(lists, n_r, n_q, mpf, f"{desc}, truth at exposure {at}")
+
+
+def _truth_file(st: Settings, n_r: int, n_q: int) -> gtm.GroundTruth:
+    path = st.truth
+    ext = os.path.splitext(path)[1].lower()
+    if ext in (".npy", ".npz"):
+        return gtm.from_matrix(path, n_r, n_q, metres_per_frame=st.metres_per_frame)
+    return gtm.from_csv(path, n_r, n_q, one_based=st.one_based, metres_per_frame=st.metres_per_frame)
+
+
+
+
+def _calibrate(st: Settings, p: Params, ref: _Loaded, qry: _Loaded) -> tuple[Params, str, bool]:
+    """``p`` with ``v_av`` from the frame rates of the two traverses as loaded (their frame
+    timestamps: videos), unless ``--set v_av`` gave it; with a description of where ``v_av``
+    came from and whether that follows the paper (the frame-rate calibration)."""
+    from ..camera import frame_rate, velocity_ratio
+
+    if "v_av" in st.overrides:
+        return p, f"{p.v_av:g} (set)", False
+    fr, fq = frame_rate(ref.traverse.timestamps), frame_rate(qry.traverse.timestamps)
+    if fr is None or fq is None:
+        return p, f"{p.v_av:g} (the preset's: no frame rates, not videos)", True
+    v = velocity_ratio(fps_reference=fr, fps_query=fq)
+    return p.replace(v_av=v), f"{v:.3g} from the frame rates ({fr:.3g} / {fq:.3g} frames/s)", True
+
+
+
+
+def _evaluate(
+    r: MatchResult, gt: gtm.GroundTruth, st: Settings, metres_per_frame: float | None = None
+) -> ev.Evaluation:
+    return ev.evaluate(
+        r,
+        gt,
+        tolerance=st.tol,
+        large_error=st.large,
+        large_error_m=st.large_error_m,
+        statistic=st.statistic,
+        denominator=st.denominator,
+        position=st.position,
+        metres_per_frame=metres_per_frame,
+        ks=st.ks or None,
+    )
+
+
+def _match(ref: np.ndarray, qry: np.ndarray, p: Params, keep: bool) -> tuple[MatchResult, float]:
+    t0 = time.perf_counter()
+    r = match(ref, qry, params=p, keep_matrices=keep)
+    return r, time.perf_counter() - t0
