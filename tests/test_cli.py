@@ -3,12 +3,12 @@ in ../shared/datasets when they are present)."""
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import os
 import subprocess
 import sys
-import types
 from pathlib import Path
 
 import cv2
@@ -523,7 +523,7 @@ def test_interrupted_write_leaves_nothing(tmp_path, folders, monkeypatch, capsys
         calls.append(sorted(os.listdir(Path(path).parent)))  # the others are written
         raise exc
 
-    monkeypatch.setattr(cli, "_write_summary", boom)
+    monkeypatch.setattr(cli.output, "_write_summary", boom)
     rc, _, err = _run(["match", ref, qry, "--out", out, "-q"], capsys)
     assert rc == code
     assert calls == [["matches.csv", "result.npz"]]
@@ -542,7 +542,7 @@ def test_interrupted_overwrite_keeps_the_old_output(tmp_path, folders, monkeypat
     def boom(path, result):
         raise RuntimeError("no space left")
 
-    monkeypatch.setattr(cli, "write_matches_csv", boom)
+    monkeypatch.setattr(cli.output, "write_matches_csv", boom)
     assert _run(["match", ref, qry, "--out", out, "-q", "--overwrite"]) == 1
     assert (out / "summary.json").read_bytes() == before
     assert sorted(os.listdir(tmp_path)) == ["qry", "ref", "results"]
@@ -607,49 +607,18 @@ def test_nested_output_parent_is_created(tmp_path, folders):
 
 
 # ---------------------------------------------------------------------------------------
-# Delegated subcommands
+# One parser for every command
 # ---------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("command, module", [("study", "seqslam_rs.studies"),
-                                             ("learn", "seqslam_rs.online_cli"),
-                                             ("localise", "seqslam_rs.online_cli")])
-def test_delegated_command_absent(monkeypatch, capsys, command, module):
-    monkeypatch.setitem(sys.modules, module, None)  # import fails as if absent
-    rc, _, err = _run([command, "--anything"], capsys)
-    assert rc == 1
-    assert module in _error_line(err)
-
-
-def test_delegated_commands_get_their_arguments(monkeypatch):
-    seen = {}
-    studies = types.ModuleType("seqslam_rs.studies")
-    studies.main = lambda argv: seen.setdefault("study", argv) and 3
-    online = types.ModuleType("seqslam_rs.online_cli")
-    online.main = lambda argv: seen.setdefault(argv[0], argv) and None
-    monkeypatch.setitem(sys.modules, "seqslam_rs.studies", studies)
-    monkeypatch.setitem(sys.modules, "seqslam_rs.online_cli", online)
-    assert cli.main(["study", "nordland", "--help", "--out", "x"]) == 3
-    assert seen["study"] == ["nordland", "--help", "--out", "x"]
-    assert cli.main(["learn", "--map", "m"]) == 0
-    assert seen["learn"] == ["learn", "--map", "m"]
-    assert cli.main(["--debug", "localise", "q.mp4"]) == 0
-    assert seen["localise"] == ["localise", "q.mp4"]
-
-
-def test_delegated_command_exit_codes(monkeypatch, capsys):
-    studies = types.ModuleType("seqslam_rs.studies")
-
-    def fail(argv):
-        if argv == ["exit"]:
-            raise SystemExit(2)
-        raise RuntimeError("study broke")
-
-    studies.main = fail
-    monkeypatch.setitem(sys.modules, "seqslam_rs.studies", studies)
-    assert cli.main(["study", "exit"]) == 2
-    rc, _, err = _run(["study", "x"], capsys)
-    assert rc == 1 and "study broke" in _error_line(err)
+def test_every_command_is_in_the_one_parser(capsys):
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(sub.choices) == {"match", "demo", "study", "learn", "localise", "view"}
+    for command in (["study", "blur"], ["learn"], ["localise"], ["view"], ["study", "nope"]):
+        rc, _, err = _run([*command, "--no-such-option"], capsys)
+        assert rc == 2, command
+        _error_line(err)  # one line, "seqslam-rs: error: ..."
 
 
 # ---------------------------------------------------------------------------------------

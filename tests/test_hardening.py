@@ -342,12 +342,12 @@ def test_interrupt_after_the_output_is_complete_says_so(tmp_path, capsys):
     from seqslam_rs import cli
 
     def command() -> int:
-        cli._mark_completed(tmp_path / "out")
+        cli.common._mark_completed(tmp_path / "out")
         raise KeyboardInterrupt
 
-    assert cli.run_command(command, debug=False) == 130
+    assert cli.common.run_command(command, debug=False) == 130
     assert "written in full" in capsys.readouterr().err
-    assert cli.run_command(lambda: (_ for _ in ()).throw(KeyboardInterrupt), debug=False) == 130
+    assert cli.common.run_command(lambda: (_ for _ in ()).throw(KeyboardInterrupt), debug=False) == 130
     assert "no output was written" in capsys.readouterr().err
 
 

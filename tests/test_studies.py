@@ -16,6 +16,7 @@ import seqslam_rs as s  # noqa: E402
 from seqslam_rs import evaluate as ev  # noqa: E402
 from seqslam_rs import groundtruth as G  # noqa: E402
 from seqslam_rs import studies  # noqa: E402
+from seqslam_rs.cli import main as cli_main  # noqa: E402
 from seqslam_rs.io import load_folder  # noqa: E402
 
 W, H = 64, 48  # source frame size
@@ -114,7 +115,7 @@ def test_blur_end_to_end(video, tmp_path):
         "20",
         *COMMON,
     ]
-    assert studies.main(argv) == 0
+    assert cli_main(["study", *argv]) == 0
     res = _check(out, {"study", "command", "python", "runs", "fps", "inputs", "params"}, 4)
     assert res["command"] == shlex.join(["python", "-m", "seqslam_rs", "study", *argv])
     assert res["fps"] == pytest.approx(25.0)
@@ -152,7 +153,7 @@ def long_video(tmp_path_factory):
 
 def test_blur_defaults_follow_the_paper_protocol(long_video, video, tmp_path, capsys):
     out = tmp_path / "blur"
-    assert studies.main(["blur", str(long_video), "--out", str(out), "--no-progress", "--ks"]) == 0
+    assert cli_main(["study", "blur", str(long_video), "--out", str(out), "--no-progress", "--ks"]) == 0
     res = json.loads((out / "results.json").read_text())
     assert res["protocol"]["name"] == "paper" and res["protocol"]["differences"] == []
     # the reference at 1 frame/s, ds = 50, v_av = 1 from the two frame rates (both 1/s)
@@ -169,7 +170,7 @@ def test_blur_defaults_follow_the_paper_protocol(long_video, video, tmp_path, ca
     c0 = runs[0]["truth_centre"]
     assert c0["recall_at_100p"]["recall"] == pytest.approx(c0["max_achievable_recall"])
     # a 90-frame clip is too short for the protocol: a usage error before any work
-    rc = studies.main(["blur", str(video), "--out", str(tmp_path / "short"), "--no-progress"])
+    rc = cli_main(["study", "blur", str(video), "--out", str(tmp_path / "short"), "--no-progress"])
     assert rc == 2 and "too few for sequences of ds = 50" in capsys.readouterr().err
     assert not (tmp_path / "short").exists()
     with pytest.raises(studies.UsageError, match="every or reference_fps"):
@@ -210,7 +211,7 @@ def test_daynight_real_and_simulated(folders, tmp_path):
     out2 = tmp_path / "dn2"
     argv = shlex.split(cmd)[4:]
     argv[argv.index("--out") + 1] = str(out2)
-    assert studies.main(argv) == 0
+    assert cli_main(["study", *argv]) == 0
     res2 = json.loads((out2 / "results.json").read_text())
     assert [r["evaluation"]["auc"] for r in res2["runs"]] == [r["evaluation"]["auc"] for r in res["runs"]]
 
@@ -243,7 +244,7 @@ def test_studies_take_positions(folders, tmp_path):
     out = tmp_path / "pos"
     argv = ["daynight", "--reference", str(ref), "--query", str(qry), "--out", str(out),
             "--gt-positions", str(xy), str(xy), "--radius", "15", "--large-error-m", "15", *COMMON]
-    assert studies.main(argv) == 0
+    assert cli_main(["study", *argv]) == 0
     res = json.loads((out / "results.json").read_text())
     e = res["runs"][0]["evaluation"]
     assert e["metres_from_positions"] and e["tolerance"] == 0 and e["large_error_m"] == 15
@@ -257,7 +258,7 @@ def test_studies_take_positions(folders, tmp_path):
     short.write_text("x,y\n0,0\n10,0\n")
     argv[argv.index("--gt-positions") + 2] = str(short)
     argv[argv.index("--out") + 1] = str(tmp_path / "bad")
-    assert studies.main(argv) == 2
+    assert cli_main(["study", *argv]) == 2
     assert not (tmp_path / "bad").exists()
 
 
@@ -299,7 +300,7 @@ def test_ranks_end_to_end(folders, tmp_path):
         "10",
         "--no-progress",
     ]
-    assert studies.main(argv) == 0
+    assert cli_main(["study", *argv]) == 0
     res = _check(out, {"study", "analysis", "cumulative", "params"}, 4)
     a = res["analysis"]
     assert set(a["summary"]) == set(ev.RANK_CONDITIONS)
@@ -342,7 +343,7 @@ def test_sweep_end_to_end(folders, tmp_path, param, values, stage):
         "1",
         *COMMON,
     ]
-    assert studies.main(argv) == 0
+    assert cli_main(["study", *argv]) == 0
     res = _check(out, {"study", "runs", "param", "stage", "base_params"}, 2)
     assert res["stage"] == stage and len(res["runs"]) == len(values)
     # the reused matrices give exactly what a full run gives
@@ -386,26 +387,25 @@ def test_compare_end_to_end(folders, tmp_path):
 def test_exit_codes(folders, tmp_path, capsys):
     ref, qry, _ = folders
     base = ["--reference", str(ref), "--query", str(qry), "--out", str(tmp_path / "x"), "--no-progress"]
-    assert studies.main([]) == 2
-    assert studies.main(["nope"]) == 2
-    assert studies.main(["ranks", *base, "--set", "dss=3"]) == 2
-    assert studies.main(["daynight", *base, "--condition", "a=blurry:k=3"]) == 2
-    assert studies.main(["sweep", *base, "--param", "nonsense", "--values", "1"]) == 2
-    assert studies.main(["compare", *base, "--config", "nopreset"]) == 2
+    assert cli_main(["study"]) == 2
+    assert cli_main(["study", "nope"]) == 2
+    assert cli_main(["study", "ranks", *base, "--set", "dss=3"]) == 2
+    assert cli_main(["study", "daynight", *base, "--condition", "a=blurry:k=3"]) == 2
+    assert cli_main(["study", "sweep", *base, "--param", "nonsense", "--values", "1"]) == 2
+    assert cli_main(["study", "compare", *base, "--config", "nopreset"]) == 2
     # missing inputs are bad usage (as in the CLI); a failure while processing is 1
     missing = ["--reference", str(tmp_path / "missing"), "--out", str(tmp_path / "y"), "--no-progress"]
-    assert studies.main(["ranks", *missing]) == 2
-    assert studies.main(["blur", str(tmp_path / "missing.avi"), "--out", str(tmp_path / "z")]) == 2
+    assert cli_main(["study", "ranks", *missing]) == 2
+    assert cli_main(["study", "blur", str(tmp_path / "missing.avi"), "--out", str(tmp_path / "z")]) == 2
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "img0.png").write_bytes(b"not a png")
-    assert (
-        studies.main(["ranks", "--reference", str(bad), "--out", str(tmp_path / "w"), "--no-progress"]) == 1
-    )
-    assert studies.main(["blur", str(ref), "--out", str(tmp_path / "z")]) == 2  # not a video
-    assert studies.main(["--help"]) == 0
+    assert cli_main(["study", "ranks", "--reference", str(bad), "--out", str(tmp_path / "w"),
+                     "--no-progress"]) == 1
+    assert cli_main(["study", "blur", str(ref), "--out", str(tmp_path / "z")]) == 2  # not a video
+    assert cli_main(["study", "--help"]) == 0
     err = capsys.readouterr().err
-    assert "dss: unknown parameter" in err and "failed: cannot decode image file" in err
+    assert "dss: unknown parameter" in err and "cannot decode image file" in err
 
 
 def test_specifications():

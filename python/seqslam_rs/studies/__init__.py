@@ -13,10 +13,10 @@ as PNG and ``results.json`` with every number. From the command line::
         --config openseqslam --out DIR
 
 and the same from Python: :func:`blur`, :func:`daynight`, :func:`ranks`, :func:`sweep`,
-:func:`compare` (keyword arguments named like the options). ``main(argv)`` is the
-command-line entry point (exit status 0 = done, 1 = failure while processing, 2 = bad
-usage: invalid options or parameters, missing inputs). An existing output folder is
-reused: its files are overwritten.
+:func:`compare` (keyword arguments named like the options). The command line is
+:mod:`seqslam_rs.cli.study` (exit status 0 = done, 1 = failure while processing, 2 = bad
+usage: invalid options or parameters, missing inputs). A report folder is written
+atomically: built in full, then put in place of any earlier one.
 
 * ``blur`` (Study 1): simulated exposures of a dense video (moving averages of ``k``
   consecutive frames, :class:`~seqslam_rs.camera.LongExposure`) matched back to the plain
@@ -70,7 +70,6 @@ from __future__ import annotations
 
 from ..errors import UsageError
 from .blur import PAPER_BLUR_DS, PAPER_EXPOSURES_MS, PAPER_REFERENCE_FPS, blur
-from .cli import main
 from .compare import compare
 from .daynight import daynight
 from .ranks import ranks
@@ -95,7 +94,6 @@ __all__ = [
     "ranks",
     "sweep",
     "compare",
-    "main",
 ]
 
 #: The studies, by command name.

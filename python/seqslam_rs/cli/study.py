@@ -1,28 +1,19 @@
-"""``seqslam-rs study``: the command line of the studies."""
+"""``seqslam-rs study``: the paper's studies (:mod:`seqslam_rs.studies`)."""
 
 from __future__ import annotations
 
 import argparse
 import os
 import shlex
-import sys
-from collections.abc import Sequence
 from dataclasses import fields
+from typing import Any
 
 from .. import evaluate as ev
 from ..errors import UsageError
 from ..params import PRESETS
 from ..positions import FORMATS
-from .blur import PAPER_EXPOSURES_MS, blur
-from .compare import compare
-from .daynight import daynight
-from .ranks import ranks
-from .settings import Settings
-from .sweep import sweep
-
-# ---------------------------------------------------------------------------------------
-# Command line
-# ---------------------------------------------------------------------------------------
+from ..studies import PAPER_EXPOSURES_MS, Settings, blur, compare, daynight, ranks, sweep
+from .common import _Parser
 
 
 def _add_common(p: argparse.ArgumentParser, sources: bool = True) -> None:
@@ -116,12 +107,15 @@ def _add_common(p: argparse.ArgumentParser, sources: bool = True) -> None:
     g.add_argument("--name", default=None, help="dataset name for the titles")
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="seqslam-rs study",
+def add_parser(top: Any) -> None:
+    """Adds the ``study`` command and its studies to the subcommands ``top`` of the
+    top-level parser."""
+    parser = top.add_parser(
+        "study",
+        help="the paper's studies: blur, daynight, ranks, sweep, compare",
         description="Run one of the paper's studies and write a report folder.",
     )
-    sub = parser.add_subparsers(dest="study", required=True, metavar="STUDY")
+    sub = parser.add_subparsers(dest="study", required=True, metavar="STUDY", parser_class=_Parser)
     p = sub.add_parser("blur", help="Study 1: simulated long exposures of a dense video")
     p.add_argument("video", help="a dense video file")
     p.add_argument("--exposures-ms", type=float, nargs="+", default=list(PAPER_EXPOSURES_MS),
@@ -167,30 +161,23 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--reference-sim", default="real", metavar="CHAIN")
     p.add_argument("--query-sim", default="real", metavar="CHAIN")
     _add_common(p)
-    return parser
+    for choice in sub.choices.values():
+        choice.set_defaults(handler=_run)
 
 
 _SETTING_NAMES = [f.name for f in fields(Settings)]
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``seqslam-rs study NAME ...``: runs a study; returns 0 (done), 1 (failure while
-    processing) or 2 (bad usage: invalid options or parameters, missing inputs). ``argv``
-    is everything after ``study``."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = _parser()
+def _run(args: argparse.Namespace, argv: list[str]) -> int:
+    """Runs the study ``args.study``; ``argv`` is the whole command line after the program."""
+    kw = {k: v for k, v in vars(args).items() if k not in ("command", "study", "handler", "debug")}
+    study = args.study
+    command = shlex.join(["python", "-m", "seqslam_rs", *argv])
+    common = {k: kw.pop(k) for k in _SETTING_NAMES if k in kw}
+    common["ks"] = tuple(common.get("ks") or ())
+    if common.get("every") is None:  # not given: the study's default spacing
+        common.pop("every", None)
     try:
-        args = parser.parse_args(argv)
-    except SystemExit as e:  # argparse: 2 on bad usage, 0 for --help
-        return int(e.code) if isinstance(e.code, int) else 2
-    kw = dict(vars(args))
-    study = kw.pop("study")
-    command = shlex.join(["python", "-m", "seqslam_rs", "study", *argv])
-    try:
-        common = {k: kw.pop(k) for k in _SETTING_NAMES if k in kw}
-        common["ks"] = tuple(common.get("ks") or ())
-        if common.get("every") is None:  # not given: the study's default spacing
-            common.pop("every", None)
         if study == "blur":
             blur(kw.pop("video"), kw.pop("out"), command=command, **kw, **common)
         elif study == "daynight":
@@ -204,11 +191,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if kw.get("configs") is None:
                 kw.pop("configs")
             compare(kw.pop("reference"), kw.pop("query"), kw.pop("out"), command=command, **kw, **common)
-    except (UsageError, FileNotFoundError) as e:  # missing inputs are bad usage, as in the CLI
-        print(f"seqslam-rs study {study}: error: {e}", file=sys.stderr)
-        return 2
-    except (ValueError, OSError, RuntimeError, TypeError) as e:
-        print(f"seqslam-rs study {study}: failed: {e}", file=sys.stderr)
-        return 1
+    except FileNotFoundError as e:  # a missing input is bad usage, as in every command
+        raise UsageError(str(e)) from e
     print(f"wrote {os.path.join(args.out, 'report.md')}")
     return 0

@@ -1,10 +1,4 @@
-"""``seqslam-rs learn`` and ``seqslam-rs localise``: maps on disk and online localisation.
-
-``learn`` turns a traverse (folder, glob or video) into a map file; ``localise`` streams
-another traverse through a :class:`~seqslam_rs.online.Localizer` against it, frame by
-frame, writing each match to ``matches.csv`` as it happens (the output folder is built
-beside ``DIR`` and renamed at the end, like ``seqslam-rs match``).
-"""
+"""``seqslam-rs learn`` and ``seqslam-rs localise``: maps and online localisation."""
 
 from __future__ import annotations
 
@@ -13,41 +7,29 @@ import csv
 import json
 import os
 import time
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .camera import Preprocess
-from .cli import (
+from ..camera import Preprocess
+from ..errors import UsageError
+from ..online import Localizer, Map, check_online, stream_result
+from ..result import fresh_dir
+from .common import (
     PROG,
-    UsageError,
-    _ArgError,
-    _check_creatable,
     _check_gt_args,
-    _check_out,
-    _commit,
     _common,
     _crop,
-    _error,
     _gt_arguments,
     _has_gt,
     _int_at_least,
-    _load_ground_truth,
     _mark_completed,
-    _Parser,
-    _resolve_params,
     _size,
-    _source_kind,
-    _versions,
     _warn,
-    run_command,
 )
-from .online import Localizer, Map, check_online, stream_result
-from .result import fresh_dir
-
-__all__ = ["main"]
+from .inputs import _load_ground_truth, _resolve_params, _source_kind
+from .output import _check_creatable, _check_out, _commit, _versions
 
 _LEARN_EPILOG = f"""\
 SOURCE is a folder of images, a quoted glob pattern or a video. Every frame is converted to
@@ -60,6 +42,7 @@ examples:
   {PROG} learn night_frames/ --size 64x32 --every 2 --out night.map
   {PROG} learn night.mp4 --set ds=20 --set threshold=-1.4 --out night.map
 """
+
 
 _LOCALISE_EPILOG = f"""\
 Streams SOURCE frame by frame against the map (frames are resized to the map's size):
@@ -80,11 +63,20 @@ suggests --calibrate-speed.
 """
 
 
-def _parser(name: str) -> _Parser:
+def add_parser(sub: Any) -> None:
+    """Adds the ``learn`` and ``localise`` commands to the subcommands ``sub`` of the
+    top-level parser."""
+    for name in ("learn", "localise"):
+        _add(sub, name)
+
+
+def _add(sub: Any, name: str) -> None:
     fmt = argparse.RawDescriptionHelpFormatter
     if name == "learn":
-        p = _Parser(prog=f"{PROG} learn", formatter_class=fmt, epilog=_LEARN_EPILOG,
-                    description="Learn a map for online localisation from a traverse.")
+        p = sub.add_parser("learn", formatter_class=fmt, epilog=_LEARN_EPILOG,
+                           help="build a map for online localisation",
+                           description="Learn a map for online localisation from a traverse.")
+        p.set_defaults(handler=lambda args, argv: _learn(args))
         p.add_argument("source", metavar="SOURCE", help="folder, glob pattern or video")
         p.add_argument("--out", "-o", required=True, metavar="FILE", help="map file to write")
         p.add_argument("--preset", choices=("paper",), default=None,
@@ -93,8 +85,10 @@ def _parser(name: str) -> _Parser:
         p.add_argument("--size", type=_size, default=(64, 32), metavar="WxH",
                        help="template size, pixels (default 64x32)")
     else:
-        p = _Parser(prog=f"{PROG} localise", formatter_class=fmt, epilog=_LOCALISE_EPILOG,
-                    description="Localise a traverse against a map, online, frame by frame.")
+        p = sub.add_parser("localise", formatter_class=fmt, epilog=_LOCALISE_EPILOG,
+                           help="localise frames against a map, online",
+                           description="Localise a traverse against a map, online, frame by frame.")
+        p.set_defaults(handler=_localise)
         p.add_argument("source", metavar="SOURCE", help="folder, glob pattern or video")
         p.add_argument("--map", required=True, metavar="FILE", help="map written by learn")
         p.add_argument("--out", "-o", required=True, metavar="DIR", help="output folder")
@@ -111,11 +105,10 @@ def _parser(name: str) -> _Parser:
                    help="use every K-th image / video frame (default 1)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     _common(p)
-    return p
 
 
 def _frames(spec: str, pre: Preprocess, every: int):
-    from .io import iter_frames
+    from ..io import iter_frames
 
     _source_kind("SOURCE", spec)
     return iter_frames(os.path.expanduser(spec), pre, every)
@@ -129,7 +122,7 @@ def _progress(quiet: bool, total: int | None, desc: str):
 
 def _is_map(path: Path) -> bool:
     """Whether ``path`` is a regular file that starts like a map (any version)."""
-    from .mapfile import MAGIC
+    from ..mapfile import MAGIC
 
     try:
         with open(path, "rb") as fh:
@@ -179,7 +172,7 @@ def _speed(args: argparse.Namespace, params: Any, m: Map, stream: Any) -> tuple[
     (its first two frames are read ahead for the stream's rate)."""
     import itertools
 
-    from .camera import frame_rate, velocity_ratio
+    from ..camera import frame_rate, velocity_ratio
 
     head = list(itertools.islice(stream, 2))
     stream = itertools.chain(head, stream)
@@ -221,7 +214,7 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
         raise UsageError(f"--map: no such file: {args.map}") from e
     except ValueError as e:
         raise UsageError(f"--map: {e}") from e
-    from .config import parse_set
+    from ..config import parse_set
 
     try:
         params = m.params.replace(**dict(parse_set(item) for item in args.sets))
@@ -307,25 +300,9 @@ def _fmt(x: float | None) -> str:
 def _metrics(args: argparse.Namespace, m: Map, params: Any, names: list[Any],
              steps: list[Any]) -> tuple[dict, dict]:
     """The ground truth's description and the single-match metrics of the stream."""
-    from .cli import summary_metrics
+    from .output import summary_metrics
 
     gt_args = argparse.Namespace(**vars(args))
     gt_args.reference, gt_args.query = None, args.source
     (gt, tol), info = _load_ground_truth(gt_args, _Stream(list(range(len(m)))), _Stream(names))
     return info, summary_metrics(stream_result(steps, params, len(m)), gt, tol)
-
-
-def main(argv: Sequence[str]) -> int:
-    """Entry point: ``argv[0]`` is ``"learn"`` or ``"localise"``; returns the exit code."""
-    name, rest = argv[0], list(argv[1:])
-    debug = "--debug" in rest
-    try:
-        args = _parser(name).parse_args(rest)
-    except _ArgError as e:
-        _error(f"{e} (see: {e.prog} --help)")
-        return 2
-    except SystemExit as e:  # --help
-        return e.code if isinstance(e.code, int) else 0
-    if name == "learn":
-        return run_command(lambda: _learn(args), debug)
-    return run_command(lambda: _localise(args, list(argv)), debug)

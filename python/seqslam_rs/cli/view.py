@@ -1,12 +1,4 @@
-"""``seqslam-rs view RESULT_DIR``: the HTML match browser (:mod:`seqslam_rs.viewer`) of a
-``match``, ``demo`` or ``localise`` output folder.
-
-The run is rebuilt from the folder: ``result.npz`` (or ``matches.csv`` for ``localise``)
-and ``summary.json``; the frames are read again from the sources the summary names (a
-demo's from its ``frames/`` folder), with the same preprocessing; when ``result.npz``
-holds no matrices they are recomputed from the frames (the same bits, see
-docs/algorithm.md). The ground truth of the summary is loaded again.
-"""
+"""``seqslam-rs view``: the match browser of an output folder."""
 
 from __future__ import annotations
 
@@ -14,16 +6,14 @@ import argparse
 import csv
 import json
 import os
-from collections.abc import Sequence
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
-from .cli import PROG, UsageError, _ArgError, _common, _error, _Parser, _warn, run_command
-
-__all__ = ["main"]
+from ..errors import UsageError
+from .common import PROG, _common, _warn
 
 _EPILOG = f"""\
 RESULT_DIR is an output folder of `{PROG} match`, `{PROG} demo` or `{PROG} localise`. The
@@ -41,14 +31,16 @@ examples:
 """
 
 
-def _parser() -> _Parser:
-    p = _Parser(prog=f"{PROG} view", formatter_class=argparse.RawDescriptionHelpFormatter,
-                epilog=_EPILOG, description="Browse the matches of a run in an HTML page.")
+def add_parser(sub: Any) -> None:
+    """Adds the ``view`` command to the subcommands ``sub`` of the top-level parser."""
+    p = sub.add_parser("view", formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog=_EPILOG, help="browse the matches of a run in an HTML page",
+                       description="Browse the matches of a run in an HTML page.")
+    p.set_defaults(handler=lambda args, argv: _view(args))
     p.add_argument("result", metavar="RESULT_DIR", help="output folder of match, demo or localise")
     p.add_argument("--out", "-o", metavar="FILE", help="page to write (default RESULT_DIR/index.html)")
     p.add_argument("--open", action="store_true", help="open the page in the default browser")
     _common(p)
-    return p
 
 
 def _summary(folder: Path) -> dict[str, Any]:
@@ -68,8 +60,8 @@ def _frames(folder: Path, summary: dict, name: str, expected: int, quiet: bool) 
     ``--skip-bad`` of the summary), or None with a warning when it is gone or changed."""
     import warnings
 
-    from .camera import Preprocess
-    from .io import load_traverse
+    from ..camera import Preprocess
+    from ..io import load_traverse
 
     info = summary.get("inputs", {}).get(name, {})
     pre = summary.get("preprocess") or {}
@@ -102,7 +94,7 @@ def _frames(folder: Path, summary: dict, name: str, expected: int, quiet: bool) 
 
 
 def _ground_truth(folder: Path, summary: dict, ref: Any, qry: Any) -> tuple[Any, float]:
-    from .cli import _load_ground_truth
+    from .inputs import _load_ground_truth
 
     info = summary.get("ground_truth")
     if not info:
@@ -134,8 +126,8 @@ def _ground_truth(folder: Path, summary: dict, ref: Any, qry: Any) -> tuple[Any,
 
 def _localise_result(folder: Path, summary: dict) -> Any:
     """A MatchResult from a localise folder's matches.csv (no matrices), and the names."""
-    from .online import Match, stream_result
-    from .params import Params
+    from ..online import Match, stream_result
+    from ..params import Params
 
     with open(folder / "matches.csv", newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
@@ -149,8 +141,8 @@ def _localise_result(folder: Path, summary: dict) -> Any:
 
 def write_page(folder: Path, out: Path, quiet: bool = True) -> Path:
     """Writes the page of the output folder ``folder`` to ``out``; returns ``out``."""
-    from .result import MatchResult
-    from .viewer import write_html
+    from ..result import MatchResult
+    from ..viewer import write_html
 
     summary = _summary(folder)
     if summary["command"] == "localise":
@@ -158,7 +150,7 @@ def write_page(folder: Path, out: Path, quiet: bool = True) -> Path:
         qry = _frames(folder, summary, "query", len(result), quiet)
         templates = None
         try:
-            from .online import Map
+            from ..online import Map
 
             m = Map.load(summary["map"].get("abspath") or summary["map"]["path"])
             if len(m) == result.n_reference:
@@ -176,7 +168,7 @@ def write_page(folder: Path, out: Path, quiet: bool = True) -> Path:
     ref = _frames(folder, summary, "reference", result.n_reference, quiet)
     qry = _frames(folder, summary, "query", len(result), quiet)
     if result.difference is None and ref is not None and qry is not None:
-        from .matching import match
+        from ..matching import match
 
         result = match(ref.frames, qry.frames, params=result.params, keep_matrices=True,
                        progress=not quiet)
@@ -211,16 +203,3 @@ def _view(args: argparse.Namespace) -> int:
 
         webbrowser.open(page.resolve().as_uri())
     return 0
-
-
-def main(argv: Sequence[str]) -> int:
-    """Entry point of ``seqslam-rs view``; returns the exit code."""
-    rest = list(argv)
-    try:
-        args = _parser().parse_args(rest)
-    except _ArgError as e:
-        _error(f"{e} (see: {e.prog} --help)")
-        return 2
-    except SystemExit as e:  # --help
-        return e.code if isinstance(e.code, int) else 0
-    return run_command(lambda: _view(args), "--debug" in rest)

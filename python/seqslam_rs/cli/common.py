@@ -1,0 +1,256 @@
+"""What every command shares: the parser class, argument types and groups, one-line
+messages and the mapping of outcomes to exit codes."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import os
+import signal
+import sys
+import threading
+import traceback
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from ..errors import UsageError
+from ..evaluate import DEFAULT_TOLERANCE
+from ..params import MAX_INT
+from ..positions import FORMATS
+
+PROG = "seqslam-rs"
+
+
+#: Largest --size accepted, pixels per frame.
+MAX_FRAME_PIXELS = 1 << 20
+
+
+GT_FORMATS = ("auto", "aligned", "csv", "correspondences", "matrix")
+
+
+class _ArgError(Exception):
+    """An argparse error, raised instead of argparse's print-and-exit."""
+
+    def __init__(self, message: str, prog: str) -> None:
+        super().__init__(message)
+        self.prog = prog
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # type: ignore[override]
+        raise _ArgError(message, self.prog)
+
+
+def _size(text: str) -> tuple[int, int]:
+    parts = text.lower().replace("×", "x").split("x")
+    try:
+        w, h = (int(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected WIDTHxHEIGHT in pixels, e.g. 64x32, got {text!r}"
+        ) from None
+    if w < 1 or h < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive WIDTHxHEIGHT, got {text!r}")
+    if w * h > MAX_FRAME_PIXELS:
+        raise argparse.ArgumentTypeError(
+            f"expected at most {MAX_FRAME_PIXELS} pixels (SeqSLAM compares tiny frames, e.g. "
+            f"64x32), got {text!r}")
+    return w, h
+
+
+def _crop(text: str) -> tuple[int, int, int, int]:
+    try:
+        x0, y0, x1, y1 = (int(p) for p in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected x0,y0,x1,y1 in pixels of the original image, got {text!r}"
+        ) from None
+    if min(x0, y0) < 0 or x1 <= x0 or y1 <= y0:
+        raise argparse.ArgumentTypeError(
+            f"expected 0 <= x0 < x1 and 0 <= y0 < y1 (half-open pixel rectangle), got {text!r}"
+        )
+    return x0, y0, x1, y1
+
+
+def _int_at_least(lo: int, hi: int = MAX_INT) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {lo}, got {v}")
+        if v > hi:
+            raise argparse.ArgumentTypeError(f"expected an integer <= {hi}, got {v}")
+        return v
+
+    parse.__name__ = f"integer >= {lo}"
+    return parse
+
+
+def _positive_metres(text: str) -> float:
+    """argparse type: a finite number of metres > 0."""
+    try:
+        x = float(text)
+    except ValueError:
+        x = math.nan
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"expected a number of metres > 0, got {text!r}")
+    return x
+
+
+def _positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0."""
+    try:
+        x = float(text)
+    except ValueError:
+        x = math.nan
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"expected a number of seconds > 0, got {text!r}")
+    return x
+
+
+def _gt_arguments(p: argparse.ArgumentParser) -> None:
+    """The ground-truth options, the same for every command that takes them."""
+    gt = p.add_argument_group("ground truth")
+    gt.add_argument("--gt", metavar="FILE",
+                    help='ground-truth file, or "aligned" for index-aligned traverses')
+    gt.add_argument("--gt-format", choices=GT_FORMATS, default="auto",
+                    help="auto (default): aligned for the word aligned, matrix for "
+                    ".npy/.npz, else csv")
+    gt.add_argument("--gt-one-based", action="store_true",
+                    help="the file's indices are 1-based (MATLAB, OpenSeqSLAM2)")
+    gt.add_argument("--gt-positions", nargs=2, metavar=("REF_FILE", "QUERY_FILE"),
+                    help="ground truth from the positions of every source frame of each "
+                    "traverse (KITTI poses, GPS CSV or x,y CSV)")
+    gt.add_argument("--positions-format", choices=FORMATS, default="auto",
+                    help="format of the --gt-positions files (default: detected)")
+    gt.add_argument("--radius", type=_positive_metres, metavar="M",
+                    help="with --gt-positions: references within M metres are correct "
+                    "(default 25)")
+    gt.add_argument("--tolerance", type=_int_at_least(0), metavar="N",
+                    help="frames either side of a correct reference still counted correct "
+                    f"(default {DEFAULT_TOLERANCE}, 0 with --gt-positions)")
+
+
+def _has_gt(args: argparse.Namespace) -> bool:
+    """The command was given ground truth (--gt or --gt-positions)."""
+    return args.gt is not None or args.gt_positions is not None
+
+
+def _check_gt_args(args: argparse.Namespace) -> None:
+    """Completes and checks the ground-truth options before any work (UsageError)."""
+    if args.gt_positions is not None:
+        if args.gt is not None or args.gt_format != "auto":
+            raise UsageError("--gt-positions replaces --gt and --gt-format: give one of them")
+        for name in args.gt_positions:
+            if not os.path.isfile(os.path.expanduser(name)):
+                what = "is not a regular file" if os.path.exists(os.path.expanduser(name)) else "not found"
+                raise UsageError(f"--gt-positions: position file {name} {what}")
+        args.gt_positions = [os.path.expanduser(n) for n in args.gt_positions]
+        return
+    if args.radius is not None or args.positions_format != "auto":
+        raise UsageError("--radius and --positions-format need --gt-positions REF_FILE QUERY_FILE")
+    if args.gt is None and (args.gt_format != "auto" or args.tolerance is not None):
+        if args.gt_format == "aligned":
+            args.gt = "aligned"
+        else:
+            raise UsageError("--gt-format and --tolerance need --gt FILE (or --gt aligned)")
+    if args.gt is not None and args.gt != "aligned" and args.gt_format != "aligned":
+        if not os.path.isfile(os.path.expanduser(args.gt)):
+            what = "is not a regular file" if os.path.exists(os.path.expanduser(args.gt)) else "not found"
+            raise UsageError(f"--gt: ground-truth file {args.gt} {what}")
+        args.gt = os.path.expanduser(args.gt)
+    if args.gt_format == "aligned" and args.gt not in (None, "aligned"):
+        raise UsageError('--gt-format aligned takes no file: use --gt aligned')
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quiet", "-q", action="store_true",
+                   help="no progress bars and no report (errors are still printed)")
+    p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                   help="print the traceback of an error")
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _error(message: str) -> None:
+    print(f"{PROG}: error: {_one_line(message)}", file=sys.stderr, flush=True)
+
+
+def _warn(message: str) -> None:
+    print(f"{PROG}: warning: {_one_line(message)}", file=sys.stderr, flush=True)
+
+
+def _describe(exc: BaseException) -> str:
+    text = str(exc)
+    if isinstance(exc, (ValueError, OSError, UsageError)) and text:
+        return text
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+#: Outputs the running command has completed: an interruption after them says so.
+_completed: list[Path] = []
+
+
+def _mark_completed(out: Path) -> None:
+    """Records that ``out`` is complete (called right after it is committed)."""
+    _completed.append(out)
+
+
+def run_command(command: Callable[[], int], debug: bool) -> int:
+    """Runs ``command`` and maps its outcome to an exit code with a one-line message:
+    :class:`UsageError` -> 2, interruption (Ctrl-C, SIGTERM) -> 130, any other error -> 1
+    (the traceback too with ``debug``)."""
+    try:
+        with _terminate_as_interrupt():
+            return int(command())
+    except UsageError as e:
+        if debug:
+            traceback.print_exc()
+        _error(_describe(e))
+        return 2
+    except KeyboardInterrupt:
+        if debug:
+            traceback.print_exc()
+        if _completed:
+            done = ", ".join(str(p) for p in _completed)
+            _error(f"interrupted after the output was complete ({done} was written in full)")
+        else:
+            _error("interrupted (no output was written)")
+        return 130
+    except Exception as e:  # noqa: BLE001 - every failure becomes one line and exit 1
+        if debug:
+            traceback.print_exc()
+        _error(_describe(e))
+        return 1
+    finally:
+        _completed.clear()
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises KeyboardInterrupt while a command runs (main thread only), so that
+    ``kill`` cleans up the temporary output folder like Ctrl-C does."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(
+        signal, "SIGTERM"
+    ):
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except (ValueError, OSError):  # not allowed here (embedded interpreter)
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -1,0 +1,173 @@
+"""The inputs of a command: traverse sources, their loading, ground truth and parameters."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import warnings
+from typing import Any
+
+import numpy as np
+
+from ..errors import UsageError
+from ..evaluate import resolve_tolerance
+from ..params import Params
+from .common import _warn
+
+
+def _source_kind(what: str, spec: str) -> str:
+    """'video' or 'images'; :class:`UsageError` naming the path when it cannot be a
+    traverse (missing, empty folder, no match for a pattern, unsupported file)."""
+    from ..io import IMAGE_EXTENSIONS, VIDEO_EXTENSIONS, list_images
+
+    s = os.path.expanduser(spec)
+    if os.path.isdir(s) or (not os.path.exists(s) and any(c in s for c in "*?[")):
+        try:
+            list_images(s)
+        except (ValueError, OSError) as e:
+            raise UsageError(f"{what}: {e}") from e
+        return "images"
+    if os.path.isfile(s):
+        ext = os.path.splitext(s)[1].lower()
+        if ext in VIDEO_EXTENSIONS:
+            return "video"
+        if ext in IMAGE_EXTENSIONS:
+            return "images"
+        raise UsageError(
+            f"{what}: {s} is neither a folder, an image ({', '.join(IMAGE_EXTENSIONS)}) nor a "
+            f"video ({', '.join(VIDEO_EXTENSIONS)})"
+        )
+    raise UsageError(f"{what}: no such folder or file: {s}")
+
+
+def _load(what: str, spec: str, kind: str, pre: Any, every: int, skip_bad: bool,
+          quiet: bool) -> Any:
+    from ..io import load_traverse
+
+    kw: dict[str, Any] = {"every": every, "progress": not quiet}
+    if kind == "images":
+        kw["skip_bad"] = skip_bad
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            traverse = load_traverse(os.path.expanduser(spec), pre, **kw)
+        except FileNotFoundError as e:
+            raise UsageError(f"{what}: {e}") from e
+        except ValueError as e:
+            hint = ""
+            text = str(e)
+            if kind == "images" and not skip_bad and (
+                "cannot decode" in text or "cannot read" in text or "is empty" in text
+            ):
+                hint = " (pass --skip-bad to skip unreadable images)"
+            raise ValueError(f"{what}: {text}{hint}") from e
+    if not quiet:
+        for w in caught:
+            _warn(f"{what}: {w.message}")
+    return traverse
+
+
+def _source_positions(spec: str | None, traverse: Any, every: int) -> tuple[np.ndarray, int]:
+    """For each loaded frame its position in the source (file list or video), and the
+    number of source frames."""
+    n = len(traverse)
+    if spec is None or (every == 1 and not traverse.skipped):
+        return np.arange(n, dtype=np.int64), n
+    names = traverse.names
+    if all(isinstance(x, (int, np.integer)) for x in names):  # video frame numbers
+        pos = np.asarray(names, dtype=np.int64)
+        return pos, int(pos.max()) + every
+    from ..io import list_images
+
+    _, all_names, _ = list_images(os.path.expanduser(spec))
+    index = {name: i for i, name in enumerate(all_names)}
+    return np.asarray([index[x] for x in names], dtype=np.int64), len(all_names)
+
+
+def _positions_truth(args: argparse.Namespace, ref: Any, qry: Any) -> tuple[Any, dict]:
+    """Ground truth from --gt-positions: rows of the files are source frames."""
+    from .. import groundtruth as G
+    from ..positions import load_pair
+
+    pos_r, n_r = _source_positions(args.reference, ref, args.every)
+    pos_q, n_q = _source_positions(args.query, qry, args.every)
+    ref_file, qry_file = args.gt_positions
+    try:
+        ref_xy, qry_xy = load_pair(ref_file, qry_file, args.positions_format)
+    except (ValueError, OSError) as e:
+        raise UsageError(f"--gt-positions: {e}") from e
+    for name, xy, n, role in ((ref_file, ref_xy, n_r, "reference"), (qry_file, qry_xy, n_q, "query")):
+        if len(xy) != n:
+            raise UsageError(f"--gt-positions: {name} has {len(xy)} positions, the {role} has "
+                             f"{n} source frames (one row per source frame expected)")
+    radius = 25.0 if args.radius is None else args.radius
+    gt = G.from_positions(ref_xy[pos_r], qry_xy[pos_q], radius=radius)
+    tol = resolve_tolerance(args.tolerance, gt.has_positions)
+    info = {
+        "source": [ref_file, qry_file],
+        "format": "positions",
+        "positions_format": args.positions_format,
+        "radius_m": radius,
+        "tolerance": tol,
+        "one_based": False,
+        "queries_with_truth": int(gt.n_with_truth),
+    }
+    return (gt, tol), info
+
+
+def _load_ground_truth(args: argparse.Namespace, ref: Any, qry: Any) -> tuple[Any, dict]:
+    from .. import groundtruth as G
+
+    if getattr(args, "gt_positions", None) is not None:
+        return _positions_truth(args, ref, qry)
+    fmt = args.gt_format
+    spec = args.gt
+    if fmt == "auto":
+        if spec == "aligned":
+            fmt = "aligned"
+        elif spec.lower().endswith((".npy", ".npz")):
+            fmt = "matrix"
+        else:
+            fmt = "csv"
+    pos_r, n_r = _source_positions(args.reference, ref, args.every)
+    pos_q, n_q = _source_positions(args.query, qry, args.every)
+    try:
+        if fmt == "aligned":
+            src = G.aligned(n_r, n_q)
+        elif fmt == "csv":
+            src = G.from_csv(spec, n_r, n_q, one_based=args.gt_one_based)
+        elif fmt == "correspondences":
+            src = G.from_correspondences(spec, n_r, n_q, one_based=args.gt_one_based)
+        else:
+            src = G.from_matrix(spec, n_r, n_q)
+    except (ValueError, OSError) as e:
+        raise UsageError(f"--gt: {e}") from e
+    if np.array_equal(pos_r, np.arange(len(ref))) and np.array_equal(
+        pos_q, np.arange(len(qry))
+    ) and (n_r, n_q) == (len(ref), len(qry)):
+        gt = src
+    else:
+        inverse = {int(p): i for i, p in enumerate(pos_r)}
+        refs = [
+            [inverse[int(r)] for r in src.references[int(pq)] if int(r) in inverse]
+            for pq in pos_q
+        ]
+        gt = G.GroundTruth(refs, len(ref), len(qry), source=src.source)
+    tol = resolve_tolerance(args.tolerance, gt.has_positions)
+    info = {
+        "source": spec if fmt != "aligned" else "aligned",
+        "format": fmt,
+        "tolerance": tol,
+        "one_based": bool(args.gt_one_based),
+        "queries_with_truth": int(gt.n_with_truth),
+    }
+    return (gt, tol), info
+
+
+def _resolve_params(args: argparse.Namespace) -> tuple[Params, str]:
+    from ..config import resolve_params
+
+    try:
+        return resolve_params(args.preset, args.config, args.sets)
+    except (ValueError, TypeError) as e:
+        raise UsageError(str(e)) from e

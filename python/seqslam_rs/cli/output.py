@@ -1,0 +1,343 @@
+"""The output folder of a run: matches.csv, result.npz, summary.json (one schema), written
+atomically, and the metrics it records."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import platform
+import shutil
+import time
+from collections.abc import Callable
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import UsageError
+from ..evaluate import localisation_error, resolve_tolerance
+from ..params import Params, resolve_simd, resolve_threads
+from ..result import MatchResult, fresh_dir, replace_dir
+from .common import PROG, _mark_completed
+
+SUMMARY_FORMAT = "seqslam_rs.summary"
+
+
+SUMMARY_VERSION = 1
+
+
+def summary_metrics(result: MatchResult, gt: Any, tolerance: float | None = None) -> dict[str, Any]:
+    """Single-match metrics of ``result`` against the ground truth ``gt``.
+
+    A query's match is correct when its reference lies within ``tolerance`` frames of a
+    correct reference (``gt.nearest(q, r) <= tolerance``; default
+    :func:`seqslam_rs.evaluate.resolve_tolerance`).
+
+    Returns a dict: ``tolerance``, ``queries``, ``queries_with_truth``,
+    ``queries_with_sequence``, ``matched`` (all matched queries), ``matched_with_truth``,
+    ``correct_matches``, ``precision`` (correct matches / matched; ``None`` when nothing is
+    matched), ``recall`` (correct matches / queries with truth), ``correct_with_sequence``
+    and ``fraction_correct_with_sequence`` (correct best matches, matched or not / queries
+    with a full sequence). With positions in ``gt`` also ``mean_error_m``,
+    ``median_error_m`` and ``max_error_m``: distances between the query's and its matched
+    reference's positions over the matched queries with truth (``None`` when there are none).
+    """
+    idx = np.asarray(result.reference_index)
+    matched = np.asarray(result.matched, dtype=bool)
+    m = len(idx)
+    if gt.n_query != m or gt.n_reference != result.n_reference:
+        raise ValueError(
+            f"the ground truth is for {gt.n_reference} reference x {gt.n_query} query frames, "
+            f"the result for {result.n_reference} x {m}"
+        )
+    tolerance = resolve_tolerance(tolerance, gt.has_positions)
+    has_seq = idx >= 0
+    has_truth = np.array([r.size > 0 for r in gt.references], dtype=bool)
+    correct = np.zeros(m, dtype=bool)
+    for j in np.flatnonzero(has_seq & has_truth):
+        correct[j] = gt.nearest(int(j), int(idx[j])) <= tolerance
+    n_matched = int(matched.sum())
+    n_truth = int(has_truth.sum())
+    n_seq = int(has_seq.sum())
+    tp = int((correct & matched).sum())
+    metres: dict[str, float | None] = {}
+    if gt.has_positions:
+        err = localisation_error(idx, gt, metres=True)[matched & has_truth & has_seq]
+        for key, f in (("mean_error_m", np.mean), ("median_error_m", np.median), ("max_error_m", np.max)):
+            metres[key] = float(f(err)) if err.size else None
+    return {
+        "tolerance": tolerance,
+        "queries": m,
+        "queries_with_truth": n_truth,
+        "queries_with_sequence": n_seq,
+        "matched": n_matched,
+        "matched_with_truth": int((matched & has_truth).sum()),
+        "correct_matches": tp,
+        "precision": tp / n_matched if n_matched else None,
+        "recall": tp / n_truth if n_truth else None,
+        "correct_with_sequence": int(correct.sum()),
+        "fraction_correct_with_sequence": int(correct.sum()) / n_seq if n_seq else None,
+        **metres,
+    }
+
+
+def _fmt(v: Any) -> str:
+    f = float(v)
+    if math.isnan(f):
+        return "nan"
+    return str(np.float32(f))
+
+
+def write_matches_csv(path: str | os.PathLike, result: MatchResult) -> None:
+    """``matches.csv``: one row per query, columns query, reference, velocity, score,
+    ratio, matched (0/1); 0-based indices, reference -1 (and nan) where no sequence."""
+    with open(path, "w", encoding="utf-8", newline="") as fh:
+        fh.write("query,reference,velocity,score,ratio,matched\n")
+        for j in range(len(result)):
+            fh.write(
+                f"{j},{int(result.reference_index[j])},{_fmt(result.velocity[j])},"
+                f"{_fmt(result.score[j])},{_fmt(result.ratio[j])},"
+                f"{1 if result.matched[j] else 0}\n"
+            )
+
+
+def _json_clean(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _json_clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_clean(v) for v in x]
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        f = float(x)
+        return f if math.isfinite(f) else None
+    if isinstance(x, os.PathLike):
+        return os.fspath(x)
+    return x
+
+
+def _write_summary(path: str | os.PathLike, summary: dict) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(_json_clean(summary), fh, indent=2, ensure_ascii=False, allow_nan=False)
+        fh.write("\n")
+
+
+def plot_matches(path: str | os.PathLike, result: MatchResult, gt: Any = None,
+                 tolerance: int = 0, title: str = "") -> bool:
+    """Writes a PNG of the difference matrices with the matches; returns False (and
+    writes nothing) when matplotlib is not installed or the result has no matrices."""
+    if result.difference is None:
+        return False
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError:
+        return False
+    idx = result.reference_index
+    q = np.flatnonzero(idx >= 0)
+    matched = result.matched[q]
+    good = np.zeros(len(q), dtype=bool)
+    if gt is not None:
+        good = np.array([gt.references[j].size > 0 and gt.nearest(int(j), int(idx[j]))
+                         <= tolerance for j in q], dtype=bool)
+    panels = [("difference matrix", result.difference)]
+    if result.normalised is not None:
+        panels.append(("neighbourhood-normalised", result.normalised))
+    fig = Figure(figsize=(5.0 * len(panels), 4.6), dpi=110)
+    FigureCanvasAgg(fig)
+    for k, (name, mat) in enumerate(panels):
+        ax = fig.add_subplot(1, len(panels), k + 1)
+        a = np.asarray(mat, dtype=np.float32)
+        finite = a[np.isfinite(a)]
+        lo, hi = (np.percentile(finite, [1, 99]) if finite.size else (0.0, 1.0))
+        ax.imshow(np.where(np.isfinite(a), a, hi), cmap="gray", vmin=lo, vmax=hi,
+                  aspect="auto", interpolation="nearest", origin="upper")
+        if gt is not None:
+            pairs = gt.pairs()
+            if len(pairs):
+                ax.plot(pairs[:, 0], pairs[:, 1], ",", color="tab:cyan", alpha=0.5)
+            ok = matched & good
+            bad = matched & ~good
+            ax.plot(q[ok], idx[q[ok]], ".", ms=3, color="tab:green", label="correct match")
+            ax.plot(q[bad], idx[q[bad]], ".", ms=3, color="tab:red", label="wrong match")
+        else:
+            ax.plot(q[matched], idx[q[matched]], ".", ms=3, color="tab:red", label="match")
+        ax.plot(q[~matched], idx[q[~matched]], "x", ms=2, color="tab:orange",
+                label="not matched")
+        ax.set_xlabel("query frame")
+        ax.set_ylabel("reference frame")
+        ax.set_title(name, fontsize=10)
+        ax.set_xlim(-0.5, a.shape[1] - 0.5)
+        ax.set_ylim(a.shape[0] - 0.5, -0.5)
+        if k == 0:
+            ax.legend(loc="lower left", fontsize=7, markerscale=2, framealpha=0.8)
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    fig.savefig(os.fspath(path))
+    return True
+
+
+def _check_creatable(out: Path) -> None:
+    """:class:`UsageError` when ``out`` cannot be created because its nearest existing
+    ancestor is not a folder (checked before any work is done)."""
+    parent = out.absolute().parent
+    while not os.path.lexists(parent) and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UsageError(f"output {out} cannot be created: {parent} is not a folder")
+
+
+def _check_out(out: Path, overwrite: bool) -> None:
+    """:class:`UsageError` when ``out`` exists and may not be replaced, or cannot be
+    created (see :func:`_check_creatable`)."""
+    if not os.path.lexists(out):
+        _check_creatable(out)
+        return
+    if not out.is_dir() or out.is_symlink():
+        raise UsageError(f"output {out} already exists and is not a folder; choose another --out")
+    if not overwrite:
+        raise UsageError(f"output folder {out} already exists (pass --overwrite to replace it)")
+    try:
+        entries = os.listdir(out)
+    except OSError as e:
+        raise UsageError(f"output folder {out}: {e.strerror or e}") from e
+    if entries and "summary.json" not in entries:
+        raise UsageError(
+            f"refusing to overwrite {out}: it is not empty and is not a {PROG} output folder "
+            "(no summary.json)"
+        )
+    if out.resolve() in (Path.cwd().resolve(), *Path.cwd().resolve().parents):
+        raise UsageError(f"refusing to overwrite {out}: it holds the current directory")
+
+
+def write_output(
+    out: str | os.PathLike,
+    result: MatchResult,
+    summary: dict,
+    *,
+    overwrite: bool = False,
+    keep_matrices: bool = False,
+    plot: bool = False,
+    gt: Any = None,
+    tolerance: int = 0,
+    extra: Callable[[Path], list[str]] | None = None,
+    t_start: float | None = None,
+) -> Path:
+    """Writes a run atomically into the folder ``out``: ``matches.csv``, ``result.npz``,
+    optionally ``matches.png`` and whatever ``extra(tmp_folder)`` writes, then
+    ``summary.json`` (``summary`` is completed in place with the write time, the total
+    time since ``t_start`` and the file list).
+
+    Everything is written into a temporary folder beside ``out`` that is renamed to
+    ``out`` at the end; on any error (or interruption) the temporary folder is removed and
+    ``out`` is left as it was. An existing ``out`` raises :class:`UsageError` unless
+    ``overwrite`` (and then only an empty folder or a previous output folder is replaced).
+    """
+    out = Path(out)
+    _check_out(out, overwrite)
+    t0 = time.perf_counter()
+    parent = out.parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = fresh_dir(parent, f".{out.name}.tmp-")
+    try:
+        files = ["matches.csv", "result.npz"]
+        write_matches_csv(tmp / "matches.csv", result)
+        saved = result
+        if not keep_matrices and (result.difference is not None or result.normalised is not None):
+            saved = dataclasses.replace(result, difference=None, normalised=None)
+        saved.save(tmp / "result.npz")
+        if plot and plot_matches(tmp / "matches.png", result, gt, tolerance,
+                                 title=summary.get("title", "")):
+            files.append("matches.png")
+        if extra is not None:
+            files.extend(extra(tmp))
+        files.append("summary.json")
+        timings = dict(summary.get("timings", {}))
+        timings["write"] = time.perf_counter() - t0
+        if t_start is not None:
+            timings["total"] = time.perf_counter() - t_start
+        summary["timings"] = timings
+        summary["files"] = files
+        _write_summary(tmp / "summary.json", summary)
+        _commit(tmp, out, overwrite)
+        _mark_completed(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def _commit(tmp: Path, out: Path, overwrite: bool) -> None:
+    if os.path.lexists(out):
+        _check_out(out, overwrite)  # it may have appeared while we were working
+        replace_dir(tmp, out)
+    else:
+        try:
+            os.rename(tmp, out)
+        except OSError as e:
+            if os.path.lexists(out):
+                raise UsageError(f"output folder {out} appeared while running; not replaced") from e
+            raise
+
+
+def _versions() -> dict[str, str]:
+    import cv2
+
+    from .. import __version__
+
+    return {
+        "seqslam_rs": __version__,
+        "numpy": np.__version__,
+        "opencv": cv2.__version__,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+    }
+
+
+def _execution(params: Params) -> dict[str, Any]:
+    from .. import simd_levels
+
+    try:
+        threads: Any = resolve_threads(params.n_threads)
+        simd: Any = resolve_simd(params.simd)
+    except ValueError as e:
+        raise UsageError(str(e)) from e
+    return {"n_threads": threads, "simd": simd, "simd_available": list(simd_levels())}
+
+
+def _summary(command: str, argv: list[str], preset: str, params: Params) -> dict[str, Any]:
+    return {
+        "format": SUMMARY_FORMAT,
+        "version": SUMMARY_VERSION,
+        "command": command,
+        "argv": [PROG, *argv],
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "preset": preset,
+        "parameters": params.to_dict(),
+        "execution": _execution(params),
+        "versions": _versions(),
+    }
+
+
+def _traverse_info(spec: str, kind: str, traverse: Any) -> dict[str, Any]:
+    return {
+        "source": spec,
+        "path": os.path.abspath(os.path.expanduser(spec)),
+        "kind": kind,
+        "frames": len(traverse),
+        "size": list(traverse.size),
+    }
+
+
+def _skipped(name: str, traverse: Any) -> list[dict[str, Any]]:
+    return [{"traverse": name, "name": str(n), "reason": r} for n, r in traverse.skipped]
+
+
+def _names(traverse: Any) -> list[Any]:
+    return [int(n) if isinstance(n, (int, np.integer)) else str(n) for n in traverse.names]
