@@ -33,7 +33,7 @@ needs_toml = pytest.mark.skipif(
     tomllib is None, reason="reading TOML needs Python 3.11+ or the tomli package")
 
 DATASETS = Path(__file__).resolve().parents[1].parent / "shared" / "datasets"
-COLUMNS = ["query", "reference", "velocity", "score", "ratio", "matched"]
+COLUMNS = ["query", "name", "reference", "velocity", "score", "ratio", "matched"]
 N = 40  # frames per generated traverse
 
 
@@ -146,7 +146,7 @@ def test_match_folders_writes_csv_npz_and_summary(tmp_path, folders, capsys):
     for r, v, s, q in zip(rows, loaded.velocity, loaded.score, loaded.ratio, strict=True):
         for text, value in ((r["velocity"], v), (r["score"], s), (r["ratio"], q)):
             if np.isnan(value):
-                assert text == "nan"
+                assert text == ""  # no sequence: an empty cell
             else:
                 assert np.float32(float(text)) == value
 
@@ -523,7 +523,7 @@ def test_interrupted_write_leaves_nothing(tmp_path, folders, monkeypatch, capsys
         calls.append(sorted(os.listdir(Path(path).parent)))  # the others are written
         raise exc
 
-    monkeypatch.setattr(cli.output, "_write_summary", boom)
+    monkeypatch.setattr(cli.output, "write_json", boom)
     rc, _, err = _run(["match", ref, qry, "--out", out, "-q"], capsys)
     assert rc == code
     assert calls == [["matches.csv", "result.npz"]]
@@ -708,7 +708,7 @@ def test_calibrate_speed_from_video_frame_rates(tmp_path):
                "--out", str(tmp_path / "out"), "-q"])
     assert rc == 0
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert summary["params"]["v_av"] == pytest.approx(0.5)
+    assert summary["parameters"]["v_av"] == pytest.approx(0.5)
     with open(tmp_path / "out" / "matches.csv") as f:
         rows = [r for r in csv.DictReader(f) if int(r["reference"]) >= 0]
     ok = [abs(int(r["reference"]) - int(r["query"]) // 2) <= 1 for r in rows]

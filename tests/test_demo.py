@@ -49,7 +49,7 @@ def test_demo_writes_what_match_writes(demo_run):
         assert (out / name).is_file(), name
     with open(out / "matches.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert list(rows[0]) == ["query", "reference", "velocity", "score", "ratio", "matched"]
+    assert list(rows[0]) == ["query", "name", "reference", "velocity", "score", "ratio", "matched"]
     assert len(rows) == 300
     r = MatchResult.load(out / "result.npz")
     assert len(r) == 300 and r.params == Params.preset("paper")

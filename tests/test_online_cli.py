@@ -122,10 +122,10 @@ def test_localise_calibrates_speed_from_timestamps(tmp_path, capsys):
     assert main(["localise", "--map", str(tmp_path / "r.map"), str(tmp_path / "qry.avi"),
                  "--out", str(tmp_path / "cal"), "--calibrate-speed", "-q"]) == 0
     s = json.loads((tmp_path / "cal" / "summary.json").read_text())
-    assert abs(s["params"]["v_av"] - 2.0) < 1e-6
+    assert abs(s["parameters"]["v_av"] - 2.0) < 1e-6
     with open(tmp_path / "cal" / "matches.csv") as f:
         rows = [r for r in csv.DictReader(f) if int(r["reference"]) >= 0]
-    ok = sum(abs(int(r["reference"]) - 2 * int(r["frame"])) <= 2 for r in rows)
+    ok = sum(abs(int(r["reference"]) - 2 * int(r["query"])) <= 2 for r in rows)
     assert ok >= 0.8 * len(rows)
     assert main(["localise", "--map", str(tmp_path / "r.map"), str(tmp_path / "qry.avi"),
                  "--out", str(tmp_path / "bad"), "--calibrate-speed", "--set", "v_av=2", "-q"]) == 2

@@ -10,9 +10,10 @@ from pathlib import Path
 from typing import Any
 
 from ..evaluate import DEFAULT_TOLERANCE
+from ..formatting import fraction
 from ..params import Params
 from .common import PROG, _common, _error, _int_at_least
-from .match import _html_page, _pct, _results
+from .match import _html_page, _results
 from .output import _check_out, _summary, summary_metrics, write_output
 
 DEMO_OUT = "seqslam-demo-output"
@@ -112,7 +113,7 @@ def _cmd_demo(args: argparse.Namespace, argv: list[str]) -> int:
     metrics = summary_metrics(result, gt, DEFAULT_TOLERANCE)
 
     summary.update({
-        "title": f"seqslam-rs demo (seed {args.seed}): recall {_pct(metrics['recall'])} "
+        "title": f"seqslam-rs demo (seed {args.seed}): recall {fraction(metrics['recall'])} "
                  f"within +-{DEFAULT_TOLERANCE} frames",
         "inputs": {
             "reference": {"source": "synthetic day", "kind": "synthetic", "frames": len(ref),
@@ -155,7 +156,8 @@ def _cmd_demo(args: argparse.Namespace, argv: list[str]) -> int:
         return files + _html_page(result, ref, qry, gt, DEFAULT_TOLERANCE, summary["title"])(folder)
 
     small = len(ref) * len(qry) <= DEMO_KEEP_MATRICES
-    write_output(out, result, summary, overwrite=args.overwrite, keep_matrices=small,
+    names = [f"{i:05d}.png" for i in range(len(qry))]  # the query frames it writes
+    write_output(out, result, summary, names=names, overwrite=args.overwrite, keep_matrices=small,
                  plot=True, gt=gt, tolerance=DEFAULT_TOLERANCE, extra=extra, t_start=t_start)
     elapsed = time.perf_counter() - t_start
     recall = metrics["recall"] or 0.0
@@ -169,7 +171,7 @@ def _cmd_demo(args: argparse.Namespace, argv: list[str]) -> int:
               f"preset ({metrics['queries_with_sequence']} with a full sequence of "
               f"{params.ds} frames)")
         print(f"  recall {recall:.3f} within +-{DEFAULT_TOLERANCE} frames of the ground truth "
-              f"(precision {_pct(metrics['precision'])}, {metrics['correct_matches']} of "
+              f"(precision {fraction(metrics['precision'])}, {metrics['correct_matches']} of "
               f"{metrics['queries_with_truth']} queries found)")
         print(f"  took {elapsed:.2f} s (generate {t_gen:.2f} s, match {t_match:.3f} s, "
               f"write {summary['timings']['write']:.2f} s)")

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import UsageError
+from ..formatting import fraction
 from ..params import MAX_THREADS, PRESETS, Params
 from ..result import MatchResult
 from .common import (
@@ -34,8 +35,9 @@ REF and QUERY are each a folder of images (sorted naturally: img2 < img10), a qu
 pattern ("frames/*.jpg", "**" recurses) or a video file. Every frame is converted to grey,
 cropped (--crop, in original pixels), resized (--size) and matched with SeqSLAM.
 
-DIR receives matches.csv (query, reference, velocity, score, ratio, matched; 0-based
-indices into the loaded traverses, reference -1 where no full sequence exists), result.npz
+DIR receives matches.csv (query, name, reference, velocity, score, ratio, matched; 0-based
+indices into the loaded traverses, reference -1 and empty velocity, score and ratio where
+no full sequence exists; the same columns as localise writes), result.npz
 (seqslam_rs.MatchResult.load reads it back) and summary.json (parameters, versions,
 timings, frame counts, skipped files, metrics). DIR is built in a temporary folder beside
 it and renamed at the end: an interrupted run leaves nothing behind. An existing DIR is
@@ -174,7 +176,7 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
 
     if args.calibrate_speed:
         params = _calibrate_speed(params, args.sets, ref, qry)
-        summary["params"] = params.to_dict()
+        summary["parameters"] = params.to_dict()
 
     gt_pair, gt_info = (None, None)
     if _has_gt(args):
@@ -211,7 +213,7 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
     gt, tol = gt_pair if gt_pair else (None, 0)
     page = _html_page(result, ref, qry, gt, tol, f"{args.reference} vs {args.query}") \
         if args.html else None
-    write_output(out, result, summary, overwrite=args.overwrite,
+    write_output(out, result, summary, names=_names(qry), overwrite=args.overwrite,
                  keep_matrices=args.keep_matrices, plot=args.plot, gt=gt, tolerance=tol,
                  extra=page, t_start=t_start)
     if not quiet:
@@ -286,10 +288,6 @@ def _results(result: MatchResult) -> dict[str, int]:
     }
 
 
-def _pct(x: float | None) -> str:
-    return "n/a" if x is None else f"{x:.3f}"
-
-
 def _report_match(out: Path, ref: Any, qry: Any, summary: dict, t_match: float) -> None:
     r = summary["results"]
     print(f"reference: {len(ref)} frames ({summary['inputs']['reference']['source']})"
@@ -301,8 +299,8 @@ def _report_match(out: Path, ref: Any, qry: Any, summary: dict, t_match: float) 
     m = summary.get("metrics")
     if m:
         print(f"ground truth (+-{m['tolerance']:g} frames, {m['queries_with_truth']} queries): "
-              f"precision {_pct(m['precision'])}, recall {_pct(m['recall'])}, "
-              f"correct with a sequence {_pct(m['fraction_correct_with_sequence'])}")
+              f"precision {fraction(m['precision'])}, recall {fraction(m['recall'])}, "
+              f"correct with a sequence {fraction(m['fraction_correct_with_sequence'])}")
         if m.get("mean_error_m") is not None:
             print(f"errors of the matches: mean {m['mean_error_m']:.1f} m, median "
                   f"{m['median_error_m']:.1f} m, max {m['max_error_m']:.1f} m")

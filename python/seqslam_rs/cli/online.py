@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import csv
-import json
+import math
 import os
 import time
 from pathlib import Path
@@ -14,6 +13,7 @@ import numpy as np
 
 from ..camera import Preprocess
 from ..errors import UsageError
+from ..formatting import fraction, write_json
 from ..online import Localizer, Map, check_online, stream_result
 from ..result import fresh_dir
 from .common import (
@@ -29,7 +29,7 @@ from .common import (
     _warn,
 )
 from .inputs import _load_ground_truth, _resolve_params, _source_kind
-from .output import _check_creatable, _check_out, _commit, _versions
+from .output import MatchesCsv, _check_creatable, _check_out, _commit, _summary
 
 _LEARN_EPILOG = f"""\
 SOURCE is a folder of images, a quoted glob pattern or a video. Every frame is converted to
@@ -47,9 +47,10 @@ examples:
 _LOCALISE_EPILOG = f"""\
 Streams SOURCE frame by frame against the map (frames are resized to the map's size):
 one SAD row against the map, its neighbourhood normalisation and the search over the ds
-most recent frames per frame. DIR receives matches.csv (frame, name, reference, velocity,
-score, ratio, matched; written as the matches happen; reference -1 until a full sequence
-exists) and summary.json (parameters, timings, frames per second).
+most recent frames per frame. DIR receives matches.csv (query, name, reference, velocity,
+score, ratio, matched, as match writes it; row by row as the matches happen; reference -1
+until a full sequence exists) and summary.json (the schema of every command: parameters,
+versions, timings, frames per second).
 
 examples:
   {PROG} localise --map night.map day.mp4 --out day
@@ -233,31 +234,25 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
     names: list[Any] = []
     steps: list[Any] = []
     try:
-        with open(tmp / "matches.csv", "w", newline="") as fh, \
-                _progress(args.quiet, None, "localise") as bar:
-            writer = csv.writer(fh)
-            writer.writerow(["frame", "name", "reference", "velocity", "score", "ratio", "matched"])
+        with MatchesCsv(tmp / "matches.csv") as table, _progress(args.quiet, None, "localise") as bar:
             for name, _, frame in stream:
                 r = loc.step(frame)
                 names.append(name)
                 steps.append(r)
                 if r is None:
-                    writer.writerow([n, name, -1, "", "", "", 0])
+                    table.row(n, name, -1, math.nan, math.nan, math.nan, False)
                 else:
-                    writer.writerow([n, name, r.reference_index, f"{r.velocity:.6g}",
-                                     f"{r.score:.6g}", f"{r.ratio:.6g}", int(r.matched)])
+                    table.row(n, name, r.reference_index, r.velocity, r.score, r.ratio, r.matched)
                     matched += int(r.matched)
                     bar.set_postfix_str(
                         f"ref {r.reference_index} {'match' if r.matched else '-'}", refresh=False)
-                fh.flush()
                 n += 1
                 bar.update()
         if n == 0:
             raise ValueError(f"SOURCE: {args.source} gave no frame")
         elapsed = time.perf_counter() - t0
-        summary = {
-            "command": "localise",
-            "argv": argv,
+        summary = _summary("localise", argv, None, params)
+        summary.update({
             "map": {"path": str(args.map), "abspath": os.path.abspath(args.map),
                     "templates": len(m), "frame_shape": list(m.frame_shape)},
             "inputs": {"query": {"source": args.source,
@@ -265,17 +260,16 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
             "preprocess": {"size": [w, h], "crop": list(args.crop) if args.crop else None,
                            "interpolation": args.interpolation, "every": args.every,
                            "skip_bad": False},
-            "params": params.to_dict(),
-            "versions": _versions(),
             "frames": n,
             "matched": matched,
             "ground_truth": None,
             "metrics": None,
             "timings": {"total": elapsed, "frames_per_second": n / elapsed if elapsed else None},
-        }
+            "files": ["matches.csv", "summary.json"],
+        })
         if _has_gt(args):
             summary["ground_truth"], summary["metrics"] = _metrics(args, m, params, names, steps)
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
+        write_json(tmp / "summary.json", summary)
         _commit(tmp, out, args.overwrite)
         _mark_completed(out)
     except BaseException:
@@ -289,12 +283,8 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
         mt = summary["metrics"]
         if mt:
             print(f"ground truth (+-{mt['tolerance']:g} frames, {mt['queries_with_truth']} frames): "
-                  f"precision {_fmt(mt['precision'])}, recall {_fmt(mt['recall'])}")
+                  f"precision {fraction(mt['precision'])}, recall {fraction(mt['recall'])}")
     return 0
-
-
-def _fmt(x: float | None) -> str:
-    return "n/a" if x is None else f"{x:.3f}"
 
 
 def _metrics(args: argparse.Namespace, m: Map, params: Any, names: list[Any],

@@ -3,14 +3,14 @@ atomically, and the metrics it records."""
 
 from __future__ import annotations
 
+import csv
 import dataclasses
-import json
 import math
 import os
 import platform
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import UsageError
 from ..evaluate import localisation_error, resolve_tolerance
+from ..formatting import write_json
 from ..params import Params, resolve_simd, resolve_threads
 from ..result import MatchResult, fresh_dir, replace_dir
 from .common import PROG, _mark_completed
@@ -84,47 +85,56 @@ def summary_metrics(result: MatchResult, gt: Any, tolerance: float | None = None
     }
 
 
-def _fmt(v: Any) -> str:
+#: The columns of ``matches.csv``, the one table of matches that ``match``, ``demo`` and
+#: ``localise`` write: the 0-based query index, the query frame's name (its file name, or
+#: its frame number in a video), the matched reference (0-based; -1 before the first full
+#: sequence, with empty velocity, score and ratio) and ``matched`` 0/1.
+MATCHES_COLUMNS = ("query", "name", "reference", "velocity", "score", "ratio", "matched")
+
+
+def _cell(v: Any) -> str:
+    """A float32 value as its shortest exact decimal; empty when missing (NaN)."""
     f = float(v)
-    if math.isnan(f):
-        return "nan"
-    return str(np.float32(f))
+    return "" if math.isnan(f) else str(np.float32(f))
 
 
-def write_matches_csv(path: str | os.PathLike, result: MatchResult) -> None:
-    """``matches.csv``: one row per query, columns query, reference, velocity, score,
-    ratio, matched (0/1); 0-based indices, reference -1 (and nan) where no sequence."""
-    with open(path, "w", encoding="utf-8", newline="") as fh:
-        fh.write("query,reference,velocity,score,ratio,matched\n")
+class MatchesCsv:
+    """Writes ``matches.csv`` (:data:`MATCHES_COLUMNS`) row by row, flushed after each, so
+    that an online run can be followed while it runs. A context manager."""
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self._fh = open(path, "w", encoding="utf-8", newline="")
+        self._csv = csv.writer(self._fh)
+        self._csv.writerow(MATCHES_COLUMNS)
+
+    def row(self, query: int, name: Any, reference: int, velocity: float, score: float,
+            ratio: float, matched: bool) -> None:
+        """One query's row; ``reference < 0`` writes empty velocity, score and ratio."""
+        cells = ("", "", "") if reference < 0 else (_cell(velocity), _cell(score), _cell(ratio))
+        self._csv.writerow([int(query), name, int(reference), *cells, 1 if matched else 0])
+        self._fh.flush()
+
+    def __enter__(self) -> MatchesCsv:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self._fh.close()
+
+
+def write_matches_csv(path: str | os.PathLike, result: MatchResult,
+                      names: Sequence[Any] | None = None) -> None:
+    """``matches.csv`` of ``result`` (:data:`MATCHES_COLUMNS`); ``names`` of the query
+    frames default to their indices."""
+    with MatchesCsv(path) as out:
         for j in range(len(result)):
-            fh.write(
-                f"{j},{int(result.reference_index[j])},{_fmt(result.velocity[j])},"
-                f"{_fmt(result.score[j])},{_fmt(result.ratio[j])},"
-                f"{1 if result.matched[j] else 0}\n"
-            )
+            out.row(j, j if names is None else names[j], int(result.reference_index[j]),
+                    result.velocity[j], result.score[j], result.ratio[j], bool(result.matched[j]))
 
 
-def _json_clean(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _json_clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_clean(v) for v in x]
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        f = float(x)
-        return f if math.isfinite(f) else None
-    if isinstance(x, os.PathLike):
-        return os.fspath(x)
-    return x
-
-
-def _write_summary(path: str | os.PathLike, summary: dict) -> None:
-    with open(path, "w", encoding="utf-8") as fh:
-        json.dump(_json_clean(summary), fh, indent=2, ensure_ascii=False, allow_nan=False)
-        fh.write("\n")
+def read_matches_csv(path: str | os.PathLike) -> list[dict[str, str]]:
+    """The rows of a ``matches.csv`` as dicts of strings (:data:`MATCHES_COLUMNS`)."""
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
 
 
 def plot_matches(path: str | os.PathLike, result: MatchResult, gt: Any = None,
@@ -221,15 +231,17 @@ def write_output(
     result: MatchResult,
     summary: dict,
     *,
+    names: Sequence[Any] | None = None,
     overwrite: bool = False,
     keep_matrices: bool = False,
     plot: bool = False,
     gt: Any = None,
-    tolerance: int = 0,
+    tolerance: float | None = None,
     extra: Callable[[Path], list[str]] | None = None,
     t_start: float | None = None,
 ) -> Path:
-    """Writes a run atomically into the folder ``out``: ``matches.csv``, ``result.npz``,
+    """Writes a run atomically into the folder ``out``: ``matches.csv`` (query frame
+    ``names``, default their indices), ``result.npz``,
     optionally ``matches.png`` and whatever ``extra(tmp_folder)`` writes, then
     ``summary.json`` (``summary`` is completed in place with the write time, the total
     time since ``t_start`` and the file list).
@@ -247,7 +259,7 @@ def write_output(
     tmp = fresh_dir(parent, f".{out.name}.tmp-")
     try:
         files = ["matches.csv", "result.npz"]
-        write_matches_csv(tmp / "matches.csv", result)
+        write_matches_csv(tmp / "matches.csv", result, names)
         saved = result
         if not keep_matrices and (result.difference is not None or result.normalised is not None):
             saved = dataclasses.replace(result, difference=None, normalised=None)
@@ -264,7 +276,7 @@ def write_output(
             timings["total"] = time.perf_counter() - t_start
         summary["timings"] = timings
         summary["files"] = files
-        _write_summary(tmp / "summary.json", summary)
+        write_json(tmp / "summary.json", summary)
         _commit(tmp, out, overwrite)
         _mark_completed(out)
     except BaseException:
@@ -311,7 +323,9 @@ def _execution(params: Params) -> dict[str, Any]:
     return {"n_threads": threads, "simd": simd, "simd_available": list(simd_levels())}
 
 
-def _summary(command: str, argv: list[str], preset: str, params: Params) -> dict[str, Any]:
+def _summary(command: str, argv: list[str], preset: str | None, params: Params) -> dict[str, Any]:
+    """The header of every summary.json: format, version, command, argv, creation time, preset
+    (None when the parameters come from a map), parameters, execution and versions."""
     return {
         "format": SUMMARY_FORMAT,
         "version": SUMMARY_VERSION,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 from pathlib import Path
@@ -14,6 +13,7 @@ import numpy as np
 
 from ..errors import UsageError
 from .common import PROG, _common, _warn
+from .output import read_matches_csv
 
 _EPILOG = f"""\
 RESULT_DIR is an output folder of `{PROG} match`, `{PROG} demo` or `{PROG} localise`. The
@@ -129,13 +129,12 @@ def _localise_result(folder: Path, summary: dict) -> Any:
     from ..online import Match, stream_result
     from ..params import Params
 
-    with open(folder / "matches.csv", newline="", encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
+    rows = read_matches_csv(folder / "matches.csv")
     # A row with no velocity is a frame before the first full sequence.
     steps = [None if r["velocity"] == "" else
-             Match(int(r["frame"]), int(r["reference"]), float(r["velocity"]), float(r["score"]),
+             Match(int(r["query"]), int(r["reference"]), float(r["velocity"]), float(r["score"]),
                    float(r["ratio"]), r["matched"] == "1") for r in rows]
-    params = Params.from_dict(summary["params"])
+    params = Params.from_dict(summary["parameters"])
     return stream_result(steps, params, int(summary["map"]["templates"])), [r["name"] for r in rows]
 
 

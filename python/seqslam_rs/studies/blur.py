@@ -15,6 +15,7 @@ from tqdm.auto import tqdm  # type: ignore[import-untyped]
 from .. import evaluate as ev
 from .. import groundtruth as gtm
 from ..errors import UsageError
+from ..formatting import number
 from ..io import VIDEO_EXTENSIONS
 from ..result import MatchResult
 from .report import (
@@ -24,7 +25,6 @@ from .report import (
     _eval_headers,
     _eval_json,
     _eval_row,
-    _fmt,
     _header,
     _inputs,
     _meta,
@@ -275,11 +275,11 @@ def blur(
             [
                 lab,
                 str(lg["k"]),
-                _fmt(lg["expected_lag_frames"], 1),
-                _fmt(lg.get("mean_lag_frames_inliers"), 2),
-                _fmt(lg["median_lag_frames_all"], 1),
-                _fmt(lg["expected_lag_ms"], 0),
-                _fmt(lg.get("mean_lag_ms_inliers"), 0),
+                number(lg["expected_lag_frames"], 1),
+                number(lg.get("mean_lag_frames_inliers"), 2),
+                number(lg["median_lag_frames_all"], 1),
+                number(lg["expected_lag_ms"], 0),
+                number(lg.get("mean_lag_ms_inliers"), 0),
                 f"{lg['n_inliers']}/{lg['n_matched']}",
             ]
         )

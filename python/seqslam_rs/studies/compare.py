@@ -13,6 +13,7 @@ from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
 from .. import evaluate as ev
 from ..errors import UsageError
+from ..formatting import number
 from ..params import Params
 from ..result import MatchResult
 from .report import (
@@ -21,7 +22,6 @@ from .report import (
     _eval_headers,
     _eval_json,
     _eval_row,
-    _fmt,
     _header,
     _inputs,
     _meta,
@@ -125,7 +125,7 @@ def compare(
     rep.h("Results")
     metres = st.metres_per_frame is not None or st.positions is not None
     rows = [
-        [lab] + _eval_row(e, True, st.ks) + [_fmt(run["match_seconds"], 3)]
+        [lab] + _eval_row(e, True, st.ks) + [number(run["match_seconds"], 3)]
         for (lab, e), run in zip(evals.items(), runs, strict=True)
     ]
     rep.table(["configuration"] + _eval_headers(metres, st.ks) + ["match seconds"], rows, "compare")

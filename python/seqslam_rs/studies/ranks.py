@@ -11,7 +11,8 @@ import numpy as np
 
 from .. import evaluate as ev
 from ..errors import UsageError
-from .report import _dataset_name, _fmt, _header, _inputs, _meta, _protocol, _render_two, _Report
+from ..formatting import number
+from .report import _dataset_name, _header, _inputs, _meta, _protocol, _render_two, _Report
 from .settings import Settings, _settings
 from .traverses import _Loader, _src, _truth, _truth_desc
 
@@ -103,9 +104,9 @@ def ranks(
     for c, label in ev.RANK_CONDITIONS.items():
         s = fm.summary[c]
         rows.append(
-            [label, s["n_queries"], _fmt(s["pct_rank1"], 1)]
-            + [_fmt(v, 1) for v in s["pct_within"].values()]
-            + [_fmt(s["median_rank"], 1), _fmt(s["mean_rank"], 1)]
+            [label, s["n_queries"], number(s["pct_rank1"], 1)]
+            + [number(v, 1) for v in s["pct_within"].values()]
+            + [number(s["median_rank"], 1), number(s["mean_rank"], 1)]
         )
     fr = list(fm.summary["raw"]["pct_within"])
     rep.table(

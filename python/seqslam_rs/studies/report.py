@@ -7,11 +7,8 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
-import json
-import math
 import os
 import platform
-import re
 import shlex
 import shutil
 import time
@@ -23,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from .. import evaluate as ev
+from ..formatting import dumps_json, number, percent
 from ..params import PRESETS, Params
 from ..result import MatchResult
 from .settings import _SETTINGS_DEFAULTS, Settings
@@ -111,48 +109,6 @@ def _py(v: Any) -> str:
 # ---------------------------------------------------------------------------------------
 
 
-def _fmt(v: Any, digits: int = 3) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, (bool, np.bool_)):
-        return str(bool(v))
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        if math.isnan(v):
-            return "-"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return f"{v:.{digits}f}"
-    return str(v)
-
-
-def _pct(v: float | None) -> str:
-    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100 * v:.1f}%"
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, Mapping):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.floating, float)):
-        f = float(x)
-        return None if math.isnan(f) else (("inf" if f > 0 else "-inf") if math.isinf(f) else f)
-    if isinstance(x, (np.bool_,)):
-        return bool(x)
-    if isinstance(x, Path):
-        return os.fspath(x)
-    return x
-
-
-_FLAT_LIST = re.compile(r"\[((?:\s*(?:-?[0-9][0-9.eE+-]*|null|true|false|\"[^\"\[\]{}]*\"),?)+)\s*\]")
-
-
 def _png_bytes(fig: Any, dpi: int = 110, limit: int = 250_000) -> bytes:
     """A figure as PNG; one larger than ``limit`` bytes (the noisy difference matrices)
     becomes a 256-colour palette PNG instead, about a third of the size."""
@@ -170,13 +126,6 @@ def _png_bytes(fig: Any, dpi: int = 110, limit: int = 250_000) -> bytes:
         q = im.convert("RGB").quantize(colors=256, method=Image.Quantize.FASTOCTREE)
         q.save(out, format="png", optimize=True)
     return out.getvalue()
-
-
-def _flat(m: re.Match) -> str:
-    try:
-        return json.dumps(json.loads("[" + m.group(1) + "]"))
-    except ValueError:  # pragma: no cover - an odd string: keep the original lines
-        return m.group(0)
 
 
 class _Report:
@@ -260,9 +209,7 @@ class _Report:
 
         results["files"] = {"report": "report.md", "tables": self.tables, "figures": self.figures,
                             "pages": self.pages}
-        text = json.dumps(_jsonable(results), indent=1)
-        # one line per list of scalars: readable, and a tenth of the size
-        text = _FLAT_LIST.sub(_flat, text)
+        text = dumps_json(results)
         self.out.parent.mkdir(parents=True, exist_ok=True)
         tmp = fresh_dir(self.out.parent, f".{self.out.name}.tmp-")
         try:
@@ -386,7 +333,7 @@ def _params_table(rep: _Report, params: Mapping[str, Params]) -> None:
         rep.p("Parameters: the `paper` preset (Table II of the paper), unchanged.")
         return
     rep.p("Parameters (the fields that differ from the `paper` preset in at least one run):")
-    rows = [[lab] + [_fmt(getattr(p, n), 4) for n in diffs] for lab, p in params.items()]
+    rows = [[lab] + [number(getattr(p, n), 4) for n in diffs] for lab, p in params.items()]
     rep.table(["run"] + diffs, rows)
 
 
@@ -414,20 +361,20 @@ def _eval_row(e: ev.Evaluation, with_k: bool, ks: Sequence[int]) -> list[str]:
     nle = e.no_large_errors
     row = [
         str(e.n_query),
-        _pct(e.max_achievable_recall),
-        _fmt(e.auc),
-        _pct(e.recall_at_100p.recall),
-        f"{_fmt(e.best_f1.f1)} (P {_pct(e.best_f1.precision)}, R {_pct(e.best_f1.recall)})",
-        _pct(nle.recall),
-        _fmt(nle.mean_error, 2),
-        _fmt(nle.max_error, 1),
+        percent(e.max_achievable_recall),
+        number(e.auc),
+        percent(e.recall_at_100p.recall),
+        f"{number(e.best_f1.f1)} (P {percent(e.best_f1.precision)}, R {percent(e.best_f1.recall)})",
+        percent(nle.recall),
+        number(nle.mean_error, 2),
+        number(nle.max_error, 1),
     ]
     if e.metres_per_frame is not None or e.metres_from_positions:
-        row += [_fmt(nle.mean_error_m, 1), _fmt(nle.max_error_m, 1)]
+        row += [number(nle.mean_error_m, 1), number(nle.max_error_m, 1)]
     if with_k and e.recall_at_k is not None and e.recall_at_k_single is not None:
         row += [
-            " / ".join(_pct(e.recall_at_k[k]) for k in ks),
-            " / ".join(_pct(e.recall_at_k_single[k]) for k in ks),
+            " / ".join(percent(e.recall_at_k[k]) for k in ks),
+            " / ".join(percent(e.recall_at_k_single[k]) for k in ks),
         ]
     return row
 

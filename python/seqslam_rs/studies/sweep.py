@@ -15,6 +15,7 @@ from tqdm.auto import tqdm  # type: ignore[import-untyped]
 from .. import evaluate as ev
 from .. import groundtruth as gtm
 from ..errors import UsageError
+from ..formatting import number
 from ..matching import difference_matrix, match, normalise_neighbourhood, patch_normalise, search
 from ..result import MatchResult
 from .report import (
@@ -23,7 +24,6 @@ from .report import (
     _eval_headers,
     _eval_json,
     _eval_row,
-    _fmt,
     _header,
     _inputs,
     _meta,
@@ -193,7 +193,7 @@ def sweep(
     rep.h("Results")
     metres = st.metres_per_frame is not None or st.positions is not None
     rows = [
-        [lab] + _eval_row(e, True, st.ks) + [_fmt(run["seconds"], 3)]
+        [lab] + _eval_row(e, True, st.ks) + [number(run["seconds"], 3)]
         for (lab, e), run in zip(evals.items(), runs, strict=True)
     ]
     rep.table([param] + _eval_headers(metres, st.ks) + ["seconds"], rows, "sweep")
