@@ -91,7 +91,7 @@ def _check(out: Path, keys: set[str], n_png: int) -> dict:
     return res
 
 
-COMMON = ["--size", "32x16", "--no-progress", "--set", "ds=5", "--ks", "1", "3"]
+COMMON = ["--size", "32x16", "--quiet", "--set", "ds=5", "--ks", "1", "3"]
 
 
 def test_blur_end_to_end(video, tmp_path):
@@ -153,7 +153,7 @@ def long_video(tmp_path_factory):
 
 def test_blur_defaults_follow_the_paper_protocol(long_video, video, tmp_path, capsys):
     out = tmp_path / "blur"
-    assert cli_main(["study", "blur", str(long_video), "--out", str(out), "--no-progress", "--ks"]) == 0
+    assert cli_main(["study", "blur", str(long_video), "--out", str(out), "--quiet", "--ks"]) == 0
     res = json.loads((out / "results.json").read_text())
     assert res["protocol"]["name"] == "paper" and res["protocol"]["differences"] == []
     # the reference at 1 frame/s, ds = 50, v_av = 1 from the two frame rates (both 1/s)
@@ -170,7 +170,7 @@ def test_blur_defaults_follow_the_paper_protocol(long_video, video, tmp_path, ca
     c0 = runs[0]["truth_centre"]
     assert c0["recall_at_100p"]["recall"] == pytest.approx(c0["max_achievable_recall"])
     # a 90-frame clip is too short for the protocol: a usage error before any work
-    rc = cli_main(["study", "blur", str(video), "--out", str(tmp_path / "short"), "--no-progress"])
+    rc = cli_main(["study", "blur", str(video), "--out", str(tmp_path / "short"), "--quiet"])
     assert rc == 2 and "too few for sequences of ds = 50" in capsys.readouterr().err
     assert not (tmp_path / "short").exists()
     with pytest.raises(studies.UsageError, match="every or reference_fps"):
@@ -205,7 +205,7 @@ def test_daynight_real_and_simulated(folders, tmp_path):
     assert res["runs"][2]["evaluation"]["recall_at_100p"]["recall"] == pytest.approx(36 / 40)
     assert res["runs"][0]["evaluation"]["auc"] > 0.5
     cmd = res["command"]
-    assert cmd.startswith("python -m seqslam_rs study daynight --reference ")
+    assert cmd.startswith(f"python -m seqslam_rs study daynight {ref} {qry} --out ")
     assert "--condition" in cmd and "--set ds=5" in cmd and "--size 32x16" in cmd
     # the rendered command reproduces the same numbers
     out2 = tmp_path / "dn2"
@@ -224,7 +224,7 @@ def test_daynight_calibrates_v_av_from_the_frame_rates(tmp_path):
              "qry": _write_video(tmp_path / "qry.avi", frames[::2], 10.0)}
     gt = tmp_path / "gt.csv"  # query q is reference 2q
     gt.write_text("query,reference\n" + "".join(f"{q},{2 * q}\n" for q in range(120)))
-    kw = dict(size=(32, 16), overrides={"ds": 8}, truth=str(gt), progress=False, ks=(), pairs=0)
+    kw = dict(size=(32, 16), overrides={"ds": 8}, gt=str(gt), progress=False, ks=(), pairs=0)
     res = studies.daynight(paths["ref"], paths["qry"], tmp_path / "cal", **kw)
     assert res["runs"][0]["v_av"] == pytest.approx(2.0)
     assert res["protocol"]["name"] == "paper"
@@ -242,7 +242,7 @@ def test_studies_take_positions(folders, tmp_path):
     xy = tmp_path / "xy.csv"
     xy.write_text("x,y\n" + "".join(f"{10.0 * i},0\n" for i in range(40)))
     out = tmp_path / "pos"
-    argv = ["daynight", "--reference", str(ref), "--query", str(qry), "--out", str(out),
+    argv = ["daynight", str(ref), str(qry), "--out", str(out),
             "--gt-positions", str(xy), str(xy), "--radius", "15", "--large-error-m", "15", *COMMON]
     assert cli_main(["study", *argv]) == 0
     res = json.loads((out / "results.json").read_text())
@@ -270,7 +270,7 @@ def test_daynight_truth_file_and_long_exposure(folders, tmp_path):
         qry,
         out,
         conditions={"real": "real", "long": "long:k=3"},
-        truth=str(gt_csv),
+        gt=str(gt_csv),
         size=(32, 16),
         overrides={"ds": 5},
         progress=False,
@@ -288,17 +288,14 @@ def test_ranks_end_to_end(folders, tmp_path):
     out = tmp_path / "ranks"
     argv = [
         "ranks",
-        "--reference",
-        str(ref),
-        "--query",
-        str(qry),
+        str(ref), str(qry),
         "--out",
         str(out),
         "--size",
         "32x16",
         "--bins",
         "10",
-        "--no-progress",
+        "--quiet",
     ]
     assert cli_main(["study", *argv]) == 0
     res = _check(out, {"study", "analysis", "cumulative", "params"}, 4)
@@ -329,10 +326,7 @@ def test_sweep_end_to_end(folders, tmp_path, param, values, stage):
     out = tmp_path / f"sweep_{param}"
     argv = [
         "sweep",
-        "--reference",
-        str(ref),
-        "--query",
-        str(qry),
+        str(ref), str(qry),
         "--out",
         str(out),
         "--param",
@@ -366,8 +360,8 @@ def test_compare_end_to_end(folders, tmp_path):
         ref,
         qry,
         out,
-        configs=["paper", "openseqslam", "short=paper,ds=4"],
-        truth=str(gt_csv),
+        variants=["paper", "openseqslam", "short=paper,ds=4"],
+        gt=str(gt_csv),
         size=(32, 16),
         progress=False,
     )
@@ -375,7 +369,7 @@ def test_compare_end_to_end(folders, tmp_path):
     assert [r["label"] for r in res["runs"]] == ["paper", "openseqslam", "short"]
     assert res["runs"][1]["evaluation"]["statistic"] == "ratio"
     assert res["runs"][2]["params"]["ds"] == 4
-    assert "--config short=paper,ds=4" in res["command"]
+    assert "--variant short=paper,ds=4" in res["command"]
     assert (out / "compare.csv").is_file()
     # one match-browser page per configuration, linked from the report
     assert res["files"]["pages"] == ["pages/run0.html", "pages/run1.html", "pages/run2.html"]
@@ -386,22 +380,22 @@ def test_compare_end_to_end(folders, tmp_path):
 
 def test_exit_codes(folders, tmp_path, capsys):
     ref, qry, _ = folders
-    base = ["--reference", str(ref), "--query", str(qry), "--out", str(tmp_path / "x"), "--no-progress"]
+    base = [str(ref), str(qry), "--out", str(tmp_path / "x"), "--quiet"]
     assert cli_main(["study"]) == 2
     assert cli_main(["study", "nope"]) == 2
     assert cli_main(["study", "ranks", *base, "--set", "dss=3"]) == 2
     assert cli_main(["study", "daynight", *base, "--condition", "a=blurry:k=3"]) == 2
     assert cli_main(["study", "sweep", *base, "--param", "nonsense", "--values", "1"]) == 2
-    assert cli_main(["study", "compare", *base, "--config", "nopreset"]) == 2
+    assert cli_main(["study", "compare", *base, "--variant", "nopreset"]) == 2
     # missing inputs are bad usage (as in the CLI); a failure while processing is 1
-    missing = ["--reference", str(tmp_path / "missing"), "--out", str(tmp_path / "y"), "--no-progress"]
+    missing = [str(tmp_path / "missing"), "--out", str(tmp_path / "y"), "--quiet"]
     assert cli_main(["study", "ranks", *missing]) == 2
     assert cli_main(["study", "blur", str(tmp_path / "missing.avi"), "--out", str(tmp_path / "z")]) == 2
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "img0.png").write_bytes(b"not a png")
-    assert cli_main(["study", "ranks", "--reference", str(bad), "--out", str(tmp_path / "w"),
-                     "--no-progress"]) == 1
+    assert cli_main(["study", "ranks", str(bad), "--out", str(tmp_path / "w"),
+                     "--quiet"]) == 1
     assert cli_main(["study", "blur", str(ref), "--out", str(tmp_path / "z")]) == 2  # not a video
     assert cli_main(["study", "--help"]) == 0
     err = capsys.readouterr().err
@@ -416,9 +410,14 @@ def test_specifications():
         studies.parse_chain("long:fps=25")
     with pytest.raises(studies.UsageError):
         studies.parse_chain("dark:iso=800")
-    lab, p, spec = studies.parse_config("fast=paper,ds=20,vmax=1.5")
+    lab, p, spec = studies.parse_variant("fast=paper,ds=20,vmax=1.5")
     assert lab == "fast" and p.ds == 20 and p.vmax == 1.5 and spec == "paper,ds=20,vmax=1.5"
-    assert studies.parse_size("64x32") == (64, 32)
+    from seqslam_rs.camera import parse_frame_size
+
+    assert parse_frame_size("64x32") == parse_frame_size((64, 32)) == (64, 32)
+    for bad in ("64", "0x32", "2000x2000", "ax3"):
+        with pytest.raises(studies.UsageError, match="size"):
+            parse_frame_size(bad)
     assert studies.parse_overrides(["ds=7", "window=centred"]) == {"ds": 7, "window": "centred"}
     with pytest.raises(TypeError):
         studies.ranks("a", "b", "c", bogus=1)
@@ -435,10 +434,22 @@ def test_a_failing_study_leaves_no_partial_folder(folders, tmp_path, monkeypatch
 
     monkeypatch.setattr(seqslam_rs.viewer, "write_html", boom)
     with pytest.raises(RuntimeError, match="disk on fire"):
-        studies.compare(ref, qry, out, configs=["paper"], truth=str(gt_csv), size=(32, 16),
+        studies.compare(ref, qry, out, variants=["paper"], gt=str(gt_csv), size=(32, 16),
                         progress=False)
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no out, no temporary folder
     monkeypatch.undo()
-    studies.compare(ref, qry, out, configs=["paper"], truth=str(gt_csv), size=(32, 16),
+    studies.compare(ref, qry, out, variants=["paper"], gt=str(gt_csv), size=(32, 16),
                     progress=False)
     assert (out / "report.md").is_file()
+
+
+def test_study_takes_a_toml_config(folders, tmp_path):
+    ref, qry, _ = folders
+    cfg = tmp_path / "p.toml"
+    cfg.write_text('preset = "paper"\nds = 6\n')
+    out = tmp_path / "c"
+    argv = ["study", "daynight", str(ref), str(qry), "--out", str(out), "--config", str(cfg),
+            "--size", "32x16", "--quiet", "--ks"]
+    assert cli_main(argv) == 0
+    assert json.loads((out / "results.json").read_text())["params"]["ds"] == 6
+    assert cli_main([*argv[:-2], "--set", "ds=7", "--overwrite-not-an-option"]) == 2

@@ -16,13 +16,13 @@ python -m seqslam_rs study blur "$V" --out $R/blur-dashcam --exposures-ms 40 200
     --every 2 --set ds=10 --tolerance 2 --large-error 15 --name "dash-cam solidWhiteRight"
 
 # Studies 2-4: day/night, real and simulated
-python -m seqslam_rs study daynight --reference $N/summer --query $N/winter --out $R/daynight-nordland \
+python -m seqslam_rs study daynight $N/summer $N/winter --out $R/daynight-nordland \
     --tolerance 2 --large-error 5 --name "Nordland summer->winter" \
     --condition "winter=real" \
     --condition "winter, simulated dusk=dark:exposure=0.05,gain=4" \
     --condition "winter, simulated night=dark:exposure=0.01,gain=20" \
     --condition "summer, simulated night=src:$N/summer+dark:exposure=0.01,gain=20"
-python -m seqslam_rs study daynight --reference "$V" --out $R/daynight-dashcam \
+python -m seqslam_rs study daynight "$V" --out $R/daynight-dashcam \
     --every 2 --effects-size 320x180 --tolerance 2 --large-error 5 \
     --name "dash-cam day->simulated night" \
     --condition "night, 40 ms=dark:exposure=0.000003,gain=83333" \
@@ -30,20 +30,20 @@ python -m seqslam_rs study daynight --reference "$V" --out $R/daynight-dashcam \
     --condition "night, 400 ms=long:ms=400+dark:exposure=0.00003,gain=8333" \
     --condition "night, 1000 ms=long:ms=1000+dark:exposure=0.000075,gain=3333" \
     --condition "night, 2000 ms=long:ms=2000+dark:exposure=0.00015,gain=1667"
-python -m seqslam_rs study daynight --reference $C/ref --query $C/query --truth $C/ground_truth.csv \
+python -m seqslam_rs study daynight $C/ref $C/query --gt $C/ground_truth.csv \
     --out $R/daynight-corridor --size 64x48 --tolerance 0 --large-error 2 --name "Corridor" \
     --condition "query=real" \
     --condition "query, simulated dark=dark:exposure=0.02,gain=12"
 
 # Frame-matching analysis (Section V.E)
-python -m seqslam_rs study ranks --reference $N/summer --query $N/winter --out $R/ranks-nordland \
+python -m seqslam_rs study ranks $N/summer $N/winter --out $R/ranks-nordland \
     --name "Nordland summer->winter"
-python -m seqslam_rs study ranks --reference $C/ref --query $C/query --truth $C/ground_truth.csv \
+python -m seqslam_rs study ranks $C/ref $C/query --gt $C/ground_truth.csv \
     --out $R/ranks-corridor --size 64x48 --tolerance 0 --name "Corridor"
-python -m seqslam_rs study ranks --reference "$V" --out $R/ranks-dashcam-night40ms --every 2 \
+python -m seqslam_rs study ranks "$V" --out $R/ranks-dashcam-night40ms --every 2 \
     --effects-size 320x180 --query-sim "dark:exposure=0.000003,gain=83333" \
     --name "dash-cam day->night 40 ms (simulated)"
-python -m seqslam_rs study ranks --reference "$V" --out $R/ranks-dashcam-night200ms --every 2 \
+python -m seqslam_rs study ranks "$V" --out $R/ranks-dashcam-night200ms --every 2 \
     --effects-size 320x180 --query-sim "long:ms=200+dark:exposure=0.000015,gain=16667" \
     --name "dash-cam day->night 200 ms (simulated)"
 
@@ -52,18 +52,18 @@ for spec in "ds:2 5 10 20 40" "patch_size:2 4 8 16 32" "r_window:2 4 10 20 40" \
             "size:8x4 16x8 32x16 48x24 64x32"; do
     param=${spec%%:*}
     # shellcheck disable=SC2086
-    python -m seqslam_rs study sweep --reference $N/summer --query $N/winter \
+    python -m seqslam_rs study sweep $N/summer $N/winter \
         --out $R/sweep-nordland-$param --param $param --values ${spec#*:} \
         --tolerance 2 --large-error 5 --name "Nordland summer->winter"
 done
 
 # Presets and parameter sets
-python -m seqslam_rs study compare --reference $N/summer --query $N/winter --out $R/compare-nordland \
+python -m seqslam_rs study compare $N/summer $N/winter --out $R/compare-nordland \
     --tolerance 2 --large-error 5 --name "Nordland summer->winter" \
-    --config paper --config openseqslam --config "centred=paper,window=centred" \
-    --config "ds 20=paper,ds=20" --config "float32=paper,template_dtype=float32"
-python -m seqslam_rs study compare --reference $C/ref --query $C/query --truth $C/ground_truth.csv \
+    --variant paper --variant openseqslam --variant "centred=paper,window=centred" \
+    --variant "ds 20=paper,ds=20" --variant "float32=paper,template_dtype=float32"
+python -m seqslam_rs study compare $C/ref $C/query --gt $C/ground_truth.csv \
     --out $R/compare-corridor --size 64x48 --tolerance 0 --large-error 2 --name "Corridor" \
-    --config paper --config openseqslam --config "P 4=paper,patch_size=4" \
-    --config "R_window 40=paper,r_window=40"
+    --variant paper --variant openseqslam --variant "P 4=paper,patch_size=4" \
+    --variant "R_window 40=paper,r_window=40"
 python docs/results/make_index.py

@@ -11,20 +11,19 @@ import signal
 import sys
 import threading
 import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..camera import parse_frame_size
 from ..errors import UsageError
 from ..evaluate import DEFAULT_TOLERANCE
-from ..params import MAX_INT
+from ..params import MAX_INT, PRESETS
 from ..positions import FORMATS
 
 PROG = "seqslam-rs"
 
 
-#: Largest --size accepted, pixels per frame.
-MAX_FRAME_PIXELS = 1 << 20
 
 
 GT_FORMATS = ("auto", "aligned", "csv", "correspondences", "matrix")
@@ -44,20 +43,11 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _size(text: str) -> tuple[int, int]:
-    parts = text.lower().replace("×", "x").split("x")
+    """argparse type of ``--size``: :func:`seqslam_rs.camera.parse_frame_size`."""
     try:
-        w, h = (int(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected WIDTHxHEIGHT in pixels, e.g. 64x32, got {text!r}"
-        ) from None
-    if w < 1 or h < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive WIDTHxHEIGHT, got {text!r}")
-    if w * h > MAX_FRAME_PIXELS:
-        raise argparse.ArgumentTypeError(
-            f"expected at most {MAX_FRAME_PIXELS} pixels (SeqSLAM compares tiny frames, e.g. "
-            f"64x32), got {text!r}")
-    return w, h
+        return parse_frame_size(text)
+    except UsageError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix("size: ")) from None
 
 
 def _crop(text: str) -> tuple[int, int, int, int]:
@@ -133,6 +123,19 @@ def _gt_arguments(p: argparse.ArgumentParser) -> None:
     gt.add_argument("--tolerance", type=_int_at_least(0), metavar="N",
                     help="frames either side of a correct reference still counted correct "
                     f"(default {DEFAULT_TOLERANCE}, 0 with --gt-positions)")
+
+
+def _params_arguments(p: argparse.ArgumentParser, presets: Sequence[str] | None = None) -> Any:
+    """The parameter options, the same for every command that takes them: ``--preset``,
+    ``--config FILE`` (TOML), ``--set KEY=VALUE``; returns the group."""
+    g = p.add_argument_group("parameters")
+    g.add_argument("--preset", choices=sorted(presets or PRESETS),
+                   help="starting parameter set (default: the config file's preset, else paper)")
+    g.add_argument("--config", metavar="FILE",
+                   help="TOML parameter file: Params fields and an optional preset key")
+    g.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one parameter, e.g. --set ds=20 (repeatable, applied last)")
+    return g
 
 
 def _has_gt(args: argparse.Namespace) -> bool:

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import UsageError
 from ..formatting import fraction
-from ..params import MAX_THREADS, PRESETS, Params
+from ..params import MAX_THREADS, Params
 from ..result import MatchResult
 from .common import (
     PROG,
@@ -24,6 +24,7 @@ from .common import (
     _gt_arguments,
     _has_gt,
     _int_at_least,
+    _params_arguments,
     _positive_seconds,
     _size,
 )
@@ -90,12 +91,7 @@ def add_parser(sub: Any) -> None:
     m.add_argument("query", nargs="?", metavar="QUERY",
                    help="query traverse: folder, glob pattern or video")
     m.add_argument("--out", "-o", metavar="DIR", help="output folder (must not exist)")
-    g = m.add_argument_group("parameters")
-    g.add_argument("--preset", choices=sorted(PRESETS),
-                   help="starting parameter set (default: the config file's preset, else paper)")
-    g.add_argument("--config", metavar="FILE", help="TOML parameter file")
-    g.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one parameter, e.g. --set ds=20 (repeatable)")
+    g = _params_arguments(m)
     g.add_argument("--dump-config", action="store_true",
                    help="print the full parameter set as TOML and exit")
     pp = m.add_argument_group("frames")

@@ -6,11 +6,10 @@ command that reproduces it, plus the Python equivalent), the tables as CSV, the 
 as PNG and ``results.json`` with every number. From the command line::
 
     python -m seqslam_rs study blur VIDEO --out DIR [options]      # the paper's protocol
-    python -m seqslam_rs study daynight --reference SRC --query SRC --out DIR [options]
-    python -m seqslam_rs study ranks --reference SRC --query SRC --out DIR [options]
-    python -m seqslam_rs study sweep --reference SRC --query SRC --param ds --values 5 10 20 --out DIR
-    python -m seqslam_rs study compare --reference SRC --query SRC --config paper \\
-        --config openseqslam --out DIR
+    python -m seqslam_rs study daynight REF [QUERY] --out DIR [options]
+    python -m seqslam_rs study ranks REF [QUERY] --out DIR [options]
+    python -m seqslam_rs study sweep REF [QUERY] --param ds --values 5 10 20 --out DIR
+    python -m seqslam_rs study compare REF [QUERY] --variant paper --variant openseqslam --out DIR
 
 and the same from Python: :func:`blur`, :func:`daynight`, :func:`ranks`, :func:`sweep`,
 :func:`compare` (keyword arguments named like the options). The command line is
@@ -27,7 +26,7 @@ atomically: built in full, then put in place of any earlier one.
 * ``sweep``: one parameter over a list of values, recomputing only what changes.
 * ``compare``: several presets or parameter sets on the same data.
 
-Sources (``--reference``/``--query``/``VIDEO``) are anything
+Sources (``REF``/``QUERY``/``VIDEO``) are anything
 :func:`seqslam_rs.io.load_traverse` reads: a folder, a glob pattern or a video file.
 
 Effect chains (``--condition LABEL=CHAIN``, ``--reference-sim``, ``--query-sim``): ``real``
@@ -45,9 +44,11 @@ frames). A long-exposure frame is dated by the last frame it integrates; its con
 centred ``(k - 1) / 2`` frames earlier, and ``--truth-at`` says which of the two the
 ground truth uses (``centre`` by default; the blur study reports both).
 
-Ground truth (``--truth``): ``aligned`` (default: the same frame index of the plain
-traverses is the same place, e.g. Nordland), or a file for the plain traverses (as loaded
-with ``--every``): ``.csv`` (:func:`seqslam_rs.groundtruth.from_csv`), ``.npy``/``.npz``
+Ground truth (``--gt``, the options of every command): ``aligned`` (default: the same
+frame index of the plain traverses is the same place, e.g. Nordland), or a file for the
+plain traverses (as loaded with ``--every``; ``--gt-format``): ``.csv``
+(:func:`seqslam_rs.groundtruth.from_csv`), sparse correspondences
+(:func:`~seqslam_rs.groundtruth.from_correspondences`), ``.npy``/``.npz``
 (:func:`~seqslam_rs.groundtruth.from_matrix`); or positions (``--gt-positions REF_FILE
 QUERY_FILE``: KITTI poses, GPS or x,y CSV, one row per source frame, interpolated at each
 loaded frame's source index), where every reference within ``--radius`` metres (25) is
@@ -74,7 +75,7 @@ from .compare import compare
 from .daynight import daynight
 from .ranks import ranks
 from .settings import Settings
-from .specs import Chain, parse_chain, parse_config, parse_overrides, parse_size
+from .specs import Chain, parse_chain, parse_overrides, parse_variant
 from .sweep import sweep
 
 __all__ = [
@@ -83,9 +84,8 @@ __all__ = [
     "Settings",
     "Chain",
     "parse_chain",
-    "parse_config",
+    "parse_variant",
     "parse_overrides",
-    "parse_size",
     "PAPER_EXPOSURES_MS",
     "PAPER_REFERENCE_FPS",
     "PAPER_BLUR_DS",

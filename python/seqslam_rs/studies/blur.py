@@ -246,7 +246,7 @@ def blur(
     _params_table(rep, {"all": p})
     rep.h("Results")
     ks = st.ks
-    metres = mpf is not None or st.positions is not None
+    metres = mpf is not None or st.gt_positions is not None
     rows = [
         [lab, str(run["k"])] + _eval_row(evals_end[lab], True, ks)
         for lab, run in zip(evals_end, runs, strict=True)

@@ -30,14 +30,14 @@ from .report import (
     _Report,
 )
 from .settings import Settings, _settings
-from .specs import parse_config
+from .specs import parse_variant
 from .traverses import _evaluate, _Loader, _match, _src, _truth, _truth_desc
 
 # ---------------------------------------------------------------------------------------
 # Compare presets / parameter sets
 # ---------------------------------------------------------------------------------------
 
-_CMP_DEFAULTS: dict[str, Any] = {"configs": None, "reference_sim": "real", "query_sim": "real"}
+_CMP_DEFAULTS: dict[str, Any] = {"variants": None, "reference_sim": "real", "query_sim": "real"}
 
 
 def compare(
@@ -45,7 +45,7 @@ def compare(
     query: str | os.PathLike | None,
     out: str | os.PathLike,
     *,
-    configs: Mapping[str, str | Params] | Sequence[str | Params] = ("paper", "openseqslam"),
+    variants: Mapping[str, str | Params] | Sequence[str | Params] = ("paper", "openseqslam"),
     reference_sim: str = "real",
     query_sim: str = "real",
     command: str | None = None,
@@ -53,8 +53,8 @@ def compare(
 ) -> dict[str, Any]:
     """Several presets or parameter sets on the same data in one report.
 
-    ``configs``: ``{label: spec}`` or a list of specs ``"[LABEL=]PRESET[,KEY=VALUE...]"``
-    (see :func:`parse_config`) or :class:`Params`. ``overrides`` (``--set``) apply to every
+    ``variants``: ``{label: spec}`` or a list of specs ``"[LABEL=]PRESET[,KEY=VALUE...]"``
+    (see :func:`parse_variant`) or :class:`Params`. ``overrides`` (``--set``) apply to every
     configuration on top of its own; ``preset`` is not used. Each configuration is evaluated
     on its own criterion's statistic unless ``statistic`` is given.
     """
@@ -63,25 +63,25 @@ def compare(
     reference = _src(reference)
     query = reference if query is None else _src(query)
     items: list[tuple[str | None, str | Params]]
-    if isinstance(configs, Mapping):
-        items = [(str(k), v) for k, v in configs.items()]
+    if isinstance(variants, Mapping):
+        items = [(str(k), v) for k, v in variants.items()]
     else:
-        items = [(None, c) for c in configs]
+        items = [(None, c) for c in variants]
     if not items:
-        raise UsageError("configs: expected at least one configuration")
+        raise UsageError("variants: expected at least one configuration")
     cfgs: dict[str, tuple[Params, str]] = {}
     for lab, spec in items:
-        label, prm, text = parse_config(spec, lab)
+        label, prm, text = parse_variant(spec, lab)
         if st.overrides:
             try:
                 prm = prm.replace(**st.overrides)
             except (ValueError, TypeError) as exc:
                 raise UsageError(str(exc)) from None
         if label in cfgs:
-            raise UsageError(f"configs: duplicate label {label!r}")
+            raise UsageError(f"variants: duplicate label {label!r}")
         cfgs[label] = (prm, text)
     opts = {
-        "configs": {k: t for k, (_, t) in cfgs.items()},
+        "variants": {k: t for k, (_, t) in cfgs.items()},
         "reference_sim": reference_sim,
         "query_sim": query_sim,
         **{f.name: getattr(st, f.name) for f in fields(Settings)},
@@ -96,7 +96,7 @@ def compare(
     evals: dict[str, ev.Evaluation] = {}
     results: dict[str, MatchResult] = {}
     runs = []
-    for lab, (prm, text) in tqdm(list(cfgs.items()), desc="configs", disable=not st.progress):
+    for lab, (prm, text) in tqdm(list(cfgs.items()), desc="variants", disable=not st.progress):
         r, secs = _match(ref.frames, qry.frames, prm, bool(st.ks))
         e = _evaluate(r, gt, st)
         evals[lab], results[lab] = e, r
@@ -123,7 +123,7 @@ def compare(
     )
     _params_table(rep, {k: p for k, (p, _) in cfgs.items()})
     rep.h("Results")
-    metres = st.metres_per_frame is not None or st.positions is not None
+    metres = st.metres_per_frame is not None or st.gt_positions is not None
     rows = [
         [lab] + _eval_row(e, True, st.ks) + [number(run["match_seconds"], 3)]
         for (lab, e), run in zip(evals.items(), runs, strict=True)

@@ -133,7 +133,7 @@ def daynight(
     inputs = _inputs(rep, [("reference", ref)] + loaded, gt_desc)
     _params_table(rep, run_params)
     rep.h("Results")
-    metres = st.metres_per_frame is not None or st.positions is not None
+    metres = st.metres_per_frame is not None or st.gt_positions is not None
     rows = [[lab] + _eval_row(e, True, st.ks) for lab, e in evals.items()]
     rep.table(["condition"] + _eval_headers(metres, st.ks), rows, "conditions")
     from .. import plots

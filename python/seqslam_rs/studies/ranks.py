@@ -80,7 +80,7 @@ def ranks(
             ("conditions", "raw / patch-normalised SAD, without / with neighbourhood normalisation",
              "the same four (Figs. 9-10)", True),
             ("true reference", f"within {int(st.tol)} frames of a correct one"
-             + (f" (within {st.radius:g} m)" if st.positions is not None else ""),
+             + (f" (within {st.radius:g} m)" if st.gt_positions is not None else ""),
              "frames or metres", True),
         ],
     )

@@ -75,15 +75,15 @@ def _render(
     if command is None:
         args = ["python", "-m", "seqslam_rs", "study", study] + [os.fspath(p) for p in positional]
         for k, v in changed.items():
-            flag = "--gt-positions" if k == "positions" else "--" + k.replace("_", "-")
+            flag = "--" + k.replace("_", "-")
             if k == "overrides":
                 for kk, vv in v.items():
                     args += ["--set", f"{kk}={vv}"]
-            elif k in ("conditions", "configs"):
+            elif k in ("conditions", "variants"):
                 for kk, vv in v.items():
                     args += ["--" + k[:-1], f"{kk}={vv}"]
             elif k == "progress":
-                args.append("--no-progress")
+                args.append("--quiet")
             elif isinstance(v, bool):
                 args.append(flag)
             else:
@@ -256,7 +256,7 @@ def _definitions(rep: _Report, st: Settings, extra: str = "") -> None:
     truth = (
         f"its matched reference lies within {st.radius:g} m of the query's position (ground "
         "truth from positions)" + (f" or within {st.tol:g} frames of such a reference" if st.tol else "")
-        if st.positions is not None
+        if st.gt_positions is not None
         else f"its localisation error is at most {st.tol:g} frames"
     )
     large = f"{st.large_error_m:g} m" if st.large_error_m is not None else f"{st.large:g} frames"
@@ -264,7 +264,7 @@ def _definitions(rep: _Report, st: Settings, extra: str = "") -> None:
         f"- A match is **correct** when {truth}. The error is the ground-truth distance "
         f"(reference frames) between the matched reference and the closest correct one, "
         f"measured at the {where}"
-        + ("; in metres, the distance between the two frames' positions." if st.positions else "."),
+        + ("; in metres, the distance between the two frames' positions." if st.gt_positions else "."),
         f"- Precision-recall: the threshold is swept over the per-query "
         f"{st.statistic or 'criterion statistic (score for the paper preset, ratio for openseqslam)'}"
         f" (lower = more confident). Recall denominator: **{den}**; queries without a full "
@@ -311,7 +311,7 @@ def _protocol(rep: _Report, elements: Sequence[tuple[str, str, str, bool]]) -> d
 def _error_elements(st: Settings) -> list[tuple[str, str, str, bool]]:
     """The protocol elements of the evaluation shared by every study."""
     where = "centre of the matched sequence" if st.position == "centre" else "reported pair"
-    if st.positions is not None:
+    if st.gt_positions is not None:
         correct = f"within {st.radius:g} m (positions)"
     else:
         correct = f"within {st.tol:g} frames"
@@ -459,10 +459,12 @@ def _render_two(
     defaults: dict[str, Any],
     command: str | None,
 ) -> tuple[str, str]:
-    """Renders studies that take --reference/--query options rather than positionals."""
+    """Renders the studies of a reference and a query traverse: ``REF [QUERY]``
+    positionals (the query left out when it is the reference), then ``--out``."""
     opts = dict(opts)
     opts.pop("query", None)
-    ordered = {"reference": reference, "query": query, "out": os.fspath(out)}
+    positional = [reference] if query in (None, reference) else [reference, query]
+    ordered = {"out": os.fspath(out)}
     ordered.update(opts)
     ordered["overrides"] = dict(opts.get("overrides") or {})
-    return _render(study, [], ordered, defaults, command)
+    return _render(study, positional, ordered, defaults, command)

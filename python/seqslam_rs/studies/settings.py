@@ -8,10 +8,11 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from .. import evaluate as ev
+from ..camera import parse_frame_size
 from ..errors import UsageError
 from ..params import PRESETS, Params
 from ..positions import FORMATS
-from .specs import _params, parse_overrides, parse_size
+from .specs import _params, parse_overrides
 
 # ---------------------------------------------------------------------------------------
 # Settings shared by all studies
@@ -26,8 +27,10 @@ class Settings:
         size: frame size ``(Rx, Ry)`` after preprocessing (``--size 64x32``).
         every: keep every ``every``-th frame of each source (after the effects).
         preset, overrides: the :class:`Params` (``--preset``, ``--set KEY=VALUE``).
-        truth: ``"aligned"`` or a ground-truth file of the plain traverses.
-        one_based: the truth file's indices are 1-based.
+        gt: ``"aligned"`` or a ground-truth file of the plain traverses (``--gt``).
+        gt_format: ``"auto"`` (``.npy``/``.npz`` = matrix, else csv), ``"csv"``,
+            ``"correspondences"`` (sparse pairs, interpolated) or ``"matrix"``.
+        gt_one_based: the truth file's indices are 1-based.
         tolerance: a match is correct when its error is ``<= tolerance`` frames (default
             :data:`seqslam_rs.evaluate.DEFAULT_TOLERANCE`, 0 with ``positions``).
         large_error: an error ``> large_error`` frames is "large" (default the tolerance).
@@ -38,7 +41,7 @@ class Settings:
         position: error measured at the ``"centre"`` of the matched sequence (the paper)
             or at the ``"reported"`` pair.
         metres_per_frame: mean reference frame spacing, for errors in metres.
-        positions: ``(reference_file, query_file)``: positions of every source frame of
+        gt_positions: ``(reference_file, query_file)``: positions of every source frame of
             the reference and the query source (KITTI poses, GPS or x,y CSV,
             :func:`seqslam_rs.positions.load_pair`); the truth is then every reference
             within ``radius`` metres, and errors are in metres between the positions.
@@ -55,8 +58,9 @@ class Settings:
     every: int = 1
     preset: str = "paper"
     overrides: dict[str, Any] = field(default_factory=dict)
-    truth: str = "aligned"
-    one_based: bool = False
+    gt: str = "aligned"
+    gt_format: str = "auto"
+    gt_one_based: bool = False
     tolerance: float | None = None
     large_error: float | None = None
     large_error_m: float | None = None
@@ -64,7 +68,7 @@ class Settings:
     statistic: str | None = None
     position: str = "centre"
     metres_per_frame: float | None = None
-    positions: tuple[str, str] | None = None
+    gt_positions: tuple[str, str] | None = None
     positions_format: str = "auto"
     radius: float = 25.0
     ks: tuple[int, ...] = (1, 5, 10)
@@ -74,9 +78,9 @@ class Settings:
     name: str | None = None
 
     def __post_init__(self) -> None:
-        self.size = parse_size(self.size)
+        self.size = parse_frame_size(self.size)
         if self.effects_size is not None:
-            self.effects_size = parse_size(self.effects_size)
+            self.effects_size = parse_frame_size(self.effects_size, "effects_size")
         if isinstance(self.every, bool) or int(self.every) != self.every or self.every < 1:
             raise UsageError(f"every: expected an integer >= 1, got {self.every!r}")
         self.every = int(self.every)
@@ -88,6 +92,7 @@ class Settings:
             ("denominator", ev.DENOMINATORS),
             ("position", ev.POSITIONS),
             ("truth_at", ("centre", "end")),
+            ("gt_format", ("auto", "csv", "correspondences", "matrix")),
         ):
             if getattr(self, name) not in opts:
                 raise UsageError(f"{name}: expected one of {list(opts)}, got {getattr(self, name)!r}")
@@ -103,15 +108,17 @@ class Settings:
             raise UsageError(
                 f"positions_format: expected one of {list(FORMATS)}, got {self.positions_format!r}"
             )
-        if self.positions is not None:
-            if isinstance(self.positions, (str, os.PathLike)) or len(self.positions) != 2:
-                raise UsageError(f"positions: expected (reference_file, query_file), got {self.positions!r}")
-            self.positions = (os.fspath(self.positions[0]), os.fspath(self.positions[1]))
-            for f in self.positions:
+        if self.gt_positions is not None:
+            if isinstance(self.gt_positions, (str, os.PathLike)) or len(self.gt_positions) != 2:
+                raise UsageError(
+                    f"gt_positions: expected (reference_file, query_file), got {self.gt_positions!r}"
+                )
+            self.gt_positions = (os.fspath(self.gt_positions[0]), os.fspath(self.gt_positions[1]))
+            for f in self.gt_positions:
                 if not os.path.isfile(f):
-                    raise FileNotFoundError(f"positions: position file not found: {f}")
-            if self.truth != "aligned":
-                raise UsageError("positions replace truth: give one of them")
+                    raise FileNotFoundError(f"gt_positions: position file not found: {f}")
+            if self.gt != "aligned":
+                raise UsageError("gt_positions replace gt: give one of them")
         self.ks = tuple(int(k) for k in self.ks)
         if any(k < 1 for k in self.ks):
             raise UsageError(f"ks: expected integers >= 1, got {self.ks}")
@@ -123,7 +130,7 @@ class Settings:
     @property
     def tol(self) -> float:
         """The tolerance in frames (:func:`seqslam_rs.evaluate.resolve_tolerance`)."""
-        return ev.resolve_tolerance(self.tolerance, self.positions is not None)
+        return ev.resolve_tolerance(self.tolerance, self.gt_positions is not None)
 
     @property
     def large(self) -> float:

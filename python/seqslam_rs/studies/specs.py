@@ -8,30 +8,13 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from ..camera import DarkCamera, LongExposure
+from ..config import parse_set
 from ..errors import UsageError
 from ..params import PRESETS, Params
 
 # ---------------------------------------------------------------------------------------
 # Parsing of the small specification languages
 # ---------------------------------------------------------------------------------------
-
-
-def parse_size(text: str | Sequence[int]) -> tuple[int, int]:
-    """``"64x32"`` (width x height) or ``(64, 32)`` -> ``(64, 32)``."""
-    if isinstance(text, str):
-        parts = text.lower().replace("×", "x").split("x")
-        try:
-            w, h = (int(p) for p in parts)
-        except ValueError:
-            raise UsageError(f"size: expected WIDTHxHEIGHT such as 64x32, got {text!r}") from None
-    else:
-        try:
-            w, h = (int(v) for v in text)
-        except (TypeError, ValueError):
-            raise UsageError(f"size: expected (width, height), got {text!r}") from None
-    if w < 1 or h < 1:
-        raise UsageError(f"size: expected positive width and height, got {text!r}")
-    return (w, h)
 
 
 _FIELD_TYPES = {f.name: type(getattr(Params(), f.name)) for f in fields(Params)}
@@ -55,19 +38,12 @@ def _field_value(name: str, text: Any) -> Any:
 
 
 def parse_overrides(items: Sequence[str] | Mapping[str, Any] | None) -> dict[str, Any]:
-    """``["ds=20", "vmax=1.5"]`` (or a mapping) -> ``{"ds": 20, "vmax": 1.5}``, typed like
-    the :class:`Params` fields."""
+    """``["ds=20", "vmax=1.5"]`` (``--set``, parsed by :func:`seqslam_rs.config.parse_set`)
+    or a mapping -> ``{"ds": 20, "vmax": 1.5}``, typed like the :class:`Params` fields."""
     if items is None:
         return {}
-    if isinstance(items, Mapping):
-        return {k: _field_value(k, v) for k, v in items.items()}
-    out: dict[str, Any] = {}
-    for item in items:
-        if "=" not in item:
-            raise UsageError(f"--set: expected KEY=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        out[k.strip()] = _field_value(k.strip(), v.strip())
-    return out
+    pairs = items.items() if isinstance(items, Mapping) else (parse_set(item) for item in items)
+    return {k: _field_value(k, v) for k, v in pairs}
 
 
 def _params(preset: str, overrides: Mapping[str, Any]) -> Params:
@@ -77,9 +53,9 @@ def _params(preset: str, overrides: Mapping[str, Any]) -> Params:
         raise UsageError(str(exc)) from None
 
 
-def parse_config(spec: str | Params, label: str | None = None) -> tuple[str, Params, str]:
-    """A configuration of the ``compare`` study: ``"[LABEL=]PRESET[,KEY=VALUE...]"`` (e.g.
-    ``"long=paper,ds=20"``) or a :class:`Params` -> ``(label, params, spec)``."""
+def parse_variant(spec: str | Params, label: str | None = None) -> tuple[str, Params, str]:
+    """A variant of the ``compare`` study (``--variant``): ``"[LABEL=]PRESET[,KEY=VALUE...]"``
+    (e.g. ``"long=paper,ds=20"``) or a :class:`Params` -> ``(label, params, spec)``."""
     if isinstance(spec, Params):
         diff = {k: v for k, v in spec.to_dict().items() if getattr(PRESETS["paper"], k, None) != v}
         text = ",".join(["paper"] + [f"{k}={v}" for k, v in diff.items()])
@@ -91,10 +67,10 @@ def parse_config(spec: str | Params, label: str | None = None) -> tuple[str, Par
         label = label or lab.strip()
     parts = [p.strip() for p in text.split(",") if p.strip()]
     if not parts:
-        raise UsageError(f"config: empty specification {spec!r}")
+        raise UsageError(f"variant: empty specification {spec!r}")
     preset, rest = parts[0], parts[1:]
     if preset not in PRESETS:
-        raise UsageError(f"config {spec!r}: unknown preset {preset!r}; expected one of {sorted(PRESETS)}")
+        raise UsageError(f"variant {spec!r}: unknown preset {preset!r}; expected one of {sorted(PRESETS)}")
     params = _params(preset, parse_overrides(rest))
     return (label or text), params, text
 

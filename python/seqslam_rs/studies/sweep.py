@@ -14,6 +14,7 @@ from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
 from .. import evaluate as ev
 from .. import groundtruth as gtm
+from ..camera import parse_frame_size
 from ..errors import UsageError
 from ..formatting import number
 from ..matching import difference_matrix, match, normalise_neighbourhood, patch_normalise, search
@@ -33,7 +34,7 @@ from .report import (
     _Report,
 )
 from .settings import Settings, _settings
-from .specs import _FIELD_TYPES, _field_value, parse_size
+from .specs import _FIELD_TYPES, _field_value
 from .traverses import _evaluate, _Loaded, _Loader, _src, _truth, _truth_desc
 
 _TEMPLATE_FIELDS = {"patch_size", "patch_mode", "template_dtype", "sad_scale", "n_threads", "simd"}
@@ -83,7 +84,7 @@ def sweep(
     if not values:
         raise UsageError("values: expected at least one value")
     if param == "size":
-        vals: list[Any] = [parse_size(v) for v in values]
+        vals: list[Any] = [parse_frame_size(v) for v in values]
     else:
         vals = [_field_value(param, v) for v in values]
     opts = {
@@ -191,7 +192,7 @@ def sweep(
         "first value's includes computing what is reused; loading frames is not included)."
     )
     rep.h("Results")
-    metres = st.metres_per_frame is not None or st.positions is not None
+    metres = st.metres_per_frame is not None or st.gt_positions is not None
     rows = [
         [lab] + _eval_row(e, True, st.ks) + [number(run["seconds"], 3)]
         for (lab, e), run in zip(evals.items(), runs, strict=True)

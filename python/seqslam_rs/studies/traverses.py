@@ -85,9 +85,9 @@ class _Loader:
     def positions(self) -> tuple[np.ndarray, np.ndarray]:
         """The positions of every source frame of the reference and the query, metres."""
         if self._positions is None:
-            assert self.st.positions is not None
+            assert self.st.gt_positions is not None
             try:
-                self._positions = load_pair(*self.st.positions, format=self.st.positions_format)
+                self._positions = load_pair(*self.st.gt_positions, format=self.st.positions_format)
             except ValueError as e:
                 raise UsageError(f"positions: {e}") from e
         return self._positions
@@ -139,10 +139,10 @@ def _round_half_up(x: np.ndarray) -> np.ndarray:
 
 def _truth_desc(st: Settings) -> str:
     """What the ground truth of a study is, for its report."""
-    if st.positions is not None:
-        return (f"positions (`{st.positions[0]}`, `{st.positions[1]}`): every reference within "
+    if st.gt_positions is not None:
+        return (f"positions (`{st.gt_positions[0]}`, `{st.gt_positions[1]}`): every reference within "
                 f"{st.radius:g} m of the query")
-    return "aligned (the same frame index is the same place)" if st.truth == "aligned" else f"`{st.truth}`"
+    return "aligned (the same frame index is the same place)" if st.gt == "aligned" else f"`{st.gt}`"
 
 
 def _frame_positions(t: _Loaded, xy: np.ndarray, st: Settings, at: str, path: str) -> np.ndarray:
@@ -170,21 +170,21 @@ def _truth(
     """Ground truth between two loaded (possibly simulated) traverses, from the truth of
     their plain traverses."""
     at = at or st.truth_at
-    if st.positions is not None:
+    if st.gt_positions is not None:
         rxy, qxy = loader.positions()
         return gtm.from_positions(
-            _frame_positions(ref, rxy, st, at, st.positions[0]),
-            _frame_positions(qry, qxy, st, at, st.positions[1]),
+            _frame_positions(ref, rxy, st, at, st.gt_positions[0]),
+            _frame_positions(qry, qxy, st, at, st.gt_positions[1]),
             radius=st.radius,
         )
     mpf = metres_per_frame if metres_per_frame is not None else st.metres_per_frame
     n_r, n_q = len(ref), len(qry)
     plain_both = ref.chain.real and qry.chain.real
-    if st.truth == "aligned" and plain_both:
+    if st.gt == "aligned" and plain_both:
         return gtm.aligned(n_r, n_q, metres_per_frame=mpf)
     qi = _round_half_up(qry.plain_index(at))
     ri = _round_half_up(ref.plain_index(at))
-    if st.truth == "aligned":
+    if st.gt == "aligned":
         plain_refs: Callable[[int], Sequence[int]] = lambda p: [p]  # noqa: E731
         desc = "aligned (same plain frame index = same place)"
     else:
@@ -206,11 +206,18 @@ def _truth(
 
 
 def _truth_file(st: Settings, n_r: int, n_q: int) -> gtm.GroundTruth:
-    path = st.truth
-    ext = os.path.splitext(path)[1].lower()
-    if ext in (".npy", ".npz"):
-        return gtm.from_matrix(path, n_r, n_q, metres_per_frame=st.metres_per_frame)
-    return gtm.from_csv(path, n_r, n_q, one_based=st.one_based, metres_per_frame=st.metres_per_frame)
+    """The ground truth of the plain traverses from the file ``st.gt`` (``st.gt_format``)."""
+    path, fmt, mpf = st.gt, st.gt_format, st.metres_per_frame
+    if fmt == "auto":
+        fmt = "matrix" if os.path.splitext(path)[1].lower() in (".npy", ".npz") else "csv"
+    try:
+        if fmt == "matrix":
+            return gtm.from_matrix(path, n_r, n_q, metres_per_frame=mpf)
+        if fmt == "correspondences":
+            return gtm.from_correspondences(path, n_r, n_q, one_based=st.gt_one_based, metres_per_frame=mpf)
+        return gtm.from_csv(path, n_r, n_q, one_based=st.gt_one_based, metres_per_frame=mpf)
+    except ValueError as e:
+        raise UsageError(f"gt: {e}") from e
 
 
 
