@@ -569,10 +569,21 @@ def test_argparse_errors_are_exit_2_one_line(tmp_path, capsys):
         _error_line(err)
 
 
+def _parsers(parser, path=()):
+    """(command path, parser) of the top-level parser and every (sub)command's."""
+    yield path, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _parsers(sub, (*path, name))
+
+
 def test_help_has_examples_for_every_subcommand(capsys):
-    for args in (["--help"], ["match", "--help"], ["demo", "--help"]):
-        rc, out, _ = _run(args, capsys)
-        assert rc == 0 and "examples:" in out and "seqslam-rs" in out
+    for path, parser in _parsers(cli.build_parser()):
+        rc, out, _ = _run([*path, "--help"], capsys)
+        assert rc == 0 and "examples:" in out and "seqslam-rs" in out, path
+        for action in parser._actions:  # every option and argument says what it is
+            assert action.help, (path, action.option_strings or action.dest)
     rc, out, _ = _run(["--version"], capsys)
     assert rc == 0 and seqslam_rs.__version__ in out
 

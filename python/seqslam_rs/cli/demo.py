@@ -158,7 +158,7 @@ def _cmd_demo(args: argparse.Namespace, argv: list[str]) -> int:
     small = len(ref) * len(qry) <= DEMO_KEEP_MATRICES
     names = [f"{i:05d}.png" for i in range(len(qry))]  # the query frames it writes
     write_output(out, result, summary, names=names, overwrite=args.overwrite, keep_matrices=small,
-                 plot=True, gt=gt, tolerance=DEFAULT_TOLERANCE, extra=extra, t_start=t_start)
+                 plot=True, gt=gt, extra=extra, t_start=t_start)
     elapsed = time.perf_counter() - t_start
     recall = metrics["recall"] or 0.0
     if not quiet:

@@ -210,7 +210,7 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
     page = _html_page(result, ref, qry, gt, tol, f"{args.reference} vs {args.query}") \
         if args.html else None
     write_output(out, result, summary, names=_names(qry), overwrite=args.overwrite,
-                 keep_matrices=args.keep_matrices, plot=args.plot, gt=gt, tolerance=tol,
+                 keep_matrices=args.keep_matrices, plot=args.plot, gt=gt,
                  extra=page, t_start=t_start)
     if not quiet:
         _report_match(out, ref, qry, summary, t_match)

@@ -101,7 +101,8 @@ def _add(sub: Any, name: str) -> None:
                    help="override one parameter (repeatable)")
     p.add_argument("--crop", type=_crop, metavar="x0,y0,x1,y1",
                    help="crop in pixels of the original image, before the resize")
-    p.add_argument("--interpolation", choices=("area", "lanczos", "linear"), default="area")
+    p.add_argument("--interpolation", choices=("area", "lanczos", "linear"), default="area",
+                   help="resize filter (default area)")
     p.add_argument("--every", type=_int_at_least(1), default=1, metavar="K",
                    help="use every K-th image / video frame (default 1)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")

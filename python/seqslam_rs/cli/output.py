@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import UsageError
-from ..evaluate import localisation_error, resolve_tolerance
+from ..evaluate import correct_matches, localisation_error, resolve_tolerance
 from ..formatting import write_json
 from ..params import Params, resolve_simd, resolve_threads
 from ..result import MatchResult, fresh_dir, replace_dir
@@ -34,7 +34,7 @@ def summary_metrics(result: MatchResult, gt: Any, tolerance: float | None = None
     """Single-match metrics of ``result`` against the ground truth ``gt``.
 
     A query's match is correct when its reference lies within ``tolerance`` frames of a
-    correct reference (``gt.nearest(q, r) <= tolerance``; default
+    correct reference (:func:`seqslam_rs.evaluate.correct_matches`; tolerance default
     :func:`seqslam_rs.evaluate.resolve_tolerance`).
 
     Returns a dict: ``tolerance``, ``queries``, ``queries_with_truth``,
@@ -57,9 +57,7 @@ def summary_metrics(result: MatchResult, gt: Any, tolerance: float | None = None
     tolerance = resolve_tolerance(tolerance, gt.has_positions)
     has_seq = idx >= 0
     has_truth = np.array([r.size > 0 for r in gt.references], dtype=bool)
-    correct = np.zeros(m, dtype=bool)
-    for j in np.flatnonzero(has_seq & has_truth):
-        correct[j] = gt.nearest(int(j), int(idx[j])) <= tolerance
+    correct = correct_matches(idx, gt, tolerance)
     n_matched = int(matched.sum())
     n_truth = int(has_truth.sum())
     n_seq = int(has_seq.sum())
@@ -137,59 +135,21 @@ def read_matches_csv(path: str | os.PathLike) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def plot_matches(path: str | os.PathLike, result: MatchResult, gt: Any = None,
-                 tolerance: int = 0, title: str = "") -> bool:
-    """Writes a PNG of the difference matrices with the matches; returns False (and
-    writes nothing) when matplotlib is not installed or the result has no matrices."""
+def plot_matches(path: str | os.PathLike, result: MatchResult, gt: Any = None, title: str = "") -> bool:
+    """Writes ``matches.png``: the run's raw and normalised difference matrices with its
+    matches and the ground truth (:func:`seqslam_rs.plots.plot_difference_matrix`, pooled
+    to the figure's resolution); returns False (and writes nothing) without matrices or
+    without matplotlib (a dependency, but a broken installation should not lose the run)."""
     if result.difference is None:
         return False
     try:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
+        from .. import plots
+
+        fig = plots.plot_difference_matrix(result.difference, result.normalised, result, gt=gt,
+                                           title=title or None)
     except ImportError:
         return False
-    idx = result.reference_index
-    q = np.flatnonzero(idx >= 0)
-    matched = result.matched[q]
-    good = np.zeros(len(q), dtype=bool)
-    if gt is not None:
-        good = np.array([gt.references[j].size > 0 and gt.nearest(int(j), int(idx[j]))
-                         <= tolerance for j in q], dtype=bool)
-    panels = [("difference matrix", result.difference)]
-    if result.normalised is not None:
-        panels.append(("neighbourhood-normalised", result.normalised))
-    fig = Figure(figsize=(5.0 * len(panels), 4.6), dpi=110)
-    FigureCanvasAgg(fig)
-    for k, (name, mat) in enumerate(panels):
-        ax = fig.add_subplot(1, len(panels), k + 1)
-        a = np.asarray(mat, dtype=np.float32)
-        finite = a[np.isfinite(a)]
-        lo, hi = (np.percentile(finite, [1, 99]) if finite.size else (0.0, 1.0))
-        ax.imshow(np.where(np.isfinite(a), a, hi), cmap="gray", vmin=lo, vmax=hi,
-                  aspect="auto", interpolation="nearest", origin="upper")
-        if gt is not None:
-            pairs = gt.pairs()
-            if len(pairs):
-                ax.plot(pairs[:, 0], pairs[:, 1], ",", color="tab:cyan", alpha=0.5)
-            ok = matched & good
-            bad = matched & ~good
-            ax.plot(q[ok], idx[q[ok]], ".", ms=3, color="tab:green", label="correct match")
-            ax.plot(q[bad], idx[q[bad]], ".", ms=3, color="tab:red", label="wrong match")
-        else:
-            ax.plot(q[matched], idx[q[matched]], ".", ms=3, color="tab:red", label="match")
-        ax.plot(q[~matched], idx[q[~matched]], "x", ms=2, color="tab:orange",
-                label="not matched")
-        ax.set_xlabel("query frame")
-        ax.set_ylabel("reference frame")
-        ax.set_title(name, fontsize=10)
-        ax.set_xlim(-0.5, a.shape[1] - 0.5)
-        ax.set_ylim(a.shape[0] - 0.5, -0.5)
-        if k == 0:
-            ax.legend(loc="lower left", fontsize=7, markerscale=2, framealpha=0.8)
-    if title:
-        fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    fig.savefig(os.fspath(path))
+    plots.save(fig, path)
     return True
 
 
@@ -236,7 +196,6 @@ def write_output(
     keep_matrices: bool = False,
     plot: bool = False,
     gt: Any = None,
-    tolerance: float | None = None,
     extra: Callable[[Path], list[str]] | None = None,
     t_start: float | None = None,
 ) -> Path:
@@ -264,8 +223,7 @@ def write_output(
         if not keep_matrices and (result.difference is not None or result.normalised is not None):
             saved = dataclasses.replace(result, difference=None, normalised=None)
         saved.save(tmp / "result.npz")
-        if plot and plot_matches(tmp / "matches.png", result, gt, tolerance,
-                                 title=summary.get("title", "")):
+        if plot and plot_matches(tmp / "matches.png", result, gt, title=summary.get("title", "")):
             files.append("matches.png")
         if extra is not None:
             files.extend(extra(tmp))

@@ -97,7 +97,8 @@ def add_parser(top: Any) -> None:
         "study", help="the paper's studies: blur, daynight, ranks, sweep, compare",
         description="Run one of the paper's studies and write a report folder.",
         epilog=_EPILOG, formatter_class=_FMT)
-    sub = parser.add_subparsers(dest="study", required=True, metavar="STUDY", parser_class=_Parser)
+    sub = parser.add_subparsers(dest="study", required=True, metavar="STUDY", parser_class=_Parser,
+                                help="the study; STUDY --help shows its options")
 
     def study(name: str, text: str) -> argparse.ArgumentParser:
         return sub.add_parser(name, help=text, description=text, epilog=_EPILOG, formatter_class=_FMT)
