@@ -392,7 +392,7 @@ def test_from_positions_tiny_radius_and_small_chunks(monkeypatch):
     assert [a.tolist() for a in gt.references] == _brute_force(ref, qry, 1e-3)
     dense = _random_route(rng, 200)
     want = from_positions(dense, dense, 30.0)
-    monkeypatch.setattr(G, "_CANDIDATES_PER_CHUNK", 5)  # many steps, some of one query
+    monkeypatch.setattr(G.radius, "_CANDIDATES_PER_CHUNK", 5)  # many steps, some of one query
     assert from_positions(dense, dense, 30.0) == want
     assert [a.tolist() for a in want.references] == _brute_force(dense, dense, 30.0)
 

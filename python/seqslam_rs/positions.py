@@ -29,7 +29,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .groundtruth import PathLike, _read_table
+from .groundtruth.tables import _read_table
+from .groundtruth.truth import PathLike
 
 __all__ = [
     "WGS84_A",
