@@ -1,0 +1,184 @@
+"""One entry point for every source (folder, glob, video, array): whole traverses or
+frame by frame."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+import cv2
+import numpy as np
+from tqdm.auto import tqdm  # type: ignore[import-untyped]
+
+from ..camera import Preprocess
+from .images import IMAGE_EXTENSIONS, _exts_text, list_images, load_folder, read_image
+from .traverse import _GLOB_CHARS, PathLike, Traverse, _check_every, _check_preprocess
+from .video import VIDEO_EXTENSIONS, _apply_chain, _bgr_to_rgb, _check_effects, _reset_effects, load_video
+
+
+def _load_array(
+    frames,
+    preprocess: Preprocess | None = None,
+    every: int = 1,
+    timestamps=None,
+    effects: Sequence[Any] | None = None,
+    effects_size: tuple[int, int] | None = None,
+    progress: bool = False,
+) -> Traverse:
+    pre = _check_preprocess(preprocess)
+    every = _check_every(every)
+    effects, effects_size = _check_effects(effects, effects_size)
+    if isinstance(frames, np.ndarray):
+        arr = frames
+        if arr.ndim not in (3, 4) or (arr.ndim == 4 and arr.shape[3] not in (1, 3, 4)):
+            raise ValueError(
+                "a frame array must be [N, H, W] (grey) or [N, H, W, 3|4] (RGB/RGBA), "
+                f"got shape {arr.shape}"
+            )
+        n = arr.shape[0]
+        seq: Any = arr
+    else:
+        seq = list(frames)
+        n = len(seq)
+    if n == 0:
+        raise ValueError("the frame array is empty")
+    t = None
+    if timestamps is not None:
+        t = np.asarray(timestamps, dtype=np.float64)
+        if t.shape != (n,):
+            raise ValueError(f"timestamps must have shape ({n},) for {n} frames, got {t.shape}")
+    if effects:
+        _reset_effects(effects)
+    out: list[np.ndarray] = []
+    names: list[str | int] = []
+    times: list[float] = []
+    j = 0
+    for i in tqdm(range(n), desc="preprocessing", unit="frame", disable=not progress, leave=False):
+        if effects:
+            g = pre.crop_grey(seq[i])
+            if effects_size is not None and (g.shape[1], g.shape[0]) != effects_size:
+                g = cv2.resize(g, effects_size, interpolation=cv2.INTER_AREA)
+            done = _apply_chain(g, effects)
+            if done is None:
+                continue
+            g = done
+            keep = j % every == 0
+            j += 1
+            if keep:
+                out.append(pre.finish(g))
+            else:
+                continue
+        else:
+            if i % every:
+                continue
+            out.append(pre(seq[i]))
+        names.append(i)
+        if t is not None:
+            times.append(float(t[i]))
+    if not out:
+        raise ValueError(f"the effects produced no frame from the {n} input frames")
+    return Traverse(
+        frames=np.stack(out),
+        timestamps=np.asarray(times) if t is not None else None,
+        names=names,
+        source="array",
+        skipped=[],
+    )
+
+
+def load_traverse(source, preprocess: Preprocess | None = None, **kw) -> Traverse:
+    """Load a traverse from any supported source.
+
+    Dispatch:
+
+    * a numpy array ``[N, H, W]`` (grey) or ``[N, H, W, 3|4]`` (RGB/RGBA order), or a
+      list of such frames: every frame goes through ``preprocess``. Keywords: ``every``,
+      ``timestamps`` (float seconds ``[N]``), ``effects``, ``effects_size`` (as in
+      :func:`load_video`), ``progress`` (default False). ``names`` are the 0-based
+      input indices. A 3-D array is always N grey frames, never one colour image.
+    * a folder, glob pattern, list/tuple of paths, or one image file ->
+      :func:`load_folder` (keywords ``every``, ``skip_bad``, ``progress``,
+      ``n_workers``);
+    * a file with a video extension (:data:`VIDEO_EXTENSIONS`, case-insensitive) ->
+      :func:`load_video` (keywords ``every``, ``fps``, ``progress``, ``effects``,
+      ``effects_size``).
+
+    Raises ``FileNotFoundError`` for a missing path and ``ValueError`` for a file that
+    is neither an image nor a video (the message lists the extensions).
+    """
+    if isinstance(source, np.ndarray):
+        return _load_array(source, preprocess, **kw)
+    if isinstance(source, (list, tuple)):
+        if source and all(isinstance(s, np.ndarray) for s in source):
+            return _load_array(source, preprocess, **kw)
+        return load_folder(source, preprocess, **kw)
+    if not isinstance(source, (str, os.PathLike)):
+        raise ValueError(
+            f"cannot load a traverse from {type(source).__name__}: give a frame array, a "
+            "folder, a glob pattern, a list of image files or a video file"
+        )
+    s = os.path.expanduser(os.fspath(source))
+    if os.path.isdir(s):
+        return load_folder(s, preprocess, **kw)
+    if os.path.isfile(s):
+        ext = os.path.splitext(s)[1].lower()
+        if ext in VIDEO_EXTENSIONS:
+            return load_video(s, preprocess, **kw)
+        if ext in IMAGE_EXTENSIONS:
+            return load_folder([s], preprocess, **kw)
+        raise ValueError(
+            f"{s} is neither an image ({_exts_text()}) nor a video "
+            f"({', '.join(VIDEO_EXTENSIONS)}) file"
+        )
+    if _GLOB_CHARS.search(s):
+        return load_folder(s, preprocess, **kw)
+    raise FileNotFoundError(f"no such folder or file: {s}")
+
+
+def iter_frames(
+    source: PathLike, preprocess: Preprocess | None = None, every: int = 1,
+    start: int = 0, stop: int | None = None,
+) -> Iterator[tuple[str, float | None, np.ndarray]]:
+    """Stream a traverse one frame at a time, for online use: decode, preprocess, yield,
+    drop. Yields ``(name, timestamp_s_or_None, uint8 [Ry, Rx])`` for every ``every``-th
+    image of a folder / glob (natural order) or frame of a video file, from the
+    ``start``-th of those (0-based) to before the ``stop``-th (video frames before
+    ``start`` are skipped without being decoded into images).
+
+    Raises the errors of :func:`read_image`, or ``ValueError`` for a video that cannot be
+    opened (both name the file).
+    """
+    pre = _check_preprocess(preprocess)
+    every = _check_every(every)
+    for name, value in (("start", start), ("stop", stop)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer))
+                                  or value < 0):
+            raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+    p = os.fspath(source)
+    if os.path.isfile(p) and os.path.splitext(p)[1].lower() in VIDEO_EXTENSIONS:
+        cap = cv2.VideoCapture(p)
+        if not cap.isOpened():
+            raise ValueError(f"cannot open video file {p}")
+        native = cap.get(cv2.CAP_PROP_FPS) or 0.0
+        try:
+            i = k = 0
+            while stop is None or k < stop:
+                kept = i % every == 0
+                if kept and k >= start:
+                    ok, frame = cap.read()
+                else:
+                    ok, frame = cap.grab(), None
+                if not ok:
+                    break
+                if frame is not None:
+                    t = i / native if native > 0 else None
+                    yield str(i), t, pre(_bgr_to_rgb(frame))
+                k += kept
+                i += 1
+        finally:
+            cap.release()
+        return
+    paths, names, _ = list_images(source)
+    for path, name in list(zip(paths, names))[::every][start:stop]:
+        yield name, None, pre(read_image(path))

@@ -1,0 +1,273 @@
+"""Video files: decoding, frame selection by time, camera effects on the way."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable, Iterator, Sequence
+from typing import Any
+
+import cv2
+import numpy as np
+from tqdm.auto import tqdm  # type: ignore[import-untyped]
+
+from ..camera import Preprocess
+from .traverse import PathLike, Traverse, _check_every, _check_preprocess
+
+#: Video file extensions that :func:`load_traverse` sends to :func:`load_video`.
+VIDEO_EXTENSIONS: tuple[str, ...] = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg")
+
+
+def _reset_effects(effects: Sequence[Any]) -> None:
+    for e in effects:
+        r = getattr(e, "reset", None)
+        if callable(r):
+            r()
+
+
+def _apply_chain(frame: np.ndarray, effects: Sequence[Any]) -> np.ndarray | None:
+    x = frame
+    for e in effects:
+        push = getattr(e, "push", None)
+        x = push(x) if callable(push) else e(x)
+        if x is None:
+            return None
+    return x
+
+
+def _check_effects(effects, effects_size):
+    if effects is None:
+        effects = []
+    else:
+        effects = list(effects)
+        for e in effects:
+            if not (callable(getattr(e, "push", None)) or callable(e)):
+                raise ValueError(
+                    f"effects must be LongExposure/DarkCamera-like objects (with push() or "
+                    f"__call__), got {e!r}"
+                )
+    if effects_size is not None:
+        if len(effects_size) != 2 or any(
+            isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1
+            for v in effects_size
+        ):
+            raise ValueError(
+                f"effects_size must be (width, height) positive integers, got {effects_size!r}"
+            )
+        effects_size = (int(effects_size[0]), int(effects_size[1]))
+    return effects, effects_size
+
+
+def _select_nearest(items: Iterable[tuple], fps: float) -> Iterator[tuple]:
+    """Yield the items (index, time, payload) nearest to the target times
+    ``t0 + m / fps`` (``t0`` = time of the first item, ``m = 0, 1, ...`` up to the last
+    item's time); ties go to the earlier item; an item is yielded at most once."""
+    period = 1.0 / fps
+    prev = None
+    prev_emitted = False
+    t0 = None
+    m = 0
+    for item in items:
+        t = item[1]
+        if t0 is None:
+            t0 = t
+        cur_emitted = False
+        while True:
+            target = t0 + m * period
+            if t < target:
+                break
+            if prev is not None and (target - prev[1]) <= (t - target):
+                if not prev_emitted:
+                    prev_emitted = True
+                    yield prev
+            elif not cur_emitted:
+                cur_emitted = True
+                yield item
+            m += 1
+        prev, prev_emitted = item, cur_emitted
+
+
+def _bgr_to_rgb(frame: np.ndarray) -> np.ndarray:
+    if frame.ndim == 3 and frame.shape[2] == 3:
+        return frame[:, :, ::-1]
+    if frame.ndim == 3 and frame.shape[2] == 4:
+        return frame[:, :, [2, 1, 0, 3]]
+    return frame
+
+
+def load_video(
+    path: PathLike,
+    preprocess: Preprocess | None = None,
+    every: int = 1,
+    fps: float | None = None,
+    progress: bool = True,
+    effects: Sequence[Any] | None = None,
+    effects_size: tuple[int, int] | None = None,
+) -> Traverse:
+    """Load a traverse from a video file with ``cv2.VideoCapture``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The video file (any format the OpenCV build's FFmpeg backend reads).
+    preprocess : Preprocess, optional
+        Pipeline for every kept frame (default ``Preprocess()``). OpenCV decodes BGR;
+        frames are passed to it in RGB order.
+    every : int
+        Keep every ``every``-th frame (0, every, 2*every, ... of the decoded stream, or
+        of the effect outputs when ``effects`` are given). Default 1.
+    fps : float, optional
+        Target frame rate instead of ``every``: for the target times
+        ``t0 + m / fps`` (``m = 0, 1, ...``, up to the last frame's time) the frame with
+        the nearest timestamp is kept (ties to the earlier frame, each frame at most
+        once). Must not exceed the native frame rate. Cannot be combined with
+        ``every != 1``.
+    progress : bool
+        Show a tqdm progress bar (default True).
+    effects : sequence, optional
+        Simulated camera effects applied in order to EVERY decoded frame (before the
+        ``every``/``fps`` selection, because a long exposure integrates consecutive
+        native frames), e.g. ``[LongExposure.from_ms(1000, 25), DarkCamera(seed=0)]``.
+        An effect with a ``push(frame) -> frame | None`` method (LongExposure) may hold
+        frames back; other effects are called ``effect(frame) -> frame``. Effects with a
+        ``reset()`` method are reset at the start, so a load is reproducible.
+    effects_size : (width, height), optional
+        Working resolution for the effects. Pipeline with effects::
+
+            decode (BGR) -> RGB -> grey float32 -> crop (original pixels)
+              -> [resize to effects_size with INTER_AREA, if given]
+              -> effects, in order, on the grey frame (8-bit scale)
+              -> resize to preprocess.size -> exposure normalisation -> uint8
+
+        Without ``effects_size`` the effects run at the full (cropped) resolution,
+        which is the most faithful (the final area resize then bins the sensor noise
+        like a real low-resolution readout) but slowest; a moderate working size such
+        as (320, 180) is a good compromise.
+
+    Returns
+    -------
+    Traverse
+        ``frames`` uint8 ``[N, Ry, Rx]``; ``timestamps`` float64 seconds:
+        ``frame_number / native_fps`` (``CAP_PROP_FPS``), or ``CAP_PROP_POS_MSEC / 1000``
+        if the container reports no frame rate; ``names`` the 0-based native frame
+        numbers (int). With effects, an output that a LongExposure completes on frame
+        ``i`` gets the name and timestamp of frame ``i`` (the END of its exposure).
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    ValueError
+        The file cannot be opened as a video, no frame can be decoded, or the effects
+        produce no frame (messages name the file); bad ``every``/``fps``.
+    """
+    pre = _check_preprocess(preprocess)
+    every = _check_every(every)
+    effects, effects_size = _check_effects(effects, effects_size)
+    p = os.fspath(os.path.expanduser(os.fspath(path)))
+    if not os.path.isfile(p):
+        raise FileNotFoundError(f"video file not found: {p}")
+    if fps is not None:
+        if every != 1:
+            raise ValueError("give either every or fps for load_video, not both")
+        try:
+            fps = float(fps)
+        except (TypeError, ValueError):
+            raise ValueError(f"fps must be a positive number, got {fps!r}") from None
+        if not math.isfinite(fps) or fps <= 0:
+            raise ValueError(f"fps must be a positive number, got {fps!r}")
+
+    cap = cv2.VideoCapture(p)
+    if not cap.isOpened():
+        cap.release()
+        raise ValueError(f"cannot open video file {p} (not a video, or a codec OpenCV cannot read)")
+    bar = None
+    try:
+        native = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+        native_ok = math.isfinite(native) and 0.0 < native < 10000.0
+        if fps is not None and native_ok and fps > native * (1 + 1e-9):
+            raise ValueError(
+                f"fps={fps} exceeds the native frame rate {native:g} of video {p}; frames "
+                "cannot be duplicated"
+            )
+        count = cap.get(cv2.CAP_PROP_FRAME_COUNT)
+        total = int(count) if count and math.isfinite(count) and count > 0 else None
+        bar = tqdm(
+            total=total,
+            desc=f"decoding {os.path.basename(p)}",
+            unit="frame",
+            disable=not progress,
+            leave=False,
+        )
+        decoded = 0
+
+        retrieve_all = bool(effects) or fps is not None
+
+        def decode() -> Iterator[tuple]:
+            nonlocal decoded
+            i = 0
+            while True:
+                if retrieve_all or i % every == 0:
+                    ok, frame = cap.read()
+                    if ok and frame is None:
+                        ok = False
+                else:
+                    ok, frame = cap.grab(), None
+                if not ok:
+                    return
+                if native_ok:
+                    t = i / native
+                else:
+                    t = float(cap.get(cv2.CAP_PROP_POS_MSEC)) / 1000.0
+                decoded += 1
+                bar.update(1)
+                yield i, t, frame
+                i += 1
+
+        items: Iterator[tuple] = decode()
+        if effects:
+            _reset_effects(effects)
+
+            def chain(src: Iterator[tuple]) -> Iterator[tuple]:
+                for i, t, frame in src:
+                    g = pre.crop_grey(_bgr_to_rgb(frame))
+                    if effects_size is not None and (g.shape[1], g.shape[0]) != effects_size:
+                        g = cv2.resize(g, effects_size, interpolation=cv2.INTER_AREA)
+                    out = _apply_chain(g, effects)
+                    if out is not None:
+                        yield i, t, out
+
+            items = chain(items)
+        if fps is not None:
+            items = _select_nearest(items, fps)
+        elif every != 1:
+            items = (it for j, it in enumerate(items) if j % every == 0)
+
+        frames: list[np.ndarray] = []
+        names: list[str | int] = []
+        times: list[float] = []
+        for i, t, payload in items:
+            if effects:
+                frames.append(pre.finish(payload))
+            else:
+                frames.append(pre(_bgr_to_rgb(payload)))
+            names.append(int(i))
+            times.append(float(t))
+    finally:
+        cap.release()
+        if bar is not None:
+            bar.close()
+    if decoded == 0:
+        raise ValueError(f"no frame could be decoded from video file {p}")
+    if not frames:
+        raise ValueError(
+            f"the effects produced no frame from the {decoded} frames of video file {p} "
+            "(exposure longer than the video?)"
+        )
+    return Traverse(
+        frames=np.stack(frames),
+        timestamps=np.asarray(times, dtype=np.float64),
+        names=names,
+        source=p,
+        skipped=[],
+    )
