@@ -31,9 +31,8 @@ def main(argv: list[str]) -> int:
     """Writes the reference to ``argv[0]`` (or ``build/api``); returns the exit code."""
     out = Path(argv[0]) if argv else Path(__file__).resolve().parents[1] / "build" / "api"
     warnings.simplefilter("error", UserWarning)  # pdoc reports every problem as a UserWarning
-    # Docstrings use both Google ("Args:") and NumPy ("Parameters" underlined) sections:
-    # pdoc applies each converter whose name the docformat contains.
-    pdoc.render.configure(docformat="google numpy", footer_text=f"seqslam_rs {seqslam_rs.__version__}")
+    # One docstring style in the package: Google ("Args:", "Returns:", "Raises:").
+    pdoc.render.configure(docformat="google", footer_text=f"seqslam_rs {seqslam_rs.__version__}")
     modules = public_modules()
     pdoc.pdoc(*modules, output_directory=out)
     print(f"API reference of {len(modules)} modules: {out / 'index.html'}")

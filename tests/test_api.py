@@ -274,3 +274,15 @@ def test_localizer_map_of_another_template_size_is_an_error():
     st = _core.OnlineState(Params().to_core(), 64, "localise", 0)
     with pytest.raises(ValueError, match="map: expected templates of 64 values"):
         st.step(np.zeros((10, 128), np.uint8), np.zeros(64, np.uint8), None, "auto", 1)
+
+
+def test_one_docstring_style_and_small_modules():
+    """Google-style sections only (no NumPy underlined headers), no module over 600 lines."""
+    import re
+    from pathlib import Path
+
+    root = Path(s.__file__).parent
+    for path in root.rglob("*.py"):
+        text = path.read_text(encoding="utf-8")
+        assert not re.search(r"^\s*(Parameters|Returns|Raises|Attributes|Yields)\n\s*-{3,}$", text, re.M), path
+        assert text.count("\n") <= 600, (path, text.count("\n"))

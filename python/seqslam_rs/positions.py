@@ -191,13 +191,12 @@ def _ecef(lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
 def gps_to_local(latlon: np.ndarray, origin: Sequence[float] | np.ndarray | None = None) -> np.ndarray:
     """Project latitudes/longitudes onto the local tangent plane at ``origin``.
 
-    Parameters
-    ----------
-    latlon : float ``[N, 2]``
-        ``(latitude, longitude)`` in degrees, WGS-84 (as :func:`load_gps_csv` returns).
-    origin : ``(latitude, longitude)`` degrees, optional
-        The tangent point; default ``latlon[0]``. Use the same origin for the reference
-        and the query traverse.
+    Args:
+        latlon (float ``[N, 2]``):
+            ``(latitude, longitude)`` in degrees, WGS-84 (as :func:`load_gps_csv` returns).
+        origin (``(latitude, longitude)`` degrees, optional):
+            The tangent point; default ``latlon[0]``. Use the same origin for the reference
+            and the query traverse.
 
     Returns float64 ``[N, 2]`` = ``(east, north)`` metres: the points are placed on the
     WGS-84 ellipsoid at height 0 (altitude is ignored), converted to Earth-centred
@@ -248,16 +247,15 @@ def detect_format(path: PathLike) -> str:
 def load_pair(reference: PathLike, query: PathLike, format: str = "auto") -> tuple[np.ndarray, np.ndarray]:
     """The positions of a reference and a query traverse in ONE planar frame, metres.
 
-    Parameters
-    ----------
-    reference, query : path
-        One position file per traverse, one row per source frame (image file in sorted
-        order, or video frame), 0-based.
-    format : ``"auto"``, ``"kitti"``, ``"gps"`` or ``"xy"``
-        ``auto`` (default) detects each file's format (:func:`detect_format`); both files
-        must have the same one. GPS latitudes/longitudes are projected
-        (:func:`gps_to_local`) about the reference's first position, so both traverses
-        share that origin.
+    Args:
+        reference, query (path):
+            One position file per traverse, one row per source frame (image file in sorted
+            order, or video frame), 0-based.
+        format (``"auto"``, ``"kitti"``, ``"gps"`` or ``"xy"``):
+            ``auto`` (default) detects each file's format (:func:`detect_format`); both files
+            must have the same one. GPS latitudes/longitudes are projected
+            (:func:`gps_to_local`) about the reference's first position, so both traverses
+            share that origin.
 
     Returns float64 ``([N, 2], [M, 2])``. Raises ValueError naming the file for a format
     mismatch or a malformed file, FileNotFoundError for a missing one.

@@ -20,12 +20,11 @@ def exposure_frames(exposure_ms: float, fps: float) -> int:
     shorter than half a frame period still captures one frame. Example: 1000 ms at
     25 fps -> 25 frames; 630 ms at 25 fps -> 15.75 -> 16 frames (640 ms).
 
-    Parameters
-    ----------
-    exposure_ms : float
-        Exposure time in milliseconds (> 0).
-    fps : float
-        Frame rate of the source video in frames per second (> 0).
+    Args:
+        exposure_ms (float):
+            Exposure time in milliseconds (> 0).
+        fps (float):
+            Frame rate of the source video in frames per second (> 0).
     """
     e = _check_positive_finite("exposure_ms", exposure_ms)
     f = _check_positive_finite("fps", fps)
@@ -69,12 +68,11 @@ class LongExposure:
     exposure; the ``k`` times larger amount of light it collects is modelled by
     :class:`DarkCamera`'s ``exposure`` factor (see there).
 
-    Parameters
-    ----------
-    k : int
-        Frames per exposure (>= 1); see :func:`exposure_frames` to convert milliseconds.
-    period : int
-        Frames from the start of one exposure to the start of the next (>= 1).
+    Args:
+        k (int):
+            Frames per exposure (>= 1); see :func:`exposure_frames` to convert milliseconds.
+        period (int):
+            Frames from the start of one exposure to the start of the next (>= 1).
     """
 
     def __init__(self, k: int, period: int = 1) -> None:
@@ -182,29 +180,27 @@ def long_exposure(
 ) -> np.ndarray:
     """Simulate long exposures by averaging consecutive frames (moving-average blur).
 
-    Parameters
-    ----------
-    frames : array ``[N, H, W]`` / ``[N, H, W, C]`` or any iterable of equal-shape frames
-        Consecutive frames of one recording (index 0 first). Iterables (e.g. a generator
-        reading a video) are consumed in a streaming way: only the running sum (and, for
-        a moving average, the last ``k`` frames) is held besides the outputs.
-    k : int, optional
-        Frames per exposure. Required without ``duty_cycle``.
-    duty_cycle : (exposure_ms, period_ms, fps), optional
-        One exposure of ``exposure_ms`` every ``period_ms`` milliseconds, for a source
-        recorded at ``fps`` frames per second: ``k = exposure_frames(exposure_ms, fps)``
-        frames are averaged, starting every ``period_frames(period_ms, fps)`` frames.
-        E.g. ``(630, 1000, 30)``: 19 frames averaged out of every 30, the remaining
-        370 ms (11 frames) are not captured. If ``k`` is also given it must equal the
-        derived value.
+    Args:
+        frames (array ``[N, H, W]`` / ``[N, H, W, C]`` or any iterable of equal-shape frames):
+            Consecutive frames of one recording (index 0 first). Iterables (e.g. a generator
+            reading a video) are consumed in a streaming way: only the running sum (and, for
+            a moving average, the last ``k`` frames) is held besides the outputs.
+        k (int, optional):
+            Frames per exposure. Required without ``duty_cycle``.
+        duty_cycle ((exposure_ms, period_ms, fps), optional):
+            One exposure of ``exposure_ms`` every ``period_ms`` milliseconds, for a source
+            recorded at ``fps`` frames per second: ``k = exposure_frames(exposure_ms, fps)``
+            frames are averaged, starting every ``period_frames(period_ms, fps)`` frames.
+            E.g. ``(630, 1000, 30)``: 19 frames averaged out of every 30, the remaining
+            370 ms (11 frames) are not captured. If ``k`` is also given it must equal the
+            derived value.
 
-    Returns
-    -------
-    numpy.ndarray
-        float32 ``[M, H, W(, C)]``: without a duty cycle output ``i`` is the mean of
-        frames ``i .. i+k-1`` and ``M = N - k + 1``; with a duty cycle output ``j`` is the
-        mean of frames ``j*P .. j*P + k - 1`` and ``M = floor((N - k) / P) + 1``
-        (``M = 0`` when ``N < k``).
+    Returns:
+        numpy.ndarray:
+            float32 ``[M, H, W(, C)]``: without a duty cycle output ``i`` is the mean of
+            frames ``i .. i+k-1`` and ``M = N - k + 1``; with a duty cycle output ``j`` is the
+            mean of frames ``j*P .. j*P + k - 1`` and ``M = floor((N - k) / P) + 1``
+            (``M = 0`` when ``N < k``).
     """
     if duty_cycle is not None:
         if len(duty_cycle) != 3:
@@ -263,27 +259,26 @@ class DarkCamera:
     by multiplying ``exposure`` by ``k`` (and lowering ``gain`` by ``k`` for the same
     brightness, which improves the SNR by ``sqrt(k)``).
 
-    Parameters
-    ----------
-    exposure : float
-        Scene light scaling factor (>= 0): fraction of daylight light collected
-        (darkness x exposure-time ratio). Default 1.
-    full_well : float
-        Electrons collected for a scene value of 255 at ``exposure = 1`` (> 0); the
-        photon-count scale: larger means less shot noise. Default 10000.
-    read_noise : float
-        Standard deviation of the Gaussian read noise in output DN (>= 0). Default 2.
-    gain : float
-        Amplification (> 0), 1 = unity (``full_well`` electrons -> 255 DN). Default 1.
-    headlight : bool
-        Saturate the headlight ellipse (default False).
-    headlight_ellipse : (cx, cy, ax, ay)
-        Ellipse centre and semi-axes as fractions of the frame width (cx, ax) and height
-        (cy, ay); default ``(0.5, 0.92, 0.3, 0.12)``: lower centre.
-    seed : int or None
-        Seed of the noise generator (``numpy.random.default_rng``). With a seed, the
-        sequence of outputs for the same sequence of inputs is reproducible;
-        :meth:`reset` restarts it. ``None``: fresh entropy.
+    Args:
+        exposure (float):
+            Scene light scaling factor (>= 0): fraction of daylight light collected
+            (darkness x exposure-time ratio). Default 1.
+        full_well (float):
+            Electrons collected for a scene value of 255 at ``exposure = 1`` (> 0); the
+            photon-count scale: larger means less shot noise. Default 10000.
+        read_noise (float):
+            Standard deviation of the Gaussian read noise in output DN (>= 0). Default 2.
+        gain (float):
+            Amplification (> 0), 1 = unity (``full_well`` electrons -> 255 DN). Default 1.
+        headlight (bool):
+            Saturate the headlight ellipse (default False).
+        headlight_ellipse ((cx, cy, ax, ay)):
+            Ellipse centre and semi-axes as fractions of the frame width (cx, ax) and height
+            (cy, ay); default ``(0.5, 0.92, 0.3, 0.12)``: lower centre.
+        seed (int or None):
+            Seed of the noise generator (``numpy.random.default_rng``). With a seed, the
+            sequence of outputs for the same sequence of inputs is reproducible;
+            :meth:`reset` restarts it. ``None``: fresh entropy.
 
     Calling the object, ``cam(frame)``, takes one frame of any shape, uint8 or float in
     the 8-bit scale (0..255; negative values are treated as 0), and returns uint8 of the

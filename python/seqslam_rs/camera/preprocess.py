@@ -58,23 +58,21 @@ def to_grey(img: ArrayLike) -> np.ndarray:
     Rec. 709 weights, but they are Rec. 601's luma weights, the ones MATLAB's
     ``rgb2gray`` (and hence OpenSeqSLAM) uses.
 
-    Parameters
-    ----------
-    img : array
-        * ``[H, W]`` or ``[H, W, 1]``: already grey, only rescaled;
-        * ``[H, W, 3]``: colour in **RGB** channel order (OpenCV gives BGR: the loaders
-          of :mod:`seqslam_rs.io` reverse the channels before calling this);
-        * ``[H, W, 4]``: RGBA, the alpha channel is dropped (not composited).
+    Args:
+        img (array):
+            * ``[H, W]`` or ``[H, W, 1]``: already grey, only rescaled;
+            * ``[H, W, 3]``: colour in **RGB** channel order (OpenCV gives BGR: the loaders
+              of :mod:`seqslam_rs.io` reverse the channels before calling this);
+            * ``[H, W, 4]``: RGBA, the alpha channel is dropped (not composited).
 
-        dtype ``uint8`` (kept as is), ``uint16`` (scaled to 8 bit: divided by 257, so
-        65535 -> 255) or floating point (assumed to be in the 8-bit scale 0..255 already
-        and not rescaled; multiply images in 0..1 by 255 first). Other dtypes (bool,
-        signed integers) raise ``ValueError``.
+            dtype ``uint8`` (kept as is), ``uint16`` (scaled to 8 bit: divided by 257, so
+            65535 -> 255) or floating point (assumed to be in the 8-bit scale 0..255 already
+            and not rescaled; multiply images in 0..1 by 255 first). Other dtypes (bool,
+            signed integers) raise ``ValueError``.
 
-    Returns
-    -------
-    numpy.ndarray
-        float32 ``[H, W]``, values in 0..255 for integer input (not rounded).
+    Returns:
+        numpy.ndarray:
+            float32 ``[H, W]``, values in 0..255 for integer input (not rounded).
     """
     a = np.asarray(img)
     if a.ndim == 3 and a.shape[2] == 1:
@@ -117,30 +115,29 @@ def to_grey(img: ArrayLike) -> np.ndarray:
 class Preprocess:
     """The frame preprocessing pipeline: grey -> crop -> resize -> (normalise) -> uint8.
 
-    Parameters
-    ----------
-    size : (int, int)
-        Output ``(width Rx, height Ry)`` in pixels, default ``(64, 32)``. Note the
-        order: OpenCV style width first; the output array is ``[Ry, Rx]``.
-    crop : (int, int, int, int) or None
-        Rectangle ``(x0, y0, x1, y1)`` in pixels of the ORIGINAL image, 0-based,
-        half-open (columns ``x0 <= x < x1``, rows ``y0 <= y < y1``), applied BEFORE the
-        resize (as OpenSeqSLAM2 does). An OpenSeqSLAM2 (MATLAB, 1-based inclusive)
-        crop ``[x0 y0 x1 y1]`` is ``(x0 - 1, y0 - 1, x1, y1)`` here. ``None`` (default):
-        no crop. A crop that does not fit inside an image raises ``ValueError`` when
-        that image is processed.
-    interpolation : {"area", "lanczos", "linear"}
-        ``"area"`` (``cv2.INTER_AREA``, default: averages all source pixels, no
-        aliasing), ``"lanczos"`` (``cv2.INTER_LANCZOS4``, the OpenSeqSLAM-like option;
-        MATLAB's ``imresize`` lanczos3 additionally antialiases, so values differ
-        slightly), ``"linear"`` (``cv2.INTER_LINEAR``). If the (cropped) image already
-        has the output size, no resampling is done.
-    exposure_normalise : bool
-        Per-frame exposure normalisation, default ``False``. When on, the resized float
-        frame is multiplied by ``128 / mean(frame)`` (a per-frame gain, like a camera's
-        auto-exposure, not an additive offset) so its mean is 128 before rounding;
-        pixels pushed above 255 saturate, so the final mean can be a little lower. A
-        frame whose mean is 0 (all black) is left unchanged.
+    Args:
+        size ((int, int)):
+            Output ``(width Rx, height Ry)`` in pixels, default ``(64, 32)``. Note the
+            order: OpenCV style width first; the output array is ``[Ry, Rx]``.
+        crop ((int, int, int, int) or None):
+            Rectangle ``(x0, y0, x1, y1)`` in pixels of the ORIGINAL image, 0-based,
+            half-open (columns ``x0 <= x < x1``, rows ``y0 <= y < y1``), applied BEFORE the
+            resize (as OpenSeqSLAM2 does). An OpenSeqSLAM2 (MATLAB, 1-based inclusive)
+            crop ``[x0 y0 x1 y1]`` is ``(x0 - 1, y0 - 1, x1, y1)`` here. ``None`` (default):
+            no crop. A crop that does not fit inside an image raises ``ValueError`` when
+            that image is processed.
+        interpolation ({"area", "lanczos", "linear"}):
+            ``"area"`` (``cv2.INTER_AREA``, default: averages all source pixels, no
+            aliasing), ``"lanczos"`` (``cv2.INTER_LANCZOS4``, the OpenSeqSLAM-like option;
+            MATLAB's ``imresize`` lanczos3 additionally antialiases, so values differ
+            slightly), ``"linear"`` (``cv2.INTER_LINEAR``). If the (cropped) image already
+            has the output size, no resampling is done.
+        exposure_normalise (bool):
+            Per-frame exposure normalisation, default ``False``. When on, the resized float
+            frame is multiplied by ``128 / mean(frame)`` (a per-frame gain, like a camera's
+            auto-exposure, not an additive offset) so its mean is 128 before rounding;
+            pixels pushed above 255 saturate, so the final mean can be a little lower. A
+            frame whose mean is 0 (all black) is left unchanged.
 
     Calling the object, ``pre(img)``, runs the whole pipeline on one image (see
     :func:`to_grey` for the accepted shapes and dtypes) and returns uint8 ``[Ry, Rx]``
@@ -219,16 +216,14 @@ class Preprocess:
     def finish(self, grey: ArrayLike) -> np.ndarray:
         """Second half of the pipeline: resize, optional exposure normalisation, uint8.
 
-        Parameters
-        ----------
-        grey : array
-            One grey frame ``[h, w]`` in the 8-bit scale, any real dtype (e.g. the output
-            of :meth:`crop_grey`, of :class:`LongExposure` or of :class:`DarkCamera`).
+        Args:
+            grey (array):
+                One grey frame ``[h, w]`` in the 8-bit scale, any real dtype (e.g. the output
+                of :meth:`crop_grey`, of :class:`LongExposure` or of :class:`DarkCamera`).
 
-        Returns
-        -------
-        numpy.ndarray
-            uint8 ``[Ry, Rx]``.
+        Returns:
+            numpy.ndarray:
+                uint8 ``[Ry, Rx]``.
         """
         g = np.asarray(grey)
         if g.ndim != 2:

@@ -49,10 +49,9 @@ def velocity_ratio(
       ``V_av = spacing_query / spacing_reference``. Example: reference frames every
       2 m, query frames every 1 m -> 0.5 reference frames per query frame.
 
-    Returns
-    -------
-    float
-        ``V_av`` > 0.
+    Returns:
+        float:
+            ``V_av`` > 0.
     """
     fps_given = fps_reference is not None or fps_query is not None
     sp_given = spacing_reference is not None or spacing_query is not None

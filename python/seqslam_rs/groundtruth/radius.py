@@ -15,13 +15,12 @@ def from_positions(reference_xy, query_xy, radius: float = 25.0) -> GroundTruth:
     """Ground truth from positions: the correct references of query ``q`` are every
     reference ``r`` with ``(x_r - x_q)^2 + (y_r - y_q)^2 <= radius^2`` (float64).
 
-    Parameters
-    ----------
-    reference_xy, query_xy : float ``[N, 2]`` and ``[M, 2]``
-        Positions of every reference and query frame in metres, in ONE planar frame (see
-        :mod:`seqslam_rs.positions` for loaders); finite.
-    radius : float
-        Metres, > 0; 25 m by default, the usual choice for driving datasets.
+    Args:
+        reference_xy, query_xy (float ``[N, 2]`` and ``[M, 2]``):
+            Positions of every reference and query frame in metres, in ONE planar frame (see
+            :mod:`seqslam_rs.positions` for loaders); finite.
+        radius (float):
+            Metres, > 0; 25 m by default, the usual choice for driving datasets.
 
     The result keeps both position arrays (:attr:`GroundTruth.reference_positions`,
     :attr:`GroundTruth.query_positions`), so errors in metres are distances between them.

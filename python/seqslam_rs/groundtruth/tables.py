@@ -216,17 +216,16 @@ def from_csv(
       3-5 neighbouring references). For SPARSE pairs to interpolate between, use
       :func:`from_correspondences` instead.
 
-    Parameters
-    ----------
-    path : str or Path
-    n_reference, n_query : int
-        Traverse lengths; every index is checked against them.
-    one_based : bool
-        ``False`` (default): indices in the file are 0-based (Python, VPR-Bench).
-        ``True``: 1-based, as written by MATLAB tools such as OpenSeqSLAM2 (its sample
-        ``sample_ground_truth.csv`` starts ``1,1,15``); 1 is subtracted on reading.
-    metres_per_frame : float, optional
-        Stored on the result.
+    Args:
+        path (str or Path):
+        n_reference, n_query (int):
+            Traverse lengths; every index is checked against them.
+        one_based (bool):
+            ``False`` (default): indices in the file are 0-based (Python, VPR-Bench).
+            ``True``: 1-based, as written by MATLAB tools such as OpenSeqSLAM2 (its sample
+            ``sample_ground_truth.csv`` starts ``1,1,15``); 1 is subtracted on reading.
+        metres_per_frame (float, optional):
+            Stored on the result.
 
     Queries that appear in no row have no truth. Raises ``FileNotFoundError`` for a
     missing file and ``ValueError`` naming the file and line for a malformed row, a
@@ -259,17 +258,16 @@ def from_correspondences(
     in the paper (section IV.D: frame correspondences picked by hand, interpolated in
     between). Queries before the first or after the last pair have NO truth.
 
-    Parameters
-    ----------
-    source : path or array
-        A CSV with two columns ``query,reference`` (optional header, any order when
-        named; ``#`` comments), or an int array ``[K, 2]`` of (query, reference) rows.
-    n_reference, n_query : int
-        Traverse lengths (indices are validated against them).
-    one_based : bool
-        Indices in ``source`` are 1-based (MATLAB); default False (0-based).
-    metres_per_frame : float, optional
-        Stored on the result.
+    Args:
+        source (path or array):
+            A CSV with two columns ``query,reference`` (optional header, any order when
+            named; ``#`` comments), or an int array ``[K, 2]`` of (query, reference) rows.
+        n_reference, n_query (int):
+            Traverse lengths (indices are validated against them).
+        one_based (bool):
+            Indices in ``source`` are 1-based (MATLAB); default False (0-based).
+        metres_per_frame (float, optional):
+            Stored on the result.
 
     Raises ``ValueError`` naming the file and line (or array row) for malformed or
     out-of-range values and for two pairs with the same query.

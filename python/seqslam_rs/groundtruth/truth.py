@@ -75,25 +75,24 @@ def _range_error(where: str, what: str, raw: int, n: int, one_based: bool) -> Va
 class GroundTruth:
     """Correct reference indices for every query index.
 
-    Parameters
-    ----------
-    references : sequence of length ``n_query``
-        ``references[q]`` = the correct reference indices (0-based ints) of query ``q``;
-        empty (or ``None``) when the query has no truth. Duplicates are removed and the
-        indices sorted.
-    n_reference : int
-        Number of frames of the reference traverse.
-    n_query : int, optional
-        Number of frames of the query traverse; default ``len(references)`` (must match).
-    metres_per_frame : float, optional
-        Mean distance between consecutive REFERENCE frames, in metres, if known; used by
-        :meth:`distance_metres` to convert frame errors into metres when there are no
-        positions.
-    source : str
-        Where the truth came from (for messages).
-    reference_positions, query_positions : float ``[n_reference, 2]`` and ``[n_query, 2]``, optional
-        Positions of every frame in metres, in one planar frame (both or neither); when
-        given, errors in metres are distances between them (:meth:`distance_metres`).
+    Args:
+        references (sequence of length ``n_query``):
+            ``references[q]`` = the correct reference indices (0-based ints) of query ``q``;
+            empty (or ``None``) when the query has no truth. Duplicates are removed and the
+            indices sorted.
+        n_reference (int):
+            Number of frames of the reference traverse.
+        n_query (int, optional):
+            Number of frames of the query traverse; default ``len(references)`` (must match).
+        metres_per_frame (float, optional):
+            Mean distance between consecutive REFERENCE frames, in metres, if known; used by
+            :meth:`distance_metres` to convert frame errors into metres when there are no
+            positions.
+        source (str):
+            Where the truth came from (for messages).
+        reference_positions, query_positions (float ``[n_reference, 2]`` and ``[n_query, 2]``, optional):
+            Positions of every frame in metres, in one planar frame (both or neither); when
+            given, errors in metres are distances between them (:meth:`distance_metres`).
 
     The object is immutable; all indices are 0-based.
     """
@@ -403,19 +402,18 @@ def from_matrix(
     """Ground truth from a dense matrix ``[n_reference, n_query]`` (rows = reference,
     columns = query, like the difference matrix).
 
-    Parameters
-    ----------
-    source : path or array
-        A ``.npy`` file (or ``.npz`` holding exactly one array), or an array. dtype bool,
-        or numbers that are all 0, 0.5 or 1 (OpenSeqSLAM2's convention: 1 = match,
-        0.5 = inside the tolerance band, 0 = no match). **0.5 counts as correct**, like 1
-        (OpenSeqSLAM2's batch path counts it as half a true positive; we do not).
-    n_reference, n_query : int
-        Expected traverse lengths. A matrix of shape ``(n_query, n_reference)`` (when the
-        two differ) raises ValueError saying it looks transposed (OpenSeqSLAM2's GUI
-        built some matrices that way); pass ``matrix.T`` after checking.
-    metres_per_frame : float, optional
-        Stored on the result.
+    Args:
+        source (path or array):
+            A ``.npy`` file (or ``.npz`` holding exactly one array), or an array. dtype bool,
+            or numbers that are all 0, 0.5 or 1 (OpenSeqSLAM2's convention: 1 = match,
+            0.5 = inside the tolerance band, 0 = no match). **0.5 counts as correct**, like 1
+            (OpenSeqSLAM2's batch path counts it as half a true positive; we do not).
+        n_reference, n_query (int):
+            Expected traverse lengths. A matrix of shape ``(n_query, n_reference)`` (when the
+            two differ) raises ValueError saying it looks transposed (OpenSeqSLAM2's GUI
+            built some matrices that way); pass ``matrix.T`` after checking.
+        metres_per_frame (float, optional):
+            Stored on the result.
     """
     n_reference = _check_count("n_reference", n_reference)
     n_query = _check_count("n_query", n_query)
@@ -486,18 +484,17 @@ def from_lists(
 ) -> GroundTruth:
     """Ground truth from per-query lists of correct references.
 
-    Parameters
-    ----------
-    lists : sequence or mapping
-        ``lists[q]`` = iterable of correct reference indices of query ``q`` (empty or
-        None = no truth). A sequence has one entry per query (``n_query`` defaults to its
-        length); a mapping ``{query: references}`` needs ``n_query`` and gives no truth
-        to absent queries.
-    n_reference : int
-    n_query : int, optional
-    one_based : bool
-        Query keys (mappings) and reference values are 1-based; default False.
-    metres_per_frame : float, optional
+    Args:
+        lists (sequence or mapping):
+            ``lists[q]`` = iterable of correct reference indices of query ``q`` (empty or
+            None = no truth). A sequence has one entry per query (``n_query`` defaults to its
+            length); a mapping ``{query: references}`` needs ``n_query`` and gives no truth
+            to absent queries.
+        n_reference (int):
+        n_query (int, optional):
+        one_based (bool):
+            Query keys (mappings) and reference values are 1-based; default False.
+        metres_per_frame (float, optional):
 
     Raises ``ValueError`` naming the query for an out-of-range or non-integer value.
     """

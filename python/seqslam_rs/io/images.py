@@ -53,29 +53,26 @@ def _exts_text() -> str:
 def list_images(source: PathLike | Sequence[PathLike]) -> tuple[list[str], list[str], str]:
     """Resolve a folder, glob pattern or explicit list into image files.
 
-    Parameters
-    ----------
-    source
-        * a folder: its files (not sub-folders) whose extension is one of
-          :data:`IMAGE_EXTENSIONS` (case-insensitive), in natural order of file name
-          (:func:`natural_sort_key`);
-        * a glob pattern (``*``, ``?``, ``[...]``; ``**`` recurses): the matching files
-          with an image extension, in natural order of path;
-        * a single existing file: that one file;
-        * a list/tuple of paths: used in the GIVEN order (not sorted), all extensions.
+    Args:
+        source:
+            * a folder: its files (not sub-folders) whose extension is one of
+              :data:`IMAGE_EXTENSIONS` (case-insensitive), in natural order of file name
+              (:func:`natural_sort_key`);
+            * a glob pattern (``*``, ``?``, ``[...]``; ``**`` recurses): the matching files
+              with an image extension, in natural order of path;
+            * a single existing file: that one file;
+            * a list/tuple of paths: used in the GIVEN order (not sorted), all extensions.
 
-    Returns
-    -------
-    (paths, names, description)
-        Paths to open, the name recorded for each in :attr:`Traverse.names` (file name
-        for a folder, path otherwise) and a description of the source.
+    Returns:
+        (paths, names, description):
+            Paths to open, the name recorded for each in :attr:`Traverse.names` (file name
+            for a folder, path otherwise) and a description of the source.
 
-    Raises
-    ------
-    FileNotFoundError
-        The folder (or a listed file) does not exist.
-    ValueError
-        The folder or pattern holds no image with one of the extensions; empty list.
+    Raises:
+        FileNotFoundError:
+            The folder (or a listed file) does not exist.
+        ValueError:
+            The folder or pattern holds no image with one of the extensions; empty list.
     """
     if isinstance(source, (list, tuple)):
         if len(source) == 0:
@@ -123,20 +120,18 @@ def read_image(path: PathLike, max_pixels: int | None = MAX_IMAGE_PIXELS) -> np.
     ``max_pixels`` (default :data:`MAX_IMAGE_PIXELS`; ``None`` = no limit) refuses larger
     images from their header (PNG, JPEG, BMP, TIFF), before anything is decoded.
 
-    Returns
-    -------
-    numpy.ndarray
-        ``[H, W]`` grey, ``[H, W, 3]`` RGB or ``[H, W, 4]`` RGBA (OpenCV's BGR/BGRA
-        reversed), dtype uint8 or uint16 (16-bit PNG/TIFF) or float32 (float TIFF), as
-        stored in the file.
+    Returns:
+        numpy.ndarray:
+            ``[H, W]`` grey, ``[H, W, 3]`` RGB or ``[H, W, 4]`` RGBA (OpenCV's BGR/BGRA
+            reversed), dtype uint8 or uint16 (16-bit PNG/TIFF) or float32 (float TIFF), as
+            stored in the file.
 
-    Raises
-    ------
-    FileNotFoundError
-        The file does not exist.
-    ValueError
-        The file is empty, corrupt, not a supported image or larger than ``max_pixels``
-        (message names the file).
+    Raises:
+        FileNotFoundError:
+            The file does not exist.
+        ValueError:
+            The file is empty, corrupt, not a supported image or larger than ``max_pixels``
+            (message names the file).
     """
     return _decode(_read_bytes(path), os.fspath(path), max_pixels)
 
@@ -243,30 +238,29 @@ def load_folder(
 ) -> Traverse:
     """Load a traverse from image files.
 
-    Parameters
-    ----------
-    source : folder, glob pattern, file, or list of files
-        See :func:`list_images`: folders and globs are sorted naturally
-        (``img2 < img10``), explicit lists keep their order. Extensions
-        :data:`IMAGE_EXTENSIONS`, case-insensitive.
-    preprocess : Preprocess, optional
-        Pipeline applied to every image (default ``Preprocess()``: 64x32, area).
-    every : int
-        Keep every ``every``-th file of the sorted list (files 0, every, 2*every, ...;
-        the others are not even read). Default 1.
-    skip_bad : bool
-        If False (default) an unreadable/corrupt file raises ``ValueError`` naming it.
-        If True it is skipped with a ``warnings.warn`` and recorded in
-        :attr:`Traverse.skipped`; the following frames move up (the frame index is then
-        not the file position: use :attr:`Traverse.names`).
-    progress : bool
-        Show a tqdm progress bar (default True).
-    n_workers : int, optional
-        Decoding threads (default ``os.cpu_count()``). OpenCV releases the GIL while
-        decoding and resizing, so threads use all cores.
-    max_pixels : int or None
-        Largest image decoded, pixels (default :data:`MAX_IMAGE_PIXELS`; ``None`` = no
-        limit): a larger one is a bad file (``ValueError``, or skipped with ``skip_bad``).
+    Args:
+        source (folder, glob pattern, file, or list of files):
+            See :func:`list_images`: folders and globs are sorted naturally
+            (``img2 < img10``), explicit lists keep their order. Extensions
+            :data:`IMAGE_EXTENSIONS`, case-insensitive.
+        preprocess (Preprocess, optional):
+            Pipeline applied to every image (default ``Preprocess()``: 64x32, area).
+        every (int):
+            Keep every ``every``-th file of the sorted list (files 0, every, 2*every, ...;
+            the others are not even read). Default 1.
+        skip_bad (bool):
+            If False (default) an unreadable/corrupt file raises ``ValueError`` naming it.
+            If True it is skipped with a ``warnings.warn`` and recorded in
+            :attr:`Traverse.skipped`; the following frames move up (the frame index is then
+            not the file position: use :attr:`Traverse.names`).
+        progress (bool):
+            Show a tqdm progress bar (default True).
+        n_workers (int, optional):
+            Decoding threads (default ``os.cpu_count()``). OpenCV releases the GIL while
+            decoding and resizing, so threads use all cores.
+        max_pixels (int or None):
+            Largest image decoded, pixels (default :data:`MAX_IMAGE_PIXELS`; ``None`` = no
+            limit): a larger one is a bad file (``ValueError``, or skipped with ``skip_bad``).
 
     Decoding is streaming: each worker reads, decodes and preprocesses one file, and only
     the small frame is kept; at most ``4 * n_workers`` files are in flight at a time, and
@@ -279,18 +273,16 @@ def load_folder(
     that does not fit inside an image raises ``ValueError`` naming the file (even with
     ``skip_bad``).
 
-    Returns
-    -------
-    Traverse
-        ``frames`` uint8 ``[N, Ry, Rx]``, ``timestamps`` None, ``names`` the files.
+    Returns:
+        Traverse:
+            ``frames`` uint8 ``[N, Ry, Rx]``, ``timestamps`` None, ``names`` the files.
 
-    Raises
-    ------
-    FileNotFoundError
-        Missing folder or listed file.
-    ValueError
-        No images found (message names the path and the extensions looked for), a
-        corrupt image (without ``skip_bad``), or no readable image at all.
+    Raises:
+        FileNotFoundError:
+            Missing folder or listed file.
+        ValueError:
+            No images found (message names the path and the extensions looked for), a
+            corrupt image (without ``skip_bad``), or no readable image at all.
     """
     pre = _check_preprocess(preprocess)
     every = _check_every(every)

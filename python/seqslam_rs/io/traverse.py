@@ -21,22 +21,21 @@ _GLOB_CHARS = re.compile(r"[*?\[]")
 class Traverse:
     """One loaded traverse.
 
-    Attributes
-    ----------
-    frames : numpy.ndarray
-        uint8 ``[N, Ry, Rx]``: frame ``i`` (0-based, in traverse order) is the
-        preprocessed image of ``names[i]``.
-    timestamps : numpy.ndarray or None
-        float64 ``[N]`` seconds from the start of the recording (videos), or ``None``
-        (folders, arrays without timestamps).
-    names : list
-        ``[N]`` source of each frame: the file name (folders: the name inside the folder;
-        globs and explicit lists: the path as matched/given), or the 0-based frame number
-        in the video / input array (int).
-    source : str
-        Description of where the traverse came from (path, pattern or ``"array"``).
-    skipped : list of (name, reason)
-        Files that could not be read and were skipped (``skip_bad=True``).
+    Attributes:
+        frames (numpy.ndarray):
+            uint8 ``[N, Ry, Rx]``: frame ``i`` (0-based, in traverse order) is the
+            preprocessed image of ``names[i]``.
+        timestamps (numpy.ndarray or None):
+            float64 ``[N]`` seconds from the start of the recording (videos), or ``None``
+            (folders, arrays without timestamps).
+        names (list):
+            ``[N]`` source of each frame: the file name (folders: the name inside the folder;
+            globs and explicit lists: the path as matched/given), or the 0-based frame number
+            in the video / input array (int).
+        source (str):
+            Description of where the traverse came from (path, pattern or ``"array"``).
+        skipped (list of (name, reason)):
+            Files that could not be read and were skipped (``skip_bad=True``).
     """
 
     frames: np.ndarray

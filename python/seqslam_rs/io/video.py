@@ -106,60 +106,57 @@ def load_video(
 ) -> Traverse:
     """Load a traverse from a video file with ``cv2.VideoCapture``.
 
-    Parameters
-    ----------
-    path : str or Path
-        The video file (any format the OpenCV build's FFmpeg backend reads).
-    preprocess : Preprocess, optional
-        Pipeline for every kept frame (default ``Preprocess()``). OpenCV decodes BGR;
-        frames are passed to it in RGB order.
-    every : int
-        Keep every ``every``-th frame (0, every, 2*every, ... of the decoded stream, or
-        of the effect outputs when ``effects`` are given). Default 1.
-    fps : float, optional
-        Target frame rate instead of ``every``: for the target times
-        ``t0 + m / fps`` (``m = 0, 1, ...``, up to the last frame's time) the frame with
-        the nearest timestamp is kept (ties to the earlier frame, each frame at most
-        once). Must not exceed the native frame rate. Cannot be combined with
-        ``every != 1``.
-    progress : bool
-        Show a tqdm progress bar (default True).
-    effects : sequence, optional
-        Simulated camera effects applied in order to EVERY decoded frame (before the
-        ``every``/``fps`` selection, because a long exposure integrates consecutive
-        native frames), e.g. ``[LongExposure.from_ms(1000, 25), DarkCamera(seed=0)]``.
-        An effect with a ``push(frame) -> frame | None`` method (LongExposure) may hold
-        frames back; other effects are called ``effect(frame) -> frame``. Effects with a
-        ``reset()`` method are reset at the start, so a load is reproducible.
-    effects_size : (width, height), optional
-        Working resolution for the effects. Pipeline with effects::
+    Args:
+        path (str or Path):
+            The video file (any format the OpenCV build's FFmpeg backend reads).
+        preprocess (Preprocess, optional):
+            Pipeline for every kept frame (default ``Preprocess()``). OpenCV decodes BGR;
+            frames are passed to it in RGB order.
+        every (int):
+            Keep every ``every``-th frame (0, every, 2*every, ... of the decoded stream, or
+            of the effect outputs when ``effects`` are given). Default 1.
+        fps (float, optional):
+            Target frame rate instead of ``every``: for the target times
+            ``t0 + m / fps`` (``m = 0, 1, ...``, up to the last frame's time) the frame with
+            the nearest timestamp is kept (ties to the earlier frame, each frame at most
+            once). Must not exceed the native frame rate. Cannot be combined with
+            ``every != 1``.
+        progress (bool):
+            Show a tqdm progress bar (default True).
+        effects (sequence, optional):
+            Simulated camera effects applied in order to EVERY decoded frame (before the
+            ``every``/``fps`` selection, because a long exposure integrates consecutive
+            native frames), e.g. ``[LongExposure.from_ms(1000, 25), DarkCamera(seed=0)]``.
+            An effect with a ``push(frame) -> frame | None`` method (LongExposure) may hold
+            frames back; other effects are called ``effect(frame) -> frame``. Effects with a
+            ``reset()`` method are reset at the start, so a load is reproducible.
+        effects_size ((width, height), optional):
+            Working resolution for the effects. Pipeline with effects::
 
-            decode (BGR) -> RGB -> grey float32 -> crop (original pixels)
-              -> [resize to effects_size with INTER_AREA, if given]
-              -> effects, in order, on the grey frame (8-bit scale)
-              -> resize to preprocess.size -> exposure normalisation -> uint8
+                decode (BGR) -> RGB -> grey float32 -> crop (original pixels)
+                  -> [resize to effects_size with INTER_AREA, if given]
+                  -> effects, in order, on the grey frame (8-bit scale)
+                  -> resize to preprocess.size -> exposure normalisation -> uint8
 
-        Without ``effects_size`` the effects run at the full (cropped) resolution,
-        which is the most faithful (the final area resize then bins the sensor noise
-        like a real low-resolution readout) but slowest; a moderate working size such
-        as (320, 180) is a good compromise.
+            Without ``effects_size`` the effects run at the full (cropped) resolution,
+            which is the most faithful (the final area resize then bins the sensor noise
+            like a real low-resolution readout) but slowest; a moderate working size such
+            as (320, 180) is a good compromise.
 
-    Returns
-    -------
-    Traverse
-        ``frames`` uint8 ``[N, Ry, Rx]``; ``timestamps`` float64 seconds:
-        ``frame_number / native_fps`` (``CAP_PROP_FPS``), or ``CAP_PROP_POS_MSEC / 1000``
-        if the container reports no frame rate; ``names`` the 0-based native frame
-        numbers (int). With effects, an output that a LongExposure completes on frame
-        ``i`` gets the name and timestamp of frame ``i`` (the END of its exposure).
+    Returns:
+        Traverse:
+            ``frames`` uint8 ``[N, Ry, Rx]``; ``timestamps`` float64 seconds:
+            ``frame_number / native_fps`` (``CAP_PROP_FPS``), or ``CAP_PROP_POS_MSEC / 1000``
+            if the container reports no frame rate; ``names`` the 0-based native frame
+            numbers (int). With effects, an output that a LongExposure completes on frame
+            ``i`` gets the name and timestamp of frame ``i`` (the END of its exposure).
 
-    Raises
-    ------
-    FileNotFoundError
-        No such file.
-    ValueError
-        The file cannot be opened as a video, no frame can be decoded, or the effects
-        produce no frame (messages name the file); bad ``every``/``fps``.
+    Raises:
+        FileNotFoundError:
+            No such file.
+        ValueError:
+            The file cannot be opened as a video, no frame can be decoded, or the effects
+            produce no frame (messages name the file); bad ``every``/``fps``.
     """
     pre = _check_preprocess(preprocess)
     every = _check_every(every)
