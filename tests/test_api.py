@@ -284,5 +284,6 @@ def test_one_docstring_style_and_small_modules():
     root = Path(s.__file__).parent
     for path in root.rglob("*.py"):
         text = path.read_text(encoding="utf-8")
-        assert not re.search(r"^\s*(Parameters|Returns|Raises|Attributes|Yields)\n\s*-{3,}$", text, re.M), path
+        numpy_section = r"^\s*(Parameters|Returns|Raises|Attributes|Yields)\n\s*-{3,}$"
+        assert not re.search(numpy_section, text, re.M), path
         assert text.count("\n") <= 600, (path, text.count("\n"))
