@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from . import _core
+from .errors import OutOfMemory
 from .memory import available_memory, format_size, resolve_budget
 from .params import Params, resolve_simd, resolve_threads
 from .result import MatchResult
@@ -84,7 +85,7 @@ def _run(core_fn: Callable[..., Any], *args: Any, keep: bool, shape: tuple[int, 
     if keep:
         need = 2 * 4 * n * m
         if need > available_memory():
-            raise MemoryError(
+            raise OutOfMemory(
                 f"keep_matrices: the raw and normalised [{n}, {m}] float32 matrices need "
                 f"{format_size(need)}, more than the {format_size(available_memory())} available; "
                 "keep_matrices=False (the default) needs only max_memory"

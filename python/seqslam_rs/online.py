@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _core
+from .errors import OutOfMemory
 from .mapfile import FORMAT_VERSION as MAP_FORMAT_VERSION
 from .mapfile import MapContents, read_map, write_map
 from .memory import available_memory, format_size
@@ -255,7 +256,7 @@ class Localizer:
         n_rows = len(traj["query_offsets"])
         self._max_refs = max(1, available_memory() // (2 * 4 * n_rows))
         if map is not None and len(map) > self._max_refs:
-            raise MemoryError(
+            raise OutOfMemory(
                 f"ds: the {n_rows} newest difference rows of a {len(map)}-template map need "
                 f"{format_size(4 * n_rows * len(map))}, more than the available memory allows; use a "
                 f"shorter ds or a smaller map"
@@ -318,7 +319,7 @@ class Localizer:
     def _step(self, frame: np.ndarray, velocity_hint: float | None) -> Match | None:
         t = self._template(frame)
         if self.mode == "slam" and self._count >= self._max_refs:
-            raise MemoryError(
+            raise OutOfMemory(
                 f"Localizer: {self._count} templates learned; the difference rows of ds frames "
                 f"against more would not fit in the available memory (use a shorter ds)")
         if self._state is None:

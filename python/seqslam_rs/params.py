@@ -10,6 +10,8 @@ import re
 from dataclasses import dataclass, fields
 from typing import Any
 
+from .errors import InvalidParameter
+
 __all__ = ["Params", "PRESETS", "MAX_THREADS", "MAX_INT", "check_int", "resolve_threads",
            "resolve_simd"]
 
@@ -38,7 +40,8 @@ _CHOICES: dict[str, tuple[str, ...]] = {
 
 @dataclass(frozen=True)
 class Params:
-    """Every parameter of SeqSLAM, validated on construction (``ValueError`` naming the field).
+    """Every parameter of SeqSLAM, validated on construction
+    (:class:`~seqslam_rs.errors.InvalidParameter`, a ``ValueError``, naming the field).
 
     The defaults are the ``paper`` preset (Milford, Turner and Corke, ICRA 2013, Table II).
     The exact meaning of every field is defined in ``docs/algorithm.md``.
@@ -103,7 +106,7 @@ class Params:
         for name, options in _CHOICES.items():
             value = getattr(self, name)
             if value not in options:
-                raise ValueError(f"{name}: expected one of {list(options)}, got {value!r}")
+                raise InvalidParameter(f"{name}: expected one of {list(options)}, got {value!r}")
         _int(self, "patch_size", 1)
         _int(self, "r_window", 1, MAX_R_WINDOW)
         _int(self, "ds", 2, MAX_DS)
@@ -117,7 +120,7 @@ class Params:
         _num(self, "eps", lo=MIN_EPS, strict=False)
         _num(self, "threshold")
         if self.patch_mode == "openseqslam" and self.template_dtype != "uint8":
-            raise ValueError("template_dtype: expected 'uint8' with patch_mode='openseqslam'")
+            raise InvalidParameter("template_dtype: expected 'uint8' with patch_mode='openseqslam'")
         # The trajectory set is built (and bounded: ds, number of velocities, offsets) by the
         # core; building it here makes a bad combination an error at construction.
         from . import _core
@@ -128,7 +131,7 @@ class Params:
     def preset(cls, name: str, **overrides: Any) -> Params:
         """The named preset (``"paper"`` or ``"openseqslam"``) with ``overrides`` applied."""
         if name not in PRESETS:
-            raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {name!r}")
+            raise InvalidParameter(f"preset: expected one of {sorted(PRESETS)}, got {name!r}")
         return dataclasses.replace(PRESETS[name], **_known(overrides, "override"))
 
     def replace(self, **changes: Any) -> Params:
@@ -164,7 +167,7 @@ def _known(values: dict[str, Any], what: str) -> dict[str, Any]:
     names = {f.name for f in fields(Params)}
     for key in values:
         if key not in names:
-            raise ValueError(f"{key}: unknown parameter {what}; expected one of {sorted(names)}")
+            raise InvalidParameter(f"{key}: unknown parameter {what}; expected one of {sorted(names)}")
     return values
 
 
@@ -172,11 +175,11 @@ def check_int(name: str, value: Any, lo: int, hi: int = MAX_INT) -> int:
     """``value`` as an ``int`` if it is an integer (Python or numpy, not bool) in
     ``lo ..= hi``, else ``ValueError`` naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{name}: expected an integer >= {lo}, got {value!r}")
+        raise InvalidParameter(f"{name}: expected an integer >= {lo}, got {value!r}")
     if value < lo:
-        raise ValueError(f"{name}: expected an integer >= {lo}, got {value!r}")
+        raise InvalidParameter(f"{name}: expected an integer >= {lo}, got {value!r}")
     if value > hi:
-        raise ValueError(f"{name}: expected an integer <= {hi}, got {value!r}")
+        raise InvalidParameter(f"{name}: expected an integer <= {hi}, got {value!r}")
     return int(value)
 
 
@@ -206,7 +209,7 @@ def _num(
         ok = value > lo if strict else value >= lo
     if not ok:
         bound = "" if lo is None else f" {'>' if strict else '>='} {lo_name or lo}"
-        raise ValueError(f"{name}: expected a finite number{bound}, got {value!r}")
+        raise InvalidParameter(f"{name}: expected a finite number{bound}, got {value!r}")
 
 
 PRESETS: dict[str, Params] = {
@@ -239,7 +242,7 @@ def resolve_threads(n_threads: int | None) -> int:
     if env is not None:
         # ASCII digits only: str.isdigit() also accepts "²", which int() refuses.
         if not re.fullmatch(r"[0-9]+", env.strip()) or not 1 <= int(env) <= MAX_THREADS:
-            raise ValueError(
+            raise InvalidParameter(
                 f"SEQSLAM_RS_THREADS: expected an integer from 1 to {MAX_THREADS}, got {env!r}"
             )
         return int(env)
@@ -254,6 +257,6 @@ def resolve_simd(simd: str) -> str:
     if simd == "auto":
         env = os.environ.get("SEQSLAM_RS_SIMD", "auto")
         if env not in _CHOICES["simd"]:
-            raise ValueError(f"SEQSLAM_RS_SIMD: expected one of {list(_CHOICES['simd'])}, got {env!r}")
+            raise InvalidParameter(f"SEQSLAM_RS_SIMD: expected one of {list(_CHOICES['simd'])}, got {env!r}")
         return env
     return simd

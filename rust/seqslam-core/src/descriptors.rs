@@ -42,7 +42,7 @@ fn squared_norms(set: &[f32], dim: usize) -> Vec<f64> {
 
 fn check_set(set: &[f32], dim: usize, name: &str) -> Result<()> {
     if dim == 0 || set.is_empty() || !set.len().is_multiple_of(dim) {
-        return Err(Error::invalid(
+        return Err(Error::shape(
             name,
             format!("non-empty [N, {dim}] descriptors with dim >= 1"),
         ));
@@ -74,7 +74,7 @@ impl<'a> Prepared<'a> {
             let norms = squared_norms(values, dim);
             if metric == Metric::Cosine {
                 if let Some(i) = norms.iter().position(|&n| n == 0.0) {
-                    return Err(Error::invalid(
+                    return Err(Error::shape(
                         name,
                         format!(
                             "non-zero descriptors for the cosine metric, descriptor {i} is all zeros"
@@ -123,7 +123,7 @@ pub fn distances_into(
 ) -> Result<()> {
     let dim = rows.dim;
     if cols.dim != dim {
-        return Err(Error::invalid(
+        return Err(Error::shape(
             "query",
             format!("descriptors of dimension {}, got {dim}", cols.dim),
         ));

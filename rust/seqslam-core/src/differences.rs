@@ -68,10 +68,10 @@ impl<'a> TemplateDifferences<'a> {
         params: &Params,
     ) -> Result<Self> {
         if d == 0 || refs.is_empty() || !refs.len().is_multiple_of(d) {
-            return Err(Error::invalid("reference", "non-empty templates [N, D]"));
+            return Err(Error::shape("reference", "non-empty templates [N, D]"));
         }
         if queries.is_empty() || !queries.len().is_multiple_of(d) {
-            return Err(Error::invalid(
+            return Err(Error::shape(
                 "query",
                 format!("non-empty templates [M, {d}]"),
             ));
@@ -82,7 +82,7 @@ impl<'a> TemplateDifferences<'a> {
                 | (TemplatesRef::F32(_), TemplatesRef::F32(_))
         );
         if !same {
-            return Err(Error::invalid(
+            return Err(Error::shape(
                 "templates",
                 "reference and query templates of the same dtype",
             ));
@@ -116,7 +116,7 @@ impl<'a> TemplateDifferences<'a> {
             ("reference", r_offset, held_r, n_ref),
         ] {
             if off.checked_add(held).is_none_or(|end| end > total) {
-                return Err(Error::invalid(
+                return Err(Error::shape(
                     name,
                     format!("{held} templates from index {off} within a traverse of {total}"),
                 ));
@@ -159,7 +159,7 @@ impl Differences for TemplateDifferences<'_> {
         let d = self.d;
         let held = self.queries.len() / d;
         if q0 < self.q_offset || q1 > self.q_offset + held {
-            return Err(Error::invalid(
+            return Err(Error::shape(
                 "query",
                 format!(
                     "the templates of queries {q0}..{q1}, got {}..{}",
@@ -170,7 +170,7 @@ impl Differences for TemplateDifferences<'_> {
         }
         let held_r = self.refs.len() / d;
         if c0 < self.r_offset || c1 > self.r_offset + held_r {
-            return Err(Error::invalid(
+            return Err(Error::shape(
                 "reference",
                 format!(
                     "the templates of references {c0}..{c1}, got {}..{}",
@@ -200,7 +200,7 @@ impl Differences for TemplateDifferences<'_> {
                 n_threads,
                 out,
             ),
-            _ => Err(Error::invalid(
+            _ => Err(Error::shape(
                 "templates",
                 "reference and query templates of the same dtype",
             )),

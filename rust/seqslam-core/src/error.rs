@@ -3,13 +3,22 @@
 
 use std::fmt;
 
-/// What went wrong, as callers need to tell it apart.
+/// What went wrong, as callers need to tell it apart (the bindings map each kind to one
+/// exception class of `seqslam_rs.errors`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ErrorKind {
-    /// An argument or parameter is outside what the stage accepts.
+    /// A parameter or scalar argument is outside what the stage accepts.
     Invalid,
+    /// An array has the wrong shape, or two arrays do not fit together.
+    Shape,
+    /// A traverse is too short for one full sequence.
+    TooShort,
+    /// The requested instruction set (SIMD level) is not available on this CPU.
+    Unsupported,
     /// A buffer whose size comes from the input could not be allocated.
     OutOfMemory,
+    /// The caller asked the run to stop (Ctrl-C).
+    Interrupted,
 }
 
 /// A failure, named as the caller knows the argument, with what was expected.
@@ -34,6 +43,29 @@ impl Error {
         }
     }
 
+    /// An error of `kind` about the argument `name`.
+    pub fn new(kind: ErrorKind, name: impl Into<String>, expected: impl Into<String>) -> Self {
+        Error {
+            kind,
+            name: name.into(),
+            expected: expected.into(),
+        }
+    }
+
+    /// Arrays of the wrong shape, or that do not fit together: `name` and what was expected.
+    pub fn shape(name: impl Into<String>, expected: impl Into<String>) -> Self {
+        Error::new(ErrorKind::Shape, name, expected)
+    }
+
+    /// The run was stopped by the caller (its progress callback asked to stop).
+    pub fn interrupted() -> Self {
+        Error::new(
+            ErrorKind::Interrupted,
+            "run",
+            "to run to the end, but it was interrupted",
+        )
+    }
+
     /// `bytes` could not be allocated for `name` (the argument whose size asked for them).
     pub fn out_of_memory(name: impl Into<String>, bytes: u128) -> Self {
         Error {
@@ -50,8 +82,9 @@ impl Error {
 impl fmt::Display for Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self.kind {
-            ErrorKind::Invalid => write!(f, "{}: expected {}", self.name, self.expected),
             ErrorKind::OutOfMemory => write!(f, "{}: needs {}", self.name, self.expected),
+            ErrorKind::Interrupted => write!(f, "{}: interrupted", self.name),
+            _ => write!(f, "{}: expected {}", self.name, self.expected),
         }
     }
 }

@@ -93,7 +93,7 @@ impl Online {
             (TemplatesRef::U8(_), TemplateType::U8) | (TemplatesRef::F32(_), TemplateType::F32)
         );
         if !ok_type {
-            return Err(Error::invalid(
+            return Err(Error::shape(
                 name,
                 format!(
                     "{} templates as the parameters say",
@@ -105,7 +105,7 @@ impl Online {
             ));
         }
         if !t.len().is_multiple_of(self.d) {
-            return Err(Error::invalid(
+            return Err(Error::shape(
                 name,
                 format!("templates of {} values", self.d),
             ));
@@ -127,7 +127,7 @@ impl Online {
     ) -> Result<Option<QueryMatch>> {
         self.check(&template, "template")?;
         if template.len() != self.d {
-            return Err(Error::invalid(
+            return Err(Error::shape(
                 "template",
                 format!("one template of {} values, got {}", self.d, template.len()),
             ));

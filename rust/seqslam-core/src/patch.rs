@@ -75,7 +75,7 @@ fn check(frames_len: usize, shape: FrameShape, patch_size: usize) -> Result<()> 
         return Err(Error::invalid("patch_size", "an integer >= 1, got 0"));
     }
     if shape.n == 0 || shape.height == 0 || shape.width == 0 {
-        return Err(Error::invalid(
+        return Err(Error::shape(
             "frames",
             format!(
                 "a non-empty [N, H, W] array, got [{}, {}, {}]",
@@ -84,7 +84,7 @@ fn check(frames_len: usize, shape: FrameShape, patch_size: usize) -> Result<()> 
         ));
     }
     if frames_len != shape.n * shape.pixels() {
-        return Err(Error::invalid(
+        return Err(Error::shape(
             "frames",
             format!(
                 "{} values for shape {:?}, got {}",

@@ -23,19 +23,19 @@ type Kernel<T, const R: usize> = fn(&Rows<T, R>, &Tile<T>, f64) -> [[f32; TILE];
 
 fn check_sets(rows: usize, cols: usize, d: usize) -> Result<()> {
     if d == 0 {
-        return Err(Error::invalid(
+        return Err(Error::shape(
             "templates",
             "templates with at least one pixel, got 0",
         ));
     }
     if !rows.is_multiple_of(d) || !cols.is_multiple_of(d) {
-        return Err(Error::invalid(
+        return Err(Error::shape(
             "templates",
             format!("whole templates of {d} values"),
         ));
     }
     if rows == 0 || cols == 0 {
-        return Err(Error::invalid(
+        return Err(Error::shape(
             "templates",
             "at least one template on each side, got 0",
         ));
@@ -536,7 +536,7 @@ pub fn sad_f32_into(
 fn check_out(rows: usize, cols: usize, d: usize, out: usize) -> Result<()> {
     check_sets(rows, cols, d)?;
     if out != rows / d * (cols / d) {
-        return Err(Error::invalid(
+        return Err(Error::shape(
             "out",
             format!("{} values, got {out}", rows / d * (cols / d)),
         ));

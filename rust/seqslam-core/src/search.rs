@@ -8,7 +8,7 @@
 //! stay in L1/L2 even for long reference traverses.
 
 use crate::alloc::try_filled;
-use crate::error::{Error, Result};
+use crate::error::{Error, ErrorKind, Result};
 use crate::select::{merge, partial, Criterion, Partial, Selection, ShardPart};
 use crate::simd::SimdLevel;
 use crate::threads::for_row_chunks;
@@ -196,7 +196,8 @@ impl Trajectories {
     /// Checks that at least one full sequence fits in traverses of these lengths.
     pub fn check_fits(&self, n_ref: usize, n_query: usize) -> Result<()> {
         if n_query < self.len() {
-            return Err(Error::invalid(
+            return Err(Error::new(
+                ErrorKind::TooShort,
                 "query",
                 format!(
                     "at least {} frames for one full sequence, got {n_query}",
@@ -210,7 +211,8 @@ impl Trajectories {
                 .iter()
                 .map(|o| o.iter().max().unwrap() - o.iter().min().unwrap() + 1)
                 .min();
-            return Err(Error::invalid(
+            return Err(Error::new(
+                ErrorKind::TooShort,
                 "reference",
                 format!(
                     "at least {} frames for one full sequence, got {n_ref}",
@@ -670,7 +672,7 @@ pub fn search(
     n_threads: usize,
 ) -> Result<Matches> {
     if n_ref == 0 || dd.is_empty() || !dd.len().is_multiple_of(n_ref) {
-        return Err(Error::invalid(
+        return Err(Error::shape(
             "matrix",
             format!("a non-empty matrix with {n_ref} references per query"),
         ));

@@ -1,6 +1,6 @@
 //! Run-time choice of the SIMD instruction set (never `-C target-cpu=native`).
 
-use crate::error::{Error, Result};
+use crate::error::{Error, ErrorKind, Result};
 use std::sync::OnceLock;
 
 /// Instruction sets the kernels are compiled for. `Scalar` builds everywhere (aarch64
@@ -77,7 +77,8 @@ impl SimdLevel {
         match requested {
             None => Ok(SimdLevel::best()),
             Some(level) if level.is_supported() => Ok(level),
-            Some(level) => Err(Error::invalid(
+            Some(level) => Err(Error::new(
+                ErrorKind::Unsupported,
                 "simd",
                 format!(
                     "an instruction set this CPU supports ({}), got {:?}",

@@ -111,7 +111,7 @@ fn normalise_in_steps(
         return Err(Error::invalid("r_window", "an integer >= 1, got 0"));
     }
     if n_ref == 0 || dt.is_empty() || !dt.len().is_multiple_of(n_ref) {
-        return Err(Error::invalid(
+        return Err(Error::shape(
             "matrix",
             format!("a non-empty matrix with {n_ref} references per query"),
         ));
@@ -168,7 +168,7 @@ fn search_in_steps(
     progress: Progress<'_>,
 ) -> Result<Matches> {
     if n_ref == 0 || dd.is_empty() || !dd.len().is_multiple_of(n_ref) {
-        return Err(Error::invalid(
+        return Err(Error::shape(
             "matrix",
             format!("a non-empty matrix with {n_ref} references per query"),
         ));

@@ -7,7 +7,7 @@ use numpy::{
     PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
     PyUntypedArrayMethods,
 };
-use pyo3::exceptions::{PyMemoryError, PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyDictMethods};
 use seqslam_core::alloc::try_collect;
@@ -29,20 +29,51 @@ use std::sync::Mutex;
 /// One online step as Python sees it: `(reference_index, velocity, score, ratio, matched)`.
 type StepResult = (i64, f32, f32, f32, bool);
 
-/// A core error as a Python exception: `MemoryError` for an allocation that failed, else
-/// `ValueError` (the orphan rule forbids `From<Error> for PyErr`).
+/// A core error as a Python exception (the orphan rule forbids `From<Error> for PyErr`).
 struct CoreError(Error);
 
 impl From<CoreError> for PyErr {
     fn from(e: CoreError) -> PyErr {
-        match e.0.kind {
-            ErrorKind::OutOfMemory => PyMemoryError::new_err(e.0.to_string()),
-            ErrorKind::Invalid => PyValueError::new_err(e.0.to_string()),
-        }
+        error_of_kind(e.0.kind, e.0.to_string())
     }
 }
 
-/// Runs `f` without the GIL; a core error becomes `ValueError`, a panic `RuntimeError`.
+/// The one mapping of error kinds to exceptions: the class of `seqslam_rs.errors` for
+/// `kind` (each subclasses ValueError, MemoryError or KeyboardInterrupt), with `message`.
+fn error_of_kind(kind: ErrorKind, message: impl Into<String>) -> PyErr {
+    let class = match kind {
+        ErrorKind::Invalid => "InvalidParameter",
+        ErrorKind::Shape => "ShapeError",
+        ErrorKind::TooShort => "SequenceTooShort",
+        ErrorKind::Unsupported => "UnsupportedInstructionSet",
+        ErrorKind::OutOfMemory => "OutOfMemory",
+        ErrorKind::Interrupted => "Interrupted",
+    };
+    let message = message.into();
+    Python::attach(|py| {
+        match py
+            .import("seqslam_rs.errors")
+            .and_then(|m| m.getattr(class))
+            .and_then(|c| c.call1((message,)))
+        {
+            Ok(exc) => PyErr::from_value(exc),
+            Err(err) => err,
+        }
+    })
+}
+
+/// An array of the wrong shape, or arrays that do not fit together.
+fn shape_error(message: impl Into<String>) -> PyErr {
+    error_of_kind(ErrorKind::Shape, message)
+}
+
+/// A value outside what the argument accepts.
+fn invalid_error(message: impl Into<String>) -> PyErr {
+    error_of_kind(ErrorKind::Invalid, message)
+}
+
+/// Runs `f` without the GIL; a core error becomes its exception ([`error_of_kind`]), a
+/// panic `RuntimeError`.
 fn compute<T: Send>(py: Python<'_>, f: impl FnOnce() -> Result<T, Error> + Send) -> PyResult<T> {
     let out = py.detach(|| std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
     match out {
@@ -73,7 +104,7 @@ fn compute_blocked<T: Send>(
             })
             .map_err(|e| {
                 *stash.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
-                Error::invalid("run", "no interruption")
+                Error::interrupted()
             })
         };
         f(&mut tick)
@@ -126,7 +157,7 @@ fn user_matrix(obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f32>, usize, usize)> {
     let a = float_matrix(obj, "matrix")?;
     let (n, m) = (a.shape()[0], a.shape()[1]);
     if n == 0 || m == 0 {
-        return Err(PyValueError::new_err(format!(
+        return Err(shape_error(format!(
             "matrix: expected a non-empty [N, M] matrix, got shape [{n}, {m}]"
         )));
     }
@@ -166,7 +197,7 @@ fn check_values<T: Copy + Into<f64>>(
         } else {
             String::new()
         };
-        return Err(PyValueError::new_err(format!(
+        return Err(invalid_error(format!(
             "{name}: expected finite values{bound}, found {} at {axes} [{r}, {c}]",
             values[i].into()
         )));
@@ -190,7 +221,7 @@ fn magnitude(limit: f32) -> String {
 /// `[reference, query]`.
 fn check_finite_matrix(qm: &[f32], n_ref: usize, name: &str, limit: f32) -> PyResult<()> {
     if let Some(i) = qm.iter().position(|v| !v.is_finite() || v.abs() > limit) {
-        return Err(PyValueError::new_err(format!(
+        return Err(invalid_error(format!(
             "{name}: expected finite values{}, found {} at [reference, query] = [{}, {}]",
             magnitude(limit),
             qm[i],
@@ -213,7 +244,7 @@ fn float_matrix<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<PyReadonly
             .indexed_iter()
             .find(|(_, v)| v.is_finite() && v.abs() > f32::MAX as f64)
         {
-            return Err(PyValueError::new_err(format!(
+            return Err(invalid_error(format!(
                 "{name}: expected values within float32's range, found {v} at [{r}, {c}]"
             )));
         }
@@ -255,7 +286,7 @@ where
     for<'a> <T as FromPyObject<'a, 'py>>::Error: Into<PyErr>,
 {
     d.get_item(key)?
-        .ok_or_else(|| PyValueError::new_err(format!("params: missing key {key:?}")))?
+        .ok_or_else(|| invalid_error(format!("params: missing key {key:?}")))?
         .extract::<T>()
         .map_err(|e| PyTypeError::new_err(format!("params.{key}: {}", Into::<PyErr>::into(e))))
 }
@@ -265,9 +296,7 @@ fn choice<'a>(key: &str, value: &str, options: &[&'a str]) -> PyResult<&'a str> 
         .iter()
         .copied()
         .find(|o| *o == value)
-        .ok_or_else(|| {
-            PyValueError::new_err(format!("{key}: expected one of {options:?}, got {value:?}"))
-        })
+        .ok_or_else(|| invalid_error(format!("{key}: expected one of {options:?}, got {value:?}")))
 }
 
 /// Converts the Python parameter dictionary (see `seqslam_rs.Params.to_core`).
@@ -512,7 +541,7 @@ fn held_templates<'py>(
     };
     let (n, d) = held.shape();
     if n == 0 || d == 0 {
-        return Err(PyValueError::new_err(format!(
+        return Err(shape_error(format!(
             "{name}: expected non-empty templates [N, D], got [{n}, {d}]"
         )));
     }
@@ -553,7 +582,7 @@ fn template_pair<'a>(
 ) -> PyResult<(TemplateArg<'a>, TemplateArg<'a>, usize)> {
     let ((_, d), (_, dq)) = (r.shape(), q.shape());
     if d != dq {
-        return Err(PyValueError::new_err(format!(
+        return Err(shape_error(format!(
             "query: expected templates of the reference's {d} values, got {dq}"
         )));
     }
@@ -692,7 +721,7 @@ mod _core {
     ) -> PyResult<Bound<'py, PyAny>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
         if !(divisor.is_finite() && divisor > 0.0) {
-            return Err(PyValueError::new_err(format!(
+            return Err(invalid_error(format!(
                 "divisor: expected a finite number > 0, got {divisor}"
             )));
         }
@@ -705,14 +734,14 @@ mod _core {
                     let (n, d) = (r.shape()[0], r.shape()[1]);
                     let m = q.shape()[0];
                     if q.shape()[1] != d {
-                        return Err(PyValueError::new_err(format!(
+                        return Err(shape_error(format!(
                             "query: expected templates of {d} values like the reference, got {}",
                             q.shape()[1]
                         )));
                     }
                     let (rv, qv) = (r.as_array(), q.as_array());
                     if n == 0 || m == 0 || d == 0 {
-                        return Err(PyValueError::new_err(format!(
+                        return Err(shape_error(format!(
                             "reference, query: expected non-empty templates, got [{n}, {d}] and [{m}, {d}]"
                         )));
                     }
@@ -795,7 +824,7 @@ mod _core {
             .iter()
             .any(|&v| v != f32::INFINITY && (v.is_nan() || v.abs() as f64 > MAX_VALUE))
         {
-            return Err(PyValueError::new_err(format!(
+            return Err(invalid_error(format!(
                 "matrix: expected finite values of magnitude <= {MAX_VALUE:e} or +inf (cells \
                  never to be matched), found NaN, -inf or a larger value"
             )));
@@ -844,13 +873,13 @@ mod _core {
         let (rs, qs) = (r.shape().to_vec(), q.shape().to_vec());
         for (name, s) in [("reference", &rs), ("query", &qs)] {
             if s.contains(&0) {
-                return Err(PyValueError::new_err(format!(
+                return Err(shape_error(format!(
                     "{name}: expected a non-empty [N, H, W] array, got shape {s:?}"
                 )));
             }
         }
         if rs[1..] != qs[1..] {
-            return Err(PyValueError::new_err(format!(
+            return Err(shape_error(format!(
                 "query: expected frames of the reference's size {}x{} (H x W), got {}x{}",
                 rs[1], rs[2], qs[1], qs[2]
             )));
@@ -936,7 +965,7 @@ mod _core {
                 if let Ok(a) = matrix.extract::<PyReadonlyArray2<'py, $t>>() {
                     let (n, m) = (a.shape()[0], a.shape()[1]);
                     if n == 0 || m == 0 {
-                        return Err(PyValueError::new_err(format!(
+                        return Err(shape_error(format!(
                             "matrix: expected a non-empty [N, M] matrix, got shape [{n}, {m}]"
                         )));
                     }
@@ -998,13 +1027,13 @@ mod _core {
         let (n, k) = (r.shape()[0], r.shape()[1]);
         let m = q.shape()[0];
         if n == 0 || m == 0 || k == 0 {
-            return Err(PyValueError::new_err(format!(
+            return Err(shape_error(format!(
                 "reference, query: expected non-empty descriptors, got [{n}, {k}] and [{m}, {}]",
                 q.shape()[1]
             )));
         }
         if q.shape()[1] != k {
-            return Err(PyValueError::new_err(format!(
+            return Err(shape_error(format!(
                 "query: expected descriptors of dimension {k} like the reference, got {}",
                 q.shape()[1]
             )));
@@ -1166,7 +1195,7 @@ mod _core {
         let mut expect = 0;
         for (a0, a1, _) in &shards {
             if *a0 != expect || a1 <= a0 {
-                return Err(PyValueError::new_err(format!(
+                return Err(shape_error(format!(
                     "shards: expected consecutive non-empty anchor ranges from 0, got {a0}..{a1} after {expect}"
                 )));
             }
@@ -1182,7 +1211,7 @@ mod _core {
         }
         let item = |d: &Bound<'py, PyDict>, k: &str| -> PyResult<Bound<'py, PyAny>> {
             d.get_item(k)?
-                .ok_or_else(|| PyValueError::new_err(format!("shards: partials without {k:?}")))
+                .ok_or_else(|| shape_error(format!("shards: partials without {k:?}")))
         };
         let cols = shards
             .iter()
@@ -1210,7 +1239,7 @@ mod _core {
                 c.middle.len(),
             ];
             if lens.iter().any(|&l| l != m) || c.edges.shape() != [m, want_edges] {
-                return Err(PyValueError::new_err(
+                return Err(shape_error(
                     "shards: expected partials of the same queries with 2 * (r_exclude // 2) edges each",
                 ));
             }
@@ -1239,7 +1268,7 @@ mod _core {
                 if v.1[i].is_finite()
                     && (anchor < *a0 as i64 || anchor >= *a1 as i64 || velocity as usize >= nv)
                 {
-                    return Err(PyValueError::new_err(format!(
+                    return Err(shape_error(format!(
                         "shards: partial {i} of shard {a0}..{a1} is not from that shard"
                     )));
                 }
@@ -1294,7 +1323,7 @@ mod _core {
         let (n, k) = (r.shape()[0], r.shape()[1]);
         let m = q.shape()[0];
         if q.shape()[1] != k {
-            return Err(PyValueError::new_err(format!(
+            return Err(shape_error(format!(
                 "query: expected descriptors of dimension {k} like the reference, got {}",
                 q.shape()[1]
             )));
@@ -1416,7 +1445,7 @@ mod _core {
                 .or(tv32.as_ref().map(|t| t.len()));
             if let (Some(md), Some(td)) = (map_d, d) {
                 if md != td {
-                    return Err(PyValueError::new_err(format!(
+                    return Err(shape_error(format!(
                         "map: expected templates of {td} values like the frame's, got {md}"
                     )));
                 }
