@@ -560,9 +560,11 @@ fn span_avx2(
 /// the query frames `j + t_k`, holding at least the columns the valid anchors of the span
 /// reach. Scores are final (divided by `L` for the mean). `allowed` restricts the
 /// velocities (an odometry hint); `edges` (length `2 * exclusion_half`) receives the edge
-/// scores a merge of several shards needs. A `level` this CPU lacks falls back to scalar.
+/// scores a merge of several shards needs. `level` must come from [`SimdLevel::resolve`]
+/// (crate-private: the public entry points resolve it, the one place an unsupported level
+/// is an error).
 #[allow(clippy::too_many_arguments)]
-pub fn search_span(
+pub(crate) fn search_span(
     rows: &[&[f32]],
     span: Span,
     traj: &Trajectories,
@@ -572,10 +574,11 @@ pub fn search_span(
     s: &mut Scratch,
     edges: Option<&mut [f32]>,
 ) -> Partial {
-    let level = SimdLevel::resolve(Some(level)).unwrap_or(SimdLevel::Scalar);
+    debug_assert!(level.is_supported(), "an unresolved SIMD level");
     match level {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: `resolve` checked that the CPU supports the level.
+        // SAFETY: callers pass a level that `SimdLevel::resolve` checked (the one place
+        // where an unsupported level is an error).
         SimdLevel::Avx512 => unsafe { span_avx512(rows, span, traj, opts, allowed, s, edges) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
@@ -626,7 +629,7 @@ impl SearchOptions {
 
 /// Searches one query over a whole traverse: `rows` are the `L` normalised rows (length
 /// >= `n_ref`) of the query frames `j + t_k`. See [`search_span`].
-pub fn search_query(
+pub(crate) fn search_query(
     rows: &[&[f32]],
     n_ref: usize,
     traj: &Trajectories,
