@@ -548,14 +548,15 @@ def test_interrupted_overwrite_keeps_the_old_output(tmp_path, folders, monkeypat
     assert sorted(os.listdir(tmp_path)) == ["qry", "ref", "results"]
 
 
-def test_processing_failure_is_exit_1_with_traceback_only_with_debug(tmp_path, route, capsys):
+def test_core_errors_are_one_line_with_traceback_only_with_debug(tmp_path, route, capsys):
     ref = _write_folder(tmp_path / "ref", route.reference)
     short = _write_folder(tmp_path / "short", route.query[:5])  # shorter than ds = 10
+    # errors.SequenceTooShort: bad input, exit 2 like every UsageError
     rc, _, err = _run(["match", ref, short, "--out", tmp_path / "o", "-q"], capsys)
-    assert rc == 1
+    assert rc == 2
     assert "query" in _error_line(err) and "Traceback" not in err
     rc, _, err = _run(["match", ref, short, "--out", tmp_path / "o", "--debug", "-q"], capsys)
-    assert rc == 1
+    assert rc == 2
     assert "Traceback" in err and err.strip().splitlines()[-1].startswith("seqslam-rs: error:")
 
 

@@ -65,7 +65,7 @@ def test_rust_allocation_failure_is_a_memory_error():
         R = np.broadcast_to(np.zeros((1, 1, 1), np.uint8), (10**6, 1000, 1000))
         match(R, R)
     """)
-    _ends_with(proc, "MemoryError", "frames")
+    _ends_with(proc, "seqslam_rs.errors.OutOfMemory", "frames")  # a MemoryError
 
 
 def test_kept_matrices_beyond_memory_are_a_memory_error():

@@ -6,7 +6,7 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -17,6 +17,7 @@ from .. import groundtruth as gtm
 from ..errors import UsageError
 from ..formatting import number
 from ..io import VIDEO_EXTENSIONS
+from ..params import Params
 from ..result import MatchResult
 from .report import (
     _dataset_name,
@@ -37,7 +38,17 @@ from .report import (
 )
 from .settings import Settings, _settings
 from .specs import parse_chain, parse_overrides
-from .traverses import _calibrate, _evaluate, _is_video, _Loader, _match, _src, _truth, _video_fps
+from .traverses import (
+    _calibrate,
+    _evaluate,
+    _is_video,
+    _Loaded,
+    _Loader,
+    _match,
+    _src,
+    _truth,
+    _video_fps,
+)
 
 # ---------------------------------------------------------------------------------------
 # Study 1: blur
@@ -68,18 +79,60 @@ def _positive(name: str, v: Any) -> float:
     return x
 
 
+@dataclass
+class BlurResult:
+    """What :func:`run_blur` computed, before anything is written: the settings, the video
+    and the study's options; the video's frame rate and the metres per reference frame;
+    the protocol's parameters (``params``) and those the runs used (``run_params``, ``v_av``
+    calibrated, with its description and whether it follows the paper); the dataset name;
+    the reference and the query traverses; per exposure label (``"1000 ms"``) the rows of
+    ``results.json``, the evaluations with the truth at the exposure end and centre, the
+    match results, the queries' exposure ends and the match-browser pages; the start time."""
+
+    settings: Settings
+    video: str
+    options: dict[str, Any]
+    fps: float
+    metres_per_frame: float | None
+    params: Params
+    run_params: Params
+    v_av: tuple[str, bool]
+    name: str
+    reference: _Loaded
+    loaded: list[tuple[str, _Loaded]]
+    runs: list[dict[str, Any]]
+    evals_end: dict[str, ev.Evaluation]
+    evals_centre: dict[str, ev.Evaluation]
+    results: dict[str, MatchResult]
+    exposure_ends: dict[str, np.ndarray]
+    pages: list[tuple[str, MatchResult, Any, Any, Any]]
+    started: float
+
+
 def blur(
     video: str | os.PathLike,
     out: str | os.PathLike,
+    *,
+    command: str | None = None,
+    **kwargs: Any,
+) -> dict[str, Any]:
+    """Study 1 written to the report folder ``out``: :func:`render_blur` of
+    :func:`run_blur` (``kwargs`` are its options; ``command`` the command line the report
+    records, default rendered from them); returns the dict written to ``results.json``."""
+    return render_blur(run_blur(video, **kwargs), out, command)
+
+
+def run_blur(
+    video: str | os.PathLike,
     *,
     exposures_ms: Sequence[float] = PAPER_EXPOSURES_MS,
     reference_fps: float | None = None,
     speed: float | None = None,
     fps: float | None = None,
-    command: str | None = None,
     **settings: Any,
-) -> dict[str, Any]:
-    """Study 1: motion blur of long exposures, simulated from a dense video.
+) -> BlurResult:
+    """Study 1: motion blur of long exposures, simulated from a dense video (nothing is
+    written; :func:`render_blur` writes the report).
 
     The reference is the plain video sampled at ``reference_fps``; each query traverse is
     the same video seen through a ``LongExposure`` of ``exposures_ms`` (moving average of
@@ -100,19 +153,16 @@ def blur(
     Args:
         video: a video file (dense: consecutive frames overlap strongly), at least
             ``ds + 1`` reference frames long.
-        out: output folder.
         exposures_ms: simulated exposure times, milliseconds.
         reference_fps: reference frames per second of video (default 1; not with
             ``every``).
         speed: vehicle speed in m/s, for errors in metres (``speed * every / fps`` metres
             per reference frame); or give ``metres_per_frame`` or ``positions``.
         fps: frame rate of the video (default: read from the file).
-        command: the command line recorded in the report (default: rendered from the
-            arguments).
         **settings: the common options of :class:`Settings`.
 
     Returns:
-        The dict written to ``results.json``.
+        A :class:`BlurResult`.
     """
     t0 = time.perf_counter()
     video = _src(video)
@@ -136,15 +186,7 @@ def blur(
     exps = [float(e) for e in exposures_ms]
     if not exps or min(exps) <= 0:
         raise UsageError(f"exposures_ms: expected positive numbers, got {exposures_ms!r}")
-    opts = {
-        "exposures_ms": [_num(e) for e in exps],
-        "reference_fps": None,
-        "speed": speed,
-        "fps": fps,
-        **{f.name: getattr(st, f.name) for f in fields(Settings)},
-    }
-    opts["overrides"] = dict(st.overrides)
-    cmd, py = _render("blur", [video, out], opts, _BLUR_DEFAULTS, command)
+    options = {"exposures_ms": [_num(e) for e in exps], "reference_fps": None, "speed": speed, "fps": fps}
     mpf = st.metres_per_frame
     if speed is not None:
         mpf = float(speed) * st.every / native
@@ -159,15 +201,6 @@ def blur(
             "sequence (--set ds=K)"
         )
     name = _dataset_name(st, video)
-    rep = _Report(out, "blur", f"Study 1 (blur): simulated long exposures, {name}")
-    _header(
-        rep,
-        "blur",
-        cmd,
-        py,
-        "Long exposures simulated by averaging consecutive frames of a dense video, "
-        "matched back to the plain video (the fixed-exposure reference).",
-    )
     keep = bool(st.ks)
     runs = []
     evals_end: dict[str, ev.Evaluation] = {}
@@ -220,6 +253,37 @@ def blur(
             }
         )
 
+    return BlurResult(st, video, options, native, mpf, p, p_run, (v_desc, v_ok), name, ref, loaded,
+                      runs, evals_end, evals_c, results_by_label, x_by_label, pages, t0)
+
+
+def render_blur(
+    result: BlurResult, out: str | os.PathLike, command: str | None = None
+) -> dict[str, Any]:
+    """Writes the report of a :func:`run_blur` result into the folder ``out``: the
+    Protocol section, recall and errors per exposure with the truth at the exposure end and
+    centre, the lag, precision-recall curves and the matrices of the longest exposure.
+    Returns the dict written to ``results.json``."""
+    r0 = result
+    st, video, native, mpf, p, p_run, name, ref, loaded = (
+        r0.settings, r0.video, r0.fps, r0.metres_per_frame, r0.params, r0.run_params, r0.name,
+        r0.reference, r0.loaded)
+    v_desc, v_ok = r0.v_av
+    runs, evals_end, evals_c, results_by_label, x_by_label, pages = (
+        r0.runs, r0.evals_end, r0.evals_centre, r0.results, r0.exposure_ends, r0.pages)
+    exps, t0 = [float(e) for e in r0.options["exposures_ms"]], r0.started
+    opts = {**r0.options, **{f.name: getattr(st, f.name) for f in fields(Settings)}}
+    opts["overrides"] = dict(st.overrides)
+    cmd, py = _render("blur", [video, out], opts, _BLUR_DEFAULTS, command)
+    rep = _Report(out, "blur", f"Study 1 (blur): simulated long exposures, {name}")
+    _header(
+        rep,
+        "blur",
+        cmd,
+        py,
+        "Long exposures simulated by averaging consecutive frames of a dense video, "
+        "matched back to the plain video (the fixed-exposure reference).",
+    )
     ref_rate = native / st.every
     lo, hi = min(exps), max(exps)
     protocol = _protocol(

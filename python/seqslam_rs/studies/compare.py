@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -40,23 +40,57 @@ from .traverses import _evaluate, _Loader, _match, _src, _truth, _truth_desc
 _CMP_DEFAULTS: dict[str, Any] = {"variants": None, "reference_sim": "real", "query_sim": "real"}
 
 
+@dataclass
+class CompareResult:
+    """What :func:`run_compare` computed, before anything is written (the locals the report
+    is made of: sources, options, loaded traverses, results and evaluations per run)."""
+
+    reference: Any
+    query: Any
+    opts: Any
+    name: Any
+    ref: Any
+    qry: Any
+    st: Any
+    evals: Any
+    cfgs: Any
+    runs: Any
+    results: Any
+    gt: Any
+    t0: Any
+
+
 def compare(
     reference: str | os.PathLike,
     query: str | os.PathLike | None,
     out: str | os.PathLike,
     *,
+    command: str | None = None,
+    **kwargs: Any,
+) -> dict[str, Any]:
+    """Several parameter sets on the same data written to the report folder ``out``: :func:`render_compare` of
+    :func:`run_compare` (``kwargs`` are its options; ``command`` the command line the report
+    records, default rendered from them); returns the dict written to ``results.json``."""
+    return render_compare(run_compare(reference, query, **kwargs), out, command)
+
+
+def run_compare(
+    reference: str | os.PathLike,
+    query: str | os.PathLike | None = None,
+    *,
     variants: Mapping[str, str | Params] | Sequence[str | Params] = ("paper", "openseqslam"),
     reference_sim: str = "real",
     query_sim: str = "real",
-    command: str | None = None,
     **settings: Any,
-) -> dict[str, Any]:
+) -> CompareResult:
     """Several presets or parameter sets on the same data in one report.
 
     ``variants``: ``{label: spec}`` or a list of specs ``"[LABEL=]PRESET[,KEY=VALUE...]"``
     (see :func:`parse_variant`) or :class:`Params`. ``overrides`` (``--set``) apply to every
     configuration on top of its own; ``preset`` is not used. Each configuration is evaluated
     on its own criterion's statistic unless ``statistic`` is given.
+
+    Nothing is written: :func:`render_compare` writes the report.
     """
     t0 = time.perf_counter()
     st = _settings(settings)
@@ -87,7 +121,6 @@ def compare(
         **{f.name: getattr(st, f.name) for f in fields(Settings)},
     }
     opts.pop("preset")
-    cmd, py = _render_two("compare", reference, query, out, opts, _CMP_DEFAULTS, command)
     loader = _Loader(st)
     ref = loader.load(reference, reference_sim, "reference")
     qry = loader.load(query, query_sim, "query")
@@ -109,6 +142,42 @@ def compare(
                 "evaluation": _eval_json(e),
             }
         )
+    return CompareResult(
+        reference=reference,
+        query=query,
+        opts=opts,
+        name=name,
+        ref=ref,
+        qry=qry,
+        st=st,
+        evals=evals,
+        cfgs=cfgs,
+        runs=runs,
+        results=results,
+        gt=gt,
+        t0=t0,
+    )
+
+
+def render_compare(
+    result: CompareResult, out: str | os.PathLike, command: str | None = None
+) -> dict[str, Any]:
+    """Writes the report of a :func:`run_compare` result into the folder ``out``; ``command``
+    is the command line it records. Returns the dict written to ``results.json``."""
+    reference = result.reference
+    query = result.query
+    opts = result.opts
+    name = result.name
+    ref = result.ref
+    qry = result.qry
+    st = result.st
+    evals = result.evals
+    cfgs = result.cfgs
+    runs = result.runs
+    results = result.results
+    gt = result.gt
+    t0 = result.t0
+    cmd, py = _render_two("compare", reference, query, out, opts, _CMP_DEFAULTS, command)
     rep = _Report(out, "compare", f"Comparison of parameter sets: {name}")
     _header(rep, "compare", cmd, py, "Several presets or parameter sets on the same data.")
     rep.h("Inputs")

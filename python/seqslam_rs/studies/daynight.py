@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -15,6 +15,7 @@ from tqdm.auto import tqdm  # type: ignore[import-untyped]
 from .. import evaluate as ev
 from ..errors import UsageError
 from ..params import Params
+from ..result import MatchResult
 from .report import (
     _dataset_name,
     _definitions,
@@ -33,7 +34,7 @@ from .report import (
 )
 from .settings import Settings, _settings
 from .specs import parse_chain
-from .traverses import _calibrate, _evaluate, _Loader, _match, _src, _truth, _truth_desc
+from .traverses import _calibrate, _evaluate, _Loaded, _Loader, _match, _src, _truth, _truth_desc
 
 # ---------------------------------------------------------------------------------------
 # Studies 2-4: day/night (any combination of real and simulated conditions)
@@ -42,24 +43,61 @@ from .traverses import _calibrate, _evaluate, _Loader, _match, _src, _truth, _tr
 _DN_DEFAULTS: dict[str, Any] = {"conditions": None, "reference_sim": "real", "pairs": 4}
 
 
+@dataclass
+class DaynightResult:
+    """What :func:`run_daynight` computed, before anything is written: the settings, the
+    sources as given and the study's options; the base parameters and the dataset name; the
+    reference and the query traverses (``loaded``: ``(role, traverse)``); per condition
+    label the match result, its evaluation, its ground truth and its parameters (``v_av``
+    calibrated); the ``v_av`` descriptions for the protocol, the per-run rows of
+    ``results.json`` and the start time."""
+
+    settings: Settings
+    sources: tuple[str, str]
+    options: dict[str, Any]
+    params: Params
+    name: str
+    reference: _Loaded
+    loaded: list[tuple[str, _Loaded]]
+    results: dict[str, MatchResult]
+    evaluations: dict[str, ev.Evaluation]
+    truths: dict[str, Any]
+    run_params: dict[str, Params]
+    v_avs: list[tuple[str, bool]]
+    runs: list[dict[str, Any]]
+    started: float
+
+
 def daynight(
     reference: str | os.PathLike,
     query: str | os.PathLike | None,
     out: str | os.PathLike,
     *,
+    command: str | None = None,
+    **kwargs: Any,
+) -> dict[str, Any]:
+    """Studies 2-4 written to the report folder ``out``: :func:`render_daynight` of
+    :func:`run_daynight` (``kwargs`` are its options); returns the dict written to
+    ``results.json``."""
+    return render_daynight(run_daynight(reference, query, **kwargs), out, command)
+
+
+def run_daynight(
+    reference: str | os.PathLike,
+    query: str | os.PathLike | None = None,
+    *,
     conditions: Mapping[str, str] | Sequence[str] | None = None,
     reference_sim: str = "real",
     pairs: int = 4,
-    command: str | None = None,
     **settings: Any,
-) -> dict[str, Any]:
-    """Studies 2-4: templates learned from one traverse, localisation in others.
+) -> DaynightResult:
+    """Studies 2-4: templates learned from one traverse, localisation in others (nothing
+    is written; :func:`render_daynight` writes the report).
 
     Args:
         reference: the reference source (folder, glob or video).
         query: the default source of the query conditions (None: the reference itself,
             e.g. to localise in simulated night versions of the day traverse).
-        out: output folder.
         conditions: ``{label: chain}`` (or ``["label=chain", ...]``); each is one query
             traverse: ``"real"`` = the query source as recorded, or an effect chain (module
             docstring), e.g. ``"long:ms=1000+dark:exposure=0.25,gain=1"``. Default
@@ -73,27 +111,11 @@ def daynight(
     reference = _src(reference)
     query = reference if query is None else _src(query)
     conds = _conditions(conditions)
-    opts = {
-        "query": None,
-        "conditions": conds,
-        "reference_sim": reference_sim,
-        "pairs": pairs,
-        **{f.name: getattr(st, f.name) for f in fields(Settings)},
-    }
-    cmd, py = _render_two("daynight", reference, query, out, opts, _DN_DEFAULTS, command)
+    options = {"conditions": conds, "reference_sim": reference_sim, "pairs": pairs}
     p = st.params
     loader = _Loader(st)
     ref = loader.load(reference, reference_sim, "reference")
     name = st.name or _dataset_name(st, reference)
-    rep = _Report(out, "daynight", f"Day/night study: {name}")
-    _header(
-        rep,
-        "daynight",
-        cmd,
-        py,
-        "Templates learned from one traverse, localisation in other traverses, real or "
-        "simulated (paper Studies 2-4).",
-    )
     keep = True
     evals: dict[str, ev.Evaluation] = {}
     runs, loaded, results = [], [], {}
@@ -119,6 +141,33 @@ def daynight(
                 "evaluation": _eval_json(e),
             }
         )
+    return DaynightResult(st, (reference, query), options, p, name, ref, loaded, results, evals, gts,
+                          run_params, v_avs, runs, t0)
+
+
+def render_daynight(
+    result: DaynightResult, out: str | os.PathLike, command: str | None = None
+) -> dict[str, Any]:
+    """Writes the report of a :func:`run_daynight` result into the folder ``out``: the
+    table of conditions, precision-recall curves, matches over the ground truth (cf. paper
+    Figs. 4 and 8), the difference matrices and example frame pairs (Figs. 6-7); ``command``
+    is the command line it records. Returns the dict written to ``results.json``."""
+    r0 = result
+    st, p, name, ref, loaded = r0.settings, r0.params, r0.name, r0.reference, r0.loaded
+    results, evals, gts, run_params, v_avs, runs = (r0.results, r0.evaluations, r0.truths,
+                                                    r0.run_params, r0.v_avs, r0.runs)
+    pairs, t0 = r0.options["pairs"], r0.started
+    opts = {"query": None, **r0.options, **{f.name: getattr(st, f.name) for f in fields(Settings)}}
+    cmd, py = _render_two("daynight", *r0.sources, out, opts, _DN_DEFAULTS, command)
+    rep = _Report(out, "daynight", f"Day/night study: {name}")
+    _header(
+        rep,
+        "daynight",
+        cmd,
+        py,
+        "Templates learned from one traverse, localisation in other traverses, real or "
+        "simulated (paper Studies 2-4).",
+    )
     protocol = _protocol(
         rep,
         [

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -12,9 +12,10 @@ import numpy as np
 from .. import evaluate as ev
 from ..errors import UsageError
 from ..formatting import number
+from ..params import Params
 from .report import _dataset_name, _header, _inputs, _meta, _protocol, _render_two, _Report
 from .settings import Settings, _settings
-from .traverses import _Loader, _src, _truth, _truth_desc
+from .traverses import _Loaded, _Loader, _src, _truth, _truth_desc
 
 # ---------------------------------------------------------------------------------------
 # Frame-matching analysis (Section V.E)
@@ -23,24 +24,66 @@ from .traverses import _Loader, _src, _truth, _truth_desc
 _RANKS_DEFAULTS: dict[str, Any] = {"reference_sim": "real", "query_sim": "real", "bins": 50, "pairs": 4}
 
 
+@dataclass
+class RanksResult:
+    """What :func:`run_ranks` computed, before anything is written.
+
+    Attributes:
+        settings: the common options.
+        sources: the reference and query sources as given.
+        options: the study's own options (``reference_sim``, ``query_sim``, ``bins``,
+            ``pairs``), for the rendered command.
+        reference, query: the loaded traverses (sources, frames, simulations).
+        truth: the ground truth between them.
+        analysis: the ranks, summaries and histograms
+            (:class:`seqslam_rs.evaluate.FrameMatching`).
+        params: the parameters of the analysis.
+        name: the dataset name of the titles.
+        started: ``time.perf_counter()`` when the run started.
+    """
+
+    settings: Settings
+    sources: tuple[str, str]
+    options: dict[str, Any]
+    reference: _Loaded
+    query: _Loaded
+    truth: Any
+    analysis: ev.FrameMatching
+    params: Params
+    name: str
+    started: float
+
+
 def ranks(
     reference: str | os.PathLike,
     query: str | os.PathLike | None,
     out: str | os.PathLike,
     *,
+    command: str | None = None,
+    **kwargs: Any,
+) -> dict[str, Any]:
+    """The frame-matching analysis of the paper's Section V.E, written to the report folder
+    ``out``: :func:`render_ranks` of :func:`run_ranks` (``kwargs`` are its options);
+    returns the dict written to ``results.json``."""
+    return render_ranks(run_ranks(reference, query, **kwargs), out, command)
+
+
+def run_ranks(
+    reference: str | os.PathLike,
+    query: str | os.PathLike | None = None,
+    *,
     reference_sim: str = "real",
     query_sim: str = "real",
     bins: int = 50,
     pairs: int = 4,
-    command: str | None = None,
     **settings: Any,
-) -> dict[str, Any]:
+) -> RanksResult:
     """The frame-matching analysis of the paper's Section V.E: for every query, the rank of
     its true reference among all references by single-image difference under four
     conditions (raw grey SAD, patch-normalised SAD, each with and without the neighbourhood
-    normalisation; see :func:`seqslam_rs.evaluate.frame_matching_analysis`), with
-    histograms (Fig. 9), cumulative match-rank curves (Fig. 10) and % correct at rank 1 and
-    within the top 10/20/50% of the references. ``tolerance`` frames count as the truth.
+    normalisation; see :func:`seqslam_rs.evaluate.frame_matching_analysis`). ``bins`` and
+    ``pairs`` shape the report (histogram bins, example frame pairs); ``settings`` are the
+    common options of :class:`Settings`. Nothing is written.
     """
     t0 = time.perf_counter()
     st = _settings(settings)
@@ -48,14 +91,7 @@ def ranks(
     query = reference if query is None else _src(query)
     if int(bins) < 1:
         raise UsageError(f"bins: expected an integer >= 1, got {bins!r}")
-    opts = {
-        "reference_sim": reference_sim,
-        "query_sim": query_sim,
-        "bins": bins,
-        "pairs": pairs,
-        **{f.name: getattr(st, f.name) for f in fields(Settings)},
-    }
-    cmd, py = _render_two("ranks", reference, query, out, opts, _RANKS_DEFAULTS, command)
+    options = {"reference_sim": reference_sim, "query_sim": query_sim, "bins": bins, "pairs": pairs}
     p = st.params
     loader = _Loader(st)
     ref = loader.load(reference, reference_sim, "reference")
@@ -63,6 +99,22 @@ def ranks(
     gt = _truth(st, loader, ref, qry)
     name = st.name or _dataset_name(st, reference)
     fm = ev.frame_matching_analysis(ref.frames, qry.frames, gt, params=p, tolerance=int(st.tol))
+    return RanksResult(st, (reference, query), options, ref, qry, gt, fm, p, name, t0)
+
+
+def render_ranks(
+    result: RanksResult, out: str | os.PathLike, command: str | None = None
+) -> dict[str, Any]:
+    """Writes the report of a :func:`run_ranks` result into the folder ``out`` (histograms,
+    cf. Fig. 9; cumulative match-rank curves, Fig. 10; % at rank 1 and within the top
+    10/20/50%); ``command`` is the command line it records (default: rendered from the
+    options). Returns the dict written to ``results.json``."""
+    st, ref, qry, gt, fm, p, name = (result.settings, result.reference, result.query, result.truth,
+                                     result.analysis, result.params, result.name)
+    bins, pairs = result.options["bins"], result.options["pairs"]
+    opts = {**result.options, **{f.name: getattr(st, f.name) for f in fields(Settings)}}
+    cmd, py = _render_two("ranks", *result.sources, out, opts, _RANKS_DEFAULTS, command)
+    t0 = result.started
     rep = _Report(out, "ranks", f"Frame-matching analysis (paper Section V.E): {name}")
     _header(
         rep,

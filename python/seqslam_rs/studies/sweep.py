@@ -6,7 +6,7 @@ import dataclasses
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -54,18 +54,53 @@ _SWEEP_DEFAULTS: dict[str, Any] = {
 }
 
 
+@dataclass
+class SweepResult:
+    """What :func:`run_sweep` computed, before anything is written (the locals the report
+    is made of: sources, options, loaded traverses, results and evaluations per run)."""
+
+    reference: Any
+    query: Any
+    opts: Any
+    param: Any
+    name: Any
+    labels: Any
+    gt_first: Any
+    loaded_inputs: Any
+    st: Any
+    base: Any
+    stage: Any
+    evals: Any
+    runs: Any
+    vals: Any
+    pages: Any
+    t0: Any
+
+
 def sweep(
     reference: str | os.PathLike,
     query: str | os.PathLike | None,
     out: str | os.PathLike,
     *,
+    command: str | None = None,
+    **kwargs: Any,
+) -> dict[str, Any]:
+    """One parameter over a list of values written to the report folder ``out``: :func:`render_sweep` of
+    :func:`run_sweep` (``kwargs`` are its options; ``command`` the command line the report
+    records, default rendered from them); returns the dict written to ``results.json``."""
+    return render_sweep(run_sweep(reference, query, **kwargs), out, command)
+
+
+def run_sweep(
+    reference: str | os.PathLike,
+    query: str | os.PathLike | None = None,
+    *,
     param: str,
     values: Sequence[Any],
     reference_sim: str = "real",
     query_sim: str = "real",
-    command: str | None = None,
     **settings: Any,
-) -> dict[str, Any]:
+) -> SweepResult:
     """One parameter over a list of values: AUC, recall at 100% precision, the max recall
     without large errors and its errors, against the value.
 
@@ -74,6 +109,8 @@ def sweep(
     search parameters (``ds``, ``vmin``, ...) reuse one normalised matrix
     (``keep_matrices=True``, then :func:`seqslam_rs.search` per value), ``r_window``,
     ``enhance`` and ``eps`` reuse one difference matrix.
+
+    Nothing is written: :func:`render_sweep` writes the report.
     """
     t0 = time.perf_counter()
     st = _settings(settings)
@@ -94,7 +131,6 @@ def sweep(
         "query_sim": query_sim,
         **{f.name: getattr(st, f.name) for f in fields(Settings)},
     }
-    cmd, py = _render_two("sweep", reference, query, out, opts, _SWEEP_DEFAULTS, command)
     base = st.params
     name = st.name or _dataset_name(st, reference)
     stage = (
@@ -165,6 +201,48 @@ def sweep(
                 "evaluation": _eval_json(e),
             }
         )
+    return SweepResult(
+        reference=reference,
+        query=query,
+        opts=opts,
+        param=param,
+        name=name,
+        labels=labels,
+        gt_first=gt_first,
+        loaded_inputs=loaded_inputs,
+        st=st,
+        base=base,
+        stage=stage,
+        evals=evals,
+        runs=runs,
+        vals=vals,
+        pages=pages,
+        t0=t0,
+    )
+
+
+def render_sweep(
+    result: SweepResult, out: str | os.PathLike, command: str | None = None
+) -> dict[str, Any]:
+    """Writes the report of a :func:`run_sweep` result into the folder ``out``; ``command``
+    is the command line it records. Returns the dict written to ``results.json``."""
+    reference = result.reference
+    query = result.query
+    opts = result.opts
+    param = result.param
+    name = result.name
+    labels = result.labels
+    gt_first = result.gt_first
+    loaded_inputs = result.loaded_inputs
+    st = result.st
+    base = result.base
+    stage = result.stage
+    evals = result.evals
+    runs = result.runs
+    vals = result.vals
+    pages = result.pages
+    t0 = result.t0
+    cmd, py = _render_two("sweep", reference, query, out, opts, _SWEEP_DEFAULTS, command)
     rep = _Report(out, "sweep", f"Parameter sweep: {param}, {name}")
     _header(
         rep,
