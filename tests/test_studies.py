@@ -453,3 +453,14 @@ def test_study_takes_a_toml_config(folders, tmp_path):
     assert cli_main(argv) == 0
     assert json.loads((out / "results.json").read_text())["params"]["ds"] == 6
     assert cli_main([*argv[:-2], "--set", "ds=7", "--overwrite-not-an-option"]) == 2
+
+
+def test_run_computes_without_writing_and_render_writes(folders, tmp_path, monkeypatch):
+    ref, qry, _ = folders
+    monkeypatch.chdir(tmp_path)
+    res = studies.run_ranks(ref, qry, size=(32, 16), progress=False, bins=10)
+    assert isinstance(res, studies.RanksResult) and list(tmp_path.iterdir()) == []
+    assert set(res.analysis.ranks) == set(ev.RANK_CONDITIONS)
+    assert res.analysis.summary["patch"]["n_queries"] == 40
+    out = studies.render_ranks(res, tmp_path / "r")
+    assert (tmp_path / "r" / "report.md").is_file() and out["analysis"] == res.analysis.to_dict(10)

@@ -12,7 +12,10 @@ as PNG and ``results.json`` with every number. From the command line::
     python -m seqslam_rs study compare REF [QUERY] --variant paper --variant openseqslam --out DIR
 
 and the same from Python: :func:`blur`, :func:`daynight`, :func:`ranks`, :func:`sweep`,
-:func:`compare` (keyword arguments named like the options). The command line is
+:func:`compare` (keyword arguments named like the options). Each is
+``render_<study>(run_<study>(...), out)``: ``run_<study>`` computes a plain
+``<Study>Result`` (the numbers, testable without files), ``render_<study>`` writes the
+report. The command line is
 :mod:`seqslam_rs.cli.study` (exit status 0 = done, 1 = failure while processing, 2 = bad
 usage: invalid options or parameters, missing inputs). A report folder is written
 atomically: built in full, then put in place of any earlier one.
@@ -70,13 +73,21 @@ every element, what the run used and whether that follows the paper (``results.j
 from __future__ import annotations
 
 from ..errors import UsageError
-from .blur import PAPER_BLUR_DS, PAPER_EXPOSURES_MS, PAPER_REFERENCE_FPS, blur
-from .compare import compare
-from .daynight import daynight
-from .ranks import ranks
+from .blur import (
+    PAPER_BLUR_DS,
+    PAPER_EXPOSURES_MS,
+    PAPER_REFERENCE_FPS,
+    BlurResult,
+    blur,
+    render_blur,
+    run_blur,
+)
+from .compare import CompareResult, compare, render_compare, run_compare
+from .daynight import DaynightResult, daynight, render_daynight, run_daynight
+from .ranks import RanksResult, ranks, render_ranks, run_ranks
 from .settings import Settings
 from .specs import Chain, parse_chain, parse_overrides, parse_variant
-from .sweep import sweep
+from .sweep import SweepResult, render_sweep, run_sweep, sweep
 
 __all__ = [
     "STUDIES",
@@ -94,6 +105,21 @@ __all__ = [
     "ranks",
     "sweep",
     "compare",
+    "run_blur",
+    "run_daynight",
+    "run_ranks",
+    "run_sweep",
+    "run_compare",
+    "render_blur",
+    "render_daynight",
+    "render_ranks",
+    "render_sweep",
+    "render_compare",
+    "BlurResult",
+    "DaynightResult",
+    "RanksResult",
+    "SweepResult",
+    "CompareResult",
 ]
 
 #: The studies, by command name.
