@@ -80,26 +80,19 @@ def _int_at_least(lo: int, hi: int = MAX_INT) -> Callable[[str], int]:
     return parse
 
 
-def _positive_metres(text: str) -> float:
-    """argparse type: a finite number of metres > 0."""
-    try:
-        x = float(text)
-    except ValueError:
-        x = math.nan
-    if not (math.isfinite(x) and x > 0):
-        raise argparse.ArgumentTypeError(f"expected a number of metres > 0, got {text!r}")
-    return x
+def _positive(unit: str) -> Callable[[str], float]:
+    """argparse type: a finite number of ``unit`` (e.g. metres) > 0."""
+    def parse(text: str) -> float:
+        try:
+            x = float(text)
+        except ValueError:
+            x = math.nan
+        if not (math.isfinite(x) and x > 0):
+            raise argparse.ArgumentTypeError(f"expected a number of {unit} > 0, got {text!r}")
+        return x
 
-
-def _positive_seconds(text: str) -> float:
-    """argparse type: a finite number of seconds > 0."""
-    try:
-        x = float(text)
-    except ValueError:
-        x = math.nan
-    if not (math.isfinite(x) and x > 0):
-        raise argparse.ArgumentTypeError(f"expected a number of seconds > 0, got {text!r}")
-    return x
+    parse.__name__ = f"number of {unit}"
+    return parse
 
 
 def _gt_arguments(p: argparse.ArgumentParser) -> None:
@@ -117,7 +110,7 @@ def _gt_arguments(p: argparse.ArgumentParser) -> None:
                     "traverse (KITTI poses, GPS CSV or x,y CSV)")
     gt.add_argument("--positions-format", choices=FORMATS, default="auto",
                     help="format of the --gt-positions files (default: detected)")
-    gt.add_argument("--radius", type=_positive_metres, metavar="M",
+    gt.add_argument("--radius", type=_positive("metres"), metavar="M",
                     help="with --gt-positions: references within M metres are correct "
                     "(default 25)")
     gt.add_argument("--tolerance", type=_int_at_least(0), metavar="N",

@@ -25,7 +25,7 @@ from .common import (
     _has_gt,
     _int_at_least,
     _params_arguments,
-    _positive_seconds,
+    _positive,
     _size,
 )
 from .inputs import _load, _load_ground_truth, _resolve_params, _source_kind
@@ -116,7 +116,7 @@ def add_parser(sub: Any) -> None:
     ex.add_argument("--scheduler", metavar="ADDRESS",
                     help="run the tasks on a Dask cluster, e.g. tcp://host:8786 "
                     "(needs seqslam_rs[distributed])")
-    ex.add_argument("--connect-timeout", type=_positive_seconds, default=30.0, metavar="S",
+    ex.add_argument("--connect-timeout", type=_positive("seconds"), default=30.0, metavar="S",
                     help="seconds to wait for the --scheduler (default 30; used with --scheduler)")
     ex.add_argument("--workers", type=_int_at_least(1, MAX_THREADS), metavar="N",
                     help="run the tasks on a local Dask cluster of N worker processes")
