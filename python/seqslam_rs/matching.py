@@ -273,6 +273,19 @@ def normalise_neighbourhood(matrix: np.ndarray, params: Params | None = None, **
     return _core.normalise_neighbourhood(matrix, p.r_window, p.enhance, p.eps, simd, n_threads)
 
 
+def normalise_queries(matrix: np.ndarray, params: Params | None = None, **overrides: Any) -> np.ndarray:
+    """Normalisation across queries of ``matrix [N, M]`` (rows = reference, columns = query;
+    normally the output of :func:`normalise_neighbourhood`): cell ``[i, j]`` becomes the
+    z-score of row ``i`` over the columns ``j - q_window//2 ..= j + q_window//2`` (clipped),
+    population std plus ``params.eps``; returns float32 ``[N, M]``. ``params.q_window`` must
+    be >= 1 (docs/algorithm.md, section 3b)."""
+    p = _params(params, "paper", overrides)
+    if p.q_window < 1:
+        raise ValueError(f"q_window: expected an integer >= 1, got {p.q_window}")
+    simd, n_threads = _exec(p)
+    return _core.normalise_queries(matrix, p.q_window, p.eps, simd, n_threads)
+
+
 def search(matrix: np.ndarray, params: Params | None = None, **overrides: Any) -> MatchResult:
     """Sequence search and match selection on a normalised matrix ``[N, M]`` (``+inf`` cells
     are never matched; NaN is an error)."""

@@ -58,11 +58,19 @@ class Params:
         enhance: ``"paper"`` (population std + ``eps``) or ``"openseqslam"`` (sample std,
             constant window -> never matched, global min-shift).
         eps: added to the neighbourhood std in ``enhance="paper"`` (>= :data:`MIN_EPS`, so
-            that a constant window gives 0, not NaN).
+            that a constant window gives 0, not NaN), and to the column std of ``q_window``.
+        q_window: normalisation across queries after the neighbourhood normalisation: each
+            cell becomes the z-score of its reference's values over the queries
+            ``j - q_window//2 ..= j + q_window//2`` (clipped at the ends; 0 = off, the
+            paper; at most :data:`MAX_R_WINDOW`; needs ``enhance="paper"``; offline only,
+            since the window reaches ``q_window//2`` later frames).
         window: query frames of a sequence: ``"trailing"`` (the ``ds`` most recent, online),
             ``"centred"`` (``ds`` frames centred on the query) or ``"openseqslam"``
             (``ds`` forced even, ``ds + 1`` centred frames, index = start + ds/2).
         ds: sequence length in query frames (>= 2).
+        ds_min: with the trailing window, the first queries of the traverse (fewer than
+            ``ds`` frames so far) are matched along the ``L >= ds_min`` frames they have,
+            scored ``sum / sqrt(L * ds)``; ``0`` = every sequence has ``ds`` frames (the paper).
         vmin, vmax, vstep: speed ratios searched, reference frames per query frame, before
             scaling by ``v_av`` (``openseqslam`` steps by ``1/ds`` and ignores ``vstep``).
         v_av: average speed ratio from the frame rates (see ``camera.velocity_ratio``).
@@ -86,8 +94,10 @@ class Params:
     r_window: int = 10
     enhance: str = "paper"
     eps: float = 1e-6
+    q_window: int = 0
     window: str = "trailing"
     ds: int = 10
+    ds_min: int = 0
     vmin: float = 0.84
     vmax: float = 1.19
     vstep: float = 0.04
@@ -107,6 +117,12 @@ class Params:
         _int(self, "patch_size", 1)
         _int(self, "r_window", 1, MAX_R_WINDOW)
         _int(self, "ds", 2, MAX_DS)
+        _int(self, "q_window", 0, MAX_R_WINDOW)
+        _int(self, "ds_min", 0, self.ds)
+        if self.q_window and self.enhance != "paper":
+            raise ValueError(f"q_window: expected 0 with enhance={self.enhance!r} (it needs 'paper')")
+        if 0 < self.ds_min < self.ds and self.window != "trailing":
+            raise ValueError(f"ds_min: expected 0 or ds with window={self.window!r} (it needs 'trailing')")
         _int(self, "r_exclude", 0)
         if self.n_threads is not None:
             _int(self, "n_threads", 1, MAX_THREADS)
@@ -126,7 +142,8 @@ class Params:
 
     @classmethod
     def preset(cls, name: str, **overrides: Any) -> Params:
-        """The named preset (``"paper"`` or ``"openseqslam"``) with ``overrides`` applied."""
+        """The named preset (``"paper"``, ``"openseqslam"`` or ``"robust"``) with ``overrides``
+        applied."""
         if name not in PRESETS:
             raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {name!r}")
         return dataclasses.replace(PRESETS[name], **_known(overrides, "override"))

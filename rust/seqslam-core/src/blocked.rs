@@ -13,6 +13,7 @@
 //! Working set (bytes): `4 (B + H) W + T (4 W + 8 A)` for `B` queries per block, `H` halo
 //! rows, `W` raw columns, `T` threads and `A` anchors; see `docs/algorithm.md`.
 
+use crate::across::{self, Rows};
 use crate::alloc::{cells, try_filled, try_zeros};
 use crate::differences::{Differences, TemplateDifferences};
 use crate::enhance::{finite_min, normalise_rows, shift_by_min, RowSpan, Segment};
@@ -62,12 +63,19 @@ pub struct Layout {
     pub after: usize,
     /// Reported queries per block.
     pub block: usize,
+    /// Rows on each side of the searched ones that the normalisation across queries reads
+    /// (`q_window / 2`; 0 when it is off).
+    pub across: usize,
 }
 
-/// Bytes of the working set for `block` queries per block.
+/// Bytes of the working set for `block` queries per block: the filled rows, with the
+/// normalisation across queries a second buffer of the searched rows, and per thread.
 fn working_set(l: &Layout, block: usize, anchors: usize, n_threads: usize) -> u128 {
     let w = (l.c1 - l.c0) as u128;
-    4 * (block + l.before + l.after) as u128 * w + n_threads as u128 * (4 * w + 8 * anchors as u128)
+    let searched = (block + l.before + l.after) as u128;
+    let second = if l.across > 0 { searched } else { 0 };
+    4 * (searched + 2 * l.across as u128 + second) * w
+        + n_threads as u128 * (4 * w + 8 * anchors as u128)
 }
 
 /// Plans the blocks of `job` for a traverse of `n_ref` x `n_query` (checks the job).
@@ -114,6 +122,7 @@ pub fn layout(
         before,
         after,
         block: 1,
+        across: params.q_window / 2,
     };
     let anchors = job.a1 - job.a0;
     let least = working_set(&l, 1, anchors, n_threads);
@@ -124,13 +133,13 @@ pub fn layout(
                 "at least {least} bytes ({}) for one query and its {} halo rows of {} \
                  reference columns, got {} bytes",
                 fmt_bytes(least),
-                before + after,
+                before + after + 2 * l.across,
                 c1 - c0,
                 job.budget
             ),
         ));
     }
-    let per_row = 4 * (c1 - c0) as u128;
+    let per_row = if l.across > 0 { 8 } else { 4 } * (c1 - c0) as u128;
     let fit = (job.budget as u128 - least) / per_row + 1;
     l.block = fit.min((job.q1 - job.q0) as u128) as usize;
     Ok(l)
@@ -354,7 +363,9 @@ pub fn run_job(
         edges: try_zeros(n_edges, "edges")?,
     };
     let w = l.c1 - l.c0;
-    let mut buf = try_zeros((l.block + l.before + l.after) * w, "max_memory")?;
+    let searched = l.block + l.before + l.after;
+    let mut buf = try_zeros((searched + 2 * l.across) * w, "max_memory")?;
+    let mut across = try_zeros(if l.across > 0 { searched * w } else { 0 }, "max_memory")?;
     let span = Span {
         col0: l.n0,
         n_ref,
@@ -363,13 +374,15 @@ pub fn run_job(
     };
     for b0 in (job.q0..job.q1).step_by(l.block) {
         let b1 = (b0 + l.block).min(job.q1);
+        // Rows r0 .. r1 are searched; f0 .. f1 are filled (the windows across queries).
         let (r0, r1) = (b0.saturating_sub(l.before), (b1 + l.after).min(n_query));
-        let raw_copy = kept.as_mut().map(|k| &mut k.raw[r0 * n_ref..r1 * n_ref]);
+        let (f0, f1) = (r0.saturating_sub(l.across), (r1 + l.across).min(n_query));
+        let raw_copy = kept.as_mut().map(|k| &mut k.raw[f0 * n_ref..f1 * n_ref]);
         normalised_rows(
             src,
             params,
             &l,
-            (r0, r1),
+            (f0, f1),
             &mut buf,
             match shift {
                 Shift::By(m) => Some(m),
@@ -386,12 +399,34 @@ pub fn run_job(
             let min = finite_min(cells);
             for_row_chunks(cells, w, n_threads, |_, chunk| shift_by_min(chunk, min));
         }
+        let buf = if l.across > 0 {
+            let rows = Rows {
+                data: &buf[..(f1 - f0) * w],
+                stride: w,
+                g0: f0,
+                n_query,
+            };
+            let out = &mut across[..(r1 - r0) * w];
+            across::normalise_rows(
+                rows,
+                r0,
+                l.n1 - l.n0,
+                params.q_window,
+                params.q_eps(),
+                out,
+                level,
+                n_threads,
+            );
+            &across[..]
+        } else {
+            &buf[..]
+        };
         if let Some(k) = kept.as_mut() {
+            // Without the normalisation across queries the filled rows are the searched ones.
             for (r, row) in (r0..r1).zip(buf.chunks(w)) {
                 k.normalised[r * n_ref..(r + 1) * n_ref].copy_from_slice(row);
             }
         }
-        let buf = &buf[..];
         // Searched in steps of queries, with a check for an interruption between them.
         let step = items_per_step(
             span.a1.saturating_sub(span.a0) * traj.len() * traj.velocities.len(),
@@ -407,21 +442,17 @@ pub fn run_job(
                 let mut s = Scratch::default();
                 let mut rows: Vec<&[f32]> = Vec::with_capacity(traj.len());
                 for (i, p) in parts.iter_mut().enumerate() {
-                    let j = (s0 + first + i) as isize;
-                    if traj
-                        .query_offsets
-                        .iter()
-                        .any(|&t| j + t < 0 || j + t >= n_query as isize)
-                    {
+                    let j = s0 + first + i;
+                    let Some(traj) = traj.for_query(j, n_query) else {
                         continue;
-                    }
+                    };
                     rows.clear();
                     rows.extend(traj.query_offsets.iter().map(|&t| {
-                        let r = (j + t) as usize - r0;
+                        let r = (j as isize + t) as usize - r0;
                         &buf[r * w..r * w + (l.n1 - l.n0)]
                     }));
                     let eb = edges.then(|| &mut edge_buf[i * epq..(i + 1) * epq]);
-                    *p = search_span(&rows, span, traj, &params.search, None, level, &mut s, eb);
+                    *p = search_span(&rows, span, &traj, &params.search, None, level, &mut s, eb);
                 }
             });
             progress(s0 - job.q0, n_jobs)?;
@@ -566,6 +597,7 @@ mod tests {
             },
             r_window: 10,
             enhance,
+            q_window: 0,
             trajectories: Trajectories::new(window, ds, 0.8, 1.25, 0.1, 1.0).unwrap(),
             search: SearchOptions {
                 score: if oss { Score::Sum } else { Score::Mean },

@@ -8,6 +8,7 @@
 //! neighbourhood normalisation and the sequence search both walk along the reference axis.
 //! The user-facing `[n_ref, n_query]` matrix is the transpose of this buffer.
 
+pub mod across;
 pub mod alloc;
 pub mod blocked;
 pub mod descriptors;

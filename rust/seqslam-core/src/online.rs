@@ -56,6 +56,13 @@ impl Online {
         {
             return Err(Error::invalid("window", "'trailing' for online matching"));
         }
+        if params.q_window > 0 {
+            return Err(Error::invalid(
+                "q_window",
+                "0 for online matching (the window reaches q_window / 2 frames after each \
+                 query, which have not arrived when it is matched)",
+            ));
+        }
         if d == 0 {
             return Err(Error::invalid(
                 "template",
@@ -185,9 +192,12 @@ impl Online {
             self.ring.pop_front();
         }
         self.ring.push_back(row);
-        if self.ring.len() < l {
+        // With ds_min < ds the first frames are matched along the shorter sequences they
+        // have, exactly as the offline search does at the start of the query traverse.
+        let seen = self.ring.len();
+        let Some(traj) = self.params.trajectories.for_query(seen - 1, seen) else {
             return Ok(None);
-        }
+        };
         if n_ref == 0 {
             return Ok(Some(NO_MATCH));
         }
@@ -196,11 +206,10 @@ impl Online {
             r.resize(n_ref, f32::INFINITY);
         }
         let rows: Vec<&[f32]> = self.ring.iter().map(|r| r.as_slice()).collect();
-        let traj = &self.params.trajectories;
         Ok(Some(search_query(
             &rows,
             n_ref,
-            traj,
+            &traj,
             &self.params.search,
             allowed,
             level,
@@ -247,6 +256,7 @@ mod tests {
             sad_scale: crate::params::SadScale::PerPixel,
             r_window: 10,
             enhance: EnhanceMode::Paper { eps: 1e-6 },
+            q_window: 0,
             trajectories: Trajectories::new(Window::Trailing, 6, 0.8, 1.2, 0.1, 1.0).unwrap(),
             search: SearchOptions {
                 score: Score::Mean,

@@ -64,6 +64,8 @@ pub struct Params {
     pub r_window: usize,
     /// Neighbourhood normalisation definition.
     pub enhance: EnhanceMode,
+    /// Query window of the normalisation across queries (`crate::across`; 0 = off).
+    pub q_window: usize,
     /// The trajectories searched.
     pub trajectories: Trajectories,
     /// Scoring and selection.
@@ -77,6 +79,14 @@ impl Params {
             return Err(Error::invalid("patch_size", "an integer >= 1, got 0"));
         }
         check_enhance(self.r_window, self.enhance)?;
+        crate::across::check_q_window(self.q_window)?;
+        if self.q_window > 0 && self.enhance.needs_global_min() {
+            return Err(Error::invalid(
+                "q_window",
+                "0 with enhance = 'openseqslam' (its global min-shift is not defined \
+                 across queries)",
+            ));
+        }
         if self.patch_mode == PatchMode::OpenSeqSlam && self.template_type == TemplateType::F32 {
             return Err(Error::invalid(
                 "template_dtype",
@@ -84,6 +94,14 @@ impl Params {
             ));
         }
         Ok(())
+    }
+
+    /// The `eps` of the normalisation across queries (the paper normalisation's).
+    pub fn q_eps(&self) -> f32 {
+        match self.enhance {
+            EnhanceMode::Paper { eps } => eps as f32,
+            EnhanceMode::OpenSeqSlam => 0.0,
+        }
     }
 
     /// The SAD divisor for `d` pixels per template and `n_ref` references.

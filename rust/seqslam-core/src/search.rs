@@ -7,6 +7,8 @@
 //! (velocity, step). Anchors are processed in blocks so that the `L` row slices of a block
 //! stay in L1/L2 even for long reference traverses.
 
+use std::borrow::Cow;
+
 use crate::alloc::try_filled;
 use crate::error::{Error, Result};
 use crate::select::{merge, partial, Criterion, Partial, Selection, ShardPart};
@@ -45,6 +47,12 @@ pub struct Trajectories {
     pub ref_offsets: Vec<Vec<isize>>,
     /// Added to the anchor to give the reported reference index.
     pub report_offset: usize,
+    /// Shortest sequence searched near the start of the query traverse (`ds_min`; `len()`
+    /// when every sequence must be whole). Trailing window only.
+    pub min_len: usize,
+    /// What a mean score's sum is divided by: `L`, or `sqrt(L ds)` for a sequence
+    /// shortened to `L` of its `ds` frames (see [`Trajectories::for_query`]).
+    pub mean_divisor: f32,
 }
 
 impl Trajectories {
@@ -165,12 +173,68 @@ impl Trajectories {
                     .collect()
             })
             .collect();
+        let len = query_offsets.len();
         Ok(Trajectories {
             query_offsets,
             velocities,
             ref_offsets,
             report_offset,
+            min_len: len,
+            mean_divisor: len as f32,
         })
+    }
+
+    /// The same trajectories, with the queries whose sequence would start before the first
+    /// query frame searched along the `L >= min_len` frames they have (trailing window
+    /// only; `min_len` from 1 to `ds`).
+    pub fn with_min_len(mut self, min_len: usize) -> Result<Self> {
+        let trailing = self.report_offset == 0 && self.query_offsets.last() == Some(&0);
+        if min_len < self.len() && !trailing {
+            return Err(Error::invalid(
+                "ds_min",
+                format!("ds_min = ds (0) unless window = 'trailing', got {min_len}"),
+            ));
+        }
+        if !(1..=self.len()).contains(&min_len) {
+            return Err(Error::invalid(
+                "ds_min",
+                format!(
+                    "0 (= ds) or an integer from 1 to ds = {}, got {min_len}",
+                    self.len()
+                ),
+            ));
+        }
+        self.min_len = min_len;
+        Ok(self)
+    }
+
+    /// The trajectories of query `j` of `n_query`: all of them when every visited query
+    /// exists; for a trailing window at the start of the traverse, the last `L = j + 1`
+    /// cells of each (`L >= min_len`), whose mean score is the sum over `sqrt(L ds)` (the
+    /// spread of a full sequence's mean for independent cells); else none.
+    pub fn for_query(&self, j: usize, n_query: usize) -> Option<Cow<'_, Trajectories>> {
+        let j = j as isize;
+        let fits = |t: &isize| j + t >= 0 && j + t < n_query as isize;
+        if self.query_offsets.iter().all(fits) {
+            return Some(Cow::Borrowed(self));
+        }
+        let have = self.query_offsets.iter().filter(|t| fits(t)).count();
+        if have < self.min_len || self.query_offsets.last().is_none_or(|t| !fits(t)) {
+            return None;
+        }
+        let skip = self.len() - have;
+        Some(Cow::Owned(Trajectories {
+            query_offsets: self.query_offsets[skip..].to_vec(),
+            velocities: self.velocities.clone(),
+            ref_offsets: self
+                .ref_offsets
+                .iter()
+                .map(|o| o[skip..].to_vec())
+                .collect(),
+            report_offset: self.report_offset,
+            min_len: self.min_len,
+            mean_divisor: ((have * self.len()) as f64).sqrt() as f32,
+        }))
     }
 
     /// Number of visited cells `L`.
@@ -498,7 +562,7 @@ fn span_body(
 ) -> Partial {
     best_over_velocities_body(rows, span, traj, allowed, s, chunk);
     if opts.score == Score::Mean {
-        let l = traj.len() as f32;
+        let l = traj.mean_divisor;
         for b in s.best.iter_mut() {
             *b /= l;
         }
@@ -683,20 +747,16 @@ pub fn search(
         let mut s = Scratch::default();
         let mut rows: Vec<&[f32]> = Vec::with_capacity(traj.len());
         for (i, result) in chunk.iter_mut().enumerate() {
-            let j = (first + i) as isize;
-            if traj
-                .query_offsets
-                .iter()
-                .any(|&t| j + t < 0 || j + t >= n_query as isize)
-            {
+            let j = first + i;
+            let Some(traj) = traj.for_query(j, n_query) else {
                 continue;
-            }
+            };
             rows.clear();
             rows.extend(traj.query_offsets.iter().map(|&t| {
-                let q = (j + t) as usize;
+                let q = (j as isize + t) as usize;
                 &dd[q * n_ref..(q + 1) * n_ref]
             }));
-            *result = search_query(&rows, n_ref, traj, opts, None, level, &mut s);
+            *result = search_query(&rows, n_ref, &traj, opts, None, level, &mut s);
         }
     });
     Ok(Matches::from_results(&out))

@@ -5,7 +5,8 @@
 //! rows are independent, and each step of the search reads the halo rows its sequences
 //! need.
 
-use crate::alloc::{try_filled, try_with_capacity};
+use crate::across::Rows;
+use crate::alloc::{try_filled, try_with_capacity, try_zeros};
 use crate::blocked::Progress;
 use crate::enhance::{finite_min, normalise_rows, shift_by_min, EnhanceMode, RowSpan};
 use crate::error::{Error, Result};
@@ -136,6 +137,49 @@ fn normalise_in_steps(
         for_row_chunks(dt, n_ref, n_threads, |_, chunk| shift_by_min(chunk, min));
     }
     Ok(())
+}
+
+/// The normalisation across queries (`crate::across`) of a whole query-major matrix
+/// `[n_query, n_ref]` (normally the output of [`normalise_neighbourhood`]) over `q_window`
+/// query rows, into a new matrix, in steps of queries with `progress(done, n_query)`.
+#[allow(clippy::too_many_arguments)]
+pub fn normalise_queries(
+    dt: &[f32],
+    n_ref: usize,
+    q_window: usize,
+    eps: f32,
+    level: SimdLevel,
+    n_threads: usize,
+    progress: Progress<'_>,
+) -> Result<Vec<f32>> {
+    let level = SimdLevel::resolve(Some(level))?;
+    crate::across::check_q_window(q_window)?;
+    if q_window == 0 {
+        return Err(Error::invalid("q_window", "an integer >= 1, got 0"));
+    }
+    if n_ref == 0 || dt.is_empty() || !dt.len().is_multiple_of(n_ref) {
+        return Err(Error::invalid(
+            "matrix",
+            format!("a non-empty matrix with {n_ref} references per query"),
+        ));
+    }
+    let n_query = dt.len() / n_ref;
+    let mut out = try_zeros(dt.len(), "matrix")?;
+    let rows = Rows {
+        data: dt,
+        stride: n_ref,
+        g0: 0,
+        n_query,
+    };
+    let window = (q_window / 2 * 2 + 1).min(n_query);
+    let step = items_per_step(n_ref * window, 1);
+    for q0 in (0..n_query).step_by(step) {
+        let q1 = (q0 + step).min(n_query);
+        let o = &mut out[q0 * n_ref..q1 * n_ref];
+        crate::across::normalise_rows(rows, q0, n_ref, q_window, eps, o, level, n_threads);
+        progress(q1, n_query)?;
+    }
+    Ok(out)
 }
 
 /// The search of a normalised query-major matrix `[n_query, n_ref]` (see

@@ -316,6 +316,7 @@ fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
         "centred" => Window::Centred,
         _ => Window::OpenSeqSlam,
     };
+    let ds_min: usize = get(d, "ds_min")?;
     let trajectories = Trajectories::new(
         window,
         get(d, "ds")?,
@@ -324,6 +325,11 @@ fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
         get(d, "vstep")?,
         get(d, "v_av")?,
     )
+    .and_then(|t| {
+        // ds_min = 0: every sequence is whole (ds frames).
+        let min_len = if ds_min == 0 { t.len() } else { ds_min };
+        t.with_min_len(min_len)
+    })
     .map_err(CoreError)?;
     let score = match choice("score", &get::<String>(d, "score")?, &["mean", "sum"])? {
         "mean" => Score::Mean,
@@ -339,6 +345,7 @@ fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
         _ => Criterion::Ratio(threshold),
     };
     let r_exclude: usize = get(d, "r_exclude")?;
+    let q_window: usize = get(d, "q_window")?;
     let params = Params {
         patch_size: get(d, "patch_size")?,
         patch_mode,
@@ -346,11 +353,17 @@ fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
         sad_scale,
         r_window,
         enhance,
+        q_window,
         trajectories,
         search: SearchOptions {
             score,
             exclusion_half: r_exclude / 2,
-            floor_cell: enhance.cell_floor(r_window),
+            // The search reads the cells of the last normalisation.
+            floor_cell: if q_window > 0 {
+                seqslam_core::across::cell_floor(q_window)
+            } else {
+                enhance.cell_floor(r_window)
+            },
             criterion,
         },
     };
@@ -772,6 +785,31 @@ mod _core {
             stages::normalise_neighbourhood(&mut qm, n, r_window, mode, level, n_threads, tick)
         })?;
         matrix_to_py(py, qm, m, n)
+    }
+
+    /// normalise_queries(matrix, q_window, eps, simd, n_threads)
+    /// --
+    ///
+    /// Normalisation across queries of a (normalised) matrix ``[N, M]`` (rows = reference):
+    /// each cell's z-score over the query window of its row. Returns float32 ``[N, M]``.
+    /// See docs/algorithm.md, section 3b.
+    #[pyfunction]
+    fn normalise_queries<'py>(
+        py: Python<'py>,
+        matrix: &Bound<'py, PyAny>,
+        q_window: usize,
+        eps: f64,
+        simd: &str,
+        n_threads: usize,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
+        seqslam_core::params::check_enhance(1, EnhanceMode::Paper { eps }).map_err(CoreError)?;
+        let (qm, n, m) = user_matrix(matrix)?;
+        check_finite_matrix(&qm, n, "matrix", f32::MAX)?;
+        let out = compute_blocked(py, None, |tick| {
+            stages::normalise_queries(&qm, n, q_window, eps as f32, level, n_threads, tick)
+        })?;
+        matrix_to_py(py, out, m, n)
     }
 
     /// search(matrix, params, simd, n_threads)
@@ -1328,6 +1366,7 @@ mod _core {
         d.set_item("query_offsets", t.query_offsets)?;
         d.set_item("reference_offsets", t.ref_offsets)?;
         d.set_item("report_offset", t.report_offset)?;
+        d.set_item("min_len", t.min_len)?;
         Ok(d)
     }
 
