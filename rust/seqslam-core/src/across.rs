@@ -9,16 +9,16 @@
 //! Each cell is computed from its own window of rows alone (two-pass float64 moments), so a
 //! block of queries that holds the window rows of its cells gives the same bits as the
 //! whole matrix. The loops run along the reference axis with independent lanes (no
-//! reduction across lanes, no FMA), so the compiler's vector code at every instruction set
-//! gives the scalar bits.
+//! reduction across lanes, no contracted multiply-adds), so the compiler's vector code at
+//! every instruction set gives the scalar bits.
 
 use crate::error::{Error, Result};
 use crate::params::MAX_R_WINDOW;
 use crate::simd::SimdLevel;
 use crate::threads::for_row_chunks;
 
-/// Reference columns per tile: the float64 moments of a tile stay in L1 (8 KiB).
-const TILE: usize = 512;
+/// Reference columns per strip: 16 float64 sums, two zmm or four ymm registers.
+const LANES: usize = 16;
 
 /// Checks the query window (`0` = off, else `1 ..= MAX_R_WINDOW` rows).
 pub fn check_q_window(q_window: usize) -> Result<()> {
@@ -45,52 +45,83 @@ pub fn window(j: usize, q_window: usize, n_query: usize) -> (usize, usize) {
 }
 
 /// The cells of one output row: `x` is the row's own input, `win` the rows of its window
-/// (all at least `out.len()` long).
+/// (all at least `out.len()` long). Columns go in strips of `LANES`, whose sums stay in
+/// registers over all the window's rows (each value is read once per pass); the
+/// remainder strip is narrower, with the same per-column arithmetic.
 #[inline(always)]
-fn row_body(win: &[&[f32]], x: &[f32], eps: f32, out: &mut [f32]) {
+fn row_body<const FMA: bool>(win: &[&[f32]], x: &[f32], eps: f32, out: &mut [f32]) {
+    let cols = out.len();
+    let mut c = 0;
+    while c + LANES <= cols {
+        strip::<LANES, FMA>(win, x, eps, c, &mut out[c..c + LANES]);
+        c += LANES;
+    }
+    for k in c..cols {
+        strip::<1, FMA>(win, x, eps, k, &mut out[k..k + 1]);
+    }
+}
+
+/// `a / n`, correctly rounded. With `FMA` (only where the instruction set has it) without
+/// a division: `q = a (1/n)` corrected once by its exact FMA residual (Markstein), the
+/// bits of `a / n`, as in `crate::enhance` (the divider was the bottleneck).
+#[inline(always)]
+fn div_n<const FMA: bool>(a: f64, n: f64, inv: f64) -> f64 {
+    if FMA {
+        let q = a * inv;
+        (-q).mul_add(n, a).mul_add(inv, q)
+    } else {
+        a / n
+    }
+}
+
+/// Columns `c .. c + S` of one output row: for each, two passes over the window's rows in
+/// order (sum, then squared deviations from the mean) in float64, then the z-score.
+#[inline(always)]
+fn strip<const S: usize, const FMA: bool>(
+    win: &[&[f32]],
+    x: &[f32],
+    eps: f32,
+    c: usize,
+    out: &mut [f32],
+) {
     let n = win.len() as f64;
-    let eps = eps as f64;
-    let mut mean = [0.0f64; TILE];
-    let mut sq = [0.0f64; TILE];
-    for t0 in (0..out.len()).step_by(TILE) {
-        let t1 = (t0 + TILE).min(out.len());
-        let (m, q) = (&mut mean[..t1 - t0], &mut sq[..t1 - t0]);
-        m.fill(0.0);
-        for r in win {
-            for (a, &v) in m.iter_mut().zip(&r[t0..t1]) {
-                *a += v as f64;
-            }
+    let inv = 1.0 / n;
+    let mut mean = [0.0f64; S];
+    for r in win {
+        let v = &r[c..c + S];
+        for k in 0..S {
+            mean[k] += v[k] as f64;
         }
-        // Divisions, not products with 1/n: a constant window's mean is its value.
-        m.iter_mut().for_each(|a| *a /= n);
-        q.fill(0.0);
-        for r in win {
-            for ((s, &mu), &v) in q.iter_mut().zip(m.iter()).zip(&r[t0..t1]) {
-                let d = v as f64 - mu;
-                *s += d * d;
-            }
+    }
+    // Divisions, not products with 1/n: a constant window's mean is its value.
+    for m in mean.iter_mut() {
+        *m = div_n::<FMA>(*m, n, inv);
+    }
+    let mut sq = [0.0f64; S];
+    for r in win {
+        let v = &r[c..c + S];
+        for k in 0..S {
+            let d = v[k] as f64 - mean[k];
+            sq[k] += d * d;
         }
-        for (((o, &s), &mu), &v) in out[t0..t1]
-            .iter_mut()
-            .zip(q.iter())
-            .zip(m.iter())
-            .zip(&x[t0..t1])
-        {
-            *o = ((v as f64 - mu) / ((s / n).sqrt() + eps)) as f32;
-        }
+    }
+    let v = &x[c..c + S];
+    for k in 0..S {
+        let sd = div_n::<FMA>(sq[k], n, inv).sqrt();
+        out[k] = ((v[k] as f64 - mean[k]) / (sd + eps as f64)) as f32;
     }
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
+#[target_feature(enable = "avx512f,fma")]
 fn row_avx512(win: &[&[f32]], x: &[f32], eps: f32, out: &mut [f32]) {
-    row_body(win, x, eps, out)
+    row_body::<true>(win, x, eps, out)
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 fn row_avx2(win: &[&[f32]], x: &[f32], eps: f32, out: &mut [f32]) {
-    row_body(win, x, eps, out)
+    row_body::<true>(win, x, eps, out)
 }
 
 fn row(win: &[&[f32]], x: &[f32], eps: f32, out: &mut [f32], level: SimdLevel) {
@@ -101,7 +132,7 @@ fn row(win: &[&[f32]], x: &[f32], eps: f32, out: &mut [f32], level: SimdLevel) {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
         SimdLevel::Avx2 => unsafe { row_avx2(win, x, eps, out) },
-        _ => row_body(win, x, eps, out),
+        _ => row_body::<false>(win, x, eps, out),
     }
 }
 
@@ -162,8 +193,8 @@ mod tests {
 
     #[test]
     fn every_level_gives_the_written_out_cell() {
-        // Widths below, at and above one tile and the vector widths, odd ones included.
-        for (n_ref, n_query, qw) in [(1, 3, 2), (37, 9, 4), (513, 30, 21), (1100, 5, 100)] {
+        // Widths below and above one strip of LANES, with and without a remainder.
+        for (n_ref, n_query, qw) in [(1, 3, 2), (37, 9, 4), (47, 30, 21), (1100, 5, 100)] {
             let m: Vec<f32> = (0..n_ref * n_query)
                 .map(|k| ((k * 7919) % 1009) as f32 / 97.0 - 3.0)
                 .collect();
