@@ -36,6 +36,7 @@ __all__ = [
     "difference_matrix",
     "velocities",
     "normalise_neighbourhood",
+    "normalise_queries",
     "trajectory_offsets",
     "anchor_scores",
     "search",
@@ -407,12 +408,34 @@ def normalise_neighbourhood(Dmat, r_window, mode, eps=1e-6):
     return out
 
 
+def normalise_queries(DD, q_window, eps=1e-6):
+    """Normalisation across queries (docs section 3b), after :func:`normalise_neighbourhood`.
+
+    For reference ``i`` and query ``j`` the window is the columns ``a = max(0, j-h) ..
+    b = min(M-1, j+h)`` inclusive of row ``i``, ``h = q_window // 2``:
+    ``out = (DD[i,j] - mean) / (std + eps)``, population std, two-pass float64; a window
+    whose values are all equal gives exactly 0. Returns float64 ``[N, M]``.
+    """
+    D = np.asarray(DD, dtype=np.float64)
+    N, M = D.shape
+    h = int(q_window) // 2
+    out = np.zeros((N, M), dtype=np.float64)
+    for i in range(N):
+        for j in range(M):
+            window = [float(D[i, c]) for c in range(max(0, j - h), min(M - 1, j + h) + 1)]
+            if all(w == window[0] for w in window):
+                continue
+            mean, ssd = _mean_and_sq_dev(window)
+            out[i, j] = (D[i, j] - mean) / (math.sqrt(ssd / len(window)) + eps)
+    return out
+
+
 # --------------------------------------------------------------------------------------
 # 4. sequence search and 5. match selection
 # --------------------------------------------------------------------------------------
 
 
-def anchor_scores(DD, mode, ds, velocities, j, score="mean"):
+def anchor_scores(DD, mode, ds, velocities, j, score="mean", ds_min=0):
     """Best score per anchor for one query (the inner part of :func:`search`).
 
     Parameters
@@ -424,6 +447,9 @@ def anchor_scores(DD, mode, ds, velocities, j, score="mean"):
     velocities : sequence of floats, searched in this order
     j : int, the query
     score : "mean" or "sum" of the ``L`` visited cells (float64, summed in ``k`` order)
+    ds_min : trailing mode: a query with only ``j + 1 < ds`` frames so far uses the cells
+        ``k`` with ``j + t_k >= 0`` when there are ``L' >= ds_min`` of them, scored
+        ``sum / sqrt(L' ds)`` (mean score); ``0`` = whole sequences only
 
     Returns
     -------
@@ -451,18 +477,24 @@ def anchor_scores(DD, mode, ds, velocities, j, score="mean"):
     offsets = [trajectory_offsets(mode, ds, v) for v in velocities]
     for a in range(N):
         for v, (t, o) in zip(velocities, offsets, strict=True):
-            L = len(t)
-            valid = all(0 <= j + t[k] < M and 0 <= a + o[k] < N for k in range(L))
+            ks = list(range(len(t)))
+            divisor = float(len(t))
+            have = [k for k in ks if j + t[k] >= 0]
+            if mode == "trailing" and ds_min and len(have) < len(ks):
+                if len(have) < ds_min:
+                    continue
+                ks, divisor = have, math.sqrt(len(have) * len(t))
+            valid = all(0 <= j + t[k] < M and 0 <= a + o[k] < N for k in ks)
             if not valid:
                 continue
             any_valid = True
             total = 0.0
-            for k in range(L):
+            for k in ks:
                 cell = float(DD[a + o[k], j + t[k]])
                 if math.isnan(cell):
                     cell = math.inf
                 total = total + cell
-            s = total / L if score == "mean" else total
+            s = total / divisor if score == "mean" else total
             if s < best[a]:  # strict: the first velocity wins ties
                 best[a] = s
                 best_v[a] = v
@@ -480,7 +512,7 @@ def _score_floor(mode, score, r_window, L):
     return -L * math.sqrt(2 * h)
 
 
-def search(DD, mode, ds, velocities, r_window, score="mean"):
+def search(DD, mode, ds, velocities, r_window, score="mean", ds_min=0, floor=None):
     """Brute-force sequence search and match selection (docs sections 4 and 5).
 
     Parameters
@@ -492,6 +524,9 @@ def search(DD, mode, ds, velocities, r_window, score="mean"):
     velocities : sequence of floats (e.g. from :func:`velocities`), in search order
     r_window : int, exclusion half-width ``h = r_window // 2`` for the second best
     score : "mean" (paper) or "sum" (openseqslam)
+    ds_min : see :func:`anchor_scores`
+    floor : the ratio's floor when not the one of ``r_window`` (e.g. ``-sqrt(2 (q_window // 2))``
+        after :func:`normalise_queries`)
 
     Returns
     -------
@@ -526,7 +561,7 @@ def search(DD, mode, ds, velocities, r_window, score="mean"):
     h = int(r_window) // 2
     ds_eff = _force_even(ds) if mode == "openseqslam" else int(ds)
     L = ds_eff + 1 if mode == "openseqslam" else ds_eff
-    floor = _score_floor(mode, score, r_window, L)
+    floor = _score_floor(mode, score, r_window, L) if floor is None else floor
 
     ref_idx = np.full(M, -1, dtype=np.int64)
     vel = np.full(M, np.nan, dtype=np.float32)
@@ -534,7 +569,7 @@ def search(DD, mode, ds, velocities, r_window, score="mean"):
     ratio = np.full(M, np.nan, dtype=np.float32)
 
     for j in range(M):
-        best, best_v, any_valid = anchor_scores(DD, mode, ds, velocities, j, score)
+        best, best_v, any_valid = anchor_scores(DD, mode, ds, velocities, j, score, ds_min)
         if not any_valid:
             continue
         a_star = -1

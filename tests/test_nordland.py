@@ -64,3 +64,17 @@ def test_stages_against_the_oracle_on_real_frames(nordland):
     got = s.search(DD, p)
     want = oracle.search(DD.astype(np.float64), "trailing", 10, s.trajectories(p)["velocities"], 10)
     np.testing.assert_array_equal(got.reference_index, want["reference_index"])
+
+
+def test_robust_preset_accuracy(nordland):
+    """docs/results/robust.md: AUC 0.858 and recall@1 0.86 (paper preset: 0.703, 0.711),
+    +-2 frames, every query, the score swept; asserted with a margin."""
+    from seqslam_rs.evaluate import evaluate
+
+    summer, winter = nordland
+    r = s.match(summer, winter, "robust")
+    e = evaluate(r, aligned(len(summer), len(winter)), tolerance=2, large_error=2,
+                 position="centre")
+    assert e.auc > 0.84, e.auc
+    assert e.accept_all.recall > 0.84, e.accept_all.recall
+    assert (r.reference_index[:7] == -1).all() and (r.reference_index[7:] >= 0).all()

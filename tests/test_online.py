@@ -42,6 +42,21 @@ def test_localise_equals_batch_trailing(dtype):
     assert [m.query for m in out[7:]] == list(range(7, 60))
 
 
+def test_localise_with_shortened_sequences_equals_batch():
+    """ds_min online: the first frames are matched along the frames seen so far, with the
+    bits of the offline search (the robust preset without its offline-only q_window)."""
+    ref = _route(80)
+    qry = _noisy(ref[10:70])
+    p = Params.preset("robust", q_window=0, ds=8, ds_min=3)
+    batch = s.match(ref, qry, params=p)
+    out = Localizer(map=Map.from_frames(ref, p)).extend(qry)
+    assert all(m is None for m in out[:2]) and all(m is not None for m in out[2:])
+    np.testing.assert_array_equal(_indices(out), batch.reference_index)
+    np.testing.assert_array_equal([m.score for m in out[2:]], batch.score[2:])
+    np.testing.assert_array_equal([m.ratio for m in out[2:]], batch.ratio[2:])
+    assert (_indices(out)[2:] == np.arange(12, 70)).mean() > 0.9
+
+
 def test_slam_over_reference_then_query_finds_the_reference():
     ref = _route(120, seed=5)
     qry = _noisy(ref[:100], seed=6)

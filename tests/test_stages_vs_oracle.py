@@ -10,6 +10,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 import seqslam_rs as s
+from seqslam_rs import _core
 
 LEVELS = s.simd_levels()
 SETTINGS = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -263,3 +264,108 @@ def test_normalise_neighbourhood_vector_bodies_at_every_level(n, r):
     for lv, g in got.items():
         np.testing.assert_allclose(g, want, rtol=1e-4, atol=2e-4, err_msg=lv)
         np.testing.assert_array_equal(g, got[LEVELS[0]], err_msg=lv)
+
+
+# ---------------------------------------------------------------------------------------
+# The robust preset's components (docs/algorithm.md, sections 3b and 4)
+# ---------------------------------------------------------------------------------------
+
+
+@SETTINGS
+@given(n=st.integers(1, 40), m=st.integers(1, 40), q=st.integers(1, 25), alphabet=st.integers(2, 50),
+       seed=st.integers(0, 2**32 - 1), f64=st.booleans())
+def test_normalise_queries(n, m, q, alphabet, seed, f64):
+    rng = np.random.default_rng(seed)
+    # A small alphabet makes constant windows (std exactly 0) common.
+    D = (rng.integers(0, alphabet, (n, m)) / 7.0 - 2).astype(np.float64 if f64 else np.float32)
+    want = oracle.normalise_queries(D.astype(np.float32).astype(np.float64), q)
+    got = {lv: s.normalise_queries(D, q_window=q, simd=lv) for lv in LEVELS}
+    for lv, g in got.items():
+        assert g.shape == (n, m) and g.dtype == np.float32
+        np.testing.assert_allclose(g, want, rtol=1e-5, atol=1e-5, err_msg=lv)
+        np.testing.assert_array_equal(g, got[LEVELS[0]], err_msg=lv)
+
+
+@pytest.mark.parametrize("n", [1, 15, 16, 17, 33, 300])
+@pytest.mark.parametrize("q", [1, 2, 20, 41])
+def test_normalise_queries_vector_bodies_at_every_level(n, q):
+    # Strips of 16 reference columns with the remainder column by column.
+    rng = np.random.default_rng(n + q)
+    D = (rng.random((n, 50)) * 3 + 100).astype(np.float32)
+    want = oracle.normalise_queries(D.astype(np.float64), q)
+    got = {lv: s.normalise_queries(D, q_window=q, simd=lv) for lv in LEVELS}
+    for lv, g in got.items():
+        np.testing.assert_allclose(g, want, rtol=1e-4, atol=2e-4, err_msg=lv)
+        np.testing.assert_array_equal(g, got[LEVELS[0]], err_msg=lv)
+
+
+@SETTINGS
+@given(n=st.integers(1, 40), m=st.integers(2, 30), ds=st.integers(2, 8), ds_min=st.integers(1, 8),
+       vmin=st.sampled_from([0.5, 0.8, 1.0]), span=st.sampled_from([0.0, 0.2, 0.4]),
+       seed=st.integers(0, 2**32 - 1))
+def test_search_with_shortened_sequences(n, m, ds, ds_min, vmin, span, seed):
+    ds_min = min(ds_min, ds)
+    rng = np.random.default_rng(seed)
+    DD = (rng.random((n, m)) * 4 - 2).astype(np.float32)
+    p = s.Params(ds=ds, ds_min=ds_min, vmin=vmin, vmax=vmin + span, vstep=0.1)
+    vs = s.trajectories(p)["velocities"]
+    try:
+        want = oracle.search(DD.astype(np.float64), "trailing", ds, vs, p.r_window, "mean", ds_min)
+    except ValueError:
+        want = None
+    for level in LEVELS:
+        try:
+            got = s.search(DD, p, simd=level)
+        except ValueError as e:
+            assert "query" in str(e) or "reference" in str(e)
+            continue
+        assert want is not None
+        np.testing.assert_array_equal(got.reference_index, want["reference_index"])
+        valid = want["reference_index"] >= 0
+        np.testing.assert_allclose(got.score[valid], want["score"][valid], rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(got.velocity[valid], want["velocity"][valid], rtol=1e-6)
+        floor = oracle._score_floor("trailing", "mean", p.r_window, ds)
+        _assert_ratio_close(got.ratio[valid], want["ratio"][valid], want["score"][valid], floor)
+        # The first queries have a match exactly when ds_min of their frames exist.
+        short = np.arange(m) < ds - 1
+        assert not (valid & short & (np.arange(m) + 1 < ds_min)).any()
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(12, 40), m=st.integers(12, 40), seed=st.integers(0, 2**32 - 1),
+       q=st.sampled_from([2, 7, 20]), ds=st.integers(3, 10),
+       budget=st.sampled_from([None, 1, 3]))
+def test_robust_pipeline_matches_the_chained_oracles(n, m, seed, q, ds, budget):
+    """The blocked pipeline with both components, in blocks as small as one query (halo rows
+    of the query window on both sides) and whole: the chained oracles, and the same bits."""
+    rng = np.random.default_rng(seed)
+    ref = rng.integers(0, 256, (n, 16, 24), dtype=np.uint8)
+    qry = np.clip(ref[rng.integers(0, n, m)].astype(int) + rng.integers(-30, 30, (m, 16, 24)),
+                  0, 255).astype(np.uint8)
+    p = s.Params.preset("robust", ds=ds, ds_min=(ds + 1) // 2, q_window=q, n_threads=2)
+    whole = s.match(ref, qry, params=p, keep_matrices=True)
+    rt = oracle.patch_normalise(ref, 8, "paper", "uint8")
+    qt = oracle.patch_normalise(qry, 8, "paper", "uint8")
+    D = oracle.difference_matrix(rt.astype(np.float64), qt.astype(np.float64), 16.0 * rt.shape[1])
+    DD = oracle.normalise_queries(oracle.normalise_neighbourhood(D, p.r_window, "paper"), q)
+    np.testing.assert_allclose(whole.normalised, DD, rtol=1e-4, atol=1e-4)
+    vs = s.trajectories(p)["velocities"]
+    want = oracle.search(whole.normalised.astype(np.float64), "trailing", ds, vs, p.r_window,
+                         "mean", p.ds_min, floor=-np.sqrt(2 * (q // 2)))
+    np.testing.assert_array_equal(whole.reference_index, want["reference_index"])
+    valid = want["reference_index"] >= 0
+    _assert_ratio_close(whole.ratio[valid], want["ratio"][valid], want["score"][valid],
+                        -np.sqrt(2 * (q // 2)))
+    if budget is not None:
+        # The documented working set (docs/algorithm.md, section 6) for `budget` queries per
+        # block: the filled rows with the query window's halo, the searched rows, per thread.
+        searched, w = budget + ds - 1, n
+        bytes_ = 4 * (searched + 2 * (q // 2)) * w + 4 * searched * w + 2 * (4 * w + 8 * n)
+        lay = _core.job_layout(p.to_core(), n, m, 0, m, 0, n, bytes_, 2)
+        assert lay["across"] == q // 2 and lay["block"] == min(budget, m)
+        if budget == 1:
+            with pytest.raises(ValueError, match=f"max_memory: expected at least {bytes_} bytes"):
+                s.match(ref, qry, params=p, max_memory=bytes_ - 1)
+        blocked = s.match(ref, qry, params=p, max_memory=bytes_)
+        for f in ("reference_index", "velocity", "score", "ratio", "matched"):
+            np.testing.assert_array_equal(getattr(blocked, f), getattr(whole, f), err_msg=f)

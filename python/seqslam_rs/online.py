@@ -36,8 +36,17 @@ _TEMPLATE_FIELDS = ("patch_size", "patch_mode", "template_dtype")
 
 def check_online(params: Params) -> None:
     """Raises ``ValueError`` unless ``params`` can run online: the causal combination
-    ``window="trailing"`` with ``enhance="paper"`` (a map learned for other parameters could
-    never be localised against)."""
+    ``window="trailing"`` with ``enhance="paper"`` and no normalisation across queries (a
+    map learned for other parameters could never be localised against). ``ds_min`` runs
+    online as offline: the first frames of a stream are matched along the shorter
+    sequences they have."""
+    if params.q_window:
+        raise ValueError(
+            f"q_window: expected 0 for online localisation, got {params.q_window}: its window "
+            f"reaches {params.q_window // 2} frames after each query, which have not arrived "
+            f"when the query is matched (the robust preset online: "
+            f"Params.preset('robust', q_window=0))"
+        )
     if params.window != "trailing":
         raise ValueError(f"window: expected 'trailing' for online localisation, got {params.window!r}")
     if params.enhance != "paper":
@@ -301,7 +310,8 @@ class Localizer:
     def step(self, frame: np.ndarray, velocity_hint: float | None = None) -> Match | None:
         """Processes one frame: a grey uint8 image ``[H, W]`` of the map's size, or a
         template ``[D]``. ``velocity_hint`` (odometry: map frames travelled per stream frame)
-        narrows the velocities searched. Returns ``None`` until ``ds`` frames have been seen.
+        narrows the velocities searched. Returns ``None`` until ``ds`` frames (``ds_min``
+        when it is set) have been seen.
 
         Raises ``RuntimeError`` if another thread is in ``step`` of the same Localizer (a
         stream is sequential: use one Localizer per thread, or a lock around it)."""

@@ -245,6 +245,12 @@ PRESETS: dict[str, Params] = {
         criterion="ratio",
         threshold=0.9,
     ),
+    # Beyond the paper, chosen by measurement on every shared dataset (docs/results/robust.md):
+    # the paper's pipeline plus the normalisation across queries (21 queries), sequences of
+    # 15 frames, shortened to at least 8 at the start of the query traverse. Offline only
+    # (q_window reaches 10 frames after each query). s_m = -0.96 is calibrated as the
+    # paper's: precision 0.95 (recall 0.84) on Nordland summer->winter.
+    "robust": Params(q_window=20, ds=15, ds_min=8, threshold=-0.96),
 }
 
 

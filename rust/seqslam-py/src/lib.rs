@@ -1185,6 +1185,7 @@ mod _core {
         d.set_item("before", l.before)?;
         d.set_item("after", l.after)?;
         d.set_item("block", l.block)?;
+        d.set_item("across", l.across)?;
         Ok(d)
     }
 
