@@ -284,7 +284,8 @@ def test_centre_error_and_offset(preset):
 def test_sequence_scores_agree_with_the_core_search():
     rng = np.random.default_rng(5)
     d = rng.normal(size=(50, 40)).astype(np.float32)
-    for p in (Params(), Params(window="centred", ds=7), Params.preset("openseqslam")):
+    for p in (Params(), Params(window="centred", ds=7), Params.preset("openseqslam"),
+              Params(ds=9, ds_min=3), Params.preset("robust")):
         sc = ev.sequence_scores(d, p)
         r = s.search(d, p)
         rep = s.trajectories(p)["report_offset"]

@@ -852,7 +852,8 @@ def sequence_scores(normalised: np.ndarray, params: Params | None = None) -> np.
     """The best trajectory score of every anchor, float32 ``[N, M]`` (rows = anchor
     reference ``a``, columns = query ``j``; ``+inf`` where no trajectory is valid), computed
     in numpy from the normalised matrix exactly as ``docs/algorithm.md`` section 4 defines
-    it: ``min`` over velocities of the ``mean`` (or ``sum``) of the visited cells. For each
+    it: ``min`` over velocities of the ``mean`` (or ``sum``) of the visited cells (with
+    ``ds_min``, of the shortened sequences of the first queries too). For each
     query its column minimum and argmin are :func:`seqslam_rs.search`'s ``score`` and
     anchor (``reference_index - report_offset``).
     """
@@ -881,6 +882,16 @@ def sequence_scores(normalised: np.ndarray, params: Params | None = None) -> np.
         if p.score == "mean":
             acc /= np.float32(length)
         np.minimum(best, acc, out=best)
+    # ds_min: the first queries along the L' >= ds_min frames they have, sum / sqrt(L' ds).
+    for j in range(int(t["min_len"]) - 1, min(m, length - 1)):
+        ks = range(length - 1 - j, length)
+        div = np.float32(np.sqrt(len(ks) * length))
+        for roff in roffs:
+            col = np.zeros(n, dtype=np.float32)
+            for k in ks:
+                r0 = pr + int(roff[k])
+                col += pad[r0 : r0 + n, pq + j + int(qoff[k])]
+            np.minimum(best[:, j], col / div, out=best[:, j])
     return best
 
 
