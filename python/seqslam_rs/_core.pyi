@@ -18,6 +18,7 @@ __all__ = [
     "normalised_min_job",
     "run_job",
     "normalise_neighbourhood",
+    "normalise_queries",
     "patch_normalise",
     "search",
     "simd_levels",
@@ -36,6 +37,9 @@ def difference_matrix(
 ) -> np.ndarray: ...
 def normalise_neighbourhood(
     matrix: np.ndarray, r_window: int, mode: str, eps: float, simd: str, n_threads: int
+) -> np.ndarray: ...
+def normalise_queries(
+    matrix: np.ndarray, q_window: int, eps: float, simd: str, n_threads: int
 ) -> np.ndarray: ...
 def search(
     matrix: np.ndarray, params: dict[str, Any], simd: str, n_threads: int
