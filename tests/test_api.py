@@ -55,8 +55,8 @@ def test_presets_and_overrides():
 
 def test_robust_preset_and_its_components():
     p = Params.preset("robust")
-    assert (p.q_window, p.ds, p.ds_min, p.window, p.enhance) == (20, 15, 8, "trailing", "paper")
-    assert s.trajectories(p)["min_len"] == 8
+    assert (p.q_window, p.ds, p.ds_min, p.window, p.enhance) == (20, 20, 10, "trailing", "paper")
+    assert s.trajectories(p)["min_len"] == 10
     assert s.trajectories(Params())["min_len"] == 10  # ds_min = 0: whole sequences only
     # Each component alone is a documented parameter; bad combinations name the field.
     with pytest.raises(ValueError, match="^q_window: expected 0 with enhance='openseqslam'"):
@@ -75,12 +75,13 @@ def test_robust_preset_and_its_components():
     # The first queries get a match along the frames they have (at least ds_min).
     ref = _route(60)
     r = match(ref, ref, params=p)
-    assert (r.reference_index[:7] == -1).all() and (r.reference_index[7:] >= 0).all()
+    assert (r.reference_index[:9] == -1).all() and (r.reference_index[9:] >= 0).all()
 
 
 @pytest.mark.parametrize(
     "field, value",
-    [("ds", 1), ("ds", 2.5), ("q_window", -1), ("ds_min", -1), ("ds_min", 1.5), ("vmin", 0.0), ("vmax", 0.5), ("vstep", 0.0), ("vstep", -1.0),
+    [("ds", 1), ("ds", 2.5), ("q_window", -1), ("ds_min", -1), ("ds_min", 1.5),
+     ("vmin", 0.0), ("vmax", 0.5), ("vstep", 0.0), ("vstep", -1.0),
      ("r_window", 0), ("n_threads", 0), ("patch_size", 0), ("window", "middle"),
      ("threshold", float("nan")), ("simd", "sse9"), ("ds", True)],
 )

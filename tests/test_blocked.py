@@ -29,16 +29,22 @@ def assert_same_bits(a: s.MatchResult, b: s.MatchResult) -> None:
 
 
 def budget_for(p: s.Params, n: int, m: int, rows: int, n_threads: int) -> int:
-    """The documented working set for ``rows`` queries per block: 4 (B + H) W + T (4 W + 8 A)."""
+    """The documented working set for ``rows`` queries per block: 4 (B + H + 2 Q) W
+    (+ 4 (B + H) W with the normalisation across queries, Q = q_window // 2) + T (4 W + 8 A)."""
     lay = _core.job_layout(p.to_core(), n, m, 0, m, 0, n, 1 << 62, n_threads)
     w = lay["c1"] - lay["c0"]
-    return 4 * (rows + lay["before"] + lay["after"]) * w + n_threads * (4 * w + 8 * n)
+    searched, q = rows + lay["before"] + lay["after"], lay["across"]
+    second = searched if q else 0
+    return 4 * (searched + 2 * q + second) * w + n_threads * (4 * w + 8 * n)
 
 
 def whole_stages(rt: np.ndarray, qt: np.ndarray, p: s.Params) -> s.MatchResult:
     """The in-memory path: the whole matrix through the stage functions."""
     D = s.difference_matrix(rt, qt, params=p)
-    return s.search(s.normalise_neighbourhood(D, params=p), params=p)
+    DD = s.normalise_neighbourhood(D, params=p)
+    if p.q_window:
+        DD = s.normalise_queries(DD, params=p)
+    return s.search(DD, params=p)
 
 
 PRESETS = {
@@ -47,6 +53,8 @@ PRESETS = {
     "paper-float32": dict(preset="paper", template_dtype="float32"),
     "openseqslam": dict(preset="openseqslam"),
     "openseqslam-trailing": dict(preset="openseqslam", window="trailing", score="mean"),
+    "robust": dict(preset="robust", ds_min=2),
+    "robust-q3": dict(preset="robust", q_window=3, ds_min=0),
 }
 
 
@@ -83,15 +91,17 @@ def test_every_block_size_gives_the_whole_bits(n, m, ds, kind, rows, threads, r_
     assert_same_bits(s.match_matrix(D64, params=p, max_memory=budget), want)
 
 
-@pytest.mark.parametrize("preset", ["paper", "openseqslam"])
+@pytest.mark.parametrize("preset", ["paper", "openseqslam", "robust"])
 def test_kept_matrices_equal_the_stages(preset):
     rng = np.random.default_rng(1)
     ref = rng.integers(0, 256, (90, 16, 32), dtype=np.uint8)
     qry = rng.integers(0, 256, (70, 16, 32), dtype=np.uint8)
-    p = s.Params.preset(preset, ds=8)
+    p = s.Params.preset(preset, ds=8, **({"ds_min": 4} if preset == "robust" else {}))
     rt, qt = s.patch_normalise(ref, p), s.patch_normalise(qry, p)
     D = s.difference_matrix(rt, qt, params=p)
     DD = s.normalise_neighbourhood(D, params=p)
+    if p.q_window:
+        DD = s.normalise_queries(DD, params=p)
     for budget in (None, budget_for(p, 90, 70, 3, p.n_threads or 2)):
         r = s.match_templates(rt, qt, params=p, keep_matrices=True, max_memory=budget)
         np.testing.assert_array_equal(r.difference, D)
@@ -113,8 +123,8 @@ def test_descriptor_blocks_equal_the_whole_matrix(metric):
 def test_nordland_blocks_equal_the_whole_matrix(nordland):
     summer, winter = nordland
     ref, qry = summer[:1500], winter[:1200]
-    for preset in ("paper", "openseqslam"):
-        p = s.Params.preset(preset, ds=10)
+    for preset in ("paper", "openseqslam", "robust"):
+        p = s.Params.preset(preset, ds=10, **({"ds_min": 5} if preset == "robust" else {}))
         rt, qt = s.patch_normalise(ref, p), s.patch_normalise(qry, p)
         want = whole_stages(rt, qt, p)
         for budget in ("1MiB", "3MiB", None):

@@ -85,9 +85,11 @@ def test_map_load_on_a_fifo_returns(tmp_path):
     _ends_with(proc, "ValueError", "regular file")
 
 
-def test_sigint_during_a_long_match_stops_within_half_a_second():
-    # The child measures the time from its own SIGINT to the KeyboardInterrupt.
-    proc = _child("""
+@pytest.mark.parametrize("preset", ["paper", "robust"])
+def test_sigint_during_a_long_match_stops_within_half_a_second(preset):
+    # The child measures the time from its own SIGINT to the KeyboardInterrupt (robust: the
+    # normalisation across queries of a block runs in steps too).
+    proc = _child(f"""
         import os, signal, threading, time
         import numpy as np
         from seqslam_rs import match
@@ -100,10 +102,10 @@ def test_sigint_during_a_long_match_stops_within_half_a_second():
             os.kill(os.getpid(), signal.SIGINT)
         threading.Thread(target=fire, daemon=True).start()
         try:
-            match(R, R, progress=False)
+            match(R, R, {preset!r}, progress=False)
             print("finished before the signal")
         except KeyboardInterrupt:
-            print(f"latency {time.perf_counter() - sent[0]:.3f}")
+            print(f"latency {{time.perf_counter() - sent[0]:.3f}}")
     """)
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = proc.stdout.strip()
@@ -373,6 +375,8 @@ def test_sigint_stops_every_long_stage_call_within_half_a_second():
             "search": lambda: _core.search(M, long_search, "auto", 2),
             "patch_normalise": lambda: _core.patch_normalise(F, 8, "paper", "uint8", 2),
             "match_matrix": lambda: s.match_matrix(M, r_window=999, progress=False),
+            "normalise_queries": lambda: _core.normalise_queries(M, 999, 1e-6, "auto", 2),
+            "match_matrix_q_window": lambda: s.match_matrix(M, q_window=999, progress=False),
         }
         for name, call in calls.items():
             sent = []
@@ -389,7 +393,7 @@ def test_sigint_stops_every_long_stage_call_within_half_a_second():
     """, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     lines = proc.stdout.splitlines()
-    assert len(lines) == 4, proc.stdout
+    assert len(lines) == 6, proc.stdout
     for line in lines:
         name, latency = line.split()
         assert latency != "finished", f"{name} finished before the signal: make it longer"

@@ -67,7 +67,7 @@ def test_stages_against_the_oracle_on_real_frames(nordland):
 
 
 def test_robust_preset_accuracy(nordland):
-    """docs/results/robust.md: AUC 0.858 and recall@1 0.86 (paper preset: 0.703, 0.711),
+    """docs/results/robust.md: AUC 0.896 and recall@1 0.898 (paper preset: 0.703, 0.711),
     +-2 frames, every query, the score swept; asserted with a margin."""
     from seqslam_rs.evaluate import evaluate
 
@@ -75,6 +75,6 @@ def test_robust_preset_accuracy(nordland):
     r = s.match(summer, winter, "robust")
     e = evaluate(r, aligned(len(summer), len(winter)), tolerance=2, large_error=2,
                  position="centre")
-    assert e.auc > 0.84, e.auc
-    assert e.accept_all.recall > 0.84, e.accept_all.recall
-    assert (r.reference_index[:7] == -1).all() and (r.reference_index[7:] >= 0).all()
+    assert e.auc > 0.88, e.auc
+    assert e.accept_all.recall > 0.88, e.accept_all.recall
+    assert (r.reference_index[:9] == -1).all() and (r.reference_index[9:] >= 0).all()

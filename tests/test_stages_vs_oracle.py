@@ -347,8 +347,14 @@ def test_robust_pipeline_matches_the_chained_oracles(n, m, seed, q, ds, budget):
     rt = oracle.patch_normalise(ref, 8, "paper", "uint8")
     qt = oracle.patch_normalise(qry, 8, "paper", "uint8")
     D = oracle.difference_matrix(rt.astype(np.float64), qt.astype(np.float64), 16.0 * rt.shape[1])
-    DD = oracle.normalise_queries(oracle.normalise_neighbourhood(D, p.r_window, "paper"), q)
-    np.testing.assert_allclose(whole.normalised, DD, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(whole.difference, D, rtol=1e-5, atol=1e-5)
+    DD = oracle.normalise_neighbourhood(D, p.r_window, "paper")
+    first = s.normalise_neighbourhood(whole.difference, params=p)
+    np.testing.assert_allclose(first, DD, rtol=1e-4, atol=1e-4)
+    # The second step divides by a std over as few as 2 q_window//2 + 1 values, which can
+    # magnify the float32 rounding of the first: compared on the core's first step.
+    np.testing.assert_allclose(whole.normalised, oracle.normalise_queries(first, q), rtol=1e-5,
+                               atol=1e-5)
     vs = s.trajectories(p)["velocities"]
     want = oracle.search(whole.normalised.astype(np.float64), "trailing", ds, vs, p.r_window,
                          "mean", p.ds_min, floor=-np.sqrt(2 * (q // 2)))

@@ -1,7 +1,7 @@
 #!/bin/sh
 # The selection of the robust preset (docs/results/robust.md): one `study compare` per shared
 # dataset over the same configurations, then the prototypes of the candidates that are not
-# parameters, then the summary page. Run from the repository root; the datasets are read from
+# parameters, the time benchmark, then the summary page. Run from the repository root; the datasets are read from
 # ../shared/datasets, the synthetic route is drawn by `seqslam-rs demo`.
 set -e
 D=../shared/datasets
@@ -13,8 +13,9 @@ S=${TMPDIR:-/tmp}/seqslam-robust-synthetic
 set -- --config paper --config "q_window 10=paper,q_window=10" \
     --config "q_window 20=paper,q_window=20" --config "ds_min 5=paper,ds_min=5" \
     --config "ds 15=paper,ds=15" --config "ds 15 ds_min 8=paper,ds=15,ds_min=8" \
+    --config "ds 20 ds_min 10=paper,ds=20,ds_min=10" \
     --config "r_window 20=paper,r_window=20" --config "P 4=paper,patch_size=4" \
-    --config robust --config "robust ds 20=robust,ds=20,ds_min=10"
+    --config robust --config "robust ds 15=robust,ds=15,ds_min=8"
 
 python -m seqslam_rs study compare --reference $N/summer --query $N/winter --out $R/robust-nordland \
     --tolerance 2 --large-error 5 --name "Nordland summer->winter" --no-progress "$@"
@@ -31,4 +32,5 @@ python -m seqslam_rs study compare --reference "$S/frames/reference" --query "$S
     --truth "$S/ground_truth.csv" --out $R/robust-synthetic --tolerance 2 --large-error 5 \
     --name "synthetic route (seqslam-rs demo, seed 0)" --no-progress "$@"
 python docs/results/robust_prototypes.py --out $R/robust-prototypes.json --synthetic "$S"
+python benches/robust.py
 python docs/results/robust_table.py

@@ -20,7 +20,8 @@ DATASETS = {
 #: The rule of the protocol: no component may lower any dataset's AUC by more than this.
 MAX_DROP = 0.02
 #: Single components on top of the paper preset (the others are combinations).
-SINGLE = ("q_window 10", "q_window 20", "ds_min 5", "ds 15", "ds 15 ds_min 8", "r_window 20", "P 4")
+SINGLE = ("q_window 10", "q_window 20", "ds_min 5", "ds 15", "ds 15 ds_min 8", "ds 20 ds_min 10",
+          "r_window 20", "P 4")
 
 
 def load() -> tuple[dict, dict, dict | None]:
@@ -40,6 +41,11 @@ def load() -> tuple[dict, dict, dict | None]:
     commands["prototypes"] = proto["command"]
     bench = ROOT / "benches" / "results" / "robust.json"
     return runs, commands, json.loads(bench.read_text()) if bench.is_file() else None
+
+
+def best_ratio(bench: dict, label: str) -> float:
+    """The best time of ``label`` over all the benchmark's rounds over the paper preset's."""
+    return min(rd[label] for rd in bench["rounds"]) / min(rd["paper"] for rd in bench["rounds"])
 
 
 def cell(run: dict) -> str:
@@ -74,8 +80,8 @@ def main() -> None:
         "`paper`.",
         "3. The preset combines admitted components only. Among the combinations measured, it "
         "is the one with the highest mean AUC whose every dataset is at least the `paper` "
-        "AUC and whose frames -> matches time stays within 1.5x the `paper` preset's with a "
-        "margin for this machine's noise (benchmark below).",
+        "AUC and whose frames -> matches time is at most 1.5x the `paper` preset's (best "
+        "time over every run of the benchmark below, ratio of the bests).",
         "4. The score threshold `s_m` is calibrated as the paper preset's was: precision 0.95 "
         "on Nordland (it does not change AUC, R@100P or R@1).",
         "",
@@ -117,6 +123,44 @@ def main() -> None:
             if "spec" in r:
                 spec[lab] = r["spec"]
     out += [f"- {lab}: `{s}`" for lab, s in spec.items()]
+    out += ["", "## Choice", ""]
+    admitted = [lab for lab in labels if lab in SINGLE or runs[names[0]][lab].get("prototype")]
+    worst = {lab: min((runs[n][lab]["evaluation"]["auc"] - paper[n], n) for n in names)
+             for lab in admitted}
+    ok = [lab for lab in admitted if worst[lab][0] >= -MAX_DROP]
+    out.append("Admitted alone: " + ", ".join(f"`{lab}`" for lab in ok) + ".")
+    out.append("")
+    out.append("Rejected: " + "; ".join(
+        f"`{lab}` ({worst[lab][1]} {worst[lab][0]:+.3f})" for lab in admitted if lab not in ok) + ".")
+    mean = {lab: sum(runs[n][lab]["evaluation"]["auc"] for n in names) / len(names)
+            for lab in ("paper", "robust", "robust ds 15")}
+    out += [
+        "",
+        "The preset `robust` = `q_window 20` + `ds 20 ds_min 10` (both admitted), with `s_m` "
+        f"calibrated as the paper's. Mean AUC over the five datasets: paper {mean['paper']:.3f}, "
+        f"robust {mean['robust']:.3f}, robust with `ds 15 ds_min 8` {mean['robust ds 15']:.3f}.",
+    ]
+    if bench is not None:
+        r, r15 = best_ratio(bench, "robust"), best_ratio(bench, "robust ds 15")
+        out.append(
+            "The time rule takes each configuration's best time over all rounds of the benchmark "
+            f"below against the paper preset's: robust {r:.2f}x, robust with `ds 15 ds_min 8` "
+            f"{r15:.2f}x.")
+        ok_time = [lab for lab in ("robust", "robust ds 15") if best_ratio(bench, lab) <= 1.5]
+        pick = max(ok_time, key=lambda lab: mean[lab]) if ok_time else None
+        out.append(f"The rule picks: `{pick}` (the preset is `robust`"
+                   + ("" if pick == "robust" else "; they differ: this run moved the ratios")
+                   + ").")
+    out += [
+        "",
+        "What each component computes: `docs/algorithm.md`, section 3b (`q_window`) and "
+        "section 4 (`ds_min`). Online: `ds_min` runs in the `Localizer` with the offline "
+        "bits; `q_window` cannot (its window reaches 10 frames after each query), so the "
+        "online form of the preset is `Params.preset(\"robust\", q_window=0)`.",
+        "",
+        "The match-browser pages (`pages/`) of these reports are not committed (about "
+        "300 MB for Nordland); `robust.sh` writes them.",
+    ]
     out += ["", "## Targets", ""]
     rob = {n: runs[n]["robust"]["evaluation"] for n in names}
     out += [
@@ -137,23 +181,33 @@ def main() -> None:
         + ("met." if all(rob[n]["auc"] >= paper[n] for n in names) else "missed."),
     ]
     if bench is not None:
+        r = best_ratio(bench, "robust")
+        out.append(f"- frames -> matches at most 1.5x the paper preset's time: {r:.2f}x on "
+                   f"Nordland, best of every run ({'met' if r <= 1.5 else 'missed'}; benchmark "
+                   "below, where single rounds show how much the shared machine moves it).")
+    out.append("- Online: `ds_min` yes (same bits as offline); `q_window` no, by construction "
+               "(it needs later frames).")
+    if bench is not None:
         out += [
             "",
             "## Time, frames -> matches (Nordland, 3576 x 3576 frames)",
             "",
-            f"`{bench['command']}`: best of {bench['repeats']} interleaved runs of "
+            f"`{bench['command']}`: per round, best of {bench['repeats']} interleaved runs of "
             "`seqslam_rs.match` in one process, "
-            f"{bench['threads']} threads, {bench['simd']}; ratios to `paper` in the same run.",
+            f"{bench['threads']} threads, {bench['simd']}; ratios to `paper` in the same round.",
             "",
-            "| configuration | seconds | ratio to paper |",
-            "|---|---|---|",
+            "| configuration | " + " | ".join(f"round {i + 1}" for i in range(len(bench["rounds"])))
+            + " | best over the rounds |",
+            "|---|" + "---|" * (len(bench["rounds"]) + 1),
         ]
-        base = bench["seconds"]["paper"]
-        for lab, secs in bench["seconds"].items():
-            out.append(f"| {lab} | {secs:.3f} | {secs / base:.2f}x |")
+        for lab in bench["rounds"][0]:
+            cells = [f"{rd[lab]:.3f} s ({rd[lab] / rd['paper']:.2f}x)" for rd in bench["rounds"]]
+            out.append(f"| {lab} | " + " | ".join(cells) + f" | {best_ratio(bench, lab):.2f}x |")
     out += ["", "## Commands", ""]
+    demo = "python -m seqslam_rs demo --out /tmp/seqslam-robust-synthetic --overwrite --quiet"
     for n, c in commands.items():
-        out += [f"{n}:", "", "```sh", c, "```", ""]
+        first = [demo] if n == "synthetic" else []  # the route's frames on disk first
+        out += [f"{n}:", "", "```sh", *first, c, "```", ""]
     (HERE / "robust.md").write_text("\n".join(out).rstrip() + "\n", encoding="utf-8")
 
 

@@ -247,10 +247,10 @@ PRESETS: dict[str, Params] = {
     ),
     # Beyond the paper, chosen by measurement on every shared dataset (docs/results/robust.md):
     # the paper's pipeline plus the normalisation across queries (21 queries), sequences of
-    # 15 frames, shortened to at least 8 at the start of the query traverse. Offline only
-    # (q_window reaches 10 frames after each query). s_m = -0.96 is calibrated as the
-    # paper's: precision 0.95 (recall 0.84) on Nordland summer->winter.
-    "robust": Params(q_window=20, ds=15, ds_min=8, threshold=-0.96),
+    # 20 frames, shortened to at least 10 at the start of the query traverse. Offline only
+    # (q_window reaches 10 frames after each query). s_m = -0.76 is calibrated as the
+    # paper's: precision 0.95 (recall 0.89) on Nordland summer->winter.
+    "robust": Params(q_window=20, ds=20, ds_min=10, threshold=-0.76),
 }
 
 

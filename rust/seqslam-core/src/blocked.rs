@@ -406,17 +406,23 @@ pub fn run_job(
                 g0: f0,
                 n_query,
             };
-            let out = &mut across[..(r1 - r0) * w];
-            across::normalise_rows(
-                rows,
-                r0,
-                l.n1 - l.n0,
-                params.q_window,
-                params.q_eps(),
-                out,
-                level,
-                n_threads,
-            );
+            // In steps of rows, with a check for an interruption between them.
+            let window = (params.q_window / 2 * 2 + 1).min(n_query);
+            let step = items_per_step(w * window, 1);
+            for s0 in (r0..r1).step_by(step) {
+                let s1 = (s0 + step).min(r1);
+                across::normalise_rows(
+                    rows,
+                    s0,
+                    l.n1 - l.n0,
+                    params.q_window,
+                    params.q_eps(),
+                    &mut across[(s0 - r0) * w..(s1 - r0) * w],
+                    level,
+                    n_threads,
+                );
+                progress(b0 - job.q0, n_jobs)?;
+            }
             &across[..]
         } else {
             &buf[..]
