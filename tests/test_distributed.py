@@ -57,6 +57,7 @@ def _route(n: int, m: int, seed: int, shape=(32, 64)):
 @pytest.mark.parametrize("preset, extra", [
     ("paper", {}), ("paper", {"window": "centred", "ds": 7}), ("paper", {"template_dtype": "float32"}),
     ("openseqslam", {}), ("openseqslam", {"r_exclude": 30}),
+    ("robust", {}), ("robust", {"q_window": 5, "ds": 6, "ds_min": 2}),
 ])  # fmt: skip
 @pytest.mark.parametrize("shards, block", [(1, None), (1, 23), (3, 41), (5, 9)])
 def test_equal_to_match_on_random_routes(client, preset, extra, shards, block):
@@ -70,7 +71,7 @@ def test_equal_to_match_on_random_routes(client, preset, extra, shards, block):
 def test_equal_to_match_on_nordland(client, nordland):
     summer, winter = nordland
     ref, qry = summer[:2000], winter[:1500]
-    for preset in ("paper", "openseqslam"):
+    for preset in ("paper", "openseqslam", "robust"):
         want = s.match(ref, qry, preset)
         for shards in (1, 2):
             got = sd.match(ref, qry, preset, client=client, shards=shards, max_memory="8MiB", progress=False)

@@ -379,3 +379,15 @@ def test_nordland_summer_winter(nordland):
     assert e.recall_at_k[1] == pytest.approx(e.accept_all.recall)
     assert 0.5 < e.auc < e.max_achievable_recall
     assert e.recall_at_100p.precision == 1.0 and e.recall_at_100p.recall > 0.3
+
+
+def test_centre_of_a_shortened_sequence_is_the_centre_of_its_visited_cells():
+    # ds_min: query j < ds - 1 visits queries 0 .. j; its centre pair lies among them.
+    rng = np.random.default_rng(2)
+    ref = rng.integers(0, 256, (60, 16, 32), dtype=np.uint8)
+    p = Params.preset("robust", ds=12, ds_min=3)
+    r = s.match(ref, ref, params=p)
+    err = ev.localisation_error(r, G.aligned(60, 60), position="centre")
+    assert (r.reference_index[2:] >= 0).all()
+    np.testing.assert_array_equal(err[2:], 0.0)
+    assert np.isnan(err[:2]).all()

@@ -312,7 +312,7 @@ def match(
     layouts = [
         _core.job_layout(core, n_ref, n_query, 0, n_query, a0, a1, budget, n_threads) for a0, a1 in parts
     ]
-    halo = layouts[0]["before"] + layouts[0]["after"]
+    halo = layouts[0]["before"] + layouts[0]["after"] + 2 * layouts[0]["across"]
     ref_t = patch_normalise(ref_frames, p)
     with _client(client, workers, timeout) as c:
         if progress and getattr(c, "dashboard_link", None):
@@ -376,7 +376,9 @@ def _run(
     futures.extend(refs)
     if not single:
         c.replicate(refs, n=2)
-    before, after = layouts[0]["before"], layouts[0]["after"]
+    # The rows a task fills: its sequences' halo and the windows of q_window beyond it.
+    before = layouts[0]["before"] + layouts[0]["across"]
+    after = layouts[0]["after"] + layouts[0]["across"]
 
     def window(q0: int, q1: int, halo: bool) -> tuple[tuple[int, int], Any]:
         w0, w1 = (max(0, q0 - before), min(n_query, q1 + after)) if halo else (q0, q1)

@@ -241,9 +241,14 @@ def _centre_pairs(result: MatchResult) -> list[tuple[np.ndarray, np.ndarray]]:
     vi = np.argmin(np.abs(v[:, None] - vel[None, :]), axis=1)
     anchor = idx - rep
     length = qoff.shape[0]
+    # ds_min: a shortened sequence at the start visits only its last L' = j + 1 cells; its
+    # centre is theirs.
+    j = np.arange(m, dtype=np.int64)
+    visited = np.where(valid & (j + qoff[0] < 0), np.minimum(j + 1, length), length)
+    first = length - visited
     out = []
-    for k in sorted({(length - 1) // 2, length // 2}):
-        qk = np.arange(m, dtype=np.int64) + qoff[k]
+    for k in np.unique([first + (visited - 1) // 2, first + visited // 2], axis=0):
+        qk = j + qoff[k]
         rk = anchor + roff[vi, k]
         out.append((np.where(valid, qk, -1), np.where(valid, rk, -1)))
     return out
