@@ -63,4 +63,6 @@ python -m seqslam_rs study compare --reference $C/ref --query $C/query --truth $
     --out $R/compare-corridor --size 64x48 --large-error 2 --name "Corridor" \
     --config paper --config openseqslam --config "P 4=paper,patch_size=4" \
     --config "R_window 40=paper,r_window=40"
+# The robust preset's selection on every shared dataset (docs/results/robust.md)
+sh docs/results/robust.sh
 python docs/results/make_index.py

@@ -93,7 +93,8 @@ fn strip<const S: usize, const FMA: bool>(
             mean[k] += v[k] as f64;
         }
     }
-    // Divisions, not products with 1/n: a constant window's mean is its value.
+    // The correctly rounded quotient: a constant window's mean is exactly its value (its
+    // float64 sum is exact), so it gives exactly 0.
     for m in mean.iter_mut() {
         *m = div_n::<FMA>(*m, n, inv);
     }
