@@ -780,6 +780,33 @@ mod tests {
     }
 
     #[test]
+    fn shortened_sequences_are_the_tails_of_the_whole_ones() {
+        let t = Trajectories::new(Window::Trailing, 6, 0.8, 1.2, 0.1, 1.0).unwrap();
+        assert!(t.for_query(2, 50).is_none()); // min_len = ds: whole sequences only
+        let t = t.with_min_len(3).unwrap();
+        assert!(t.for_query(1, 50).is_none());
+        let s = t.for_query(2, 50).unwrap();
+        assert_eq!(s.query_offsets, vec![-2, -1, 0]);
+        assert_eq!(s.ref_offsets[4], t.ref_offsets[4][3..].to_vec());
+        assert_eq!(s.mean_divisor, (18.0f64).sqrt() as f32);
+        let whole = t.for_query(5, 50).unwrap();
+        assert!(matches!(whole, Cow::Borrowed(_)) && whole.mean_divisor == 6.0);
+        // Only the trailing window can be shortened, and only to 1 ..= ds frames.
+        let c = Trajectories::new(Window::Centred, 6, 0.8, 1.2, 0.1, 1.0).unwrap();
+        assert_eq!(
+            c.clone()
+                .with_min_len(3)
+                .unwrap_err()
+                .to_string()
+                .split(':')
+                .next(),
+            Some("ds_min")
+        );
+        assert!(c.with_min_len(6).is_ok());
+        assert!(t.clone().with_min_len(0).is_err() && t.with_min_len(7).is_err());
+    }
+
+    #[test]
     fn finds_a_diagonal_in_every_window_and_level() {
         // From 77 references on, every velocity has >= 64 anchors: the vector chunk
         // kernels run, with a scalar remainder.
