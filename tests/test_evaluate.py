@@ -284,7 +284,8 @@ def test_centre_error_and_offset(preset):
 def test_sequence_scores_agree_with_the_core_search():
     rng = np.random.default_rng(5)
     d = rng.normal(size=(50, 40)).astype(np.float32)
-    for p in (Params(), Params(window="centred", ds=7), Params.preset("openseqslam")):
+    for p in (Params(), Params(window="centred", ds=7), Params.preset("openseqslam"),
+              Params(ds=9, ds_min=3), Params.preset("robust")):
         sc = ev.sequence_scores(d, p)
         r = s.search(d, p)
         rep = s.trajectories(p)["report_offset"]
@@ -412,3 +413,15 @@ def test_large_errors_in_metres():
     assert metres.n_accepted == 6 and metres.max_error_m == 0.0
     with pytest.raises(ValueError, match="large_error_m needs errors_m"):
         ev.max_recall_without_large_errors(vals, err, 10, 1.0, large_error_m=50.0)
+
+
+def test_centre_of_a_shortened_sequence_is_the_centre_of_its_visited_cells():
+    # ds_min: query j < ds - 1 visits queries 0 .. j; its centre pair lies among them.
+    rng = np.random.default_rng(2)
+    ref = rng.integers(0, 256, (60, 16, 32), dtype=np.uint8)
+    p = Params.preset("robust", ds=12, ds_min=3)
+    r = s.match(ref, ref, params=p)
+    err = ev.localisation_error(r, G.aligned(60, 60), position="centre")
+    assert (r.reference_index[2:] >= 0).all()
+    np.testing.assert_array_equal(err[2:], 0.0)
+    assert np.isnan(err[:2]).all()

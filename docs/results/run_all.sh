@@ -66,4 +66,6 @@ python -m seqslam_rs study compare $C/ref $C/query --gt $C/ground_truth.csv \
     --out $R/compare-corridor --size 64x48 --tolerance 0 --large-error 2 --name "Corridor" \
     --variant paper --variant openseqslam --variant "P 4=paper,patch_size=4" \
     --variant "R_window 40=paper,r_window=40"
+# The robust preset's selection on every shared dataset (docs/results/robust.md)
+sh docs/results/robust.sh
 python docs/results/make_index.py
