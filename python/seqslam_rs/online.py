@@ -5,7 +5,9 @@ SAD row, SIMD), its difference vector is neighbourhood-normalised, and the ``ds`
 recent vectors are searched for a coherent sequence (the paper's trailing window). Work
 per frame is O(map size); nothing is recomputed. A query traverse streamed through
 ``mode="localise"`` gives exactly the matches of batch :func:`seqslam_rs.match` with
-``window="trailing"`` and the same parameters.
+``window="trailing"`` and the same parameters. With ``tracking=True`` a frame after a
+confident match searches only near where the stream can be now (O(window), see
+:class:`Localizer`).
 
 Indices: ``Match.query`` counts frames of the stream from 0; ``Match.reference_index`` is a
 0-based template index of the map.
@@ -202,6 +204,16 @@ class Localizer:
         r_recent: templates excluded in slam mode (default ``2 * ds``).
         hint_tolerance: with an odometry hint, velocities within this relative distance of
             the hinted one are searched (at least the nearest one).
+        tracking: after a confident (accepted) match, search only the map templates the
+            velocities allow since then, plus ``track_margin`` on each side; the work of a
+            tracked step does not grow with the map. A full search runs when there is no
+            confident match to start from, every ``full_every`` frames, and whenever the
+            tracked match is rejected by the criterion or lies on the edge of its window.
+            Cells are computed exactly; what is approximate is where the search looks (a
+            better match outside the window is missed until the next full search) and the
+            ratio, whose second best is taken within the window (docs/algorithm.md, 7).
+        track_margin: map templates added on each side of the tracked window (>= 0).
+        full_every: at most this many tracked frames between two full searches (>= 1).
 
     A Localizer is not shared between threads; use one per thread (they do not interfere).
     """
@@ -213,6 +225,9 @@ class Localizer:
         mode: str | None = None,
         r_recent: int | None = None,
         hint_tolerance: float = 0.1,
+        tracking: bool = False,
+        track_margin: int = 20,
+        full_every: int = 100,
     ) -> None:
         if params is not None and not isinstance(params, Params):
             raise TypeError(f"params: expected a Params, got {type(params).__name__}")
@@ -240,6 +255,11 @@ class Localizer:
         if not (isinstance(hint_tolerance, (int, float, np.floating, np.integer))
                 and not isinstance(hint_tolerance, bool) and 0 <= hint_tolerance < float("inf")):
             raise ValueError(f"hint_tolerance: expected a finite number >= 0, got {hint_tolerance!r}")
+        if not isinstance(tracking, bool):
+            raise ValueError(f"tracking: expected True or False, got {tracking!r}")
+        margin = check_int("track_margin", track_margin, 0)
+        every = check_int("full_every", full_every, 1)
+        self._tracking = (margin, every) if tracking else None
         self.params, self.mode, self.r_recent = p, mode, r_recent
         self._map = map
         self._frame_shape = map.frame_shape if map is not None else None
@@ -323,7 +343,8 @@ class Localizer:
                 f"against more would not fit in the available memory (use a shorter ds)")
         if self._state is None:
             d = self._frame_shape[0] * self._frame_shape[1]
-            self._state = _core.OnlineState(self.params.to_core(), d, self.mode, self.r_recent)
+            self._state = _core.OnlineState(self.params.to_core(), d, self.mode, self.r_recent,
+                                            self._tracking)
         map_t = self._map.templates if self.mode == "localise" else None
         out = self._state.step(map_t, t, self._allowed(velocity_hint), self._simd, self._threads)
         q = self._count
@@ -343,6 +364,13 @@ class Localizer:
         if len(hints) != len(frames):
             raise ValueError(f"velocity_hints: expected one per frame ({len(frames)}), got {len(hints)}")
         return [self.step(f, h) for f, h in zip(frames, hints)]
+
+    @property
+    def last_search(self) -> str | None:
+        """How the last :meth:`step` searched: ``"full"`` (every map template),
+        ``"tracked"`` (the tracking window), or ``None`` when it returned no match or
+        searched nothing."""
+        return None if self._state is None else self._state.last_search
 
     @property
     def map(self) -> Map | None:

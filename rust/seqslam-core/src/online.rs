@@ -4,15 +4,24 @@
 //! and the trailing-window search over the `L` most recent rows (kept in a ring). The
 //! search is the batch search's own per-query function, so a stream gives exactly the
 //! batch matches of the trailing window.
+//!
+//! With [`Tracking`], a frame after a confident match searches only the anchors that the
+//! velocities allow since that match (plus a margin): the cells of the `L` newest frames for
+//! those anchors and their normalisation windows are computed from the frames' templates,
+//! each cell exactly as the full row would give it, so the work per frame no longer grows
+//! with the map. A full search (the exhaustive step) runs when there is no confident match
+//! to start from, every `full_every` frames, and whenever the tracked match is rejected or
+//! lies on the edge of its window (re-localisation).
 
-use crate::alloc::try_grow;
-use crate::enhance::{normalise_row, EnhanceMode};
+use crate::alloc::{try_collect, try_grow};
+use crate::enhance::{normalise_row, normalise_rows, EnhanceMode, RowSpan, Segment};
 use crate::error::{Error, Result};
 use crate::params::{Params, TemplateType};
 use crate::sad::{sad_f32, sad_u8};
-use crate::search::{search_query, QueryMatch, Scratch, NO_MATCH};
+use crate::search::{search_query, search_span, QueryMatch, Scratch, Span, NO_MATCH};
+use crate::select::{merge, ShardPart};
 use crate::simd::SimdLevel;
-use crate::templates::TemplatesRef;
+use crate::templates::{Templates, TemplatesRef};
 use std::collections::VecDeque;
 
 /// What the stream is matched against.
@@ -27,6 +36,41 @@ pub enum Mode {
     },
 }
 
+/// Tracking settings: after a confident match, search only where the stream can be now.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Tracking {
+    /// Anchors added on each side of the range the velocities allow.
+    pub margin: usize,
+    /// At most this many tracked frames between two full searches (>= 1).
+    pub full_every: usize,
+}
+
+/// How a step searched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Search {
+    /// Every anchor of the map.
+    Full,
+    /// The anchors of the tracking window only.
+    Tracked,
+}
+
+/// One of the `L` newest frames: its template, the references it is matched against
+/// (the map, or in slam mode the templates usable when it arrived) and, once computed,
+/// its whole normalised difference row.
+#[derive(Debug, Clone)]
+struct Frame {
+    template: Templates,
+    n_ref: usize,
+    row: Option<Vec<f32>>,
+}
+
+/// Where the stream's newest anchor can be: `lo ..= hi` (fractional reference frames).
+#[derive(Debug, Clone, Copy)]
+struct Predicted {
+    lo: f64,
+    hi: f64,
+}
+
 /// The streaming state.
 #[derive(Debug, Clone)]
 pub struct Online {
@@ -36,14 +80,19 @@ pub struct Online {
     eps: f64,
     learned_u8: Vec<u8>,
     learned_f32: Vec<f32>,
-    ring: VecDeque<Vec<f32>>,
+    ring: VecDeque<Frame>,
     scratch: Scratch,
+    tracking: Option<Tracking>,
+    predicted: Option<Predicted>,
+    since_full: usize,
+    last: Option<Search>,
 }
 
 impl Online {
-    /// A stream of templates of `d` values. Needs the paper's neighbourhood normalisation
-    /// and the trailing window (the only causal combination).
-    pub fn new(params: Params, d: usize, mode: Mode) -> Result<Self> {
+    /// A stream of templates of `d` values, searched exhaustively (`tracking = None`) or
+    /// tracked. Needs the paper's neighbourhood normalisation and the trailing window (the
+    /// only causal combination).
+    pub fn new(params: Params, d: usize, mode: Mode, tracking: Option<Tracking>) -> Result<Self> {
         params.validate()?;
         let EnhanceMode::Paper { eps } = params.enhance else {
             return Err(Error::invalid(
@@ -62,6 +111,11 @@ impl Online {
                 "templates with at least one value",
             ));
         }
+        if let Some(t) = tracking {
+            if t.full_every == 0 {
+                return Err(Error::invalid("full_every", "an integer >= 1, got 0"));
+            }
+        }
         Ok(Online {
             params,
             d,
@@ -71,6 +125,10 @@ impl Online {
             learned_f32: Vec::new(),
             ring: VecDeque::new(),
             scratch: Scratch::default(),
+            tracking,
+            predicted: None,
+            since_full: 0,
+            last: None,
         })
     }
 
@@ -85,6 +143,11 @@ impl Online {
             TemplateType::U8 => TemplatesRef::U8(&self.learned_u8),
             TemplateType::F32 => TemplatesRef::F32(&self.learned_f32),
         }
+    }
+
+    /// How the last step searched (`None` when it returned no match or searched nothing).
+    pub fn last_search(&self) -> Option<Search> {
+        self.last
     }
 
     fn check(&self, t: &TemplatesRef<'_>, name: &str) -> Result<()> {
@@ -113,10 +176,10 @@ impl Online {
         Ok(())
     }
 
-    /// Processes one template. `map` is the fixed map (`Localise`; ignored by `Slam`),
-    /// `allowed` optionally restricts the velocities searched. Returns `None` until `L`
-    /// frames have been seen, then the match of this frame (`reference_index = -1` when no
-    /// trajectory fits yet).
+    /// Processes one template. `map` is the fixed map (`Localise`, the same every step;
+    /// ignored by `Slam`), `allowed` optionally restricts the velocities searched (and, when
+    /// tracking, how far the window moves). Returns `None` until `L` frames have been seen,
+    /// then the match of this frame (`reference_index = -1` when no trajectory fits yet).
     pub fn step(
         &mut self,
         map: Option<TemplatesRef<'_>>,
@@ -132,92 +195,289 @@ impl Online {
                 format!("one template of {} values, got {}", self.d, template.len()),
             ));
         }
+        let n_v = self.params.trajectories.velocities.len();
         if let Some(a) = allowed {
-            if a.len() != self.params.trajectories.velocities.len() {
-                return Err(Error::invalid(
-                    "allowed",
-                    format!("{} entries", self.params.trajectories.velocities.len()),
-                ));
+            if a.len() != n_v {
+                return Err(Error::invalid("allowed", format!("{n_v} entries")));
             }
         }
         let level = SimdLevel::resolve(Some(level))?;
-        let mut row = match self.mode {
+        self.last = None;
+        let n_ref = match self.mode {
             Mode::Localise => {
                 let map = map.ok_or_else(|| Error::invalid("map", "a map in localise mode"))?;
                 self.check(&map, "map")?;
                 if map.is_empty() {
                     return Err(Error::invalid("map", "a non-empty map in localise mode"));
                 }
-                self.row(map, template, level, n_threads)?
+                map.len() / self.d
             }
-            Mode::Slam { r_recent } => {
-                let usable = self.n_learned().saturating_sub(r_recent);
-                let row = if usable == 0 {
-                    Vec::new()
-                } else {
-                    let map = match self.params.template_type {
-                        TemplateType::U8 => TemplatesRef::U8(&self.learned_u8[..usable * self.d]),
-                        TemplateType::F32 => {
-                            TemplatesRef::F32(&self.learned_f32[..usable * self.d])
-                        }
-                    };
-                    self.row(map, template, level, n_threads)?
-                };
-                match template {
-                    TemplatesRef::U8(t) => {
-                        try_grow(&mut self.learned_u8, t.len(), "template")?;
-                        self.learned_u8.extend_from_slice(t)
-                    }
-                    TemplatesRef::F32(t) => {
-                        try_grow(&mut self.learned_f32, t.len(), "template")?;
-                        self.learned_f32.extend_from_slice(t)
-                    }
-                }
-                row
+            Mode::Slam { r_recent } => self.n_learned().saturating_sub(r_recent),
+        };
+        let owned = match template {
+            TemplatesRef::U8(t) => {
+                Templates::U8(try_collect(t.iter().copied(), t.len(), "template")?)
+            }
+            TemplatesRef::F32(t) => {
+                Templates::F32(try_collect(t.iter().copied(), t.len(), "template")?)
             }
         };
-        let n_ref = row.len();
-        if n_ref > 0 {
-            normalise_row(&mut row, self.params.r_window, self.eps, level)?;
-        }
         let l = self.params.trajectories.len();
         if self.ring.len() == l {
             self.ring.pop_front();
         }
-        self.ring.push_back(row);
+        self.ring.push_back(Frame {
+            template: owned,
+            n_ref,
+            row: None,
+        });
+        if let Mode::Slam { .. } = self.mode {
+            match template {
+                TemplatesRef::U8(t) => {
+                    try_grow(&mut self.learned_u8, t.len(), "template")?;
+                    self.learned_u8.extend_from_slice(t)
+                }
+                TemplatesRef::F32(t) => {
+                    try_grow(&mut self.learned_f32, t.len(), "template")?;
+                    self.learned_f32.extend_from_slice(t)
+                }
+            }
+        }
+        if self.tracking.is_none() {
+            // Exhaustive: every frame's whole row, once, as it arrives.
+            self.full_rows(map, level, n_threads)?;
+        }
         if self.ring.len() < l {
             return Ok(None);
         }
         if n_ref == 0 {
+            self.predicted = None;
             return Ok(Some(NO_MATCH));
         }
-        // Older rows of a growing map are shorter: the references they never saw are +inf.
-        for r in self.ring.iter_mut() {
-            r.resize(n_ref, f32::INFINITY);
-        }
-        let rows: Vec<&[f32]> = self.ring.iter().map(|r| r.as_slice()).collect();
         let traj = &self.params.trajectories;
-        Ok(Some(search_query(
+        let (mut vlo, mut vhi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for (vi, &v) in traj.velocities.iter().enumerate() {
+            if allowed.is_none_or(|a| a[vi]) {
+                (vlo, vhi) = (vlo.min(v), vhi.max(v));
+            }
+        }
+        if let Some(p) = self.predicted.as_mut() {
+            // One frame later: the anchor moved by one of the velocities searched.
+            (p.lo, p.hi) = (p.lo + vlo, p.hi + vhi);
+        }
+        if let (Some(t), Some(p)) = (self.tracking, self.predicted) {
+            if self.since_full < t.full_every {
+                if let Some(q) = self.tracked(map, p, t.margin, n_ref, allowed, level, n_threads)? {
+                    self.since_full += 1;
+                    self.last = Some(Search::Tracked);
+                    self.predicted = Some(at(q));
+                    return Ok(Some(q));
+                }
+            }
+        }
+        self.full_rows(map, level, n_threads)?;
+        // Older rows of a growing map are shorter: the references they never saw are +inf.
+        for f in self.ring.iter_mut() {
+            if let Some(r) = f.row.as_mut() {
+                r.resize(n_ref, f32::INFINITY);
+            }
+        }
+        let rows: Vec<&[f32]> = self.ring.iter().flat_map(|f| f.row.as_deref()).collect();
+        let q = search_query(
             &rows,
             n_ref,
-            traj,
+            &self.params.trajectories,
             &self.params.search,
             allowed,
             level,
             &mut self.scratch,
-        )))
+        );
+        self.since_full = 0;
+        self.last = Some(Search::Full);
+        self.predicted = q.matched.then(|| at(q));
+        Ok(Some(q))
     }
 
-    fn row(
+    /// The tracked search of the newest frame over the anchors `p` allows plus `margin`
+    /// on each side; `None` when its match cannot be trusted (rejected by the criterion,
+    /// on an edge of the window that is not an end of the map, or no window left).
+    #[allow(clippy::too_many_arguments)]
+    fn tracked(
+        &mut self,
+        map: Option<TemplatesRef<'_>>,
+        p: Predicted,
+        margin: usize,
+        n_ref: usize,
+        allowed: Option<&[bool]>,
+        level: SimdLevel,
+        n_threads: usize,
+    ) -> Result<Option<QueryMatch>> {
+        let clamp = |x: f64| x.clamp(0.0, n_ref as f64) as usize;
+        let a0 = clamp(p.lo.floor() - margin as f64);
+        let a1 = clamp(p.hi.ceil() + margin as f64 + 1.0);
+        if a0 >= a1 {
+            return Ok(None);
+        }
+        // The normalised columns the window's trajectories visit (as `blocked::layout`).
+        let traj = &self.params.trajectories;
+        let offs = traj.ref_offsets.iter().flatten().copied();
+        let (olo, ohi) = offs.fold((0isize, 0isize), |(a, b), o| (a.min(o), b.max(o)));
+        let clampi = |x: isize| x.clamp(0, n_ref as isize) as usize;
+        let n0 = clampi(a0 as isize + olo).min(a0);
+        let n1 = clampi(a1 as isize + ohi).max(a1);
+        let mut rows = Vec::with_capacity(self.ring.len());
+        for f in &self.ring {
+            rows.push(self.cells(f, map, n0, n1, level, n_threads)?);
+        }
+        let rows: Vec<&[f32]> = rows.iter().map(|r| r.as_slice()).collect();
+        let span = Span {
+            col0: n0,
+            n_ref,
+            a0,
+            a1,
+        };
+        let traj = &self.params.trajectories;
+        let opts = &self.params.search;
+        let part = search_span(
+            &rows,
+            span,
+            traj,
+            opts,
+            allowed,
+            level,
+            &mut self.scratch,
+            None,
+        );
+        let shard = ShardPart {
+            a0,
+            a1,
+            partial: part,
+            edges: &[],
+        };
+        let q = opts.finish(merge(&[shard], opts.exclusion_half, opts.floor(traj)), traj);
+        let inside = (a0 == 0 || part.anchor > a0) && (a1 == n_ref || part.anchor + 1 < a1);
+        Ok((q.matched && inside).then_some(q))
+    }
+
+    /// The normalised cells of columns `n0 .. n1` of frame `f`'s row (`+inf` beyond the
+    /// references it was matched against): from its whole row if computed, else from the SAD
+    /// of the columns their normalisation windows need. Each cell is computed from its own
+    /// inputs, so both give the same bits.
+    fn cells(
         &self,
-        map: TemplatesRef<'_>,
-        template: TemplatesRef<'_>,
+        f: &Frame,
+        map: Option<TemplatesRef<'_>>,
+        n0: usize,
+        n1: usize,
         level: SimdLevel,
         n_threads: usize,
     ) -> Result<Vec<f32>> {
-        let n_map = map.len() / self.d;
-        let divisor = self.params.sad_divisor(self.d, n_map);
-        match (map, template) {
+        let mut out = Vec::new();
+        try_grow(&mut out, n1 - n0, "map")?;
+        let m = n1.min(f.n_ref);
+        if let Some(row) = &f.row {
+            out.extend_from_slice(&row[n0.min(m)..m]);
+        } else if n0 < m {
+            let (c0, c1) = Segment::needs(n0, m, self.params.r_window, f.n_ref);
+            let refs = self.references(map, c0, c1);
+            let divisor = self.params.sad_divisor(self.d, f.n_ref);
+            let mut raw = self.sad(refs, f.template.as_ref(), divisor, level, n_threads)?;
+            let span = RowSpan {
+                w: c1 - c0,
+                c0,
+                n_ref: f.n_ref,
+                n0,
+                n_out: m - n0,
+            };
+            let mode = self.params.enhance;
+            normalise_rows(&mut raw, span, self.params.r_window, mode, None, level, 1);
+            out.extend_from_slice(&raw[..m - n0]);
+        }
+        out.resize(n1 - n0, f32::INFINITY);
+        Ok(out)
+    }
+
+    /// Computes the whole normalised rows of the ring frames that lack them. Frames with the
+    /// same SAD divisor share one pass over the map (a matrix of SADs, each pair's value the
+    /// same as alone), cut to the references each frame was matched against.
+    fn full_rows(
+        &mut self,
+        map: Option<TemplatesRef<'_>>,
+        level: SimdLevel,
+        n_threads: usize,
+    ) -> Result<()> {
+        let missing: Vec<usize> = (0..self.ring.len())
+            .filter(|&k| self.ring[k].row.is_none())
+            .collect();
+        let divisor = |f: &Frame| self.params.sad_divisor(self.d, f.n_ref);
+        let mut rows: Vec<(usize, Vec<f32>)> = Vec::with_capacity(missing.len());
+        for group in missing.chunk_by(|&a, &b| divisor(&self.ring[a]) == divisor(&self.ring[b])) {
+            let frames: Vec<&Frame> = group.iter().map(|&k| &self.ring[k]).collect();
+            let n = frames.iter().map(|f| f.n_ref).max().unwrap_or(0);
+            if n == 0 {
+                rows.extend(group.iter().map(|&k| (k, Vec::new())));
+                continue;
+            }
+            let templates = match self.params.template_type {
+                TemplateType::U8 => Templates::U8(concat(&frames, |t| match t {
+                    Templates::U8(v) => v.as_slice(),
+                    Templates::F32(_) => &[],
+                })?),
+                TemplateType::F32 => Templates::F32(concat(&frames, |t| match t {
+                    Templates::F32(v) => v.as_slice(),
+                    Templates::U8(_) => &[],
+                })?),
+            };
+            let refs = self.references(map, 0, n);
+            let sads = self.sad(
+                refs,
+                templates.as_ref(),
+                divisor(frames[0]),
+                level,
+                n_threads,
+            )?;
+            for ((&k, f), sad) in group.iter().zip(&frames).zip(sads.chunks(n)) {
+                let mut row = try_collect(sad.iter().copied(), f.n_ref, "map")?;
+                if !row.is_empty() {
+                    normalise_row(&mut row, self.params.r_window, self.eps, level)?;
+                }
+                rows.push((k, row));
+            }
+        }
+        for (k, row) in rows {
+            self.ring[k].row = Some(row);
+        }
+        Ok(())
+    }
+
+    /// References `c0 .. c1` of the map (`Localise`) or of the learned templates (`Slam`).
+    fn references<'a>(
+        &'a self,
+        map: Option<TemplatesRef<'a>>,
+        c0: usize,
+        c1: usize,
+    ) -> TemplatesRef<'a> {
+        let d = self.d;
+        match (self.mode, map) {
+            (Mode::Localise, Some(TemplatesRef::U8(m))) => TemplatesRef::U8(&m[c0 * d..c1 * d]),
+            (Mode::Localise, Some(TemplatesRef::F32(m))) => TemplatesRef::F32(&m[c0 * d..c1 * d]),
+            _ => match self.params.template_type {
+                TemplateType::U8 => TemplatesRef::U8(&self.learned_u8[c0 * d..c1 * d]),
+                TemplateType::F32 => TemplatesRef::F32(&self.learned_f32[c0 * d..c1 * d]),
+            },
+        }
+    }
+
+    /// The SAD of `template` to every reference of `refs`, divided by `divisor`.
+    fn sad(
+        &self,
+        refs: TemplatesRef<'_>,
+        template: TemplatesRef<'_>,
+        divisor: f32,
+        level: SimdLevel,
+        n_threads: usize,
+    ) -> Result<Vec<f32>> {
+        match (refs, template) {
             (TemplatesRef::U8(m), TemplatesRef::U8(t)) => {
                 sad_u8(t, m, self.d, divisor, level, n_threads)
             }
@@ -227,6 +487,24 @@ impl Online {
             _ => Err(Error::invalid("template", "the map's dtype")),
         }
     }
+}
+
+/// The templates of `frames`, one after another (`values` gives each frame's).
+fn concat<'a, T: Copy + 'a>(
+    frames: &[&'a Frame],
+    values: impl Fn(&'a Templates) -> &'a [T],
+) -> Result<Vec<T>> {
+    let n = frames.iter().map(|f| values(&f.template).len()).sum();
+    let all = frames
+        .iter()
+        .flat_map(|f| values(&f.template).iter().copied());
+    try_collect(all, n, "template")
+}
+
+/// A tracked stream's prediction right after the match `q`.
+fn at(q: QueryMatch) -> Predicted {
+    let r = q.reference_index as f64;
+    Predicted { lo: r, hi: r }
 }
 
 #[cfg(test)]
@@ -274,7 +552,7 @@ mod tests {
             &mut |_, _| Ok(()),
         )
         .unwrap();
-        let mut online = Online::new(p, d, Mode::Localise).unwrap();
+        let mut online = Online::new(p, d, Mode::Localise, None).unwrap();
         for j in 0..30 {
             let got = online
                 .step(
@@ -304,7 +582,7 @@ mod tests {
         let mut stream = route.clone();
         stream.extend_from_slice(&noise(20 * d, 4));
         stream.extend_from_slice(&route[..20 * d]); // revisit frames 0..20
-        let mut online = Online::new(params(), d, Mode::Slam { r_recent: 10 }).unwrap();
+        let mut online = Online::new(params(), d, Mode::Slam { r_recent: 10 }, None).unwrap();
         let mut last = None;
         for j in 0..80 {
             last = online
@@ -322,10 +600,10 @@ mod tests {
         let mut p = params();
         p.enhance = EnhanceMode::OpenSeqSlam;
         assert_eq!(
-            Online::new(p, d, Mode::Localise).unwrap_err().name,
+            Online::new(p, d, Mode::Localise, None).unwrap_err().name,
             "enhance"
         );
-        let mut loc = Online::new(params(), d, Mode::Localise).unwrap();
+        let mut loc = Online::new(params(), d, Mode::Localise, None).unwrap();
         assert_eq!(
             loc.step(
                 Some(TemplatesRef::U8(&[])),
@@ -350,5 +628,197 @@ mod tests {
             .name,
             "template"
         );
+    }
+
+    /// Streams `stream` (templates of `d`) with and without tracking; returns both match
+    /// lists and how each tracked step searched.
+    #[allow(clippy::too_many_arguments)]
+    fn both(
+        p: Params,
+        mode: Mode,
+        map: Option<&Templates>,
+        stream: &Templates,
+        t: Tracking,
+        allowed: Option<&[bool]>,
+        level: SimdLevel,
+    ) -> (Vec<QueryMatch>, Vec<QueryMatch>, Vec<Option<Search>>) {
+        let d = 72;
+        let mut ex = Online::new(p.clone(), d, mode, None).unwrap();
+        let mut tr = Online::new(p, d, mode, Some(t)).unwrap();
+        let (mut a, mut b, mut how) = (vec![], vec![], vec![]);
+        let n = stream.len() / d;
+        for j in 0..n {
+            let one = match stream {
+                Templates::U8(s) => TemplatesRef::U8(&s[j * d..(j + 1) * d]),
+                Templates::F32(s) => TemplatesRef::F32(&s[j * d..(j + 1) * d]),
+            };
+            let m = map.map(|m| m.as_ref());
+            let x = ex.step(m, one, allowed, level, 2).unwrap();
+            let y = tr.step(m, one, allowed, level, 1).unwrap();
+            assert_eq!(x.is_some(), y.is_some());
+            if let (Some(x), Some(y)) = (x, y) {
+                a.push(x);
+                b.push(y);
+                how.push(tr.last_search());
+            }
+        }
+        (a, b, how)
+    }
+
+    fn same_bits(x: &QueryMatch, y: &QueryMatch) -> bool {
+        x.reference_index == y.reference_index
+            && x.matched == y.matched
+            && [
+                (x.score, y.score),
+                (x.ratio, y.ratio),
+                (x.velocity, y.velocity),
+            ]
+            .iter()
+            .all(|(p, q)| p.to_bits() == q.to_bits())
+    }
+
+    /// A map of `n` noise templates and a stream that revisits `start ..` of it at speed 1
+    /// with a little noise, for both template types.
+    fn route(n: usize, m: usize, start: usize, d: usize, f32_: bool) -> (Templates, Templates) {
+        let map = noise(n * d, 11);
+        let jitter = noise(m * d, 12);
+        let qry: Vec<u8> = (0..m * d)
+            .map(|i| {
+                let r = map[(start * d + i) % (n * d)];
+                r.saturating_add(jitter[i] % 24).saturating_sub(12)
+            })
+            .collect();
+        if f32_ {
+            let f = |v: &[u8]| v.iter().map(|&x| x as f32 / 16.0 - 8.0).collect();
+            (Templates::F32(f(&map)), Templates::F32(f(&qry)))
+        } else {
+            (Templates::U8(map), Templates::U8(qry))
+        }
+    }
+
+    /// A slam stream that drives `qry` and then drives it again.
+    fn twice(qry: &Templates) -> Templates {
+        match qry {
+            Templates::U8(q) => Templates::U8([q.as_slice(), q].concat()),
+            Templates::F32(q) => Templates::F32([q.as_slice(), q].concat()),
+        }
+    }
+
+    fn f32_params() -> Params {
+        Params {
+            template_type: TemplateType::F32,
+            ..params()
+        }
+    }
+
+    #[test]
+    fn a_window_over_the_whole_map_gives_the_exhaustive_bits() {
+        // Sizes above and below a chunk of 64 anchors, every level, both modes and types,
+        // with and without a velocity mask.
+        let all = Tracking {
+            margin: 10_000,
+            full_every: 1000,
+        };
+        let mask = [false, true, true, false, true];
+        for n in [40usize, 141] {
+            for f32_ in [false, true] {
+                let (map, qry) = route(n, 60, 7, 72, f32_);
+                for level in SimdLevel::available() {
+                    for allowed in [None, Some(&mask[..])] {
+                        for mode in [Mode::Localise, Mode::Slam { r_recent: 8 }] {
+                            let (map, stream) = match mode {
+                                Mode::Localise => (Some(&map), qry.clone()),
+                                Mode::Slam { .. } => (None, twice(&qry)),
+                            };
+                            let p = if f32_ { f32_params() } else { params() };
+                            let (a, b, how) = both(p, mode, map, &stream, all, allowed, level);
+                            assert!(
+                                how.contains(&Some(Search::Tracked)),
+                                "{n} {level:?} {mode:?}"
+                            );
+                            for (x, y) in a.iter().zip(&b) {
+                                assert!(same_bits(x, y), "{n} {f32_} {level:?} {mode:?}");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_narrow_window_follows_the_route_and_relocalises() {
+        // A drive along map frames 50.., lost in 30 unseen frames, then along 200..: the
+        // tracked steps give the exhaustive cells (same score bits where the index agrees),
+        // and a rejected tracked match falls back to a full search.
+        let (n, d) = (300, 72);
+        for f32_ in [false, true] {
+            let (map, a) = route(n, 80, 50, d, f32_);
+            let (_, b) = route(n, 60, 200, d, f32_);
+            let (_, lost) = route(n, 30, 0, d, f32_);
+            let lost = match lost {
+                Templates::U8(_) => Templates::U8(noise(30 * d, 99)),
+                Templates::F32(_) => {
+                    Templates::F32(noise(30 * d, 99).iter().map(|&x| x as f32 / 16.0).collect())
+                }
+            };
+            let stream = match (&a, &lost, &b) {
+                (Templates::U8(a), Templates::U8(l), Templates::U8(b)) => {
+                    Templates::U8([a.as_slice(), l, b].concat())
+                }
+                (Templates::F32(a), Templates::F32(l), Templates::F32(b)) => {
+                    Templates::F32([a.as_slice(), l, b].concat())
+                }
+                _ => unreachable!(),
+            };
+            let t = Tracking {
+                margin: 4,
+                full_every: 25,
+            };
+            // Noise matches noise at about -1.5: a threshold that rejects it.
+            let mut p = if f32_ { f32_params() } else { params() };
+            p.search.criterion = Criterion::Score(-2.0);
+            for level in SimdLevel::available() {
+                let (ex, tr, how) = both(
+                    p.clone(),
+                    Mode::Localise,
+                    Some(&map),
+                    &stream,
+                    t,
+                    None,
+                    level,
+                );
+                let tracked = how.iter().filter(|h| **h == Some(Search::Tracked)).count();
+                assert!(tracked > ex.len() / 2, "{tracked} of {}", ex.len());
+                let mut same = 0;
+                for ((x, y), h) in ex.iter().zip(&tr).zip(&how) {
+                    if x.reference_index == y.reference_index && x.matched == y.matched {
+                        same += 1;
+                    }
+                    if x.reference_index == y.reference_index {
+                        assert_eq!(x.score.to_bits(), y.score.to_bits(), "{f32_} {level:?}");
+                    }
+                    if *h == Some(Search::Full) {
+                        assert!(same_bits(x, y));
+                    }
+                }
+                assert_eq!(same, ex.len());
+                // The lost stretch was searched in full, and the second revisit found.
+                assert!(how[80..110].iter().any(|h| *h == Some(Search::Full)));
+                assert!(tr[115..]
+                    .iter()
+                    .all(|q| q.matched && q.reference_index >= 200));
+            }
+        }
+    }
+
+    #[test]
+    fn tracking_settings_are_checked() {
+        let t = Tracking {
+            margin: 3,
+            full_every: 0,
+        };
+        let e = Online::new(params(), 8, Mode::Localise, Some(t)).unwrap_err();
+        assert_eq!(e.name, "full_every");
     }
 }

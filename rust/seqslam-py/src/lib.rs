@@ -14,7 +14,7 @@ use seqslam_core::alloc::try_collect;
 use seqslam_core::blocked::{self, Job, Progress};
 use seqslam_core::differences::{DescriptorDifferences, Differences, TemplateDifferences};
 use seqslam_core::enhance::EnhanceMode;
-use seqslam_core::online::{Mode, Online};
+use seqslam_core::online::{Mode, Online, Search, Tracking};
 use seqslam_core::params::{Params, SadScale, TemplateType};
 use seqslam_core::patch::{FrameShape, PatchMode};
 use seqslam_core::search::{Score, SearchOptions, Trajectories, Window};
@@ -1331,12 +1331,16 @@ mod _core {
         Ok(d)
     }
 
-    /// OnlineState(params, d, mode, r_recent)
+    /// OnlineState(params, d, mode, r_recent, tracking=None)
     /// --
     ///
     /// Streaming state of one localiser: ``mode`` is ``"localise"`` (against a fixed map
     /// passed to every ``step``) or ``"slam"`` (learns every frame, excludes the
     /// ``r_recent`` newest templates from matching). Templates have ``d`` values.
+    /// ``tracking`` is ``None`` (every step searches the whole map) or
+    /// ``(margin, full_every)``: after a confident match, search only the anchors the
+    /// velocities allow plus ``margin`` on each side, with a full search at least every
+    /// ``full_every`` frames and whenever the tracked match is rejected.
     #[pyclass(module = "seqslam_rs._core")]
     struct OnlineState {
         inner: Online,
@@ -1345,19 +1349,32 @@ mod _core {
     #[pymethods]
     impl OnlineState {
         #[new]
+        #[pyo3(signature = (params, d, mode, r_recent, tracking=None))]
         fn new(
             params: &Bound<'_, PyDict>,
             d: usize,
             mode: &str,
             r_recent: usize,
+            tracking: Option<(usize, usize)>,
         ) -> PyResult<Self> {
             let p = parse_params(params)?;
             let mode = match choice("mode", mode, &["localise", "slam"])? {
                 "localise" => Mode::Localise,
                 _ => Mode::Slam { r_recent },
             };
+            let tracking = tracking.map(|(margin, full_every)| Tracking { margin, full_every });
             Ok(OnlineState {
-                inner: Online::new(p, d, mode).map_err(CoreError)?,
+                inner: Online::new(p, d, mode, tracking).map_err(CoreError)?,
+            })
+        }
+
+        /// How the last step searched: ``"full"``, ``"tracked"``, or ``None`` when it
+        /// returned no match or searched nothing.
+        #[getter]
+        fn last_search(&self) -> Option<&'static str> {
+            self.inner.last_search().map(|s| match s {
+                Search::Full => "full",
+                Search::Tracked => "tracked",
             })
         }
 
