@@ -804,7 +804,7 @@ mod tests {
                 }
                 assert_eq!(same, ex.len());
                 // The lost stretch was searched in full, and the second revisit found.
-                assert!(how[80..110].iter().any(|h| *h == Some(Search::Full)));
+                assert!(how[80..110].contains(&Some(Search::Full)));
                 assert!(tr[115..]
                     .iter()
                     .all(|q| q.matched && q.reference_index >= 200));
