@@ -246,6 +246,54 @@ def bench_online(sizes, steps=200):
     return recs
 
 
+def bench_tracking(sizes, steps=300, full_every=100):
+    """``Localizer(tracking=True)`` against exhaustive steps on the same map and stream, in
+    the same run: a stream that drives along the map (noisy copies of its templates), so
+    that tracking has confident matches to follow. Times per step split by how it searched."""
+    recs = []
+    rng = np.random.default_rng(1)
+    for n in sizes:
+        templates_ = rng.integers(96, 160, (n, 2048), dtype=np.uint8)
+        m = s.Map(templates_, s.Params(), (32, 64))
+        start = n // 3
+        noise = rng.integers(-12, 13, (steps, 2048))
+        stream = np.clip(templates_[start:start + steps].astype(int) + noise, 0, 255).astype(np.uint8)
+        runs = {}
+        for name, kw in (("exhaustive", {}), ("tracked", {"tracking": True, "full_every": full_every})):
+            loc = s.Localizer(map=m, **kw)
+            lat, how, out = [], [], []
+            for f in stream:
+                t = time.perf_counter()
+                out.append(loc.step(f))
+                lat.append(time.perf_counter() - t)
+                how.append(loc.last_search)
+            runs[name] = (np.asarray(lat), how, out)
+            del loc
+        ex_lat, _, ex_out = runs["exhaustive"]
+        lat, how, out = runs["tracked"]
+        searched = np.array([h is not None for h in how])
+        tracked = np.array([h == "tracked" for h in how])
+        full = np.array([h == "full" for h in how])
+        same = [a.reference_index == b.reference_index and a.matched == b.matched
+                for a, b in zip(ex_out, out) if a is not None]
+        recs.append({
+            "workload": f"Localizer.step(tracking=True), map of {n} templates x 2048 px, "
+                        f"{steps} frames along the map, full_every={full_every}",
+            "n": n,
+            "exhaustive_median_ms": float(np.median(ex_lat[searched])) * 1e3,
+            "median_ms": float(np.median(lat[searched])) * 1e3,
+            "p99_ms": float(np.quantile(lat[searched], 0.99)) * 1e3,
+            "tracked_median_ms": float(np.median(lat[tracked])) * 1e3,
+            "tracked_p99_ms": float(np.quantile(lat[tracked], 0.99)) * 1e3,
+            "full_steps": int(full.sum()),
+            "full_median_ms": float(np.median(lat[full])) * 1e3,
+            "full_max_ms": float(lat[full].max()) * 1e3,
+            "same_as_exhaustive": float(np.mean(same)),
+        })
+        del m, templates_
+    return recs
+
+
 def bench_cli():
     """Frames/s of the whole `seqslam-rs localise` path, decoding included."""
     import tempfile
@@ -357,6 +405,19 @@ def markdown(results) -> str:
             frac = f"{100 * r['map_GBps'] / roof['read_GB_per_s'][all_t]:.0f}%" if roof else "-"
             lines.append(f"| {r['workload']} | {r['median_ms']:.3f} | {r['p99_ms']:.3f} | "
                          f"{r['map_GBps']:.1f} | {frac} |")
+    if results.get("tracking"):
+        lines += ["", "Tracking (`Localizer(tracking=True)`, issue 12): the same stream through an "
+                  "exhaustive and a tracked Localizer in the same run. Step times over the steps that "
+                  "searched; a full search (the first, every `full_every` frames, after a rejected "
+                  "tracked match) recomputes the rows of the ds newest frames in one pass over the map.",
+                  "", "| tracked stream | exhaustive median (ms) | median (ms) | p99 (ms) | tracked steps "
+                  "median / p99 (ms) | full steps: count, median / max (ms) | same index and matched as "
+                  "exhaustive |", "|---|---|---|---|---|---|---|"]
+        for r in results["tracking"]:
+            lines.append(f"| {r['workload']} | {r['exhaustive_median_ms']:.3f} | {r['median_ms']:.3f} | "
+                         f"{r['p99_ms']:.3f} | {r['tracked_median_ms']:.3f} / {r['tracked_p99_ms']:.3f} | "
+                         f"{r['full_steps']}, {r['full_median_ms']:.1f} / {r['full_max_ms']:.1f} | "
+                         f"{100 * r['same_as_exhaustive']:.2f}% |")
     lines += targets(results)
     if results.get("cli"):
         lines += ["", "| command line | frames | map templates | frames/s (decoding included) |",
@@ -402,6 +463,11 @@ def targets(results) -> list[str]:
             x = r["median_ms"] / stream
             line("Localizer.step median at 100k templates against streaming the map once",
                  f"{x:.2f}x ({stream:.1f} ms)", "<= 1.2x", x <= 1.2)
+    for r in results.get("tracking", []):
+        want = {100000: 0.5, 1000000: 2.0}.get(r["n"])
+        if want is not None:
+            line(f"tracked Localizer.step median at {r['n'] // 1000}k templates (issue 12)",
+                 f"{r['median_ms']:.3f} ms", f"<= {want} ms", r["median_ms"] <= want)
     if roof and cores != "1":
         for k, v in roof.items():
             # vpsadbw is register-only: it scales with the cores unless one is taken.
@@ -409,7 +475,7 @@ def targets(results) -> list[str]:
                 out.append(f"- caution: the roofline's {k} on {cores} threads is less than 1.5x its 1-thread "
                            "figure, so another process held a core during this run and the fractions "
                            f"of that peak on {cores} threads are not trustworthy")
-    return ["", "Targets of issue 9, from the figures above:", "", *out] if out else []
+    return ["", "Targets of issues 9 and 12, from the figures above:", "", *out] if out else []
 
 
 def main() -> None:
@@ -432,6 +498,7 @@ def main() -> None:
         "command": " ".join(["python", "benches/bench.py", *sys.argv[1:]]),
         "batch": [],
         "online": [],
+        "tracking": [],
         "cli": [],
     }
     try:
@@ -461,6 +528,9 @@ def main() -> None:
     for rec in bench_online(sizes):
         print(json.dumps(rec), flush=True)
         results["online"].append(rec)
+    for rec in bench_tracking(sizes):
+        print(json.dumps(rec), flush=True)
+        results["tracking"].append(rec)
     if not a.quick:
         for rec in bench_cli():
             print(json.dumps(rec), flush=True)

@@ -129,3 +129,20 @@ def test_localise_calibrates_speed_from_timestamps(tmp_path, capsys):
     assert ok >= 0.8 * len(rows)
     assert main(["localise", "--map", str(tmp_path / "r.map"), str(tmp_path / "qry.avi"),
                  "--out", str(tmp_path / "bad"), "--calibrate-speed", "--set", "v_av=2", "-q"]) == 2
+
+
+def test_localise_with_tracking(route, capsys):
+    tmp, ref, qry = route
+    assert main(["learn", str(tmp / "ref"), "--out", str(tmp / "r.map"), "-q"]) == 0
+    assert main(["localise", "--map", str(tmp / "r.map"), str(tmp / "qry"), "--out",
+                 str(tmp / "out"), "--tracking", "--track-margin", "5", "-q"]) == 0
+    with open(tmp / "out" / "matches.csv") as f:
+        rows = list(csv.DictReader(f))
+    want = match(ref, qry, params=Params())
+    np.testing.assert_array_equal([int(r["reference"]) for r in rows], want.reference_index)
+    t = json.loads((tmp / "out" / "summary.json").read_text())["tracking"]
+    assert (t["margin"], t["full_every"]) == (5, 100)
+    assert t["searches"]["tracked"] > 20 and sum(t["searches"].values()) == 41
+    assert main(["localise", "--map", str(tmp / "r.map"), str(tmp / "qry"), "--out",
+                 str(tmp / "out2"), "--full-every", "5", "-q"]) == 2
+    assert "--tracking" in capsys.readouterr().err

@@ -71,6 +71,10 @@ examples:
   {PROG} localise --map night.map day.mp4 --out day
   {PROG} localise --map night.map day_frames/ --every 2 --set threshold=-1.0 --out day
   {PROG} localise --map night.map day.mp4 --calibrate-speed --gt aligned --out day
+  {PROG} localise --map big.map day.mp4 --tracking --out day
+
+With --tracking, a frame after a confident match is searched only near where the stream
+can be now (summary.json counts the full and the tracked searches); see docs/algorithm.md.
 
 With --gt, summary.json and the last line also give precision and recall (the ground
 truth's indices are the map's templates and the stream's frames, before --every). When
@@ -100,6 +104,14 @@ def _parser(name: str) -> _Parser:
         p.add_argument("--calibrate-speed", action="store_true",
                        help="set v_av from the frame rates: the map's stored timestamps and the "
                        "stream's (videos), map fps / stream fps (paper IV.F)")
+        p.add_argument("--tracking", action="store_true",
+                       help="after a confident match, search only the templates the velocities "
+                       "allow since then (plus --track-margin); full searches every "
+                       "--full-every frames and whenever the tracked match is rejected")
+        p.add_argument("--track-margin", type=_int_at_least(0), default=None, metavar="N",
+                       help="templates added on each side of the tracked window (default 20)")
+        p.add_argument("--full-every", type=_int_at_least(1), default=None, metavar="K",
+                       help="at most K tracked frames between full searches (default 100)")
         _gt_arguments(p)
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override one parameter (repeatable)")
@@ -239,7 +251,13 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
     pre = Preprocess(size=(w, h), crop=args.crop, interpolation=args.interpolation)
     stream = iter(_frames(args.source, pre, args.every))
     params, stream = _speed(args, params, m, stream)
-    loc = Localizer(params=params, map=m)
+    if not args.tracking and (args.track_margin, args.full_every) != (None, None):
+        raise UsageError("--track-margin and --full-every need --tracking")
+    margin = 20 if args.track_margin is None else args.track_margin
+    every = 100 if args.full_every is None else args.full_every
+    loc = Localizer(params=params, map=m, tracking=args.tracking, track_margin=margin,
+                    full_every=every)
+    searches = {"full": 0, "tracked": 0}
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = fresh_dir(out.parent, f".{out.name}.tmp-")
     t0 = time.perf_counter()
@@ -253,6 +271,8 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
             writer.writerow(["frame", "name", "reference", "velocity", "score", "ratio", "matched"])
             for name, _, frame in stream:
                 r = loc.step(frame)
+                if loc.last_search is not None:
+                    searches[loc.last_search] += 1
                 names.append(name)
                 steps.append(r)
                 if r is None:
@@ -283,6 +303,8 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
             "versions": _versions(),
             "frames": n,
             "matched": matched,
+            "tracking": ({"margin": margin, "full_every": every,
+                          "searches": searches} if args.tracking else None),
             "ground_truth": None,
             "metrics": None,
             "timings": {"total": elapsed, "frames_per_second": n / elapsed if elapsed else None},

@@ -267,7 +267,7 @@ impl Online {
         }
         if let (Some(t), Some(p)) = (self.tracking, self.predicted) {
             if self.since_full < t.full_every {
-                if let Some(q) = self.tracked(map, p, t.margin, n_ref, allowed, level, n_threads)? {
+                if let Some(q) = self.tracked(map, p, t.margin, n_ref, allowed, level)? {
                     self.since_full += 1;
                     self.last = Some(Search::Tracked);
                     self.predicted = Some(at(q));
@@ -310,7 +310,6 @@ impl Online {
         n_ref: usize,
         allowed: Option<&[bool]>,
         level: SimdLevel,
-        n_threads: usize,
     ) -> Result<Option<QueryMatch>> {
         let clamp = |x: f64| x.clamp(0.0, n_ref as f64) as usize;
         let a0 = clamp(p.lo.floor() - margin as f64);
@@ -327,7 +326,7 @@ impl Online {
         let n1 = clampi(a1 as isize + ohi).max(a1);
         let mut rows = Vec::with_capacity(self.ring.len());
         for f in &self.ring {
-            rows.push(self.cells(f, map, n0, n1, level, n_threads)?);
+            rows.push(self.cells(f, map, n0, n1, level)?);
         }
         let rows: Vec<&[f32]> = rows.iter().map(|r| r.as_slice()).collect();
         let span = Span {
@@ -370,7 +369,6 @@ impl Online {
         n0: usize,
         n1: usize,
         level: SimdLevel,
-        n_threads: usize,
     ) -> Result<Vec<f32>> {
         let mut out = Vec::new();
         try_grow(&mut out, n1 - n0, "map")?;
@@ -381,7 +379,8 @@ impl Online {
             let (c0, c1) = Segment::needs(n0, m, self.params.r_window, f.n_ref);
             let refs = self.references(map, c0, c1);
             let divisor = self.params.sad_divisor(self.d, f.n_ref);
-            let mut raw = self.sad(refs, f.template.as_ref(), divisor, level, n_threads)?;
+            // One thread: a window's few SADs cost less than starting a second one.
+            let mut raw = self.sad(refs, f.template.as_ref(), divisor, level, 1)?;
             let span = RowSpan {
                 w: c1 - c0,
                 c0,
