@@ -211,7 +211,7 @@ class Localizer:
             tracked match is rejected by the criterion or lies on the edge of its window.
             Cells are computed exactly; what is approximate is where the search looks (a
             better match outside the window is missed until the next full search) and the
-            ratio, whose second best is taken within the window (docs/algorithm.md, 7).
+            ratio, whose second best is taken within the window (docs/algorithm.md, section 8).
         track_margin: map templates added on each side of the tracked window (>= 0).
         full_every: at most this many tracked frames between two full searches (>= 1).
 
