@@ -294,6 +294,41 @@ def bench_tracking(sizes, steps=300, full_every=100):
     return recs
 
 
+def bench_tracking_nordland(data):
+    """Issue 12's agreement targets: winter streamed against a summer map, and slam mode over
+    summer then winter, each through an exhaustive and a tracked Localizer (defaults)."""
+    summer, winter = data
+    m = s.Map.from_frames(summer)
+    recs = []
+    for name, frames, make in (
+            ("localise winter against a summer map", winter, lambda **kw: s.Localizer(map=m, **kw)),
+            ("slam over summer then winter", np.concatenate([summer, winter]),
+             lambda **kw: s.Localizer(r_recent=50, **kw))):
+        runs = {}
+        for mode, kw in (("exhaustive", {}), ("tracked", {"tracking": True})):
+            loc = make(**kw)
+            lat, how, out = [], [], []
+            for f in frames:
+                t = time.perf_counter()
+                out.append(loc.step(f))
+                lat.append(time.perf_counter() - t)
+                how.append(loc.last_search)
+            runs[mode] = (np.asarray(lat), how, out)
+        (ex_lat, _, ex), (lat, how, tr) = runs["exhaustive"], runs["tracked"]
+        same = [(a.reference_index, a.matched) == (b.reference_index, b.matched)
+                for a, b in zip(ex, tr) if a is not None]
+        recs.append({
+            "workload": f"Nordland {name} ({len(frames)} frames), Localizer(tracking=True) defaults",
+            "frames": len(frames),
+            "same_as_exhaustive": float(np.mean(same)),
+            "full_steps": int(sum(h == "full" for h in how)),
+            "tracked_steps": int(sum(h == "tracked" for h in how)),
+            "exhaustive_total_s": float(ex_lat.sum()),
+            "total_s": float(lat.sum()),
+        })
+    return recs
+
+
 def bench_cli():
     """Frames/s of the whole `seqslam-rs localise` path, decoding included."""
     import tempfile
@@ -418,6 +453,12 @@ def markdown(results) -> str:
                          f"{r['p99_ms']:.3f} | {r['tracked_median_ms']:.3f} / {r['tracked_p99_ms']:.3f} | "
                          f"{r['full_steps']}, {r['full_median_ms']:.1f} / {r['full_max_ms']:.1f} | "
                          f"{100 * r['same_as_exhaustive']:.2f}% |")
+    if results.get("tracking_nordland"):
+        lines += ["", "| tracked Nordland stream | same index and matched as exhaustive | full / tracked "
+                  "steps | total (s), exhaustive / tracked |", "|---|---|---|---|"]
+        for r in results["tracking_nordland"]:
+            lines.append(f"| {r['workload']} | {100 * r['same_as_exhaustive']:.2f}% | {r['full_steps']} / "
+                         f"{r['tracked_steps']} | {r['exhaustive_total_s']:.2f} / {r['total_s']:.2f} |")
     lines += targets(results)
     if results.get("cli"):
         lines += ["", "| command line | frames | map templates | frames/s (decoding included) |",
@@ -468,6 +509,9 @@ def targets(results) -> list[str]:
         if want is not None:
             line(f"tracked Localizer.step median at {r['n'] // 1000}k templates (issue 12)",
                  f"{r['median_ms']:.3f} ms", f"<= {want} ms", r["median_ms"] <= want)
+    for r in results.get("tracking_nordland", []):
+        line(f"{r['workload']}: same index and matched as exhaustive (issue 12)",
+             f"{100 * r['same_as_exhaustive']:.2f}%", ">= 99%", r["same_as_exhaustive"] >= 0.99)
     if roof and cores != "1":
         for k, v in roof.items():
             # vpsadbw is register-only: it scales with the cores unless one is taken.
@@ -499,6 +543,7 @@ def main() -> None:
         "batch": [],
         "online": [],
         "tracking": [],
+        "tracking_nordland": [],
         "cli": [],
     }
     try:
@@ -531,6 +576,10 @@ def main() -> None:
     for rec in bench_tracking(sizes):
         print(json.dumps(rec), flush=True)
         results["tracking"].append(rec)
+    if data is not None:
+        for rec in bench_tracking_nordland(data):
+            print(json.dumps(rec), flush=True)
+            results["tracking_nordland"].append(rec)
     if not a.quick:
         for rec in bench_cli():
             print(json.dumps(rec), flush=True)
