@@ -507,7 +507,7 @@ def targets(results) -> list[str]:
     for r in results.get("tracking", []):
         want = {100000: 0.5, 1000000: 2.0}.get(r["n"])
         if want is not None:
-            line(f"tracked Localizer.step median at {r['n'] // 1000}k templates (issue 12)",
+            line(f"tracked Localizer.step median at {r['n']:,} templates (issue 12)",
                  f"{r['median_ms']:.3f} ms", f"<= {want} ms", r["median_ms"] <= want)
     for r in results.get("tracking_nordland", []):
         line(f"{r['workload']}: same index and matched as exhaustive (issue 12)",
