@@ -222,32 +222,58 @@ impl Online {
                 Templates::F32(try_collect(t.iter().copied(), t.len(), "template")?)
             }
         };
-        let l = self.params.trajectories.len();
-        if self.ring.len() == l {
-            self.ring.pop_front();
+        let slam = matches!(self.mode, Mode::Slam { .. });
+        if slam {
+            match template {
+                TemplatesRef::U8(t) => try_grow(&mut self.learned_u8, t.len(), "template")?,
+                TemplatesRef::F32(t) => try_grow(&mut self.learned_f32, t.len(), "template")?,
+            }
         }
+        // A failed step (out of memory) leaves the stream as it was before it.
+        let before = (self.predicted, self.since_full, self.n_learned());
+        let oldest = if self.ring.len() == self.params.trajectories.len() {
+            self.ring.pop_front()
+        } else {
+            None
+        };
         self.ring.push_back(Frame {
             template: owned,
             n_ref,
             row: None,
         });
-        if let Mode::Slam { .. } = self.mode {
+        if slam {
             match template {
-                TemplatesRef::U8(t) => {
-                    try_grow(&mut self.learned_u8, t.len(), "template")?;
-                    self.learned_u8.extend_from_slice(t)
-                }
-                TemplatesRef::F32(t) => {
-                    try_grow(&mut self.learned_f32, t.len(), "template")?;
-                    self.learned_f32.extend_from_slice(t)
-                }
+                TemplatesRef::U8(t) => self.learned_u8.extend_from_slice(t),
+                TemplatesRef::F32(t) => self.learned_f32.extend_from_slice(t),
             }
         }
+        let out = self.search_newest(map, n_ref, allowed, level, n_threads);
+        if out.is_err() {
+            self.ring.pop_back();
+            if let Some(f) = oldest {
+                self.ring.push_front(f);
+            }
+            (self.predicted, self.since_full) = (before.0, before.1);
+            self.learned_u8.truncate(before.2 * self.d);
+            self.learned_f32.truncate(before.2 * self.d);
+        }
+        out
+    }
+
+    /// The search of the newest frame of the ring (see [`Online::step`]).
+    fn search_newest(
+        &mut self,
+        map: Option<TemplatesRef<'_>>,
+        n_ref: usize,
+        allowed: Option<&[bool]>,
+        level: SimdLevel,
+        n_threads: usize,
+    ) -> Result<Option<QueryMatch>> {
         if self.tracking.is_none() {
             // Exhaustive: every frame's whole row, once, as it arrives.
             self.full_rows(map, level, n_threads)?;
         }
-        if self.ring.len() < l {
+        if self.ring.len() < self.params.trajectories.len() {
             return Ok(None);
         }
         if n_ref == 0 {
