@@ -33,9 +33,10 @@ def _stream(loc, frames):
     return out, how
 
 
-def _oracle_tracking(ref, qry, p, margin, full_every):
+def _oracle_tracking(ref, qry, p, margin, full_every, allowed=None):
     """The tracking rule written out on the oracle's whole normalised matrix: per frame,
-    the predicted anchor range moves by the slowest and fastest velocity; a tracked frame
+    the predicted anchor range moves by the slowest and fastest velocity searched
+    (``allowed``: the velocities of an odometry hint, the same every frame); a tracked frame
     selects over the window's anchors only and is kept when accepted and not on an edge of
     the window (unless that edge is an end of the map); otherwise the frame is searched in
     full. Returns ``(reference_index, score, ratio, matched, search)`` per frame (``None``
@@ -45,6 +46,8 @@ def _oracle_tracking(ref, qry, p, margin, full_every):
     dd = oracle.normalise_neighbourhood(oracle.difference_matrix(tr, tq, divisor), p.r_window,
                                         "paper", p.eps)
     vs = _core.trajectories(p.to_core())["velocities"]
+    if allowed is not None:
+        vs = [v for v, a in zip(vs, allowed, strict=True) if a]
     n, m, h = dd.shape[0], dd.shape[1], p.r_exclude // 2
     floor = -math.sqrt(2 * (p.r_window // 2))
 
@@ -82,21 +85,31 @@ def _oracle_tracking(ref, qry, p, margin, full_every):
     return out
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(n=st.integers(12, 45), m=st.integers(6, 30), ds=st.integers(2, 6),
        start=st.integers(0, 10), margin=st.integers(0, 8), full_every=st.integers(1, 12),
-       dtype=st.sampled_from(["uint8", "float32"]), seed=st.integers(0, 2**16))
-def test_tracking_equals_the_oracle_of_the_rule(n, m, ds, start, margin, full_every, dtype, seed):
+       dtype=st.sampled_from(["uint8", "float32"]), hint=st.sampled_from([None, 0.85, 1.0, 1.2]),
+       seed=st.integers(0, 2**16))
+def test_tracking_equals_the_oracle_of_the_rule(n, m, ds, start, margin, full_every, dtype, hint,
+                                                seed):
     ref = _route(n, seed)
     # A revisit of ref[start:] at speed 1 (wrapping), then unseen frames.
     idx = (start + np.arange(m)) % n
     qry = _noisy(ref[idx], seed + 1)
     qry[2 * m // 3:] = _route(m - 2 * m // 3, seed + 2)
     p = Params(template_dtype=dtype, ds=ds, vmin=0.8, vmax=1.2, vstep=0.1, threshold=-1.0)
-    want = _oracle_tracking(ref, qry, p, margin, full_every)
     loc = Localizer(p, Map.from_frames(ref, p), tracking=True, track_margin=margin,
                     full_every=full_every)
-    got, how = _stream(loc, qry)
+    allowed = None
+    if hint is not None:  # the documented rule: within hint_tolerance = 0.1, and the nearest
+        v = np.asarray(_core.trajectories(p.to_core())["velocities"])
+        allowed = np.abs(v - hint) <= 0.1 * hint
+        allowed[np.argmin(np.abs(v - hint))] = True
+    want = _oracle_tracking(ref, qry, p, margin, full_every, allowed)
+    got, how = [], []
+    for f in qry:
+        got.append(loc.step(f, velocity_hint=hint))
+        how.append(loc.last_search)
     for j, (g, w, hw) in enumerate(zip(got, want, how)):
         if w is None:
             assert g is None

@@ -838,6 +838,44 @@ mod tests {
     }
 
     #[test]
+    fn slam_tracking_gives_the_exhaustive_cells_on_a_revisit() {
+        // A drive that learns 200 frames and then drives 20..140 of them again: tracked
+        // rows of frames that saw different numbers of usable templates are cut as the
+        // exhaustive ones are.
+        let d = 72;
+        for f32_ in [false, true] {
+            let (first, again) = route(200, 120, 20, d, f32_);
+            let stream = match (&first, &again) {
+                (Templates::U8(a), Templates::U8(b)) => Templates::U8([a.as_slice(), b].concat()),
+                (Templates::F32(a), Templates::F32(b)) => {
+                    Templates::F32([a.as_slice(), b].concat())
+                }
+                _ => unreachable!(),
+            };
+            let mut p = if f32_ { f32_params() } else { params() };
+            p.search.criterion = Criterion::Score(-2.0);
+            let t = Tracking {
+                margin: 3,
+                full_every: 30,
+            };
+            let mode = Mode::Slam { r_recent: 12 };
+            for level in SimdLevel::available() {
+                let (ex, tr, how) = both(p.clone(), mode, None, &stream, t, None, level);
+                let tracked = how[200..].iter().filter(|h| **h == Some(Search::Tracked));
+                assert!(tracked.count() > 80, "{level:?}");
+                for ((x, y), h) in ex.iter().zip(&tr).zip(&how) {
+                    assert_eq!(x.reference_index, y.reference_index);
+                    assert_eq!(x.matched, y.matched);
+                    assert_eq!(x.score.to_bits(), y.score.to_bits(), "{f32_} {level:?}");
+                    if *h == Some(Search::Full) {
+                        assert!(same_bits(x, y));
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn tracking_settings_are_checked() {
         let t = Tracking {
             margin: 3,
