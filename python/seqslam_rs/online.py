@@ -30,10 +30,16 @@ from .memory import available_memory, format_size
 from .params import Params, check_int, resolve_simd, resolve_threads
 from .result import MatchResult
 
-__all__ = ["Map", "Localizer", "Match", "MAP_FORMAT_VERSION", "check_online", "stream_result"]
+__all__ = ["Map", "Localizer", "Match", "MAP_FORMAT_VERSION", "check_online", "stream_result",
+           "TRACK_MARGIN", "FULL_EVERY"]
 
 # Fields that shape the templates: a map only serves parameters that agree on them.
 _TEMPLATE_FIELDS = ("patch_size", "patch_mode", "template_dtype")
+
+#: Default ``track_margin`` of a tracking Localizer: map templates on each side of the window.
+TRACK_MARGIN = 20
+#: Default ``full_every``: most tracked frames between two full searches.
+FULL_EVERY = 100
 
 
 def check_online(params: Params) -> None:
@@ -226,8 +232,8 @@ class Localizer:
         r_recent: int | None = None,
         hint_tolerance: float = 0.1,
         tracking: bool = False,
-        track_margin: int = 20,
-        full_every: int = 100,
+        track_margin: int = TRACK_MARGIN,
+        full_every: int = FULL_EVERY,
     ) -> None:
         if params is not None and not isinstance(params, Params):
             raise TypeError(f"params: expected a Params, got {type(params).__name__}")

@@ -43,7 +43,7 @@ from .cli import (
     _warn,
     run_command,
 )
-from .online import Localizer, Map, check_online, stream_result
+from .online import FULL_EVERY, TRACK_MARGIN, Localizer, Map, check_online, stream_result
 from .result import fresh_dir
 
 __all__ = ["main"]
@@ -109,9 +109,10 @@ def _parser(name: str) -> _Parser:
                        "allow since then (plus --track-margin); full searches every "
                        "--full-every frames and whenever the tracked match is rejected")
         p.add_argument("--track-margin", type=_int_at_least(0), default=None, metavar="N",
-                       help="templates added on each side of the tracked window (default 20)")
+                       help="templates added on each side of the tracked window (default "
+                       f"{TRACK_MARGIN})")
         p.add_argument("--full-every", type=_int_at_least(1), default=None, metavar="K",
-                       help="at most K tracked frames between full searches (default 100)")
+                       help=f"at most K tracked frames between full searches (default {FULL_EVERY})")
         _gt_arguments(p)
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override one parameter (repeatable)")
@@ -253,8 +254,8 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
     params, stream = _speed(args, params, m, stream)
     if not args.tracking and (args.track_margin, args.full_every) != (None, None):
         raise UsageError("--track-margin and --full-every need --tracking")
-    margin = 20 if args.track_margin is None else args.track_margin
-    every = 100 if args.full_every is None else args.full_every
+    margin = TRACK_MARGIN if args.track_margin is None else args.track_margin
+    every = FULL_EVERY if args.full_every is None else args.full_every
     loc = Localizer(params=params, map=m, tracking=args.tracking, track_margin=margin,
                     full_every=every)
     searches = {"full": 0, "tracked": 0}
