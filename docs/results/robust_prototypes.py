@@ -26,7 +26,8 @@ import numpy as np
 
 import seqslam_rs as sr
 from seqslam_rs import evaluate as ev
-from seqslam_rs import studies
+from seqslam_rs.studies.settings import _settings
+from seqslam_rs.studies.traverses import _Loader, _truth
 
 D = Path(__file__).resolve().parents[3] / "shared" / "datasets"
 
@@ -38,21 +39,21 @@ def datasets(synthetic: Path) -> dict[str, tuple]:
     specs = {
         "Nordland": (dict(), str(D / "nordland-trimmed/summer"), str(D / "nordland-trimmed/winter"),
                      "real", 2),
-        "Corridor": (dict(size=(64, 48), truth=str(D / "corridor/ground_truth.csv")),
+        "Corridor": (dict(size=(64, 48), gt=str(D / "corridor/ground_truth.csv")),
                      str(D / "corridor/ref"), str(D / "corridor/query"), "real", 0),
         "dash-cam night 40 ms": (dict(every=2, effects_size=(320, 180)), video, video,
                                  "dark:exposure=0.000003,gain=83333", 2),
         "dash-cam night 200 ms": (dict(every=2, effects_size=(320, 180)), video, video,
                                   "long:ms=200+dark:exposure=0.000015,gain=16667", 2),
-        "synthetic": (dict(truth=str(synthetic / "ground_truth.csv")),
+        "synthetic": (dict(gt=str(synthetic / "ground_truth.csv")),
                       str(synthetic / "frames/reference"), str(synthetic / "frames/query"), "real", 2),
     }
     out = {}
     for name, (kw, ref, qry, sim, tol) in specs.items():
-        st = studies._settings(dict(progress=False, **kw))
-        loader = studies._Loader(st)
+        st = _settings(dict(progress=False, **kw))
+        loader = _Loader(st)
         r, q = loader.load(ref), loader.load(qry, sim)
-        out[name] = (r.frames, q.frames, studies._truth(st, loader, r, q), tol)
+        out[name] = (r.frames, q.frames, _truth(st, loader, r, q), tol)
     return out
 
 
