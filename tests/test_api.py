@@ -297,7 +297,7 @@ def test_distance_matrix_does_not_depend_on_threads():
 def test_localizer_map_of_another_template_size_is_an_error():
     from seqslam_rs import _core
 
-    st = _core.OnlineState(Params().to_core(), 64, "localise", 0)
+    st = _core.OnlineState(Params().compiled, 64, "localise", 0)
     with pytest.raises(ValueError, match="map: expected templates of 64 values"):
         st.step(np.zeros((10, 128), np.uint8), np.zeros(64, np.uint8), None, "auto", 1)
 

@@ -368,7 +368,7 @@ def test_sigint_stops_every_long_stage_call_within_half_a_second():
         rng = np.random.default_rng(0)
         M = rng.random((3000, 3000), dtype=np.float32)
         F = rng.integers(0, 256, (8000, 256, 256), dtype=np.uint8)
-        long_search = s.Params(ds=200).to_core()
+        long_search = s.Params(ds=200).compiled
         calls = {
             "normalise_neighbourhood": lambda: _core.normalise_neighbourhood(
                 M, 999, "paper", 1e-6, "auto", 2),

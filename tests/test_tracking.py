@@ -45,7 +45,7 @@ def _oracle_tracking(ref, qry, p, margin, full_every, allowed=None):
     divisor = (16 if p.template_dtype == "uint8" else 1) * tr.shape[1]
     dd = oracle.normalise_neighbourhood(oracle.difference_matrix(tr, tq, divisor), p.r_window,
                                         "paper", p.eps)
-    vs = _core.trajectories(p.to_core())["velocities"]
+    vs = _core.trajectories(p.compiled)["velocities"]
     if allowed is not None:
         vs = [v for v, a in zip(vs, allowed, strict=True) if a]
     n, m, h = dd.shape[0], dd.shape[1], p.r_exclude // 2
@@ -102,7 +102,7 @@ def test_tracking_equals_the_oracle_of_the_rule(n, m, ds, start, margin, full_ev
                     full_every=full_every)
     allowed = None
     if hint is not None:  # the documented rule: within hint_tolerance = 0.1, and the nearest
-        v = np.asarray(_core.trajectories(p.to_core())["velocities"])
+        v = np.asarray(_core.trajectories(p.compiled)["velocities"])
         allowed = np.abs(v - hint) <= 0.1 * hint
         allowed[np.argmin(np.abs(v - hint))] = True
     want = _oracle_tracking(ref, qry, p, margin, full_every, allowed)

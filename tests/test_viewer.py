@@ -49,7 +49,7 @@ def test_page_content(run, tmp_path):
     assert [m["name"] for m in d["matrices"]] == ["difference", "normalised"]
     values = np.frombuffer(base64.b64decode(d["matrices"][1]["values"]), "<f4").reshape(90, 90)
     np.testing.assert_array_equal(values, r.normalised)  # small: exact cells, no pooling
-    h = crop_half_width(_core.trajectories(r.params.to_core()))
+    h = crop_half_width(_core.trajectories(r.params.compiled))
     assert d["crop"]["half"] == h >= 6
     crop = np.frombuffer(base64.b64decode(d["crop"]["values"]), "<f4").reshape(90, 2 * h + 1, 6)
     j = 60
@@ -262,7 +262,7 @@ def test_browser_trajectory_lies_on_the_core_cells(run, browser, tmp_path, prese
     """The boxes drawn on the zoom are exactly the cells the core's trajectory visits."""
     ref, qry, _, gt = run
     r = match(ref, qry, preset, ds=8, window=window, keep_matrices=True)
-    traj = _core.trajectories(r.params.to_core())
+    traj = _core.trajectories(r.params.compiled)
     page = write_html(tmp_path / f"{preset}-{window}.html", r, ref, qry, gt, tolerance=2)
     d = browser
     d.get(page.as_uri())

@@ -6,6 +6,8 @@ from typing import Any, final
 import numpy as np
 
 __all__ = [
+    "choices",
+    "CompiledParams",
     "difference_matrix",
     "distance_matrix",
     "OnlineState",
@@ -28,6 +30,11 @@ __all__ = [
 
 __version__: str
 
+@final
+class CompiledParams:
+    def __new__(cls, params: dict[str, Any]) -> CompiledParams: ...
+
+def choices() -> list[tuple[str, list[str]]]: ...
 def simd_levels() -> list[str]: ...
 def patch_normalise(
     frames: np.ndarray, patch_size: int, mode: str, template_dtype: str, n_threads: int
@@ -42,12 +49,12 @@ def normalise_queries(
     matrix: np.ndarray, q_window: int, eps: float, simd: str, n_threads: int
 ) -> np.ndarray: ...
 def search(
-    matrix: np.ndarray, params: dict[str, Any], simd: str, n_threads: int
+    matrix: np.ndarray, params: CompiledParams, simd: str, n_threads: int
 ) -> dict[str, np.ndarray]: ...
 def match_frames(
     reference: np.ndarray,
     query: np.ndarray,
-    params: dict[str, Any],
+    params: CompiledParams,
     keep_matrices: bool,
     max_memory: int,
     simd: str,
@@ -56,7 +63,7 @@ def match_frames(
 ) -> dict[str, np.ndarray]: ...
 def match_matrix(
     matrix: np.ndarray,
-    params: dict[str, Any],
+    params: CompiledParams,
     keep_matrices: bool,
     max_memory: int,
     simd: str,
@@ -66,7 +73,7 @@ def match_matrix(
 def match_templates(
     reference: np.ndarray,
     query: np.ndarray,
-    params: dict[str, Any],
+    params: CompiledParams,
     keep_matrices: bool,
     max_memory: int,
     simd: str,
@@ -77,7 +84,7 @@ def match_descriptors(
     reference: np.ndarray,
     query: np.ndarray,
     metric: str,
-    params: dict[str, Any],
+    params: CompiledParams,
     keep_matrices: bool,
     max_memory: int,
     simd: str,
@@ -91,7 +98,7 @@ def normalised_min_job(
     query: np.ndarray,
     q_offset: int,
     n_query: int,
-    params: dict[str, Any],
+    params: CompiledParams,
     q0: int,
     q1: int,
     a0: int,
@@ -107,7 +114,7 @@ def run_job(
     query: np.ndarray,
     q_offset: int,
     n_query: int,
-    params: dict[str, Any],
+    params: CompiledParams,
     q0: int,
     q1: int,
     a0: int,
@@ -118,7 +125,7 @@ def run_job(
     n_threads: int,
 ) -> dict[str, np.ndarray]: ...
 def job_layout(
-    params: dict[str, Any],
+    params: CompiledParams,
     n_ref: int,
     n_query: int,
     q0: int,
@@ -129,18 +136,18 @@ def job_layout(
     n_threads: int,
 ) -> dict[str, int]: ...
 def merge_jobs(
-    shards: list[tuple[int, int, dict[str, np.ndarray]]], params: dict[str, Any]
+    shards: list[tuple[int, int, dict[str, np.ndarray]]], params: CompiledParams
 ) -> dict[str, np.ndarray]: ...
 def distance_matrix(
     reference: np.ndarray, query: np.ndarray, metric: str, simd: str, n_threads: int
 ) -> np.ndarray: ...
-def trajectories(params: dict[str, Any]) -> dict[str, Any]: ...
+def trajectories(params: CompiledParams) -> dict[str, Any]: ...
 
 @final
 class OnlineState:
     def __new__(
         cls,
-        params: dict[str, Any],
+        params: CompiledParams,
         d: int,
         mode: str,
         r_recent: int,

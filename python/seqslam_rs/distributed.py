@@ -215,7 +215,7 @@ def _task(
             f"query: expected frames of the reference's {ref.shape[1]} pixels, got {qt.shape[1]}"
         )
     q0, q1, a0, a1 = job
-    core = params.to_core()
+    core = params.compiled
     n_threads = params.n_threads or 1
     if kind == "min":
         return _core.normalised_min_job(
@@ -305,7 +305,7 @@ def match(
     budget = resolve_budget(max_memory)
     if block is not None and (isinstance(block, bool) or not isinstance(block, int) or block < 1):
         raise ValueError(f"block: expected an integer >= 1 (queries per task), got {block!r}")
-    core, n_threads = p.to_core(), p.n_threads or 1
+    core, n_threads = p.compiled, p.n_threads or 1
     parts = _shards(n_ref, shards)
     # Validates the traverses, and the budget against each shard's own working set,
     # before anything is sent.
@@ -425,7 +425,7 @@ def _run(
             m = min((float(v) for v in mins), default=math.inf)
             shift = m if math.isfinite(m) else None
         res = gather(submit("run", shift))
-    core = p.to_core()
+    core = p.compiled
     merged = [
         _core.merge_jobs([(a0, a1, res[(bi, si)]) for si, (a0, a1) in enumerate(parts)], core)
         for bi in range(len(blocks))

@@ -149,7 +149,7 @@ def match(
     budget = resolve_budget(max_memory)
     ref, qry = _frames(reference, "reference"), _frames(query, "query")
     n, m = _rows(ref, "reference"), _rows(qry, "query")
-    args = (ref, qry, p.to_core(), bool(keep_matrices), budget, simd, n_threads)
+    args = (ref, qry, p.compiled, bool(keep_matrices), budget, simd, n_threads)
     d = _run(_core.match_frames, *args, keep=keep_matrices, shape=(n, m), progress=progress)
     return MatchResult.from_core(d, p, n)
 
@@ -172,7 +172,7 @@ def match_templates(
     simd, n_threads = _exec(p)
     budget = resolve_budget(max_memory)
     n, m = _rows(reference, "reference"), _rows(query, "query")
-    args = (reference, query, p.to_core(), bool(keep_matrices), budget, simd, n_threads)
+    args = (reference, query, p.compiled, bool(keep_matrices), budget, simd, n_threads)
     d = _run(_core.match_templates, *args, keep=keep_matrices, shape=(n, m), progress=progress)
     return MatchResult.from_core(d, p, n)
 
@@ -201,7 +201,7 @@ def match_matrix(
     budget = resolve_budget(max_memory)
     n, m = (int(x) for x in np.shape(matrix)[:2]) if np.ndim(matrix) == 2 else (0, 0)
     d = _run(
-        _core.match_matrix, matrix, p.to_core(), bool(keep_matrices), budget, simd, n_threads,
+        _core.match_matrix, matrix, p.compiled, bool(keep_matrices), budget, simd, n_threads,
         keep=keep_matrices, shape=(n, m), progress=progress,
     )  # fmt: skip
     return MatchResult.from_core(d, p, n)
@@ -229,7 +229,7 @@ def match_descriptors(
     simd, n_threads = _exec(p)
     budget = resolve_budget(max_memory)
     n, m = _rows(reference, "reference"), _rows(query, "query")
-    args = (reference, query, metric, p.to_core(), bool(keep_matrices), budget, simd, n_threads)
+    args = (reference, query, metric, p.compiled, bool(keep_matrices), budget, simd, n_threads)
     d = _run(_core.match_descriptors, *args, keep=keep_matrices, shape=(n, m), progress=progress)
     return MatchResult.from_core(d, p, n)
 
@@ -292,7 +292,7 @@ def search(matrix: np.ndarray, params: Params | None = None, **overrides: Any) -
     are never matched; NaN is an error)."""
     p = _params(params, "paper", overrides)
     simd, n_threads = _exec(p)
-    d = _core.search(matrix, p.to_core(), simd, n_threads)
+    d = _core.search(matrix, p.compiled, simd, n_threads)
     return MatchResult.from_core(d, p, _rows(matrix, "matrix"))
 
 
@@ -309,4 +309,4 @@ def distance_matrix(
 def trajectories(params: Params | None = None, **overrides: Any) -> dict[str, Any]:
     """The realised trajectory set (velocities, query and reference offsets) of ``params``."""
     p = _params(params, "paper", overrides)
-    return _core.trajectories(p.to_core())
+    return _core.trajectories(p.compiled)

@@ -279,7 +279,7 @@ class Localizer:
         self.params, self.mode, self.r_recent = p, mode, r_recent
         self._map = map
         self._frame_shape = map.frame_shape if map is not None else None
-        traj = _core.trajectories(p.to_core())
+        traj = _core.trajectories(p.compiled)
         self._velocities = np.asarray(traj["velocities"])
         self._hint_tol = hint_tolerance
         self._state: _core.OnlineState | None = None
@@ -360,7 +360,7 @@ class Localizer:
                 f"against more would not fit in the available memory (use a shorter ds)")
         if self._state is None:
             d = self._frame_shape[0] * self._frame_shape[1]
-            self._state = _core.OnlineState(self.params.to_core(), d, self.mode, self.r_recent,
+            self._state = _core.OnlineState(self.params.compiled, d, self.mode, self.r_recent,
                                             self._tracking)
         map_t = self._map.templates if self.mode == "localise" else None
         out = self._state.step(map_t, t, self._allowed(velocity_hint), self._simd, self._threads)

@@ -10,6 +10,7 @@ import re
 from dataclasses import dataclass, fields
 from typing import Any
 
+from . import _core
 from .errors import InvalidParameter
 
 __all__ = ["Params", "PRESETS", "MAX_THREADS", "MAX_INT", "check_int", "resolve_threads",
@@ -26,16 +27,8 @@ MAX_R_WINDOW = 1000
 #: Smallest ``eps``: a constant window gives ``0 / eps``, which must stay 0 in float32.
 MIN_EPS = 1e-30
 
-_CHOICES: dict[str, tuple[str, ...]] = {
-    "patch_mode": ("paper", "openseqslam"),
-    "template_dtype": ("uint8", "float32"),
-    "sad_scale": ("pixel", "reference"),
-    "enhance": ("paper", "openseqslam"),
-    "window": ("trailing", "centred", "openseqslam"),
-    "score": ("mean", "sum"),
-    "criterion": ("score", "ratio"),
-    "simd": ("auto", "scalar", "avx2", "avx512"),
-}
+#: The names of every named parameter, from the core's own enums (one definition).
+_CHOICES: dict[str, tuple[str, ...]] = {name: tuple(names) for name, names in _core.choices()}
 
 
 @dataclass(frozen=True)
@@ -123,9 +116,11 @@ class Params:
         _int(self, "q_window", 0, MAX_R_WINDOW)
         _int(self, "ds_min", 0, self.ds)
         if self.q_window and self.enhance != "paper":
-            raise ValueError(f"q_window: expected 0 with enhance={self.enhance!r} (it needs 'paper')")
+            raise InvalidParameter(f"q_window: expected 0 with enhance={self.enhance!r} (it needs 'paper')")
         if 0 < self.ds_min < self.ds and self.window != "trailing":
-            raise ValueError(f"ds_min: expected 0 or ds with window={self.window!r} (it needs 'trailing')")
+            raise InvalidParameter(
+                f"ds_min: expected 0 or ds with window={self.window!r} (it needs 'trailing')"
+            )
         _int(self, "r_exclude", 0)
         if self.n_threads is not None:
             _int(self, "n_threads", 1, MAX_THREADS)
@@ -137,11 +132,25 @@ class Params:
         _num(self, "threshold")
         if self.patch_mode == "openseqslam" and self.template_dtype != "uint8":
             raise InvalidParameter("template_dtype: expected 'uint8' with patch_mode='openseqslam'")
-        # The trajectory set is built (and bounded: ds, number of velocities, offsets) by the
-        # core; building it here makes a bad combination an error at construction.
-        from . import _core
+        # Compiled by the core once (every check of its own, the trajectory set built and
+        # bounded): a bad combination is an error at construction, and every call gets
+        # the compiled parameters instead of parsing them again.
+        object.__setattr__(self, "_compiled", _core.CompiledParams(self.to_core()))
 
-        _core.trajectories(self.to_core())
+    @property
+    def compiled(self) -> _core.CompiledParams:
+        """The parameters as the core compiled them at construction (passed to every core
+        call)."""
+        return self._compiled  # type: ignore[attr-defined]
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The compiled form is not pickled (Dask ships Params): unpickling compiles again.
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for name, value in state.items():
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "_compiled", _core.CompiledParams(self.to_core()))
 
     @classmethod
     def preset(cls, name: str, **overrides: Any) -> Params:

@@ -211,7 +211,7 @@ def write_html(
     if ref_frames is not None and len(ref_frames) != result.n_reference:
         raise ValueError(f"reference: expected {result.n_reference} frames like the result, "
                          f"got {len(ref_frames)}")
-    traj = _core.trajectories(result.params.to_core())
+    traj = _core.trajectories(result.params.compiled)
     near, correct, pr = _truth(result, ground_truth, tolerance, position)
     files = path.parent / f"{path.stem}_files"
     sheets: dict[str, Any] = {}

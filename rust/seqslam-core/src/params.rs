@@ -3,7 +3,8 @@
 use crate::enhance::EnhanceMode;
 use crate::error::{Error, Result};
 use crate::patch::PatchMode;
-use crate::search::{SearchOptions, Trajectories};
+use crate::search::{Score, SearchOptions, Trajectories, Window};
+use crate::select::Criterion;
 
 /// Widest neighbourhood of the normalisation accepted, frames: a cell costs `O(r_window)`
 /// (each is computed from its own window), so a huge window is refused rather than run.
@@ -29,6 +30,107 @@ pub fn check_enhance(r_window: usize, mode: EnhanceMode) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// A parameter whose values are names: it parses itself and publishes its names, so that
+/// the Python option lists come from the core ([`choices`]).
+pub trait Named: Sized + Copy + 'static {
+    /// The parameter, as users name it (e.g. `"window"`).
+    const PARAM: &'static str;
+    /// Every value with its name, in the order users see them.
+    const VALUES: &'static [(&'static str, Self)];
+
+    /// The value named `text`; an invalid-parameter error listing the names otherwise.
+    fn parse(text: &str) -> Result<Self> {
+        Self::VALUES
+            .iter()
+            .find(|(name, _)| *name == text)
+            .map(|&(_, v)| v)
+            .ok_or_else(|| {
+                Error::invalid(
+                    Self::PARAM,
+                    format!("one of {:?}, got {text:?}", names(Self::VALUES)),
+                )
+            })
+    }
+}
+
+fn names<T>(values: &[(&'static str, T)]) -> Vec<&'static str> {
+    values.iter().map(|(n, _)| *n).collect()
+}
+
+/// The kind of [`EnhanceMode`] (its `eps` is a separate parameter).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EnhanceKind {
+    /// [`EnhanceMode::Paper`].
+    Paper,
+    /// [`EnhanceMode::OpenSeqSlam`].
+    OpenSeqSlam,
+}
+
+impl EnhanceKind {
+    /// The mode, with `eps` for the paper's.
+    pub fn with_eps(self, eps: f64) -> EnhanceMode {
+        match self {
+            EnhanceKind::Paper => EnhanceMode::Paper { eps },
+            EnhanceKind::OpenSeqSlam => EnhanceMode::OpenSeqSlam,
+        }
+    }
+}
+
+/// The kind of [`Criterion`] (its threshold is a separate parameter).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CriterionKind {
+    /// [`Criterion::Score`].
+    Score,
+    /// [`Criterion::Ratio`].
+    Ratio,
+}
+
+impl CriterionKind {
+    /// The criterion with its `threshold`.
+    pub fn with_threshold(self, threshold: f32) -> Criterion {
+        match self {
+            CriterionKind::Score => Criterion::Score(threshold),
+            CriterionKind::Ratio => Criterion::Ratio(threshold),
+        }
+    }
+}
+
+macro_rules! named {
+    ($t:ty, $param:literal, [$($name:literal => $v:expr),+ $(,)?]) => {
+        impl Named for $t {
+            const PARAM: &'static str = $param;
+            const VALUES: &'static [(&'static str, Self)] = &[$(($name, $v)),+];
+        }
+    };
+}
+
+named!(PatchMode, "patch_mode", ["paper" => PatchMode::Paper, "openseqslam" => PatchMode::OpenSeqSlam]);
+named!(TemplateType, "template_dtype", ["uint8" => TemplateType::U8, "float32" => TemplateType::F32]);
+named!(SadScale, "sad_scale", ["pixel" => SadScale::PerPixel, "reference" => SadScale::PerReference]);
+named!(EnhanceKind, "enhance", ["paper" => EnhanceKind::Paper, "openseqslam" => EnhanceKind::OpenSeqSlam]);
+named!(Window, "window", [
+    "trailing" => Window::Trailing,
+    "centred" => Window::Centred,
+    "openseqslam" => Window::OpenSeqSlam,
+]);
+named!(Score, "score", ["mean" => Score::Mean, "sum" => Score::Sum]);
+named!(CriterionKind, "criterion", ["score" => CriterionKind::Score, "ratio" => CriterionKind::Ratio]);
+
+/// The names every named parameter accepts, `(parameter, names)`, including `simd`
+/// (`"auto"` and the instruction sets).
+pub fn choices() -> Vec<(&'static str, Vec<&'static str>)> {
+    vec![
+        (PatchMode::PARAM, names(PatchMode::VALUES)),
+        (TemplateType::PARAM, names(TemplateType::VALUES)),
+        (SadScale::PARAM, names(SadScale::VALUES)),
+        (EnhanceKind::PARAM, names(EnhanceKind::VALUES)),
+        (Window::PARAM, names(Window::VALUES)),
+        (Score::PARAM, names(Score::VALUES)),
+        (CriterionKind::PARAM, names(CriterionKind::VALUES)),
+        ("simd", crate::simd::SimdLevel::NAMES.to_vec()),
+    ]
 }
 
 /// How templates are stored.

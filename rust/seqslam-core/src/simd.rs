@@ -25,6 +25,9 @@ impl SimdLevel {
         }
     }
 
+    /// The names [`SimdLevel::parse`] accepts.
+    pub const NAMES: [&'static str; 4] = ["auto", "scalar", "avx2", "avx512"];
+
     /// Parses `"scalar"`, `"avx2"`, `"avx512"` or `"auto"` (`None`).
     pub fn parse(text: &str) -> Result<Option<SimdLevel>> {
         match text {
@@ -34,7 +37,7 @@ impl SimdLevel {
             "avx512" => Ok(Some(SimdLevel::Avx512)),
             other => Err(Error::invalid(
                 "simd",
-                format!("one of 'auto', 'scalar', 'avx2', 'avx512', got {other:?}"),
+                format!("one of {:?}, got {other:?}", SimdLevel::NAMES),
             )),
         }
     }

@@ -15,10 +15,9 @@ use seqslam_core::blocked::{self, Job, Progress};
 use seqslam_core::differences::{DescriptorDifferences, Differences, TemplateDifferences};
 use seqslam_core::enhance::EnhanceMode;
 use seqslam_core::online::{Mode, Online, Search, Tracking};
-use seqslam_core::params::{Params, SadScale, TemplateType};
+use seqslam_core::params::{CriterionKind, EnhanceKind, Named, Params, SadScale, TemplateType};
 use seqslam_core::patch::{FrameShape, PatchMode};
 use seqslam_core::search::{Score, SearchOptions, Trajectories, Window};
-use seqslam_core::select::Criterion;
 use seqslam_core::select::{Partial, ShardPart};
 use seqslam_core::stages;
 use seqslam_core::templates::{Templates, TemplatesRef};
@@ -299,52 +298,20 @@ fn choice<'a>(key: &str, value: &str, options: &[&'a str]) -> PyResult<&'a str> 
         .ok_or_else(|| invalid_error(format!("{key}: expected one of {options:?}, got {value:?}")))
 }
 
-/// Converts the Python parameter dictionary (see `seqslam_rs.Params.to_core`).
+/// The value of the named parameter `key` of `d` (its names are the core's, [`Named`]).
+fn named<T: Named>(d: &Bound<'_, PyDict>, key: &str) -> PyResult<T> {
+    Ok(T::parse(&get::<String>(d, key)?).map_err(CoreError)?)
+}
+
+/// Compiles the Python parameter dictionary (see `seqslam_rs.Params.to_core`) into the
+/// core's validated [`Params`].
 fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
-    let patch_mode = match choice(
-        "patch_mode",
-        &get::<String>(d, "patch_mode")?,
-        &["paper", "openseqslam"],
-    )? {
-        "paper" => PatchMode::Paper,
-        _ => PatchMode::OpenSeqSlam,
-    };
-    let template_type = match choice(
-        "template_dtype",
-        &get::<String>(d, "template_dtype")?,
-        &["uint8", "float32"],
-    )? {
-        "uint8" => TemplateType::U8,
-        _ => TemplateType::F32,
-    };
-    let sad_scale = match choice(
-        "sad_scale",
-        &get::<String>(d, "sad_scale")?,
-        &["pixel", "reference"],
-    )? {
-        "pixel" => SadScale::PerPixel,
-        _ => SadScale::PerReference,
-    };
+    let patch_mode: PatchMode = named(d, "patch_mode")?;
+    let template_type: TemplateType = named(d, "template_dtype")?;
+    let sad_scale: SadScale = named(d, "sad_scale")?;
     let r_window: usize = get(d, "r_window")?;
-    let enhance = match choice(
-        "enhance",
-        &get::<String>(d, "enhance")?,
-        &["paper", "openseqslam"],
-    )? {
-        "paper" => EnhanceMode::Paper {
-            eps: get(d, "eps")?,
-        },
-        _ => EnhanceMode::OpenSeqSlam,
-    };
-    let window = match choice(
-        "window",
-        &get::<String>(d, "window")?,
-        &["trailing", "centred", "openseqslam"],
-    )? {
-        "trailing" => Window::Trailing,
-        "centred" => Window::Centred,
-        _ => Window::OpenSeqSlam,
-    };
+    let enhance = named::<EnhanceKind>(d, "enhance")?.with_eps(get(d, "eps")?);
+    let window: Window = named(d, "window")?;
     let ds_min: usize = get(d, "ds_min")?;
     let trajectories = Trajectories::new(
         window,
@@ -360,19 +327,8 @@ fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
         t.with_min_len(min_len)
     })
     .map_err(CoreError)?;
-    let score = match choice("score", &get::<String>(d, "score")?, &["mean", "sum"])? {
-        "mean" => Score::Mean,
-        _ => Score::Sum,
-    };
-    let threshold: f32 = get(d, "threshold")?;
-    let criterion = match choice(
-        "criterion",
-        &get::<String>(d, "criterion")?,
-        &["score", "ratio"],
-    )? {
-        "score" => Criterion::Score(threshold),
-        _ => Criterion::Ratio(threshold),
-    };
+    let score: Score = named(d, "score")?;
+    let criterion = named::<CriterionKind>(d, "criterion")?.with_threshold(get(d, "threshold")?);
     let r_exclude: usize = get(d, "r_exclude")?;
     let q_window: usize = get(d, "q_window")?;
     let params = Params {
@@ -609,11 +565,11 @@ fn with_job_source<'py, T>(
     reference: &Bound<'py, PyAny>,
     query: &Bound<'py, PyAny>,
     windows: [usize; 4],
-    params: &Bound<'py, PyDict>,
+    params: &Bound<'py, CompiledParams>,
     f: impl FnOnce(&Params, &TemplateDifferences<'_>) -> PyResult<T>,
 ) -> PyResult<T> {
     let [r_offset, n_ref, q_offset, n_query] = windows;
-    let p = parse_params(params)?;
+    let p = params.get().params.clone();
     let (rh, qh) = (
         held_templates(reference, "reference", &p)?,
         held_templates(query, "query", &p)?,
@@ -648,9 +604,37 @@ fn partials_to_py<'py>(py: Python<'py>, res: blocked::JobResult) -> PyResult<Bou
     Ok(d)
 }
 
+/// The parameters compiled once: the dict of ``seqslam_rs.Params.to_core()`` parsed and
+/// validated by the core when a ``Params`` is made (``Params.compiled``), then passed to
+/// every call instead of being parsed again.
+#[pyclass(frozen, module = "seqslam_rs._core")]
+struct CompiledParams {
+    params: Params,
+}
+
+#[pymethods]
+impl CompiledParams {
+    #[new]
+    fn new(params: &Bound<'_, PyDict>) -> PyResult<Self> {
+        Ok(CompiledParams {
+            params: parse_params(params)?,
+        })
+    }
+}
+
 #[pymodule]
 mod _core {
     use super::*;
+
+    #[pymodule_export]
+    use super::CompiledParams;
+
+    /// The names every named parameter accepts, ``{parameter: [names]}`` (the core's enums,
+    /// e.g. ``"window": ["trailing", "centred", "openseqslam"]``; ``simd`` with ``"auto"``).
+    #[pyfunction]
+    fn choices() -> Vec<(&'static str, Vec<&'static str>)> {
+        seqslam_core::params::choices()
+    }
 
     /// Instruction sets this CPU can run, slowest first (e.g. ``["scalar", "avx2", "avx512"]``).
     #[pyfunction]
@@ -677,14 +661,8 @@ mod _core {
         n_threads: usize,
     ) -> PyResult<Bound<'py, PyAny>> {
         let n_threads = threads(n_threads)?;
-        let mode = match choice("mode", mode, &["paper", "openseqslam"])? {
-            "paper" => PatchMode::Paper,
-            _ => PatchMode::OpenSeqSlam,
-        };
-        let ttype = match choice("template_dtype", template_dtype, &["uint8", "float32"])? {
-            "uint8" => TemplateType::U8,
-            _ => TemplateType::F32,
-        };
+        let mode = PatchMode::parse(mode).map_err(CoreError)?;
+        let ttype = TemplateType::parse(template_dtype).map_err(CoreError)?;
         macro_rules! run {
             ($t:ty) => {
                 if let Ok(a) = frames.extract::<PyReadonlyArray3<'py, $t>>() {
@@ -803,10 +781,7 @@ mod _core {
         n_threads: usize,
     ) -> PyResult<Bound<'py, PyAny>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
-        let mode = match choice("mode", mode, &["paper", "openseqslam"])? {
-            "paper" => EnhanceMode::Paper { eps },
-            _ => EnhanceMode::OpenSeqSlam,
-        };
+        let mode = EnhanceKind::parse(mode).map_err(CoreError)?.with_eps(eps);
         seqslam_core::params::check_enhance(r_window, mode).map_err(CoreError)?;
         let (mut qm, n, m) = user_matrix(matrix)?;
         check_finite_matrix(&qm, n, "matrix", mode.max_input())?;
@@ -850,12 +825,12 @@ mod _core {
     fn search<'py>(
         py: Python<'py>,
         matrix: &Bound<'py, PyAny>,
-        params: &Bound<'py, PyDict>,
+        params: &Bound<'py, CompiledParams>,
         simd: &str,
         n_threads: usize,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
-        let p = parse_params(params)?;
+        let p = params.get().params.clone();
         let (qm, n, m) = user_matrix(matrix)?;
         // Trajectory sums of up to ds + 1 cells stay finite below MAX_VALUE.
         if qm
@@ -895,7 +870,7 @@ mod _core {
         py: Python<'py>,
         reference: &Bound<'py, PyAny>,
         query: &Bound<'py, PyAny>,
-        params: &Bound<'py, PyDict>,
+        params: &Bound<'py, CompiledParams>,
         keep_matrices: bool,
         max_memory: usize,
         simd: &str,
@@ -903,7 +878,7 @@ mod _core {
         progress: Option<Py<PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
-        let p = parse_params(params)?;
+        let p = params.get().params.clone();
         let (r, q) = (
             frames_u8(reference, "reference")?,
             frames_u8(query, "query")?,
@@ -955,7 +930,7 @@ mod _core {
         py: Python<'py>,
         reference: &Bound<'py, PyAny>,
         query: &Bound<'py, PyAny>,
-        params: &Bound<'py, PyDict>,
+        params: &Bound<'py, CompiledParams>,
         keep_matrices: bool,
         max_memory: usize,
         simd: &str,
@@ -963,7 +938,7 @@ mod _core {
         progress: Option<Py<PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
-        let p = parse_params(params)?;
+        let p = params.get().params.clone();
         let (rh, qh) = (
             held_templates(reference, "reference", &p)?,
             held_templates(query, "query", &p)?,
@@ -989,7 +964,7 @@ mod _core {
     fn match_matrix<'py>(
         py: Python<'py>,
         matrix: &Bound<'py, PyAny>,
-        params: &Bound<'py, PyDict>,
+        params: &Bound<'py, CompiledParams>,
         keep_matrices: bool,
         max_memory: usize,
         simd: &str,
@@ -997,7 +972,7 @@ mod _core {
         progress: Option<Py<PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
-        let p = parse_params(params)?;
+        let p = params.get().params.clone();
         macro_rules! run {
             ($t:ty) => {
                 if let Ok(a) = matrix.extract::<PyReadonlyArray2<'py, $t>>() {
@@ -1048,7 +1023,7 @@ mod _core {
         reference: &Bound<'py, PyAny>,
         query: &Bound<'py, PyAny>,
         metric: &str,
-        params: &Bound<'py, PyDict>,
+        params: &Bound<'py, CompiledParams>,
         keep_matrices: bool,
         max_memory: usize,
         simd: &str,
@@ -1056,7 +1031,7 @@ mod _core {
         progress: Option<Py<PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
-        let p = parse_params(params)?;
+        let p = params.get().params.clone();
         let metric = seqslam_core::descriptors::Metric::parse(metric).map_err(CoreError)?;
         let (r, q) = (
             float_matrix(reference, "reference")?,
@@ -1105,7 +1080,7 @@ mod _core {
         query: &Bound<'py, PyAny>,
         q_offset: usize,
         n_query: usize,
-        params: &Bound<'py, PyDict>,
+        params: &Bound<'py, CompiledParams>,
         q0: usize,
         q1: usize,
         a0: usize,
@@ -1148,7 +1123,7 @@ mod _core {
         query: &Bound<'py, PyAny>,
         q_offset: usize,
         n_query: usize,
-        params: &Bound<'py, PyDict>,
+        params: &Bound<'py, CompiledParams>,
         q0: usize,
         q1: usize,
         a0: usize,
@@ -1188,7 +1163,7 @@ mod _core {
     #[allow(clippy::too_many_arguments)]
     fn job_layout<'py>(
         py: Python<'py>,
-        params: &Bound<'py, PyDict>,
+        params: &Bound<'py, CompiledParams>,
         n_ref: usize,
         n_query: usize,
         q0: usize,
@@ -1198,7 +1173,7 @@ mod _core {
         max_memory: usize,
         n_threads: usize,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let p = parse_params(params)?;
+        let p = params.get().params.clone();
         let job = Job {
             q0,
             q1,
@@ -1228,9 +1203,9 @@ mod _core {
     fn merge_jobs<'py>(
         py: Python<'py>,
         shards: Vec<(usize, usize, Bound<'py, PyDict>)>,
-        params: &Bound<'py, PyDict>,
+        params: &Bound<'py, CompiledParams>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let p = parse_params(params)?;
+        let p = params.get().params.clone();
         let mut expect = 0;
         for (a0, a1, _) in &shards {
             if *a0 != expect || a1 <= a0 {
@@ -1387,9 +1362,9 @@ mod _core {
     #[pyfunction]
     fn trajectories<'py>(
         py: Python<'py>,
-        params: &Bound<'py, PyDict>,
+        params: &Bound<'py, CompiledParams>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let p = parse_params(params)?;
+        let p = params.get().params.clone();
         let t = p.trajectories;
         let d = PyDict::new(py);
         d.set_item("velocities", t.velocities)?;
@@ -1420,13 +1395,13 @@ mod _core {
         #[new]
         #[pyo3(signature = (params, d, mode, r_recent, tracking=None))]
         fn new(
-            params: &Bound<'_, PyDict>,
+            params: &Bound<'_, CompiledParams>,
             d: usize,
             mode: &str,
             r_recent: usize,
             tracking: Option<(usize, usize)>,
         ) -> PyResult<Self> {
-            let p = parse_params(params)?;
+            let p = params.get().params.clone();
             let mode = match choice("mode", mode, &["localise", "slam"])? {
                 "localise" => Mode::Localise,
                 _ => Mode::Slam { r_recent },
