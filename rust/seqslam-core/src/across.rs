@@ -126,15 +126,11 @@ fn row_avx2(win: &[&[f32]], x: &[f32], eps: f32, out: &mut [f32]) {
 }
 
 fn row(win: &[&[f32]], x: &[f32], eps: f32, out: &mut [f32], level: SimdLevel) {
-    match level {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: the caller resolved the level, so the CPU supports it.
-        SimdLevel::Avx512 => unsafe { row_avx512(win, x, eps, out) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as above.
-        SimdLevel::Avx2 => unsafe { row_avx2(win, x, eps, out) },
-        _ => row_body::<false>(win, x, eps, out),
-    }
+    crate::simd::dispatch!(level,
+        avx512 => row_avx512(win, x, eps, out),
+        avx2 => row_avx2(win, x, eps, out),
+        scalar => row_body::<false>(win, x, eps, out),
+    )
 }
 
 /// Rows of a query-major buffer: row `r` holds global query `g0 + r` at `r * stride`.

@@ -214,8 +214,11 @@ fn interior_for(level: SimdLevel, h: usize) -> Interior {
         ($($w:literal)*) => {
             match (level, 2 * h + 1) {
                 $(
+                    // The window-size table is a dispatch of its own; its rule is
+                    // `simd::dispatch!`'s: callers pass a level that `SimdLevel::resolve`
+                    // checked.
                     #[cfg(target_arch = "x86_64")]
-                    // SAFETY: callers pass a level that `SimdLevel::resolve` checked.
+                    // SAFETY: as in `simd::dispatch!`.
                     (SimdLevel::Avx512, $w) => |r, e, o| unsafe { x86::interior_avx512::<$w>(r, e, o) },
                     #[cfg(target_arch = "x86_64")]
                     // SAFETY: as above.

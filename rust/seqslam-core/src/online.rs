@@ -78,8 +78,7 @@ pub struct Online {
     d: usize,
     mode: Mode,
     eps: f64,
-    learned_u8: Vec<u8>,
-    learned_f32: Vec<f32>,
+    learned: Templates,
     ring: VecDeque<Frame>,
     scratch: Scratch,
     tracking: Option<Tracking>,
@@ -123,13 +122,16 @@ impl Online {
                 return Err(Error::invalid("full_every", "an integer >= 1, got 0"));
             }
         }
+        let learned = match params.template_type {
+            TemplateType::U8 => Templates::U8(Vec::new()),
+            TemplateType::F32 => Templates::F32(Vec::new()),
+        };
         Ok(Online {
             params,
             d,
             mode,
             eps,
-            learned_u8: Vec::new(),
-            learned_f32: Vec::new(),
+            learned,
             ring: VecDeque::new(),
             scratch: Scratch::default(),
             tracking,
@@ -141,15 +143,12 @@ impl Online {
 
     /// Number of templates learned so far (`Slam` mode).
     pub fn n_learned(&self) -> usize {
-        self.learned_u8.len().max(self.learned_f32.len()) / self.d
+        self.learned.len() / self.d
     }
 
     /// The templates learned so far (`Slam` mode), `[n_learned, d]`.
     pub fn learned(&self) -> TemplatesRef<'_> {
-        match self.params.template_type {
-            TemplateType::U8 => TemplatesRef::U8(&self.learned_u8),
-            TemplateType::F32 => TemplatesRef::F32(&self.learned_f32),
-        }
+        self.learned.as_ref()
     }
 
     /// How the last step searched (`None` when it returned no match or searched nothing).
@@ -231,10 +230,7 @@ impl Online {
         };
         let slam = matches!(self.mode, Mode::Slam { .. });
         if slam {
-            match template {
-                TemplatesRef::U8(t) => try_grow(&mut self.learned_u8, t.len(), "template")?,
-                TemplatesRef::F32(t) => try_grow(&mut self.learned_f32, t.len(), "template")?,
-            }
+            self.learned.try_reserve(template.len(), "template")?;
         }
         // A failed step (out of memory) leaves the stream as it was before it.
         let before = (self.predicted, self.since_full, self.n_learned());
@@ -249,10 +245,7 @@ impl Online {
             row: None,
         });
         if slam {
-            match template {
-                TemplatesRef::U8(t) => self.learned_u8.extend_from_slice(t),
-                TemplatesRef::F32(t) => self.learned_f32.extend_from_slice(t),
-            }
+            self.learned.extend(template, "template")?;
         }
         let out = self.search_newest(map, n_ref, allowed, level, n_threads);
         if out.is_err() {
@@ -261,8 +254,7 @@ impl Online {
                 self.ring.push_front(f);
             }
             (self.predicted, self.since_full) = (before.0, before.1);
-            self.learned_u8.truncate(before.2 * self.d);
-            self.learned_f32.truncate(before.2 * self.d);
+            self.learned.truncate(before.2 * self.d);
         }
         out
     }
@@ -499,10 +491,7 @@ impl Online {
         match (self.mode, map) {
             (Mode::Localise, Some(TemplatesRef::U8(m))) => TemplatesRef::U8(&m[c0 * d..c1 * d]),
             (Mode::Localise, Some(TemplatesRef::F32(m))) => TemplatesRef::F32(&m[c0 * d..c1 * d]),
-            _ => match self.params.template_type {
-                TemplateType::U8 => TemplatesRef::U8(&self.learned_u8[c0 * d..c1 * d]),
-                TemplateType::F32 => TemplatesRef::F32(&self.learned_f32[c0 * d..c1 * d]),
-            },
+            _ => self.learned.slice(c0 * d..c1 * d),
         }
     }
 

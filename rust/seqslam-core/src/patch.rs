@@ -377,15 +377,11 @@ fn normalise_frame_u8<T: Pixel>(
             flat_u8(mode),
         );
     };
-    match level {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: callers pass a level that `SimdLevel::resolve` checked.
-        SimdLevel::Avx512 => unsafe { normalise_frame8_avx512(bytes, shape, mode, out) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as above.
-        SimdLevel::Avx2 => unsafe { normalise_frame8_avx2(bytes, shape, mode, out) },
-        _ => normalise_frame8::<false>(bytes, shape, mode, out),
-    }
+    crate::simd::dispatch!(level,
+        avx512 => normalise_frame8_avx512(bytes, shape, mode, out),
+        avx2 => normalise_frame8_avx2(bytes, shape, mode, out),
+        scalar => normalise_frame8::<false>(bytes, shape, mode, out),
+    )
 }
 
 /// Patch-normalises frames `[n, H, W]` into uint8 templates `[n, H*W]` (row-major flatten).

@@ -407,27 +407,19 @@ fn tile_f32_scalar<const R: usize>(r: &Rows<f32, R>, c: &Tile<f32>, div: f64) ->
 }
 
 fn kernels_u8<const R: usize>(level: SimdLevel) -> Kernel<u8, R> {
-    match level {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: callers pass a level that `SimdLevel::resolve` checked.
-        SimdLevel::Avx512 => |r, c, d| unsafe { x86::tile_u8_avx512::<R>(r, c, d) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as above.
-        SimdLevel::Avx2 => |r, c, d| unsafe { x86::tile_u8_avx2::<R>(r, c, d) },
-        _ => tile_u8_scalar::<R>,
-    }
+    crate::simd::dispatch!(level,
+        avx512 => |r, c, d| x86::tile_u8_avx512::<R>(r, c, d),
+        avx2 => |r, c, d| x86::tile_u8_avx2::<R>(r, c, d),
+        scalar => tile_u8_scalar::<R>,
+    )
 }
 
 fn kernels_f32<const R: usize>(level: SimdLevel) -> Kernel<f32, R> {
-    match level {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: callers pass a level that `SimdLevel::resolve` checked.
-        SimdLevel::Avx512 => |r, c, d| unsafe { x86::tile_f32_avx512::<R>(r, c, d) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as above.
-        SimdLevel::Avx2 => |r, c, d| unsafe { x86::tile_f32_avx2::<R>(r, c, d) },
-        _ => tile_f32_scalar::<R>,
-    }
+    crate::simd::dispatch!(level,
+        avx512 => |r, c, d| x86::tile_f32_avx512::<R>(r, c, d),
+        avx2 => |r, c, d| x86::tile_f32_avx2::<R>(r, c, d),
+        scalar => tile_f32_scalar::<R>,
+    )
 }
 
 /// SAD of uint8 templates: `rows` `[n_rows, d]` against `cols` `[n_cols, d]`, row-major.

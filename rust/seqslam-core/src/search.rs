@@ -638,17 +638,11 @@ pub(crate) fn search_span(
     s: &mut Scratch,
     edges: Option<&mut [f32]>,
 ) -> Partial {
-    debug_assert!(level.is_supported(), "an unresolved SIMD level");
-    match level {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: callers pass a level that `SimdLevel::resolve` checked (the one place
-        // where an unsupported level is an error).
-        SimdLevel::Avx512 => unsafe { span_avx512(rows, span, traj, opts, allowed, s, edges) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as above.
-        SimdLevel::Avx2 => unsafe { span_avx2(rows, span, traj, opts, allowed, s, edges) },
-        _ => span_body(rows, span, traj, opts, allowed, s, edges, chunk_scalar),
-    }
+    crate::simd::dispatch!(level,
+        avx512 => span_avx512(rows, span, traj, opts, allowed, s, edges),
+        avx2 => span_avx2(rows, span, traj, opts, allowed, s, edges),
+        scalar => span_body(rows, span, traj, opts, allowed, s, edges, chunk_scalar),
+    )
 }
 
 impl SearchOptions {

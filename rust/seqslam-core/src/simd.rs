@@ -96,3 +96,24 @@ impl SimdLevel {
         }
     }
 }
+
+/// The one SIMD dispatch of the core: evaluates the AVX-512, AVX2 or scalar expression for
+/// `level`. `level` must come from [`SimdLevel::resolve`], the one place where a level the
+/// CPU lacks is an error; that makes the `unsafe` target-feature calls of the vector arms
+/// sound (the arms exist on x86_64 only; elsewhere every level runs the scalar arm).
+macro_rules! dispatch {
+    ($level:expr, avx512 => $a512:expr, avx2 => $a2:expr, scalar => $s:expr $(,)?) => {{
+        let level: $crate::simd::SimdLevel = $level;
+        debug_assert!(level.is_supported(), "an unresolved SIMD level");
+        match level {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `level` was resolved, so the CPU has AVX-512BW.
+            $crate::simd::SimdLevel::Avx512 => unsafe { $a512 },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `level` was resolved, so the CPU has AVX2 and FMA.
+            $crate::simd::SimdLevel::Avx2 => unsafe { $a2 },
+            _ => $s,
+        }
+    }};
+}
+pub(crate) use dispatch;

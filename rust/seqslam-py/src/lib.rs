@@ -604,6 +604,110 @@ fn partials_to_py<'py>(py: Python<'py>, res: blocked::JobResult) -> PyResult<Bou
     Ok(d)
 }
 
+/// Frames `[N, H, W]` of one of the accepted dtypes: one typed extraction.
+#[derive(FromPyObject)]
+enum FramesArg<'py> {
+    U8(PyReadonlyArray3<'py, u8>),
+    F32(PyReadonlyArray3<'py, f32>),
+    F64(PyReadonlyArray3<'py, f64>),
+}
+
+/// Templates `[N, D]` (a map) of one of the template dtypes.
+#[derive(FromPyObject)]
+enum TemplatesArg<'py> {
+    U8(PyReadonlyArray2<'py, u8>),
+    F32(PyReadonlyArray2<'py, f32>),
+}
+
+impl TemplatesArg<'_> {
+    /// Number of templates.
+    fn rows(&self) -> usize {
+        match self {
+            TemplatesArg::U8(a) => a.shape()[0],
+            TemplatesArg::F32(a) => a.shape()[0],
+        }
+    }
+
+    /// Values per template.
+    fn width(&self) -> usize {
+        match self {
+            TemplatesArg::U8(a) => a.shape()[1],
+            TemplatesArg::F32(a) => a.shape()[1],
+        }
+    }
+
+    /// Calls `f` with the templates as one contiguous slice (borrowed when the array is
+    /// contiguous, else copied; `name` names the argument).
+    fn with<R>(&self, name: &str, f: impl FnOnce(TemplatesRef<'_>) -> PyResult<R>) -> PyResult<R> {
+        match self {
+            TemplatesArg::U8(a) => {
+                let v = a.as_array();
+                f(TemplatesRef::U8(&contiguous2(&v, name)?))
+            }
+            TemplatesArg::F32(a) => {
+                let v = a.as_array();
+                f(TemplatesRef::F32(&contiguous2(&v, name)?))
+            }
+        }
+    }
+}
+
+/// A difference matrix `[N, M]` of one of the accepted float dtypes.
+#[derive(FromPyObject)]
+enum MatrixArg<'py> {
+    F32(PyReadonlyArray2<'py, f32>),
+    F64(PyReadonlyArray2<'py, f64>),
+}
+
+/// `(rows, columns)` of a 2-D array.
+trait Shape2 {
+    fn shape2(&self) -> (usize, usize);
+}
+
+impl<T: numpy::Element> Shape2 for PyReadonlyArray2<'_, T> {
+    fn shape2(&self) -> (usize, usize) {
+        (self.shape()[0], self.shape()[1])
+    }
+}
+
+/// Checks that templates hold finite values of bounded magnitude (rows of `d` values).
+fn check_templates(t: TemplatesRef<'_>, d: usize, name: &str) -> PyResult<()> {
+    match t {
+        TemplatesRef::U8(v) => check_values(v, d, name, "[template, value]", MAX_VALUE),
+        TemplatesRef::F32(v) => check_values(v, d, name, "[template, value]", MAX_VALUE),
+    }
+}
+
+/// One template `[D]` of one of the template dtypes.
+#[derive(FromPyObject)]
+enum TemplateArg1<'py> {
+    U8(PyReadonlyArray1<'py, u8>),
+    F32(PyReadonlyArray1<'py, f32>),
+}
+
+/// Patch-normalises frames of any pixel type into templates, as a numpy array `[N, D]`.
+fn templates_array<'py, T: seqslam_core::patch::Pixel + numpy::Element + Into<f64>>(
+    py: Python<'py>,
+    a: &PyReadonlyArray3<'py, T>,
+    patch_size: usize,
+    mode: PatchMode,
+    ttype: TemplateType,
+    n_threads: usize,
+) -> PyResult<Bound<'py, PyAny>> {
+    let shape = shape3(a.shape());
+    let view = a.as_array();
+    let data = contiguous3(&view, "frames")?;
+    let d = shape.height * shape.width;
+    check_finite(&data, d, "frames", "[frame, pixel]")?;
+    let out = compute_blocked(py, None, |tick| {
+        stages::make_templates(&data, shape, patch_size, mode, ttype, n_threads, tick)
+    })?;
+    Ok(match out {
+        Templates::U8(v) => PyArray1::from_vec(py, v).reshape([shape.n, d])?.into_any(),
+        Templates::F32(v) => PyArray1::from_vec(py, v).reshape([shape.n, d])?.into_any(),
+    })
+}
+
 /// The parameters compiled once: the dict of ``seqslam_rs.Params.to_core()`` parsed and
 /// validated by the core when a ``Params`` is made (``Params.compiled``), then passed to
 /// every call instead of being parsed again.
@@ -663,37 +767,17 @@ mod _core {
         let n_threads = threads(n_threads)?;
         let mode = PatchMode::parse(mode).map_err(CoreError)?;
         let ttype = TemplateType::parse(template_dtype).map_err(CoreError)?;
-        macro_rules! run {
-            ($t:ty) => {
-                if let Ok(a) = frames.extract::<PyReadonlyArray3<'py, $t>>() {
-                    let shape = shape3(a.shape());
-                    let view = a.as_array();
-                    let data = contiguous3(&view, "frames")?;
-                    let d = shape.height * shape.width;
-                    check_finite(&data, d, "frames", "[frame, pixel]")?;
-                    let out = compute_blocked(py, None, |tick| {
-                        stages::make_templates(
-                            &data, shape, patch_size, mode, ttype, n_threads, tick,
-                        )
-                    })?;
-                    return Ok(match out {
-                        Templates::U8(v) => {
-                            PyArray1::from_vec(py, v).reshape([shape.n, d])?.into_any()
-                        }
-                        Templates::F32(v) => {
-                            PyArray1::from_vec(py, v).reshape([shape.n, d])?.into_any()
-                        }
-                    });
-                }
-            };
+        let frames: FramesArg<'py> = frames.extract().map_err(|_| {
+            PyTypeError::new_err(format!(
+                "frames: expected a 3-D uint8, float32 or float64 numpy array [N, H, W], got {}",
+                describe(frames)
+            ))
+        })?;
+        match &frames {
+            FramesArg::U8(a) => templates_array(py, a, patch_size, mode, ttype, n_threads),
+            FramesArg::F32(a) => templates_array(py, a, patch_size, mode, ttype, n_threads),
+            FramesArg::F64(a) => templates_array(py, a, patch_size, mode, ttype, n_threads),
         }
-        run!(u8);
-        run!(f32);
-        run!(f64);
-        Err(PyTypeError::new_err(format!(
-            "frames: expected a 3-D uint8, float32 or float64 numpy array [N, H, W], got {}",
-            describe(frames)
-        )))
     }
 
     /// difference_matrix(reference, query, divisor, simd, n_threads)
@@ -716,53 +800,53 @@ mod _core {
                 "divisor: expected a finite number > 0, got {divisor}"
             )));
         }
-        macro_rules! run {
-            ($t:ty, $variant:path) => {
-                if let (Ok(r), Ok(q)) = (
-                    reference.extract::<PyReadonlyArray2<'py, $t>>(),
-                    query.extract::<PyReadonlyArray2<'py, $t>>(),
-                ) {
-                    let (n, d) = (r.shape()[0], r.shape()[1]);
-                    let m = q.shape()[0];
-                    if q.shape()[1] != d {
-                        return Err(shape_error(format!(
-                            "query: expected templates of {d} values like the reference, got {}",
-                            q.shape()[1]
-                        )));
-                    }
-                    let (rv, qv) = (r.as_array(), q.as_array());
-                    if n == 0 || m == 0 || d == 0 {
-                        return Err(shape_error(format!(
-                            "reference, query: expected non-empty templates, got [{n}, {d}] and [{m}, {d}]"
-                        )));
-                    }
-                    let (rs, qs) = (contiguous2(&rv, "reference")?, contiguous2(&qv, "query")?);
-                    check_values(&rs, d, "reference", "[template, value]", MAX_VALUE)?;
-                    check_values(&qs, d, "query", "[template, value]", MAX_VALUE)?;
-                    let src = TemplateDifferences {
-                        refs: $variant(&rs),
-                        r_offset: 0,
-                        n_ref: n,
-                        queries: $variant(&qs),
-                        q_offset: 0,
-                        n_query: m,
-                        d,
-                        divisor,
-                    };
-                    let out = compute_blocked(py, None, |tick| {
-                        blocked::raw_matrix(&src, level, n_threads, tick)
-                    })?;
-                    return matrix_to_py(py, out, m, n);
-                }
-            };
+        let pair = reference
+            .extract::<TemplatesArg<'py>>()
+            .and_then(|r| Ok((r, query.extract::<TemplatesArg<'py>>()?)));
+        let (r, q) = match pair {
+            Ok(rq @ (TemplatesArg::U8(_), TemplatesArg::U8(_)))
+            | Ok(rq @ (TemplatesArg::F32(_), TemplatesArg::F32(_))) => rq,
+            _ => {
+                return Err(PyTypeError::new_err(format!(
+                    "reference, query: expected two 2-D numpy arrays [N, D] of the same dtype, \
+                     uint8 or float32; got {} and {}",
+                    describe(reference),
+                    describe(query)
+                )))
+            }
+        };
+        let (n, d, m) = (r.rows(), r.width(), q.rows());
+        if q.width() != d {
+            return Err(shape_error(format!(
+                "query: expected templates of {d} values like the reference, got {}",
+                q.width()
+            )));
         }
-        run!(u8, TemplatesRef::U8);
-        run!(f32, TemplatesRef::F32);
-        Err(PyTypeError::new_err(format!(
-            "reference, query: expected two 2-D numpy arrays [N, D] of the same dtype, uint8 or float32; got {} and {}",
-            describe(reference),
-            describe(query)
-        )))
+        if n == 0 || m == 0 || d == 0 {
+            return Err(shape_error(format!(
+                "reference, query: expected non-empty templates, got [{n}, {d}] and [{m}, {d}]"
+            )));
+        }
+        r.with("reference", |refs| {
+            q.with("query", |queries| {
+                check_templates(refs, d, "reference")?;
+                check_templates(queries, d, "query")?;
+                let src = TemplateDifferences {
+                    refs,
+                    r_offset: 0,
+                    n_ref: n,
+                    queries,
+                    q_offset: 0,
+                    n_query: m,
+                    d,
+                    divisor,
+                };
+                let out = compute_blocked(py, None, |tick| {
+                    blocked::raw_matrix(&src, level, n_threads, tick)
+                })?;
+                matrix_to_py(py, out, m, n)
+            })
+        })
     }
 
     /// normalise_neighbourhood(matrix, r_window, mode, eps, simd, n_threads)
@@ -973,40 +1057,40 @@ mod _core {
     ) -> PyResult<Bound<'py, PyDict>> {
         let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
         let p = params.get().params.clone();
-        macro_rules! run {
-            ($t:ty) => {
-                if let Ok(a) = matrix.extract::<PyReadonlyArray2<'py, $t>>() {
-                    let (n, m) = (a.shape()[0], a.shape()[1]);
-                    if n == 0 || m == 0 {
-                        return Err(shape_error(format!(
-                            "matrix: expected a non-empty [N, M] matrix, got shape [{n}, {m}]"
-                        )));
-                    }
-                    let src = ViewDifferences {
-                        view: a.as_array(),
-                        limit: p.enhance.max_input(),
-                    };
-                    let out = compute_blocked(py, progress, |tick| {
-                        blocked::match_source(
-                            &src,
-                            &p,
-                            max_memory,
-                            keep_matrices,
-                            level,
-                            n_threads,
-                            tick,
-                        )
-                    })?;
-                    return matches_to_py(py, out, m, n);
-                }
-            };
+        let matrix: MatrixArg<'py> = matrix.extract().map_err(|_| {
+            PyTypeError::new_err(format!(
+                "matrix: expected a 2-D float32 or float64 numpy array, got {}",
+                describe(matrix)
+            ))
+        })?;
+        let run = |src: &dyn Differences, (n, m): (usize, usize)| -> PyResult<Bound<'py, PyDict>> {
+            if n == 0 || m == 0 {
+                return Err(shape_error(format!(
+                    "matrix: expected a non-empty [N, M] matrix, got shape [{n}, {m}]"
+                )));
+            }
+            let out = compute_blocked(py, progress, |tick| {
+                blocked::match_source(src, &p, max_memory, keep_matrices, level, n_threads, tick)
+            })?;
+            matches_to_py(py, out, m, n)
+        };
+        let limit = p.enhance.max_input();
+        match &matrix {
+            MatrixArg::F32(a) => run(
+                &ViewDifferences {
+                    view: a.as_array(),
+                    limit,
+                },
+                a.shape2(),
+            ),
+            MatrixArg::F64(a) => run(
+                &ViewDifferences {
+                    view: a.as_array(),
+                    limit,
+                },
+                a.shape2(),
+            ),
         }
-        run!(f32);
-        run!(f64);
-        Err(PyTypeError::new_err(format!(
-            "matrix: expected a 2-D float32 or float64 numpy array, got {}",
-            describe(matrix)
-        )))
     }
 
     /// match_descriptors(reference, query, metric, params, keep_matrices, max_memory, simd, n_threads, progress=None)
@@ -1440,62 +1524,47 @@ mod _core {
             n_threads: usize,
         ) -> PyResult<Option<StepResult>> {
             let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
-            let map_u8 = map.and_then(|m| m.extract::<PyReadonlyArray2<'py, u8>>().ok());
-            let map_f32 = map.and_then(|m| m.extract::<PyReadonlyArray2<'py, f32>>().ok());
-            if map.is_some() && map_u8.is_none() && map_f32.is_none() {
-                return Err(PyTypeError::new_err(
-                    "map: expected a 2-D uint8 or float32 array of templates",
-                ));
-            }
-            let (mv8, mv32) = (
-                map_u8.as_ref().map(|a| a.as_array()),
-                map_f32.as_ref().map(|a| a.as_array()),
-            );
-            let (ms8, ms32) = (
-                mv8.as_ref().map(|a| contiguous2(a, "map")).transpose()?,
-                mv32.as_ref().map(|a| contiguous2(a, "map")).transpose()?,
-            );
-            let map_ref = match (&ms8, &ms32) {
-                (Some(m), _) => Some(TemplatesRef::U8(m)),
-                (_, Some(m)) => Some(TemplatesRef::F32(m)),
-                _ => None,
+            let map: Option<TemplatesArg<'py>> =
+                map.map(|m| m.extract()).transpose().map_err(|_| {
+                    PyTypeError::new_err("map: expected a 2-D uint8 or float32 array of templates")
+                })?;
+            let template: TemplateArg1<'py> = template.extract().map_err(|_| {
+                PyTypeError::new_err(format!(
+                    "template: expected a 1-D uint8 or float32 array, got {}",
+                    describe(template)
+                ))
+            })?;
+            let owned = match &template {
+                TemplateArg1::U8(a) => Templates::U8(a.as_array().to_vec()),
+                TemplateArg1::F32(a) => Templates::F32(a.as_array().to_vec()),
             };
-            let t8 = template.extract::<PyReadonlyArray1<'py, u8>>().ok();
-            let t32 = template.extract::<PyReadonlyArray1<'py, f32>>().ok();
-            let tv8 = t8.as_ref().map(|a| a.as_array().to_vec());
-            let tv32 = t32.as_ref().map(|a| a.as_array().to_vec());
-            if let Some(t) = &tv32 {
+            if let Templates::F32(t) = &owned {
                 check_finite(t, t.len().max(1), "template", "[0, value]")?;
             }
-            let map_d = map_u8
-                .as_ref()
-                .map(|a| a.shape()[1])
-                .or(map_f32.as_ref().map(|a| a.shape()[1]));
-            let d = tv8
-                .as_ref()
-                .map(|t| t.len())
-                .or(tv32.as_ref().map(|t| t.len()));
-            if let (Some(md), Some(td)) = (map_d, d) {
+            let td = owned.len();
+            if let Some(md) = map.as_ref().map(TemplatesArg::width) {
                 if md != td {
                     return Err(shape_error(format!(
                         "map: expected templates of {td} values like the frame's, got {md}"
                     )));
                 }
             }
-            let tref = match (&tv8, &tv32) {
-                (Some(t), _) => TemplatesRef::U8(t),
-                (_, Some(t)) => TemplatesRef::F32(t),
-                _ => {
-                    return Err(PyTypeError::new_err(format!(
-                        "template: expected a 1-D uint8 or float32 array, got {}",
-                        describe(template)
-                    )))
-                }
-            };
             let inner = &mut self.inner;
-            let out = compute(py, || {
-                inner.step(map_ref, tref, allowed.as_deref(), level, n_threads)
-            })?;
+            let mut run = |map_ref: Option<TemplatesRef<'_>>| {
+                compute(py, || {
+                    inner.step(
+                        map_ref,
+                        owned.as_ref(),
+                        allowed.as_deref(),
+                        level,
+                        n_threads,
+                    )
+                })
+            };
+            let out = match &map {
+                Some(m) => m.with("map", |r| run(Some(r)))?,
+                None => run(None)?,
+            };
             Ok(out.map(|m| (m.reference_index, m.velocity, m.score, m.ratio, m.matched)))
         }
 
