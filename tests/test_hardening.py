@@ -5,6 +5,7 @@ with a Python exception (exit code 1 and the expected message), never a signal."
 from __future__ import annotations
 
 import os
+import signal
 import struct
 import subprocess
 import sys
@@ -22,8 +23,12 @@ from seqslam_rs.cli import main
 
 
 def _child(code: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    # SIGINT at its default in the child, so that Python installs its KeyboardInterrupt
+    # handler even when the tests run in the background (a shell ignores SIGINT there, and
+    # an ignored SIGINT is inherited: the Ctrl-C tests would see no interruption).
     return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True,
-                          text=True, timeout=timeout)
+                          text=True, timeout=timeout,
+                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def _ends_with(proc: subprocess.CompletedProcess, exc: str, text: str = "") -> None:
