@@ -150,7 +150,7 @@ class Params:
     def __setstate__(self, state: dict[str, Any]) -> None:
         for name, value in state.items():
             object.__setattr__(self, name, value)
-        object.__setattr__(self, "_compiled", _core.CompiledParams(self.to_core()))
+        self.__post_init__()  # validates and compiles, as at construction
 
     @classmethod
     def preset(cls, name: str, **overrides: Any) -> Params:

@@ -268,6 +268,7 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
                     matched += int(r.matched)
                     bar.set_postfix_str(
                         f"ref {r.reference_index} {'match' if r.matched else '-'}", refresh=False)
+                table.flush()
                 n += 1
                 bar.update()
         if n == 0:

@@ -97,8 +97,9 @@ def _cell(v: Any) -> str:
 
 
 class MatchesCsv:
-    """Writes ``matches.csv`` (:data:`MATCHES_COLUMNS`) row by row, flushed after each, so
-    that an online run can be followed while it runs. A context manager."""
+    """Writes ``matches.csv`` (:data:`MATCHES_COLUMNS`) row by row; an online run calls
+    :meth:`flush` after each row so that it can be followed while it runs. A context
+    manager."""
 
     def __init__(self, path: str | os.PathLike) -> None:
         self._fh = open(path, "w", encoding="utf-8", newline="")
@@ -110,6 +111,9 @@ class MatchesCsv:
         """One query's row; ``reference < 0`` writes empty velocity, score and ratio."""
         cells = ("", "", "") if reference < 0 else (_cell(velocity), _cell(score), _cell(ratio))
         self._csv.writerow([int(query), name, int(reference), *cells, 1 if matched else 0])
+
+    def flush(self) -> None:
+        """Makes the rows written so far visible to readers of the file."""
         self._fh.flush()
 
     def __enter__(self) -> MatchesCsv:

@@ -12,6 +12,7 @@ import numpy as np
 from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
 from .. import evaluate as ev
+from .. import groundtruth as gtm
 from ..errors import UsageError
 from ..formatting import number
 from ..params import Params
@@ -31,7 +32,7 @@ from .report import (
 )
 from .settings import Settings, _settings
 from .specs import parse_variant
-from .traverses import _evaluate, _Loader, _match, _src, _truth, _truth_desc
+from .traverses import _evaluate, _Loaded, _Loader, _match, _src, _truth, _truth_desc
 
 # ---------------------------------------------------------------------------------------
 # Compare presets / parameter sets
@@ -42,22 +43,30 @@ _CMP_DEFAULTS: dict[str, Any] = {"variants": None, "reference_sim": "real", "que
 
 @dataclass
 class CompareResult:
-    """What :func:`run_compare` computed, before anything is written (the locals the report
-    is made of: sources, options, loaded traverses, results and evaluations per run)."""
+    """What :func:`run_compare` computed, before anything is written.
 
-    reference: Any
-    query: Any
-    opts: Any
-    name: Any
-    ref: Any
-    qry: Any
-    st: Any
-    evals: Any
-    cfgs: Any
-    runs: Any
-    results: Any
-    gt: Any
-    t0: Any
+    Attributes:
+        reference, query: the sources as given; ``opts``: every option, for the command.
+        name: the dataset name; ``st``: the settings.
+        ref, qry, gt: the loaded traverses and their ground truth.
+        cfgs: per label the parameters and the variant's specification.
+        evals, results, runs: per label the evaluation, the match result and the
+            ``results.json`` row; ``t0``: ``time.perf_counter()`` at the start.
+    """
+
+    reference: str
+    query: str
+    opts: dict[str, Any]
+    name: str
+    ref: _Loaded
+    qry: _Loaded
+    st: Settings
+    evals: dict[str, ev.Evaluation]
+    cfgs: dict[str, tuple[Params, str]]
+    runs: list[dict[str, Any]]
+    results: dict[str, MatchResult]
+    gt: gtm.GroundTruth
+    t0: float
 
 
 def compare(

@@ -18,6 +18,7 @@ from ..camera import parse_frame_size
 from ..errors import UsageError
 from ..formatting import number
 from ..matching import difference_matrix, match, normalise_neighbourhood, patch_normalise, search
+from ..params import Params
 from ..result import MatchResult
 from .report import (
     _dataset_name,
@@ -56,25 +57,35 @@ _SWEEP_DEFAULTS: dict[str, Any] = {
 
 @dataclass
 class SweepResult:
-    """What :func:`run_sweep` computed, before anything is written (the locals the report
-    is made of: sources, options, loaded traverses, results and evaluations per run)."""
+    """What :func:`run_sweep` computed, before anything is written.
 
-    reference: Any
-    query: Any
-    opts: Any
-    param: Any
-    name: Any
-    labels: Any
-    gt_first: Any
-    loaded_inputs: Any
-    st: Any
-    base: Any
-    stage: Any
-    evals: Any
-    runs: Any
-    vals: Any
-    pages: Any
-    t0: Any
+    Attributes:
+        reference, query: the sources as given; ``opts``: every option, for the command.
+        param, vals, labels: the swept parameter, its values and their labels.
+        name: the dataset name; ``st``: the settings; ``base``: the parameters before the
+            sweep; ``stage``: what was recomputed per value (``"search"``, ``"enhance"``,
+            ``"templates"`` or ``"size"``).
+        gt_first, loaded_inputs: the ground truth and the traverses of the first value.
+        evals, runs, pages: per label the evaluation, the ``results.json`` row and the
+            match-browser page; ``t0``: ``time.perf_counter()`` at the start.
+    """
+
+    reference: str
+    query: str
+    opts: dict[str, Any]
+    param: str
+    name: str
+    labels: list[str]
+    gt_first: gtm.GroundTruth
+    loaded_inputs: list[tuple[str, _Loaded]]
+    st: Settings
+    base: Params
+    stage: str
+    evals: dict[str, ev.Evaluation]
+    runs: list[dict[str, Any]]
+    vals: list[Any]
+    pages: list[tuple[str, MatchResult, Any, Any, Any]]
+    t0: float
 
 
 def sweep(

@@ -722,6 +722,18 @@ impl Matches {
     }
 }
 
+/// The number of query rows of a query-major matrix `m` of `n_ref` references per row; a
+/// shape error for an empty matrix or one that is not whole rows.
+pub(crate) fn query_rows(m: &[f32], n_ref: usize) -> Result<usize> {
+    if n_ref == 0 || m.is_empty() || !m.len().is_multiple_of(n_ref) {
+        return Err(Error::shape(
+            "matrix",
+            format!("a non-empty matrix with {n_ref} references per query"),
+        ));
+    }
+    Ok(m.len() / n_ref)
+}
+
 /// Searches and selects for every query of the normalised query-major matrix `dd`
 /// (`[n_query, n_ref]`, row-major, `+inf` cells never chosen).
 pub fn search(
@@ -732,13 +744,7 @@ pub fn search(
     level: SimdLevel,
     n_threads: usize,
 ) -> Result<Matches> {
-    if n_ref == 0 || dd.is_empty() || !dd.len().is_multiple_of(n_ref) {
-        return Err(Error::shape(
-            "matrix",
-            format!("a non-empty matrix with {n_ref} references per query"),
-        ));
-    }
-    let n_query = dd.len() / n_ref;
+    let n_query = query_rows(dd, n_ref)?;
     traj.check_fits(n_ref, n_query)?;
     let level = SimdLevel::resolve(Some(level))?;
     let mut out = try_filled(n_query, NO_MATCH, "matrix")?;

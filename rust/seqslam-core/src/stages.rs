@@ -12,7 +12,7 @@ use crate::enhance::{finite_min, normalise_rows, shift_by_min, EnhanceMode, RowS
 use crate::error::{Error, Result};
 use crate::params::TemplateType;
 use crate::patch::{normalise_f32, normalise_u8, FrameShape, PatchMode, Pixel};
-use crate::search::{search, Matches, SearchOptions, Trajectories, NO_MATCH};
+use crate::search::{query_rows, search, Matches, SearchOptions, Trajectories, NO_MATCH};
 use crate::simd::SimdLevel;
 use crate::templates::Templates;
 use crate::threads::for_row_chunks;
@@ -111,13 +111,7 @@ fn normalise_in_steps(
     if r_window < 1 {
         return Err(Error::invalid("r_window", "an integer >= 1, got 0"));
     }
-    if n_ref == 0 || dt.is_empty() || !dt.len().is_multiple_of(n_ref) {
-        return Err(Error::shape(
-            "matrix",
-            format!("a non-empty matrix with {n_ref} references per query"),
-        ));
-    }
-    let n_query = dt.len() / n_ref;
+    let n_query = query_rows(dt, n_ref)?;
     // Whole rows: every column read and written.
     let span = RowSpan {
         w: n_ref,
@@ -157,13 +151,7 @@ pub fn normalise_queries(
     if q_window == 0 {
         return Err(Error::invalid("q_window", "an integer >= 1, got 0"));
     }
-    if n_ref == 0 || dt.is_empty() || !dt.len().is_multiple_of(n_ref) {
-        return Err(Error::invalid(
-            "matrix",
-            format!("a non-empty matrix with {n_ref} references per query"),
-        ));
-    }
-    let n_query = dt.len() / n_ref;
+    let n_query = query_rows(dt, n_ref)?;
     let mut out = try_zeros(dt.len(), "matrix")?;
     let rows = Rows {
         data: dt,
@@ -211,13 +199,7 @@ fn search_in_steps(
     step: usize,
     progress: Progress<'_>,
 ) -> Result<Matches> {
-    if n_ref == 0 || dd.is_empty() || !dd.len().is_multiple_of(n_ref) {
-        return Err(Error::shape(
-            "matrix",
-            format!("a non-empty matrix with {n_ref} references per query"),
-        ));
-    }
-    let n_query = dd.len() / n_ref;
+    let n_query = query_rows(dd, n_ref)?;
     traj.check_fits(n_ref, n_query)?;
     let before = traj
         .query_offsets
