@@ -110,10 +110,18 @@ def _toml_value(value: Any) -> str:
     raise TypeError(f"cannot write {type(value).__name__} {value!r} as a TOML value")
 
 
+#: The comment written for a field that is ``None``.
+_UNSET = {
+    "n_threads": "# n_threads = 8   # unset: $SEQSLAM_RS_THREADS or all cores",
+    "candidates": "# candidates = 40   # unset: exhaustive search (docs/algorithm.md, section 10)",
+}
+
+
 def dumps_params(params: Params, preset: str | None = None) -> str:
     """The full parameter set as flat TOML text, one ``key = value`` per field.
 
-    ``n_threads`` is written as a comment when it is ``None`` (TOML has no null). Reading
+    ``n_threads`` and ``candidates`` are written as comments when they are ``None`` (TOML
+    has no null). Reading
     the text back with :func:`resolve_params` (or ``Params.from_dict(tomllib.loads(text))``)
     gives parameters equal to ``params``. ``preset`` only names the starting point in the
     header comment: every field is written, so the file does not depend on it.
@@ -126,8 +134,8 @@ def dumps_params(params: Params, preset: str | None = None) -> str:
     lines.append("# use with: seqslam-rs match REF QUERY --config THIS_FILE --out DIR")
     d = params.to_dict()
     for name in (f.name for f in fields(Params)):
-        if name == "n_threads" and name not in d:
-            lines.append("# n_threads = 8   # unset: $SEQSLAM_RS_THREADS or all cores")
+        if name not in d:
+            lines.append(_UNSET[name])
             continue
         key = name if _BARE_KEY.match(name) else _toml_string(name)
         lines.append(f"{key} = {_toml_value(d[name])}")

@@ -13,8 +13,8 @@ from typing import Any
 from . import _core
 from .errors import InvalidParameter
 
-__all__ = ["Params", "PRESETS", "MAX_THREADS", "MAX_INT", "check_int", "resolve_threads",
-           "resolve_simd"]
+__all__ = ["Params", "PRESETS", "MAX_THREADS", "MAX_INT", "DEFAULT_CANDIDATES", "check_int",
+           "resolve_threads", "resolve_simd"]
 
 #: Most worker threads accepted (each stage spawns up to this many OS threads).
 MAX_THREADS = 1024
@@ -24,6 +24,11 @@ MAX_INT = 2**62
 MAX_DS = 100_000
 #: Widest normalisation neighbourhood accepted (each cell costs O(r_window)).
 MAX_R_WINDOW = 1000
+#: Most candidates per query accepted (the core's limit).
+MAX_CANDIDATES = 100_000
+#: The ``K`` of ``--candidates`` given without a value: on Nordland summer -> winter and on
+#: the synthetic route, recall within 0.01 of the exhaustive search (docs/benchmarks.md).
+DEFAULT_CANDIDATES = 40
 #: Smallest ``eps``: a constant window gives ``0 / eps``, which must stay 0 in float32.
 MIN_EPS = 1e-30
 
@@ -78,6 +83,14 @@ class Params:
         threshold: s_m for ``criterion="score"`` (mean normalised difference), ratio limit
             otherwise. The paper gives no value; the default -1.2 is our calibration on
             Nordland summer->winter (precision 0.95 at recall 0.65, docs/results.md).
+        candidates: candidate search: ``None`` (the default) searches every anchor
+            exhaustively; an integer ``K`` shortlists, per query, the ``K`` best anchors of a
+            coarse sequence search (every 8th template value, the middle velocity) and scores
+            exactly only the anchors within 3 of them (an approximation: the match is the
+            exhaustive one whenever the exhaustive best anchor is shortlisted; the ratio's
+            second best is over the scored anchors). ``--candidates`` alone on the command
+            line means :data:`DEFAULT_CANDIDATES`. Needs ``enhance="paper"``, ``q_window=0``
+            and templates (not a matrix or descriptors); see docs/algorithm.md, section 10.
         n_threads: worker threads; ``None`` = ``$SEQSLAM_RS_THREADS`` or all cores.
         simd: ``"auto"`` (``$SEQSLAM_RS_SIMD`` or the best the CPU has), ``"scalar"``,
             ``"avx2"`` or ``"avx512"``.
@@ -102,6 +115,7 @@ class Params:
     r_exclude: int = 10
     criterion: str = "score"
     threshold: float = -1.2
+    candidates: int | None = None
     n_threads: int | None = None
     simd: str = "auto"
 
@@ -124,6 +138,8 @@ class Params:
         _int(self, "r_exclude", 0)
         if self.n_threads is not None:
             _int(self, "n_threads", 1, MAX_THREADS)
+        if self.candidates is not None:
+            _int(self, "candidates", 1, MAX_CANDIDATES)
         _num(self, "vmin", lo=0.0, strict=True)
         _num(self, "vmax", lo=self.vmin, strict=False, lo_name="vmin")
         _num(self, "vstep", lo=0.0, strict=True)
@@ -165,10 +181,12 @@ class Params:
         return dataclasses.replace(self, **_known(changes, "override"))
 
     def to_dict(self) -> dict[str, Any]:
-        """All fields as a plain dict (``n_threads`` omitted when ``None``, as TOML has no null)."""
+        """All fields as a plain dict (``n_threads`` and ``candidates`` omitted when ``None``,
+        as TOML has no null)."""
         d = dataclasses.asdict(self)
-        if d["n_threads"] is None:
-            del d["n_threads"]
+        for key in ("n_threads", "candidates"):
+            if d[key] is None:
+                del d[key]
         return d
 
     @classmethod

@@ -325,6 +325,15 @@ pub fn run_job(
 ) -> Result<JobResult> {
     check_source(src, params)?;
     let level = SimdLevel::resolve(Some(level))?;
+    if params.candidates.is_some() {
+        if kept.is_some() {
+            return Err(Error::invalid(
+                "keep_matrices",
+                "False with candidates (only the cells near the candidates are computed)",
+            ));
+        }
+        return crate::candidates::run_job(src, params, job, level, n_threads, progress);
+    }
     let (n_ref, n_query) = (src.n_ref(), src.n_query());
     let mut l = layout(job, n_ref, n_query, params, n_threads)?;
     if kept.is_some() {
@@ -611,6 +620,7 @@ mod tests {
                 floor_cell: enhance.cell_floor(10),
                 criterion: Criterion::Score(-0.5),
             },
+            candidates: None,
         }
     }
 

@@ -20,6 +20,11 @@ pub trait Differences: Sync {
     fn cost(&self) -> usize {
         1
     }
+    /// The templates behind the differences, when they are SAD of templates (the candidate
+    /// search makes its coarse templates from them).
+    fn templates(&self) -> Option<TemplateDifferences<'_>> {
+        None
+    }
     /// Writes the differences of queries `q0 .. q1` to references `c0 .. c1` into `out`,
     /// query-major (`(q1 - q0) * (c1 - c0)` values).
     #[allow(clippy::too_many_arguments)]
@@ -144,6 +149,10 @@ impl Differences for TemplateDifferences<'_> {
 
     fn cost(&self) -> usize {
         self.d
+    }
+
+    fn templates(&self) -> Option<TemplateDifferences<'_>> {
+        Some(*self)
     }
 
     fn fill(

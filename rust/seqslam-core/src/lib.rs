@@ -11,6 +11,7 @@
 pub mod across;
 pub mod alloc;
 pub mod blocked;
+pub mod candidates;
 pub mod descriptors;
 pub mod differences;
 pub mod enhance;

@@ -560,6 +560,7 @@ mod tests {
                 floor_cell: -(10f32).sqrt(),
                 criterion: Criterion::Score(-1.0),
             },
+            candidates: None,
         }
     }
 

@@ -172,6 +172,9 @@ pub struct Params {
     pub trajectories: Trajectories,
     /// Scoring and selection.
     pub search: SearchOptions,
+    /// Candidate search: `Some(K)` scores exactly only the trajectories near the `K` best
+    /// anchors of a coarse search per query (`crate::candidates`); `None` = exhaustive.
+    pub candidates: Option<usize>,
 }
 
 impl Params {
@@ -188,6 +191,9 @@ impl Params {
                 "0 with enhance = 'openseqslam' (its global min-shift is not defined \
                  across queries)",
             ));
+        }
+        if let Some(k) = self.candidates {
+            crate::candidates::check(k, self)?;
         }
         if self.patch_mode == PatchMode::OpenSeqSlam && self.template_type == TemplateType::F32 {
             return Err(Error::invalid(

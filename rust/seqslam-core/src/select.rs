@@ -153,10 +153,11 @@ pub struct ShardPart<'a> {
     pub edges: &'a [f32],
 }
 
-/// Merges the partials of consecutive shards covering the anchors (in anchor order) into
-/// the selection one search over all of them gives; `None` when no anchor is valid.
-/// Several shards need their edges.
-pub fn merge(parts: &[ShardPart<'_>], exclusion_half: usize, floor: f32) -> Option<Selection> {
+/// Combines the partials of shards (disjoint anchor ranges, in any order) into the
+/// partial one search over all of them gives: its best anchor and the second best outside
+/// that anchor's exclusion window (`middle` is `+inf`: the result is not merged again);
+/// `None` when no anchor is valid. Several shards need their edges.
+pub fn combine(parts: &[ShardPart<'_>], exclusion_half: usize) -> Option<Partial> {
     let e = exclusion_half;
     let mut best: Option<(usize, &Partial)> = None;
     for (k, p) in parts.iter().enumerate() {
@@ -195,11 +196,23 @@ pub fn merge(parts: &[ShardPart<'_>], exclusion_half: usize, floor: f32) -> Opti
             m
         });
     }
+    Some(Partial {
+        second,
+        middle: f32::INFINITY,
+        ..*b
+    })
+}
+
+/// Merges the partials of consecutive shards covering the anchors (in anchor order) into
+/// the selection one search over all of them gives; `None` when no anchor is valid.
+/// Several shards need their edges.
+pub fn merge(parts: &[ShardPart<'_>], exclusion_half: usize, floor: f32) -> Option<Selection> {
+    let b = combine(parts, exclusion_half)?;
     Some(Selection {
         anchor: b.anchor,
         score: b.score,
         velocity: b.velocity,
-        ratio: ratio(b.score, second, floor),
+        ratio: ratio(b.score, b.second, floor),
     })
 }
 

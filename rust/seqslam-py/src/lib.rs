@@ -351,6 +351,7 @@ fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
             },
             criterion,
         },
+        candidates: get(d, "candidates")?,
     };
     params.validate().map_err(CoreError)?;
     Ok(params)

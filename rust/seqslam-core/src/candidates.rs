@@ -1,0 +1,760 @@
+//! Candidate search (`Params::candidates = Some(K)`, `docs/algorithm.md` section 10): a
+//! coarse sequence search shortlists `K` anchors per query, and the exact pipeline scores
+//! only the trajectories of the anchors near them.
+//!
+//! Coarse stage, per query `j` (approximate):
+//! - coarse templates keep every [`STRIDE`]-th template value, as uint8 (float32 z-scores
+//!   quantised like the paper's uint8 templates, `round(16 z) + 128`);
+//! - their SAD rows (exact integers) are z-scored over the normalisation window of
+//!   `r_window` (population std plus one SAD unit, clipped at the traverse's ends);
+//! - the coarse score of anchor `a` sums those rows along the one trajectory of the middle
+//!   velocity;
+//! - the `K` lowest local minima of that score (lowest within [`MARGIN`] anchors on each
+//!   side) are kept.
+//!
+//! Exact stage: the anchors within [`MARGIN`] of a kept one are scored as the exhaustive
+//! pipeline scores them (the same SAD, neighbourhood normalisation and trajectories, cell
+//! for cell), so a query whose exhaustive best anchor is among them gets the exhaustive
+//! match. The second best of the ratio is taken over the scored anchors only.
+//!
+//! Work per query: one coarse row of `n_ref` cells (`d / STRIDE` values each), and exact
+//! cells for about `K (2 MARGIN + 1)` anchors per visited row. Memory besides the
+//! templates: the coarse rows of a sequence per thread (`4 (L + 64) n_ref` bytes) and the
+//! exact cells of a block of queries.
+
+use std::sync::Mutex;
+
+use crate::alloc::{try_filled, try_zeros};
+use crate::blocked::{Job, JobResult, Progress};
+use crate::differences::{Differences, TemplateDifferences};
+use crate::enhance::{normalise_rows, RowSpan, Segment};
+use crate::error::{fmt_bytes, Error, Result};
+use crate::params::Params;
+use crate::patch::Z_SCALE;
+use crate::sad::sad_u8_into;
+use crate::search::{search_span, Scratch, Span, Trajectories};
+use crate::select::{combine, Partial, ShardPart, EMPTY};
+use crate::simd::SimdLevel;
+use crate::templates::TemplatesRef;
+use crate::threads::for_split_chunks;
+
+/// Every `STRIDE`-th template value makes a coarse template (256 of a 64 x 32 template).
+pub const STRIDE: usize = 8;
+/// Anchors scored exactly on each side of a shortlisted one; also the radius of the local
+/// minima the shortlist is made of.
+pub const MARGIN: usize = 3;
+/// Most candidates per query accepted.
+pub const MAX_CANDIDATES: usize = 100_000;
+/// Coarse rows computed per SAD call.
+const COARSE_ROWS: usize = 32;
+/// Queries refined together (their exact cells are shared).
+const REFINE_QUERIES: usize = 64;
+/// Queries per thread between two progress checks.
+const STEP_QUERIES: usize = 1024;
+
+/// Checks `candidates = Some(k)` against the other parameters.
+pub fn check(k: usize, p: &Params) -> Result<()> {
+    if !(1..=MAX_CANDIDATES).contains(&k) {
+        return Err(Error::invalid(
+            "candidates",
+            format!("None or an integer from 1 to {MAX_CANDIDATES}, got {k}"),
+        ));
+    }
+    if p.enhance.needs_global_min() {
+        return Err(Error::invalid(
+            "candidates",
+            "None with enhance = 'openseqslam' (its global min-shift needs every cell)",
+        ));
+    }
+    if p.q_window > 0 {
+        return Err(Error::invalid(
+            "candidates",
+            "None with q_window > 0 (the normalisation across queries needs every \
+             query's cell of each reference)",
+        ));
+    }
+    Ok(())
+}
+
+/// Coarse templates `[n, ceil(d / STRIDE)]` of templates `[n, d]`.
+pub fn coarse_templates(t: TemplatesRef<'_>, d: usize) -> Result<(Vec<u8>, usize)> {
+    let dc = d.div_ceil(STRIDE);
+    let n = t.len() / d;
+    let mut out = try_zeros::<u8>(n * dc, "candidates")?;
+    match t {
+        TemplatesRef::U8(v) => {
+            for (row, o) in v.chunks_exact(d).zip(out.chunks_exact_mut(dc)) {
+                for (&x, y) in row.iter().step_by(STRIDE).zip(o) {
+                    *y = x;
+                }
+            }
+        }
+        TemplatesRef::F32(v) => {
+            for (row, o) in v.chunks_exact(d).zip(out.chunks_exact_mut(dc)) {
+                for (&z, y) in row.iter().step_by(STRIDE).zip(o) {
+                    *y = ((Z_SCALE * z as f64).round_ties_even() + 128.0).clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+    }
+    Ok((out, dc))
+}
+
+/// The coarse data of a job: coarse templates of every reference and of the held queries.
+struct Coarse<'a> {
+    refs: &'a [u8],
+    queries: &'a [u8],
+    /// Global index of the first held query.
+    q_base: usize,
+    /// One past the last held query.
+    q_end: usize,
+    dc: usize,
+    n_ref: usize,
+    /// Half-width of the normalisation window.
+    h: usize,
+}
+
+/// One thread's ring of normalised coarse rows: row `r` at slot `r % cap`, rows
+/// `next - cap .. next` held.
+struct Ring {
+    cap: usize,
+    z: Vec<f32>,
+    next: usize,
+    sad: Vec<f32>,
+    sums: Vec<f64>,
+}
+
+/// Bytes of one thread's coarse buffers for a sequence spanning `span + 1` query rows.
+fn ring_bytes(span: usize, n_ref: usize) -> u128 {
+    let n = n_ref as u128;
+    4 * (span + 2 * COARSE_ROWS) as u128 * n + 4 * n + 16 * (n + 1)
+}
+
+impl Ring {
+    fn new(span: usize, n_ref: usize) -> Result<Self> {
+        let cap = span + COARSE_ROWS;
+        Ok(Ring {
+            cap,
+            z: try_zeros(cap * n_ref, "max_memory")?,
+            next: 0,
+            sad: try_zeros(COARSE_ROWS * n_ref, "max_memory")?,
+            sums: try_zeros(2 * (n_ref + 1), "max_memory")?,
+        })
+    }
+
+    /// Makes rows `r0 ..= r1` available (computing them in batches from `next`).
+    fn ensure(&mut self, c: &Coarse<'_>, r0: usize, r1: usize, level: SimdLevel) -> Result<()> {
+        if r0 < c.q_base || r1 >= c.q_end {
+            return Err(Error::shape(
+                "query",
+                format!(
+                    "the templates of queries {r0}..={r1}, got {}..{}",
+                    c.q_base, c.q_end
+                ),
+            ));
+        }
+        if r0 + self.cap <= self.next || r0 > self.next {
+            // A jump (the first query of a chunk): start again at r0.
+            self.next = r0;
+        }
+        let n = c.n_ref;
+        while self.next <= r1 {
+            let b0 = self.next;
+            let b1 = (b0 + COARSE_ROWS).min(c.q_end);
+            let rows = &c.queries[(b0 - c.q_base) * c.dc..(b1 - c.q_base) * c.dc];
+            let sad = &mut self.sad[..(b1 - b0) * n];
+            sad_u8_into(rows, c.refs, c.dc, 1.0, level, 1, sad)?;
+            for (r, x) in (b0..b1).zip(sad.chunks_exact(n)) {
+                let slot = r % self.cap;
+                let z = &mut self.z[slot * n..(slot + 1) * n];
+                z_score(x, c.h, &mut self.sums, z, level);
+            }
+            self.next = b1;
+        }
+        Ok(())
+    }
+
+    fn row(&self, r: usize, n_ref: usize) -> &[f32] {
+        let slot = r % self.cap;
+        &self.z[slot * n_ref..(slot + 1) * n_ref]
+    }
+}
+
+/// `z[a] = (x[a] - mean) / (std + 1)` over the window `a - h ..= a + h` clipped to the row;
+/// the sums are exact (integer SADs summed as integers). At the caller's instruction set.
+fn z_score(x: &[f32], h: usize, sums: &mut [f64], z: &mut [f32], level: SimdLevel) {
+    crate::simd::dispatch!(level,
+        avx512 => z_avx512(x, h, sums, z),
+        avx2 => z_avx2(x, h, sums, z),
+        scalar => z_body(x, h, sums, z),
+    )
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn z_avx512(x: &[f32], h: usize, sums: &mut [f64], z: &mut [f32]) {
+    z_body(x, h, sums, z)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn z_avx2(x: &[f32], h: usize, sums: &mut [f64], z: &mut [f32]) {
+    z_body(x, h, sums, z)
+}
+
+#[inline(always)]
+fn z_body(x: &[f32], h: usize, sums: &mut [f64], z: &mut [f32]) {
+    let n = x.len();
+    let (s1, s2) = sums.split_at_mut(n + 1);
+    let (mut a1, mut a2) = (0i64, 0i64);
+    s1[0] = 0.0;
+    s2[0] = 0.0;
+    for (i, &v) in x.iter().enumerate() {
+        // SADs are integers below 2^24: exact in i64, and the sums exact in f64.
+        let v = v as i64;
+        a1 += v;
+        a2 += v * v;
+        s1[i + 1] = a1 as f64;
+        s2[i + 1] = a2 as f64;
+    }
+    let cell = |a: usize, lo: usize, hi: usize| {
+        let w = (hi - lo) as f64;
+        let mean = (s1[hi] - s1[lo]) / w;
+        let var = ((s2[hi] - s2[lo]) / w - mean * mean).max(0.0);
+        ((x[a] as f64 - mean) / (var.sqrt() + 1.0)) as f32
+    };
+    // The interior, where every window is whole, in a loop the compiler vectorises.
+    let (i0, i1) = (h.min(n), n.saturating_sub(h).max(h.min(n)));
+    for a in (0..i0).chain(i1..n) {
+        z[a] = cell(a, a.saturating_sub(h), (a + h + 1).min(n));
+    }
+    let inv = 1.0 / (2 * h + 1) as f64;
+    let (lo, hi) = (&s1[..], &s2[..]);
+    for a in i0..i1 {
+        let mean = (lo[a + h + 1] - lo[a - h]) * inv;
+        let var = ((hi[a + h + 1] - hi[a - h]) * inv - mean * mean).max(0.0);
+        z[a] = ((x[a] as f64 - mean) / (var.sqrt() + 1.0)) as f32;
+    }
+}
+
+/// The `k` lowest local minima of `score[lo ..= hi]` (lowest within `MARGIN` on each side:
+/// `<=` the left neighbours, `<` the right ones), as anchor intervals `[b - MARGIN,
+/// b + MARGIN]` clipped to `0 .. n_ref`, merged and sorted.
+fn shortlist(score: &[f32], lo: usize, hi: usize, k: usize, out: &mut Vec<(usize, usize)>) {
+    let mut top: Vec<(f32, usize)> = Vec::with_capacity(k + 1);
+    let mut thr = f32::INFINITY;
+    let is_min = |a: usize| {
+        let s = score[a];
+        (a.saturating_sub(MARGIN).max(lo)..a).all(|b| s <= score[b])
+            && (a + 1..=(a + MARGIN).min(hi)).all(|b| s < score[b])
+    };
+    let mut a = lo;
+    while a <= hi {
+        let end = (a + 16).min(hi + 1);
+        // Sixteen at a time: most chunks hold nothing below the threshold.
+        let m = score[a..end].iter().fold(f32::INFINITY, |m, &x| m.min(x));
+        if m < thr {
+            for b in a..end {
+                if score[b] < thr && is_min(b) {
+                    let at = top.partition_point(|&(s, _)| s <= score[b]);
+                    top.insert(at, (score[b], b));
+                    top.truncate(k);
+                    if top.len() == k {
+                        thr = top[k - 1].0;
+                    }
+                }
+            }
+        }
+        a = end;
+    }
+    out.clear();
+    let n_ref = score.len();
+    let mut picks: Vec<usize> = top.iter().map(|&(_, b)| b).collect();
+    picks.sort_unstable();
+    for b in picks {
+        let (a0, a1) = (b.saturating_sub(MARGIN), (b + MARGIN + 1).min(n_ref));
+        match out.last_mut() {
+            Some(last) if a0 <= last.1 => last.1 = last.1.max(a1),
+            _ => out.push((a0, a1)),
+        }
+    }
+}
+
+/// The lowest and highest reference offset of any trajectory.
+fn offset_range(traj: &Trajectories) -> (isize, isize) {
+    let offs = traj.ref_offsets.iter().flatten().copied();
+    offs.fold((0, 0), |(a, b), o| (a.min(o), b.max(o)))
+}
+
+/// The normalised columns the anchors `a0 .. a1` reach in every row of their sequences.
+fn reach(a0: usize, a1: usize, (lo, hi): (isize, isize), n_ref: usize) -> (usize, usize) {
+    let n0 = (a0 as isize + lo).max(0) as usize;
+    let n1 = ((a1 as isize + hi).min(n_ref as isize)).max(n0 as isize) as usize;
+    (n0, n1)
+}
+
+/// Normalised exact cells: segment `i` holds row `rows[i].0`, columns `.1 .. .2`, at `.3`.
+#[derive(Default)]
+struct Cells {
+    segs: Vec<(usize, usize, usize, usize)>,
+    values: Vec<f32>,
+}
+
+impl Cells {
+    /// Columns `n0 .. n1` of row `r` (a segment holds them by construction).
+    fn slice(&self, r: usize, n0: usize, n1: usize) -> Result<&[f32]> {
+        let i = self.segs.partition_point(|s| (s.0, s.1) <= (r, n0));
+        match i.checked_sub(1).map(|i| self.segs[i]) {
+            Some((row, s0, s1, off)) if row == r && s1 >= n1 => {
+                Ok(&self.values[off + n0 - s0..off + n1 - s0])
+            }
+            _ => Err(Error::invalid(
+                "candidates",
+                format!("cells of row {r}, columns {n0}..{n1}, to have been computed"),
+            )),
+        }
+    }
+}
+
+/// Computes the exact normalised cells that `block` (queries and their anchor intervals)
+/// needs: per row, the union of the columns its queries reach, with their windows.
+fn exact_cells(
+    src: &TemplateDifferences<'_>,
+    params: &Params,
+    block: &[(usize, Vec<(usize, usize)>)],
+    level: SimdLevel,
+    cells: &mut Cells,
+) -> Result<()> {
+    let n_ref = src.n_ref;
+    let traj = &params.trajectories;
+    let offs = offset_range(traj);
+    let mut needs: Vec<(usize, usize, usize)> = Vec::new();
+    for (j, ivs) in block {
+        let Some(tj) = traj.for_query(*j, src.n_query) else {
+            continue;
+        };
+        for &(a0, a1) in ivs {
+            let (n0, n1) = reach(a0, a1, offs, n_ref);
+            if n0 < n1 {
+                needs.extend(
+                    tj.query_offsets
+                        .iter()
+                        .map(|&t| ((*j as isize + t) as usize, n0, n1)),
+                );
+            }
+        }
+    }
+    needs.sort_unstable();
+    // Segments of a row closer than two windows share their raw columns: merged.
+    let gap = 2 * (params.r_window / 2);
+    let mut segs: Vec<(usize, usize, usize)> = Vec::new();
+    for (r, n0, n1) in needs {
+        match segs.last_mut() {
+            Some(s) if s.0 == r && n0 <= s.2 + gap => s.2 = s.2.max(n1),
+            _ => segs.push((r, n0, n1)),
+        }
+    }
+    cells.segs.clear();
+    cells.values.clear();
+    let mut raw = Vec::new();
+    for (r, n0, n1) in segs {
+        let (c0, c1) = Segment::needs(n0, n1, params.r_window, n_ref);
+        raw.clear();
+        raw.resize(c1 - c0, 0.0);
+        src.fill(r, r + 1, c0, c1, &mut raw, level, 1)?;
+        let span = RowSpan {
+            w: c1 - c0,
+            c0,
+            n_ref,
+            n0,
+            n_out: n1 - n0,
+        };
+        normalise_rows(
+            &mut raw,
+            span,
+            params.r_window,
+            params.enhance,
+            None,
+            level,
+            1,
+        );
+        cells.segs.push((r, n0, n1, cells.values.len()));
+        cells.values.extend_from_slice(&raw[..n1 - n0]);
+    }
+    Ok(())
+}
+
+/// Scores the anchor intervals of each query of `block` exactly into `out` (one partial
+/// per query, [`EMPTY`] without a sequence or a candidate).
+fn refine(
+    src: &TemplateDifferences<'_>,
+    params: &Params,
+    block: &[(usize, Vec<(usize, usize)>)],
+    level: SimdLevel,
+    cells: &mut Cells,
+    out: &mut [Partial],
+) -> Result<()> {
+    exact_cells(src, params, block, level, cells)?;
+    let n_ref = src.n_ref;
+    let traj = &params.trajectories;
+    let offs = offset_range(traj);
+    let e = params.search.exclusion_half;
+    let mut s = Scratch::default();
+    let mut edges: Vec<f32> = Vec::new();
+    let mut partials: Vec<(usize, usize, Partial)> = Vec::new();
+    let mut rows: Vec<&[f32]> = Vec::new();
+    for ((j, ivs), o) in block.iter().zip(out.iter_mut()) {
+        *o = EMPTY;
+        let Some(tj) = traj.for_query(*j, src.n_query) else {
+            continue;
+        };
+        edges.clear();
+        edges.resize(2 * e * ivs.len(), 0.0);
+        partials.clear();
+        for (i, &(a0, a1)) in ivs.iter().enumerate() {
+            let (n0, n1) = reach(a0, a1, offs, n_ref);
+            if n0 >= n1 {
+                continue;
+            }
+            rows.clear();
+            for &t in &tj.query_offsets {
+                rows.push(cells.slice((*j as isize + t) as usize, n0, n1)?);
+            }
+            let span = Span {
+                col0: n0,
+                n_ref,
+                a0,
+                a1,
+            };
+            let eb = &mut edges[2 * e * i..2 * e * (i + 1)];
+            let p = search_span(
+                &rows,
+                span,
+                &tj,
+                &params.search,
+                None,
+                level,
+                &mut s,
+                Some(eb),
+            );
+            partials.push((i, a1, p));
+        }
+        let parts: Vec<ShardPart<'_>> = partials
+            .iter()
+            .map(|&(i, a1, partial)| ShardPart {
+                a0: ivs[i].0,
+                a1,
+                partial,
+                edges: &edges[2 * e * i..2 * e * (i + 1)],
+            })
+            .collect();
+        if let Some(p) = combine(&parts, e) {
+            *o = p;
+        }
+    }
+    Ok(())
+}
+
+/// One thread's share of a step: coarse rows, shortlists and exact scores of the queries
+/// `q0 .. q0 + out.len()`.
+fn run_chunk(
+    src: &TemplateDifferences<'_>,
+    c: &Coarse<'_>,
+    params: &Params,
+    k: usize,
+    q0: usize,
+    out: &mut [Partial],
+    level: SimdLevel,
+) -> Result<()> {
+    let traj = &params.trajectories;
+    let t = &traj.query_offsets;
+    let (tmin, tmax) = (*t.iter().min().unwrap_or(&0), *t.iter().max().unwrap_or(&0));
+    let mut ring = Ring::new((tmax - tmin) as usize, c.n_ref)?;
+    let vc = traj.velocities.len() / 2;
+    let mut score = try_filled(c.n_ref, f32::INFINITY, "max_memory")?;
+    let mut cells = Cells::default();
+    let mut block: Vec<(usize, Vec<(usize, usize)>)> = Vec::with_capacity(REFINE_QUERIES);
+    for (b, chunk) in out.chunks_mut(REFINE_QUERIES).enumerate() {
+        block.clear();
+        for i in 0..chunk.len() {
+            let j = q0 + b * REFINE_QUERIES + i;
+            let mut ivs = Vec::new();
+            if k >= c.n_ref {
+                // As many candidates as references: every anchor, the exhaustive search.
+                ivs.push((0, c.n_ref));
+            } else if let Some(tj) = traj.for_query(j, src.n_query) {
+                if let Some((lo, hi)) = tj.anchor_range(vc, c.n_ref) {
+                    let q = &tj.query_offsets;
+                    let first = (j as isize + q.iter().min().unwrap_or(&0)) as usize;
+                    let last = (j as isize + q.iter().max().unwrap_or(&0)) as usize;
+                    ring.ensure(c, first, last, level)?;
+                    let o = &tj.ref_offsets[vc];
+                    let sc = &mut score[lo..=hi];
+                    sc.fill(0.0);
+                    for (&tk, &ok) in tj.query_offsets.iter().zip(o) {
+                        let z = ring.row((j as isize + tk) as usize, c.n_ref);
+                        let z = &z[(lo as isize + ok) as usize..=(hi as isize + ok) as usize];
+                        for (s, &v) in sc.iter_mut().zip(z) {
+                            *s += v;
+                        }
+                    }
+                    shortlist(&score, lo, hi, k, &mut ivs);
+                }
+            }
+            block.push((j, ivs));
+        }
+        refine(src, params, &block, level, &mut cells, chunk)?;
+    }
+    Ok(())
+}
+
+/// Runs a job in candidate mode (see the module documentation): every query of the job
+/// over the whole map; `job.a0 .. job.a1` must be `0 .. n_ref`. The partials are final
+/// (their `second` is over every scored anchor; no edges).
+pub fn run_job(
+    src: &dyn Differences,
+    params: &Params,
+    job: &Job,
+    level: SimdLevel,
+    n_threads: usize,
+    progress: Progress<'_>,
+) -> Result<JobResult> {
+    let k = params.candidates.unwrap_or(MAX_CANDIDATES);
+    let Some(t) = src.templates() else {
+        return Err(Error::invalid(
+            "candidates",
+            "None for differences that are not SAD of templates (a matrix or descriptors)",
+        ));
+    };
+    let n_ref = t.n_ref;
+    let held_r = t.refs.len() / t.d;
+    if (job.a0, job.a1) != (0, n_ref) || t.r_offset != 0 || held_r != n_ref {
+        return Err(Error::invalid(
+            "candidates",
+            "None for a job over a shard of the map (candidate search needs the whole map: \
+             shards = 1)",
+        ));
+    }
+    let traj = &params.trajectories;
+    let span = {
+        let q = &traj.query_offsets;
+        (q.iter().max().unwrap_or(&0) - q.iter().min().unwrap_or(&0)) as usize
+    };
+    let need = n_threads as u128 * ring_bytes(span, n_ref);
+    if (job.budget as u128) < need {
+        return Err(Error::invalid(
+            "max_memory",
+            format!(
+                "at least {need} bytes ({}) for the coarse rows of {n_threads} thread(s) \
+                 over {n_ref} references, got {} bytes",
+                fmt_bytes(need),
+                job.budget
+            ),
+        ));
+    }
+    let (refs_c, dc) = coarse_templates(t.refs, t.d)?;
+    let (queries_c, _) = coarse_templates(t.queries, t.d)?;
+    let coarse = Coarse {
+        refs: &refs_c,
+        queries: &queries_c,
+        q_base: t.q_offset,
+        q_end: t.q_offset + t.queries.len() / t.d,
+        dc,
+        n_ref,
+        h: params.r_window / 2,
+    };
+    let mut clamped = params.clone();
+    clamped.search.exclusion_half = params.search.exclusion_half.min(n_ref);
+    let params = &clamped;
+    let n = job.q1 - job.q0;
+    let mut partials = try_filled(n, EMPTY, "query")?;
+    let step = STEP_QUERIES * n_threads;
+    for s0 in (0..n).step_by(step) {
+        let s1 = (s0 + step).min(n);
+        let failed: Mutex<Option<Error>> = Mutex::new(None);
+        let mut none: [(); 0] = [];
+        for_split_chunks(
+            &mut partials[s0..s1],
+            &mut none,
+            0,
+            n_threads,
+            |first, out, _| {
+                let q0 = job.q0 + s0 + first;
+                if let Err(e) = run_chunk(&t, &coarse, params, k, q0, out, level) {
+                    *failed.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                }
+            },
+        );
+        if let Some(e) = failed.into_inner().unwrap_or_else(|p| p.into_inner()) {
+            return Err(e);
+        }
+        progress(s1, n)?;
+    }
+    Ok(JobResult {
+        partials,
+        edges: Vec::new(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::blocked::match_source;
+    use crate::enhance::EnhanceMode;
+    use crate::params::{SadScale, TemplateType};
+    use crate::patch::PatchMode;
+    use crate::search::{Matches, Score, SearchOptions, Window};
+    use crate::select::Criterion;
+    use crate::testutil::noise;
+
+    fn params(window: Window, ds_min: usize, candidates: Option<usize>) -> Params {
+        let enhance = EnhanceMode::Paper { eps: 1e-6 };
+        let traj = Trajectories::new(window, 6, 0.8, 1.25, 0.1, 1.0).unwrap();
+        let min_len = if ds_min == 0 { traj.len() } else { ds_min };
+        Params {
+            patch_size: 8,
+            patch_mode: PatchMode::Paper,
+            template_type: TemplateType::U8,
+            sad_scale: SadScale::PerPixel,
+            r_window: 10,
+            enhance,
+            q_window: 0,
+            trajectories: traj.with_min_len(min_len).unwrap(),
+            search: SearchOptions {
+                score: Score::Mean,
+                exclusion_half: 3,
+                floor_cell: enhance.cell_floor(10),
+                criterion: Criterion::Score(-0.5),
+            },
+            candidates,
+        }
+    }
+
+    fn run(src: &TemplateDifferences<'_>, p: &Params, level: SimdLevel, threads: usize) -> Matches {
+        match_source(
+            src,
+            p,
+            usize::MAX,
+            false,
+            level,
+            threads,
+            &mut |_, _| Ok(()),
+        )
+        .unwrap()
+        .matches
+    }
+
+    fn bits(m: &Matches) -> Vec<(i64, u32, u32, u32, bool)> {
+        (0..m.score.len())
+            .map(|i| {
+                (
+                    m.reference_index[i],
+                    m.score[i].to_bits(),
+                    m.ratio[i].to_bits(),
+                    m.velocity[i].to_bits(),
+                    m.matched[i],
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn as_many_candidates_as_references_is_the_exhaustive_search() {
+        // References from below to above a search chunk of 64 anchors, odd sizes, every
+        // level and window, whole and shortened sequences.
+        let d = 40;
+        for (n, m) in [(23usize, 30usize), (97, 41), (301, 37)] {
+            let (r, q) = (noise(n * d, 5), noise(m * d, 6));
+            for (window, ds_min) in [
+                (Window::Trailing, 0),
+                (Window::Trailing, 3),
+                (Window::Centred, 0),
+            ] {
+                let exhaustive = params(window, ds_min, None);
+                let src = TemplateDifferences::new(
+                    TemplatesRef::U8(&r),
+                    TemplatesRef::U8(&q),
+                    d,
+                    &exhaustive,
+                )
+                .unwrap();
+                let want = bits(&run(&src, &exhaustive, SimdLevel::Scalar, 1));
+                for level in SimdLevel::available() {
+                    for k in [n, n + 1, 10 * n] {
+                        let got = run(&src, &params(window, ds_min, Some(k)), level, 2);
+                        assert_eq!(bits(&got), want, "n={n} k={k} {window:?} {level:?}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn results_do_not_depend_on_threads_or_level_and_stay_valid() {
+        let (n, m, d) = (301usize, 2100usize, 40usize);
+        let (r, q) = (noise(n * d, 7), noise(m * d, 8));
+        let p0 = params(Window::Trailing, 0, None);
+        let src =
+            TemplateDifferences::new(TemplatesRef::U8(&r), TemplatesRef::U8(&q), d, &p0).unwrap();
+        let exhaustive = run(&src, &p0, SimdLevel::best(), 2);
+        for k in [1, 4, 40] {
+            let p = params(Window::Trailing, 0, Some(k));
+            let want = bits(&run(&src, &p, SimdLevel::Scalar, 1));
+            for level in SimdLevel::available() {
+                for threads in [1, 2, 3] {
+                    assert_eq!(
+                        bits(&run(&src, &p, level, threads)),
+                        want,
+                        "k={k} {level:?}"
+                    );
+                }
+            }
+            // A subset of the anchors: never a better score than the exhaustive best, the
+            // same score wherever the same anchor wins.
+            let got = run(&src, &p, SimdLevel::best(), 2);
+            for j in 0..m {
+                let (a, b) = (got.reference_index[j], exhaustive.reference_index[j]);
+                assert_eq!(a < 0, b < 0, "query {j}");
+                if a >= 0 {
+                    assert!(a < n as i64 && got.score[j] >= exhaustive.score[j]);
+                    if a == b {
+                        assert_eq!(got.score[j].to_bits(), exhaustive.score[j].to_bits());
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn refused_where_it_cannot_work() {
+        let (n, d) = (50usize, 16usize);
+        let r = noise(n * d, 9);
+        let p = params(Window::Trailing, 0, Some(5));
+        let src =
+            TemplateDifferences::new(TemplatesRef::U8(&r), TemplatesRef::U8(&r), d, &p).unwrap();
+        let shard = Job {
+            q0: 0,
+            q1: n,
+            a0: 0,
+            a1: n / 2,
+            budget: usize::MAX,
+        };
+        let e = run_job(&src, &p, &shard, SimdLevel::Scalar, 1, &mut |_, _| Ok(())).unwrap_err();
+        assert!(e.to_string().contains("candidates"), "{e}");
+        let small = Job {
+            a1: n,
+            budget: 10,
+            ..shard
+        };
+        let e = run_job(&src, &p, &small, SimdLevel::Scalar, 1, &mut |_, _| Ok(())).unwrap_err();
+        assert!(e.to_string().contains("max_memory"), "{e}");
+        let mut oss = p.clone();
+        oss.enhance = EnhanceMode::OpenSeqSlam;
+        assert!(oss
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("candidates"));
+        assert!(check(0, &p).is_err());
+    }
+}
