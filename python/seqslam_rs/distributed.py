@@ -276,7 +276,8 @@ def match(
         block: queries per task (default: about four tasks per worker, at least 64 sequence
             lengths).
         shards: reference shards (default 1: every worker gets the whole map; more for maps
-            bigger than a worker: shard ``k`` then lives on one worker).
+            bigger than a worker: shard ``k`` then lives on one worker). Must be 1 with
+            ``params.candidates`` (the candidate search needs the whole map).
         preprocess: how workers turn image files into frames (default ``Preprocess()``,
             64x32, as :func:`seqslam_rs.io.load_traverse`).
         progress: a progress bar over the tasks, and the dashboard link when there is one.
@@ -307,6 +308,11 @@ def match(
         raise ValueError(f"block: expected an integer >= 1 (queries per task), got {block!r}")
     core, n_threads = p.compiled, p.n_threads or 1
     parts = _shards(n_ref, shards)
+    if p.candidates is not None and len(parts) > 1:
+        raise ValueError(
+            f"shards: expected 1 with candidates={p.candidates} (the candidate search shortlists "
+            f"over the whole map), got {shards}"
+        )
     # Validates the traverses, and the budget against each shard's own working set,
     # before anything is sent.
     layouts = [

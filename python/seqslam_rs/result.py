@@ -137,6 +137,12 @@ class MatchResult:
         """Number of query frames M."""
         return len(self)
 
+    @property
+    def approximate(self) -> bool:
+        """Whether the run was the approximate candidate search (``params.candidates`` set):
+        only anchors near a coarse shortlist were scored (docs/algorithm.md, section 10)."""
+        return self.params.candidates is not None
+
     @classmethod
     def from_core(cls, d: dict, params: Params, n_reference: int) -> MatchResult:
         """Wraps the dict returned by the Rust core."""

@@ -18,7 +18,7 @@ from typing import Any
 from ..camera import parse_frame_size
 from ..errors import UsageError
 from ..evaluate import DEFAULT_TOLERANCE
-from ..params import MAX_INT, PRESETS
+from ..params import DEFAULT_CANDIDATES, MAX_INT, PRESETS
 from ..positions import FORMATS
 
 PROG = "seqslam-rs"
@@ -128,7 +128,20 @@ def _params_arguments(p: argparse.ArgumentParser, presets: Sequence[str] | None 
                    help="TOML parameter file: Params fields and an optional preset key")
     g.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override one parameter, e.g. --set ds=20 (repeatable, applied last)")
+    g.add_argument("--candidates", dest="sets", nargs="?", type=int, const=DEFAULT_CANDIDATES,
+                   action=_SetCandidates, metavar="K",
+                   help="approximate candidate search: score exactly only the anchors near the K "
+                        f"best of a coarse search per query (default K: {DEFAULT_CANDIDATES}; the "
+                        "same as --set candidates=K; docs/algorithm.md, section 10)")
     return g
+
+
+class _SetCandidates(argparse.Action):
+    """``--candidates [K]``: appends ``candidates=K`` to the ``--set`` items, in order."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> None:
+        namespace.sets = [*(namespace.sets or []), f"candidates={values}"]
 
 
 def _has_gt(args: argparse.Namespace) -> bool:

@@ -491,6 +491,12 @@ pub fn match_source(
     progress: Progress<'_>,
 ) -> Result<Output> {
     check_source(src, params)?;
+    if keep && params.candidates.is_some() {
+        return Err(Error::invalid(
+            "keep_matrices",
+            "False with candidates (only the cells near the candidates are computed)",
+        ));
+    }
     let (n_ref, n_query) = (src.n_ref(), src.n_query());
     let job = Job {
         q0: 0,

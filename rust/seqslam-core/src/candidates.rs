@@ -254,10 +254,10 @@ fn shortlist(score: &[f32], lo: usize, hi: usize, k: usize, out: &mut Vec<(usize
         // Sixteen at a time: most chunks hold nothing below the threshold.
         let m = score[a..end].iter().fold(f32::INFINITY, |m, &x| m.min(x));
         if m < thr {
-            for b in a..end {
-                if score[b] < thr && is_min(b) {
-                    let at = top.partition_point(|&(s, _)| s <= score[b]);
-                    top.insert(at, (score[b], b));
+            for (b, &sb) in score.iter().enumerate().take(end).skip(a) {
+                if sb < thr && is_min(b) {
+                    let at = top.partition_point(|&(s, _)| s <= sb);
+                    top.insert(at, (sb, b));
                     top.truncate(k);
                     if top.len() == k {
                         thr = top[k - 1].0;

@@ -111,6 +111,13 @@ impl Online {
                  query, which have not arrived when it is matched)",
             ));
         }
+        if params.candidates.is_some() {
+            return Err(Error::invalid(
+                "candidates",
+                "None for online matching (a batch shortlist; the Localizer's sub-linear \
+                 mode is tracking=True)",
+            ));
+        }
         if d == 0 {
             return Err(Error::invalid(
                 "template",
