@@ -593,3 +593,73 @@ def search(DD, mode, ds, velocities, r_window, score="mean", ds_min=0, floor=Non
         sc[j] = s
         ratio[j] = r
     return {"reference_index": ref_idx, "velocity": vel, "score": sc, "ratio": ratio}
+
+
+# --------------------------------------------------------------------------------------
+# candidate search (docs/algorithm.md, section 10)
+# --------------------------------------------------------------------------------------
+
+CANDIDATE_STRIDE = 8
+CANDIDATE_MARGIN = 3
+
+
+def candidate_anchors(rt, qt, mode, ds, velocities, r_window, k, ds_min=0):
+    """The anchors the candidate search scores exactly, per query.
+
+    Coarse templates keep every 8th value (float templates quantised as
+    ``clip(round_half_even(16 z) + 128, 0, 255)``); their SAD column of query ``j`` is
+    z-scored over the reference window ``i - r_window//2 ..= i + r_window//2`` (clipped;
+    population std, plus 1); the coarse score of anchor ``a`` is the sum of those values
+    along the trajectory of the middle velocity ``velocities[len // 2]``; the ``k`` lowest
+    local minima (``<=`` the 3 anchors before, ``<`` the 3 after, within the valid
+    anchors; ties by anchor) are kept, each with the anchors within 3 of it. ``k >= N``:
+    every anchor. Trailing/centred windows only.
+
+    Returns a list of ``M`` sorted int arrays (empty where the query has no sequence).
+    """
+    rt, qt = np.asarray(rt), np.asarray(qt)
+    N, M = rt.shape[0], qt.shape[0]
+
+    def coarse(t):
+        c = t[:, ::CANDIDATE_STRIDE]
+        if c.dtype != np.uint8:
+            c = np.clip(np.round(16.0 * c.astype(np.float64)) + 128, 0, 255)
+        return c.astype(np.float64)
+
+    C = difference_matrix(coarse(rt), coarse(qt), 1.0)  # [N, M]
+    h = int(r_window) // 2
+    Z = np.zeros_like(C)
+    for j in range(M):
+        for i in range(N):
+            w = C[max(0, i - h):min(N, i + h + 1), j]
+            mean = w.mean()
+            Z[i, j] = (C[i, j] - mean) / (math.sqrt(((w - mean) ** 2).mean()) + 1.0)
+    v = velocities[len(velocities) // 2]
+    t, o = trajectory_offsets(mode, ds, v)
+    out = []
+    for j in range(M):
+        ks = list(range(len(t)))
+        have = [kk for kk in ks if j + t[kk] >= 0]
+        if mode == "trailing" and ds_min and len(have) < len(ks) and len(have) >= ds_min:
+            ks = have
+        if not all(0 <= j + t[kk] < M for kk in ks):
+            out.append(np.zeros(0, dtype=np.int64))
+            continue
+        if k >= N:
+            out.append(np.arange(N))
+            continue
+        valid = [a for a in range(N) if all(0 <= a + o[kk] < N for kk in ks)]
+        if not valid:
+            out.append(np.zeros(0, dtype=np.int64))
+            continue
+        lo, hi = valid[0], valid[-1]
+        score = {a: sum(Z[a + o[kk], j + t[kk]] for kk in ks) for a in valid}
+        minima = [
+            a for a in valid
+            if all(score[a] <= score[b] for b in range(max(a - CANDIDATE_MARGIN, lo), a))
+            and all(score[a] < score[b] for b in range(a + 1, min(a + CANDIDATE_MARGIN, hi) + 1))
+        ]
+        picks = sorted(minima, key=lambda a: (score[a], a))[:k]
+        anchors = {b for p in picks for b in range(max(0, p - CANDIDATE_MARGIN), min(N, p + CANDIDATE_MARGIN + 1))}
+        out.append(np.array(sorted(anchors), dtype=np.int64))
+    return out

@@ -256,3 +256,14 @@ def test_cli_workers_equal_a_local_run_and_unreachable_scheduler_writes_nothing(
         assert cli.main(["match", str(rf), str(qf), "--out", str(out), "-q",
                          "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", bad]) == 2
     assert not out.exists()
+
+
+@pytest.mark.parametrize("block", [None, 23])
+def test_candidate_search_equal_to_match(client, block):
+    ref, qry = _route(230, 170, seed=11)
+    want = s.match(ref, qry, candidates=6)
+    got = sd.match(ref, qry, client=client, block=block, progress=False, candidates=6)
+    assert_same_bits(got, want)
+    assert got.approximate
+    with pytest.raises(ValueError, match="shards"):
+        sd.match(ref, qry, client=client, shards=2, progress=False, candidates=6)
