@@ -113,7 +113,7 @@ def _toml_value(value: Any) -> str:
 #: The comment written for a field that is ``None``.
 _UNSET = {
     "n_threads": "# n_threads = 8   # unset: $SEQSLAM_RS_THREADS or all cores",
-    "candidates": "# candidates = 40   # unset: exhaustive search (docs/algorithm.md, section 10)",
+    "candidates": "# candidates = 80   # unset: exhaustive search (docs/algorithm.md, section 10)",
 }
 
 

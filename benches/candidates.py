@@ -1,0 +1,162 @@
+"""Recall and speed of the candidate search (``Params.candidates``) against the exhaustive
+search, over K, in one run.
+
+Usage::
+
+    python benches/candidates.py [--repeats 3] [--large 30000] [--out docs/candidates.md]
+    python benches/candidates.py --report benches/results/candidates.json
+
+Three workloads, each timed on the templates (patch normalisation excluded, the same on
+both sides), best of ``--repeats`` for every configuration on both sides, all cores:
+
+* Nordland summer -> winter (3576 x 3576, 64x32), recall from ``seqslam_rs.evaluate``
+  (index-aligned truth, +-2 frames);
+* the synthetic route of ``seqslam-rs demo`` with 2000 frames (seed 0), exact truth;
+* ``--large`` random templates on both sides (no truth: time only; one run of each side,
+  as the exhaustive side takes minutes).
+
+Writes ``docs/candidates.md`` and ``benches/results/candidates.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import platform
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+import seqslam_rs as s
+from seqslam_rs.camera import Preprocess
+from seqslam_rs.demo import make_demo
+from seqslam_rs.evaluate import evaluate
+from seqslam_rs.groundtruth import aligned, from_lists
+from seqslam_rs.io import load_folder
+from seqslam_rs.params import DEFAULT_CANDIDATES, resolve_threads
+
+ROOT = Path(__file__).resolve().parents[1]
+NORDLAND = ROOT.parent / "shared" / "datasets" / "nordland-trimmed"
+KS = [None, 1, 5, 10, 20, 40, 80]
+
+
+def _best(f, k: int) -> tuple[float, object]:
+    ts, out = [], None
+    for _ in range(k):
+        t = time.perf_counter()
+        out = f()
+        ts.append(time.perf_counter() - t)
+    return min(ts), out
+
+
+def _curve(name: str, rt: np.ndarray, qt: np.ndarray, gt, repeats: int) -> list[dict]:
+    rows = []
+    for k in KS:
+        p = s.Params(candidates=k)
+        sec, res = _best(lambda p=p: s.match_templates(rt, qt, params=p), repeats)
+        e = evaluate(res, gt)
+        rows.append({"dataset": name, "candidates": k, "seconds": sec,
+                     "recall": e.accept_all.recall, "recall_at_100p": e.recall_at_100p.recall})
+        print(rows[-1], flush=True)
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--large", type=int, default=30000)
+    ap.add_argument("--out", default=str(ROOT / "docs" / "candidates.md"))
+    ap.add_argument("--report", metavar="JSON", help="only write the page from a results file")
+    args = ap.parse_args()
+    if args.report:
+        data = json.loads(Path(args.report).read_text())
+        Path(args.out).write_text(_report(data["meta"], data["curves"], data["large"]))
+        return 0
+    p = s.Params()
+    rows: list[dict] = []
+    if NORDLAND.is_dir():
+        pre = Preprocess(size=(64, 32))
+        summer = load_folder(NORDLAND / "summer", pre, progress=False).frames
+        winter = load_folder(NORDLAND / "winter", pre, progress=False).frames
+        rows += _curve("Nordland", s.patch_normalise(summer, p), s.patch_normalise(winter, p),
+                       aligned(len(summer), len(winter)), args.repeats)
+    route = make_demo(2000, seed=0)
+
+    def small(frames: np.ndarray) -> np.ndarray:
+        return np.stack([cv2.resize(f, (64, 32), interpolation=cv2.INTER_AREA) for f in frames])
+
+    truth = {int(j): [int(t)] for j, t in enumerate(route.truth) if t >= 0}
+    gt = from_lists(truth, n_reference=len(route.reference), n_query=len(route.query))
+    rows += _curve("synthetic 2000", s.patch_normalise(small(route.reference), p),
+                   s.patch_normalise(small(route.query), p), gt, args.repeats)
+    rng = np.random.default_rng(0)
+    n = args.large
+    rt = rng.integers(0, 256, (n, 2048), dtype=np.uint8)
+    qt = rng.integers(0, 256, (n, 2048), dtype=np.uint8)
+    large = []
+    for k in (None, 10, DEFAULT_CANDIDATES):
+        sec, _ = _best(lambda k=k: s.match_templates(rt, qt, params=s.Params(candidates=k)), 1)
+        large.append({"candidates": k, "seconds": sec})
+        print(n, large[-1], flush=True)
+    meta = {"date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+            "machine": platform.machine(), "threads": resolve_threads(None),
+            "version": s.__version__, "repeats": args.repeats, "large": n}
+    out_json = ROOT / "benches" / "results" / "candidates.json"
+    out_json.write_text(json.dumps({"meta": meta, "curves": rows, "large": large}, indent=1))
+    Path(args.out).write_text(_report(meta, rows, large))
+    return 0
+
+
+def _report(meta: dict, rows: list[dict], large: list[dict]) -> str:
+    lines = [
+        "# Candidate search: recall and speed over K",
+        "",
+        f"Measured by `python benches/candidates.py` on {meta['machine']} ({meta['threads']} threads), "
+        f"seqslam_rs {meta['version']}, {meta['date']}. Times are on templates (patch normalisation "
+        f"excluded), best of {meta['repeats']} on both sides; recall from `seqslam_rs.evaluate` "
+        "(+-2 frames; `accept_all` = every query's best match, `@100%P` = recall at precision 1). "
+        "K = exhaustive is `candidates=None`. This machine is shared and noisy: absolute times move "
+        "20-60% between runs. The algorithm is in docs/algorithm.md, section 10.",
+        "",
+        "| dataset | K | time (s) | time / exhaustive | recall | recall @100%P |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        base = next(x for x in rows if x["dataset"] == r["dataset"] and x["candidates"] is None)
+        k = "exhaustive" if r["candidates"] is None else str(r["candidates"])
+        lines.append(f"| {r['dataset']} | {k} | {r['seconds']:.3f} | {r['seconds'] / base['seconds']:.2f} | "
+                     f"{r['recall']:.4f} | {r['recall_at_100p']:.4f} |")
+    lines += ["", f"At the default K = {DEFAULT_CANDIDATES} (`--candidates` alone): recall minus the "
+              "exhaustive recall (accept_all) is"]
+    for r in rows:
+        if r["candidates"] == DEFAULT_CANDIDATES:
+            base = next(x for x in rows if x["dataset"] == r["dataset"] and x["candidates"] is None)
+            lines.append(f"- {r['dataset']}: {r['recall'] - base['recall']:+.4f}, "
+                         f"time {r['seconds'] / base['seconds']:.2f}x the exhaustive search's;")
+    lines[-1] = lines[-1][:-1] + "."
+    base = next(x for x in large if x["candidates"] is None)
+    lines += [
+        "",
+        f"## {meta['large']:,} x {meta['large']:,} random templates (time only, one run each)",
+        "",
+        "| K | time (s) | speed-up over exhaustive |",
+        "|---|---|---|",
+    ]
+    for r in large:
+        k = "exhaustive" if r["candidates"] is None else str(r["candidates"])
+        lines.append(f"| {k} | {r['seconds']:.1f} | {base['seconds'] / r['seconds']:.2f}x |")
+    lines += ["", "Random templates have no route: the shortlists of neighbouring queries are unrelated, so "
+              "the exact stage shares few cells between them (its least favourable case; not measured "
+              "separately). "
+              "The coarse stage is quadratic (docs/algorithm.md, section 10), so the speed-up does not "
+              "grow with N; 100,000 x 100,000 was not run.",
+              "", "Regenerate the page from the last measurement: `python benches/candidates.py --report "
+              "benches/results/candidates.json`."]
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
