@@ -24,11 +24,11 @@ import argparse
 import datetime as dt
 import json
 import platform
-import time
 from pathlib import Path
 
 import cv2
 import numpy as np
+from bench import best_of  # the harness's one best-of-k timer (benches/ is on sys.path)
 
 import seqslam_rs as s
 from seqslam_rs.camera import Preprocess
@@ -43,20 +43,11 @@ NORDLAND = ROOT.parent / "shared" / "datasets" / "nordland-trimmed"
 KS = [None, 1, 5, 10, 20, 40, 80]
 
 
-def _best(f, k: int) -> tuple[float, object]:
-    ts, out = [], None
-    for _ in range(k):
-        t = time.perf_counter()
-        out = f()
-        ts.append(time.perf_counter() - t)
-    return min(ts), out
-
-
 def _curve(name: str, rt: np.ndarray, qt: np.ndarray, gt, repeats: int) -> list[dict]:
     rows = []
     for k in KS:
         p = s.Params(candidates=k)
-        sec, res = _best(lambda p=p: s.match_templates(rt, qt, params=p), repeats)
+        sec, res = best_of(lambda p=p: s.match_templates(rt, qt, params=p), repeats)
         e = evaluate(res, gt)
         rows.append({"dataset": name, "candidates": k, "seconds": sec,
                      "recall": e.accept_all.recall, "recall_at_100p": e.recall_at_100p.recall})
@@ -98,7 +89,7 @@ def main() -> int:
     qt = rng.integers(0, 256, (n, 2048), dtype=np.uint8)
     large = []
     for k in (None, 10, DEFAULT_CANDIDATES):
-        sec, _ = _best(lambda k=k: s.match_templates(rt, qt, params=s.Params(candidates=k)), 1)
+        sec, _ = best_of(lambda k=k: s.match_templates(rt, qt, params=s.Params(candidates=k)), 1)
         large.append({"candidates": k, "seconds": sec})
         print(n, large[-1], flush=True)
     meta = {"date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),

@@ -660,6 +660,7 @@ def candidate_anchors(rt, qt, mode, ds, velocities, r_window, k, ds_min=0):
             and all(score[a] < score[b] for b in range(a + 1, min(a + CANDIDATE_MARGIN, hi) + 1))
         ]
         picks = sorted(minima, key=lambda a: (score[a], a))[:k]
-        anchors = {b for p in picks for b in range(max(0, p - CANDIDATE_MARGIN), min(N, p + CANDIDATE_MARGIN + 1))}
+        anchors = {b for p in picks
+                   for b in range(max(0, p - CANDIDATE_MARGIN), min(N, p + CANDIDATE_MARGIN + 1))}
         out.append(np.array(sorted(anchors), dtype=np.int64))
     return out

@@ -114,9 +114,9 @@ def test_parameters_round_trip_through_toml(tmp_path):
 
 
 def test_cli_candidates(tmp_path):
-    from seqslam_rs.cli import main
-
     import cv2
+
+    from seqslam_rs.cli import main
 
     ref, qry = _route(120, 80, seed=5, shape=(32, 64))
     for name, frames in (("ref", ref), ("qry", qry)):
