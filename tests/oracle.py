@@ -600,7 +600,7 @@ def search(DD, mode, ds, velocities, r_window, score="mean", ds_min=0, floor=Non
 # --------------------------------------------------------------------------------------
 
 CANDIDATE_STRIDE = 8
-CANDIDATE_MARGIN = 3
+CANDIDATE_MARGIN = 1
 
 
 def candidate_anchors(rt, qt, mode, ds, velocities, r_window, k, ds_min=0):
@@ -611,8 +611,8 @@ def candidate_anchors(rt, qt, mode, ds, velocities, r_window, k, ds_min=0):
     z-scored over the reference window ``i - r_window//2 ..= i + r_window//2`` (clipped;
     population std, plus 1); the coarse score of anchor ``a`` is the sum of those values
     along the trajectory of the middle velocity ``velocities[len // 2]``; the ``k`` lowest
-    local minima (``<=`` the 3 anchors before, ``<`` the 3 after, within the valid
-    anchors; ties by anchor) are kept, each with the anchors within 3 of it. ``k >= N``:
+    local minima (``<=`` the anchor before, ``<`` the one after, within the valid
+    anchors; ties by anchor) are kept, each with the anchors within 1 of it. ``k >= N``:
     every anchor. Trailing/centred windows only.
 
     Returns a list of ``M`` sorted int arrays (empty where the query has no sequence).

@@ -87,7 +87,7 @@ class Params:
         candidates: candidate search: ``None`` (the default) searches every anchor
             exhaustively; an integer ``K`` shortlists, per query, the ``K`` best anchors of a
             coarse sequence search (every 8th template value, the middle velocity) and scores
-            exactly only the anchors within 3 of them (an approximation: the match is the
+            exactly only the anchors within 1 of them (an approximation: the match is the
             exhaustive one whenever the exhaustive best anchor is shortlisted; the ratio's
             second best is over the scored anchors). ``--candidates`` alone on the command
             line means :data:`DEFAULT_CANDIDATES`. Needs ``enhance="paper"``, ``q_window=0``

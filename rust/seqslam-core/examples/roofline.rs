@@ -10,6 +10,8 @@ use std::time::Instant;
 const REPEAT: usize = 7;
 /// Read buffer: far beyond every cache level (L3 here is large: 480 MiB shared).
 const STREAM_BYTES: usize = 1 << 30;
+/// A map of 10,000 templates of 2048 bytes.
+const MAP_10K_BYTES: usize = 10_000 * 2048;
 
 /// Best wall time (s) of `REPEAT` runs of `f` on `threads` threads at once.
 fn best_time(threads: usize, f: impl Fn(usize) + Sync) -> f64 {
@@ -169,5 +171,13 @@ fn main() {
         .map(|&t| format!("\"{t}\": {:.2}", read_bandwidth(t, &buf)))
         .collect();
     fields.push(format!("\"read_GB_per_s\": {{{}}}", per.join(", ")));
+    // A buffer of a 10,000-template map (2048 bytes each) stays in this machine's L3 between
+    // two reads: the bandwidth an online step over such a map can reach.
+    let cached = &buf[..MAP_10K_BYTES / 8];
+    let per: Vec<String> = counts
+        .iter()
+        .map(|&t| format!("\"{t}\": {:.2}", read_bandwidth(t, cached)))
+        .collect();
+    fields.push(format!("\"read_GB_per_s_10k_map\": {{{}}}", per.join(", ")));
     println!("{{{}}}", fields.join(", "));
 }

@@ -42,7 +42,7 @@ use crate::threads::for_split_chunks;
 pub const STRIDE: usize = 8;
 /// Anchors scored exactly on each side of a shortlisted one; also the radius of the local
 /// minima the shortlist is made of.
-pub const MARGIN: usize = 3;
+pub const MARGIN: usize = 1;
 /// Most candidates per query accepted.
 pub const MAX_CANDIDATES: usize = 100_000;
 /// Coarse rows computed per SAD call.
@@ -293,20 +293,28 @@ fn reach(a0: usize, a1: usize, (lo, hi): (isize, isize), n_ref: usize) -> (usize
     (n0, n1)
 }
 
-/// Normalised exact cells: segment `i` holds row `rows[i].0`, columns `.1 .. .2`, at `.3`.
+/// Query rows per group of exact cells: a group's rows share their columns, so that the SAD
+/// runs on the multi-row register tiles (a column that some rows of a group do not need is
+/// computed for them too).
+const GROUP_ROWS: usize = 8;
+
+/// Normalised exact cells: segment `i` of group `segs[i].0` holds the rows `.1 .. .2` (the
+/// group's rows within the held queries), columns `.3 .. .4`, row-major from `.5`.
 #[derive(Default)]
 struct Cells {
-    segs: Vec<(usize, usize, usize, usize)>,
+    segs: Vec<(usize, usize, usize, usize, usize, usize)>,
     values: Vec<f32>,
 }
 
 impl Cells {
     /// Columns `n0 .. n1` of row `r` (a segment holds them by construction).
     fn slice(&self, r: usize, n0: usize, n1: usize) -> Result<&[f32]> {
-        let i = self.segs.partition_point(|s| (s.0, s.1) <= (r, n0));
+        let g = r / GROUP_ROWS;
+        let i = self.segs.partition_point(|s| (s.0, s.3) <= (g, n0));
         match i.checked_sub(1).map(|i| self.segs[i]) {
-            Some((row, s0, s1, off)) if row == r && s1 >= n1 => {
-                Ok(&self.values[off + n0 - s0..off + n1 - s0])
+            Some((sg, r0, r1, s0, s1, off)) if sg == g && (r0..r1).contains(&r) && s1 >= n1 => {
+                let at = off + (r - r0) * (s1 - s0) + n0 - s0;
+                Ok(&self.values[at..at + n1 - n0])
             }
             _ => Err(Error::invalid(
                 "candidates",
@@ -317,7 +325,8 @@ impl Cells {
 }
 
 /// Computes the exact normalised cells that `block` (queries and their anchor intervals)
-/// needs: per row, the union of the columns its queries reach, with their windows.
+/// needs: per group of [`GROUP_ROWS`] rows, the union of the columns its queries reach,
+/// with their windows.
 fn exact_cells(
     src: &TemplateDifferences<'_>,
     params: &Params,
@@ -336,34 +345,38 @@ fn exact_cells(
         for &(a0, a1) in ivs {
             let (n0, n1) = reach(a0, a1, offs, n_ref);
             if n0 < n1 {
-                needs.extend(
-                    tj.query_offsets
-                        .iter()
-                        .map(|&t| ((*j as isize + t) as usize, n0, n1)),
-                );
+                needs.extend(tj.query_offsets.iter().map(|&t| {
+                    let r = (*j as isize + t) as usize;
+                    (r / GROUP_ROWS, n0, n1)
+                }));
             }
         }
     }
     needs.sort_unstable();
-    // Segments of a row closer than two windows share their raw columns: merged.
+    // Segments of a group closer than two windows share their raw columns: merged.
     let gap = 2 * (params.r_window / 2);
     let mut segs: Vec<(usize, usize, usize)> = Vec::new();
-    for (r, n0, n1) in needs {
+    for (g, n0, n1) in needs {
         match segs.last_mut() {
-            Some(s) if s.0 == r && n0 <= s.2 + gap => s.2 = s.2.max(n1),
-            _ => segs.push((r, n0, n1)),
+            Some(s) if s.0 == g && n0 <= s.2 + gap => s.2 = s.2.max(n1),
+            _ => segs.push((g, n0, n1)),
         }
     }
     cells.segs.clear();
     cells.values.clear();
+    // The rows a group can fill: the held queries of the traverse.
+    let held = (src.q_offset, src.q_offset + src.queries.len() / src.d);
     let mut raw = Vec::new();
-    for (r, n0, n1) in segs {
+    for (g, n0, n1) in segs {
+        let r0 = (g * GROUP_ROWS).max(held.0);
+        let r1 = ((g + 1) * GROUP_ROWS).min(held.1).min(src.n_query);
         let (c0, c1) = Segment::needs(n0, n1, params.r_window, n_ref);
+        let w = c1 - c0;
         raw.clear();
-        raw.resize(c1 - c0, 0.0);
-        src.fill(r, r + 1, c0, c1, &mut raw, level, 1)?;
+        raw.resize((r1 - r0) * w, 0.0);
+        src.fill(r0, r1, c0, c1, &mut raw, level, 1)?;
         let span = RowSpan {
-            w: c1 - c0,
+            w,
             c0,
             n_ref,
             n0,
@@ -378,8 +391,10 @@ fn exact_cells(
             level,
             1,
         );
-        cells.segs.push((r, n0, n1, cells.values.len()));
-        cells.values.extend_from_slice(&raw[..n1 - n0]);
+        cells.segs.push((g, r0, r1, n0, n1, cells.values.len()));
+        for row in raw.chunks_exact(w) {
+            cells.values.extend_from_slice(&row[..n1 - n0]);
+        }
     }
     Ok(())
 }
