@@ -77,6 +77,15 @@ def roofline():
     return json.loads(out.stdout)
 
 
+def _cached_read(roof, threads):
+    """The roofline's read bandwidth of a 10,000-template map (20 MB, cache-resident), as text."""
+    bw = roof.get("read_GB_per_s_10k_map")
+    if not bw:
+        return ""
+    return (f"; a 20 MB buffer (a 10,000-template map, re-read from the caches) {bw['1']:.1f} GB/s on 1 "
+            f"thread, {bw.get(threads, bw['1']):.1f} on {threads}")
+
+
 def best_roofline(a, b):
     """Per figure the higher of two roofline runs (a busy machine only lowers them)."""
     return {k: {t: max(v, b[k][t]) for t, v in a[k].items()} for k in a}
@@ -385,8 +394,9 @@ def markdown(results) -> str:
         lines += ["", f"Roofline, measured in the same run (`cargo run --release -p seqslam-core "
                   f"--example roofline`, best of its runs at the start and the end): {peaks}; "
                   f"streaming read {bw['1']:.1f} GB/s on 1 thread, {bw.get(all_t, bw['1']):.1f} "
-                  f"on {all_t}. SAD figures are given as a fraction of the peak at the same level "
-                  "and thread count, the online step as a fraction of the read bandwidth."]
+                  f"on {all_t}{_cached_read(roof, all_t)}. SAD figures are given as a fraction of the "
+                  "peak at the same level and thread count, the online step as a fraction of the read "
+                  "bandwidth."]
     lines += ["", "| workload | seqslam_rs (s) | numpy (s) | ratio | notes |", "|---|---|---|---|---|"]
 
     def of_peak(g, level, threads):
@@ -434,10 +444,13 @@ def markdown(results) -> str:
         lines.append(f"| {r['workload']} | {r['rust_s']:.3f} | {np_s} | {ratio} | {'; '.join(notes)} |")
     if results.get("online"):
         lines += ["", "Maps that fit the caches can go beyond the streaming bandwidth (measured on a 1 GiB "
-                  "buffer).", "", f"| online step | median (ms) | p99 (ms) | map bandwidth (GB/s) | of the "
+                  "buffer); the 10,000-template map is compared with the read bandwidth of a buffer of its "
+                  "size.", "", f"| online step | median (ms) | p99 (ms) | map bandwidth (GB/s) | of the "
                   f"read bandwidth on {all_t} threads |", "|---|---|---|---|---|"]
         for r in results["online"]:
-            frac = f"{100 * r['map_GBps'] / roof['read_GB_per_s'][all_t]:.0f}%" if roof else "-"
+            cached = r["n"] == 10000 and "read_GB_per_s_10k_map" in roof
+            key = "read_GB_per_s_10k_map" if cached else "read_GB_per_s"
+            frac = f"{100 * r['map_GBps'] / roof[key][all_t]:.0f}%" if roof else "-"
             lines.append(f"| {r['workload']} | {r['median_ms']:.3f} | {r['p99_ms']:.3f} | "
                          f"{r['map_GBps']:.1f} | {frac} |")
     if results.get("tracking"):
@@ -497,7 +510,11 @@ def targets(results) -> list[str]:
                  f">= {want}x", r["ratio"] >= want)
     for r in results.get("online", []):
         if r["n"] == 10000:
-            line("Localizer.step median at 10k templates", f"{r['median_ms']:.3f} ms", "<= 0.5 ms",
+            floor = ""
+            if roof and "read_GB_per_s_10k_map" in roof:
+                ms = r["n"] * 2048 / (roof["read_GB_per_s_10k_map"][cores] * 1e9) * 1e3
+                floor = f" (reading the 20 MB map once at the measured bandwidth takes {ms:.3f} ms)"
+            line("Localizer.step median at 10k templates", f"{r['median_ms']:.3f} ms{floor}", "<= 0.5 ms",
                  r["median_ms"] <= 0.5)
         if r["n"] == 100000 and roof:
             stream = r["n"] * 2048 / (roof["read_GB_per_s"][cores] * 1e9) * 1e3
