@@ -142,8 +142,9 @@ def _report(meta: dict, rows: list[dict], large: list[dict]) -> str:
     lines += ["", "Random templates have no route: the shortlists of neighbouring queries are unrelated, so "
               "the exact stage shares few cells between them (its least favourable case; not measured "
               "separately). "
-              "The coarse stage is quadratic (docs/algorithm.md, section 10), so the speed-up does not "
-              "grow with N; 100,000 x 100,000 was not run.",
+              "The coarse stage is quadratic (docs/algorithm.md, section 10): one coarse row of every "
+              "reference per query, so the speed-up is bounded by the exhaustive cost per cell over the "
+              "coarse cost per cell, whatever N.",
               "", "Regenerate the page from the last measurement: `python benches/candidates.py --report "
               "benches/results/candidates.json`."]
     return "\n".join(lines) + "\n"
