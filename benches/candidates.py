@@ -105,7 +105,8 @@ def _report(meta: dict, rows: list[dict], large: list[dict]) -> str:
     lines = [
         "# Candidate search: recall and speed over K",
         "",
-        f"Measured by `python benches/candidates.py` on {meta['machine']} ({meta['threads']} threads), "
+        f"Measured by `python benches/candidates.py --large {meta['large']}` on {meta['machine']} "
+        f"({meta['threads']} threads), "
         f"seqslam_rs {meta['version']}, {meta['date']}. Times are on templates (patch normalisation "
         f"excluded), best of {meta['repeats']} on both sides; recall from `seqslam_rs.evaluate` "
         "(+-2 frames; `accept_all` = every query's best match, `@100%P` = recall at precision 1). "
