@@ -38,7 +38,8 @@ cropped (--crop, in original pixels), resized (--size) and matched with SeqSLAM.
 
 DIR receives matches.csv (query, name, reference, velocity, score, ratio, matched; 0-based
 indices into the loaded traverses, reference -1 and empty velocity, score and ratio where
-no full sequence exists; the same columns as localise writes), result.npz
+no sequence exists: fewer than ds frames, or than ds_min when it is set; the same columns as
+localise writes), result.npz
 (seqslam_rs.MatchResult.load reads it back) and summary.json (parameters, versions,
 timings, frame counts, skipped files, metrics). DIR is built in a temporary folder beside
 it and renamed at the end: an interrupted run leaves nothing behind. An existing DIR is
@@ -58,8 +59,8 @@ metres too. A match is correct when it lies within --tolerance reference frames 
 correct reference (default 2 frames, 0 with --gt-positions: the radius is the tolerance;
 seqslam_rs.evaluate.DEFAULT_TOLERANCE is the one default). precision = correct matches /
 matches; recall = correct matches / queries with ground truth;
-fraction_correct_with_sequence = correct best matches / queries with a full sequence
-(ignores the threshold). With --every or --skip-bad, the indices of
+fraction_correct_with_sequence = correct best matches / queries with a sequence (ds frames,
+or a shortened one of at least ds_min; ignores the threshold). With --every or --skip-bad, the indices of
 the file refer to the source frames and are mapped onto the loaded ones.
 
 examples:
@@ -290,8 +291,12 @@ def _report_match(out: Path, ref: Any, qry: Any, summary: dict, t_match: float) 
           + (f", skipped {len(ref.skipped)} unreadable" if ref.skipped else ""))
     print(f"query:     {len(qry)} frames ({summary['inputs']['query']['source']})"
           + (f", skipped {len(qry.skipped)} unreadable" if qry.skipped else ""))
-    print(f"matched {r['matched']} of {r['queries']} queries ({r['with_sequence']} with a full "
-          f"sequence) in {t_match:.2f} s")
+    p = summary["parameters"]
+    # ds_min counts the shortened sequences at the start of the query traverse too.
+    seq = "a sequence" if 0 < p["ds_min"] < p["ds"] else "a full sequence"
+    approx = f", approximate (candidates={p['candidates']})" if "candidates" in p else ""
+    print(f"matched {r['matched']} of {r['queries']} queries ({r['with_sequence']} with {seq}) "
+          f"in {t_match:.2f} s{approx}")
     m = summary.get("metrics")
     if m:
         print(f"ground truth (+-{m['tolerance']:g} frames, {m['queries_with_truth']} queries): "

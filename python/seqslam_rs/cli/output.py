@@ -42,9 +42,10 @@ def summary_metrics(result: MatchResult, gt: Any, tolerance: float | None = None
     ``correct_matches``, ``precision`` (correct matches / matched; ``None`` when nothing is
     matched), ``recall`` (correct matches / queries with truth), ``correct_with_sequence``
     and ``fraction_correct_with_sequence`` (correct best matches, matched or not / queries
-    with a full sequence). With positions in ``gt`` also ``mean_error_m``,
-    ``median_error_m`` and ``max_error_m``: distances between the query's and its matched
-    reference's positions over the matched queries with truth (``None`` when there are none).
+    with a sequence: ``ds`` frames, or a shortened one of at least ``ds_min``). With
+    positions in ``gt`` also ``mean_error_m``, ``median_error_m`` and ``max_error_m``:
+    distances between the query's and its matched reference's positions over the matched
+    queries with truth (``None`` when there are none).
     """
     idx = np.asarray(result.reference_index)
     matched = np.asarray(result.matched, dtype=bool)
