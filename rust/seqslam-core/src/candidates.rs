@@ -36,7 +36,7 @@ use crate::search::{search_span, Scratch, Span, Trajectories};
 use crate::select::{combine, Partial, ShardPart, EMPTY};
 use crate::simd::SimdLevel;
 use crate::templates::TemplatesRef;
-use crate::threads::for_split_chunks;
+use crate::threads::for_chunks_with;
 
 /// Every `STRIDE`-th template value makes a coarse template (256 of a 64 x 32 template).
 pub const STRIDE: usize = 8;
@@ -127,7 +127,7 @@ struct Ring {
 /// Bytes of one thread's coarse buffers for a sequence spanning `span + 1` query rows.
 fn ring_bytes(span: usize, n_ref: usize) -> u128 {
     let n = n_ref as u128;
-    4 * (span + 2 * COARSE_ROWS) as u128 * n + 4 * n + 16 * (n + 1)
+    4 * (span + 2 * COARSE_ROWS) as u128 * n + 4 * n + 16 * n
 }
 
 impl Ring {
@@ -138,7 +138,7 @@ impl Ring {
             z: try_zeros(cap * n_ref, "max_memory")?,
             next: 0,
             sad: try_zeros(COARSE_ROWS * n_ref, "max_memory")?,
-            sums: try_zeros(2 * (n_ref + 1), "max_memory")?,
+            sums: try_zeros(2 * n_ref, "max_memory")?,
         })
     }
 
@@ -181,7 +181,7 @@ impl Ring {
 }
 
 /// `z[a] = (x[a] - mean) / (std + 1)` over the window `a - h ..= a + h` clipped to the row;
-/// the sums are exact (integer SADs summed as integers). At the caller's instruction set.
+/// the window sums are exact (integer SADs in float64). At the caller's instruction set.
 fn z_score(x: &[f32], h: usize, sums: &mut [f64], z: &mut [f32], level: SimdLevel) {
     crate::simd::dispatch!(level,
         avx512 => z_avx512(x, h, sums, z),
@@ -205,35 +205,83 @@ fn z_avx2(x: &[f32], h: usize, sums: &mut [f64], z: &mut [f32]) {
 #[inline(always)]
 fn z_body(x: &[f32], h: usize, sums: &mut [f64], z: &mut [f32]) {
     let n = x.len();
-    let (s1, s2) = sums.split_at_mut(n + 1);
-    let (mut a1, mut a2) = (0i64, 0i64);
-    s1[0] = 0.0;
-    s2[0] = 0.0;
-    for (i, &v) in x.iter().enumerate() {
-        // SADs are integers below 2^24: exact in i64, and the sums exact in f64.
-        let v = v as i64;
-        a1 += v;
-        a2 += v * v;
-        s1[i + 1] = a1 as f64;
-        s2[i + 1] = a2 as f64;
+    // SADs are integers below 2^24, their squares below 2^48: every sum below is exact in
+    // float64, so the window sums do not depend on how they are added.
+    let (xs, xq) = sums.split_at_mut(n);
+    for ((a, b), &v) in xs.iter_mut().zip(xq.iter_mut()).zip(x) {
+        *a = v as f64;
+        *b = *a * *a;
     }
-    let cell = |a: usize, lo: usize, hi: usize| {
-        let w = (hi - lo) as f64;
-        let mean = (s1[hi] - s1[lo]) / w;
-        let var = ((s2[hi] - s2[lo]) / w - mean * mean).max(0.0);
-        ((x[a] as f64 - mean) / (var.sqrt() + 1.0)) as f32
+    let cell = |a: usize, v1: f64, v2: f64, w: f64| {
+        let mean = v1 / w;
+        let var = (v2 / w - mean * mean).max(0.0);
+        ((xs[a] - mean) / (var.sqrt() + 1.0)) as f32
     };
-    // The interior, where every window is whole, in a loop the compiler vectorises.
+    // The ends, where the window is clipped.
     let (i0, i1) = (h.min(n), n.saturating_sub(h).max(h.min(n)));
     for a in (0..i0).chain(i1..n) {
-        z[a] = cell(a, a.saturating_sub(h), (a + h + 1).min(n));
+        let (lo, hi) = (a.saturating_sub(h), (a + h + 1).min(n));
+        let (v1, v2) = (xs[lo..hi].iter().sum(), xq[lo..hi].iter().sum());
+        z[a] = cell(a, v1, v2, (hi - lo) as f64);
     }
+    // The interior: whole windows, eight cells at a time in registers (the compiler
+    // vectorises the lanes), each window summed in order.
+    const LANES: usize = 8;
     let inv = 1.0 / (2 * h + 1) as f64;
-    let (lo, hi) = (&s1[..], &s2[..]);
-    for a in i0..i1 {
-        let mean = (lo[a + h + 1] - lo[a - h]) * inv;
-        let var = ((hi[a + h + 1] - hi[a - h]) * inv - mean * mean).max(0.0);
-        z[a] = ((x[a] as f64 - mean) / (var.sqrt() + 1.0)) as f32;
+    let mut a0 = i0;
+    while a0 + LANES <= i1 {
+        let (mut v1, mut v2) = ([0f64; LANES], [0f64; LANES]);
+        for k in 0..=2 * h {
+            let b = a0 + k - h;
+            let (w1, w2) = (&xs[b..b + LANES], &xq[b..b + LANES]);
+            for l in 0..LANES {
+                v1[l] += w1[l];
+                v2[l] += w2[l];
+            }
+        }
+        let x8 = &xs[a0..a0 + LANES];
+        let z8 = &mut z[a0..a0 + LANES];
+        for l in 0..LANES {
+            let mean = v1[l] * inv;
+            let d = v2[l] * inv - mean * mean;
+            let var = if d > 0.0 { d } else { 0.0 };
+            z8[l] = ((x8[l] - mean) / (var.sqrt() + 1.0)) as f32;
+        }
+        a0 += LANES;
+    }
+    for a in a0..i1 {
+        let mean = xs[a - h..=a + h].iter().sum::<f64>() * inv;
+        let d = xq[a - h..=a + h].iter().sum::<f64>() * inv - mean * mean;
+        let var = if d > 0.0 { d } else { 0.0 };
+        z[a] = ((xs[a] - mean) / (var.sqrt() + 1.0)) as f32;
+    }
+}
+
+/// `score += z`, at the caller's instruction set (the coarse score's inner loop).
+fn accumulate(score: &mut [f32], z: &[f32], level: SimdLevel) {
+    crate::simd::dispatch!(level,
+        avx512 => accumulate_avx512(score, z),
+        avx2 => accumulate_avx2(score, z),
+        scalar => accumulate_body(score, z),
+    )
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn accumulate_avx512(score: &mut [f32], z: &[f32]) {
+    accumulate_body(score, z)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn accumulate_avx2(score: &mut [f32], z: &[f32]) {
+    accumulate_body(score, z)
+}
+
+#[inline(always)]
+fn accumulate_body(score: &mut [f32], z: &[f32]) {
+    for (s, &v) in score.iter_mut().zip(z) {
+        *s += v;
     }
 }
 
@@ -470,8 +518,28 @@ fn refine(
     Ok(())
 }
 
+/// One thread's buffers, kept from one step to the next.
+struct Worker {
+    ring: Ring,
+    score: Vec<f32>,
+    cells: Cells,
+}
+
+impl Worker {
+    fn new(params: &Params, n_ref: usize) -> Result<Self> {
+        let t = &params.trajectories.query_offsets;
+        let (tmin, tmax) = (*t.iter().min().unwrap_or(&0), *t.iter().max().unwrap_or(&0));
+        Ok(Worker {
+            ring: Ring::new((tmax - tmin) as usize, n_ref)?,
+            score: try_filled(n_ref, f32::INFINITY, "max_memory")?,
+            cells: Cells::default(),
+        })
+    }
+}
+
 /// One thread's share of a step: coarse rows, shortlists and exact scores of the queries
 /// `q0 .. q0 + out.len()`.
+#[allow(clippy::too_many_arguments)]
 fn run_chunk(
     src: &TemplateDifferences<'_>,
     c: &Coarse<'_>,
@@ -479,15 +547,12 @@ fn run_chunk(
     k: usize,
     q0: usize,
     out: &mut [Partial],
+    w: &mut Worker,
     level: SimdLevel,
 ) -> Result<()> {
     let traj = &params.trajectories;
-    let t = &traj.query_offsets;
-    let (tmin, tmax) = (*t.iter().min().unwrap_or(&0), *t.iter().max().unwrap_or(&0));
-    let mut ring = Ring::new((tmax - tmin) as usize, c.n_ref)?;
     let vc = traj.velocities.len() / 2;
-    let mut score = try_filled(c.n_ref, f32::INFINITY, "max_memory")?;
-    let mut cells = Cells::default();
+    let (ring, score, cells) = (&mut w.ring, &mut w.score, &mut w.cells);
     let mut block: Vec<(usize, Vec<(usize, usize)>)> = Vec::with_capacity(REFINE_QUERIES);
     for (b, chunk) in out.chunks_mut(REFINE_QUERIES).enumerate() {
         block.clear();
@@ -509,16 +574,14 @@ fn run_chunk(
                     for (&tk, &ok) in tj.query_offsets.iter().zip(o) {
                         let z = ring.row((j as isize + tk) as usize, c.n_ref);
                         let z = &z[(lo as isize + ok) as usize..=(hi as isize + ok) as usize];
-                        for (s, &v) in sc.iter_mut().zip(z) {
-                            *s += v;
-                        }
+                        accumulate(sc, z, level);
                     }
-                    shortlist(&score, lo, hi, k, &mut ivs);
+                    shortlist(score, lo, hi, k, &mut ivs);
                 }
             }
             block.push((j, ivs));
         }
-        refine(src, params, &block, level, &mut cells, chunk)?;
+        refine(src, params, &block, level, cells, chunk)?;
     }
     Ok(())
 }
@@ -584,22 +647,19 @@ pub fn run_job(
     let n = job.q1 - job.q0;
     let mut partials = try_filled(n, EMPTY, "query")?;
     let step = STEP_QUERIES * n_threads;
+    let mut workers = Vec::with_capacity(n_threads.min(n));
+    for _ in 0..n_threads.min(n) {
+        workers.push(Worker::new(params, n_ref)?);
+    }
     for s0 in (0..n).step_by(step) {
         let s1 = (s0 + step).min(n);
         let failed: Mutex<Option<Error>> = Mutex::new(None);
-        let mut none: [(); 0] = [];
-        for_split_chunks(
-            &mut partials[s0..s1],
-            &mut none,
-            0,
-            n_threads,
-            |first, out, _| {
-                let q0 = job.q0 + s0 + first;
-                if let Err(e) = run_chunk(&t, &coarse, params, k, q0, out, level) {
-                    *failed.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
-                }
-            },
-        );
+        for_chunks_with(&mut partials[s0..s1], &mut workers, |first, out, w| {
+            let q0 = job.q0 + s0 + first;
+            if let Err(e) = run_chunk(&t, &coarse, params, k, q0, out, w, level) {
+                *failed.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+            }
+        });
         if let Some(e) = failed.into_inner().unwrap_or_else(|p| p.into_inner()) {
             return Err(e);
         }

@@ -74,3 +74,26 @@ pub fn for_split_chunks<A: Send, B: Send, F>(
         }
     });
 }
+
+/// Splits `a` into at most `states.len()` contiguous chunks and runs
+/// `work(first, chunk, state)` on each with a state of its own (buffers kept from one call
+/// to the next), in parallel when more than one.
+pub fn for_chunks_with<A: Send, S: Send, F>(a: &mut [A], states: &mut [S], work: F)
+where
+    F: Fn(usize, &mut [A], &mut S) + Sync,
+{
+    let n_threads = states.len().clamp(1, a.len().max(1));
+    if n_threads == 1 {
+        if let Some(state) = states.first_mut() {
+            work(0, a, state);
+        }
+        return;
+    }
+    let each = a.len().div_ceil(n_threads);
+    std::thread::scope(|scope| {
+        for ((i, ca), state) in a.chunks_mut(each).enumerate().zip(states.iter_mut()) {
+            let work = &work;
+            scope.spawn(move || work(i * each, ca, state));
+        }
+    });
+}
