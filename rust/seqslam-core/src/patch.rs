@@ -300,20 +300,37 @@ fn patch8<const CORRECTED: bool>(
         return;
     }
     let inv = 1.0 / std;
+    let mut zs = [0f64; FAST_P];
     for y in y0..y0 + FAST_P {
         let (src, dst) = (
             &frame[y * w + x0..][..FAST_P],
             &mut out[y * w + x0..][..FAST_P],
         );
-        for (o, &v) in dst.iter_mut().zip(src) {
+        for (zv, &v) in zs.iter_mut().zip(src) {
             let a = v as f64 - mean;
-            let z = if CORRECTED {
+            *zv = if CORRECTED {
                 let q = a * inv;
                 (-q).mul_add(std, a).mul_add(inv, q)
             } else {
                 a / std
             };
-            *o = quantise(mode, z);
+        }
+        // The mode chosen once per row, so that each arm's loop vectorises.
+        match mode {
+            PatchMode::Paper => {
+                for (o, &z) in dst.iter_mut().zip(&zs) {
+                    let t = ((Z_SCALE * z).round_ties_even() + Z_OFFSET).clamp(0.0, 255.0);
+                    // SAFETY: `z` is finite (std > 0), so `t` is an integer in 0 ..= 255: the
+                    // unchecked conversion is exact, the same value as `quantise`'s, and it
+                    // vectorises (the saturating `as` does not).
+                    *o = unsafe { t.to_int_unchecked::<i32>() } as u8;
+                }
+            }
+            PatchMode::OpenSeqSlam => {
+                for (o, &z) in dst.iter_mut().zip(&zs) {
+                    *o = quantise(PatchMode::OpenSeqSlam, z);
+                }
+            }
         }
     }
 }

@@ -674,7 +674,8 @@ impl<T: numpy::Element> Shape2 for PyReadonlyArray2<'_, T> {
 /// Checks that templates hold finite values of bounded magnitude (rows of `d` values).
 fn check_templates(t: TemplatesRef<'_>, d: usize, name: &str) -> PyResult<()> {
     match t {
-        TemplatesRef::U8(v) => check_values(v, d, name, "[template, value]", MAX_VALUE),
+        // uint8 values are always finite and far below the limit.
+        TemplatesRef::U8(_) => Ok(()),
         TemplatesRef::F32(v) => check_values(v, d, name, "[template, value]", MAX_VALUE),
     }
 }
@@ -699,7 +700,10 @@ fn templates_array<'py, T: seqslam_core::patch::Pixel + numpy::Element + Into<f6
     let view = a.as_array();
     let data = contiguous3(&view, "frames")?;
     let d = shape.height * shape.width;
-    check_finite(&data, d, "frames", "[frame, pixel]")?;
+    // uint8 pixels are always finite: only wider pixel types are scanned.
+    if T::bytes(&data).is_none() {
+        check_finite(&data, d, "frames", "[frame, pixel]")?;
+    }
     let out = compute_blocked(py, None, |tick| {
         stages::make_templates(&data, shape, patch_size, mode, ttype, n_threads, tick)
     })?;
