@@ -328,7 +328,9 @@ fn patch8<const CORRECTED: bool>(
             }
             PatchMode::OpenSeqSlam => {
                 for (o, &z) in dst.iter_mut().zip(&zs) {
-                    *o = quantise(PatchMode::OpenSeqSlam, z);
+                    let t = (127.0 + z.round()).round().clamp(0.0, 255.0);
+                    // SAFETY: as above (`saturate_u8`'s value, converted without the check).
+                    *o = unsafe { t.to_int_unchecked::<i32>() } as u8;
                 }
             }
         }
