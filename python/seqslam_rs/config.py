@@ -26,7 +26,7 @@ from dataclasses import fields
 from typing import Any
 
 from .errors import UsageError
-from .params import Params
+from .params import DEFAULT_CANDIDATES, Params
 
 __all__ = [
     "load_toml",
@@ -113,7 +113,8 @@ def _toml_value(value: Any) -> str:
 #: The comment written for a field that is ``None``.
 _UNSET = {
     "n_threads": "# n_threads = 8   # unset: $SEQSLAM_RS_THREADS or all cores",
-    "candidates": "# candidates = 80   # unset: exhaustive search (docs/algorithm.md, section 10)",
+    "candidates": f"# candidates = {DEFAULT_CANDIDATES}   # unset: exhaustive search "
+                  "(docs/algorithm.md, section 10)",
 }
 
 

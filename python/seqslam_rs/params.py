@@ -184,11 +184,7 @@ class Params:
     def to_dict(self) -> dict[str, Any]:
         """All fields as a plain dict (``n_threads`` and ``candidates`` omitted when ``None``,
         as TOML has no null)."""
-        d = dataclasses.asdict(self)
-        for key in ("n_threads", "candidates"):
-            if d[key] is None:
-                del d[key]
-        return d
+        return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], base: Params | None = None) -> Params:

@@ -60,8 +60,8 @@ correct reference (default 2 frames, 0 with --gt-positions: the radius is the to
 seqslam_rs.evaluate.DEFAULT_TOLERANCE is the one default). precision = correct matches /
 matches; recall = correct matches / queries with ground truth;
 fraction_correct_with_sequence = correct best matches / queries with a sequence (ds frames,
-or a shortened one of at least ds_min; ignores the threshold). With --every or --skip-bad, the indices of
-the file refer to the source frames and are mapped onto the loaded ones.
+or a shortened one of at least ds_min; ignores the threshold). With --every or --skip-bad,
+the indices of the file refer to the source frames and are mapped onto the loaded ones.
 
 examples:
   {PROG} match summer/ winter/ --gt aligned --tolerance 2 --out nordland

@@ -311,27 +311,17 @@ def render_blur(
     rep.h("Results")
     ks = st.ks
     metres = mpf is not None or st.gt_positions is not None
-    rows = [
-        [lab, str(run["k"])] + _eval_row(evals_end[lab], True, ks)
-        for lab, run in zip(evals_end, runs, strict=True)
-    ]
-    rep.table(
-        ["exposure", "k frames"] + _eval_headers(metres, ks),
-        rows,
-        "exposures_truth_end",
-        "**Ground truth at the exposure end** (the frame's time stamp; includes the lag). "
-        "Errors in reference frames.",
-    )
-    rows = [
-        [lab, str(run["k"])] + _eval_row(evals_c[lab], True, ks)
-        for lab, run in zip(evals_c, runs, strict=True)
-    ]
-    rep.table(
-        ["exposure", "k frames"] + _eval_headers(metres, ks),
-        rows,
-        "exposures_truth_centre",
-        "**Ground truth at the exposure centre** (the lag removed).",
-    )
+    for evals, name, caption in (
+        (evals_end, "exposures_truth_end", "**Ground truth at the exposure end** (the frame's "
+         "time stamp; includes the lag). Errors in reference frames."),
+        (evals_c, "exposures_truth_centre", "**Ground truth at the exposure centre** (the lag "
+         "removed)."),
+    ):
+        rows = [
+            [lab, str(run["k"])] + _eval_row(evals[lab], True, ks)
+            for lab, run in zip(evals, runs, strict=True)
+        ]
+        rep.table(["exposure", "k frames"] + _eval_headers(metres, ks), rows, name, caption)
     rows = []
     for lab, run in zip(evals_end, runs, strict=True):
         lg = run["lag"]

@@ -229,6 +229,17 @@ pub fn raw_matrix(
     Ok(out)
 }
 
+/// Kept matrices need every cell: refused with the candidate search.
+fn check_keep(params: &Params, keep: bool) -> Result<()> {
+    if keep && params.candidates.is_some() {
+        return Err(Error::invalid(
+            "keep_matrices",
+            "False with candidates (only the cells near the candidates are computed)",
+        ));
+    }
+    Ok(())
+}
+
 fn check_source(src: &dyn Differences, params: &Params) -> Result<()> {
     params.validate()?;
     params.trajectories.check_fits(src.n_ref(), src.n_query())
@@ -325,14 +336,9 @@ pub fn run_job(
 ) -> Result<JobResult> {
     check_source(src, params)?;
     let level = SimdLevel::resolve(Some(level))?;
-    if params.candidates.is_some() {
-        if kept.is_some() {
-            return Err(Error::invalid(
-                "keep_matrices",
-                "False with candidates (only the cells near the candidates are computed)",
-            ));
-        }
-        return crate::candidates::run_job(src, params, job, level, n_threads, progress);
+    if let Some(k) = params.candidates {
+        check_keep(params, kept.is_some())?;
+        return crate::candidates::run_job(src, params, k, job, level, n_threads, progress);
     }
     let (n_ref, n_query) = (src.n_ref(), src.n_query());
     let mut l = layout(job, n_ref, n_query, params, n_threads)?;
@@ -491,12 +497,8 @@ pub fn match_source(
     progress: Progress<'_>,
 ) -> Result<Output> {
     check_source(src, params)?;
-    if keep && params.candidates.is_some() {
-        return Err(Error::invalid(
-            "keep_matrices",
-            "False with candidates (only the cells near the candidates are computed)",
-        ));
-    }
+    // Before the matrices are allocated.
+    check_keep(params, keep)?;
     let (n_ref, n_query) = (src.n_ref(), src.n_query());
     let job = Job {
         q0: 0,

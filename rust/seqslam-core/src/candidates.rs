@@ -22,6 +22,7 @@
 //! templates: the coarse rows of a sequence per thread (`4 (L + 64) n_ref` bytes) and the
 //! exact cells of a block of queries.
 
+use std::borrow::Cow;
 use std::sync::Mutex;
 
 use crate::alloc::{try_filled, try_zeros};
@@ -372,29 +373,36 @@ impl Cells {
     }
 }
 
+/// A query of a refined block: its trajectories (`None` without a sequence) and its
+/// anchor intervals.
+struct Candidates<'a> {
+    j: usize,
+    traj: Option<Cow<'a, Trajectories>>,
+    intervals: Vec<(usize, usize)>,
+}
+
 /// Computes the exact normalised cells that `block` (queries and their anchor intervals)
 /// needs: per group of [`GROUP_ROWS`] rows, the union of the columns its queries reach,
 /// with their windows.
 fn exact_cells(
     src: &TemplateDifferences<'_>,
     params: &Params,
-    block: &[(usize, Vec<(usize, usize)>)],
+    block: &[Candidates<'_>],
     level: SimdLevel,
     cells: &mut Cells,
 ) -> Result<()> {
     let n_ref = src.n_ref;
-    let traj = &params.trajectories;
-    let offs = offset_range(traj);
+    let offs = offset_range(&params.trajectories);
     let mut needs: Vec<(usize, usize, usize)> = Vec::new();
-    for (j, ivs) in block {
-        let Some(tj) = traj.for_query(*j, src.n_query) else {
+    for q in block {
+        let Some(tj) = &q.traj else {
             continue;
         };
-        for &(a0, a1) in ivs {
+        for &(a0, a1) in &q.intervals {
             let (n0, n1) = reach(a0, a1, offs, n_ref);
             if n0 < n1 {
                 needs.extend(tj.query_offsets.iter().map(|&t| {
-                    let r = (*j as isize + t) as usize;
+                    let r = (q.j as isize + t) as usize;
                     (r / GROUP_ROWS, n0, n1)
                 }));
             }
@@ -452,25 +460,25 @@ fn exact_cells(
 fn refine(
     src: &TemplateDifferences<'_>,
     params: &Params,
-    block: &[(usize, Vec<(usize, usize)>)],
+    block: &[Candidates<'_>],
     level: SimdLevel,
     cells: &mut Cells,
     out: &mut [Partial],
 ) -> Result<()> {
     exact_cells(src, params, block, level, cells)?;
     let n_ref = src.n_ref;
-    let traj = &params.trajectories;
-    let offs = offset_range(traj);
+    let offs = offset_range(&params.trajectories);
     let e = params.search.exclusion_half;
     let mut s = Scratch::default();
     let mut edges: Vec<f32> = Vec::new();
     let mut partials: Vec<(usize, usize, Partial)> = Vec::new();
     let mut rows: Vec<&[f32]> = Vec::new();
-    for ((j, ivs), o) in block.iter().zip(out.iter_mut()) {
+    for (q, o) in block.iter().zip(out.iter_mut()) {
         *o = EMPTY;
-        let Some(tj) = traj.for_query(*j, src.n_query) else {
+        let Some(tj) = &q.traj else {
             continue;
         };
+        let (j, ivs) = (q.j, &q.intervals);
         edges.clear();
         edges.resize(2 * e * ivs.len(), 0.0);
         partials.clear();
@@ -481,7 +489,7 @@ fn refine(
             }
             rows.clear();
             for &t in &tj.query_offsets {
-                rows.push(cells.slice((*j as isize + t) as usize, n0, n1)?);
+                rows.push(cells.slice((j as isize + t) as usize, n0, n1)?);
             }
             let span = Span {
                 col0: n0,
@@ -493,7 +501,7 @@ fn refine(
             let p = search_span(
                 &rows,
                 span,
-                &tj,
+                tj,
                 &params.search,
                 None,
                 level,
@@ -553,16 +561,17 @@ fn run_chunk(
     let traj = &params.trajectories;
     let vc = traj.velocities.len() / 2;
     let (ring, score, cells) = (&mut w.ring, &mut w.score, &mut w.cells);
-    let mut block: Vec<(usize, Vec<(usize, usize)>)> = Vec::with_capacity(REFINE_QUERIES);
+    let mut block: Vec<Candidates<'_>> = Vec::with_capacity(REFINE_QUERIES);
     for (b, chunk) in out.chunks_mut(REFINE_QUERIES).enumerate() {
         block.clear();
         for i in 0..chunk.len() {
             let j = q0 + b * REFINE_QUERIES + i;
+            let tj = traj.for_query(j, src.n_query);
             let mut ivs = Vec::new();
             if k >= c.n_ref {
                 // As many candidates as references: every anchor, the exhaustive search.
                 ivs.push((0, c.n_ref));
-            } else if let Some(tj) = traj.for_query(j, src.n_query) {
+            } else if let Some(tj) = &tj {
                 if let Some((lo, hi)) = tj.anchor_range(vc, c.n_ref) {
                     let q = &tj.query_offsets;
                     let first = (j as isize + q.iter().min().unwrap_or(&0)) as usize;
@@ -579,7 +588,11 @@ fn run_chunk(
                     shortlist(score, lo, hi, k, &mut ivs);
                 }
             }
-            block.push((j, ivs));
+            block.push(Candidates {
+                j,
+                traj: tj,
+                intervals: ivs,
+            });
         }
         refine(src, params, &block, level, cells, chunk)?;
     }
@@ -592,12 +605,12 @@ fn run_chunk(
 pub fn run_job(
     src: &dyn Differences,
     params: &Params,
+    k: usize,
     job: &Job,
     level: SimdLevel,
     n_threads: usize,
     progress: Progress<'_>,
 ) -> Result<JobResult> {
-    let k = params.candidates.unwrap_or(MAX_CANDIDATES);
     let Some(t) = src.templates() else {
         return Err(Error::invalid(
             "candidates",
@@ -814,14 +827,32 @@ mod tests {
             a1: n / 2,
             budget: usize::MAX,
         };
-        let e = run_job(&src, &p, &shard, SimdLevel::Scalar, 1, &mut |_, _| Ok(())).unwrap_err();
+        let e = run_job(
+            &src,
+            &p,
+            5,
+            &shard,
+            SimdLevel::Scalar,
+            1,
+            &mut |_, _| Ok(()),
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("candidates"), "{e}");
         let small = Job {
             a1: n,
             budget: 10,
             ..shard
         };
-        let e = run_job(&src, &p, &small, SimdLevel::Scalar, 1, &mut |_, _| Ok(())).unwrap_err();
+        let e = run_job(
+            &src,
+            &p,
+            5,
+            &small,
+            SimdLevel::Scalar,
+            1,
+            &mut |_, _| Ok(()),
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("max_memory"), "{e}");
         let mut oss = p.clone();
         oss.enhance = EnhanceMode::OpenSeqSlam;

@@ -99,7 +99,13 @@ fn check(frames_len: usize, shape: FrameShape, patch_size: usize) -> Result<()> 
 
 /// Round half away from zero (MATLAB's rounding), then saturate to uint8.
 fn saturate_u8(x: f64) -> u8 {
-    x.round().clamp(0.0, 255.0) as u8
+    saturated(x) as u8
+}
+
+/// [`saturate_u8`]'s value as a float64 (an integer in `0 ..= 255` for a finite `x`).
+#[inline(always)]
+fn saturated(x: f64) -> f64 {
+    x.round().clamp(0.0, 255.0)
 }
 
 /// Visits every patch of one frame as `(rows, cols, is_complete)`.
@@ -255,9 +261,16 @@ const FAST_P: usize = 8;
 /// The uint8 template value of a z-score (see [`normalise_u8`]).
 #[inline(always)]
 fn quantise(mode: PatchMode, z: f64) -> u8 {
+    quantised(mode, z) as u8
+}
+
+/// The uint8 template value of a z-score as a float64: an integer in `0 ..= 255` for a
+/// finite `z` (NaN otherwise, which `as u8` makes 0).
+#[inline(always)]
+fn quantised(mode: PatchMode, z: f64) -> f64 {
     match mode {
-        PatchMode::Paper => ((Z_SCALE * z).round_ties_even() + Z_OFFSET).clamp(0.0, 255.0) as u8,
-        PatchMode::OpenSeqSlam => saturate_u8(127.0 + z.round()),
+        PatchMode::Paper => ((Z_SCALE * z).round_ties_even() + Z_OFFSET).clamp(0.0, 255.0),
+        PatchMode::OpenSeqSlam => saturated(127.0 + z.round()),
     }
 }
 
@@ -315,24 +328,11 @@ fn patch8<const CORRECTED: bool>(
                 a / std
             };
         }
-        // The mode chosen once per row, so that each arm's loop vectorises.
-        match mode {
-            PatchMode::Paper => {
-                for (o, &z) in dst.iter_mut().zip(&zs) {
-                    let t = ((Z_SCALE * z).round_ties_even() + Z_OFFSET).clamp(0.0, 255.0);
-                    // SAFETY: `z` is finite (std > 0), so `t` is an integer in 0 ..= 255: the
-                    // unchecked conversion is exact, the same value as `quantise`'s, and it
-                    // vectorises (the saturating `as` does not).
-                    *o = unsafe { t.to_int_unchecked::<i32>() } as u8;
-                }
-            }
-            PatchMode::OpenSeqSlam => {
-                for (o, &z) in dst.iter_mut().zip(&zs) {
-                    let t = (127.0 + z.round()).round().clamp(0.0, 255.0);
-                    // SAFETY: as above (`saturate_u8`'s value, converted without the check).
-                    *o = unsafe { t.to_int_unchecked::<i32>() } as u8;
-                }
-            }
+        for (o, &z) in dst.iter_mut().zip(&zs) {
+            // SAFETY: `z` is finite (std > 0), so the value is an integer in 0 ..= 255: the
+            // unchecked conversion is exact, `quantise`'s value, and it vectorises (the
+            // saturating `as` does not).
+            *o = unsafe { quantised(mode, z).to_int_unchecked::<i32>() } as u8;
         }
     }
 }
