@@ -600,14 +600,16 @@ def search(DD, mode, ds, velocities, r_window, score="mean", ds_min=0, floor=Non
 # --------------------------------------------------------------------------------------
 
 CANDIDATE_STRIDE = 8
+CANDIDATE_AVERAGED = 4
 CANDIDATE_MARGIN = 1
 
 
 def candidate_anchors(rt, qt, mode, ds, velocities, r_window, k, ds_min=0):
     """The anchors the candidate search scores exactly, per query.
 
-    Coarse templates keep every 8th value (float templates quantised as
-    ``clip(round_half_even(16 z) + 128, 0, 255)``); their SAD column of query ``j`` is
+    Coarse value ``g`` of a template is the mean of its values ``8 g .. 8 g + 4`` (fewer at
+    the end), rounded half up (float templates quantised first as
+    ``clip(round_half_even(16 z) + 128, 0, 255)``); the coarse SAD column of query ``j`` is
     z-scored over the reference window ``i - r_window//2 ..= i + r_window//2`` (clipped;
     population std, plus 1); the coarse score of anchor ``a`` is the sum of those values
     along the trajectory of the middle velocity ``velocities[len // 2]``; the ``k`` lowest
@@ -621,10 +623,15 @@ def candidate_anchors(rt, qt, mode, ds, velocities, r_window, k, ds_min=0):
     N, M = rt.shape[0], qt.shape[0]
 
     def coarse(t):
-        c = t[:, ::CANDIDATE_STRIDE]
-        if c.dtype != np.uint8:
-            c = np.clip(np.round(16.0 * c.astype(np.float64)) + 128, 0, 255)
-        return c.astype(np.float64)
+        if t.dtype != np.uint8:
+            t = np.clip(np.round(16.0 * t.astype(np.float64)) + 128, 0, 255)
+        t = t.astype(np.int64)
+        out = []
+        for g in range(0, t.shape[1], CANDIDATE_STRIDE):
+            run = t[:, g:g + CANDIDATE_AVERAGED]
+            c = run.shape[1]
+            out.append((2 * run.sum(1) + c) // (2 * c))
+        return np.stack(out, 1).astype(np.float64)
 
     C = difference_matrix(coarse(rt), coarse(qt), 1.0)  # [N, M]
     h = int(r_window) // 2

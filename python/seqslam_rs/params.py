@@ -29,7 +29,7 @@ MAX_CANDIDATES = 100_000
 #: The ``K`` of ``--candidates`` given without a value: the smallest K of the measured curve
 #: whose recall is within about 0.01 of the exhaustive search on both Nordland summer ->
 #: winter and the synthetic route (docs/candidates.md, ``python benches/candidates.py``).
-DEFAULT_CANDIDATES = 80
+DEFAULT_CANDIDATES = 20
 #: Smallest ``eps``: a constant window gives ``0 / eps``, which must stay 0 in float32.
 MIN_EPS = 1e-30
 
@@ -86,7 +86,7 @@ class Params:
             Nordland summer->winter (precision 0.95 at recall 0.65, docs/results.md).
         candidates: candidate search: ``None`` (the default) searches every anchor
             exhaustively; an integer ``K`` shortlists, per query, the ``K`` best anchors of a
-            coarse sequence search (every 8th template value, the middle velocity) and scores
+            coarse sequence search (one value per 8 of a template, the middle velocity) and scores
             exactly only the anchors within 1 of them (an approximation: the match is the
             exhaustive one whenever the exhaustive best anchor is shortlisted; the ratio's
             second best is over the scored anchors). ``--candidates`` alone on the command

@@ -3,8 +3,9 @@
 //! only the trajectories of the anchors near them.
 //!
 //! Coarse stage, per query `j` (approximate):
-//! - coarse templates keep every [`STRIDE`]-th template value, as uint8 (float32 z-scores
-//!   quantised like the paper's uint8 templates, `round(16 z) + 128`);
+//! - coarse templates keep one value per run of [`STRIDE`] template values, the mean of its
+//!   first [`AVERAGED`], as uint8 (float32 z-scores quantised like the paper's uint8
+//!   templates, `round(16 z) + 128`, first);
 //! - their SAD rows (exact integers) are z-scored over the normalisation window of
 //!   `r_window` (population std plus one SAD unit, clipped at the traverse's ends);
 //! - the coarse score of anchor `a` sums those rows along the one trajectory of the middle
@@ -39,8 +40,10 @@ use crate::simd::SimdLevel;
 use crate::templates::TemplatesRef;
 use crate::threads::for_chunks_with;
 
-/// Every `STRIDE`-th template value makes a coarse template (256 of a 64 x 32 template).
+/// Each run of `STRIDE` template values makes one coarse value (256 of a 64 x 32 template).
 pub const STRIDE: usize = 8;
+/// Values of each run averaged into its coarse value.
+pub const AVERAGED: usize = 4;
 /// Anchors scored exactly on each side of a shortlisted one; also the radius of the local
 /// minima the shortlist is made of.
 pub const MARGIN: usize = 1;
@@ -77,25 +80,25 @@ pub fn check(k: usize, p: &Params) -> Result<()> {
     Ok(())
 }
 
-/// Coarse templates `[n, ceil(d / STRIDE)]` of templates `[n, d]`.
+/// Coarse templates `[n, ceil(d / STRIDE)]` of templates `[n, d]`: coarse value `g` is the
+/// mean of the first [`AVERAGED`] values of the `g`-th run of `STRIDE` (fewer in a short
+/// last run), rounded half up; float32 values are quantised to uint8 first (`round(16 z) +
+/// 128`, clamped). The mean of a few neighbours keeps more of a template than one sample of
+/// each run (docs/candidates.md measures both).
 pub fn coarse_templates(t: TemplatesRef<'_>, d: usize) -> Result<(Vec<u8>, usize)> {
     let dc = d.div_ceil(STRIDE);
     let n = t.len() / d;
     let mut out = try_zeros::<u8>(n * dc, "candidates")?;
-    match t {
-        TemplatesRef::U8(v) => {
-            for (row, o) in v.chunks_exact(d).zip(out.chunks_exact_mut(dc)) {
-                for (&x, y) in row.iter().step_by(STRIDE).zip(o) {
-                    *y = x;
-                }
-            }
-        }
-        TemplatesRef::F32(v) => {
-            for (row, o) in v.chunks_exact(d).zip(out.chunks_exact_mut(dc)) {
-                for (&z, y) in row.iter().step_by(STRIDE).zip(o) {
-                    *y = ((Z_SCALE * z as f64).round_ties_even() + 128.0).clamp(0.0, 255.0) as u8;
-                }
-            }
+    let quantise = |z: f32| ((Z_SCALE * z as f64).round_ties_even() + 128.0).clamp(0.0, 255.0) as u32;
+    for (i, o) in out.chunks_exact_mut(dc).enumerate() {
+        for (g, y) in o.iter_mut().enumerate() {
+            let (b0, b1) = (i * d + g * STRIDE, i * d + (g * STRIDE + AVERAGED).min(d));
+            let s: u32 = match t {
+                TemplatesRef::U8(v) => v[b0..b1].iter().map(|&x| x as u32).sum(),
+                TemplatesRef::F32(v) => v[b0..b1].iter().map(|&z| quantise(z)).sum(),
+            };
+            let c = (b1 - b0) as u32;
+            *y = ((2 * s + c) / (2 * c)) as u8;
         }
     }
     Ok((out, dc))
