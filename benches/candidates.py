@@ -88,7 +88,7 @@ def main() -> int:
     rt = rng.integers(0, 256, (n, 2048), dtype=np.uint8)
     qt = rng.integers(0, 256, (n, 2048), dtype=np.uint8)
     large = []
-    for k in (None, 10, DEFAULT_CANDIDATES):
+    for k in (None, 1, 10, DEFAULT_CANDIDATES):
         sec, _ = best_of(lambda k=k: s.match_templates(rt, qt, params=s.Params(candidates=k)), 1)
         large.append({"candidates": k, "seconds": sec})
         print(n, large[-1], flush=True)
@@ -140,12 +140,16 @@ def _report(meta: dict, rows: list[dict], large: list[dict]) -> str:
     for r in large:
         k = "exhaustive" if r["candidates"] is None else str(r["candidates"])
         lines.append(f"| {k} | {r['seconds']:.1f} | {base['seconds'] / r['seconds']:.2f}x |")
-    lines += ["", "Random templates have no route: the shortlists of neighbouring queries are unrelated, so "
-              "the exact stage shares few cells between them (its least favourable case; not measured "
-              "separately). "
-              "The coarse stage is quadratic (docs/algorithm.md, section 10): one coarse row of every "
-              "reference per query, so the speed-up is bounded by the exhaustive cost per cell over the "
-              "coarse cost per cell, whatever N.",
+    coarse = next((x for x in large if x["candidates"] == 1), None)
+    if coarse:
+        lines += ["", f"K = 1 is almost only the coarse stage (one shortlisted minimum per query): "
+                  f"{coarse['seconds']:.1f} s, {coarse['seconds'] / base['seconds']:.0%} of the exhaustive "
+                  f"search, so no K can be more than {base['seconds'] / coarse['seconds']:.1f}x faster "
+                  "at this size."]
+    lines += ["", "The coarse stage is quadratic (docs/algorithm.md, section 10): one coarse row of every "
+              "reference per query, with an eighth of the SAD's bytes per cell, so the speed-up is bounded "
+              "by the exhaustive cost per cell over the coarse cost per cell, whatever N. Random templates "
+              "have no route, so the timings at this size say nothing about recall.",
               "", "Regenerate the page from the last measurement: `python benches/candidates.py --report "
               "benches/results/candidates.json`."]
     return "\n".join(lines) + "\n"

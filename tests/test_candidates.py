@@ -42,8 +42,30 @@ def test_matches_the_oracle(n, m, k, window, ds_min, dtype, seed):
                  template_dtype=dtype, candidates=k)
     got = s.match(ref, qry, params=p)
     exhaustive = s.match(ref, qry, params=p.replace(candidates=None), keep_matrices=True)
-    rt = s.patch_normalise(ref, p)
-    qt = s.patch_normalise(qry, p)
+    _agrees_with_oracle(s.patch_normalise(ref, p), s.patch_normalise(qry, p), p, got, exhaustive)
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(20, 60), m=st.integers(12, 30), d=st.integers(1, 70), k=st.integers(1, 8),
+       dtype=st.sampled_from(["uint8", "float32"]), seed=st.integers(0, 2**32 - 1))
+def test_matches_the_oracle_on_templates_of_any_length(n, m, d, k, dtype, seed):
+    # Lengths that are not a multiple of 8 end in a short run (fewer values averaged).
+    rng = np.random.default_rng(seed)
+    if dtype == "uint8":
+        rt = rng.integers(0, 256, (n, d), dtype=np.uint8)
+        qt = rng.integers(0, 256, (m, d), dtype=np.uint8)
+    else:
+        rt = rng.normal(0, 2, (n, d)).astype(np.float32)
+        qt = rng.normal(0, 2, (m, d)).astype(np.float32)
+    p = s.Params(ds=5, template_dtype=dtype, candidates=k)
+    got = s.match_templates(rt, qt, params=p)
+    exhaustive = s.match_templates(rt, qt, params=p.replace(candidates=None), keep_matrices=True)
+    _agrees_with_oracle(rt, qt, p, got, exhaustive)
+
+
+def _agrees_with_oracle(rt, qt, p, got, exhaustive) -> None:
+    m = qt.shape[0]
+    k = p.candidates
     vs = s.trajectories(p)["velocities"]
     sets = oracle.candidate_anchors(rt, qt, p.window, p.ds, vs, p.r_window, k, p.ds_min)
     DD = exhaustive.normalised.astype(np.float64)

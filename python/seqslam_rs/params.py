@@ -26,9 +26,10 @@ MAX_DS = 100_000
 MAX_R_WINDOW = 1000
 #: Most candidates per query accepted (the core's limit).
 MAX_CANDIDATES = 100_000
-#: The ``K`` of ``--candidates`` given without a value: the smallest K of the measured curve
-#: whose recall is within about 0.01 of the exhaustive search on both Nordland summer ->
-#: winter and the synthetic route (docs/candidates.md, ``python benches/candidates.py``).
+#: The ``K`` of ``--candidates`` given without a value: a K of the measured curve whose recall
+#: is within 0.01 of the exhaustive search on both Nordland summer -> winter and the
+#: synthetic route, with a margin (K = 10 is at +0.0098 on Nordland; docs/candidates.md,
+#: ``python benches/candidates.py``).
 DEFAULT_CANDIDATES = 20
 #: Smallest ``eps``: a constant window gives ``0 / eps``, which must stay 0 in float32.
 MIN_EPS = 1e-30

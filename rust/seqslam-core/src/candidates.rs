@@ -89,7 +89,8 @@ pub fn coarse_templates(t: TemplatesRef<'_>, d: usize) -> Result<(Vec<u8>, usize
     let dc = d.div_ceil(STRIDE);
     let n = t.len() / d;
     let mut out = try_zeros::<u8>(n * dc, "candidates")?;
-    let quantise = |z: f32| ((Z_SCALE * z as f64).round_ties_even() + 128.0).clamp(0.0, 255.0) as u32;
+    let quantise =
+        |z: f32| ((Z_SCALE * z as f64).round_ties_even() + 128.0).clamp(0.0, 255.0) as u32;
     for (i, o) in out.chunks_exact_mut(dc).enumerate() {
         for (g, y) in o.iter_mut().enumerate() {
             let (b0, b1) = (i * d + g * STRIDE, i * d + (g * STRIDE + AVERAGED).min(d));
