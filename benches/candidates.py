@@ -34,13 +34,37 @@ import seqslam_rs as s
 from seqslam_rs.camera import Preprocess
 from seqslam_rs.demo import make_demo
 from seqslam_rs.evaluate import evaluate
-from seqslam_rs.groundtruth import aligned, from_lists
+from seqslam_rs.groundtruth import GroundTruth, aligned, from_lists
 from seqslam_rs.io import load_folder
 from seqslam_rs.params import DEFAULT_CANDIDATES, resolve_threads
 
 ROOT = Path(__file__).resolve().parents[1]
 NORDLAND = ROOT.parent / "shared" / "datasets" / "nordland-trimmed"
 KS = [None, 1, 5, 10, 20, 40, 80]
+
+
+def routes() -> list[tuple[str, np.ndarray, np.ndarray, GroundTruth]]:
+    """The routes with a truth, as default-parameter templates: ``(name, reference [N, D],
+    query [M, D], truth)``: Nordland summer -> winter (when ``../shared`` has it) and the
+    synthetic route of ``seqslam-rs demo`` with 2000 frames (seed 0), both 64x32."""
+    p = s.Params()
+    out = []
+    if NORDLAND.is_dir():
+        pre = Preprocess(size=(64, 32))
+        summer = load_folder(NORDLAND / "summer", pre, progress=False).frames
+        winter = load_folder(NORDLAND / "winter", pre, progress=False).frames
+        out.append(("Nordland", s.patch_normalise(summer, p), s.patch_normalise(winter, p),
+                    aligned(len(summer), len(winter))))
+    route = make_demo(2000, seed=0)
+
+    def small(frames: np.ndarray) -> np.ndarray:
+        return np.stack([cv2.resize(f, (64, 32), interpolation=cv2.INTER_AREA) for f in frames])
+
+    truth = {int(j): [int(t)] for j, t in enumerate(route.truth) if t >= 0}
+    gt = from_lists(truth, n_reference=len(route.reference), n_query=len(route.query))
+    out.append(("synthetic 2000", s.patch_normalise(small(route.reference), p),
+                s.patch_normalise(small(route.query), p), gt))
+    return out
 
 
 def _curve(name: str, rt: np.ndarray, qt: np.ndarray, gt, repeats: int) -> list[dict]:
@@ -66,23 +90,9 @@ def main() -> int:
         data = json.loads(Path(args.report).read_text())
         Path(args.out).write_text(_report(data["meta"], data["curves"], data["large"]))
         return 0
-    p = s.Params()
     rows: list[dict] = []
-    if NORDLAND.is_dir():
-        pre = Preprocess(size=(64, 32))
-        summer = load_folder(NORDLAND / "summer", pre, progress=False).frames
-        winter = load_folder(NORDLAND / "winter", pre, progress=False).frames
-        rows += _curve("Nordland", s.patch_normalise(summer, p), s.patch_normalise(winter, p),
-                       aligned(len(summer), len(winter)), args.repeats)
-    route = make_demo(2000, seed=0)
-
-    def small(frames: np.ndarray) -> np.ndarray:
-        return np.stack([cv2.resize(f, (64, 32), interpolation=cv2.INTER_AREA) for f in frames])
-
-    truth = {int(j): [int(t)] for j, t in enumerate(route.truth) if t >= 0}
-    gt = from_lists(truth, n_reference=len(route.reference), n_query=len(route.query))
-    rows += _curve("synthetic 2000", s.patch_normalise(small(route.reference), p),
-                   s.patch_normalise(small(route.query), p), gt, args.repeats)
+    for name, rt, qt, gt in routes():
+        rows += _curve(name, rt, qt, gt, args.repeats)
     rng = np.random.default_rng(0)
     n = args.large
     rt = rng.integers(0, 256, (n, 2048), dtype=np.uint8)
