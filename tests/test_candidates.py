@@ -124,6 +124,10 @@ def test_refused_where_it_cannot_work():
     loc = s.Localizer(params=s.Params(candidates=5))
     with pytest.raises(ValueError, match="candidates"):
         loc.step(ref[0])
+    # Templates too long for the coarse sums to stay exact (8 x 65,794 values).
+    long = np.zeros((12, 8 * 65_794), dtype=np.uint8)
+    with pytest.raises(ValueError, match="candidates.*526344 values"):
+        s.match_templates(long, long, candidates=1)
 
 
 def test_parameters_round_trip_through_toml(tmp_path):

@@ -16,6 +16,7 @@ pub trait Zero: Copy {}
 impl Zero for f32 {}
 impl Zero for f64 {}
 impl Zero for u8 {}
+impl Zero for u64 {}
 
 /// A vector of `n` zeros, or an out-of-memory error naming `what`. The memory comes zeroed
 /// from the allocator (fresh pages of a large buffer cost nothing until they are written),

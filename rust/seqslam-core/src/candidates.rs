@@ -80,6 +80,29 @@ pub fn check(k: usize, p: &Params) -> Result<()> {
     Ok(())
 }
 
+/// Exclusive bound of a coarse SAD: its float32 value is then the exact integer.
+const MAX_COARSE_SAD: u64 = 1 << 24;
+
+/// Checks that the coarse z-score is exact for templates of `d` values and `r_window`: a coarse SAD below [`MAX_COARSE_SAD`] and a window's sum of squared SADs
+/// below 2^52 (so that its float64 is exact).
+fn check_lengths(d: usize, r_window: usize) -> Result<()> {
+    let h = r_window / 2;
+    // The largest coarse SAD that keeps both bounds, and so the most coarse values.
+    let by_squares = (((1u128 << 52) - 1) / (2 * h as u128 + 1)).isqrt();
+    let max_dc = (MAX_COARSE_SAD as u128 - 1).min(by_squares) / 255;
+    if d.div_ceil(STRIDE) as u128 > max_dc {
+        return Err(Error::invalid(
+            "candidates",
+            format!(
+                "None for templates of {d} values with r_window = {r_window}: the coarse \
+                 search's sums are exact for templates of up to {} values at this r_window",
+                max_dc * STRIDE as u128
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Coarse templates `[n, ceil(d / STRIDE)]` of templates `[n, d]`: coarse value `g` is the
 /// mean of the first [`AVERAGED`] values of the `g`-th run of `STRIDE` (fewer in a short
 /// last run), rounded half up; float32 values are quantised to uint8 first (`round(16 z) +
@@ -126,7 +149,8 @@ struct Ring {
     z: Vec<f32>,
     next: usize,
     sad: Vec<f32>,
-    sums: Vec<f64>,
+    /// Prefix sums of a coarse row and of its squares (`2 (n_ref + 1)`).
+    prefix: Vec<u64>,
 }
 
 /// Bytes of one thread's coarse buffers for a sequence spanning `span + 1` query rows.
@@ -143,7 +167,7 @@ impl Ring {
             z: try_zeros(cap * n_ref, "max_memory")?,
             next: 0,
             sad: try_zeros(COARSE_ROWS * n_ref, "max_memory")?,
-            sums: try_zeros(2 * n_ref, "max_memory")?,
+            prefix: try_zeros(2 * (n_ref + 1), "max_memory")?,
         })
     }
 
@@ -172,7 +196,7 @@ impl Ring {
             for (r, x) in (b0..b1).zip(sad.chunks_exact(n)) {
                 let slot = r % self.cap;
                 let z = &mut self.z[slot * n..(slot + 1) * n];
-                z_score(x, c.h, &mut self.sums, z, level);
+                z_score(x, c.h, &mut self.prefix, z, level);
             }
             self.next = b1;
         }
@@ -185,108 +209,145 @@ impl Ring {
     }
 }
 
-/// `z[a] = (x[a] - mean) / (std + 1)` over the window `a - h ..= a + h` clipped to the row;
-/// the window sums are exact (integer SADs in float64). At the caller's instruction set.
-fn z_score(x: &[f32], h: usize, sums: &mut [f64], z: &mut [f32], level: SimdLevel) {
+/// `z[a] = (x[a] - mean) / (std + 1)` over the window `a - h ..= a + h` clipped to the row,
+/// for a row of integer SADs that [`check_lengths`] bounds. The window sums are exact (integer
+/// prefix sums); mean and variance in float64; the square root and the quotient in float32.
+/// At the caller's instruction set.
+fn z_score(x: &[f32], h: usize, prefix: &mut [u64], z: &mut [f32], level: SimdLevel) {
     crate::simd::dispatch!(level,
-        avx512 => z_avx512(x, h, sums, z),
-        avx2 => z_avx2(x, h, sums, z),
-        scalar => z_body(x, h, sums, z),
+        avx512 => z_avx512(x, h, prefix, z),
+        avx2 => z_avx2(x, h, prefix, z),
+        scalar => z_body(x, h, prefix, z),
     )
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn z_avx512(x: &[f32], h: usize, sums: &mut [f64], z: &mut [f32]) {
-    z_body(x, h, sums, z)
+fn z_avx512(x: &[f32], h: usize, prefix: &mut [u64], z: &mut [f32]) {
+    z_body(x, h, prefix, z)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn z_avx2(x: &[f32], h: usize, sums: &mut [f64], z: &mut [f32]) {
-    z_body(x, h, sums, z)
+fn z_avx2(x: &[f32], h: usize, prefix: &mut [u64], z: &mut [f32]) {
+    z_body(x, h, prefix, z)
+}
+
+/// The exact float64 of an integer below 2^52 (the classic bias trick: it vectorises on
+/// every level, where a 64-bit integer conversion needs AVX-512DQ).
+#[inline(always)]
+fn exact_f64(v: u64) -> f64 {
+    const BIAS: u64 = 0x4330_0000_0000_0000; // 2^52 as float64
+    f64::from_bits(v | BIAS) - f64::from_bits(BIAS)
 }
 
 #[inline(always)]
-fn z_body(x: &[f32], h: usize, sums: &mut [f64], z: &mut [f32]) {
+fn z_body(x: &[f32], h: usize, prefix: &mut [u64], z: &mut [f32]) {
     let n = x.len();
-    // SADs are integers below 2^24, their squares below 2^48: every sum below is exact in
-    // float64, so the window sums do not depend on how they are added.
-    let (xs, xq) = sums.split_at_mut(n);
-    for ((a, b), &v) in xs.iter_mut().zip(xq.iter_mut()).zip(x) {
-        *a = v as f64;
-        *b = *a * *a;
+    let (p1, p2) = prefix.split_at_mut(n + 1);
+    debug_assert!(x
+        .iter()
+        .all(|&v| (0.0..MAX_COARSE_SAD as f32).contains(&v) && v.fract() == 0.0));
+    // The SADs as integers, sixteen lanes a vector (the saturating `as` would be scalar).
+    // SAFETY: every value is an integer SAD in 0 .. MAX_COARSE_SAD (`check_lengths`), which
+    // u32 represents exactly.
+    for (o, &v) in p2[1..].iter_mut().zip(x) {
+        *o = unsafe { v.to_int_unchecked::<u32>() } as u64;
     }
-    let cell = |a: usize, v1: f64, v2: f64, w: f64| {
-        let mean = v1 / w;
-        let var = (v2 / w - mean * mean).max(0.0);
-        ((xs[a] - mean) / (var.sqrt() + 1.0)) as f32
+    // Prefix sums, serial but in integers (one-cycle adds). They wrap, and a window's
+    // difference is exact: it is below 2^52 (`check_lengths`).
+    let (mut c1, mut c2) = (0u64, 0u64);
+    p1[0] = 0;
+    p2[0] = 0;
+    for (q1, q2) in p1[1..].iter_mut().zip(p2[1..].iter_mut()) {
+        let v = *q2;
+        c1 = c1.wrapping_add(v);
+        c2 = c2.wrapping_add(v * v);
+        *q1 = c1;
+        *q2 = c2;
+    }
+    let window = |lo: usize, hi: usize| {
+        (
+            exact_f64(p1[hi].wrapping_sub(p1[lo])),
+            exact_f64(p2[hi].wrapping_sub(p2[lo])),
+        )
     };
     // The ends, where the window is clipped.
     let (i0, i1) = (h.min(n), n.saturating_sub(h).max(h.min(n)));
     for a in (0..i0).chain(i1..n) {
         let (lo, hi) = (a.saturating_sub(h), (a + h + 1).min(n));
-        let (v1, v2) = (xs[lo..hi].iter().sum(), xq[lo..hi].iter().sum());
-        z[a] = cell(a, v1, v2, (hi - lo) as f64);
+        let (v1, v2) = window(lo, hi);
+        let w = (hi - lo) as f64;
+        let mean = v1 / w;
+        z[a] = z_of(x[a], mean, v2 / w - mean * mean);
     }
-    // The interior: whole windows, eight cells at a time in registers (the compiler
-    // vectorises the lanes), each window summed in order.
-    const LANES: usize = 8;
+    // The interior, whole windows: vectorised by the compiler.
     let inv = 1.0 / (2 * h + 1) as f64;
-    let mut a0 = i0;
-    while a0 + LANES <= i1 {
-        let (mut v1, mut v2) = ([0f64; LANES], [0f64; LANES]);
-        for k in 0..=2 * h {
-            let b = a0 + k - h;
-            let (w1, w2) = (&xs[b..b + LANES], &xq[b..b + LANES]);
-            for l in 0..LANES {
-                v1[l] += w1[l];
-                v2[l] += w2[l];
-            }
-        }
-        let x8 = &xs[a0..a0 + LANES];
-        let z8 = &mut z[a0..a0 + LANES];
-        for l in 0..LANES {
-            let mean = v1[l] * inv;
-            let d = v2[l] * inv - mean * mean;
-            let var = if d > 0.0 { d } else { 0.0 };
-            z8[l] = ((x8[l] - mean) / (var.sqrt() + 1.0)) as f32;
-        }
-        a0 += LANES;
-    }
-    for a in a0..i1 {
-        let mean = xs[a - h..=a + h].iter().sum::<f64>() * inv;
-        let d = xq[a - h..=a + h].iter().sum::<f64>() * inv - mean * mean;
-        let var = if d > 0.0 { d } else { 0.0 };
-        z[a] = ((xs[a] - mean) / (var.sqrt() + 1.0)) as f32;
+    let (lo1, hi1) = (&p1[i0 - h..i1 - h], &p1[i0 + h + 1..i1 + h + 1]);
+    let (lo2, hi2) = (&p2[i0 - h..i1 - h], &p2[i0 + h + 1..i1 + h + 1]);
+    for (i, zv) in z[i0..i1].iter_mut().enumerate() {
+        let v1 = exact_f64(hi1[i].wrapping_sub(lo1[i]));
+        let v2 = exact_f64(hi2[i].wrapping_sub(lo2[i]));
+        let mean = v1 * inv;
+        *zv = z_of(x[i0 + i], mean, v2 * inv - mean * mean);
     }
 }
 
-/// `score += z`, at the caller's instruction set (the coarse score's inner loop).
-fn accumulate(score: &mut [f32], z: &[f32], level: SimdLevel) {
+/// `(x - mean) / (sqrt(max(var, 0)) + 1)`: the square root and the quotient in float32,
+/// sixteen lanes a vector (in float64 they were most of the z-score's time).
+#[inline(always)]
+fn z_of(x: f32, mean: f64, var: f64) -> f32 {
+    let var = if var > 0.0 { var } else { 0.0 };
+    ((x as f64 - mean) as f32) / ((var as f32).sqrt() + 1.0)
+}
+
+/// `out[a] = rows[0][a] + rows[1][a] + ...` (in row order), at the caller's instruction
+/// set: the coarse score, sixty-four anchors at a time in registers over all the rows.
+fn coarse_sum(rows: &[&[f32]], out: &mut [f32], level: SimdLevel) {
     crate::simd::dispatch!(level,
-        avx512 => accumulate_avx512(score, z),
-        avx2 => accumulate_avx2(score, z),
-        scalar => accumulate_body(score, z),
+        avx512 => coarse_sum_avx512(rows, out),
+        avx2 => coarse_sum_avx2(rows, out),
+        scalar => coarse_sum_body(rows, out),
     )
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn accumulate_avx512(score: &mut [f32], z: &[f32]) {
-    accumulate_body(score, z)
+fn coarse_sum_avx512(rows: &[&[f32]], out: &mut [f32]) {
+    coarse_sum_body(rows, out)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn accumulate_avx2(score: &mut [f32], z: &[f32]) {
-    accumulate_body(score, z)
+fn coarse_sum_avx2(rows: &[&[f32]], out: &mut [f32]) {
+    coarse_sum_body(rows, out)
 }
 
 #[inline(always)]
-fn accumulate_body(score: &mut [f32], z: &[f32]) {
-    for (s, &v) in score.iter_mut().zip(z) {
-        *s += v;
+fn coarse_sum_body(rows: &[&[f32]], out: &mut [f32]) {
+    const LANES: usize = 64;
+    let n = out.len();
+    let Some((first, rest)) = rows.split_first() else {
+        out.fill(0.0);
+        return;
+    };
+    let mut a0 = 0;
+    while a0 + LANES <= n {
+        let mut acc: [f32; LANES] = first[a0..a0 + LANES].try_into().unwrap_or([0.0; LANES]);
+        for r in rest {
+            for (x, &y) in acc.iter_mut().zip(&r[a0..a0 + LANES]) {
+                *x += y;
+            }
+        }
+        out[a0..a0 + LANES].copy_from_slice(&acc);
+        a0 += LANES;
+    }
+    for a in a0..n {
+        let mut x = first[a];
+        for r in rest {
+            x += r[a];
+        }
+        out[a] = x;
     }
 }
 
@@ -582,13 +643,13 @@ fn run_chunk(
                     let last = (j as isize + q.iter().max().unwrap_or(&0)) as usize;
                     ring.ensure(c, first, last, level)?;
                     let o = &tj.ref_offsets[vc];
-                    let sc = &mut score[lo..=hi];
-                    sc.fill(0.0);
-                    for (&tk, &ok) in tj.query_offsets.iter().zip(o) {
-                        let z = ring.row((j as isize + tk) as usize, c.n_ref);
-                        let z = &z[(lo as isize + ok) as usize..=(hi as isize + ok) as usize];
-                        accumulate(sc, z, level);
-                    }
+                    let rows: Vec<&[f32]> = (tj.query_offsets.iter().zip(o))
+                        .map(|(&tk, &ok)| {
+                            let z = ring.row((j as isize + tk) as usize, c.n_ref);
+                            &z[(lo as isize + ok) as usize..=(hi as isize + ok) as usize]
+                        })
+                        .collect();
+                    coarse_sum(&rows, &mut score[lo..=hi], level);
                     shortlist(score, lo, hi, k, &mut ivs);
                 }
             }
@@ -647,6 +708,7 @@ pub fn run_job(
             ),
         ));
     }
+    check_lengths(t.d, params.r_window)?;
     let (refs_c, dc) = coarse_templates(t.refs, t.d)?;
     let (queries_c, _) = coarse_templates(t.queries, t.d)?;
     let coarse = Coarse {
@@ -866,5 +928,21 @@ mod tests {
             .to_string()
             .contains("candidates"));
         assert!(check(0, &p).is_err());
+    }
+
+    #[test]
+    fn coarse_sums_stay_exact_or_are_refused() {
+        // 2048-value templates: any window up to about a million references.
+        assert!(check_lengths(2048, 10).is_ok());
+        assert!(check_lengths(2048, 1_000_000).is_ok());
+        assert!(check_lengths(2048, 1_200_000).is_err());
+        // The float32 SAD is exact below 2^24: 255 x 65,793 coarse values is not.
+        assert!(check_lengths(8 * 65_794, 0).is_err());
+        assert!(check_lengths(8 * 65_793, 0).is_ok());
+        let e = check_lengths(8 * 65_794, 10).unwrap_err().to_string();
+        assert!(
+            e.contains("candidates") && e.contains("526344 values"),
+            "{e}"
+        );
     }
 }
