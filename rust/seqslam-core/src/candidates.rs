@@ -83,8 +83,9 @@ pub fn check(k: usize, p: &Params) -> Result<()> {
 /// Exclusive bound of a coarse SAD: its float32 value is then the exact integer.
 const MAX_COARSE_SAD: u64 = 1 << 24;
 
-/// Checks that the coarse z-score is exact for templates of `d` values and `r_window`: a coarse SAD below [`MAX_COARSE_SAD`] and a window's sum of squared SADs
-/// below 2^52 (so that its float64 is exact).
+/// Checks that the coarse z-score is exact for templates of `d` values and `r_window`: a
+/// coarse SAD below [`MAX_COARSE_SAD`] and a window's sum of squared SADs below 2^52 (so
+/// that its float64 is exact).
 fn check_lengths(d: usize, r_window: usize) -> Result<()> {
     let h = r_window / 2;
     // The largest coarse SAD that keeps both bounds, and so the most coarse values.
@@ -107,7 +108,7 @@ fn check_lengths(d: usize, r_window: usize) -> Result<()> {
 /// mean of the first [`AVERAGED`] values of the `g`-th run of `STRIDE` (fewer in a short
 /// last run), rounded half up; float32 values are quantised to uint8 first (`round(16 z) +
 /// 128`, clamped). The mean of a few neighbours keeps more of a template than one sample of
-/// each run (docs/candidates.md measures both).
+/// each run (docs/shortlists.md measures both).
 pub fn coarse_templates(t: TemplatesRef<'_>, d: usize) -> Result<(Vec<u8>, usize)> {
     let dc = d.div_ceil(STRIDE);
     let n = t.len() / d;
@@ -156,7 +157,8 @@ struct Ring {
 /// Bytes of one thread's coarse buffers for a sequence spanning `span + 1` query rows.
 fn ring_bytes(span: usize, n_ref: usize) -> u128 {
     let n = n_ref as u128;
-    4 * (span + 2 * COARSE_ROWS) as u128 * n + 4 * n + 16 * n
+    // The ring and a batch of SAD rows, the score, the two prefix sums.
+    4 * (span + 2 * COARSE_ROWS) as u128 * n + 4 * n + 16 * (n + 1)
 }
 
 impl Ring {
