@@ -12,8 +12,8 @@ both sides), best of ``--repeats`` for every configuration on both sides, all co
 * Nordland summer -> winter (3576 x 3576, 64x32), recall from ``seqslam_rs.evaluate``
   (index-aligned truth, +-2 frames);
 * the synthetic route of ``seqslam-rs demo`` with 2000 frames (seed 0), exact truth;
-* ``--large`` random templates on both sides (no truth: time only; one run of each side,
-  as the exhaustive side takes minutes).
+* ``--large`` random templates on both sides (no truth: time and the peak resident memory
+  beyond the templates, Linux; one run of each side, as the exhaustive side takes minutes).
 
 Writes ``docs/candidates.md`` and ``benches/results/candidates.json``.
 """
@@ -21,6 +21,7 @@ Writes ``docs/candidates.md`` and ``benches/results/candidates.json``.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import datetime as dt
 import json
 import platform
@@ -41,6 +42,34 @@ from seqslam_rs.params import DEFAULT_CANDIDATES, resolve_threads
 ROOT = Path(__file__).resolve().parents[1]
 NORDLAND = ROOT.parent / "shared" / "datasets" / "nordland-trimmed"
 KS = [None, 1, 5, 10, 20, 40, 80]
+
+
+def _status(field: str) -> int:
+    """A ``/proc/self/status`` field in bytes (Linux)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1]) * 1024
+    raise KeyError(field)
+
+
+_rss_at_reset = 0
+
+
+def reset_peak() -> None:
+    """Returns freed heap memory to the system (glibc ``malloc_trim``: else an earlier run's
+    freed buffers stay resident and hide the next run's peak), then resets the process's
+    peak resident memory to its current value (Linux ``clear_refs`` 5), remembered for
+    :func:`peak_beyond`."""
+    global _rss_at_reset
+    ctypes.CDLL("libc.so.6").malloc_trim(0)
+    Path("/proc/self/clear_refs").write_text("5")
+    _rss_at_reset = _status("VmRSS")
+
+
+def peak_beyond() -> int:
+    """Bytes of the peak resident memory since :func:`reset_peak` beyond what was resident
+    then (the templates and everything before): the working memory of what ran between."""
+    return _status("VmHWM") - _rss_at_reset
 
 
 def routes() -> list[tuple[str, np.ndarray, np.ndarray, GroundTruth]]:
@@ -99,8 +128,9 @@ def main() -> int:
     qt = rng.integers(0, 256, (n, 2048), dtype=np.uint8)
     large = []
     for k in (None, 1, 10, DEFAULT_CANDIDATES):
+        reset_peak()
         sec, _ = best_of(lambda k=k: s.match_templates(rt, qt, params=s.Params(candidates=k)), 1)
-        large.append({"candidates": k, "seconds": sec})
+        large.append({"candidates": k, "seconds": sec, "peak_MiB": peak_beyond() / 2**20})
         print(n, large[-1], flush=True)
     meta = {"date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "machine": platform.machine(), "threads": resolve_threads(None),
@@ -142,14 +172,15 @@ def _report(meta: dict, rows: list[dict], large: list[dict]) -> str:
     base = next(x for x in large if x["candidates"] is None)
     lines += [
         "",
-        f"## {meta['large']:,} x {meta['large']:,} random templates (time only, one run each)",
+        f"## {meta['large']:,} x {meta['large']:,} random templates (time and memory, one run each)",
         "",
-        "| K | time (s) | speed-up over exhaustive |",
-        "|---|---|---|",
+        "| K | time (s) | speed-up over exhaustive | peak memory beyond the templates (MiB) |",
+        "|---|---|---|---|",
     ]
     for r in large:
         k = "exhaustive" if r["candidates"] is None else str(r["candidates"])
-        lines.append(f"| {k} | {r['seconds']:.1f} | {base['seconds'] / r['seconds']:.2f}x |")
+        mem = f"{r['peak_MiB']:.0f}" if "peak_MiB" in r else "not measured"
+        lines.append(f"| {k} | {r['seconds']:.1f} | {base['seconds'] / r['seconds']:.2f}x | {mem} |")
     coarse = next((x for x in large if x["candidates"] == 1), None)
     if coarse:
         lines += ["", f"K = 1 is almost only the coarse stage (one shortlisted minimum per query): "
