@@ -68,7 +68,8 @@ DESIGNS: dict[str, tuple[int, Callable[[np.ndarray, np.ndarray], tuple[np.ndarra
 
 
 def _sad(q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """``[M, N]`` sums of absolute differences (float64), in blocks of queries."""
+    """``[M, N]`` sums of absolute differences (float64), in blocks of queries: of float
+    coarse values too (means, PCA), which ``numpy_reference``'s uint8 SADs cannot take."""
     q32, r32 = q.astype(np.float32), r.astype(np.float32)
     out = np.empty((len(q), len(r)))
     for i in range(0, len(q), 32):

@@ -26,9 +26,11 @@ __all__ = [
     "simd_levels",
     "trajectories",
     "__version__",
+    "MAX_CANDIDATES",
 ]
 
 __version__: str
+MAX_CANDIDATES: int
 
 @final
 class CompiledParams:

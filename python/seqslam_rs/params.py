@@ -25,7 +25,7 @@ MAX_DS = 100_000
 #: Widest normalisation neighbourhood accepted (each cell costs O(r_window)).
 MAX_R_WINDOW = 1000
 #: Most candidates per query accepted (the core's limit).
-MAX_CANDIDATES = 100_000
+MAX_CANDIDATES: int = _core.MAX_CANDIDATES
 #: The ``K`` of ``--candidates`` given without a value: a K of the measured curve whose recall
 #: is within 0.01 of the exhaustive search on both Nordland summer -> winter and the
 #: synthetic route, with a margin (K = 10 is at +0.0098 on Nordland; docs/candidates.md,

@@ -335,7 +335,8 @@ fn coarse_sum_body(rows: &[&[f32]], out: &mut [f32]) {
     };
     let mut a0 = 0;
     while a0 + LANES <= n {
-        let mut acc: [f32; LANES] = first[a0..a0 + LANES].try_into().unwrap_or([0.0; LANES]);
+        let mut acc = [0f32; LANES];
+        acc.copy_from_slice(&first[a0..a0 + LANES]);
         for r in rest {
             for (x, &y) in acc.iter_mut().zip(&r[a0..a0 + LANES]) {
                 *x += y;
@@ -895,33 +896,18 @@ mod tests {
             a1: n / 2,
             budget: usize::MAX,
         };
-        let e = run_job(
-            &src,
-            &p,
-            5,
-            &shard,
-            SimdLevel::Scalar,
-            1,
-            &mut |_, _| Ok(()),
-        )
-        .unwrap_err();
-        assert!(e.to_string().contains("candidates"), "{e}");
-        let small = Job {
+        let refused = |job: &Job| {
+            let e = run_job(&src, &p, 5, job, SimdLevel::Scalar, 1, &mut |_, _| Ok(()));
+            e.unwrap_err().to_string()
+        };
+        let e = refused(&shard);
+        assert!(e.contains("candidates"), "{e}");
+        let e = refused(&Job {
             a1: n,
             budget: 10,
             ..shard
-        };
-        let e = run_job(
-            &src,
-            &p,
-            5,
-            &small,
-            SimdLevel::Scalar,
-            1,
-            &mut |_, _| Ok(()),
-        )
-        .unwrap_err();
-        assert!(e.to_string().contains("max_memory"), "{e}");
+        });
+        assert!(e.contains("max_memory"), "{e}");
         let mut oss = p.clone();
         oss.enhance = EnhanceMode::OpenSeqSlam;
         assert!(oss
@@ -938,7 +924,7 @@ mod tests {
         assert!(check_lengths(2048, 10).is_ok());
         assert!(check_lengths(2048, 1_000_000).is_ok());
         assert!(check_lengths(2048, 1_200_000).is_err());
-        // The float32 SAD is exact below 2^24: 255 x 65,793 coarse values is not.
+        // The float32 SAD is exact below 2^24: 255 x 65,793 coarse values is, 65,794 not.
         assert!(check_lengths(8 * 65_794, 0).is_err());
         assert!(check_lengths(8 * 65_793, 0).is_ok());
         let e = check_lengths(8 * 65_794, 10).unwrap_err().to_string();

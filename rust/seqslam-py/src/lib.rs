@@ -1596,6 +1596,7 @@ mod _core {
     #[pymodule_init]
     fn init(m: &Bound<'_, PyModule>) -> PyResult<()> {
         m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+        m.add("MAX_CANDIDATES", seqslam_core::candidates::MAX_CANDIDATES)?;
         Ok(())
     }
 }
