@@ -12,8 +12,9 @@ both sides), best of ``--repeats`` for every configuration on both sides, all co
 * Nordland summer -> winter (3576 x 3576, 64x32), recall from ``seqslam_rs.evaluate``
   (index-aligned truth, +-2 frames);
 * the synthetic route of ``seqslam-rs demo`` with 2000 frames (seed 0), exact truth;
-* ``--large`` random templates on both sides (no truth: time and the peak resident memory
-  beyond the templates, Linux; one run of each side, as the exhaustive side takes minutes).
+* ``--large`` random templates on both sides (no truth: time, and the peak resident memory
+  beyond the templates from ``bench.peak_rss_mb``, a second run in a fresh interpreter;
+  one timed run of each side, as the exhaustive side takes minutes).
 
 Writes ``docs/candidates.md`` and ``benches/results/candidates.json``.
 """
@@ -21,7 +22,6 @@ Writes ``docs/candidates.md`` and ``benches/results/candidates.json``.
 from __future__ import annotations
 
 import argparse
-import ctypes
 import datetime as dt
 import json
 import platform
@@ -29,7 +29,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from bench import best_of  # the harness's one best-of-k timer (benches/ is on sys.path)
+from bench import best_of, peak_rss_mb  # the harness's helpers (benches/ is on sys.path)
 
 import seqslam_rs as s
 from seqslam_rs.camera import Preprocess
@@ -42,34 +42,6 @@ from seqslam_rs.params import DEFAULT_CANDIDATES, resolve_threads
 ROOT = Path(__file__).resolve().parents[1]
 NORDLAND = ROOT.parent / "shared" / "datasets" / "nordland-trimmed"
 KS = [None, 1, 5, 10, 20, 40, 80]
-
-
-def _status(field: str) -> int:
-    """A ``/proc/self/status`` field in bytes (Linux)."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith(field + ":"):
-            return int(line.split()[1]) * 1024
-    raise KeyError(field)
-
-
-_rss_at_reset = 0
-
-
-def reset_peak() -> None:
-    """Returns freed heap memory to the system (glibc ``malloc_trim``: else an earlier run's
-    freed buffers stay resident and hide the next run's peak), then resets the process's
-    peak resident memory to its current value (Linux ``clear_refs`` 5), remembered for
-    :func:`peak_beyond`."""
-    global _rss_at_reset
-    ctypes.CDLL("libc.so.6").malloc_trim(0)
-    Path("/proc/self/clear_refs").write_text("5")
-    _rss_at_reset = _status("VmRSS")
-
-
-def peak_beyond() -> int:
-    """Bytes of the peak resident memory since :func:`reset_peak` beyond what was resident
-    then (the templates and everything before): the working memory of what ran between."""
-    return _status("VmHWM") - _rss_at_reset
 
 
 def routes() -> list[tuple[str, np.ndarray, np.ndarray, GroundTruth]]:
@@ -126,11 +98,17 @@ def main() -> int:
     n = args.large
     rt = rng.integers(0, 256, (n, 2048), dtype=np.uint8)
     qt = rng.integers(0, 256, (n, 2048), dtype=np.uint8)
+    setup = ("import numpy as np, seqslam_rs as s\nrng = np.random.default_rng(0)\n"
+             f"rt = rng.integers(0, 256, ({n}, 2048), dtype=np.uint8)\n"
+             f"qt = rng.integers(0, 256, ({n}, 2048), dtype=np.uint8)\n# --- measure\n")
     large = []
     for k in (None, 1, 10, DEFAULT_CANDIDATES):
-        reset_peak()
         sec, _ = best_of(lambda k=k: s.match_templates(rt, qt, params=s.Params(candidates=k)), 1)
-        large.append({"candidates": k, "seconds": sec, "peak_MiB": peak_beyond() / 2**20})
+        # The same run again in a fresh interpreter, for its peak memory (not the exhaustive
+        # one, minutes long: its working set is the blocked pipeline's budget).
+        mib = None if k is None else peak_rss_mb(
+            setup + f"s.match_templates(rt, qt, params=s.Params(candidates={k}))\n")
+        large.append({"candidates": k, "seconds": sec, "peak_MiB": mib})
         print(n, large[-1], flush=True)
     meta = {"date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "machine": platform.machine(), "threads": resolve_threads(None),
@@ -179,7 +157,7 @@ def _report(meta: dict, rows: list[dict], large: list[dict]) -> str:
     ]
     for r in large:
         k = "exhaustive" if r["candidates"] is None else str(r["candidates"])
-        mem = f"{r['peak_MiB']:.0f}" if "peak_MiB" in r else "not measured"
+        mem = "not measured" if r.get("peak_MiB") is None else f"{r['peak_MiB']:.0f}"
         lines.append(f"| {k} | {r['seconds']:.1f} | {base['seconds'] / r['seconds']:.2f}x | {mem} |")
     coarse = next((x for x in large if x["candidates"] == 1), None)
     if coarse:
