@@ -372,13 +372,14 @@ def test_sigint_stops_every_long_stage_call_within_half_a_second():
         from seqslam_rs import _core
         rng = np.random.default_rng(0)
         M = rng.random((3000, 3000), dtype=np.float32)
-        F = rng.integers(0, 256, (8000, 256, 256), dtype=np.uint8)
+        # About 3 s of patch normalisation on one thread: well past the signal at 1 s.
+        F = rng.integers(0, 256, (16000, 256, 256), dtype=np.uint8)
         long_search = s.Params(ds=200).compiled
         calls = {
             "normalise_neighbourhood": lambda: _core.normalise_neighbourhood(
                 M, 999, "paper", 1e-6, "auto", 2),
             "search": lambda: _core.search(M, long_search, "auto", 2),
-            "patch_normalise": lambda: _core.patch_normalise(F, 8, "paper", "uint8", 2),
+            "patch_normalise": lambda: _core.patch_normalise(F, 8, "paper", "uint8", 1),
             "match_matrix": lambda: s.match_matrix(M, r_window=999, progress=False),
             "normalise_queries": lambda: _core.normalise_queries(M, 999, 1e-6, "auto", 2),
             "match_matrix_q_window": lambda: s.match_matrix(M, q_window=999, progress=False),
