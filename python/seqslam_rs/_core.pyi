@@ -22,6 +22,8 @@ __all__ = [
     "normalise_neighbourhood",
     "normalise_queries",
     "patch_normalise",
+    "templates",
+    "template_length",
     "search",
     "simd_levels",
     "trajectories",
@@ -41,6 +43,8 @@ def simd_levels() -> list[str]: ...
 def patch_normalise(
     frames: np.ndarray, patch_size: int, mode: str, template_dtype: str, n_threads: int
 ) -> np.ndarray: ...
+def templates(frames: np.ndarray, params: CompiledParams, simd: str, n_threads: int) -> np.ndarray: ...
+def template_length(params: CompiledParams, height: int, width: int) -> int: ...
 def difference_matrix(
     reference: np.ndarray, query: np.ndarray, divisor: float, simd: str, n_threads: int
 ) -> np.ndarray: ...

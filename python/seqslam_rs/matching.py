@@ -28,6 +28,7 @@ __all__ = [
     "match_descriptors",
     "match_templates",
     "patch_normalise",
+    "make_templates",
     "difference_matrix",
     "normalise_neighbourhood",
     "search",
@@ -94,12 +95,14 @@ def _run(core_fn: Callable[..., Any], *args: Any, keep: bool, shape: tuple[int, 
         return core_fn(*args, tick)
 
 
-def _frames(x: Any, name: str) -> Any:
-    """Arrays go to the core as they are; paths and lists are loaded as traverses."""
+def _frames(x: Any, name: str, p: Params) -> Any:
+    """Arrays go to the core as they are; paths and lists are loaded as traverses, resized
+    to the front end's :attr:`Params.load_size`."""
     if isinstance(x, (str, os.PathLike, list, tuple)):
+        from .camera import Preprocess
         from .io import load_traverse
 
-        return load_traverse(x).frames
+        return load_traverse(x, Preprocess(size=p.load_size)).frames
     if hasattr(x, "frames") and isinstance(x.frames, np.ndarray):
         return x.frames
     return x
@@ -121,7 +124,8 @@ def match(
     Args:
         reference: uint8 ``[N, H, W]`` grey frames already resized (for example 64x32), a
             ``seqslam_rs.io.Traverse``, or a folder / video path (loaded with the default
-            preprocessing).
+            preprocessing at the front end's size, :attr:`Params.load_size`: 64x32, or
+            ``hog_size`` with ``features="hog"``).
         query: the same for the query traverse, frames of the reference's size.
         preset: ``"paper"`` or ``"openseqslam"``, used when ``params`` is not given.
         params: a full :class:`Params` (``overrides`` still apply).
@@ -147,7 +151,7 @@ def match(
     p = _params(params, preset, overrides)
     simd, n_threads = _exec(p)
     budget = resolve_budget(max_memory)
-    ref, qry = _frames(reference, "reference"), _frames(query, "query")
+    ref, qry = _frames(reference, "reference", p), _frames(query, "query", p)
     n, m = _rows(ref, "reference"), _rows(qry, "query")
     args = (ref, qry, p.compiled, bool(keep_matrices), budget, simd, n_threads)
     d = _run(_core.match_frames, *args, keep=keep_matrices, shape=(n, m), progress=progress)
@@ -165,9 +169,10 @@ def match_templates(
     progress: bool = False,
     **overrides: Any,
 ) -> MatchResult:
-    """:func:`match` from templates already made by :func:`patch_normalise`
-    (``reference [N, D]``, ``query [M, D]``, of ``params.template_dtype``); ``max_memory``
-    and ``progress`` as in :func:`match`."""
+    """:func:`match` from templates already made by :func:`make_templates` (or
+    :func:`patch_normalise`): ``reference [N, D]``, ``query [M, D]``, of
+    ``params.template_dtype`` and made by ``params.features``; ``max_memory`` and
+    ``progress`` as in :func:`match`."""
     p = _params(params, preset, overrides)
     simd, n_threads = _exec(p)
     budget = resolve_budget(max_memory)
@@ -245,6 +250,21 @@ def patch_normalise(frames: np.ndarray, params: Params | None = None, **override
     return _core.patch_normalise(frames, p.patch_size, p.patch_mode, p.template_dtype, n_threads)
 
 
+def make_templates(frames: np.ndarray, params: Params | None = None, **overrides: Any) -> np.ndarray:
+    """Templates ``[N, D]`` of frames ``[N, H, W]`` by the front end of ``params``.
+
+    ``features="patch"``: :func:`patch_normalise` (uint8, float32 or float64 frames,
+    ``D = H*W``). ``features="hog"``: HOG of uint8 frames with ``hog_cell``, ``hog_bins``
+    and ``hog_block`` (``D = (H//cell - block + 1) (W//cell - block + 1) block^2 bins``;
+    uint8 templates hold ``round(255 v)``, float32 ones ``v`` in ``[0, 1)``;
+    docs/algorithm.md, section 1b). Stored as ``params.template_dtype``; honours
+    ``params.simd`` and ``params.n_threads`` (the same bits at every instruction set).
+    """
+    p = _params(params, "paper", overrides)
+    simd, n_threads = _exec(p)
+    return _core.templates(frames, p.compiled, simd, n_threads)
+
+
 def difference_matrix(
     reference: np.ndarray, query: np.ndarray, params: Params | None = None, **overrides: Any
 ) -> np.ndarray:
@@ -261,9 +281,18 @@ def difference_matrix(
     if p.sad_scale == "reference":
         divisor = float(n)
     else:
-        quantised = p.patch_mode == "paper" and ref.dtype == np.uint8
-        divisor = float(d * (16 if quantised else 1))
+        divisor = float(d * _value_unit(p, ref.dtype))
     return _core.difference_matrix(ref, query, divisor, simd, n_threads)
+
+
+def _value_unit(p: Params, dtype: np.dtype) -> int:
+    """What one unit of the front end's value is in stored templates: 16 for paper uint8
+    patch templates (``round(16 z) + 128``), 255 for uint8 HOG (``round(255 v)``), else 1."""
+    if dtype != np.uint8:
+        return 1
+    if p.features == "hog":
+        return 255
+    return 16 if p.patch_mode == "paper" else 1
 
 
 def normalise_neighbourhood(matrix: np.ndarray, params: Params | None = None, **overrides: Any) -> np.ndarray:

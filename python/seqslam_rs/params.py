@@ -31,6 +31,10 @@ MAX_CANDIDATES: int = _core.MAX_CANDIDATES
 #: synthetic route, with a margin (K = 10 is at +0.0098 on Nordland; docs/candidates.md,
 #: ``python benches/candidates.py``).
 DEFAULT_CANDIDATES = 20
+#: Largest HOG cell and block side accepted (the core's limit).
+MAX_HOG_SIDE = 1024
+#: Most HOG orientation bins accepted (the core's limit: one per degree).
+MAX_HOG_BINS = 180
 #: Smallest ``eps``: a constant window gives ``0 / eps``, which must stay 0 in float32.
 MIN_EPS = 1e-30
 
@@ -47,6 +51,17 @@ class Params:
     The exact meaning of every field is defined in ``docs/algorithm.md``.
 
     Attributes:
+        features: the front end that makes templates of frames: ``"patch"`` (the paper's
+            patch normalisation, ``patch_size``/``patch_mode``; ``D = H*W`` values) or
+            ``"hog"`` (histograms of oriented gradients of uint8 frames, ``hog_cell``,
+            ``hog_bins``, ``hog_block``; docs/algorithm.md, section 1b).
+        hog_cell: side of a HOG cell, pixels (1 ..= 1024).
+        hog_bins: unsigned orientation bins over 0..180 degrees (1 ..= 180).
+        hog_block: side of a HOG block, cells (1 ..= 1024); blocks step by one cell, so a
+            template has ``(H//cell - block + 1) (W//cell - block + 1) block^2 bins`` values.
+        hog_size: ``"WxH"``, pixels: the size frames are resized to when they are loaded
+            from files (folders, videos) with ``features="hog"`` and no size is given;
+            arrays are used at their own size.
         patch_size: side P of the square patches of the patch normalisation, pixels.
         patch_mode: ``"paper"`` (population std, flat patch -> 0, remainder strip as a
             smaller patch) or ``"openseqslam"`` (sample std, ``127 + round(z)``, flat -> 0,
@@ -98,6 +113,11 @@ class Params:
             ``"avx2"`` or ``"avx512"``.
     """
 
+    features: str = "patch"
+    hog_cell: int = 8
+    hog_bins: int = 9
+    hog_block: int = 2
+    hog_size: str = "64x32"
     patch_size: int = 8
     patch_mode: str = "paper"
     template_dtype: str = "uint8"
@@ -127,6 +147,10 @@ class Params:
             if value not in options:
                 raise InvalidParameter(f"{name}: expected one of {list(options)}, got {value!r}")
         _int(self, "patch_size", 1)
+        _int(self, "hog_cell", 1, MAX_HOG_SIDE)
+        _int(self, "hog_bins", 1, MAX_HOG_BINS)
+        _int(self, "hog_block", 1, MAX_HOG_SIDE)
+        object.__setattr__(self, "hog_size", _frame_size_text(self.hog_size))
         _int(self, "r_window", 1, MAX_R_WINDOW)
         _int(self, "ds", 2, MAX_DS)
         _int(self, "q_window", 0, MAX_R_WINDOW)
@@ -148,7 +172,7 @@ class Params:
         _num(self, "v_av", lo=0.0, strict=True)
         _num(self, "eps", lo=MIN_EPS, strict=False)
         _num(self, "threshold")
-        if self.patch_mode == "openseqslam" and self.template_dtype != "uint8":
+        if self.features == "patch" and self.patch_mode == "openseqslam" and self.template_dtype != "uint8":
             raise InvalidParameter("template_dtype: expected 'uint8' with patch_mode='openseqslam'")
         # Compiled by the core once (every check of its own, the trajectory set built and
         # bounded): a bad combination is an error at construction, and every call gets
@@ -199,10 +223,27 @@ class Params:
         return start.replace(**_known(data, "key"))
 
     def to_core(self) -> dict[str, Any]:
-        """The dict the Rust core takes (everything but the execution settings)."""
+        """The dict the Rust core takes (everything but the execution settings and the
+        loading size)."""
         d = dataclasses.asdict(self)
-        del d["n_threads"], d["simd"]
+        del d["n_threads"], d["simd"], d["hog_size"]
         return d
+
+    @property
+    def load_size(self) -> tuple[int, int]:
+        """``(width, height)`` that frames loaded from files are resized to when no size is
+        given: ``hog_size`` with ``features="hog"``, 64x32 otherwise."""
+        from .camera import parse_frame_size
+
+        return parse_frame_size(self.hog_size, "hog_size") if self.features == "hog" else (64, 32)
+
+    def front_end(self) -> dict[str, Any]:
+        """The front end and its settings, as recorded with templates (map files, reports):
+        ``{"features": "patch", "patch_size", "patch_mode", "template_dtype"}`` or
+        ``{"features": "hog", "hog_cell", "hog_bins", "hog_block", "template_dtype"}``."""
+        keys = ("patch_size", "patch_mode") if self.features == "patch" else ("hog_cell", "hog_bins", "hog_block")
+        return {"features": self.features, **{k: getattr(self, k) for k in keys},
+                "template_dtype": self.template_dtype}
 
 
 def _known(values: dict[str, Any], what: str) -> dict[str, Any]:
@@ -211,6 +252,18 @@ def _known(values: dict[str, Any], what: str) -> dict[str, Any]:
         if key not in names:
             raise InvalidParameter(f"{key}: unknown parameter {what}; expected one of {sorted(names)}")
     return values
+
+
+def _frame_size_text(value: Any) -> str:
+    """``hog_size`` as ``"WxH"`` (a string or a pair), else InvalidParameter."""
+    from .camera import parse_frame_size
+    from .errors import UsageError
+
+    try:
+        w, h = parse_frame_size(value, "hog_size")
+    except UsageError as e:
+        raise InvalidParameter(str(e)) from None
+    return f"{w}x{h}"
 
 
 def check_int(name: str, value: Any, lo: int, hi: int = MAX_INT) -> int:

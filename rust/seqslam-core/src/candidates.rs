@@ -32,7 +32,6 @@ use crate::differences::{Differences, TemplateDifferences};
 use crate::enhance::{normalise_rows, RowSpan, Segment};
 use crate::error::{fmt_bytes, Error, Result};
 use crate::params::Params;
-use crate::patch::Z_SCALE;
 use crate::sad::sad_u8_into;
 use crate::search::{search_span, Scratch, Span, Trajectories};
 use crate::select::{combine, Partial, ShardPart, EMPTY};
@@ -106,21 +105,23 @@ fn check_lengths(d: usize, r_window: usize) -> Result<()> {
 
 /// Coarse templates `[n, ceil(d / STRIDE)]` of templates `[n, d]`: coarse value `g` is the
 /// mean of the first [`AVERAGED`] values of the `g`-th run of `STRIDE` (fewer in a short
-/// last run), rounded half up; float32 values are quantised to uint8 first (`round(16 z) +
-/// 128`, clamped). The mean of a few neighbours keeps more of a template than one sample of
+/// last run), rounded half up; float32 values are quantised to uint8 first by `quantise`
+/// (the quantisation of uint8 templates, `Params::quantise`). The mean of a few neighbours keeps more of a template than one sample of
 /// each run (docs/shortlists.md measures both).
-pub fn coarse_templates(t: TemplatesRef<'_>, d: usize) -> Result<(Vec<u8>, usize)> {
+pub fn coarse_templates(
+    t: TemplatesRef<'_>,
+    d: usize,
+    quantise: impl Fn(f32) -> u8,
+) -> Result<(Vec<u8>, usize)> {
     let dc = d.div_ceil(STRIDE);
     let n = t.len() / d;
     let mut out = try_zeros::<u8>(n * dc, "candidates")?;
-    let quantise =
-        |z: f32| ((Z_SCALE * z as f64).round_ties_even() + 128.0).clamp(0.0, 255.0) as u32;
     for (i, o) in out.chunks_exact_mut(dc).enumerate() {
         for (g, y) in o.iter_mut().enumerate() {
             let (b0, b1) = (i * d + g * STRIDE, i * d + (g * STRIDE + AVERAGED).min(d));
             let s: u32 = match t {
                 TemplatesRef::U8(v) => v[b0..b1].iter().map(|&x| x as u32).sum(),
-                TemplatesRef::F32(v) => v[b0..b1].iter().map(|&z| quantise(z)).sum(),
+                TemplatesRef::F32(v) => v[b0..b1].iter().map(|&z| quantise(z) as u32).sum(),
             };
             let c = (b1 - b0) as u32;
             *y = ((2 * s + c) / (2 * c)) as u8;
@@ -712,8 +713,9 @@ pub fn run_job(
         ));
     }
     check_lengths(t.d, params.r_window)?;
-    let (refs_c, dc) = coarse_templates(t.refs, t.d)?;
-    let (queries_c, _) = coarse_templates(t.queries, t.d)?;
+    let quantise = |v: f32| params.quantise(v);
+    let (refs_c, dc) = coarse_templates(t.refs, t.d, quantise)?;
+    let (queries_c, _) = coarse_templates(t.queries, t.d, quantise)?;
     let coarse = Coarse {
         refs: &refs_c,
         queries: &queries_c,
@@ -769,6 +771,7 @@ mod tests {
         let traj = Trajectories::new(window, 6, 0.8, 1.25, 0.1, 1.0).unwrap();
         let min_len = if ds_min == 0 { traj.len() } else { ds_min };
         Params {
+            features: crate::params::Features::Patch,
             patch_size: 8,
             patch_mode: PatchMode::Paper,
             template_type: TemplateType::U8,

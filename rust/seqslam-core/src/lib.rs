@@ -16,6 +16,7 @@ pub mod descriptors;
 pub mod differences;
 pub mod enhance;
 pub mod error;
+pub mod hog;
 pub mod online;
 pub mod params;
 pub mod patch;

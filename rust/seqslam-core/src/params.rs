@@ -2,6 +2,7 @@
 
 use crate::enhance::EnhanceMode;
 use crate::error::{Error, Result};
+use crate::hog::HogParams;
 use crate::patch::PatchMode;
 use crate::search::{Score, SearchOptions, Trajectories, Window};
 use crate::select::Criterion;
@@ -106,6 +107,7 @@ macro_rules! named {
     };
 }
 
+named!(FeatureKind, "features", ["patch" => FeatureKind::Patch, "hog" => FeatureKind::Hog]);
 named!(PatchMode, "patch_mode", ["paper" => PatchMode::Paper, "openseqslam" => PatchMode::OpenSeqSlam]);
 named!(TemplateType, "template_dtype", ["uint8" => TemplateType::U8, "float32" => TemplateType::F32]);
 named!(SadScale, "sad_scale", ["pixel" => SadScale::PerPixel, "reference" => SadScale::PerReference]);
@@ -122,6 +124,7 @@ named!(CriterionKind, "criterion", ["score" => CriterionKind::Score, "ratio" => 
 /// (`"auto"` and the instruction sets).
 pub fn choices() -> Vec<(&'static str, Vec<&'static str>)> {
     vec![
+        (FeatureKind::PARAM, names(FeatureKind::VALUES)),
         (PatchMode::PARAM, names(PatchMode::VALUES)),
         (TemplateType::PARAM, names(TemplateType::VALUES)),
         (SadScale::PARAM, names(SadScale::VALUES)),
@@ -131,6 +134,38 @@ pub fn choices() -> Vec<(&'static str, Vec<&'static str>)> {
         (CriterionKind::PARAM, names(CriterionKind::VALUES)),
         ("simd", crate::simd::SimdLevel::NAMES.to_vec()),
     ]
+}
+
+/// The kind of [`Features`] (the HOG settings are separate parameters).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FeatureKind {
+    /// [`Features::Patch`].
+    Patch,
+    /// [`Features::Hog`].
+    Hog,
+}
+
+/// The front end that turns frames into templates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Features {
+    /// Patch normalisation (`crate::patch`, with `patch_size` and `patch_mode`): the paper's.
+    Patch,
+    /// Histograms of oriented gradients (`crate::hog`).
+    Hog(HogParams),
+}
+
+/// What makes templates of frames: the front end with its settings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrontEnd {
+    /// Patch normalisation in `size x size` patches.
+    Patch {
+        /// Side of the patches.
+        size: usize,
+        /// Its definition.
+        mode: PatchMode,
+    },
+    /// HOG.
+    Hog(HogParams),
 }
 
 /// How templates are stored.
@@ -154,6 +189,8 @@ pub enum SadScale {
 /// Every parameter of the pipeline from frames to matches.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
+    /// The front end.
+    pub features: Features,
     /// Side of the square patches.
     pub patch_size: usize,
     /// Patch normalisation definition.
@@ -183,6 +220,9 @@ impl Params {
         if self.patch_size == 0 {
             return Err(Error::invalid("patch_size", "an integer >= 1, got 0"));
         }
+        if let Features::Hog(h) = self.features {
+            h.check()?;
+        }
         check_enhance(self.r_window, self.enhance)?;
         crate::across::check_q_window(self.q_window)?;
         if self.q_window > 0 && self.enhance.needs_global_min() {
@@ -195,13 +235,37 @@ impl Params {
         if let Some(k) = self.candidates {
             crate::candidates::check(k, self)?;
         }
-        if self.patch_mode == PatchMode::OpenSeqSlam && self.template_type == TemplateType::F32 {
+        if self.features == Features::Patch
+            && self.patch_mode == PatchMode::OpenSeqSlam
+            && self.template_type == TemplateType::F32
+        {
             return Err(Error::invalid(
                 "template_dtype",
                 "'uint8' with OpenSeqSLAM patch normalisation",
             ));
         }
         Ok(())
+    }
+
+    /// The front end and its settings.
+    pub fn front_end(&self) -> FrontEnd {
+        match self.features {
+            Features::Patch => FrontEnd::Patch {
+                size: self.patch_size,
+                mode: self.patch_mode,
+            },
+            Features::Hog(h) => FrontEnd::Hog(h),
+        }
+    }
+
+    /// The uint8 value of a float32 template value (the quantisation of uint8 templates).
+    pub fn quantise(&self, v: f32) -> u8 {
+        match self.features {
+            Features::Patch => ((crate::patch::Z_SCALE * v as f64).round_ties_even()
+                + crate::patch::Z_OFFSET)
+                .clamp(0.0, 255.0) as u8,
+            Features::Hog(_) => crate::hog::quantise(v),
+        }
     }
 
     /// The `eps` of the normalisation across queries (the paper normalisation's).
@@ -214,10 +278,13 @@ impl Params {
 
     /// The SAD divisor for `d` pixels per template and `n_ref` references.
     pub fn sad_divisor(&self, d: usize, n_ref: usize) -> f32 {
-        // Paper uint8 templates hold 16 z; OpenSeqSLAM's and float32 ones hold z.
-        let z_unit = match (self.patch_mode, self.template_type) {
-            (PatchMode::Paper, TemplateType::U8) => crate::patch::Z_SCALE as f32,
-            _ => 1.0,
+        // Paper uint8 templates hold 16 z, HOG ones 255 v; OpenSeqSLAM's and float32 ones
+        // hold z (or v).
+        let z_unit = match (self.features, self.patch_mode, self.template_type) {
+            (_, _, TemplateType::F32) => 1.0,
+            (Features::Hog(_), _, TemplateType::U8) => crate::hog::HOG_SCALE,
+            (Features::Patch, PatchMode::Paper, TemplateType::U8) => crate::patch::Z_SCALE as f32,
+            (Features::Patch, PatchMode::OpenSeqSlam, _) => 1.0,
         };
         match self.sad_scale {
             SadScale::PerReference => n_ref as f32,

@@ -426,7 +426,7 @@ pub fn normalise_u8<T: Pixel>(
 }
 
 /// [`normalise_u8`] at a given instruction set (the same bits at every level).
-fn normalise_u8_at<T: Pixel>(
+pub fn normalise_u8_at<T: Pixel>(
     frames: &[T],
     shape: FrameShape,
     patch_size: usize,

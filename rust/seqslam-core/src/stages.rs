@@ -6,12 +6,13 @@
 //! need.
 
 use crate::across::Rows;
-use crate::alloc::{try_filled, try_with_capacity, try_zeros};
+use crate::alloc::{cells, try_filled, try_with_capacity, try_zeros};
 use crate::blocked::Progress;
 use crate::enhance::{finite_min, normalise_rows, shift_by_min, EnhanceMode, RowSpan};
 use crate::error::{Error, Result};
-use crate::params::TemplateType;
-use crate::patch::{normalise_f32, normalise_u8, FrameShape, PatchMode, Pixel};
+use crate::hog::{hog_f32_at, hog_u8_at};
+use crate::params::{FrontEnd, TemplateType};
+use crate::patch::{normalise_f32, normalise_u8_at, FrameShape, PatchMode, Pixel};
 use crate::search::{query_rows, search, Matches, SearchOptions, Trajectories, NO_MATCH};
 use crate::simd::SimdLevel;
 use crate::templates::Templates;
@@ -26,41 +27,66 @@ pub fn items_per_step(work: usize, min: usize) -> usize {
     (STEP_WORK / work.max(1)).max(min)
 }
 
-/// Patch-normalises frames `[n, H, W]` into templates of `template_type` (see
-/// `crate::patch`), `progress(done frames, n)` between steps of frames.
+/// Templates of frames `[n, H, W]` by the front end `front`, stored as `template_type`
+/// (see `crate::patch` and `crate::hog`; HOG needs uint8 frames), `progress(done frames,
+/// n)` between steps of frames; the same bits at every instruction set `level`.
+#[allow(clippy::too_many_arguments)]
 pub fn make_templates<T: Pixel>(
     frames: &[T],
     shape: FrameShape,
-    patch_size: usize,
-    mode: PatchMode,
+    front: FrontEnd,
     template_type: TemplateType,
+    level: SimdLevel,
     n_threads: usize,
     progress: Progress<'_>,
 ) -> Result<Templates> {
-    if mode == PatchMode::OpenSeqSlam && template_type == TemplateType::F32 {
-        return Err(Error::invalid(
-            "template_dtype",
-            "'uint8' with OpenSeqSLAM patch normalisation",
-        ));
+    if let FrontEnd::Patch {
+        mode: PatchMode::OpenSeqSlam,
+        ..
+    } = front
+    {
+        if template_type == TemplateType::F32 {
+            return Err(Error::invalid(
+                "template_dtype",
+                "'uint8' with OpenSeqSLAM patch normalisation",
+            ));
+        }
     }
-    let d = shape.height * shape.width;
+    fn bytes<T: Pixel>(chunk: &[T]) -> Result<&[u8]> {
+        T::bytes(chunk).ok_or_else(|| Error::shape("frames", "uint8 frames with features = 'hog'"))
+    }
     let run = |chunk: &[T], part: FrameShape| -> Result<Templates> {
-        Ok(match template_type {
-            TemplateType::U8 => {
-                Templates::U8(normalise_u8(chunk, part, patch_size, mode, n_threads)?)
+        Ok(match (front, template_type) {
+            (FrontEnd::Patch { size, mode }, TemplateType::U8) => {
+                Templates::U8(normalise_u8_at(chunk, part, size, mode, n_threads, level)?)
             }
-            TemplateType::F32 => Templates::F32(normalise_f32(chunk, part, patch_size, n_threads)?),
+            (FrontEnd::Patch { size, .. }, TemplateType::F32) => {
+                Templates::F32(normalise_f32(chunk, part, size, n_threads)?)
+            }
+            (FrontEnd::Hog(h), TemplateType::U8) => {
+                Templates::U8(hog_u8_at(bytes(chunk)?, part, &h, n_threads, level)?)
+            }
+            (FrontEnd::Hog(h), TemplateType::F32) => {
+                Templates::F32(hog_f32_at(bytes(chunk)?, part, &h, n_threads, level)?)
+            }
         })
     };
+    let d = shape.height * shape.width;
     if d == 0 || shape.n == 0 || frames.len() != shape.n * d {
         return run(frames, shape); // the stage names what is wrong
     }
-    let mut out = match template_type {
-        TemplateType::U8 => Templates::U8(try_with_capacity(frames.len(), "frames")?),
-        TemplateType::F32 => Templates::F32(try_with_capacity(frames.len(), "frames")?),
+    let (len, work) = match front {
+        // About 16 operations per pixel (two passes over the patch, a division).
+        FrontEnd::Patch { .. } => (d, 16 * d),
+        // About 4 per boundary per pixel (the bins), and the blocks.
+        FrontEnd::Hog(h) => (h.len(shape.height, shape.width)?, (4 * h.bins + 16) * d),
     };
-    // About 16 operations per pixel (two passes over the patch, a division).
-    let step = items_per_step(16 * d, 1);
+    let values = cells(shape.n, len, "frames")?;
+    let mut out = match template_type {
+        TemplateType::U8 => Templates::U8(try_with_capacity(values, "frames")?),
+        TemplateType::F32 => Templates::F32(try_with_capacity(values, "frames")?),
+    };
+    let step = items_per_step(work, 1);
     for f0 in (0..shape.n).step_by(step) {
         let f1 = (f0 + step).min(shape.n);
         let part = FrameShape {

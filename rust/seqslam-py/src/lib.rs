@@ -14,8 +14,12 @@ use seqslam_core::alloc::try_collect;
 use seqslam_core::blocked::{self, Job, Progress};
 use seqslam_core::differences::{DescriptorDifferences, Differences, TemplateDifferences};
 use seqslam_core::enhance::EnhanceMode;
+use seqslam_core::hog::HogParams;
 use seqslam_core::online::{Mode, Online, Search, Tracking};
-use seqslam_core::params::{CriterionKind, EnhanceKind, Named, Params, SadScale, TemplateType};
+use seqslam_core::params::{
+    CriterionKind, EnhanceKind, FeatureKind, Features, FrontEnd, Named, Params, SadScale,
+    TemplateType,
+};
 use seqslam_core::patch::{FrameShape, PatchMode};
 use seqslam_core::search::{Score, SearchOptions, Trajectories, Window};
 use seqslam_core::select::{Partial, ShardPart};
@@ -331,7 +335,16 @@ fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
     let criterion = named::<CriterionKind>(d, "criterion")?.with_threshold(get(d, "threshold")?);
     let r_exclude: usize = get(d, "r_exclude")?;
     let q_window: usize = get(d, "q_window")?;
+    let features = match named::<FeatureKind>(d, "features")? {
+        FeatureKind::Patch => Features::Patch,
+        FeatureKind::Hog => Features::Hog(HogParams {
+            cell: get(d, "hog_cell")?,
+            bins: get(d, "hog_bins")?,
+            block: get(d, "hog_block")?,
+        }),
+    };
     let params = Params {
+        features,
         patch_size: get(d, "patch_size")?,
         patch_mode,
         template_type,
@@ -400,6 +413,7 @@ fn templates_of(
     py: Python<'_>,
     frames: &PyReadonlyArray3<'_, u8>,
     params: &Params,
+    level: SimdLevel,
     n_threads: usize,
 ) -> PyResult<Templates> {
     let view = frames.as_array();
@@ -410,9 +424,9 @@ fn templates_of(
         stages::make_templates(
             &data,
             shape,
-            params.patch_size,
-            params.patch_mode,
+            params.front_end(),
             params.template_type,
+            level,
             n_threads,
             tick,
         )
@@ -687,30 +701,61 @@ enum TemplateArg1<'py> {
     F32(PyReadonlyArray1<'py, f32>),
 }
 
-/// Patch-normalises frames of any pixel type into templates, as a numpy array `[N, D]`.
+/// Templates of frames of any pixel type by `front`, as a numpy array `[N, D]`.
 fn templates_array<'py, T: seqslam_core::patch::Pixel + numpy::Element + Into<f64>>(
     py: Python<'py>,
     a: &PyReadonlyArray3<'py, T>,
-    patch_size: usize,
-    mode: PatchMode,
+    front: FrontEnd,
     ttype: TemplateType,
+    level: SimdLevel,
     n_threads: usize,
 ) -> PyResult<Bound<'py, PyAny>> {
     let shape = shape3(a.shape());
     let view = a.as_array();
     let data = contiguous3(&view, "frames")?;
-    let d = shape.height * shape.width;
     // uint8 pixels are always finite: only wider pixel types are scanned.
     if T::bytes(&data).is_none() {
-        check_finite(&data, d, "frames", "[frame, pixel]")?;
+        check_finite(
+            &data,
+            shape.height * shape.width,
+            "frames",
+            "[frame, pixel]",
+        )?;
     }
     let out = compute_blocked(py, None, |tick| {
-        stages::make_templates(&data, shape, patch_size, mode, ttype, n_threads, tick)
+        stages::make_templates(&data, shape, front, ttype, level, n_threads, tick)
     })?;
+    let d = out.len().checked_div(shape.n).unwrap_or(0);
     Ok(match out {
         Templates::U8(v) => PyArray1::from_vec(py, v).reshape([shape.n, d])?.into_any(),
         Templates::F32(v) => PyArray1::from_vec(py, v).reshape([shape.n, d])?.into_any(),
     })
+}
+
+/// The frames argument of the template functions, with its error.
+fn frames_arg<'py>(frames: &Bound<'py, PyAny>) -> PyResult<FramesArg<'py>> {
+    frames.extract().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "frames: expected a 3-D uint8, float32 or float64 numpy array [N, H, W], got {}",
+            describe(frames)
+        ))
+    })
+}
+
+/// [`templates_array`] of any frames argument.
+fn templates_any<'py>(
+    py: Python<'py>,
+    frames: &Bound<'py, PyAny>,
+    front: FrontEnd,
+    ttype: TemplateType,
+    level: SimdLevel,
+    n_threads: usize,
+) -> PyResult<Bound<'py, PyAny>> {
+    match &frames_arg(frames)? {
+        FramesArg::U8(a) => templates_array(py, a, front, ttype, level, n_threads),
+        FramesArg::F32(a) => templates_array(py, a, front, ttype, level, n_threads),
+        FramesArg::F64(a) => templates_array(py, a, front, ttype, level, n_threads),
+    }
 }
 
 /// The parameters compiled once: the dict of ``seqslam_rs.Params.to_core()`` parsed and
@@ -772,17 +817,48 @@ mod _core {
         let n_threads = threads(n_threads)?;
         let mode = PatchMode::parse(mode).map_err(CoreError)?;
         let ttype = TemplateType::parse(template_dtype).map_err(CoreError)?;
-        let frames: FramesArg<'py> = frames.extract().map_err(|_| {
-            PyTypeError::new_err(format!(
-                "frames: expected a 3-D uint8, float32 or float64 numpy array [N, H, W], got {}",
-                describe(frames)
-            ))
-        })?;
-        match &frames {
-            FramesArg::U8(a) => templates_array(py, a, patch_size, mode, ttype, n_threads),
-            FramesArg::F32(a) => templates_array(py, a, patch_size, mode, ttype, n_threads),
-            FramesArg::F64(a) => templates_array(py, a, patch_size, mode, ttype, n_threads),
-        }
+        let front = FrontEnd::Patch {
+            size: patch_size,
+            mode,
+        };
+        templates_any(py, frames, front, ttype, SimdLevel::best(), n_threads)
+    }
+
+    /// templates(frames, params, simd, n_threads)
+    /// --
+    ///
+    /// Templates ``[N, D]`` of frames ``[N, H, W]`` by the front end of ``params``
+    /// (``features``: patch normalisation of uint8/float32/float64 frames, ``D = H*W``; HOG of
+    /// uint8 frames), stored as ``params.template_dtype``; the same bits at every ``simd``
+    /// level. See docs/algorithm.md, sections 1 and 1b.
+    #[pyfunction]
+    fn templates<'py>(
+        py: Python<'py>,
+        frames: &Bound<'py, PyAny>,
+        params: &Bound<'py, CompiledParams>,
+        simd: &str,
+        n_threads: usize,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let (level, n_threads) = (super::simd(simd)?, threads(n_threads)?);
+        let p = &params.get().params;
+        templates_any(py, frames, p.front_end(), p.template_type, level, n_threads)
+    }
+
+    /// template_length(params, height, width)
+    /// --
+    ///
+    /// Values per template of ``height x width`` frames under the front end of ``params``
+    /// (``ValueError`` naming ``frames`` when a frame holds less than one HOG block).
+    #[pyfunction]
+    fn template_length(
+        params: &Bound<'_, CompiledParams>,
+        height: usize,
+        width: usize,
+    ) -> PyResult<usize> {
+        Ok(match params.get().params.features {
+            Features::Patch => height * width,
+            Features::Hog(h) => h.len(height, width).map_err(CoreError)?,
+        })
     }
 
     /// difference_matrix(reference, query, divisor, simd, n_threads)
@@ -987,9 +1063,9 @@ mod _core {
             )));
         }
         p.trajectories.check_fits(rs[0], qs[0]).map_err(CoreError)?;
-        let rt = templates_of(py, &r, &p, n_threads)?;
-        let qt = templates_of(py, &q, &p, n_threads)?;
-        let d = rs[1] * rs[2];
+        let rt = templates_of(py, &r, &p, level, n_threads)?;
+        let qt = templates_of(py, &q, &p, level, n_threads)?;
+        let d = rt.len() / rs[0];
         let out = compute_blocked(py, progress, |tick| {
             blocked::match_templates(
                 &rt,
