@@ -122,7 +122,7 @@ def test_a_bad_file_read_by_a_worker_is_named(client, tmp_path):
     with pytest.raises(ValueError, match="f0050.png"):
         sd.match(ref, str(folder), client=client, block=20, progress=False,
                  preprocess=Preprocess(size=(64, 32), crop=(0, 0, 60, 30)))
-    with pytest.raises(ValueError, match="query: frames of 64x48 .* do not match the reference's 2048"):
+    with pytest.raises(ValueError, match="query: frames of 64x48 .* do not match the reference's 64x32"):
         sd.match(ref, str(folder), client=client, progress=False, preprocess=Preprocess(size=(64, 48)))
     with pytest.raises(ValueError, match=r"query: expected frames of the reference's size 32x64"):
         sd.match(ref, qry[:, :16], client=client, progress=False)

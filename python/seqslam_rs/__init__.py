@@ -9,8 +9,8 @@ from ._core import __version__, simd_levels
 from .matching import (
     difference_matrix,
     distance_matrix,
-    match,
     make_templates,
+    match,
     match_descriptors,
     match_matrix,
     match_templates,

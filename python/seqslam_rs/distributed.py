@@ -24,7 +24,7 @@ import numpy as np
 
 from . import _core
 from .camera import Preprocess
-from .matching import _params, patch_normalise, progress_bar
+from .matching import _params, make_templates, progress_bar
 from .memory import resolve_budget
 from .params import Params
 from .result import MatchResult
@@ -148,12 +148,12 @@ def _query_source(query: Any, preprocess: Preprocess) -> _Frames | _DaskFrames |
     return _Frames(a)
 
 
-def _reference_frames(reference: Any) -> np.ndarray:
+def _reference_frames(reference: Any, p: Params) -> np.ndarray:
     from .matching import _frames
 
     if type(reference).__module__.startswith("dask"):
         reference = reference.compute()
-    r = np.asarray(_frames(reference, "reference"))
+    r = np.asarray(_frames(reference, "reference", p))
     if r.ndim != 3 or r.dtype != np.uint8:
         raise TypeError(
             f"reference: expected a 3-D uint8 array [N, H, W] of grey frames, got {r.ndim}-D {r.dtype}"
@@ -206,13 +206,13 @@ def _task(
     the job's share of the global minimum (``kind="min"``) or its partials (``"run"``)."""
     w0, w1 = window
     if isinstance(query, _Files):
-        frames = _load_files(query, w0, w1, _file_shape(query, ref.shape[1]))
+        frames = _load_files(query, w0, w1, query.preprocess.shape)
     else:
         frames = query
-    qt = patch_normalise(frames, params)
+    qt = make_templates(frames, params)
     if qt.shape[1] != ref.shape[1]:
         raise ValueError(
-            f"query: expected frames of the reference's {ref.shape[1]} pixels, got {qt.shape[1]}"
+            f"query: expected templates of the reference's {ref.shape[1]} values, got {qt.shape[1]}"
         )
     q0, q1, a0, a1 = job
     core = params.compiled
@@ -224,16 +224,6 @@ def _task(
     return _core.run_job(
         ref, r_offset, n_ref, qt, w0, n_query, core, q0, q1, a0, a1, shift, budget, params.simd, n_threads
     )
-
-
-def _file_shape(query: _Files, d: int) -> tuple[int, int]:
-    """The frame size (H, W) files give, checked against the reference's ``d`` pixels."""
-    h, w = query.preprocess.shape
-    if h * w != d:
-        raise ValueError(
-            f"query: frames of {w}x{h} (the preprocess size) do not match the reference's {d} pixels"
-        )
-    return (h, w)
 
 
 def _shards(n_ref: int, shards: int | None) -> list[tuple[int, int]]:
@@ -278,8 +268,8 @@ def match(
         shards: reference shards (default 1: every worker gets the whole map; more for maps
             bigger than a worker: shard ``k`` then lives on one worker). Must be 1 with
             ``params.candidates`` (the candidate search needs the whole map).
-        preprocess: how workers turn image files into frames (default ``Preprocess()``,
-            64x32, as :func:`seqslam_rs.io.load_traverse`).
+        preprocess: how workers turn image files into frames (default: the front end's
+            size, :attr:`Params.load_size`, as :func:`seqslam_rs.match` loads files).
         progress: a progress bar over the tasks, and the dashboard link when there is one.
         timeout: seconds to wait for a scheduler given by address.
 
@@ -292,10 +282,15 @@ def match(
     """
     distributed = _import_distributed()
     p = _params(params, preset, overrides)
-    ref_frames = _reference_frames(reference)
+    ref_frames = _reference_frames(reference, p)
     n_ref, h, w = (int(x) for x in ref_frames.shape)
-    src = _query_source(query, preprocess or Preprocess())
+    src = _query_source(query, preprocess or Preprocess(size=p.load_size))
     n_query = len(src)
+    if isinstance(src, _Files) and tuple(src.preprocess.shape) != (h, w):
+        ph, pw = src.preprocess.shape
+        raise ValueError(
+            f"query: frames of {pw}x{ph} (the preprocess size) do not match the reference's {w}x{h}"
+        )
     if isinstance(src, (_Frames, _DaskFrames)) and tuple(src.frames.shape[1:]) != (h, w):
         raise ValueError(
             f"query: expected frames of the reference's size {h}x{w} (H x W), "
@@ -319,7 +314,7 @@ def match(
         _core.job_layout(core, n_ref, n_query, 0, n_query, a0, a1, budget, n_threads) for a0, a1 in parts
     ]
     halo = layouts[0]["before"] + layouts[0]["after"] + 2 * layouts[0]["across"]
-    ref_t = patch_normalise(ref_frames, p)
+    ref_t = make_templates(ref_frames, p)
     with _client(client, workers, timeout) as c:
         if progress and getattr(c, "dashboard_link", None):
             print(f"Dask dashboard: {c.dashboard_link}", file=sys.stderr)

@@ -31,6 +31,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
+from . import _core
 from .params import Params
 from .result import atomic_write
 
@@ -45,6 +46,8 @@ _FIXED = len(MAGIC) + 12
 MAX_HEADER = 1 << 20
 _MAX_N = 1 << 40
 _MAX_D = 1 << 31
+#: Most pixels per frame a header may give (the largest d of a patch map).
+_MAX_FRAME = _MAX_D
 _MAX_K = 1 << 16
 _CHUNK = 64 << 20
 _KEYS = {"params", "n", "d", "dtype", "frame_shape", "timestamps", "positions"}
@@ -246,9 +249,9 @@ def _check_header(path: Path, header: Any) -> dict[str, Any]:
                          f"got {header['dtype']!r:.40})")
     fs = header["frame_shape"]
     if (not isinstance(fs, list) or len(fs) != 2 or any(type(x) is not int or x < 1 for x in fs)
-            or fs[0] * fs[1] != d):
-        raise ValueError(f"{path}: corrupted map header (frame_shape: expected [H, W] with "
-                         f"H * W = d = {d}, got {fs!r:.60})")
+            or fs[0] * fs[1] > _MAX_FRAME):
+        raise ValueError(f"{path}: corrupted map header (frame_shape: expected [H, W] of at most "
+                         f"{_MAX_FRAME} pixels, got {fs!r:.60})")
     if type(header["timestamps"]) is not bool:
         raise ValueError(f"{path}: corrupted map header (timestamps: expected true or false)")
     pos = header["positions"]
@@ -263,6 +266,13 @@ def _check_header(path: Path, header: Any) -> dict[str, Any]:
         params = Params.from_dict(header["params"])
     except (ValueError, TypeError) as e:
         raise ValueError(f"{path}: corrupted map header (params: {e})") from None
+    try:
+        want = _core.template_length(params.compiled, fs[0], fs[1])
+    except ValueError as e:
+        raise ValueError(f"{path}: corrupted map header (frame_shape: {e})") from None
+    if want != d:
+        raise ValueError(f"{path}: corrupted map header (frame_shape: frames of {fs!r:.60} give "
+                         f"templates of {want} values under the map's front end, not d = {d})")
     return {
         "params": params,
         "n": n,

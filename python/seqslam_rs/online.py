@@ -27,6 +27,7 @@ from . import _core
 from .errors import OutOfMemory
 from .mapfile import FORMAT_VERSION as MAP_FORMAT_VERSION
 from .mapfile import MapContents, read_map, write_map
+from .matching import make_templates
 from .memory import available_memory, format_size
 from .params import Params, check_int, resolve_simd, resolve_threads
 from .result import MatchResult
@@ -35,7 +36,8 @@ __all__ = ["Map", "Localizer", "Match", "MAP_FORMAT_VERSION", "check_online", "s
            "TRACK_MARGIN", "FULL_EVERY"]
 
 # Fields that shape the templates: a map only serves parameters that agree on them.
-_TEMPLATE_FIELDS = ("patch_size", "patch_mode", "template_dtype")
+def _front_text(front: dict) -> str:
+    return ", ".join(f"{k}={v!r}" for k, v in front.items())
 
 #: Default ``track_margin`` of a tracking Localizer: map templates on each side of the window.
 TRACK_MARGIN = 20
@@ -128,8 +130,10 @@ class Map:
             raise ValueError(f"frame_shape: expected (H, W) of positive integers, got {fs!r}")
         self.frame_shape = (int(fs[0]), int(fs[1]))
         h, w = self.frame_shape
-        if t.shape[1] != h * w:
-            raise ValueError(f"templates: expected {h * w} values per template for frames {h}x{w}")
+        d = _core.template_length(self.params.compiled, h, w)
+        if t.shape[1] != d:
+            raise ValueError(f"templates: expected {d} values per template for frames {h}x{w} "
+                             f"({_front_text(self.params.front_end())})")
         if t.dtype == np.float32 and not np.isfinite(t).all():
             raise ValueError("templates: expected finite values")
         if str(t.dtype) != self.params.template_dtype:
@@ -168,8 +172,7 @@ class Map:
         frames = np.asarray(getattr(frames, "frames", frames))
         if frames.ndim != 3 or frames.dtype != np.uint8 or frames.shape[0] == 0:
             raise ValueError(f"frames: expected non-empty uint8 [N, H, W], got {frames.dtype} {frames.shape}")
-        t = _core.patch_normalise(frames, p.patch_size, p.patch_mode, p.template_dtype,
-                                  resolve_threads(p.n_threads))
+        t = make_templates(frames, p)
         return cls(t, p, (int(frames.shape[1]), int(frames.shape[2])),
                    None if timestamps is None else np.asarray(timestamps, np.float64),
                    None if positions is None else np.asarray(positions, np.float64))
@@ -260,12 +263,12 @@ class Localizer:
                 raise ValueError("map: expected a non-empty map in localise mode")
         p = params or (map.params if map is not None else Params())
         if map is not None:
-            for f in _TEMPLATE_FIELDS:
-                if getattr(p, f) != getattr(map.params, f):
-                    raise ValueError(
-                        f"params: {f} = {getattr(p, f)!r} is incompatible with the map's "
-                        f"{getattr(map.params, f)!r}"
-                    )
+            if p.front_end() != map.params.front_end():
+                raise ValueError(
+                    f"params: the front end ({_front_text(p.front_end())}) is incompatible "
+                    f"with the map's ({_front_text(map.params.front_end())}); templates of one "
+                    "front end cannot be matched against another's"
+                )
         check_online(p)
         r_recent = check_int("r_recent", 2 * p.ds if r_recent is None else r_recent, 0)
         if not (isinstance(hint_tolerance, (int, float, np.floating, np.integer))
@@ -303,7 +306,7 @@ class Localizer:
         if frame.ndim == 1:
             if self._frame_shape is None:
                 raise ValueError("frame: the first frame of a slam stream must be an image [H, W]")
-            d = self._frame_shape[0] * self._frame_shape[1]
+            d = _core.template_length(p.compiled, *self._frame_shape)
             if frame.shape[0] != d or str(frame.dtype) != p.template_dtype:
                 raise ValueError(
                     f"frame: expected a {p.template_dtype} template of {d} values, got "
@@ -322,7 +325,7 @@ class Localizer:
                 f"frame: expected {self._frame_shape[0]}x{self._frame_shape[1]} (H x W) like the "
                 f"map, got {frame.shape[0]}x{frame.shape[1]}"
             )
-        return _core.patch_normalise(frame[None], p.patch_size, p.patch_mode, p.template_dtype, 1)[0]
+        return _core.templates(frame[None], p.compiled, self._simd, 1)[0]
 
     def _allowed(self, velocity_hint: float | None) -> list[bool] | None:
         if velocity_hint is None:
@@ -359,7 +362,7 @@ class Localizer:
                 f"Localizer: {self._count} templates learned; the difference rows of ds frames "
                 f"against more would not fit in the available memory (use a shorter ds)")
         if self._state is None:
-            d = self._frame_shape[0] * self._frame_shape[1]
+            d = _core.template_length(self.params.compiled, *self._frame_shape)
             self._state = _core.OnlineState(self.params.compiled, d, self.mode, self.r_recent,
                                             self._tracking)
         map_t = self._map.templates if self.mode == "localise" else None

@@ -241,7 +241,10 @@ class Params:
         """The front end and its settings, as recorded with templates (map files, reports):
         ``{"features": "patch", "patch_size", "patch_mode", "template_dtype"}`` or
         ``{"features": "hog", "hog_cell", "hog_bins", "hog_block", "template_dtype"}``."""
-        keys = ("patch_size", "patch_mode") if self.features == "patch" else ("hog_cell", "hog_bins", "hog_block")
+        if self.features == "patch":
+            keys: tuple[str, ...] = ("patch_size", "patch_mode")
+        else:
+            keys = ("hog_cell", "hog_bins", "hog_block")
         return {"features": self.features, **{k: getattr(self, k) for k in keys},
                 "template_dtype": self.template_dtype}
 

@@ -67,11 +67,13 @@ def _sheet(images: np.ndarray) -> np.ndarray:
 
 
 def _template_images(frames: np.ndarray, result: MatchResult) -> np.ndarray:
-    """The patch-normalised templates of ``frames`` as viewable grey images (z = 0 is 128)."""
+    """The patch-normalised templates of ``frames`` as viewable grey images (z = 0 is 128);
+    HOG templates are not images, so their frames are shown patch-normalised too."""
     p = result.params
-    t = _core.patch_normalise(frames, p.patch_size, p.patch_mode, p.template_dtype, 1)
+    t = _core.patch_normalise(frames, p.patch_size, p.patch_mode,
+                              p.template_dtype if p.features == "patch" else "uint8", 1)
     t = np.asarray(t, np.float32).reshape(frames.shape)
-    if p.template_dtype == "float32":
+    if p.template_dtype == "float32" and p.features == "patch":
         t = 128 + 16 * t
     elif p.patch_mode == "openseqslam":  # 127 + round(z)
         t = 128 + 16 * (t - 127)

@@ -18,7 +18,7 @@ from typing import Any
 from ..camera import parse_frame_size
 from ..errors import UsageError
 from ..evaluate import DEFAULT_TOLERANCE
-from ..params import DEFAULT_CANDIDATES, MAX_INT, PRESETS
+from ..params import _CHOICES, DEFAULT_CANDIDATES, MAX_INT, PRESETS
 from ..positions import FORMATS
 
 PROG = "seqslam-rs"
@@ -128,20 +128,31 @@ def _params_arguments(p: argparse.ArgumentParser, presets: Sequence[str] | None 
                    help="TOML parameter file: Params fields and an optional preset key")
     g.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override one parameter, e.g. --set ds=20 (repeatable, applied last)")
+    _features_argument(g)
     g.add_argument("--candidates", dest="sets", nargs="?", type=int, const=DEFAULT_CANDIDATES,
-                   action=_SetCandidates, metavar="K",
+                   action=_SetParam, metavar="K",
                    help="approximate candidate search: score exactly only the anchors near the K "
                         f"best of a coarse search per query (default K: {DEFAULT_CANDIDATES}; the "
                         "same as --set candidates=K; docs/algorithm.md, section 10)")
     return g
 
 
-class _SetCandidates(argparse.Action):
-    """``--candidates [K]``: appends ``candidates=K`` to the ``--set`` items, in order."""
+class _SetParam(argparse.Action):
+    """``--FIELD VALUE`` (e.g. ``--candidates 20``, ``--features hog``): appends
+    ``FIELD=VALUE`` to the ``--set`` items, in order."""
 
     def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
                  values: Any, option_string: str | None = None) -> None:
-        namespace.sets = [*(namespace.sets or []), f"candidates={values}"]
+        field = self.option_strings[0].lstrip("-").replace("-", "_")
+        namespace.sets = [*(namespace.sets or []), f"{field}={values}"]
+
+
+def _features_argument(g: Any) -> None:
+    """``--features patch|hog``: the front end (the same as ``--set features=...``)."""
+    g.add_argument("--features", dest="sets", choices=_CHOICES["features"], action=_SetParam,
+                   help="front end that makes templates: patch (the paper's patch normalisation) "
+                        "or hog (gradient histograms; settings --set hog_cell=8, hog_bins=9, "
+                        "hog_block=2, hog_size=64x32; docs/algorithm.md, section 1b)")
 
 
 def _has_gt(args: argparse.Namespace) -> bool:

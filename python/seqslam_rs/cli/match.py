@@ -96,8 +96,9 @@ def add_parser(sub: Any) -> None:
     g.add_argument("--dump-config", action="store_true",
                    help="print the full parameter set as TOML and exit")
     pp = m.add_argument_group("frames")
-    pp.add_argument("--size", type=_size, default=(64, 32), metavar="WxH",
-                    help="frame size SeqSLAM compares, pixels (default 64x32)")
+    pp.add_argument("--size", type=_size, default=None, metavar="WxH",
+                    help="frame size SeqSLAM compares, pixels (default 64x32; with --features hog "
+                         "the hog_size parameter, 64x32 unless set)")
     pp.add_argument("--crop", type=_crop, metavar="x0,y0,x1,y1",
                     help="crop in pixels of the original image, before the resize")
     pp.add_argument("--interpolation", choices=("area", "lanczos", "linear"), default="area",
@@ -156,7 +157,8 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
     _check_out(out, args.overwrite)
     _check_execution(args)
     try:
-        pre = Preprocess(size=args.size, crop=args.crop, interpolation=args.interpolation)
+        pre = Preprocess(size=args.size or params.load_size, crop=args.crop,
+                         interpolation=args.interpolation)
     except ValueError as e:
         raise UsageError(str(e)) from e
     kind_r = _source_kind("reference", args.reference)

@@ -21,6 +21,7 @@ from .common import (
     _check_gt_args,
     _common,
     _crop,
+    _features_argument,
     _gt_arguments,
     _has_gt,
     _int_at_least,
@@ -87,8 +88,10 @@ def _add(sub: Any, name: str) -> None:
         p.add_argument("--preset", choices=("paper",), default=None,
                        help="parameter set (online matching uses the paper's causal search)")
         p.add_argument("--config", metavar="FILE", help="TOML parameter file")
-        p.add_argument("--size", type=_size, default=(64, 32), metavar="WxH",
-                       help="template size, pixels (default 64x32)")
+        p.add_argument("--size", type=_size, default=None, metavar="WxH",
+                       help="frame size of the templates, pixels (default 64x32; with --features "
+                            "hog the hog_size parameter)")
+        _features_argument(p)
     else:
         p = sub.add_parser("localise", formatter_class=fmt, epilog=_LOCALISE_EPILOG,
                            help="localise frames against a map, online",
@@ -159,7 +162,8 @@ def _learn(args: argparse.Namespace) -> int:
         check_online(params)  # a map for other parameters could never be localised against
     except ValueError as e:
         raise UsageError(str(e)) from e
-    pre = Preprocess(size=args.size, crop=args.crop, interpolation=args.interpolation)
+    pre = Preprocess(size=args.size or params.load_size, crop=args.crop,
+                     interpolation=args.interpolation)
     t0 = time.perf_counter()
     frames, stamps = [], []
     with _progress(args.quiet, None, "learn") as bar:

@@ -53,8 +53,9 @@ def _add_common(p: argparse.ArgumentParser, sources: bool = True) -> None:
     p.add_argument("--out", "-o", required=True, metavar="DIR", help="report folder")
     _params_arguments(p)
     g = p.add_argument_group("frames")
-    g.add_argument("--size", default="64x32", metavar="WxH",
-                   help="frame size SeqSLAM compares, pixels (default 64x32)")
+    g.add_argument("--size", default=None, metavar="WxH",
+                   help="frame size SeqSLAM compares, pixels (default 64x32; with --features hog "
+                        "the hog_size parameter)")
     g.add_argument("--every", type=int, default=None, metavar="K",
                    help="keep every K-th frame (default 1; blur: the --reference-fps spacing)")
     g.add_argument("--effects-size", default=None, metavar="WxH",

@@ -24,7 +24,8 @@ class Settings:
     """Options shared by every study (keyword arguments of the study functions).
 
     Attributes:
-        size: frame size ``(Rx, Ry)`` after preprocessing (``--size 64x32``).
+        size: frame size ``(Rx, Ry)`` after preprocessing (``--size 64x32``; default the
+            front end's, :attr:`seqslam_rs.Params.load_size`).
         every: keep every ``every``-th frame of each source (after the effects).
         preset, overrides: the :class:`Params` (``--preset``, ``--set KEY=VALUE``).
         gt: ``"aligned"`` or a ground-truth file of the plain traverses (``--gt``).
@@ -54,7 +55,7 @@ class Settings:
         name: dataset name used in titles (default: from the source path).
     """
 
-    size: tuple[int, int] = (64, 32)
+    size: tuple[int, int] | None = None
     every: int = 1
     preset: str = "paper"
     overrides: dict[str, Any] = field(default_factory=dict)
@@ -78,7 +79,8 @@ class Settings:
     name: str | None = None
 
     def __post_init__(self) -> None:
-        self.size = parse_frame_size(self.size)
+        if self.size is not None:
+            self.size = parse_frame_size(self.size)
         if self.effects_size is not None:
             self.effects_size = parse_frame_size(self.effects_size, "effects_size")
         if isinstance(self.every, bool) or int(self.every) != self.every or self.every < 1:
@@ -87,7 +89,9 @@ class Settings:
         self.overrides = parse_overrides(self.overrides)
         if self.preset not in PRESETS:
             raise UsageError(f"preset: expected one of {sorted(PRESETS)}, got {self.preset!r}")
-        _params(self.preset, self.overrides)
+        loaded = _params(self.preset, self.overrides).load_size
+        if self.size is None:  # the front end's size (docs: Params.load_size)
+            self.size = loaded
         for name, opts in (
             ("denominator", ev.DENOMINATORS),
             ("position", ev.POSITIONS),
