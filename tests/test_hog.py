@@ -206,3 +206,53 @@ def test_cli_features_hog(route, tmp_path, capsys):
     rc = cli.main(["localise", str(tmp_path / "qry"), "--map", str(tmp_path / "m.map"),
                    "--out", str(tmp_path / "loc"), "--quiet"])
     assert rc == 0
+
+
+# ---------------------------------------------------------------------------------------
+# The z criterion and calibration
+# ---------------------------------------------------------------------------------------
+
+
+def test_z_criterion_is_the_scaled_score(route):
+    from seqslam_rs.evaluate import calibrate_threshold
+    from seqslam_rs.groundtruth import aligned
+
+    for ds, score in ((10, "mean"), (20, "mean"), (10, "sum")):
+        p = Params(ds=ds, score=score, criterion="z", threshold=-3.0)
+        r = s.match(route.reference, route.query, params=p)
+        root = np.sqrt(ds)
+        want = r.score * root if score == "mean" else r.score / root
+        np.testing.assert_allclose(r.z, want, rtol=1e-6)
+        has = r.reference_index >= 0
+        # The core's decision is score < threshold / sqrt(ds) in float32; away from ties it
+        # is z < threshold.
+        clear = has & (np.abs(r.z + 3.0) > 1e-4)
+        np.testing.assert_array_equal(r.matched[clear], (r.z < -3.0)[clear])
+    gt = aligned(len(route.reference), len(route.query))
+    point = calibrate_threshold(r, gt, 0.9, tolerance=3)
+    assert point.precision >= 0.9
+    again = s.match(route.reference, route.query, params=r.params.replace(threshold=point.threshold))
+    assert again.matched.sum() == point.n_accepted
+    with pytest.raises(ValueError, match="precision"):
+        calibrate_threshold(r, gt, 1.5)
+
+
+def test_cli_calibrate(route, tmp_path, capsys):
+    import json
+
+    import cv2
+
+    for name, frames in (("ref", route.reference[:100]), ("qry", route.query[:100])):
+        (tmp_path / name).mkdir()
+        for i, f in enumerate(frames):
+            cv2.imwrite(str(tmp_path / name / f"f{i:03d}.png"), f)
+    out = tmp_path / "out"
+    rc = cli.main(["match", str(tmp_path / "ref"), str(tmp_path / "qry"), "--preset", "robust",
+                   "--gt", "aligned", "--tolerance", "3", "--calibrate", "0.9", "--out", str(out)])
+    assert rc == 0
+    c = json.loads((out / "summary.json").read_text())["calibration"]
+    assert c["criterion"] == "z" and c["precision"] >= 0.9 and c["target_precision"] == 0.9
+    assert "calibrated on this ground truth" in capsys.readouterr().out
+    assert cli.main(["match", str(tmp_path / "ref"), str(tmp_path / "qry"), "--calibrate", "0.9",
+                     "--out", str(tmp_path / "o2")]) == 2
+    assert "--calibrate needs ground truth" in capsys.readouterr().err

@@ -95,11 +95,16 @@ class Params:
         score: ``"mean"`` (the paper) or ``"sum"`` (OpenSeqSLAM) of the cells along a trajectory.
         r_exclude: anchors within ``r_exclude//2`` of the best are excluded from the second
             best of the uniqueness ratio.
-        criterion: ``"score"`` (match if ``score < threshold``, the paper's s_m) or
-            ``"ratio"`` (match if ``ratio <= threshold``, OpenSeqSLAM's test).
-        threshold: s_m for ``criterion="score"`` (mean normalised difference), ratio limit
-            otherwise. The paper gives no value; the default -1.2 is our calibration on
-            Nordland summer->winter (precision 0.95 at recall 0.65, docs/results.md).
+        criterion: ``"score"`` (match if ``score < threshold``, the paper's s_m),
+            ``"ratio"`` (match if ``ratio <= threshold``, OpenSeqSLAM's test) or ``"z"``
+            (match if the z-statistic :attr:`MatchResult.z` ``= score * sqrt(ds)`` is below
+            ``threshold``: a threshold that keeps its meaning across ``ds``;
+            docs/algorithm.md, section 5). ``seqslam_rs.evaluate.calibrate_threshold`` finds
+            the threshold of a target precision on your own ground truth.
+        threshold: s_m for ``criterion="score"`` (mean normalised difference), the z limit
+            for ``"z"``, the ratio limit for ``"ratio"``. The paper gives no value; the
+            default -1.2 was calibrated on Nordland summer->winter (precision 0.95 at recall
+            0.65, docs/results.md: an in-sample figure).
         candidates: candidate search: ``None`` (the default) searches every anchor
             exhaustively; an integer ``K`` shortlists, per query, the ``K`` best anchors of a
             coarse sequence search (one value per 8 of a template, the middle velocity) and scores
@@ -329,12 +334,15 @@ PRESETS: dict[str, Params] = {
         criterion="ratio",
         threshold=0.9,
     ),
-    # Beyond the paper, chosen by measurement on every shared dataset (docs/results/robust.md):
-    # the paper's pipeline plus the normalisation across queries (21 queries), sequences of
-    # 20 frames, shortened to at least 10 at the start of the query traverse. Offline only
-    # (q_window reaches 10 frames after each query). s_m = -0.76 is calibrated as the
-    # paper's: precision 0.95 (recall 0.89) on Nordland summer->winter.
-    "robust": Params(q_window=20, ds=20, ds_min=10, threshold=-0.76),
+    # Beyond the paper: the normalisation across queries (21 queries), sequences of 20 frames
+    # shortened to at least 10 at the start of the query traverse (docs/results/robust.md).
+    # Offline only (q_window reaches 10 frames after each query). Its front end and its
+    # threshold are the choice of the leave-one-dataset-out protocol of
+    # docs/results/presets.md (`python docs/results/presets.py`): patch templates won against
+    # HOG there (HOG fails on the simulated dark-camera dash-cam); the acceptance rule is the
+    # z statistic, z < -4.06, fitted on all shared datasets for precision 0.95 (the
+    # out-of-sample precision of the protocol's fits is in that table).
+    "robust": Params(q_window=20, ds=20, ds_min=10, criterion="z", threshold=-4.06),
 }
 
 

@@ -120,6 +120,17 @@ class MatchResult:
     def __len__(self) -> int:
         return int(self.reference_index.shape[0])
 
+    @property
+    def z(self) -> np.ndarray:
+        """float32 ``[M]``: the score as a z-statistic, ``sum / sqrt(L)`` over the ``L`` cells
+        of the best sequence (``score * sqrt(ds)`` for the mean score, ``score / sqrt(ds)``
+        for the sum). Its spread under unrelated places does not depend on ``ds``, so a
+        threshold on it (``criterion="z"``) means the same at every sequence length
+        (docs/algorithm.md, section 5). NaN where no sequence."""
+        root = np.sqrt(np.float64(self.params.ds))
+        scale = root if self.params.score == "mean" else 1 / root
+        return (self.score.astype(np.float64) * scale).astype(np.float32)
+
     def __eq__(self, other: object) -> bool:
         """Equal arrays (NaN equal to NaN), parameters, sizes and extras."""
         if not isinstance(other, MatchResult):

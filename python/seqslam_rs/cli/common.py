@@ -80,6 +80,17 @@ def _int_at_least(lo: int, hi: int = MAX_INT) -> Callable[[str], int]:
     return parse
 
 
+def _fraction(text: str) -> float:
+    """argparse type: a number in (0, 1], e.g. a precision."""
+    try:
+        x = float(text)
+    except ValueError:
+        x = math.nan
+    if not (math.isfinite(x) and 0 < x <= 1):
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text!r}")
+    return x
+
+
 def _positive(unit: str) -> Callable[[str], float]:
     """argparse type: a finite number of ``unit`` (e.g. metres) > 0."""
     def parse(text: str) -> float:

@@ -21,6 +21,7 @@ from .common import (
     _check_gt_args,
     _common,
     _crop,
+    _fraction,
     _gt_arguments,
     _has_gt,
     _int_at_least,
@@ -111,6 +112,10 @@ def add_parser(sub: Any) -> None:
                     help="set v_av from the two videos' frame rates (paper IV.F): reference fps "
                     "/ query fps, the reference frames passed per query frame at equal speed")
     _gt_arguments(m)
+    m.add_argument("--calibrate", type=_fraction, metavar="PRECISION",
+                   help="with ground truth: the threshold of the parameters' criterion that "
+                        "gives this precision on it (e.g. 0.95; recorded in summary.json as "
+                        "calibration; use it on other runs with --set threshold=T)")
     ex = m.add_argument_group("execution")
     ex.add_argument("--max-memory", metavar="SIZE",
                     help="working-set budget of the blocked pipeline (per task on a cluster), "
@@ -153,6 +158,8 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
             f"(see: {PROG} match --help)"
         )
     _check_gt_args(args)
+    if args.calibrate is not None and not _has_gt(args):
+        raise UsageError("--calibrate needs ground truth (--gt FILE, --gt aligned or --gt-positions)")
     out = Path(os.path.expanduser(args.out))
     _check_out(out, args.overwrite)
     _check_execution(args)
@@ -208,6 +215,7 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
         "results": _results(result),
         "ground_truth": gt_info,
         "metrics": summary_metrics(result, *gt_pair) if gt_pair else None,
+        "calibration": _calibration(result, gt_pair, args.calibrate),
     })
     gt, tol = gt_pair if gt_pair else (None, 0)
     page = _html_page(result, ref, qry, gt, tol, f"{args.reference} vs {args.query}") \
@@ -218,6 +226,18 @@ def _cmd_match(args: argparse.Namespace, argv: list[str]) -> int:
     if not quiet:
         _report_match(out, ref, qry, summary, t_match)
     return 0
+
+
+def _calibration(result: MatchResult, gt_pair: Any, precision: float | None) -> dict | None:
+    """``--calibrate``: the criterion's threshold for ``precision`` on the run's own truth."""
+    if precision is None:
+        return None
+    from ..evaluate import calibrate_threshold
+
+    gt, tol = gt_pair
+    point = calibrate_threshold(result, gt, precision, tolerance=tol)
+    return {"target_precision": precision, "criterion": result.params.criterion,
+            **{k: point.to_dict()[k] for k in ("threshold", "precision", "recall", "n_accepted")}}
 
 
 def _html_page(result: MatchResult, ref: Any, qry: Any, gt: Any, tolerance: float,
@@ -307,4 +327,9 @@ def _report_match(out: Path, ref: Any, qry: Any, summary: dict, t_match: float) 
         if m.get("mean_error_m") is not None:
             print(f"errors of the matches: mean {m['mean_error_m']:.1f} m, median "
                   f"{m['median_error_m']:.1f} m, max {m['max_error_m']:.1f} m")
+    c = summary.get("calibration")
+    if c:
+        print(f"calibrated on this ground truth (in-sample): {c['criterion']} threshold "
+              f"{c['threshold']:.4g} gives precision {fraction(c['precision'])}, recall "
+              f"{fraction(c['recall'])}; use it with --set threshold={c['threshold']:.4g}")
     print(f"wrote {out}")

@@ -26,7 +26,7 @@ DENOMINATORS: tuple[str, ...] = ("with_truth", "all")
 
 
 #: Per-query statistics the threshold is swept over (lower = more confident).
-STATISTICS: tuple[str, ...] = ("score", "ratio")
+STATISTICS: tuple[str, ...] = ("score", "ratio", "z")
 
 
 #: Where the localisation error is measured: at the reported pair, or at the sequence centre.

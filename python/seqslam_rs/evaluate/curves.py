@@ -218,6 +218,29 @@ def recall_at_precision(curve: PRCurve, precision: float = 1.0) -> OperatingPoin
     return curve.point(int(np.argmax(rec)))
 
 
+def calibrate_threshold(
+    result: MatchResult,
+    gt: GroundTruth,
+    precision: float = 0.95,
+    *,
+    statistic: str | None = None,
+    tolerance: float | None = None,
+    position: str = "reported",
+) -> OperatingPoint:
+    """The acceptance threshold for a target ``precision`` on your own ground truth.
+
+    Sweeps ``statistic`` (default ``result.params.criterion``: ``"score"``, ``"ratio"`` or
+    ``"z"``) over ``result`` against ``gt`` and returns the point of largest recall whose
+    precision is ``>= precision``; its ``threshold`` is the value to put in
+    ``Params.threshold`` (with ``criterion=statistic``) to accept exactly those queries.
+    ``ValueError`` for a ``precision`` outside ``(0, 1]``.
+    """
+    if not (isinstance(precision, (int, float)) and 0 < precision <= 1):
+        raise ValueError(f"precision: expected a number in (0, 1], got {precision!r}")
+    curve = precision_recall(result, gt, tolerance=tolerance, statistic=statistic, position=position)
+    return recall_at_precision(curve, float(precision))
+
+
 def best_f1(curve: PRCurve) -> OperatingPoint:
     """The point of maximum F1 (the lowest threshold on ties)."""
     return curve.point(int(np.argmax(curve.f1)))

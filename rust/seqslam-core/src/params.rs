@@ -86,14 +86,26 @@ pub enum CriterionKind {
     Score,
     /// [`Criterion::Ratio`].
     Ratio,
+    /// A z-statistic of the score, `sum / sqrt(L)` over the `L` cells of the sequence
+    /// (`score * sqrt(ds)` for the mean score, `score / sqrt(ds)` for the sum): under
+    /// independent unit-variance cells it has the same spread at every `ds`, so one
+    /// threshold means the same at every sequence length. It is the score test with the
+    /// threshold scaled ([`Criterion::Score`]).
+    Z,
 }
 
 impl CriterionKind {
-    /// The criterion with its `threshold`.
-    pub fn with_threshold(self, threshold: f32) -> Criterion {
+    /// The criterion with its `threshold`, for sequences of `ds` query frames scored by
+    /// `score`.
+    pub fn with_threshold(self, threshold: f32, ds: usize, score: Score) -> Criterion {
+        let root = (ds as f64).sqrt();
         match self {
             CriterionKind::Score => Criterion::Score(threshold),
             CriterionKind::Ratio => Criterion::Ratio(threshold),
+            CriterionKind::Z => Criterion::Score(match score {
+                Score::Mean => (threshold as f64 / root) as f32,
+                Score::Sum => (threshold as f64 * root) as f32,
+            }),
         }
     }
 }
@@ -118,7 +130,11 @@ named!(Window, "window", [
     "openseqslam" => Window::OpenSeqSlam,
 ]);
 named!(Score, "score", ["mean" => Score::Mean, "sum" => Score::Sum]);
-named!(CriterionKind, "criterion", ["score" => CriterionKind::Score, "ratio" => CriterionKind::Ratio]);
+named!(CriterionKind, "criterion", [
+    "score" => CriterionKind::Score,
+    "ratio" => CriterionKind::Ratio,
+    "z" => CriterionKind::Z,
+]);
 
 /// The names every named parameter accepts, `(parameter, names)`, including `simd`
 /// (`"auto"` and the instruction sets).

@@ -332,7 +332,11 @@ fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
     })
     .map_err(CoreError)?;
     let score: Score = named(d, "score")?;
-    let criterion = named::<CriterionKind>(d, "criterion")?.with_threshold(get(d, "threshold")?);
+    let criterion = named::<CriterionKind>(d, "criterion")?.with_threshold(
+        get(d, "threshold")?,
+        get(d, "ds")?,
+        score,
+    );
     let r_exclude: usize = get(d, "r_exclude")?;
     let q_window: usize = get(d, "q_window")?;
     let features = match named::<FeatureKind>(d, "features")? {
