@@ -256,3 +256,19 @@ def test_cli_calibrate(route, tmp_path, capsys):
     assert cli.main(["match", str(tmp_path / "ref"), str(tmp_path / "qry"), "--calibrate", "0.9",
                      "--out", str(tmp_path / "o2")]) == 2
     assert "--calibrate needs ground truth" in capsys.readouterr().err
+
+
+def test_robust_is_the_winner_of_the_leave_one_out_protocol():
+    """docs/results/presets.json (python docs/results/presets.py) chose robust's front end
+    and its z threshold; the preset is that choice, and paper/openseqslam are unchanged."""
+    import json
+    from pathlib import Path
+
+    doc = json.loads((Path(__file__).resolve().parents[1] / "docs/results/presets.json").read_text())
+    won = Params.from_dict({k: v for k, v in doc["winner_params"].items() if k != "threshold"})
+    robust = Params.preset("robust")
+    assert robust.front_end() == won.front_end()
+    assert (robust.criterion, robust.threshold) == ("z", round(doc["winner_threshold_z"], 2))
+    assert robust.replace(threshold=won.threshold) == won
+    assert Params.preset("paper") == Params() and Params().features == "patch"
+    assert Params.preset("openseqslam").features == "patch"
