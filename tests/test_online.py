@@ -136,7 +136,7 @@ def test_bad_input():
         loc.step(np.zeros((16, 32), np.float32))
     with pytest.raises(ValueError, match="frame: expected a uint8 template of 512"):
         loc.step(np.zeros(10, np.uint8))
-    with pytest.raises(ValueError, match="params: patch_size"):
+    with pytest.raises(ValueError, match=r"params: the front end \(features=.patch., patch_size=4"):
         Localizer(params=Params(patch_size=4), map=m)
     with pytest.raises(ValueError, match="map: expected a Map"):
         Localizer(mode="localise")

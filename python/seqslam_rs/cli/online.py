@@ -91,7 +91,6 @@ def _add(sub: Any, name: str) -> None:
         p.add_argument("--size", type=_size, default=None, metavar="WxH",
                        help="frame size of the templates, pixels (default 64x32; with --features "
                             "hog the hog_size parameter)")
-        _features_argument(p)
     else:
         p = sub.add_parser("localise", formatter_class=fmt, epilog=_LOCALISE_EPILOG,
                            help="localise frames against a map, online",
@@ -115,6 +114,8 @@ def _add(sub: Any, name: str) -> None:
         _gt_arguments(p)
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override one parameter (repeatable)")
+    if name == "learn":
+        _features_argument(p)  # after --set: the two share its list
     p.add_argument("--crop", type=_crop, metavar="x0,y0,x1,y1",
                    help="crop in pixels of the original image, before the resize")
     p.add_argument("--interpolation", choices=("area", "lanczos", "linear"), default="area",
