@@ -272,3 +272,37 @@ def test_robust_is_the_winner_of_the_leave_one_out_protocol():
     assert robust.replace(threshold=won.threshold) == won
     assert Params.preset("paper") == Params() and Params().features == "patch"
     assert Params.preset("openseqslam").features == "patch"
+
+
+def test_match_browser_of_a_hog_run(route, tmp_path):
+    """The page of a HOG run shows the frames and the matches; HOG templates are not images,
+    so no template sheets are drawn (patch runs keep theirs)."""
+    import json
+    import re
+
+    from seqslam_rs.viewer import write_html
+
+    ref, qry = route.reference[:80], route.query[:80]
+    r = s.match(ref, qry, features="hog", keep_matrices=True)
+    page = write_html(tmp_path / "p.html", r, ref, qry, None, tolerance=2).read_text()
+    d = json.loads(re.search(r'<script id="data" type="application/json">(.*?)</script>', page, re.S)[1])
+    assert d["reference_index"] == r.reference_index.tolist()
+    assert {"reference_frames", "query_frames"} <= set(d["sheets"])
+    assert not any(k.endswith("_templates") for k in d["sheets"])
+
+
+def test_compare_puts_the_two_front_ends_side_by_side(route, tmp_path):
+    import cv2
+
+    from seqslam_rs.studies.compare import run_compare
+
+    for name, frames in (("ref", route.reference[:150]), ("qry", route.query[:150])):
+        (tmp_path / name).mkdir()
+        for i, f in enumerate(frames):
+            cv2.imwrite(str(tmp_path / name / f"f{i:03d}.png"), f)
+    res = run_compare(tmp_path / "ref", tmp_path / "qry",
+                      variants=["patch=robust", "hog=robust,features=hog"], progress=False, ks=())
+    assert res.results["hog"].params.features == "hog" and res.results["patch"].params.features == "patch"
+    for label in ("patch", "hog"):
+        want = s.match(res.ref.frames, res.qry.frames, params=res.cfgs[label][0])
+        _equal(res.results[label], want)

@@ -67,13 +67,11 @@ def _sheet(images: np.ndarray) -> np.ndarray:
 
 
 def _template_images(frames: np.ndarray, result: MatchResult) -> np.ndarray:
-    """The patch-normalised templates of ``frames`` as viewable grey images (z = 0 is 128);
-    HOG templates are not images, so their frames are shown patch-normalised too."""
+    """The patch-normalised templates of ``frames`` as viewable grey images (z = 0 is 128)."""
     p = result.params
-    t = _core.patch_normalise(frames, p.patch_size, p.patch_mode,
-                              p.template_dtype if p.features == "patch" else "uint8", 1)
+    t = _core.patch_normalise(frames, p.patch_size, p.patch_mode, p.template_dtype, 1)
     t = np.asarray(t, np.float32).reshape(frames.shape)
-    if p.template_dtype == "float32" and p.features == "patch":
+    if p.template_dtype == "float32":
         t = 128 + 16 * t
     elif p.patch_mode == "openseqslam":  # 127 + round(z)
         t = 128 + 16 * (t - 127)
@@ -220,7 +218,9 @@ def write_html(
     for name, frames in (("reference", ref_frames), ("query", qry_frames)):
         kinds = []
         if frames is not None:
-            kinds = [("frames", frames), ("templates", _template_images(frames, result))]
+            kinds = [("frames", frames)]
+            if result.params.features == "patch":  # HOG templates are not images
+                kinds.append(("templates", _template_images(frames, result)))
         elif name == "reference" and reference_templates is not None:
             kinds = [("templates", np.asarray(reference_templates, np.uint8))]
         for kind, images in kinds:

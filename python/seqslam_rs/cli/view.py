@@ -152,7 +152,7 @@ def write_page(folder: Path, out: Path, quiet: bool = True) -> Path:
             from ..online import Map
 
             m = Map.load(summary["map"].get("abspath") or summary["map"]["path"])
-            if len(m) == result.n_reference:
+            if len(m) == result.n_reference and m.params.features == "patch":  # HOG: not images
                 templates = np.asarray(m.templates).reshape(len(m), *m.frame_shape)
                 if m.templates.dtype == np.float32:  # z-scores shown like uint8 templates
                     templates = np.clip(np.round(128 + 16 * templates), 0, 255)

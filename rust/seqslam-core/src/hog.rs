@@ -453,13 +453,7 @@ pub fn hog_f32_at(
 mod tests {
     use super::*;
 
-    fn shape(n: usize, h: usize, w: usize) -> FrameShape {
-        FrameShape {
-            n,
-            height: h,
-            width: w,
-        }
-    }
+    use crate::testutil::shape;
 
     const P: HogParams = HogParams {
         cell: 8,

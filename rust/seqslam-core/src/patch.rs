@@ -479,13 +479,7 @@ pub fn normalise_f32<T: Pixel>(
 mod tests {
     use super::*;
 
-    fn shape(n: usize, h: usize, w: usize) -> FrameShape {
-        FrameShape {
-            n,
-            height: h,
-            width: w,
-        }
-    }
+    use crate::testutil::shape;
 
     #[test]
     fn flat_patches_follow_each_mode() {

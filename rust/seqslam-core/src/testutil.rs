@@ -12,3 +12,12 @@ pub fn noise(n: usize, seed: u64) -> Vec<u8> {
         })
         .collect()
 }
+
+/// The shape of `n` frames of `h x w` pixels.
+pub fn shape(n: usize, h: usize, w: usize) -> crate::patch::FrameShape {
+    crate::patch::FrameShape {
+        n,
+        height: h,
+        width: w,
+    }
+}
