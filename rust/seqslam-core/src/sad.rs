@@ -265,9 +265,31 @@ mod x86 {
                     }
                 }
             }
+            if tail < d && d >= 32 {
+                // The last 32 bytes again, the first `skip` of them (counted above) zeroed on
+                // both sides, so that vpsadbw adds the tail's sums only: short templates
+                // (HOG's 756 values) have a tail too long for a scalar loop.
+                let skip = 32 - (d - tail);
+                let index = _mm256_setr_epi8(
+                    0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21,
+                    22, 23, 24, 25, 26, 27, 28, 29, 30, 31,
+                );
+                let keep = _mm256_cmpgt_epi8(index, _mm256_set1_epi8(skip as i8 - 1));
+                // SAFETY: d - 32 + 32 = d, the length of every template in the tile.
+                let last = |t: &[u8]| unsafe {
+                    _mm256_and_si256(keep, _mm256_loadu_si256(t.as_ptr().add(d - 32).cast()))
+                };
+                let cv: [__m256i; TILE] = std::array::from_fn(|j| last(c[j]));
+                for i in 0..2 {
+                    let rv = last(rows[i]);
+                    for j in 0..TILE {
+                        acc[i][j] = _mm256_add_epi64(acc[i][j], _mm256_sad_epu8(rv, cv[j]));
+                    }
+                }
+            }
             for i in 0..2.min(R - 2 * half) {
                 let mut sums = lane_sums_4(acc[i]);
-                if tail < d {
+                if tail < d && d < 32 {
                     let t: [u64; TILE] =
                         std::array::from_fn(|j| sad_u8_scalar(&rows[i][tail..], &c[j][tail..]));
                     // SAFETY: `t` is 32 bytes.
@@ -551,6 +573,11 @@ mod tests {
             (3, 2, 65),
             (67, 13, 2048 + 33),
             (7, 300, 191),
+            (6, 9, 756),
+            (5, 5, 31),
+            (5, 6, 33),
+            (4, 7, 63),
+            (3, 5, 64 + 31),
         ] {
             let rows = noise(nr * d, 1);
             let cols = noise(nc * d, 2);
