@@ -380,6 +380,7 @@ def test_sigint_stops_every_long_stage_call_within_half_a_second():
                 M, 999, "paper", 1e-6, "auto", 2),
             "search": lambda: _core.search(M, long_search, "auto", 2),
             "patch_normalise": lambda: _core.patch_normalise(F, 8, "paper", "uint8", 1),
+            "hog_templates": lambda: _core.templates(F, s.Params(features="hog").compiled, "auto", 1),
             "match_matrix": lambda: s.match_matrix(M, r_window=999, progress=False),
             "normalise_queries": lambda: _core.normalise_queries(M, 999, 1e-6, "auto", 2),
             "match_matrix_q_window": lambda: s.match_matrix(M, q_window=999, progress=False),
@@ -399,7 +400,7 @@ def test_sigint_stops_every_long_stage_call_within_half_a_second():
     """, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     lines = proc.stdout.splitlines()
-    assert len(lines) == 6, proc.stdout
+    assert len(lines) == 7, proc.stdout
     for line in lines:
         name, latency = line.split()
         assert latency != "finished", f"{name} finished before the signal: make it longer"
