@@ -306,3 +306,11 @@ def test_compare_puts_the_two_front_ends_side_by_side(route, tmp_path):
     for label in ("patch", "hog"):
         want = s.match(res.ref.frames, res.qry.frames, params=res.cfgs[label][0])
         _equal(res.results[label], want)
+
+
+def test_huge_hog_templates_are_a_memory_error_not_an_abort():
+    # 20000 x 20000 frame, one-pixel cells and 180 bins: 72 GB of templates, refused up front.
+    frames = np.zeros((1, 20000, 20000), np.uint8)
+    p = Params(features="hog", hog_cell=1, hog_block=1, hog_bins=180)
+    with pytest.raises(MemoryError, match="frames"):
+        s.make_templates(frames, p)

@@ -8,11 +8,11 @@
 //! asked for; every level performs the same float32 operations in the same order, so the
 //! templates are the same bits at every level. Cell sums and blocks are shared code.
 
-use crate::alloc::{cells, try_filled};
+use crate::alloc::{cells, try_collect, try_filled};
 use crate::error::{Error, Result};
 use crate::patch::FrameShape;
 use crate::simd::SimdLevel;
-use crate::threads::for_row_chunks;
+use crate::threads::for_chunks_with;
 
 /// Most orientation bins accepted (one bin per degree).
 pub const MAX_BINS: usize = 180;
@@ -82,7 +82,8 @@ impl HogParams {
             ));
         }
         let per_block = self.block * self.block * self.bins;
-        Ok((cr - self.block + 1) * (cc - self.block + 1) * per_block)
+        let blocks = cells(cr - self.block + 1, cc - self.block + 1, "frames")?;
+        cells(blocks, per_block, "frames")
     }
 }
 
@@ -278,6 +279,23 @@ struct Scratch {
     block: Vec<f32>,
 }
 
+impl Scratch {
+    /// The buffers of frames of `cr x cc` cells, allocated fallibly.
+    fn new(p: &HogParams, cr: usize, cc: usize) -> Result<Scratch> {
+        let row = cells(cc, p.cell, "frames")?;
+        Ok(Scratch {
+            mag: try_filled(row, 0.0, "frames")?,
+            bin: try_filled(row, 0, "frames")?,
+            hist: try_filled(
+                cells(cells(cr, cc, "frames")?, p.bins, "frames")?,
+                0.0,
+                "frames",
+            )?,
+            block: try_filled(p.block * p.block * p.bins, 0.0, "frames")?,
+        })
+    }
+}
+
 /// The normalised HOG values of one frame (`h x w` pixels) into `out` (the template's
 /// length, `p.len(h, w)`), each in `[0, 1)`, through `store`.
 #[allow(clippy::too_many_arguments)]
@@ -364,19 +382,17 @@ fn run<O: Copy + Send>(
     let (h, w) = (shape.height, shape.width);
     let (cr, cc) = p.cells(h, w);
     let mut out = try_filled(cells(shape.n, d, "frames")?, zero, "frames")?;
-    for_row_chunks(&mut out, d, n_threads, |first, chunk| {
-        let mut s = Scratch {
-            mag: vec![0.0; cc * p.cell],
-            bin: vec![0; cc * p.cell],
-            hist: vec![0.0; cr * cc * p.bins],
-            block: vec![0.0; p.block * p.block * p.bins],
-        };
-        for (i, row) in chunk.chunks_mut(d).enumerate() {
+    // Each thread's buffers, allocated fallibly before any thread starts.
+    let mut states = Vec::new();
+    for _ in 0..n_threads.clamp(1, shape.n) {
+        states.push(Scratch::new(p, cr, cc)?);
+    }
+    let mut rows = try_collect(out.chunks_mut(d), shape.n, "frames")?;
+    for_chunks_with(&mut rows, &mut states, |first, chunk, s| {
+        for (i, row) in chunk.iter_mut().enumerate() {
             let f = first + i;
             let frame = &frames[f * h * w..(f + 1) * h * w];
-            frame_hog(frame, h, w, p, &b, level, &mut s, |j, v| {
-                row[j] = convert(v)
-            });
+            frame_hog(frame, h, w, p, &b, level, s, |j, v| row[j] = convert(v));
         }
     });
     Ok(out)
