@@ -100,6 +100,25 @@ def test_as_many_candidates_as_references_is_exhaustive_at_every_level(level, n)
         assert got.approximate and not want.approximate
 
 
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(4, 40), r_window=st.integers(1, 120), level=st.sampled_from(LEVELS),
+       seed=st.integers(0, 2**32 - 1))
+def test_windows_wider_than_the_references(n, r_window, level, seed):
+    # Issue 23, item 9: r_window // 2 >= N panicked in the coarse z-score (an index underflow).
+    ref, qry = _route(n, 30, seed)
+    p = s.Params(ds=4, r_window=r_window, simd=level)
+    want = s.match(ref, qry, params=p)
+    _same(s.match(ref, qry, params=p.replace(candidates=n)), want)
+    got = s.match(ref, qry, params=p.replace(candidates=1))  # a short list: no panic
+    assert len(got) == 30
+
+
+def test_the_reported_panics_are_results():
+    f = np.random.default_rng(0).integers(0, 256, (400, 32, 64), dtype=np.uint8)
+    assert len(s.match(f, f, r_window=1000, candidates=20)) == 400
+    assert len(s.match(f[:4], f[:30], candidates=20, ds=2)) == 30
+
+
 def test_a_shortlist_that_misses_degrades_gracefully():
     ref, qry = _route(400, 200, seed=3)
     exhaustive = s.match(ref, qry)

@@ -284,7 +284,11 @@ fn z_body(x: &[f32], h: usize, prefix: &mut [u64], z: &mut [f32]) {
         let mean = v1 / w;
         z[a] = z_of(x[a], mean, v2 / w - mean * mean);
     }
-    // The interior, whole windows: vectorised by the compiler.
+    // The interior, whole windows: vectorised by the compiler. There is none when a window
+    // is wider than the references (`2 h + 1 > n`): the ends above covered every anchor.
+    if i1 <= i0 {
+        return;
+    }
     let inv = 1.0 / (2 * h + 1) as f64;
     let (lo1, hi1) = (&p1[i0 - h..i1 - h], &p1[i0 + h + 1..i1 + h + 1]);
     let (lo2, hi2) = (&p2[i0 - h..i1 - h], &p2[i0 + h + 1..i1 + h + 1]);
