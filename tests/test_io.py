@@ -415,3 +415,21 @@ def test_real_corridor_folders():
     assert len(ref) == len(qry) == 111
     assert ref.names[0] == "0000000.jpg" and ref.names[-1] == "0000110.jpg"
     assert ref.frames.shape == (111, 32, 64)
+
+
+def test_float_tiff_with_nan_or_inf_names_the_file(tmp_path):
+    # Issue 23, item 8: such pixels used to become a garbage frame with a numpy warning.
+    import cv2
+
+    from seqslam_rs.io import read_image
+
+    for bad in (np.nan, np.inf):
+        img = np.full((8, 10), 100.0, np.float32)
+        img[3, 4] = bad
+        path = tmp_path / f"bad_{bad}.tif"
+        assert cv2.imwrite(str(path), img)
+        with pytest.raises(ValueError, match=f"{path.name}.*non-finite"):
+            read_image(path)
+    good = tmp_path / "good.tif"
+    assert cv2.imwrite(str(good), np.full((8, 10), 7.5, np.float32))
+    assert read_image(good).dtype == np.float32

@@ -302,3 +302,13 @@ def test_browser_sheets_load_under_any_page_name(run, browser, tmp_path):
     assert loaded == 64 * 64
     errors = [e for e in d.get_log("browser") if e["level"] in ("SEVERE", "WARNING")]
     assert not errors, errors
+
+
+def test_an_image_sheet_that_cannot_be_written_is_an_error(run, tmp_path, monkeypatch):
+    # Issue 23, item 4: the page used to be written without its images.
+    import seqslam_rs.viewer as viewer
+
+    ref, qry, r, gt = run
+    monkeypatch.setattr(viewer.cv2, "imwrite", lambda *a, **k: False)
+    with pytest.raises(OSError, match="cannot write the image sheet .*reference_frames.png"):
+        write_html(tmp_path / "p.html", r, ref, qry, gt, tolerance=1)

@@ -226,7 +226,9 @@ def write_html(
         for kind, images in kinds:
             files.mkdir(exist_ok=True)
             fname = f"{name}_{kind}.png"
-            cv2.imwrite(str(files / fname), _sheet(images))
+            if not cv2.imwrite(str(files / fname), _sheet(images)):
+                # A page whose images are missing must not pass for a finished one.
+                raise OSError(f"cannot write the image sheet {files / fname}")
             # A relative URL: quoted, so that any file name (quotes, '#', spaces) works.
             sheets[f"{name}_{kind}"] = f"{quote(files.name)}/{fname}"
             sheets[f"{name}_size"] = [int(images.shape[2]), int(images.shape[1])]

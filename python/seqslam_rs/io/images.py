@@ -130,8 +130,8 @@ def read_image(path: PathLike, max_pixels: int | None = MAX_IMAGE_PIXELS) -> np.
         FileNotFoundError:
             The file does not exist.
         ValueError:
-            The file is empty, corrupt, not a supported image or larger than ``max_pixels``
-            (message names the file).
+            The file is empty, corrupt, not a supported image, larger than ``max_pixels``
+            or a float image with NaN or inf pixels (message names the file).
     """
     return _decode(_read_bytes(path), os.fspath(path), max_pixels)
 
@@ -179,6 +179,9 @@ def _decode(buf: np.ndarray, p: str, max_pixels: int | None) -> np.ndarray:
             img = img[:, :, [2, 1, 0, 3]]
         else:
             raise ValueError(f"image file {p} has an unsupported number of channels ({c})")
+    if img.dtype.kind == "f" and not np.isfinite(img).all():
+        # A float TIFF with NaN or inf pixels would become a garbage frame.
+        raise ValueError(f"image file {p} has non-finite (NaN or inf) pixels")
     return img
 
 
