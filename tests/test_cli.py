@@ -727,3 +727,25 @@ def test_calibrate_speed_from_video_frame_rates(tmp_path):
     assert len(rows) > 80 and np.mean(ok) > 0.9
     assert cli.main(["match", str(tmp_path / "ref.avi"), str(tmp_path / "qry.avi"), "--calibrate-speed",
                  "--set", "v_av=2", "--out", str(tmp_path / "o2"), "-q"]) == 2
+
+
+def test_file_names_that_are_not_utf8_are_written_as_their_bytes(tmp_path, route):
+    # Issue 23, item 5: match and localise used to compute everything, then fail writing
+    # matches.csv ("'utf-8' codec can't encode character '\udce9'").
+    folders = []
+    for name, frames in (("ref", route.reference), ("qry", route.query)):
+        folder = os.fsencode(tmp_path / name)
+        os.mkdir(folder)
+        for i, f in enumerate(frames):
+            ok, buf = cv2.imencode(".png", f)
+            with open(folder + b"/f%03d\xe9.png" % i, "wb") as fh:
+                fh.write(buf.tobytes())
+        folders.append(os.fsdecode(folder))
+    out = tmp_path / "out"
+    assert _run(["match", *folders, "--out", out, "--html", "-q"]) == 0
+    raw = (out / "matches.csv").read_bytes()
+    assert b"f005\xe9.png" in raw
+    assert _run(["learn", folders[0], "--out", tmp_path / "m.map", "-q"]) == 0
+    assert _run(["localise", folders[1], "--map", tmp_path / "m.map", "--out", tmp_path / "loc", "-q"]) == 0
+    assert b"f005\xe9.png" in (tmp_path / "loc" / "matches.csv").read_bytes()
+    assert _run(["view", out, "-q"]) == 0

@@ -103,7 +103,9 @@ class MatchesCsv:
     manager."""
 
     def __init__(self, path: str | os.PathLike) -> None:
-        self._fh = open(path, "w", encoding="utf-8", newline="")
+        # surrogateescape: a file name that is not UTF-8 (legal on Linux) is written as its
+        # own bytes, as the file system has it, instead of failing after the whole run.
+        self._fh = open(path, "w", encoding="utf-8", errors="surrogateescape", newline="")
         self._csv = csv.writer(self._fh)
         self._csv.writerow(MATCHES_COLUMNS)
 
@@ -136,7 +138,7 @@ def write_matches_csv(path: str | os.PathLike, result: MatchResult,
 
 def read_matches_csv(path: str | os.PathLike) -> list[dict[str, str]]:
     """The rows of a ``matches.csv`` as dicts of strings (:data:`MATCHES_COLUMNS`)."""
-    with open(path, newline="", encoding="utf-8") as fh:
+    with open(path, newline="", encoding="utf-8", errors="surrogateescape") as fh:
         return list(csv.DictReader(fh))
 
 
