@@ -499,3 +499,33 @@ def test_cli_bounds_and_outputs_that_are_not_maps(small_map, capsys):
     assert main(["learn", str(t / "ref"), "--out", str(image), "--overwrite", "-q"]) == 2
     assert "not a map file" in capsys.readouterr().err and image.read_bytes() == before
     assert main(["learn", str(t / "ref"), "--out", str(t / "ref"), "--overwrite", "-q"]) == 2
+
+
+def test_fifos_for_result_files_are_refused_not_waited_on(tmp_path, capsys):
+    # Issue 23, item 13: view and MatchResult.load hung on a FIFO result.npz or summary.json.
+    import threading
+
+    from seqslam_rs import MatchResult
+
+    fifo = tmp_path / "result.npz"
+    os.mkfifo(fifo)
+    done = []
+    t = threading.Thread(target=lambda: done.append(_raises(lambda: MatchResult.load(fifo))), daemon=True)
+    t.start()
+    t.join(5)
+    assert done == ["not a seqslam_rs result file (expected a regular file)"]
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    os.mkfifo(run_dir / "summary.json")
+    t = threading.Thread(target=lambda: done.append(main(["view", str(run_dir), "-q"])), daemon=True)
+    t.start()
+    t.join(5)
+    assert done[1:] == [2] and "expected a regular file" in capsys.readouterr().err
+
+
+def _raises(call):
+    try:
+        call()
+    except ValueError as e:
+        return str(e).split(": ", 1)[1]
+    return "no error"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import struct
 import threading
 
@@ -179,3 +180,23 @@ def test_map_from_a_loaded_traverse(tmp_path):
     t = io.load_folder(tmp_path / "f", progress=False)
     m = Map.from_frames(t)
     np.testing.assert_array_equal(m.templates, Map.from_frames(frames).templates)
+
+
+def test_mmap_maps_the_file_that_was_verified(tmp_path, monkeypatch):
+    # Issue 23, item 3: the checksum was verified on one descriptor and the path mapped again
+    # by name, so a file replaced in between was used unchecked.
+    import seqslam_rs.mapfile as mapfile
+
+    a = Map.from_frames(_route(30, seed=1))
+    b = Map.from_frames(_route(30, seed=2))
+    path = a.save(tmp_path / "m.map")
+    b.save(tmp_path / "other.map")
+    check = mapfile._check_digest
+
+    def check_then_replace(*args):
+        check(*args)
+        os.replace(tmp_path / "other.map", path)  # the race: a new file under the same name
+
+    monkeypatch.setattr(mapfile, "_check_digest", check_then_replace)
+    got = Map.load(path, mmap=True)
+    np.testing.assert_array_equal(np.asarray(got.templates), a.templates)

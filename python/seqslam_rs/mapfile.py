@@ -22,7 +22,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import stat
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -32,6 +31,7 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from . import _core
+from .files import open_regular
 from .params import Params
 from .result import atomic_write
 
@@ -116,18 +116,11 @@ def read_map(path: str | os.PathLike, mmap: bool = False, verify: bool = True) -
     """
     path = Path(path)
     try:
-        # O_NONBLOCK: opening a FIFO must not wait for a writer.
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-    except FileNotFoundError:
-        raise
-    except OSError as e:
-        raise ValueError(f"{path}: cannot open the map file ({e.strerror or e})") from e
-    try:
-        with os.fdopen(fd, "rb") as f:
-            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
-                raise ValueError(f"{path}: not a map file (expected a regular file)")
+        with open_regular(path, "map file") as f:
             return _read(path, f, mmap, verify)
-    except OSError as e:  # e.g. EIO, or a directory on a platform that opens it
+    except OSError as e:  # e.g. EIO while reading
+        if isinstance(e, FileNotFoundError):
+            raise
         raise ValueError(f"{path}: cannot read the map file ({e.strerror or e})") from e
 
 
@@ -183,7 +176,9 @@ def _read(path: Path, f: BinaryIO, mmap: bool, verify: bool) -> MapContents:
             _check_digest(path, _file_chunks(f, offset), stored)
         for name, dt, shape, start, nbytes in spans:
             if name == "templates":
-                arrays[name] = np.memmap(path, dtype=dt, mode="r", offset=start, shape=shape)
+                # The descriptor that was verified, not the path again: a file put in its
+                # place after the check (learn --overwrite) must not be used unchecked.
+                arrays[name] = np.memmap(f, dtype=dt, mode="r", offset=start, shape=shape)
             else:
                 f.seek(start)
                 arrays[name] = np.frombuffer(f.read(nbytes), dt).reshape(shape)

@@ -12,6 +12,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
+from .files import open_regular
 from .params import Params
 
 __all__ = ["MatchResult"]
@@ -208,14 +209,14 @@ class MatchResult:
         newer file, or one whose arrays do not have the dtypes and shapes of a result) is
         a ``ValueError`` naming the file."""
         path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                meta = json.loads(str(z["meta"]))
-                data = {k: z[k] for k in z.files if k != "meta"}
-        except FileNotFoundError:
-            raise
-        except Exception as e:  # noqa: BLE001 - zipfile, numpy and json each raise their own
-            raise ValueError(f"{path}: not a seqslam_rs result file ({type(e).__name__}: {e})") from None
+        with open_regular(path, "seqslam_rs result file") as f:
+            try:
+                with np.load(f, allow_pickle=False) as z:
+                    meta = json.loads(str(z["meta"]))
+                    data = {k: z[k] for k in z.files if k != "meta"}
+            except Exception as e:  # noqa: BLE001 - zipfile, numpy and json each raise their own
+                raise ValueError(
+                    f"{path}: not a seqslam_rs result file ({type(e).__name__}: {e})") from None
         if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
             raise ValueError(f"{path}: not a seqslam_rs result file")
         version = meta.get("version")

@@ -44,8 +44,11 @@ def add_parser(sub: Any) -> None:
 
 
 def _summary(folder: Path) -> dict[str, Any]:
+    from ..files import open_regular
+
     try:
-        s = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+        with open_regular(folder / "summary.json", "summary.json") as fh:
+            s = json.loads(fh.read().decode("utf-8"))
     except FileNotFoundError:
         raise UsageError(f"RESULT_DIR: {folder} has no summary.json (not a {PROG} output folder)") from None
     except (OSError, ValueError) as e:
