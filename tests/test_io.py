@@ -433,3 +433,43 @@ def test_float_tiff_with_nan_or_inf_names_the_file(tmp_path):
     good = tmp_path / "good.tif"
     assert cv2.imwrite(str(good), np.full((8, 10), 7.5, np.float32))
     assert read_image(good).dtype == np.float32
+
+
+def test_a_damaged_video_frame_is_skipped_not_the_end(tmp_path):
+    # Issue 23, item 1: reading stopped at the first frame that failed to decode (a video
+    # with a damaged middle gave a traverse cut there, and exit 0).
+    import warnings
+
+    import cv2
+
+    from seqslam_rs.demo import make_demo
+    from seqslam_rs.io import iter_frames, load_video
+
+    frames = make_demo(120, seed=4).reference
+    path = tmp_path / "v.avi"
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (frames.shape[2], frames.shape[1]))
+    for f in frames:
+        w.write(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
+    w.release()
+    clean = load_video(path, progress=False)
+    data = bytearray(path.read_bytes())
+    at = len(data) * 3 // 4
+    data[at:at + 3000] = bytes(3000)  # one damaged frame (MJPG frames are ~6 kB)
+    bad = tmp_path / "bad.avi"
+    bad.write_bytes(bytes(data))
+    with pytest.warns(UserWarning, match=r"could not be decoded and were skipped"):
+        t = load_video(bad, progress=False)
+    lost = {int(name) for name, _ in t.skipped}
+    assert 1 <= len(lost) <= 3 and len(t) == 120 - len(lost)
+    assert max(lost) < 119 and len(t) > max(lost)  # frames after the damage were read
+    # Frames after the damage are the right ones (their native numbers, their pixels; a
+    # frame next to the damage may decode, damaged, without an error).
+    keep = [i for i in range(120) if i not in lost]
+    assert t.names == keep
+    after = [j for j, i in enumerate(keep) if i > max(lost) + 1]
+    np.testing.assert_array_equal(t.frames[after], clean.frames[np.asarray(keep)[after]])
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        streamed = list(iter_frames(bad))
+    assert [int(n) for n, _, _ in streamed] == keep
+    assert any("could not be decoded" in str(x.message) for x in seen)

@@ -14,7 +14,16 @@ from tqdm.auto import tqdm  # type: ignore[import-untyped]
 from ..camera import Preprocess
 from .images import IMAGE_EXTENSIONS, _exts_text, list_images, load_folder, read_image
 from .traverse import _GLOB_CHARS, PathLike, Traverse, _check_every, _check_preprocess
-from .video import VIDEO_EXTENSIONS, _apply_chain, _bgr_to_rgb, _check_effects, _reset_effects, load_video
+from .video import (
+    VIDEO_EXTENSIONS,
+    _apply_chain,
+    _bgr_to_rgb,
+    _check_effects,
+    _reset_effects,
+    load_video,
+    read_frames,
+    warn_skipped,
+)
 
 
 def _load_array(
@@ -161,23 +170,22 @@ def iter_frames(
         if not cap.isOpened():
             raise ValueError(f"cannot open video file {p}")
         native = cap.get(cv2.CAP_PROP_FPS) or 0.0
+        bad: list[int] = []
+        served = 0
         try:
-            i = k = 0
-            while stop is None or k < stop:
-                kept = i % every == 0
-                if kept and k >= start:
-                    ok, frame = cap.read()
-                else:
-                    ok, frame = cap.grab(), None
-                if not ok:
+            def want(i: int) -> bool:  # frame i is kept frame i // every when i % every == 0
+                return i % every == 0 and i // every >= start
+
+            for i, frame in read_frames(cap, want, bad):
+                if i % every == 0 and stop is not None and i // every >= stop:
                     break
                 if frame is not None:
                     t = i / native if native > 0 else None
+                    served += 1
                     yield str(i), t, pre(_bgr_to_rgb(frame))
-                k += kept
-                i += 1
         finally:
             cap.release()
+        warn_skipped(p, bad, served)
         return
     paths, names, _ = list_images(source)
     for path, name in list(zip(paths, names))[::every][start:stop]:

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Iterator, Sequence
+import warnings
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
 import cv2
@@ -85,6 +86,52 @@ def _select_nearest(items: Iterable[tuple], fps: float) -> Iterator[tuple]:
                 yield item
             m += 1
         prev, prev_emitted = item, cur_emitted
+
+
+def frame_count(cap: Any) -> int | None:
+    """The container's frame count (``CAP_PROP_FRAME_COUNT``), or None when it gives none."""
+    count = cap.get(cv2.CAP_PROP_FRAME_COUNT)
+    return int(count) if count and math.isfinite(count) and 0 < count < 2**40 else None
+
+
+def read_frames(
+    cap: Any, want: Callable[[int], bool], skipped: list[int]
+) -> Iterator[tuple[int, np.ndarray | None]]:
+    """``(native frame number, BGR frame or None)`` for every frame of an open capture,
+    decoded where ``want(i)`` (only grabbed otherwise).
+
+    A frame that fails to decode before the container's frame count is not the end: it is
+    appended to ``skipped`` and reading goes on after it (a seek to the next frame), so that
+    one damaged frame does not silently cut the traverse; when the capture cannot seek past
+    it, the frames up to the count are all recorded as skipped. Without a frame count the
+    first failure ends the stream.
+    """
+    total = frame_count(cap)
+    i = 0
+    while total is None or i < total:
+        if want(i):
+            ok, frame = cap.read()
+            ok = bool(ok) and frame is not None
+        else:
+            ok, frame = bool(cap.grab()), None
+        if ok:
+            yield i, frame
+        elif total is None:
+            return
+        elif not cap.set(cv2.CAP_PROP_POS_FRAMES, i + 1):
+            skipped.extend(range(i, total))  # cannot go on: the rest is missing, and said so
+            return
+        else:
+            skipped.append(i)
+        i += 1
+
+
+def warn_skipped(path: str, skipped: list[int], decoded: int) -> None:
+    """Warns that frames of the video ``path`` could not be decoded (none: no warning)."""
+    if skipped:
+        shown = ", ".join(str(i) for i in skipped[:10]) + (" ..." if len(skipped) > 10 else "")
+        warnings.warn(f"video {path}: {len(skipped)} frame(s) could not be decoded and were "
+                      f"skipped (frames {shown}); {decoded} decoded", stacklevel=3)
 
 
 def _bgr_to_rgb(frame: np.ndarray) -> np.ndarray:
@@ -187,31 +234,20 @@ def load_video(
                 f"fps={fps} exceeds the native frame rate {native:g} of video {p}; frames "
                 "cannot be duplicated"
             )
-        count = cap.get(cv2.CAP_PROP_FRAME_COUNT)
-        total = int(count) if count and math.isfinite(count) and count > 0 else None
         bar = tqdm(
-            total=total,
+            total=frame_count(cap),
             desc=f"decoding {os.path.basename(p)}",
             unit="frame",
             disable=not progress,
             leave=False,
         )
         decoded = 0
-
+        bad: list[int] = []
         retrieve_all = bool(effects) or fps is not None
 
         def decode() -> Iterator[tuple]:
             nonlocal decoded
-            i = 0
-            while True:
-                if retrieve_all or i % every == 0:
-                    ok, frame = cap.read()
-                    if ok and frame is None:
-                        ok = False
-                else:
-                    ok, frame = cap.grab(), None
-                if not ok:
-                    return
+            for i, frame in read_frames(cap, lambda i: retrieve_all or i % every == 0, bad):
                 if native_ok:
                     t = i / native
                 else:
@@ -219,7 +255,6 @@ def load_video(
                 decoded += 1
                 bar.update(1)
                 yield i, t, frame
-                i += 1
 
         items: Iterator[tuple] = decode()
         if effects:
@@ -256,6 +291,7 @@ def load_video(
             bar.close()
     if decoded == 0:
         raise ValueError(f"no frame could be decoded from video file {p}")
+    warn_skipped(p, bad, decoded)
     if not frames:
         raise ValueError(
             f"the effects produced no frame from the {decoded} frames of video file {p} "
@@ -266,5 +302,5 @@ def load_video(
         timestamps=np.asarray(times, dtype=np.float64),
         names=names,
         source=p,
-        skipped=[],
+        skipped=[(str(i), "could not be decoded") for i in bad],
     )
