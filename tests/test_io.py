@@ -473,3 +473,26 @@ def test_a_damaged_video_frame_is_skipped_not_the_end(tmp_path):
         streamed = list(iter_frames(bad))
     assert [int(n) for n, _, _ in streamed] == keep
     assert any("could not be decoded" in str(x.message) for x in seen)
+
+
+def test_double_star_does_not_follow_directory_links(tmp_path, monkeypatch):
+    # Issue 23, item 2: one `ln -s . q/a` listed each image 41 times; two never finished.
+    import glob
+
+    import cv2
+
+    from seqslam_rs.io import list_images
+
+    q = tmp_path / "q"
+    (q / "sub" / "deeper").mkdir(parents=True)
+    for name in ("a1.png", "sub/b2.png", "sub/deeper/c3.jpg", ".hidden.png", "sub/notes.txt"):
+        cv2.imwrite(str(q / name), np.zeros((4, 4), np.uint8)) if name.endswith(("png", "jpg")) \
+            else (q / name).write_text("x")
+    want = sorted(m for m in glob.glob(str(q / "**" / "*.*g"), recursive=True))
+    (q / "loop").symlink_to(".")
+    (q / "sub" / "up").symlink_to("..")
+    got = list_images(str(q / "**" / "*.*g"))[0]
+    assert sorted(got) == want and len(got) == 3
+    assert list_images(str(q / "**" / "deeper" / "*.jpg"))[0] == [str(q / "sub" / "deeper" / "c3.jpg")]
+    monkeypatch.chdir(q)
+    assert sorted(list_images("**/*.png")[0]) == ["a1.png", os.path.join("sub", "b2.png")]

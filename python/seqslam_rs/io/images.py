@@ -99,9 +99,8 @@ def list_images(source: PathLike | Sequence[PathLike]) -> tuple[list[str], list[
     if os.path.isfile(s):
         return [s], [s], s
     if _GLOB_CHARS.search(s):
-        matches = [
-            m for m in _glob.glob(s, recursive=True) if os.path.isfile(m) and _is_image_name(m)
-        ]
+        found = _walk_glob(s) if "**" in s else _glob.glob(s)
+        matches = [m for m in found if os.path.isfile(m) and _is_image_name(m)]
         if not matches:
             raise ValueError(
                 f"no images match the pattern {s} (looked for extensions {_exts_text()}, any case)"
@@ -109,6 +108,50 @@ def list_images(source: PathLike | Sequence[PathLike]) -> tuple[list[str], list[
         matches.sort(key=natural_sort_key)
         return matches, list(matches), s
     raise FileNotFoundError(f"image folder not found: {s}")
+
+
+#: Most directory entries a ``**`` pattern may visit (a bound on the walk).
+MAX_GLOB_ENTRIES = 10_000_000
+
+
+def _walk_glob(pattern: str) -> list[str]:
+    """The paths matching ``pattern`` with ``**`` (any number of directories): a walk that
+    never follows a link to a directory, so a link to a parent cannot list a file again and
+    again or never finish, bounded by :data:`MAX_GLOB_ENTRIES`. Components match as
+    ``glob`` matches them (``fnmatch``, names starting with ``.`` only by a pattern that
+    starts with ``.``)."""
+    import fnmatch
+
+    parts = pattern.split(os.sep)
+    fixed = 0
+    while fixed < len(parts) and not _GLOB_CHARS.search(parts[fixed]):
+        fixed += 1
+    base = os.sep.join(parts[:fixed]) or ("." if not pattern.startswith(os.sep) else os.sep)
+    rest = parts[fixed:]
+
+    def match(names: list[str], pats: list[str]) -> bool:
+        if not pats:
+            return not names
+        if pats[0] == "**":
+            return any(match(names[k:], pats[1:]) for k in range(len(names) + 1)
+                       if not any(n.startswith(".") for n in names[:k]))
+        if not names or (names[0].startswith(".") and not pats[0].startswith(".")):
+            return False
+        return fnmatch.fnmatchcase(names[0], pats[0]) and match(names[1:], pats[1:])
+
+    out, seen = [], 0
+    for root, dirs, files in os.walk(base, followlinks=False):
+        seen += len(dirs) + len(files)
+        if seen > MAX_GLOB_ENTRIES:
+            raise ValueError(f"the pattern {pattern} visits more than {MAX_GLOB_ENTRIES} entries")
+        rel = os.path.relpath(root, base)
+        prefix = [] if rel == "." else rel.split(os.sep)
+        for f in files:
+            if match(prefix + [f], rest):
+                path = os.path.join(root, f)
+                # As glob names them: "sub/a.png" for "**/*.png", not "./sub/a.png".
+                out.append(path if base != "." or pattern.startswith(".") else os.path.normpath(path))
+    return out
 
 
 def read_image(path: PathLike, max_pixels: int | None = MAX_IMAGE_PIXELS) -> np.ndarray:
