@@ -496,3 +496,20 @@ def test_double_star_does_not_follow_directory_links(tmp_path, monkeypatch):
     assert list_images(str(q / "**" / "deeper" / "*.jpg"))[0] == [str(q / "sub" / "deeper" / "c3.jpg")]
     monkeypatch.chdir(q)
     assert sorted(list_images("**/*.png")[0]) == ["a1.png", os.path.join("sub", "b2.png")]
+
+
+def test_files_whose_size_the_header_does_not_give_are_not_decoded_unbounded(tmp_path):
+    # Issue 23, item 10: a WebP or PGM named .png was decoded past MAX_IMAGE_PIXELS.
+    import cv2
+
+    from seqslam_rs.io import read_image
+
+    img = np.full((40, 30), 9, np.uint8)
+    for ext in (".webp", ".pgm"):
+        ok, buf = cv2.imencode(ext, img, [cv2.IMWRITE_WEBP_QUALITY, 101] if ext == ".webp" else [])
+        assert ok  # (WebP quality 101: lossless)
+        fake = tmp_path / f"x{ext}.png"
+        fake.write_bytes(buf.tobytes())
+        with pytest.raises(ValueError, match=r"x.*\.png: its size cannot be read from its header"):
+            read_image(fake)
+        np.testing.assert_array_equal(read_image(fake, max_pixels=None), img)

@@ -161,7 +161,9 @@ def read_image(path: PathLike, max_pixels: int | None = MAX_IMAGE_PIXELS) -> np.
     paths with non-ASCII characters work on every platform) using
     ``cv2.IMREAD_UNCHANGED``; the EXIF orientation of JPEGs is therefore not applied.
     ``max_pixels`` (default :data:`MAX_IMAGE_PIXELS`; ``None`` = no limit) refuses larger
-    images from their header (PNG, JPEG, BMP, TIFF), before anything is decoded.
+    images from their header (PNG, JPEG, BMP, TIFF), before anything is decoded; a file
+    whose header gives no size (another format, whatever its name) is refused too unless
+    ``max_pixels`` is ``None``.
 
     Returns:
         numpy.ndarray:
@@ -208,7 +210,14 @@ def _pixels(buf: np.ndarray, p: str, max_pixels: int | None) -> int | None:
 
 
 def _decode(buf: np.ndarray, p: str, max_pixels: int | None) -> np.ndarray:
-    _pixels(buf, p, max_pixels)
+    if _pixels(buf, p, max_pixels) is None and max_pixels is not None:
+        # A format whose size the header parser does not know (WebP or PGM named .png, a
+        # BigTIFF) would be decoded without the limit: refused, as OpenCV has no per-call one.
+        raise ValueError(
+            f"cannot decode image file {p}: its size cannot be read from its header (not a PNG, "
+            "JPEG, BMP or TIFF, or a damaged header), so max_pixels cannot be checked; "
+            "max_pixels=None decodes it without that check"
+        )
     img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
     if img is None or img.size == 0:
         raise ValueError(f"cannot decode image file {p} (corrupt or not a supported image)")
