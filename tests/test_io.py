@@ -512,4 +512,5 @@ def test_files_whose_size_the_header_does_not_give_are_not_decoded_unbounded(tmp
         fake.write_bytes(buf.tobytes())
         with pytest.raises(ValueError, match=r"x.*\.png: its size cannot be read from its header"):
             read_image(fake)
-        np.testing.assert_array_equal(read_image(fake, max_pixels=None), img)
+        got = read_image(fake, max_pixels=None)  # WebP decodes as RGB
+        np.testing.assert_array_equal(got if got.ndim == 2 else got[..., 0], img)
