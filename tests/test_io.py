@@ -514,3 +514,30 @@ def test_files_whose_size_the_header_does_not_give_are_not_decoded_unbounded(tmp
             read_image(fake)
         got = read_image(fake, max_pixels=None)  # WebP decodes as RGB
         np.testing.assert_array_equal(got if got.ndim == 2 else got[..., 0], img)
+
+
+def test_a_huge_file_behind_a_small_header_is_not_read(tmp_path):
+    # Issue 23, item 11: a 3 GiB sparse .png was read whole (3.1 GB, 33 s), then a raw
+    # cv2.error naming no file.
+    import time
+
+    import cv2
+
+    from seqslam_rs.io import load_folder, read_image
+
+    ok, buf = cv2.imencode(".png", np.zeros((10, 10), np.uint8))
+    path = tmp_path / "big.png"
+    with open(path, "wb") as fh:
+        fh.write(buf.tobytes())
+        fh.truncate(3 << 30)  # sparse: no disk used
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match=r"big.png is 3221225472 bytes, more than an image of 100 pixels"):
+        read_image(path)
+    with pytest.raises(ValueError, match="big.png"):
+        load_folder(tmp_path, progress=False)
+    assert time.perf_counter() - t0 < 2
+    # A damaged body behind a good header: a ValueError naming the file, not a cv2.error.
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(buf.tobytes()[:40] + bytes(200))
+    with pytest.raises(ValueError, match="bad.png"):
+        read_image(bad)

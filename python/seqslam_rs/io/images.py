@@ -178,20 +178,49 @@ def read_image(path: PathLike, max_pixels: int | None = MAX_IMAGE_PIXELS) -> np.
             The file is empty, corrupt, not a supported image, larger than ``max_pixels``
             or a float image with NaN or inf pixels (message names the file).
     """
-    return _decode(_read_bytes(path), os.fspath(path), max_pixels)
+    buf, _ = _read_checked(path, max_pixels)
+    return _decode(buf, os.fspath(path))
 
 
-def _read_bytes(path: PathLike) -> np.ndarray:
+#: Bytes read first, for the header (the whole file when it is smaller).
+_HEAD_BYTES = 1 << 22
+#: Most file bytes per pixel of an image (uncompressed float64 RGBA is 32).
+_MAX_BYTES_PER_PIXEL = 32
+
+
+def _read_checked(path: PathLike, max_pixels: int | None) -> tuple[np.ndarray, int | None]:
+    """The bytes of an image file and its pixel count (``None`` if its header gives none),
+    read only after the header was checked: the size against ``max_pixels`` (an unknown
+    size is refused unless ``max_pixels`` is None), and the file's length against the most
+    an image of that size can take (a huge file behind a small header is not read)."""
     p = os.fspath(path)
     if not os.path.isfile(p):
         raise FileNotFoundError(f"image file not found: {p}")
     try:
-        buf = np.fromfile(p, dtype=np.uint8)
+        with open(p, "rb") as f:
+            head = f.read(_HEAD_BYTES)
+            length = os.fstat(f.fileno()).st_size
+            if not head:
+                raise ValueError(f"image file is empty: {p}")
+            n = _pixels(np.frombuffer(head, np.uint8), p, max_pixels)
+            if n is None and max_pixels is not None:
+                # A format whose size the header parser does not know (WebP or PGM named
+                # .png, a BigTIFF) would be decoded without the limit: OpenCV has no
+                # per-call one.
+                raise ValueError(
+                    f"cannot decode image file {p}: its size cannot be read from its header (not "
+                    "a PNG, JPEG, BMP or TIFF, or a damaged header), so max_pixels cannot be "
+                    "checked; max_pixels=None decodes it without that check"
+                )
+            if n is not None and length > _MAX_BYTES_PER_PIXEL * n + _HEAD_BYTES:
+                raise ValueError(
+                    f"image file {p} is {length} bytes, more than an image of {n} pixels can "
+                    "take (damaged, or not an image)"
+                )
+            rest = f.read() if length > len(head) else b""
     except OSError as e:
         raise ValueError(f"cannot read image file {p}: {e}") from e
-    if buf.size == 0:
-        raise ValueError(f"image file is empty: {p}")
-    return buf
+    return np.frombuffer(head + rest if rest else head, np.uint8), n
 
 
 def _pixels(buf: np.ndarray, p: str, max_pixels: int | None) -> int | None:
@@ -209,16 +238,12 @@ def _pixels(buf: np.ndarray, p: str, max_pixels: int | None) -> int | None:
     return n
 
 
-def _decode(buf: np.ndarray, p: str, max_pixels: int | None) -> np.ndarray:
-    if _pixels(buf, p, max_pixels) is None and max_pixels is not None:
-        # A format whose size the header parser does not know (WebP or PGM named .png, a
-        # BigTIFF) would be decoded without the limit: refused, as OpenCV has no per-call one.
-        raise ValueError(
-            f"cannot decode image file {p}: its size cannot be read from its header (not a PNG, "
-            "JPEG, BMP or TIFF, or a damaged header), so max_pixels cannot be checked; "
-            "max_pixels=None decodes it without that check"
-        )
-    img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+def _decode(buf: np.ndarray, p: str) -> np.ndarray:
+    """Decodes checked bytes (:func:`_read_checked`); every decoder error names the file."""
+    try:
+        img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    except cv2.error as e:
+        raise ValueError(f"cannot decode image file {p} ({str(e).strip().splitlines()[-1]:.200})") from None
     if img is None or img.size == 0:
         raise ValueError(f"cannot decode image file {p} (corrupt or not a supported image)")
     if img.ndim == 3:
@@ -260,15 +285,15 @@ class _PixelBudget:
 def _decode_one(path: str, preprocess: Preprocess, max_pixels: int | None, budget: _PixelBudget):
     """Worker: (True, small uint8 frame, original (H, W)) or (False, reason, None)."""
     try:
-        buf = _read_bytes(path)
-        # Unknown sizes count as a full budget's worth: they decode alone.
-        n = _pixels(buf, path, max_pixels) or budget.limit
+        buf, known = _read_checked(path, max_pixels)
+        # Unknown sizes (max_pixels=None) count as a full budget's worth: they decode alone.
+        n = known or budget.limit
     except (ValueError, OSError) as e:
         return False, str(e), None
     budget.acquire(n)
     try:
         try:
-            img = _decode(buf, path, None)
+            img = _decode(buf, path)
         except (ValueError, OSError) as e:
             return False, str(e), None
         shape = img.shape[:2]
