@@ -529,3 +529,33 @@ def _raises(call):
     except ValueError as e:
         return str(e).split(": ", 1)[1]
     return "no error"
+
+
+def test_result_members_are_checked_from_their_headers_before_decompressing(tmp_path):
+    # Issue 23, item 12: a 2 MB result.npz took 2.1 GB before it was rejected.
+    import io
+    import zipfile
+
+    from seqslam_rs import MatchResult
+
+    rng = np.random.default_rng(0)
+    ref = rng.integers(0, 256, (40, 16, 32), dtype=np.uint8)
+    r = match(ref, ref, ds=4)
+    good = r.save(tmp_path / "r.npz")
+    assert MatchResult.load(good) == r
+
+    def with_member(name, shape, dtype="<f4"):
+        out = tmp_path / f"{name}.npz"
+        with zipfile.ZipFile(good) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
+            for item in src.infolist():
+                dst.writestr(item, src.read(item.filename))
+            header = io.BytesIO()
+            np.lib.format.write_array_header_1_0(
+                header, {"descr": dtype, "fortran_order": False, "shape": shape})
+            dst.writestr(f"{name}.npy", header.getvalue())  # a header, and no data
+        return out
+
+    with pytest.raises(ValueError, match=r"corrupted result file \(difference: float32 \(40, 1000000000\)\)"):
+        MatchResult.load(with_member("difference", (40, 10**9)))
+    with pytest.raises(ValueError, match=r"arrays \[.*'junk'"):
+        MatchResult.load(with_member("junk", (10**9,)))

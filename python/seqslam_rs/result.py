@@ -13,6 +13,7 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from .files import open_regular
+from .memory import available_memory, format_size
 from .params import Params
 
 __all__ = ["MatchResult"]
@@ -212,8 +213,22 @@ class MatchResult:
         with open_regular(path, "seqslam_rs result file") as f:
             try:
                 with np.load(f, allow_pickle=False) as z:
+                    # Every member's shape and dtype from its .npy header before anything is
+                    # decompressed: a small file must not expand into gigabytes first.
+                    heads = {k: _member_header(z, k) for k in z.files}
+                    if "meta" not in heads or int(np.prod(heads["meta"][0])) > 1 or \
+                            heads["meta"][1].itemsize > _MAX_META:
+                        raise ValueError("meta: expected one string of at most 1 MiB")
                     meta = json.loads(str(z["meta"]))
+                    n_ref = meta.get("n_reference") if isinstance(meta, dict) else None
+                    if type(n_ref) is not int or n_ref < 1:
+                        raise ValueError("n_reference")
+                    _check_arrays(path, {k: v for k, v in heads.items() if k != "meta"}, n_ref)
                     data = {k: z[k] for k in z.files if k != "meta"}
+            except ValueError as e:
+                if str(e).startswith(str(path)):
+                    raise
+                raise ValueError(f"{path}: not a seqslam_rs result file or a corrupted one ({e})") from None
             except Exception as e:  # noqa: BLE001 - zipfile, numpy and json each raise their own
                 raise ValueError(
                     f"{path}: not a seqslam_rs result file ({type(e).__name__}: {e})") from None
@@ -251,20 +266,39 @@ _PER_QUERY = {"reference_index": "<i8", "velocity": "<f4", "score": "<f4", "rati
               "matched": "|b1"}
 
 
-def _check_arrays(path: Path, data: dict[str, np.ndarray], n_ref: int) -> None:
-    """ValueError naming ``path`` unless ``data`` holds exactly the arrays of a result."""
+#: Largest ``meta`` member of a result file, bytes.
+_MAX_META = 1 << 20
+
+
+def _member_header(z: Any, name: str) -> tuple[tuple[int, ...], np.dtype]:
+    """``(shape, dtype)`` of the member ``name`` of an open npz, from its .npy header only."""
+    with z.zip.open(name + ".npy") as m:
+        version = np.lib.format.read_magic(m)
+        read = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+            np.lib.format.read_array_header_2_0
+        shape, _, dtype = read(m)
+    return tuple(int(x) for x in shape), np.dtype(dtype)
+
+
+def _check_arrays(path: Path, arrays: dict[str, Any], n_ref: int) -> None:
+    """ValueError naming ``path`` unless ``arrays`` (arrays, or ``(shape, dtype)`` from the
+    members' headers) are exactly the arrays of a result, and fit in the available memory."""
+    heads = {k: (tuple(a.shape), a.dtype) if isinstance(a, np.ndarray) else a for k, a in arrays.items()}
     allowed = set(_PER_QUERY) | {"difference", "normalised"}
-    if not set(_PER_QUERY) <= set(data) <= allowed:
-        raise ValueError(f"{path}: corrupted result file (arrays {sorted(data)})")
-    m = data["reference_index"].shape[0] if data["reference_index"].ndim == 1 else -1
+    if not set(_PER_QUERY) <= set(heads) <= allowed:
+        raise ValueError(f"{path}: corrupted result file (arrays {sorted(heads)})")
+    shape0 = heads["reference_index"][0]
+    m = shape0[0] if len(shape0) == 1 else -1
     for k, dtype in _PER_QUERY.items():
-        a = data[k]
-        if a.ndim != 1 or a.shape[0] != m or a.dtype != np.dtype(dtype):
-            raise ValueError(f"{path}: corrupted result file ({k}: {a.dtype} {a.shape})")
-    idx = data["reference_index"]
-    if idx.size and (idx.min() < -1 or idx.max() >= n_ref):
-        raise ValueError(f"{path}: corrupted result file (reference_index outside -1 .. {n_ref - 1})")
+        shape, dt = heads[k]
+        if shape != (m,) or dt != np.dtype(dtype):
+            raise ValueError(f"{path}: corrupted result file ({k}: {dt} {shape})")
     for k in ("difference", "normalised"):
-        a = data.get(k)
-        if a is not None and (a.shape != (n_ref, m) or a.dtype != np.float32):
-            raise ValueError(f"{path}: corrupted result file ({k}: {a.dtype} {a.shape})")
+        if k in heads and heads[k] != ((n_ref, m), np.dtype(np.float32)):
+            raise ValueError(f"{path}: corrupted result file ({k}: {heads[k][1]} {heads[k][0]})")
+    need = sum(int(np.prod(shape, dtype=object)) * dt.itemsize for shape, dt in heads.values())
+    if need > available_memory():
+        raise ValueError(f"{path}: its arrays need {format_size(need)}, more than the available memory")
+    idx = arrays["reference_index"]
+    if isinstance(idx, np.ndarray) and idx.size and (idx.min() < -1 or idx.max() >= n_ref):
+        raise ValueError(f"{path}: corrupted result file (reference_index outside -1 .. {n_ref - 1})")
