@@ -559,3 +559,33 @@ def test_result_members_are_checked_from_their_headers_before_decompressing(tmp_
         MatchResult.load(with_member("difference", (40, 10**9)))
     with pytest.raises(ValueError, match=r"arrays \[.*'junk'"):
         MatchResult.load(with_member("junk", (10**9,)))
+
+
+def test_ctrl_c_does_not_wait_for_image_decodes_in_flight(tmp_path):
+    # Issue 23, item 15: load_folder waited for the decodes in flight (14.9 s on a
+    # 132-megapixel PNG) before the KeyboardInterrupt reached the caller.
+    import cv2
+
+    for i in range(4):
+        cv2.imwrite(str(tmp_path / f"f{i}.png"), np.zeros((8, 8), np.uint8))
+    proc = _child(f"""
+        import os, signal, threading, time
+        import seqslam_rs.io.images as images
+        from seqslam_rs.io import load_folder
+        slow = images._decode
+        images._decode = lambda buf, p: (time.sleep(5), slow(buf, p))[1]  # a decode of 5 s
+        sent = []
+        def fire():
+            time.sleep(0.5)
+            sent.append(time.perf_counter())
+            os.kill(os.getpid(), signal.SIGINT)
+        threading.Thread(target=fire, daemon=True).start()
+        try:
+            load_folder({str(tmp_path)!r}, progress=False, n_workers=2)
+            print("finished")
+        except KeyboardInterrupt:
+            print(f"{{time.perf_counter() - sent[0]:.3f}}")
+        os._exit(0)  # the sleeping decode threads are not waited for either
+    """, timeout=60)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert float(proc.stdout.strip()) < 0.5, proc.stdout

@@ -396,6 +396,7 @@ def load_folder(
     executor = ThreadPoolExecutor(max_workers=n_workers)
     budget = _PixelBudget(MAX_IMAGE_PIXELS)
     pending: deque = deque()
+    completed = False
     try:
         next_index = 0
 
@@ -436,10 +437,13 @@ def load_folder(
             frames[k] = value
             kept_names.append(name)
             k += 1
+        completed = True
     finally:
         for f in pending:
             f.cancel()
-        executor.shutdown(wait=True)
+        # After Ctrl-C or an error, return at once: a decode in flight cannot be interrupted;
+        # it finishes in its thread and its result is dropped.
+        executor.shutdown(wait=completed, cancel_futures=True)
         bar.close()
     if k == 0:
         raise ValueError(f"none of the {n} image files in {desc} could be read")
