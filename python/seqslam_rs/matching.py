@@ -197,7 +197,9 @@ def match_matrix(
     Args:
         matrix: finite float32/float64 ``[N, M]``, rows = reference, columns = query,
             lower = more similar (e.g. cosine distances of learned descriptors). Any memory
-            order (a ``numpy.memmap`` too: it is read block by block, never copied whole).
+            order (a ``numpy.memmap`` too: it is read block by block, never copied whole;
+            the file must stay unchanged during the call, since truncating a mapped file
+            kills the process with SIGBUS).
         preset, params, keep_matrices, max_memory, progress, overrides: as in :func:`match`
             (the patch and SAD fields are unused here).
     """
