@@ -589,3 +589,65 @@ def test_ctrl_c_does_not_wait_for_image_decodes_in_flight(tmp_path):
     """, timeout=60)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert float(proc.stdout.strip()) < 0.5, proc.stdout
+
+
+@pytest.mark.parametrize("after", [0, 1])
+@pytest.mark.parametrize("when", ["before", "after"])
+def test_an_interrupted_overwrite_never_loses_the_output(tmp_path, monkeypatch, after, when):
+    # Issue 23, item 6: SIGTERM while --overwrite committed could leave --out missing, the
+    # previous run only in a hidden .out.old-*. The signal's KeyboardInterrupt is raised
+    # before or just after rename number `after` (0: out moved aside, 1: the new one in).
+    from seqslam_rs import result
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "old.txt").write_text("previous run")
+    tmp = result.fresh_dir(tmp_path, ".out.tmp-")
+    (tmp / "new.txt").write_text("this run")
+    real, calls = os.rename, []
+
+    def rename(a, b):
+        calls.append((a, b))
+        if len(calls) - 1 == after and when == "before":
+            raise KeyboardInterrupt
+        real(a, b)
+        if len(calls) - 1 == after and when == "after":
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(result.os, "rename", rename)
+    with pytest.raises(KeyboardInterrupt):
+        result.replace_dir(tmp, out)
+    monkeypatch.setattr(result.os, "rename", real)
+    assert out.is_dir()
+    assert {p.name for p in out.iterdir()} in ({"old.txt"}, {"new.txt"})
+
+
+def test_stale_folders_of_dead_runs_are_cleaned_and_a_moved_output_restored(tmp_path):
+    from seqslam_rs import result
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    out = tmp_path / "out"
+    old = tmp_path / f".out.old-{dead}-abcd1234"
+    old.mkdir()
+    (old / "summary.json").write_text("{}")
+    (tmp_path / f".out.tmp-{dead}-0123abcd").mkdir()
+    (tmp_path / f".out.tmp-{os.getpid()}-0123abce").mkdir()  # ours: kept
+    result.clean_stale(out)
+    assert (out / "summary.json").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f".out.tmp-{os.getpid()}-0123abce", "out"]
+
+
+def test_two_learn_runs_cannot_both_write_one_map(tmp_path):
+    # Issue 23, item 7: without --overwrite, a map written meanwhile was silently replaced.
+    from seqslam_rs import Map
+
+    frames = np.random.default_rng(0).integers(0, 256, (30, 16, 32), dtype=np.uint8)
+    a, b = Map.from_frames(frames[:20]), Map.from_frames(frames[15:])
+    a.save(tmp_path / "m.map", overwrite=False)
+    with pytest.raises(FileExistsError):
+        b.save(tmp_path / "m.map", overwrite=False)
+    assert len(Map.load(tmp_path / "m.map")) == 20
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp-")]
+    b.save(tmp_path / "m.map")  # overwrite=True (the default) replaces it
+    assert len(Map.load(tmp_path / "m.map")) == 15

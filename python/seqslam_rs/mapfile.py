@@ -68,8 +68,9 @@ def _pad(n: int) -> int:
     return -n % _ALIGN
 
 
-def write_map(path: str | os.PathLike, m: MapContents) -> Path:
-    """Writes ``m`` to ``path`` atomically (a temporary file beside it, then renamed)."""
+def write_map(path: str | os.PathLike, m: MapContents, overwrite: bool = True) -> Path:
+    """Writes ``m`` to ``path`` atomically (a temporary file beside it, then renamed; with
+    ``overwrite=False`` linked, failing with ``FileExistsError`` if ``path`` exists)."""
     blocks = [np.ascontiguousarray(m.templates)]
     if m.timestamps is not None:
         blocks.append(np.ascontiguousarray(m.timestamps, np.float64))
@@ -104,7 +105,7 @@ def write_map(path: str | os.PathLike, m: MapContents) -> Path:
             put(b"\0" * _pad(len(raw)))
         f.write(digest.digest())
 
-    return atomic_write(path, write)
+    return atomic_write(path, write, overwrite)
 
 
 def read_map(path: str | os.PathLike, mmap: bool = False, verify: bool = True) -> MapContents:

@@ -177,11 +177,13 @@ class Map:
                    None if timestamps is None else np.asarray(timestamps, np.float64),
                    None if positions is None else np.asarray(positions, np.float64))
 
-    def save(self, path: str | os.PathLike) -> Path:
+    def save(self, path: str | os.PathLike, overwrite: bool = True) -> Path:
         """Writes the map atomically (temporary file renamed) in the format of
-        :mod:`seqslam_rs.mapfile`: a header, the arrays and a SHA-256 of every byte."""
+        :mod:`seqslam_rs.mapfile`: a header, the arrays and a SHA-256 of every byte.
+        ``overwrite=False``: ``FileExistsError`` if ``path`` exists when the file is
+        committed (checked atomically, so two writers cannot both succeed)."""
         return write_map(path, MapContents(self.templates, self.params, self.frame_shape,
-                                           self.timestamps, self.positions))
+                                           self.timestamps, self.positions), overwrite)
 
     @classmethod
     def load(cls, path: str | os.PathLike, mmap: bool = False, verify: bool = True) -> Map:

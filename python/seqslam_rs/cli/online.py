@@ -15,7 +15,7 @@ from ..camera import Preprocess
 from ..errors import UsageError
 from ..formatting import fraction, write_json
 from ..online import FULL_EVERY, TRACK_MARGIN, Localizer, Map, check_online, stream_result
-from ..result import fresh_dir
+from ..result import clean_stale, fresh_dir
 from .common import (
     PROG,
     _check_gt_args,
@@ -177,7 +177,11 @@ def _learn(args: argparse.Namespace) -> int:
     timestamps = None if np.isnan(stamps).all() else np.asarray(stamps)
     m = Map.from_frames(np.stack(frames), params, timestamps=timestamps)
     out.parent.mkdir(parents=True, exist_ok=True)
-    m.save(out)
+    try:
+        m.save(out, overwrite=args.overwrite)
+    except FileExistsError:  # another run wrote it meanwhile: not replaced
+        raise UsageError(f"map file {out} appeared while learning; not replaced "
+                         "(pass --overwrite to replace it)") from None
     _mark_completed(out)
     if not args.quiet:
         print(f"learned {len(m)} templates of {m.frame_shape[1]}x{m.frame_shape[0]} from "
@@ -253,6 +257,7 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
                     full_every=every)
     searches = {"full": 0, "tracked": 0}
     out.parent.mkdir(parents=True, exist_ok=True)
+    clean_stale(out)
     tmp = fresh_dir(out.parent, f".{out.name}.tmp-")
     t0 = time.perf_counter()
     n = matched = 0

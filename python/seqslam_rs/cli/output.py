@@ -21,7 +21,7 @@ from ..errors import UsageError
 from ..evaluate import correct_matches, localisation_error, resolve_tolerance
 from ..formatting import write_json
 from ..params import Params, resolve_simd, resolve_threads
-from ..result import MatchResult, fresh_dir, replace_dir
+from ..result import MatchResult, clean_stale, fresh_dir, replace_dir
 from .common import PROG, _mark_completed
 
 SUMMARY_FORMAT = "seqslam_rs.summary"
@@ -222,6 +222,7 @@ def write_output(
     t0 = time.perf_counter()
     parent = out.parent
     parent.mkdir(parents=True, exist_ok=True)
+    clean_stale(out)
     tmp = fresh_dir(parent, f".{out.name}.tmp-")
     try:
         files = ["matches.csv", "result.npz"]

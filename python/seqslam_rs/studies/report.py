@@ -204,13 +204,14 @@ class _Report:
     def write(self, results: dict[str, Any]) -> dict[str, Any]:
         """Writes everything (report.md, results.json, tables, figures, pages) and
         commits the folder; returns ``results`` with the file list."""
-        from ..result import fresh_dir, replace_dir
+        from ..result import clean_stale, fresh_dir, replace_dir
         from ..viewer import write_html
 
         results["files"] = {"report": "report.md", "tables": self.tables, "figures": self.figures,
                             "pages": self.pages}
         text = dumps_json(results)
         self.out.parent.mkdir(parents=True, exist_ok=True)
+        clean_stale(self.out)
         tmp = fresh_dir(self.out.parent, f".{self.out.name}.tmp-")
         try:
             for fn, data in self._files.items():
