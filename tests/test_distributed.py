@@ -171,9 +171,47 @@ def test_bad_arguments_are_named(client):
 def test_an_unreachable_scheduler_is_a_clear_error_within_the_timeout():
     ref, qry = _route(60, 40, seed=14)
     t = time.monotonic()
-    with pytest.raises(ConnectionError, match=r"scheduler: cannot reach tcp://127.0.0.1:9 within 2 s"):
+    with pytest.raises(ConnectionError, match=r"scheduler: (cannot connect to|)\s*tcp://127.0.0.1:9 .*within 2 s"):
         sd.match(ref, qry, client="tcp://127.0.0.1:9", timeout=2, progress=False)
     assert time.monotonic() - t < 30
+
+
+@pytest.mark.parametrize("banner", [None, b"SSH-2.0-OpenSSH_9.2\r\n" * 4])
+def test_a_service_that_is_not_dask_is_a_connection_error_within_the_timeout(banner):
+    # Issue 23, item 14: a silent service hung past 100 s with --connect-timeout 5; one that
+    # sends a banner gave "MemoryError: Unable to allocate 2.82 EiB".
+    import socket
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(4)
+    port = server.getsockname()[1]
+    held = []
+
+    def serve():
+        while True:
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                return
+            held.append(conn)
+            if banner:
+                conn.sendall(banner)
+
+    threading.Thread(target=serve, daemon=True).start()
+    ref, qry = _route(60, 40, seed=14)
+    t = time.monotonic()
+    try:
+        with pytest.raises(ConnectionError, match=rf"scheduler: .*tcp://127.0.0.1:{port}"):
+            sd.match(ref, qry, client=f"tcp://127.0.0.1:{port}", timeout=2, progress=False)
+    finally:
+        server.close()
+        for c in held:
+            c.close()
+    assert time.monotonic() - t < 10
+    for bad in (float("nan"), 0, -1.0, "5"):
+        with pytest.raises(ValueError, match="timeout"):
+            sd.match(ref, qry, client="tcp://127.0.0.1:9", timeout=bad, progress=False)
 
 
 def _run_in_thread(fn):

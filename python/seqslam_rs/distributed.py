@@ -68,16 +68,43 @@ def _client(client: Any, workers: int | None, timeout: float) -> Iterator[Any]:
         raise TypeError(
             f"client: expected a distributed.Client, a scheduler address or None, got {type(client).__name__}"
         )
-    try:
-        c = distributed.Client(client, timeout=timeout)
-    except (OSError, TimeoutError) as e:
-        raise ConnectionError(
-            f"scheduler: cannot reach {client} within {timeout:g} s ({type(e).__name__}: {e})"
-        ) from e
+    c = _connect(distributed, client, timeout)
     try:
         yield c
     finally:
         c.close()
+
+
+def _connect(distributed: Any, address: str, timeout: float) -> Any:
+    """A client of the scheduler at ``address``, or ConnectionError naming it within about
+    ``timeout`` seconds, whatever answers there (nothing, a service that is not Dask)."""
+    if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not (
+            math.isfinite(timeout) and timeout > 0):
+        raise ValueError(f"timeout: expected a finite number of seconds > 0, got {timeout!r}")
+    import threading
+
+    got: list[Any] = []
+
+    def connect() -> None:
+        try:
+            got.append(distributed.Client(address, timeout=timeout))
+        except BaseException as e:  # noqa: BLE001 - every failure becomes a ConnectionError
+            got.append(e)
+
+    # The handshake itself has no bound (a silent service held it past 100 s): it runs in
+    # a thread that the caller stops waiting for at the deadline.
+    t = threading.Thread(target=connect, daemon=True, name="seqslam-rs-connect")
+    t.start()
+    t.join(timeout + 1.0)
+    if not got:
+        raise ConnectionError(f"scheduler: {address} did not answer as a Dask scheduler within "
+                              f"{timeout:g} s")
+    if isinstance(got[0], BaseException):
+        e = got[0]
+        raise ConnectionError(
+            f"scheduler: cannot connect to {address} within {timeout:g} s ({type(e).__name__}: {e!s:.200})"
+        ) from None
+    return got[0]
 
 
 @dataclass(frozen=True)
