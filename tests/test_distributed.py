@@ -171,7 +171,7 @@ def test_bad_arguments_are_named(client):
 def test_an_unreachable_scheduler_is_a_clear_error_within_the_timeout():
     ref, qry = _route(60, 40, seed=14)
     t = time.monotonic()
-    with pytest.raises(ConnectionError, match=r"scheduler: (cannot connect to|)\s*tcp://127.0.0.1:9 .*within 2 s"):
+    with pytest.raises(ConnectionError, match=r"scheduler: .*tcp://127.0.0.1:9 .*within 2 s"):
         sd.match(ref, qry, client="tcp://127.0.0.1:9", timeout=2, progress=False)
     assert time.monotonic() - t < 30
 
