@@ -651,3 +651,23 @@ def test_two_learn_runs_cannot_both_write_one_map(tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp-")]
     b.save(tmp_path / "m.map")  # overwrite=True (the default) replaces it
     assert len(Map.load(tmp_path / "m.map")) == 15
+
+
+def test_deeply_nested_toml_is_a_usage_error(tmp_path, capsys):
+    # Issue 23 (smaller): a RecursionError before.
+    (tmp_path / "deep.toml").write_text("a = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    assert main(["match", str(tmp_path), str(tmp_path), "--out", str(tmp_path / "o"), "--config",
+                 str(tmp_path / "deep.toml"), "-q"]) == 2
+    assert "nested too deeply" in capsys.readouterr().err
+
+
+def test_view_of_a_damaged_summary_is_a_usage_error(tmp_path, capsys):
+    # Issue 23 (smaller): a KeyError/AttributeError before.
+    import json
+
+    assert main(["demo", "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    summary["inputs"] = 5
+    (tmp_path / "o" / "summary.json").write_text(json.dumps(summary))
+    assert main(["view", str(tmp_path / "o"), "-q"]) == 2
+    assert "summary.json is damaged" in capsys.readouterr().err

@@ -71,6 +71,8 @@ def load_toml(path: str | os.PathLike) -> dict[str, Any]:
         raise UsageError(f"{p}: invalid TOML: {e}") from e
     except UnicodeDecodeError as e:
         raise UsageError(f"{p}: invalid TOML: not UTF-8 text (byte {e.start})") from None
+    except RecursionError:  # tomllib parses nested arrays and tables recursively
+        raise UsageError(f"{p}: invalid parameter file: nested too deeply") from None
 
 
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")

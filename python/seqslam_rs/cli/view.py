@@ -197,7 +197,12 @@ def _view(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else folder / "index.html"
     if not out.parent.is_dir():
         raise UsageError(f"--out: the folder {out.parent} does not exist")
-    page = write_page(folder, out, quiet=args.quiet)
+    try:
+        page = write_page(folder, out, quiet=args.quiet)
+    except (KeyError, TypeError, AttributeError, IndexError) as e:
+        # A summary.json that parses but lacks a field or has one of the wrong type.
+        raise UsageError(f"RESULT_DIR: {folder / 'summary.json'} is damaged "
+                         f"({type(e).__name__}: {e!s:.100})") from None
     if not args.quiet:
         print(f"wrote {page} ({page.stat().st_size / 2**20:.1f} MiB)")
     if args.open:
