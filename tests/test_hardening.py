@@ -671,3 +671,14 @@ def test_view_of_a_damaged_summary_is_a_usage_error(tmp_path, capsys):
     (tmp_path / "o" / "summary.json").write_text(json.dumps(summary))
     assert main(["view", str(tmp_path / "o"), "-q"]) == 2
     assert "summary.json is damaged" in capsys.readouterr().err
+
+
+def test_sizes_are_exact_and_huge_values_are_not_printed_whole():
+    # Issue 23 (smaller): "9223372036854775807" was refused as above 2^63 - 1 (a float
+    # rounding), and messages printed 300-digit integers.
+    from seqslam_rs.memory import parse_size
+
+    assert parse_size("9223372036854775807") == 2**63 - 1
+    with pytest.raises(ValueError) as e:
+        parse_size(10**300)
+    assert len(str(e.value)) < 200

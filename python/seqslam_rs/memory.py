@@ -3,9 +3,9 @@ available memory, and the default budget."""
 
 from __future__ import annotations
 
-import math
 import os
 import re
+from fractions import Fraction
 
 import numpy as np
 
@@ -46,12 +46,13 @@ def parse_size(value: int | str, name: str = "max_memory") -> int:
             raise ValueError(
                 f"{name}: expected a size such as '512MiB', '2GB' or 1000000 (bytes), got {value!r}"
             )
-        x = float(m.group(1)) * _UNITS[unit]
-        if not math.isfinite(x) or x > MAX_SIZE:
-            raise ValueError(f"{name}: expected a size of at most 2^63 - 1 bytes, got {value!r}")
+        # Exact (a Fraction, not a float): "9223372036854775807" is 2^63 - 1, not 2^63.
+        x = Fraction(m.group(1)) * _UNITS[unit]
+        if x > MAX_SIZE:
+            raise ValueError(f"{name}: expected a size of at most 2^63 - 1 bytes, got {value!r:.60}")
         n = int(x)
     if not 0 < n <= MAX_SIZE:
-        raise ValueError(f"{name}: expected a size of 1 byte to 2^63 - 1 bytes, got {value!r}")
+        raise ValueError(f"{name}: expected a size of 1 byte to 2^63 - 1 bytes, got {value!r:.60}")
     return n
 
 
