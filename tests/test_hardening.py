@@ -11,6 +11,7 @@ import subprocess
 import sys
 import textwrap
 import threading
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -682,3 +683,20 @@ def test_sizes_are_exact_and_huge_values_are_not_printed_whole():
     with pytest.raises(ValueError) as e:
         parse_size(10**300)
     assert len(str(e.value)) < 200
+
+
+def test_an_unwritable_output_folder_is_refused_before_any_work(tmp_path, monkeypatch, capsys):
+    # Issue 23 (smaller): it was found only after the computation. (Root may write anywhere,
+    # so the permission is simulated.)
+    import seqslam_rs.cli.output as output
+
+    parent = tmp_path / "ro"
+    parent.mkdir()
+    real = os.access
+    monkeypatch.setattr(output.os, "access", lambda p, mode: False if Path(p) == parent else real(p, mode))
+    import seqslam_rs.demo as demo
+
+    calls = []
+    monkeypatch.setattr(demo, "make_demo", lambda *a, **k: calls.append(1))  # the work
+    assert main(["demo", "--out", str(parent / "o"), "--quiet"]) == 2
+    assert "is not writable" in capsys.readouterr().err and not calls

@@ -200,3 +200,12 @@ def test_mmap_maps_the_file_that_was_verified(tmp_path, monkeypatch):
     monkeypatch.setattr(mapfile, "_check_digest", check_then_replace)
     got = Map.load(path, mmap=True)
     np.testing.assert_array_equal(np.asarray(got.templates), a.templates)
+
+
+def test_huge_float_map_templates_are_refused():
+    # Issue 23 (smaller): a float32 template of 3e38 was accepted and blanked the next ds
+    # matches (its differences overflow).
+    t = np.zeros((20, 512), np.float32)
+    t[3, 7] = 3e38
+    with pytest.raises(ValueError, match="templates: expected finite values of magnitude at most 1e"):
+        Map(t, Params(template_dtype="float32"), (16, 32))

@@ -29,10 +29,12 @@ __all__ = [
     "trajectories",
     "__version__",
     "MAX_CANDIDATES",
+    "MAX_VALUE",
 ]
 
 __version__: str
 MAX_CANDIDATES: int
+MAX_VALUE: float
 
 @final
 class CompiledParams:

@@ -36,6 +36,11 @@ __all__ = ["Map", "Localizer", "Match", "MAP_FORMAT_VERSION", "check_online", "s
            "TRACK_MARGIN", "FULL_EVERY"]
 
 # Fields that shape the templates: a map only serves parameters that agree on them.
+#: Largest magnitude of a float32 map template value (the core's limit for templates and
+#: descriptors): differences stay far inside float32 (z-scores are below P, HOG below 1).
+MAX_FLOAT_TEMPLATE: float = _core.MAX_VALUE
+
+
 def _front_text(front: dict) -> str:
     return ", ".join(f"{k}={v!r}" for k, v in front.items())
 
@@ -134,8 +139,11 @@ class Map:
         if t.shape[1] != d:
             raise ValueError(f"templates: expected {d} values per template for frames {h}x{w} "
                              f"({_front_text(self.params.front_end())})")
-        if t.dtype == np.float32 and not np.isfinite(t).all():
-            raise ValueError("templates: expected finite values")
+        if t.dtype == np.float32 and not (np.abs(t) <= MAX_FLOAT_TEMPLATE).all():
+            # NaN, inf, or a value whose differences overflow float32 (3e38 blanked the
+            # next ds matches): patch z-scores are below 1024, HOG values below 1.
+            raise ValueError(f"templates: expected finite values of magnitude at most "
+                             f"{MAX_FLOAT_TEMPLATE:g}")
         if str(t.dtype) != self.params.template_dtype:
             raise ValueError(
                 f"templates: dtype {t.dtype} does not match params.template_dtype "

@@ -162,12 +162,15 @@ def plot_matches(path: str | os.PathLike, result: MatchResult, gt: Any = None, t
 
 def _check_creatable(out: Path) -> None:
     """:class:`UsageError` when ``out`` cannot be created because its nearest existing
-    ancestor is not a folder (checked before any work is done)."""
+    ancestor is not a folder, or one this process may not write into (checked before any
+    work is done)."""
     parent = out.absolute().parent
     while not os.path.lexists(parent) and parent != parent.parent:
         parent = parent.parent
     if not parent.is_dir():
         raise UsageError(f"output {out} cannot be created: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"output {out} cannot be created: the folder {parent} is not writable")
 
 
 def _check_out(out: Path, overwrite: bool) -> None:
@@ -191,6 +194,7 @@ def _check_out(out: Path, overwrite: bool) -> None:
         )
     if out.resolve() in (Path.cwd().resolve(), *Path.cwd().resolve().parents):
         raise UsageError(f"refusing to overwrite {out}: it holds the current directory")
+    _check_creatable(out)  # the replacement is made beside it
 
 
 def write_output(

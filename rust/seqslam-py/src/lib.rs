@@ -1677,6 +1677,7 @@ mod _core {
     fn init(m: &Bound<'_, PyModule>) -> PyResult<()> {
         m.add("__version__", env!("CARGO_PKG_VERSION"))?;
         m.add("MAX_CANDIDATES", seqslam_core::candidates::MAX_CANDIDATES)?;
+        m.add("MAX_VALUE", MAX_VALUE)?;
         Ok(())
     }
 }
