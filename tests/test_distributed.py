@@ -305,3 +305,17 @@ def test_candidate_search_equal_to_match(client, block):
     assert got.approximate
     with pytest.raises(ValueError, match="shards"):
         sd.match(ref, qry, client=client, shards=2, progress=False, candidates=6)
+
+
+def test_input_errors_of_a_task_are_returned_not_retried():
+    # Issue 23 (smaller): a task failing on a bad file was retried 3 times; a deterministic
+    # input error is now returned by the task (Dask retries only raised errors) and raised
+    # by the client.
+    ref, qry = _route(60, 40, seed=3)
+    p = s.Params()
+    rt = s.make_templates(ref, p)
+    bad = qry[:, :16]  # frames of another size: templates of the wrong length
+    out = sd._task("run", rt, 0, 60, bad, (0, 40), 40, p, (0, 40, 0, 60), None, 1 << 26)
+    assert isinstance(out, sd._InputError) and type(out.error) is ValueError
+    with pytest.raises(ValueError, match="query: expected templates of the reference's 2048 values"):
+        out.raise_it()

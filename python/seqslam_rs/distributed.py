@@ -216,7 +216,26 @@ def _load_files(src: _Files, w0: int, w1: int, shape: tuple[int, int]) -> np.nda
     return np.stack([f for _, f in items])
 
 
-def _task(
+@dataclass(frozen=True)
+class _InputError:
+    """A task's deterministic failure (a bad file, bad input): returned, not raised, so that
+    Dask does not retry it (retries are for workers that die); the client raises it."""
+
+    error: BaseException
+
+    def raise_it(self) -> None:
+        raise self.error
+
+
+def _task(*args: Any) -> Any:
+    """:func:`_task_body` on a worker, with its input errors returned (see _InputError)."""
+    try:
+        return _task_body(*args)
+    except (ValueError, TypeError, MemoryError, OSError) as e:
+        return _InputError(e.with_traceback(None))
+
+
+def _task_body(
     kind: str,
     ref: np.ndarray,
     r_offset: int,
@@ -251,6 +270,16 @@ def _task(
     return _core.run_job(
         ref, r_offset, n_ref, qt, w0, n_query, core, q0, q1, a0, a1, shift, budget, params.simd, n_threads
     )
+
+
+def _why_cancelled(c: Any) -> str:
+    """Why the scheduler cancelled the run, when it can be told: every worker was lost (and
+    with them the copies of the map they held)."""
+    try:
+        workers = c.scheduler_info(n_workers=-1)["workers"]
+    except Exception:  # noqa: BLE001 - the scheduler may be gone too
+        return ""
+    return ": every worker was lost, and the copies of the map they held with them" if not workers else ""
 
 
 def _shards(n_ref: int, shards: int | None) -> list[tuple[int, int]]:
@@ -356,7 +385,8 @@ def match(
                 progress, futures,
             )  # fmt: skip
         except distributed.client.FutureCancelledError as e:
-            raise ConnectionError(f"scheduler: the run was cancelled ({e})") from e
+            raise ConnectionError(f"scheduler: the run was cancelled{_why_cancelled(c)} ({e}); "
+                                  "no result was produced") from e
         except distributed.KilledWorker as e:
             raise RuntimeError(
                 f"distributed: a task failed {RETRIES + 1} times because its worker died ({e}); "
@@ -441,7 +471,10 @@ def _run(
             nonlocal done
             out = {}
             for f in distributed.as_completed(list(submitted)):
-                out[submitted[f]] = f.result()
+                value = f.result()
+                if isinstance(value, _InputError):
+                    value.raise_it()
+                out[submitted[f]] = value
                 done += 1
                 if tick:
                     tick(done, total)
