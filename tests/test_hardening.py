@@ -700,3 +700,10 @@ def test_an_unwritable_output_folder_is_refused_before_any_work(tmp_path, monkey
     monkeypatch.setattr(demo, "make_demo", lambda *a, **k: calls.append(1))  # the work
     assert main(["demo", "--out", str(parent / "o"), "--quiet"]) == 2
     assert "is not writable" in capsys.readouterr().err and not calls
+
+
+def test_parameter_errors_do_not_print_huge_values_whole():
+    for kw in ({"ds": 10**300}, {"vmin": 10**400}, {"r_exclude": -(10**300)}):
+        with pytest.raises(ValueError) as e:
+            Params(**kw)
+        assert len(str(e.value)) < 160, str(e.value)

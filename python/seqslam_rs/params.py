@@ -277,12 +277,13 @@ def _frame_size_text(value: Any) -> str:
 def check_int(name: str, value: Any, lo: int, hi: int = MAX_INT) -> int:
     """``value`` as an ``int`` if it is an integer (Python or numpy, not bool) in
     ``lo ..= hi``, else ``ValueError`` naming ``name``."""
+    # Values are cut in messages: a 300-digit integer is not worth printing whole.
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise InvalidParameter(f"{name}: expected an integer >= {lo}, got {value!r}")
+        raise InvalidParameter(f"{name}: expected an integer >= {lo}, got {value!r:.60}")
     if value < lo:
-        raise InvalidParameter(f"{name}: expected an integer >= {lo}, got {value!r}")
+        raise InvalidParameter(f"{name}: expected an integer >= {lo}, got {value!r:.60}")
     if value > hi:
-        raise InvalidParameter(f"{name}: expected an integer <= {hi}, got {value!r}")
+        raise InvalidParameter(f"{name}: expected an integer <= {hi}, got {value!r:.60}")
     return int(value)
 
 
@@ -312,7 +313,7 @@ def _num(
         ok = value > lo if strict else value >= lo
     if not ok:
         bound = "" if lo is None else f" {'>' if strict else '>='} {lo_name or lo}"
-        raise InvalidParameter(f"{name}: expected a finite number{bound}, got {value!r}")
+        raise InvalidParameter(f"{name}: expected a finite number{bound}, got {value!r:.60}")
 
 
 PRESETS: dict[str, Params] = {
