@@ -319,3 +319,19 @@ def test_input_errors_of_a_task_are_returned_not_retried():
     assert isinstance(out, sd._InputError) and type(out.error) is ValueError
     with pytest.raises(ValueError, match="query: expected templates of the reference's 2048 values"):
         out.raise_it()
+
+
+def test_a_run_cancelled_because_every_worker_was_lost_says_so(client, monkeypatch):
+    # Issue 23 (smaller): losing every worker was reported only as "the run was cancelled".
+    ref, qry = _route(60, 40, seed=5)
+
+    def cancelled(*args, **kwargs):
+        raise distributed.client.FutureCancelledError("key", reason="lost")
+
+    monkeypatch.setattr(sd, "_run", cancelled)
+    monkeypatch.setattr(client, "scheduler_info", lambda **kw: {"workers": {}})
+    with pytest.raises(ConnectionError, match="every worker was lost, and the copies of the map"):
+        sd.match(ref, qry, client=client, progress=False)
+    monkeypatch.setattr(client, "scheduler_info", lambda **kw: {"workers": {"w": {}}})
+    with pytest.raises(ConnectionError, match=r"the run was cancelled \("):
+        sd.match(ref, qry, client=client, progress=False)
