@@ -400,24 +400,7 @@ fn run<O: Copy + Send>(
 
 /// Checks frames `[n, H, W]` against the settings; the template length.
 fn check(frames_len: usize, shape: FrameShape, p: &HogParams) -> Result<usize> {
-    if shape.n == 0 || shape.height == 0 || shape.width == 0 {
-        return Err(Error::shape(
-            "frames",
-            format!(
-                "a non-empty [N, H, W] array, got [{}, {}, {}]",
-                shape.n, shape.height, shape.width
-            ),
-        ));
-    }
-    if Some(frames_len) != shape.n.checked_mul(shape.height * shape.width) {
-        return Err(Error::shape(
-            "frames",
-            format!(
-                "{} values for shape {shape:?}",
-                shape.n * shape.height * shape.width
-            ),
-        ));
-    }
+    shape.check(frames_len)?;
     p.len(shape.height, shape.width)
 }
 

@@ -68,33 +68,35 @@ impl FrameShape {
     fn pixels(&self) -> usize {
         self.height * self.width
     }
+
+    /// Checks that the shape is non-empty and that `frames_len` values are exactly its
+    /// frames (errors name `frames`); the pixels of one frame.
+    pub fn check(&self, frames_len: usize) -> Result<usize> {
+        if self.n == 0 || self.height == 0 || self.width == 0 {
+            return Err(Error::shape(
+                "frames",
+                format!(
+                    "a non-empty [N, H, W] array, got [{}, {}, {}]",
+                    self.n, self.height, self.width
+                ),
+            ));
+        }
+        let pixels = self.height.checked_mul(self.width);
+        if pixels.and_then(|px| px.checked_mul(self.n)) != Some(frames_len) {
+            return Err(Error::shape(
+                "frames",
+                format!("{frames_len} values to be a whole [N, H, W] stack of shape {self:?}"),
+            ));
+        }
+        Ok(self.pixels())
+    }
 }
 
 fn check(frames_len: usize, shape: FrameShape, patch_size: usize) -> Result<()> {
     if patch_size == 0 {
         return Err(Error::invalid("patch_size", "an integer >= 1, got 0"));
     }
-    if shape.n == 0 || shape.height == 0 || shape.width == 0 {
-        return Err(Error::shape(
-            "frames",
-            format!(
-                "a non-empty [N, H, W] array, got [{}, {}, {}]",
-                shape.n, shape.height, shape.width
-            ),
-        ));
-    }
-    if frames_len != shape.n * shape.pixels() {
-        return Err(Error::shape(
-            "frames",
-            format!(
-                "{} values for shape {:?}, got {}",
-                shape.n * shape.pixels(),
-                shape,
-                frames_len
-            ),
-        ));
-    }
-    Ok(())
+    shape.check(frames_len).map(|_| ())
 }
 
 /// Round half away from zero (MATLAB's rounding), then saturate to uint8.
