@@ -610,7 +610,7 @@ mod tests {
             EnhanceMode::Paper { eps: 1e-6 }
         };
         Params {
-            features: crate::params::Features::Patch,
+            hog: None,
             patch_size: 8,
             patch_mode: PatchMode::Paper,
             template_type: TemplateType::U8,

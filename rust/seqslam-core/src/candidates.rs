@@ -775,7 +775,7 @@ mod tests {
         let traj = Trajectories::new(window, 6, 0.8, 1.25, 0.1, 1.0).unwrap();
         let min_len = if ds_min == 0 { traj.len() } else { ds_min };
         Params {
-            features: crate::params::Features::Patch,
+            hog: None,
             patch_size: 8,
             patch_mode: PatchMode::Paper,
             template_type: TemplateType::U8,

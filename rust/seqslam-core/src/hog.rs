@@ -312,7 +312,7 @@ fn frame_hog(
     let (cr, cc) = p.cells(h, w);
     let (c, bins) = (p.cell, p.bins);
     let n = cc * c;
-    s.hist.iter_mut().for_each(|v| *v = 0.0);
+    s.hist.fill(0.0);
     for y in 0..cr * c {
         let row = &frame[y * w..(y + 1) * w];
         let (above, below) = if y == 0 || y + 1 == h {
@@ -374,14 +374,13 @@ fn run<O: Copy + Send>(
     n_threads: usize,
     level: SimdLevel,
     convert: impl Fn(f32) -> O + Sync,
-    zero: O,
 ) -> Result<Vec<O>> {
     let d = check(frames.len(), shape, p)?;
     let level = SimdLevel::resolve(Some(level))?;
     let b = Bounds::new(p.bins);
     let (h, w) = (shape.height, shape.width);
     let (cr, cc) = p.cells(h, w);
-    let mut out = try_filled(cells(shape.n, d, "frames")?, zero, "frames")?;
+    let mut out = try_filled(cells(shape.n, d, "frames")?, convert(0.0), "frames")?;
     // Each thread's buffers, allocated fallibly before any thread starts.
     let mut states = Vec::new();
     for _ in 0..n_threads.clamp(1, shape.n) {
@@ -424,7 +423,7 @@ pub fn hog_u8_at(
     n_threads: usize,
     level: SimdLevel,
 ) -> Result<Vec<u8>> {
-    run(frames, shape, p, n_threads, level, quantise, 0u8)
+    run(frames, shape, p, n_threads, level, quantise)
 }
 
 /// [`hog_u8`] before quantisation: float32 values in `[0, 1)`.
@@ -445,7 +444,7 @@ pub fn hog_f32_at(
     n_threads: usize,
     level: SimdLevel,
 ) -> Result<Vec<f32>> {
-    run(frames, shape, p, n_threads, level, |v| v, 0f32)
+    run(frames, shape, p, n_threads, level, |v| v)
 }
 
 #[cfg(test)]

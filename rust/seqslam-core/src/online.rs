@@ -553,7 +553,7 @@ mod tests {
 
     fn params() -> Params {
         Params {
-            features: crate::params::Features::Patch,
+            hog: None,
             patch_size: 8,
             patch_mode: PatchMode::Paper,
             template_type: TemplateType::U8,

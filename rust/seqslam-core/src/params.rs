@@ -152,22 +152,13 @@ pub fn choices() -> Vec<(&'static str, Vec<&'static str>)> {
     ]
 }
 
-/// The kind of [`Features`] (the HOG settings are separate parameters).
+/// The front end users name (`features`); HOG's settings are separate parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FeatureKind {
-    /// [`Features::Patch`].
-    Patch,
-    /// [`Features::Hog`].
-    Hog,
-}
-
-/// The front end that turns frames into templates.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Features {
-    /// Patch normalisation (`crate::patch`, with `patch_size` and `patch_mode`): the paper's.
+    /// Patch normalisation (`crate::patch`): the paper's.
     Patch,
     /// Histograms of oriented gradients (`crate::hog`).
-    Hog(HogParams),
+    Hog,
 }
 
 /// What makes templates of frames: the front end with its settings.
@@ -182,6 +173,17 @@ pub enum FrontEnd {
     },
     /// HOG.
     Hog(HogParams),
+}
+
+impl FrontEnd {
+    /// Values per template of `height x width` frames (an error naming `frames` when a
+    /// frame holds less than one HOG block).
+    pub fn template_len(&self, height: usize, width: usize) -> Result<usize> {
+        match self {
+            FrontEnd::Patch { .. } => crate::alloc::cells(height, width, "frames"),
+            FrontEnd::Hog(h) => h.len(height, width),
+        }
+    }
 }
 
 /// How templates are stored.
@@ -205,8 +207,9 @@ pub enum SadScale {
 /// Every parameter of the pipeline from frames to matches.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
-    /// The front end.
-    pub features: Features,
+    /// HOG's settings when the front end is HOG (`features = "hog"`); `None`: patch
+    /// normalisation with `patch_size` and `patch_mode`.
+    pub hog: Option<HogParams>,
     /// Side of the square patches.
     pub patch_size: usize,
     /// Patch normalisation definition.
@@ -236,7 +239,7 @@ impl Params {
         if self.patch_size == 0 {
             return Err(Error::invalid("patch_size", "an integer >= 1, got 0"));
         }
-        if let Features::Hog(h) = self.features {
+        if let Some(h) = self.hog {
             h.check()?;
         }
         check_enhance(self.r_window, self.enhance)?;
@@ -251,7 +254,7 @@ impl Params {
         if let Some(k) = self.candidates {
             crate::candidates::check(k, self)?;
         }
-        if self.features == Features::Patch
+        if self.hog.is_none()
             && self.patch_mode == PatchMode::OpenSeqSlam
             && self.template_type == TemplateType::F32
         {
@@ -265,22 +268,21 @@ impl Params {
 
     /// The front end and its settings.
     pub fn front_end(&self) -> FrontEnd {
-        match self.features {
-            Features::Patch => FrontEnd::Patch {
+        match self.hog {
+            None => FrontEnd::Patch {
                 size: self.patch_size,
                 mode: self.patch_mode,
             },
-            Features::Hog(h) => FrontEnd::Hog(h),
+            Some(h) => FrontEnd::Hog(h),
         }
     }
 
     /// The uint8 value of a float32 template value (the quantisation of uint8 templates).
     pub fn quantise(&self, v: f32) -> u8 {
-        match self.features {
-            Features::Patch => ((crate::patch::Z_SCALE * v as f64).round_ties_even()
-                + crate::patch::Z_OFFSET)
+        match self.hog {
+            None => ((crate::patch::Z_SCALE * v as f64).round_ties_even() + crate::patch::Z_OFFSET)
                 .clamp(0.0, 255.0) as u8,
-            Features::Hog(_) => crate::hog::quantise(v),
+            Some(_) => crate::hog::quantise(v),
         }
     }
 
@@ -296,11 +298,13 @@ impl Params {
     pub fn sad_divisor(&self, d: usize, n_ref: usize) -> f32 {
         // Paper uint8 templates hold 16 z, HOG ones 255 v; OpenSeqSLAM's and float32 ones
         // hold z (or v).
-        let z_unit = match (self.features, self.patch_mode, self.template_type) {
-            (_, _, TemplateType::F32) => 1.0,
-            (Features::Hog(_), _, TemplateType::U8) => crate::hog::HOG_SCALE,
-            (Features::Patch, PatchMode::Paper, TemplateType::U8) => crate::patch::Z_SCALE as f32,
-            (Features::Patch, PatchMode::OpenSeqSlam, _) => 1.0,
+        let z_unit = match (self.template_type, self.front_end()) {
+            (TemplateType::F32, _) => 1.0,
+            (TemplateType::U8, FrontEnd::Hog(_)) => crate::hog::HOG_SCALE,
+            (TemplateType::U8, FrontEnd::Patch { mode, .. }) => match mode {
+                PatchMode::Paper => crate::patch::Z_SCALE as f32,
+                PatchMode::OpenSeqSlam => 1.0,
+            },
         };
         match self.sad_scale {
             SadScale::PerReference => n_ref as f32,

@@ -75,12 +75,13 @@ pub fn make_templates<T: Pixel>(
     if d == 0 || shape.n == 0 || frames.len() != shape.n * d {
         return run(frames, shape); // the stage names what is wrong
     }
-    let (len, work) = match front {
+    let work = match front {
         // About 16 operations per pixel (two passes over the patch, a division).
-        FrontEnd::Patch { .. } => (d, 16 * d),
+        FrontEnd::Patch { .. } => 16 * d,
         // About 4 per boundary per pixel (the bins), and the blocks.
-        FrontEnd::Hog(h) => (h.len(shape.height, shape.width)?, (4 * h.bins + 16) * d),
+        FrontEnd::Hog(h) => (4 * h.bins + 16) * d,
     };
+    let len = front.template_len(shape.height, shape.width)?;
     let values = cells(shape.n, len, "frames")?;
     let mut out = match template_type {
         TemplateType::U8 => Templates::U8(try_with_capacity(values, "frames")?),

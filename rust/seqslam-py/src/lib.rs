@@ -17,8 +17,7 @@ use seqslam_core::enhance::EnhanceMode;
 use seqslam_core::hog::HogParams;
 use seqslam_core::online::{Mode, Online, Search, Tracking};
 use seqslam_core::params::{
-    CriterionKind, EnhanceKind, FeatureKind, Features, FrontEnd, Named, Params, SadScale,
-    TemplateType,
+    CriterionKind, EnhanceKind, FeatureKind, FrontEnd, Named, Params, SadScale, TemplateType,
 };
 use seqslam_core::patch::{FrameShape, PatchMode};
 use seqslam_core::search::{Score, SearchOptions, Trajectories, Window};
@@ -339,16 +338,16 @@ fn parse_params(d: &Bound<'_, PyDict>) -> PyResult<Params> {
     );
     let r_exclude: usize = get(d, "r_exclude")?;
     let q_window: usize = get(d, "q_window")?;
-    let features = match named::<FeatureKind>(d, "features")? {
-        FeatureKind::Patch => Features::Patch,
-        FeatureKind::Hog => Features::Hog(HogParams {
+    let hog = match named::<FeatureKind>(d, "features")? {
+        FeatureKind::Patch => None,
+        FeatureKind::Hog => Some(HogParams {
             cell: get(d, "hog_cell")?,
             bins: get(d, "hog_bins")?,
             block: get(d, "hog_block")?,
         }),
     };
     let params = Params {
-        features,
+        hog,
         patch_size: get(d, "patch_size")?,
         patch_mode,
         template_type,
@@ -859,10 +858,12 @@ mod _core {
         height: usize,
         width: usize,
     ) -> PyResult<usize> {
-        Ok(match params.get().params.features {
-            Features::Patch => height * width,
-            Features::Hog(h) => h.len(height, width).map_err(CoreError)?,
-        })
+        Ok(params
+            .get()
+            .params
+            .front_end()
+            .template_len(height, width)
+            .map_err(CoreError)?)
     }
 
     /// difference_matrix(reference, query, divisor, simd, n_threads)
