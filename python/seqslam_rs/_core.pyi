@@ -30,11 +30,15 @@ __all__ = [
     "__version__",
     "MAX_CANDIDATES",
     "MAX_VALUE",
+    "MAX_HOG_BINS",
+    "MAX_HOG_SIDE",
 ]
 
 __version__: str
 MAX_CANDIDATES: int
 MAX_VALUE: float
+MAX_HOG_BINS: int
+MAX_HOG_SIDE: int
 
 @final
 class CompiledParams:

@@ -35,13 +35,14 @@ from .result import MatchResult
 __all__ = ["Map", "Localizer", "Match", "MAP_FORMAT_VERSION", "check_online", "stream_result",
            "TRACK_MARGIN", "FULL_EVERY"]
 
-# Fields that shape the templates: a map only serves parameters that agree on them.
 #: Largest magnitude of a float32 map template value (the core's limit for templates and
 #: descriptors): differences stay far inside float32 (z-scores are below P, HOG below 1).
 MAX_FLOAT_TEMPLATE: float = _core.MAX_VALUE
 
 
 def _front_text(front: dict) -> str:
+    """A front end (``Params.front_end()``) as ``features='hog', hog_cell=8, ...``: a map
+    only serves parameters whose front end is its own."""
     return ", ".join(f"{k}={v!r}" for k, v in front.items())
 
 #: Default ``track_margin`` of a tracking Localizer: map templates on each side of the window.
@@ -141,7 +142,7 @@ class Map:
                              f"({_front_text(self.params.front_end())})")
         if t.dtype == np.float32 and not (np.abs(t) <= MAX_FLOAT_TEMPLATE).all():
             # NaN, inf, or a value whose differences overflow float32 (3e38 blanked the
-            # next ds matches): patch z-scores are below 1024, HOG values below 1.
+            # next ds matches).
             raise ValueError(f"templates: expected finite values of magnitude at most "
                              f"{MAX_FLOAT_TEMPLATE:g}")
         if str(t.dtype) != self.params.template_dtype:

@@ -32,9 +32,9 @@ MAX_CANDIDATES: int = _core.MAX_CANDIDATES
 #: ``python benches/candidates.py``).
 DEFAULT_CANDIDATES = 20
 #: Largest HOG cell and block side accepted (the core's limit).
-MAX_HOG_SIDE = 1024
+MAX_HOG_SIDE: int = _core.MAX_HOG_SIDE
 #: Most HOG orientation bins accepted (the core's limit: one per degree).
-MAX_HOG_BINS = 180
+MAX_HOG_BINS: int = _core.MAX_HOG_BINS
 #: Smallest ``eps``: a constant window gives ``0 / eps``, which must stay 0 in float32.
 MIN_EPS = 1e-30
 

@@ -1679,6 +1679,8 @@ mod _core {
         m.add("__version__", env!("CARGO_PKG_VERSION"))?;
         m.add("MAX_CANDIDATES", seqslam_core::candidates::MAX_CANDIDATES)?;
         m.add("MAX_VALUE", MAX_VALUE)?;
+        m.add("MAX_HOG_BINS", seqslam_core::hog::MAX_BINS)?;
+        m.add("MAX_HOG_SIDE", seqslam_core::hog::MAX_CELL)?;
         Ok(())
     }
 }
