@@ -3,6 +3,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -37,11 +41,35 @@ def test_each_failure_raises_the_class_of_its_kind(call, cls):
 
 
 def test_an_unsupported_instruction_set():
-    missing = [lvl for lvl in ("avx2", "avx512") if lvl not in s.simd_levels()]
-    if not missing:
-        pytest.skip("this CPU has every SIMD level")
-    with pytest.raises(E.UnsupportedInstructionSet):
-        s.match(_frames(30), _frames(30), simd=missing[0])
+    # $SEQSLAM_RS_SIMD_MAX makes any CPU lack the levels above it, so this runs everywhere.
+    code = (
+        "import numpy as np, seqslam_rs as s\n"
+        "from seqslam_rs import errors as E\n"
+        "assert s.simd_levels() == ['scalar'], s.simd_levels()\n"
+        "f = np.random.default_rng(0).integers(0, 255, (30, 32, 64), dtype=np.uint8)\n"
+        "for level in ('avx2', 'avx512'):\n"
+        "    try:\n"
+        "        s.match(f, f, simd=level)\n"
+        "    except E.UnsupportedInstructionSet as e:\n"
+        "        assert level in str(e) and 'scalar' in str(e), e\n"
+        "    else:\n"
+        "        raise SystemExit(level + ' ran on a scalar-only process')\n"
+        "assert len(s.match(f, f, simd='scalar')) == 30\n"
+    )
+    env = {**os.environ, "SEQSLAM_RS_SIMD_MAX": "scalar"}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+
+
+def test_an_unknown_simd_cap_names_the_variable():
+    code = (
+        "import numpy as np, seqslam_rs as s\n"
+        "f = np.zeros((30, 32, 64), np.uint8)\n"
+        "s.match(f, f)\n"
+    )
+    env = {**os.environ, "SEQSLAM_RS_SIMD_MAX": "sse9"}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1 and "SEQSLAM_RS_SIMD_MAX" in done.stderr and "sse9" in done.stderr, done.stderr
 
 
 def test_an_allocation_that_fails_is_out_of_memory():

@@ -231,7 +231,7 @@ mod tests {
             n_query,
         };
         let mut all = vec![0.0f32; m.len()];
-        normalise_rows(whole, 0, n_ref, qw, 1e-6, &mut all, SimdLevel::Scalar, 1);
+        normalise_rows(whole, 0, n_ref, qw, 1e-6, &mut all, SimdLevel::SCALAR, 1);
         // Output rows 12 .. 20 from the input rows 7 .. 25 their windows need.
         let part = Rows {
             data: &m[7 * n_ref..25 * n_ref],
@@ -240,7 +240,7 @@ mod tests {
             n_query,
         };
         let mut out = vec![0.0f32; 8 * n_ref];
-        normalise_rows(part, 12, n_ref, qw, 1e-6, &mut out, SimdLevel::Scalar, 2);
+        normalise_rows(part, 12, n_ref, qw, 1e-6, &mut out, SimdLevel::SCALAR, 2);
         assert_eq!(out, all[12 * n_ref..20 * n_ref]);
     }
 }

@@ -209,7 +209,6 @@ pub fn raw_matrix(
     n_threads: usize,
     progress: Progress<'_>,
 ) -> Result<Vec<f32>> {
-    let level = SimdLevel::resolve(Some(level))?;
     let (n_ref, n_query) = (src.n_ref(), src.n_query());
     let mut out = try_zeros(cells(n_query, n_ref, "reference")?, "reference")?;
     let step = fill_step(n_ref * src.cost());
@@ -256,7 +255,6 @@ pub fn normalised_min(
     progress: Progress<'_>,
 ) -> Result<f32> {
     check_source(src, params)?;
-    let level = SimdLevel::resolve(Some(level))?;
     let mut l = layout(job, src.n_ref(), src.n_query(), params, n_threads)?;
     // Only the job's own rows: no halo.
     l.block += l.before + l.after;
@@ -335,7 +333,6 @@ pub fn run_job(
     progress: Progress<'_>,
 ) -> Result<JobResult> {
     check_source(src, params)?;
-    let level = SimdLevel::resolve(Some(level))?;
     if let Some(k) = params.candidates {
         check_keep(params, kept.is_some())?;
         return crate::candidates::run_job(src, params, k, job, level, n_threads, progress);

@@ -842,7 +842,7 @@ mod tests {
                     &exhaustive,
                 )
                 .unwrap();
-                let want = bits(&run(&src, &exhaustive, SimdLevel::Scalar, 1));
+                let want = bits(&run(&src, &exhaustive, SimdLevel::SCALAR, 1));
                 for level in SimdLevel::available() {
                     for k in [n, n + 1, 10 * n] {
                         let got = run(&src, &params(window, ds_min, Some(k)), level, 2);
@@ -863,7 +863,7 @@ mod tests {
         let exhaustive = run(&src, &p0, SimdLevel::best(), 2);
         for k in [1, 4, 40] {
             let p = params(Window::Trailing, 0, Some(k));
-            let want = bits(&run(&src, &p, SimdLevel::Scalar, 1));
+            let want = bits(&run(&src, &p, SimdLevel::SCALAR, 1));
             for level in SimdLevel::available() {
                 for threads in [1, 2, 3] {
                     assert_eq!(
@@ -904,7 +904,7 @@ mod tests {
             budget: usize::MAX,
         };
         let refused = |job: &Job| {
-            let e = run_job(&src, &p, 5, job, SimdLevel::Scalar, 1, &mut |_, _| Ok(()));
+            let e = run_job(&src, &p, 5, job, SimdLevel::SCALAR, 1, &mut |_, _| Ok(()));
             e.unwrap_err().to_string()
         };
         let e = refused(&shard);

@@ -198,19 +198,19 @@ mod tests {
     fn metrics_on_known_vectors() {
         let q = [1.0f32, 0.0, 0.0, 2.0];
         let r = [0.0f32, 3.0, 1.0, 0.0];
-        let cos = distance_matrix(&q, &r, 2, Metric::Cosine, SimdLevel::Scalar, 1).unwrap();
+        let cos = distance_matrix(&q, &r, 2, Metric::Cosine, SimdLevel::SCALAR, 1).unwrap();
         assert!(
             (cos[0] - 1.0).abs() < 1e-6
                 && cos[1].abs() < 1e-6
                 && cos[2].abs() < 1e-6
                 && (cos[3] - 1.0).abs() < 1e-6
         );
-        let l2 = distance_matrix(&q, &r, 2, Metric::Euclidean, SimdLevel::Scalar, 2).unwrap();
+        let l2 = distance_matrix(&q, &r, 2, Metric::Euclidean, SimdLevel::SCALAR, 2).unwrap();
         assert!((l2[0] - 10f32.sqrt()).abs() < 1e-5 && l2[1].abs() < 1e-6);
-        let sad = distance_matrix(&q, &r, 2, Metric::Sad, SimdLevel::Scalar, 1).unwrap();
+        let sad = distance_matrix(&q, &r, 2, Metric::Sad, SimdLevel::SCALAR, 1).unwrap();
         assert_eq!(sad, vec![2.0, 0.0, 0.5, 1.5]);
         assert_eq!(
-            distance_matrix(&[0.0, 0.0], &r, 2, Metric::Cosine, SimdLevel::Scalar, 1)
+            distance_matrix(&[0.0, 0.0], &r, 2, Metric::Cosine, SimdLevel::SCALAR, 1)
                 .unwrap_err()
                 .name,
             "query"

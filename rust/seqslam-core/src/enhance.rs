@@ -7,7 +7,7 @@
 //! same matrix as a whole-row pass. The cost is `O(r_window)` per cell.
 
 use crate::error::Result;
-use crate::simd::SimdLevel;
+use crate::simd::{Isa, SimdLevel};
 use crate::threads::for_row_chunks;
 
 /// Which definition to apply (see `docs/algorithm.md`, section 3).
@@ -212,17 +212,16 @@ fn interior_scalar(_: &[f32], _: f32, _: &mut [f32]) -> usize {
 fn interior_for(level: SimdLevel, h: usize) -> Interior {
     macro_rules! pick {
         ($($w:literal)*) => {
-            match (level, 2 * h + 1) {
+            match (level.isa(), 2 * h + 1) {
                 $(
-                    // The window-size table is a dispatch of its own; its rule is
-                    // `simd::dispatch!`'s: callers pass a level that `SimdLevel::resolve`
-                    // checked.
+                    // The window-size table is a dispatch of its own, sound for the same
+                    // reason as `simd::dispatch!`: `level` is a `SimdLevel`.
                     #[cfg(target_arch = "x86_64")]
                     // SAFETY: as in `simd::dispatch!`.
-                    (SimdLevel::Avx512, $w) => |r, e, o| unsafe { x86::interior_avx512::<$w>(r, e, o) },
+                    (Isa::Avx512, $w) => |r, e, o| unsafe { x86::interior_avx512::<$w>(r, e, o) },
                     #[cfg(target_arch = "x86_64")]
                     // SAFETY: as above.
-                    (SimdLevel::Avx2, $w) => |r, e, o| unsafe { x86::interior_avx2::<$w>(r, e, o) },
+                    (Isa::Avx2, $w) => |r, e, o| unsafe { x86::interior_avx2::<$w>(r, e, o) },
                 )*
                 _ => interior_scalar,
             }
@@ -372,7 +371,6 @@ pub fn shift_by_min(values: &mut [f32], min: f32) {
 /// Normalises one whole query row of differences to every reference in place (the online
 /// step), paper definition only: OpenSeqSLAM's global min-shift needs the whole matrix.
 pub fn normalise_row(row: &mut [f32], r_window: usize, eps: f64, level: SimdLevel) -> Result<()> {
-    let level = SimdLevel::resolve(Some(level))?;
     let raw = row.to_vec();
     let seg = Segment {
         raw: &raw,
@@ -410,7 +408,7 @@ mod tests {
                 &mut |_, _| Ok(()),
             )
             .unwrap();
-            if level == SimdLevel::Scalar {
+            if level == SimdLevel::SCALAR {
                 got = g;
             } else {
                 assert_eq!(g, got);
@@ -435,7 +433,7 @@ mod tests {
             20,
             10,
             EnhanceMode::OpenSeqSlam,
-            SimdLevel::Scalar,
+            SimdLevel::SCALAR,
             2,
             &mut |_, _| Ok(()),
         )

@@ -376,7 +376,6 @@ fn run<O: Copy + Send>(
     convert: impl Fn(f32) -> O + Sync,
 ) -> Result<Vec<O>> {
     let d = check(frames.len(), shape, p)?;
-    let level = SimdLevel::resolve(Some(level))?;
     let b = Bounds::new(p.bins);
     let (h, w) = (shape.height, shape.width);
     let (cr, cc) = p.cells(h, w);
@@ -537,8 +536,8 @@ mod tests {
             }
             let p = HogParams { cell, bins, block };
             let s = shape(n, h, w);
-            let want = hog_f32_at(&frames, s, &p, 1, SimdLevel::Scalar).unwrap();
-            let want_u8 = hog_u8_at(&frames, s, &p, 2, SimdLevel::Scalar).unwrap();
+            let want = hog_f32_at(&frames, s, &p, 1, SimdLevel::SCALAR).unwrap();
+            let want_u8 = hog_u8_at(&frames, s, &p, 2, SimdLevel::SCALAR).unwrap();
             assert_eq!(
                 want_u8,
                 want.iter().map(|&v| quantise(v)).collect::<Vec<_>>()

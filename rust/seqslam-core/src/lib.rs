@@ -31,4 +31,4 @@ mod testutil;
 pub mod threads;
 
 pub use error::{Error, ErrorKind, Result};
-pub use simd::SimdLevel;
+pub use simd::{Isa, SimdLevel};

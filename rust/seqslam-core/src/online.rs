@@ -214,7 +214,6 @@ impl Online {
                 return Err(Error::invalid("allowed", format!("{n_v} entries")));
             }
         }
-        let level = SimdLevel::resolve(Some(level))?;
         self.last = None;
         let n_ref = match self.mode {
             Mode::Localise => {
@@ -627,7 +626,7 @@ mod tests {
                     None,
                     TemplatesRef::U8(&stream[j * d..(j + 1) * d]),
                     None,
-                    SimdLevel::Scalar,
+                    SimdLevel::SCALAR,
                     1,
                 )
                 .unwrap();
@@ -646,7 +645,7 @@ mod tests {
                 Some(TemplatesRef::U8(&[])),
                 TemplatesRef::U8(&route[..d]),
                 None,
-                SimdLevel::Scalar,
+                SimdLevel::SCALAR,
                 1
             )
             .unwrap_err()
@@ -658,7 +657,7 @@ mod tests {
                 Some(TemplatesRef::U8(&route)),
                 TemplatesRef::U8(&route[..d - 1]),
                 None,
-                SimdLevel::Scalar,
+                SimdLevel::SCALAR,
                 1
             )
             .unwrap_err()

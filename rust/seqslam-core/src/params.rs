@@ -148,7 +148,7 @@ pub fn choices() -> Vec<(&'static str, Vec<&'static str>)> {
         (Window::PARAM, names(Window::VALUES)),
         (Score::PARAM, names(Score::VALUES)),
         (CriterionKind::PARAM, names(CriterionKind::VALUES)),
-        ("simd", crate::simd::SimdLevel::NAMES.to_vec()),
+        ("simd", crate::simd::Isa::NAMES.to_vec()),
     ]
 }
 

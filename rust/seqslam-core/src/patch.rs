@@ -437,7 +437,6 @@ pub fn normalise_u8_at<T: Pixel>(
     level: SimdLevel,
 ) -> Result<Vec<u8>> {
     check(frames.len(), shape, patch_size)?;
-    let level = SimdLevel::resolve(Some(level))?;
     let d = shape.pixels();
     let mut out = try_zeros(frames.len(), "frames")?;
     for_row_chunks(&mut out, d, n_threads, |first, chunk| {

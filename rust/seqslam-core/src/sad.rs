@@ -7,7 +7,7 @@
 
 use crate::alloc::{cells, try_zeros};
 use crate::error::{Error, Result};
-use crate::simd::SimdLevel;
+use crate::simd::{Isa, SimdLevel};
 use crate::threads::for_row_chunks;
 
 /// Templates per side of the register tile.
@@ -475,11 +475,10 @@ pub fn sad_u8_into(
     out: &mut [f32],
 ) -> Result<()> {
     check_out(rows.len(), cols.len(), d, out.len())?;
-    let level = SimdLevel::resolve(Some(level))?;
     let one = kernels_u8::<1>(level);
-    match level {
+    match level.isa() {
         // 6 x 4 tiles: 24 accumulators + 5 loads of the 32 zmm registers, fewer loads per SAD.
-        SimdLevel::Avx512 => drive(
+        Isa::Avx512 => drive(
             rows,
             cols,
             d,
@@ -533,7 +532,6 @@ pub fn sad_f32_into(
     out: &mut [f32],
 ) -> Result<()> {
     check_out(rows.len(), cols.len(), d, out.len())?;
-    let level = SimdLevel::resolve(Some(level))?;
     drive(
         rows,
         cols,
@@ -592,7 +590,7 @@ mod tests {
                 .collect();
             let rf: Vec<f32> = rows.iter().map(|&v| v as f32).collect();
             let cf: Vec<f32> = cols.iter().map(|&v| v as f32).collect();
-            let f32_scalar = sad_f32(&rf, &cf, d, 2.0, SimdLevel::Scalar, 1).unwrap();
+            let f32_scalar = sad_f32(&rf, &cf, d, 2.0, SimdLevel::SCALAR, 1).unwrap();
             for level in SimdLevel::available() {
                 for threads in [1, 3] {
                     assert_eq!(
@@ -613,7 +611,7 @@ mod tests {
 
     #[test]
     fn bad_sets_are_errors() {
-        assert!(sad_u8(&[], &[1], 1, 1.0, SimdLevel::Scalar, 1).is_err());
-        assert!(sad_u8(&[1, 2, 3], &[1, 2], 2, 1.0, SimdLevel::Scalar, 1).is_err());
+        assert!(sad_u8(&[], &[1], 1, 1.0, SimdLevel::SCALAR, 1).is_err());
+        assert!(sad_u8(&[1, 2, 3], &[1, 2], 2, 1.0, SimdLevel::SCALAR, 1).is_err());
     }
 }

@@ -624,9 +624,7 @@ fn span_avx2(
 /// the query frames `j + t_k`, holding at least the columns the valid anchors of the span
 /// reach. Scores are final (divided by `L` for the mean). `allowed` restricts the
 /// velocities (an odometry hint); `edges` (length `2 * exclusion_half`) receives the edge
-/// scores a merge of several shards needs. `level` must come from [`SimdLevel::resolve`]
-/// (crate-private: the public entry points resolve it, the one place an unsupported level
-/// is an error).
+/// scores a merge of several shards needs.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn search_span(
     rows: &[&[f32]],
@@ -746,7 +744,6 @@ pub fn search(
 ) -> Result<Matches> {
     let n_query = query_rows(dd, n_ref)?;
     traj.check_fits(n_ref, n_query)?;
-    let level = SimdLevel::resolve(Some(level))?;
     let mut out = try_filled(n_query, NO_MATCH, "matrix")?;
     for_row_chunks(&mut out, 1, n_threads, |first, chunk| {
         let mut s = Scratch::default();
@@ -875,7 +872,7 @@ mod tests {
                 .collect();
             for window in [Window::Trailing, Window::Centred, Window::OpenSeqSlam] {
                 let t = Trajectories::new(window, 8, 0.8, 1.2, 0.1, 1.0).unwrap();
-                let want = search(&dd, n, &t, &opts, SimdLevel::Scalar, 1).unwrap();
+                let want = search(&dd, n, &t, &opts, SimdLevel::SCALAR, 1).unwrap();
                 assert!(want.reference_index.iter().any(|&i| i >= 0));
                 for level in SimdLevel::available() {
                     let got = search(&dd, n, &t, &opts, level, 2).unwrap();

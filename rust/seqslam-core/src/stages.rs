@@ -134,7 +134,6 @@ fn normalise_in_steps(
     step: usize,
     progress: Progress<'_>,
 ) -> Result<()> {
-    let level = SimdLevel::resolve(Some(level))?;
     if r_window < 1 {
         return Err(Error::invalid("r_window", "an integer >= 1, got 0"));
     }
@@ -173,7 +172,6 @@ pub fn normalise_queries(
     n_threads: usize,
     progress: Progress<'_>,
 ) -> Result<Vec<f32>> {
-    let level = SimdLevel::resolve(Some(level))?;
     crate::across::check_q_window(q_window)?;
     if q_window == 0 {
         return Err(Error::invalid("q_window", "an integer >= 1, got 0"));

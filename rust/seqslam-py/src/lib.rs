@@ -24,7 +24,7 @@ use seqslam_core::search::{Score, SearchOptions, Trajectories, Window};
 use seqslam_core::select::{Partial, ShardPart};
 use seqslam_core::stages;
 use seqslam_core::templates::{Templates, TemplatesRef};
-use seqslam_core::{Error, ErrorKind, SimdLevel};
+use seqslam_core::{Error, ErrorKind, Isa, SimdLevel};
 use std::borrow::Cow;
 use std::sync::Mutex;
 
@@ -118,7 +118,7 @@ fn compute_blocked<T: Send>(
 }
 
 fn simd(level: &str) -> PyResult<SimdLevel> {
-    let parsed = SimdLevel::parse(level).map_err(CoreError)?;
+    let parsed = Isa::parse(level, "simd").map_err(CoreError)?;
     Ok(SimdLevel::resolve(parsed).map_err(CoreError)?)
 }
 
