@@ -598,12 +598,12 @@ def test_an_interrupted_overwrite_never_loses_the_output(tmp_path, monkeypatch, 
     # Issue 23, item 6: SIGTERM while --overwrite committed could leave --out missing, the
     # previous run only in a hidden .out.old-*. The signal's KeyboardInterrupt is raised
     # before or just after rename number `after` (0: out moved aside, 1: the new one in).
-    from seqslam_rs import result
+    from seqslam_rs import files
 
     out = tmp_path / "out"
     out.mkdir()
     (out / "old.txt").write_text("previous run")
-    tmp = result.fresh_dir(tmp_path, ".out.tmp-")
+    tmp = files.fresh_dir(tmp_path, ".out.tmp-")
     (tmp / "new.txt").write_text("this run")
     real, calls = os.rename, []
 
@@ -615,16 +615,16 @@ def test_an_interrupted_overwrite_never_loses_the_output(tmp_path, monkeypatch, 
         if len(calls) - 1 == after and when == "after":
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(result.os, "rename", rename)
+    monkeypatch.setattr(files.os, "rename", rename)
     with pytest.raises(KeyboardInterrupt):
-        result.replace_dir(tmp, out)
-    monkeypatch.setattr(result.os, "rename", real)
+        files.replace_dir(tmp, out)
+    monkeypatch.setattr(files.os, "rename", real)
     assert out.is_dir()
     assert {p.name for p in out.iterdir()} in ({"old.txt"}, {"new.txt"})
 
 
 def test_stale_folders_of_dead_runs_are_cleaned_and_a_moved_output_restored(tmp_path):
-    from seqslam_rs import result
+    from seqslam_rs import files
 
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True).stdout.strip()
@@ -634,7 +634,7 @@ def test_stale_folders_of_dead_runs_are_cleaned_and_a_moved_output_restored(tmp_
     (old / "summary.json").write_text("{}")
     (tmp_path / f".out.tmp-{dead}-0123abcd").mkdir()
     (tmp_path / f".out.tmp-{os.getpid()}-0123abce").mkdir()  # ours: kept
-    result.clean_stale(out)
+    files.clean_stale(out)
     assert (out / "summary.json").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == [f".out.tmp-{os.getpid()}-0123abce", "out"]
 

@@ -161,7 +161,7 @@ def _interrupt_at(monkeypatch, module, names, k):
 @pytest.mark.parametrize("k", range(4))
 @pytest.mark.parametrize("writer", ["map", "result", "output folder"])
 def test_an_interruption_at_every_commit_step(tmp_path, monkeypatch, writer, k):
-    import seqslam_rs.result as result_module
+    import seqslam_rs.files as files_module
 
     rng = np.random.default_rng(k)
     frames = rng.integers(0, 256, (30, 16, 32), dtype=np.uint8)
@@ -193,17 +193,17 @@ def test_an_interruption_at_every_commit_step(tmp_path, monkeypatch, writer, k):
         target = tmp_path / "out"
         target.mkdir()
         (target / "a.txt").write_text("old")
-        tmp = result_module.fresh_dir(tmp_path, ".out.tmp-")
+        tmp = files_module.fresh_dir(tmp_path, ".out.tmp-")
         (tmp / "b.txt").write_text("new")
 
         def write():
-            result_module.replace_dir(tmp, target)
+            files_module.replace_dir(tmp, target)
 
         def state():
             return tuple(sorted(p.name for p in Path(target).iterdir()))
 
         allowed = {("a.txt",), ("b.txt",)}
-    calls = _interrupt_at(monkeypatch, result_module, ["replace", "link", "rename", "unlink"], k)
+    calls = _interrupt_at(monkeypatch, files_module, ["replace", "link", "rename", "unlink"], k)
     try:
         write()
     except KeyboardInterrupt:

@@ -31,9 +31,8 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from . import _core
-from .files import open_regular
+from .files import atomic_write, open_regular
 from .params import Params
-from .result import atomic_write
 
 __all__ = ["FORMAT_VERSION", "MapContents", "write_map", "read_map"]
 

@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import json
 import os
-import secrets
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 import numpy as np
 
-from .files import open_regular
+from .files import atomic_write, open_regular
 from .memory import available_memory, format_size
 from .params import Params
 
@@ -20,107 +18,6 @@ __all__ = ["MatchResult"]
 
 _FORMAT = "seqslam_rs.MatchResult"
 _VERSION = 1
-
-
-def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None], overwrite: bool = True) -> Path:
-    """Writes a file atomically: ``write(f)`` fills a new temporary file beside ``path``
-    (created with the mode ``open`` would give it), which then replaces ``path``; on any
-    error the temporary file is removed and ``path`` is left as it was. With
-    ``overwrite=False`` the file is committed by ``link()``, which fails with
-    ``FileExistsError`` if ``path`` exists by then (two writers cannot both succeed)."""
-    path = Path(path)
-    for _ in range(100):
-        tmp = path.parent / f".tmp-{os.getpid()}-{secrets.token_hex(4)}{path.suffix}"
-        try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-            break
-        except FileExistsError:
-            continue
-    else:
-        raise FileExistsError(f"cannot create a temporary file beside {path}")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        if overwrite:
-            os.replace(tmp, path)
-        else:
-            os.link(tmp, path)
-            tmp.unlink()
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
-
-
-def fresh_dir(parent: Path, prefix: str) -> Path:
-    """A new empty folder ``parent/prefix<pid>-<random>`` with the default permissions
-    (umask), unlike ``tempfile.mkdtemp``'s 0700: it becomes the user's output folder."""
-    for _ in range(100):
-        path = parent / f"{prefix}{os.getpid()}-{secrets.token_hex(4)}"
-        try:
-            os.mkdir(path)
-        except FileExistsError:
-            continue
-        return path
-    raise FileExistsError(f"cannot create a temporary folder in {parent}")
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's process
-        return True
-    return True
-
-
-def clean_stale(out: Path) -> None:
-    """Removes the ``.OUT.tmp-*`` and ``.OUT.old-*`` folders beside ``out`` left by dead
-    processes; a previous output that such a process had moved aside (``.old-``) while
-    ``out`` is missing is put back first, so a killed commit never loses it."""
-    import re
-    import shutil
-
-    pattern = re.compile(rf"^\.{re.escape(out.name)}\.(tmp|old)-(\d+)-[0-9a-f]+$")
-    try:
-        entries = sorted(os.listdir(out.parent))
-    except OSError:
-        return
-    for name in entries:
-        m = pattern.match(name)
-        if not m or int(m[2]) == os.getpid() or _pid_alive(int(m[2])):
-            continue
-        path = out.parent / name
-        if m[1] == "old" and not os.path.lexists(out):
-            os.rename(path, out)
-        else:
-            shutil.rmtree(path, ignore_errors=True)
-
-
-def replace_dir(tmp: Path, out: Path) -> None:
-    """Renames the finished folder ``tmp`` to ``out``; an existing ``out`` is moved aside
-    first and removed only once ``tmp`` is in place. Whatever interrupts it (an error,
-    Ctrl-C, the KeyboardInterrupt of SIGTERM, at any point between the renames), the
-    previous ``out`` is put back unless the new one is in place: ``out`` is never missing."""
-    import shutil
-
-    if not os.path.lexists(out):
-        os.rename(tmp, out)
-        return
-    old = fresh_dir(out.parent, f".{out.name}.old-")
-    os.rmdir(old)
-    try:
-        os.rename(out, old)
-        os.rename(tmp, out)
-    except BaseException:
-        # By state, not by a flag: the interruption may come right after a rename returned.
-        if not os.path.lexists(out) and os.path.lexists(old):
-            os.rename(old, out)
-        raise
-    shutil.rmtree(old, ignore_errors=True)
 
 
 @dataclass(eq=False)

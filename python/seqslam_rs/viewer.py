@@ -32,9 +32,10 @@ import numpy as np
 
 from . import _core
 from .evaluate import correct_matches, precision_recall
+from .files import atomic_write
 from .groundtruth import GroundTruth
 from .plots import colour_limits, pool_blocks
-from .result import MatchResult, atomic_write
+from .result import MatchResult
 
 __all__ = ["write_html", "crop_half_width"]
 

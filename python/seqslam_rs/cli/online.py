@@ -13,9 +13,9 @@ import numpy as np
 
 from ..camera import Preprocess
 from ..errors import UsageError
+from ..files import clean_stale, fresh_dir
 from ..formatting import fraction, write_json
 from ..online import FULL_EVERY, TRACK_MARGIN, Localizer, Map, check_online, stream_result
-from ..result import clean_stale, fresh_dir
 from .common import (
     PROG,
     _check_gt_args,

@@ -19,9 +19,10 @@ import numpy as np
 
 from ..errors import UsageError
 from ..evaluate import correct_matches, localisation_error, resolve_tolerance
+from ..files import clean_stale, fresh_dir, replace_dir
 from ..formatting import write_json
 from ..params import Params, resolve_simd, resolve_threads
-from ..result import MatchResult, clean_stale, fresh_dir, replace_dir
+from ..result import MatchResult
 from .common import PROG, _mark_completed
 
 SUMMARY_FORMAT = "seqslam_rs.summary"

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from .. import evaluate as ev
+from ..files import clean_stale, fresh_dir, replace_dir
 from ..formatting import dumps_json, number, percent
 from ..params import PRESETS, Params
 from ..result import MatchResult
@@ -204,7 +205,6 @@ class _Report:
     def write(self, results: dict[str, Any]) -> dict[str, Any]:
         """Writes everything (report.md, results.json, tables, figures, pages) and
         commits the folder; returns ``results`` with the file list."""
-        from ..result import clean_stale, fresh_dir, replace_dir
         from ..viewer import write_html
 
         results["files"] = {"report": "report.md", "tables": self.tables, "figures": self.figures,
