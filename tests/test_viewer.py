@@ -64,13 +64,6 @@ def test_page_content(run, tmp_path):
     np.testing.assert_array_equal(sheet[32:64, 64 * 5:64 * 6], qry[64 + 5])
 
 
-def test_match_result_to_html(run, tmp_path):
-    ref, qry, r, gt = run
-    p = r.to_html(tmp_path / "r.html", reference=ref, query=qry, ground_truth=gt, tolerance=1)
-    assert _data(p.read_text())["reference_index"] == r.reference_index.tolist()
-    assert (tmp_path / "r_files" / "reference_templates.png").is_file()
-
-
 def test_large_matrices_are_pooled(tmp_path):
     rng = np.random.default_rng(1)
     ref = rng.integers(0, 256, (700, 16, 32), dtype=np.uint8)

@@ -19,8 +19,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .evaluate import RANK_CONDITIONS, OperatingPoint, PRCurve, cumulative_ranks
+from .evaluate import RANK_CONDITIONS, OperatingPoint, PRCurve, cumulative_ranks, signed_offsets
 from .groundtruth import GroundTruth
+from .matching import patch_normalise
 from .params import Params
 from .result import MatchResult
 
@@ -265,8 +266,6 @@ def plot_matches(
             may measure the error at the sequence centre); default: the reported pair is
             within ``tolerance`` frames of the ground truth.
     """
-    from .evaluate import signed_offsets
-
     series = _series(matches)
     acc_map = accepted if isinstance(accepted, Mapping) else {k: accepted for k in series}
     x_map = x if isinstance(x, Mapping) else {k: x for k in series}
@@ -453,8 +452,6 @@ def plot_frame_pairs(
     6-7). One row per ``(query, reference)`` pair (0-based indices): query, reference,
     patch-normalised query, patch-normalised reference (``params.patch_size``, float32
     z-scores shown from -2 to 2 std)."""
-    from .matching import patch_normalise
-
     pairs = [(int(q), int(r)) for q, r in pairs]
     if not pairs:
         raise ValueError("no pairs to plot")

@@ -134,16 +134,6 @@ class MatchResult:
                 arrays[k] = np.asarray(getattr(self, k))
         return atomic_write(path, lambda f: np.savez(f, meta=np.array(json.dumps(meta)), **arrays))
 
-    def to_html(self, path: str | os.PathLike, reference: Any = None, query: Any = None,
-                ground_truth: Any = None, tolerance: float = 0, title: str = "") -> Path:
-        """Writes the match browser of this result (:func:`seqslam_rs.viewer.write_html`):
-        ``path`` and its folder ``<stem>_files/``. ``reference``/``query`` are the grey
-        uint8 frames that were matched (or Traverses), ``ground_truth`` a
-        :class:`~seqslam_rs.groundtruth.GroundTruth`; each may be None."""
-        from .viewer import write_html
-
-        return write_html(path, self, reference, query, ground_truth, tolerance, title)
-
     @classmethod
     def load(cls, path: str | os.PathLike) -> MatchResult:
         """Reads a file written by :meth:`save`. Anything else (a foreign, damaged or

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..groundtruth import GroundTruth
+from ..matching import trajectories
 from ..result import MatchResult
 from .common import POSITIONS, _check_gt, _choice, _mpf, _nonneg, _reference_index, resolve_tolerance
 
@@ -58,8 +59,6 @@ def signed_offsets(gt: GroundTruth, queries: Any, references: Any) -> np.ndarray
 def _centre_pairs(result: MatchResult) -> list[tuple[np.ndarray, np.ndarray]]:
     """(query, reference) index arrays of the one or two middle pairs of each query's best
     trajectory (-1 where there is no match)."""
-    from ..matching import trajectories
-
     t = trajectories(result.params)
     vel = np.asarray(t["velocities"], dtype=np.float64)
     qoff = np.asarray(t["query_offsets"], dtype=np.int64)

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..groundtruth import GroundTruth
+from ..matching import difference_matrix, normalise_neighbourhood, patch_normalise, trajectories
 from ..params import Params
 from ..result import MatchResult
 from .common import RANK_CONDITIONS, _check_gt, recall_denominator, resolve_tolerance
@@ -40,8 +41,6 @@ def sequence_scores(normalised: np.ndarray, params: Params | None = None) -> np.
     query its column minimum and argmin are :func:`seqslam_rs.search`'s ``score`` and
     anchor (``reference_index - report_offset``).
     """
-    from ..matching import trajectories
-
     p = params or Params()
     d = np.asarray(normalised, dtype=np.float32)
     if d.ndim != 2:
@@ -157,8 +156,6 @@ def sequence_recall_at_k(
     ``r_exclude // 2``, the exclusion of the uniqueness ratio), reported like
     ``reference_index`` (anchor + the window's report offset). Recall@1 equals the recall
     of ``result`` with every match accepted."""
-    from ..matching import trajectories
-
     if result.normalised is None:
         raise ValueError("sequence recall@K needs result.normalised: match with keep_matrices=True")
     ks = [int(k) for k in ks]
@@ -293,8 +290,6 @@ def frame_matching_analysis(
     ``params`` defaults to the paper preset. Ranks within ``tolerance`` frames count as the
     true reference.
     """
-    from ..matching import difference_matrix, normalise_neighbourhood, patch_normalise
-
     base = params or Params()
     p = base.replace(patch_mode="paper", template_dtype="float32", sad_scale="pixel")
     ref = np.asarray(reference_frames)
