@@ -412,7 +412,7 @@ def test_specifications():
         studies.parse_chain("dark:iso=800")
     lab, p, spec = studies.parse_variant("fast=paper,ds=20,vmax=1.5")
     assert lab == "fast" and p.ds == 20 and p.vmax == 1.5 and spec == "paper,ds=20,vmax=1.5"
-    from seqslam_rs.camera import parse_frame_size
+    from seqslam_rs.params import parse_frame_size
 
     assert parse_frame_size("64x32") == parse_frame_size((64, 32)) == (64, 32)
     for bad in ("64", "0x32", "2000x2000", "ax3"):

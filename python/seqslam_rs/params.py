@@ -7,14 +7,15 @@ import math
 import numbers
 import os
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
 from . import _core
-from .errors import InvalidParameter
+from .errors import InvalidParameter, UsageError
 
-__all__ = ["Params", "PRESETS", "MAX_THREADS", "MAX_INT", "DEFAULT_CANDIDATES", "check_int",
-           "resolve_threads", "resolve_simd"]
+__all__ = ["Params", "PRESETS", "MAX_THREADS", "MAX_INT", "MAX_FRAME_PIXELS", "DEFAULT_CANDIDATES",
+           "check_int", "parse_frame_size", "resolve_threads", "resolve_simd"]
 
 #: Most worker threads accepted (each stage spawns up to this many OS threads).
 MAX_THREADS = 1024
@@ -35,6 +36,9 @@ DEFAULT_CANDIDATES = 20
 MAX_HOG_SIDE: int = _core.MAX_HOG_SIDE
 #: Most HOG orientation bins accepted (the core's limit: one per degree).
 MAX_HOG_BINS: int = _core.MAX_HOG_BINS
+#: Largest frame size accepted by :func:`parse_frame_size`, pixels (SeqSLAM compares tiny
+#: frames; this bounds the memory a typo such as 64000x32 would take).
+MAX_FRAME_PIXELS = 1 << 20
 #: Smallest ``eps``: a constant window gives ``0 / eps``, which must stay 0 in float32.
 MIN_EPS = 1e-30
 
@@ -238,8 +242,6 @@ class Params:
     def load_size(self) -> tuple[int, int]:
         """``(width, height)`` that frames loaded from files are resized to when no size is
         given: ``hog_size`` with ``features="hog"``, 64x32 otherwise."""
-        from .camera import parse_frame_size
-
         return parse_frame_size(self.hog_size, "hog_size") if self.features == "hog" else (64, 32)
 
     def front_end(self) -> dict[str, Any]:
@@ -264,14 +266,30 @@ def _known(values: dict[str, Any], what: str) -> dict[str, Any]:
 
 def _frame_size_text(value: Any) -> str:
     """``hog_size`` as ``"WxH"`` (a string or a pair), else InvalidParameter."""
-    from .camera import parse_frame_size
-    from .errors import UsageError
-
     try:
         w, h = parse_frame_size(value, "hog_size")
     except UsageError as e:
         raise InvalidParameter(str(e)) from None
     return f"{w}x{h}"
+
+
+def parse_frame_size(value: str | Sequence[int], name: str = "size") -> tuple[int, int]:
+    """``"64x32"`` (width x height, pixels) or ``(64, 32)`` -> ``(64, 32)``; a
+    :class:`~seqslam_rs.errors.UsageError` naming ``name`` for anything else, a
+    non-positive side or more than :data:`MAX_FRAME_PIXELS` pixels."""
+    try:
+        if isinstance(value, str):
+            w, h = (int(p) for p in value.lower().replace("×", "x").split("x"))
+        else:
+            w, h = (int(v) for v in value)
+    except (TypeError, ValueError):
+        raise UsageError(f"{name}: expected WIDTHxHEIGHT in pixels such as 64x32, got {value!r}") from None
+    if w < 1 or h < 1:
+        raise UsageError(f"{name}: expected a positive width and height, got {value!r}")
+    if w * h > MAX_FRAME_PIXELS:
+        raise UsageError(f"{name}: expected at most {MAX_FRAME_PIXELS} pixels (SeqSLAM compares tiny "
+                         f"frames, e.g. 64x32), got {value!r}")
+    return (w, h)
 
 
 def check_int(name: str, value: Any, lo: int, hi: int = MAX_INT) -> int:

@@ -31,13 +31,11 @@ channel order. OpenCV decodes images and video in BGR order; the loaders in
 from __future__ import annotations
 
 from .exposure import DarkCamera, LongExposure, exposure_frames, long_exposure, period_frames
-from .preprocess import INTERPOLATIONS, LUMA_WEIGHTS, MAX_FRAME_PIXELS, Preprocess, parse_frame_size, to_grey
+from .preprocess import INTERPOLATIONS, LUMA_WEIGHTS, Preprocess, to_grey
 from .rates import frame_rate, velocity_ratio
 
 __all__ = [
     "frame_rate",
-    "MAX_FRAME_PIXELS",
-    "parse_frame_size",
     "LUMA_WEIGHTS",
     "INTERPOLATIONS",
     "to_grey",

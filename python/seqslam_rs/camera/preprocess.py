@@ -241,29 +241,3 @@ class Preprocess:
     def __call__(self, img: ArrayLike) -> np.ndarray:
         """Run the whole pipeline on one image; returns uint8 ``[Ry, Rx]``."""
         return self.finish(self.crop_grey(img))
-
-
-#: Largest frame size accepted by :func:`parse_frame_size`, pixels (SeqSLAM compares tiny
-#: frames; this bounds the memory a typo such as 64000x32 would take).
-MAX_FRAME_PIXELS = 1 << 20
-
-
-def parse_frame_size(value: str | Sequence[int], name: str = "size") -> tuple[int, int]:
-    """``"64x32"`` (width x height, pixels) or ``(64, 32)`` -> ``(64, 32)``; a
-    :class:`~seqslam_rs.errors.UsageError` naming ``name`` for anything else, a
-    non-positive side or more than :data:`MAX_FRAME_PIXELS` pixels."""
-    from ..errors import UsageError
-
-    try:
-        if isinstance(value, str):
-            w, h = (int(p) for p in value.lower().replace("×", "x").split("x"))
-        else:
-            w, h = (int(v) for v in value)
-    except (TypeError, ValueError):
-        raise UsageError(f"{name}: expected WIDTHxHEIGHT in pixels such as 64x32, got {value!r}") from None
-    if w < 1 or h < 1:
-        raise UsageError(f"{name}: expected a positive width and height, got {value!r}")
-    if w * h > MAX_FRAME_PIXELS:
-        raise UsageError(f"{name}: expected at most {MAX_FRAME_PIXELS} pixels (SeqSLAM compares tiny "
-                         f"frames, e.g. 64x32), got {value!r}")
-    return (w, h)

@@ -15,10 +15,9 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..camera import parse_frame_size
 from ..errors import UsageError
 from ..evaluate import DEFAULT_TOLERANCE
-from ..params import _CHOICES, DEFAULT_CANDIDATES, MAX_INT, PRESETS
+from ..params import _CHOICES, DEFAULT_CANDIDATES, MAX_INT, PRESETS, parse_frame_size
 from ..positions import FORMATS
 
 PROG = "seqslam-rs"
@@ -43,7 +42,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _size(text: str) -> tuple[int, int]:
-    """argparse type of ``--size``: :func:`seqslam_rs.camera.parse_frame_size`."""
+    """argparse type of ``--size``: :func:`seqslam_rs.params.parse_frame_size`."""
     try:
         return parse_frame_size(text)
     except UsageError as e:

@@ -8,9 +8,8 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from .. import evaluate as ev
-from ..camera import parse_frame_size
 from ..errors import UsageError
-from ..params import PRESETS, Params
+from ..params import PRESETS, Params, parse_frame_size
 from ..positions import FORMATS
 from .specs import _params, parse_overrides
 

@@ -14,11 +14,10 @@ from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
 from .. import evaluate as ev
 from .. import groundtruth as gtm
-from ..camera import parse_frame_size
 from ..errors import UsageError
 from ..formatting import number
 from ..matching import difference_matrix, match, normalise_neighbourhood, patch_normalise, search
-from ..params import Params
+from ..params import Params, parse_frame_size
 from ..result import MatchResult
 from .report import (
     _dataset_name,
