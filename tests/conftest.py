@@ -29,3 +29,13 @@ def _nordland(season: str) -> np.ndarray:
 def nordland() -> tuple[np.ndarray, np.ndarray]:
     """Nordland summer (reference) and winter (query): uint8 [3576, 32, 64] each."""
     return _nordland("summer"), _nordland("winter")
+
+
+@pytest.fixture(scope="session")
+def nordland_openseqslam_numpy(nordland) -> dict:
+    """tests/openseqslam_numpy.py on Nordland summer -> winter, ds = 10 (about 20 s, so once
+    per session): the dict of :func:`openseqslam_numpy.openseqslam`."""
+    import openseqslam_numpy
+
+    summer, winter = nordland
+    return openseqslam_numpy.openseqslam(summer, winter, ds=10)

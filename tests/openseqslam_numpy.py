@@ -21,7 +21,8 @@ It follows MATLAB semantics stage by stage:
   the ``ds+1`` cells (NaN propagates through the sum); ``[min_value, min_idx] =
   min(score)``; ``min_value_2nd`` = NaN-skipping min outside the inclusive window
   ``max(1, min_idx - Rwindow/2) : min(R+1, min_idx + Rwindow/2)`` (11 entries);
-  ``matches(N,:) = [min_idx + ds/2, min_value / min_value_2nd]``.
+  ``matches(N,:) = [min_idx + ds/2, min_value / min_value_2nd]``, the quotient in double
+  (``score`` is a double row holding the single sums).
 
 All computations are vectorised across queries (columns) or frames where that
 stays an obvious transcription; loops stay where MATLAB loops (reference rows in
@@ -283,8 +284,10 @@ def find_matches(DD, ds=10, vmin=0.8, vmax=1.2, r_window=10):
         else:
             # MATLAB: min([]) -> [] and the assignment fails; report NaN instead
             min_value_2nd = np.float32(np.nan)
+        # ``score = zeros(1, ...)`` is a double row holding the single sums, so MATLAB
+        # divides in double (../shared/fixtures: Octave's ratios are these quotients).
         with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.float32(min_value) / np.float32(min_value_2nd)
+            ratio = np.float64(min_value) / np.float64(min_value_2nd)
         matches[N - 1, 0] = min_idx + half
         matches[N - 1, 1] = float(ratio)
     return matches

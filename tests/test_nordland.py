@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import numpy as np
-import openseqslam_numpy
 import oracle
 
 import seqslam_rs as s
@@ -21,10 +20,10 @@ def _recall(index, tol=2):
     return float(_correct(index, tol).mean())
 
 
-def test_openseqslam_preset_agrees_with_the_numpy_transcription(nordland):
+def test_openseqslam_preset_agrees_with_the_numpy_transcription(nordland, nordland_openseqslam_numpy):
     summer, winter = nordland
     got = s.match(summer, winter, "openseqslam", ds=10)
-    want = openseqslam_numpy.openseqslam(summer, winter, ds=10)
+    want = nordland_openseqslam_numpy
     agree = float((got.reference_index == want["reference_index"]).mean())
     assert agree >= 0.999, agree
     both = got.reference_index >= 0
