@@ -12,24 +12,11 @@
 //! reduction across lanes, no contracted multiply-adds), so the compiler's vector code at
 //! every instruction set gives the scalar bits.
 
-use crate::error::{Error, Result};
-use crate::params::MAX_R_WINDOW;
 use crate::simd::SimdLevel;
 use crate::threads::for_row_chunks;
 
 /// Reference columns per strip: 16 float64 sums, two zmm or four ymm registers.
 const LANES: usize = 16;
-
-/// Checks the query window (`0` = off, else `1 ..= MAX_R_WINDOW` rows).
-pub fn check_q_window(q_window: usize) -> Result<()> {
-    if q_window > MAX_R_WINDOW {
-        return Err(Error::invalid(
-            "q_window",
-            format!("0 (off) or an integer from 1 to {MAX_R_WINDOW}, got {q_window}"),
-        ));
-    }
-    Ok(())
-}
 
 /// The lowest value a cell can take (the floor of the uniqueness ratio): a population
 /// z-score over `n <= 2h + 1` values is `>= -sqrt(2h)`.

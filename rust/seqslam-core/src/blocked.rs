@@ -18,33 +18,14 @@ use crate::alloc::{cells, try_filled, try_zeros};
 use crate::differences::{Differences, TemplateDifferences};
 use crate::enhance::{finite_min, normalise_rows, shift_by_min, RowSpan, Segment};
 use crate::error::{fmt_bytes, Error, Result};
+use crate::job::{Job, JobResult, Progress};
 use crate::params::Params;
 use crate::search::{search_span, Matches, Scratch, Span};
-use crate::select::{Partial, EMPTY};
+use crate::select::EMPTY;
 use crate::simd::SimdLevel;
 use crate::stages::items_per_step;
 use crate::templates::Templates;
 use crate::threads::{for_row_chunks, for_split_chunks};
-
-/// One unit of work: the reported queries `q0 .. q1` searched over the anchors `a0 .. a1`,
-/// in blocks that fit `budget` bytes.
-#[derive(Debug, Clone, Copy)]
-pub struct Job {
-    /// First reported query.
-    pub q0: usize,
-    /// One past the last reported query.
-    pub q1: usize,
-    /// First anchor (reference) of the shard.
-    pub a0: usize,
-    /// One past its last anchor.
-    pub a1: usize,
-    /// Memory budget of the working set, bytes.
-    pub budget: usize,
-}
-
-/// Called between blocks with `(queries done, queries in all passes)`; an error stops the
-/// run (Ctrl-C, a failed progress callback).
-pub type Progress<'a> = &'a mut dyn FnMut(usize, usize) -> Result<()>;
 
 /// The geometry of a job.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -283,16 +264,6 @@ pub fn normalised_min(
         progress(b1 - job.q0, job.q1 - job.q0)?;
     }
     Ok(min)
-}
-
-/// What a job returns: one partial per reported query, and their edges when asked for
-/// (`2 * min(exclusion_half, n_ref)` per query).
-#[derive(Debug, Clone, Default)]
-pub struct JobResult {
-    /// One per query `q0 .. q1` ([`EMPTY`] where the sequence does not fit the traverse).
-    pub partials: Vec<Partial>,
-    /// `2 * exclusion_half` edge scores per query (see `crate::select::partial`), if asked.
-    pub edges: Vec<f32>,
 }
 
 /// The full matrices `[n_query, n_ref]` (query-major) a whole-traverse job may fill.

@@ -27,10 +27,10 @@ use std::borrow::Cow;
 use std::sync::Mutex;
 
 use crate::alloc::{try_filled, try_zeros};
-use crate::blocked::{Job, JobResult, Progress};
 use crate::differences::{Differences, TemplateDifferences};
 use crate::enhance::{normalise_rows, RowSpan, Segment};
 use crate::error::{fmt_bytes, Error, Result};
+use crate::job::{Job, JobResult, Progress};
 use crate::params::Params;
 use crate::sad::sad_u8_into;
 use crate::search::{search_span, Scratch, Span, Trajectories};
@@ -46,8 +46,6 @@ pub const AVERAGED: usize = 4;
 /// Anchors scored exactly on each side of a shortlisted one; also the radius of the local
 /// minima the shortlist is made of.
 pub const MARGIN: usize = 1;
-/// Most candidates per query accepted.
-pub const MAX_CANDIDATES: usize = 100_000;
 /// Coarse rows computed per SAD call.
 const COARSE_ROWS: usize = 32;
 /// Queries refined together (their exact cells are shared).
@@ -55,37 +53,13 @@ const REFINE_QUERIES: usize = 64;
 /// Queries per thread between two progress checks.
 const STEP_QUERIES: usize = 1024;
 
-/// Checks `candidates = Some(k)` against the other parameters.
-pub fn check(k: usize, p: &Params) -> Result<()> {
-    if !(1..=MAX_CANDIDATES).contains(&k) {
-        return Err(Error::invalid(
-            "candidates",
-            format!("None or an integer from 1 to {MAX_CANDIDATES}, got {k}"),
-        ));
-    }
-    if p.enhance.needs_global_min() {
-        return Err(Error::invalid(
-            "candidates",
-            "None with enhance = 'openseqslam' (its global min-shift needs every cell)",
-        ));
-    }
-    if p.q_window > 0 {
-        return Err(Error::invalid(
-            "candidates",
-            "None with q_window > 0 (the normalisation across queries needs every \
-             query's cell of each reference)",
-        ));
-    }
-    Ok(())
-}
-
 /// Exclusive bound of a coarse SAD: its float32 value is then the exact integer.
 const MAX_COARSE_SAD: u64 = 1 << 24;
 
 /// Checks that the coarse z-score is exact for templates of `d` values and `r_window`: a
 /// coarse SAD below [`MAX_COARSE_SAD`] and a window's sum of squared SADs below 2^52 (so
 /// that its float64 is exact).
-fn check_lengths(d: usize, r_window: usize) -> Result<()> {
+pub(crate) fn check_lengths(d: usize, r_window: usize) -> Result<()> {
     let h = r_window / 2;
     // The largest coarse SAD that keeps both bounds, and so the most coarse values.
     let by_squares = (((1u128 << 52) - 1) / (2 * h as u128 + 1)).isqrt();
@@ -757,187 +731,4 @@ pub fn run_job(
         partials,
         edges: Vec::new(),
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::blocked::match_source;
-    use crate::enhance::EnhanceMode;
-    use crate::params::{SadScale, TemplateType};
-    use crate::patch::PatchMode;
-    use crate::search::{Matches, Score, SearchOptions, Window};
-    use crate::select::Criterion;
-    use crate::testutil::noise;
-
-    fn params(window: Window, ds_min: usize, candidates: Option<usize>) -> Params {
-        let enhance = EnhanceMode::Paper { eps: 1e-6 };
-        let traj = Trajectories::new(window, 6, 0.8, 1.25, 0.1, 1.0).unwrap();
-        let min_len = if ds_min == 0 { traj.len() } else { ds_min };
-        Params {
-            hog: None,
-            patch_size: 8,
-            patch_mode: PatchMode::Paper,
-            template_type: TemplateType::U8,
-            sad_scale: SadScale::PerPixel,
-            r_window: 10,
-            enhance,
-            q_window: 0,
-            trajectories: traj.with_min_len(min_len).unwrap(),
-            search: SearchOptions {
-                score: Score::Mean,
-                exclusion_half: 3,
-                floor_cell: enhance.cell_floor(10),
-                criterion: Criterion::Score(-0.5),
-            },
-            candidates,
-        }
-    }
-
-    fn run(src: &TemplateDifferences<'_>, p: &Params, level: SimdLevel, threads: usize) -> Matches {
-        match_source(
-            src,
-            p,
-            usize::MAX,
-            false,
-            level,
-            threads,
-            &mut |_, _| Ok(()),
-        )
-        .unwrap()
-        .matches
-    }
-
-    fn bits(m: &Matches) -> Vec<(i64, u32, u32, u32, bool)> {
-        (0..m.score.len())
-            .map(|i| {
-                (
-                    m.reference_index[i],
-                    m.score[i].to_bits(),
-                    m.ratio[i].to_bits(),
-                    m.velocity[i].to_bits(),
-                    m.matched[i],
-                )
-            })
-            .collect()
-    }
-
-    #[test]
-    fn as_many_candidates_as_references_is_the_exhaustive_search() {
-        // References from below to above a search chunk of 64 anchors, odd sizes, every
-        // level and window, whole and shortened sequences.
-        let d = 40;
-        for (n, m) in [(23usize, 30usize), (97, 41), (301, 37)] {
-            let (r, q) = (noise(n * d, 5), noise(m * d, 6));
-            for (window, ds_min) in [
-                (Window::Trailing, 0),
-                (Window::Trailing, 3),
-                (Window::Centred, 0),
-            ] {
-                let exhaustive = params(window, ds_min, None);
-                let src = TemplateDifferences::new(
-                    TemplatesRef::U8(&r),
-                    TemplatesRef::U8(&q),
-                    d,
-                    &exhaustive,
-                )
-                .unwrap();
-                let want = bits(&run(&src, &exhaustive, SimdLevel::SCALAR, 1));
-                for level in SimdLevel::available() {
-                    for k in [n, n + 1, 10 * n] {
-                        let got = run(&src, &params(window, ds_min, Some(k)), level, 2);
-                        assert_eq!(bits(&got), want, "n={n} k={k} {window:?} {level:?}");
-                    }
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn results_do_not_depend_on_threads_or_level_and_stay_valid() {
-        let (n, m, d) = (301usize, 2100usize, 40usize);
-        let (r, q) = (noise(n * d, 7), noise(m * d, 8));
-        let p0 = params(Window::Trailing, 0, None);
-        let src =
-            TemplateDifferences::new(TemplatesRef::U8(&r), TemplatesRef::U8(&q), d, &p0).unwrap();
-        let exhaustive = run(&src, &p0, SimdLevel::best(), 2);
-        for k in [1, 4, 40] {
-            let p = params(Window::Trailing, 0, Some(k));
-            let want = bits(&run(&src, &p, SimdLevel::SCALAR, 1));
-            for level in SimdLevel::available() {
-                for threads in [1, 2, 3] {
-                    assert_eq!(
-                        bits(&run(&src, &p, level, threads)),
-                        want,
-                        "k={k} {level:?}"
-                    );
-                }
-            }
-            // A subset of the anchors: never a better score than the exhaustive best, the
-            // same score wherever the same anchor wins.
-            let got = run(&src, &p, SimdLevel::best(), 2);
-            for j in 0..m {
-                let (a, b) = (got.reference_index[j], exhaustive.reference_index[j]);
-                assert_eq!(a < 0, b < 0, "query {j}");
-                if a >= 0 {
-                    assert!(a < n as i64 && got.score[j] >= exhaustive.score[j]);
-                    if a == b {
-                        assert_eq!(got.score[j].to_bits(), exhaustive.score[j].to_bits());
-                    }
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn refused_where_it_cannot_work() {
-        let (n, d) = (50usize, 16usize);
-        let r = noise(n * d, 9);
-        let p = params(Window::Trailing, 0, Some(5));
-        let src =
-            TemplateDifferences::new(TemplatesRef::U8(&r), TemplatesRef::U8(&r), d, &p).unwrap();
-        let shard = Job {
-            q0: 0,
-            q1: n,
-            a0: 0,
-            a1: n / 2,
-            budget: usize::MAX,
-        };
-        let refused = |job: &Job| {
-            let e = run_job(&src, &p, 5, job, SimdLevel::SCALAR, 1, &mut |_, _| Ok(()));
-            e.unwrap_err().to_string()
-        };
-        let e = refused(&shard);
-        assert!(e.contains("candidates"), "{e}");
-        let e = refused(&Job {
-            a1: n,
-            budget: 10,
-            ..shard
-        });
-        assert!(e.contains("max_memory"), "{e}");
-        let mut oss = p.clone();
-        oss.enhance = EnhanceMode::OpenSeqSlam;
-        assert!(oss
-            .validate()
-            .unwrap_err()
-            .to_string()
-            .contains("candidates"));
-        assert!(check(0, &p).is_err());
-    }
-
-    #[test]
-    fn coarse_sums_stay_exact_or_are_refused() {
-        // 2048-value templates: any window up to about a million references.
-        assert!(check_lengths(2048, 10).is_ok());
-        assert!(check_lengths(2048, 1_000_000).is_ok());
-        assert!(check_lengths(2048, 1_200_000).is_err());
-        // The float32 SAD is exact below 2^24: 255 x 65,793 coarse values is, 65,794 not.
-        assert!(check_lengths(8 * 65_794, 0).is_err());
-        assert!(check_lengths(8 * 65_793, 0).is_ok());
-        let e = check_lengths(8 * 65_794, 10).unwrap_err().to_string();
-        assert!(
-            e.contains("candidates") && e.contains("526344 values"),
-            "{e}"
-        );
-    }
 }

@@ -398,16 +398,7 @@ mod tests {
         let mut got = row.clone();
         for level in SimdLevel::available() {
             let mut g = row.clone();
-            crate::stages::normalise_neighbourhood(
-                &mut g,
-                n,
-                10,
-                EnhanceMode::Paper { eps: 1e-6 },
-                level,
-                1,
-                &mut |_, _| Ok(()),
-            )
-            .unwrap();
+            normalise_row(&mut g, 10, 1e-6, level).unwrap();
             if level == SimdLevel::SCALAR {
                 got = g;
             } else {
@@ -422,24 +413,5 @@ mod tests {
             let want = (row[i] as f64 - m) / (s + 1e-6);
             assert!((got[i] as f64 - want).abs() < 1e-5, "{i}");
         }
-    }
-
-    #[test]
-    fn openseqslam_constant_window_is_inf_and_min_is_zero() {
-        let mut m = vec![1.0f32; 20];
-        m.extend((0..20).map(|i| i as f32));
-        crate::stages::normalise_neighbourhood(
-            &mut m,
-            20,
-            10,
-            EnhanceMode::OpenSeqSlam,
-            SimdLevel::SCALAR,
-            2,
-            &mut |_, _| Ok(()),
-        )
-        .unwrap();
-        assert!(m[..20].iter().all(|v| v.is_infinite()));
-        let min = m[20..].iter().copied().fold(f32::INFINITY, f32::min);
-        assert_eq!(min, 0.0);
     }
 }

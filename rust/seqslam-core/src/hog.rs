@@ -10,7 +10,7 @@
 
 use crate::alloc::{cells, try_collect, try_filled};
 use crate::error::{Error, Result};
-use crate::patch::FrameShape;
+use crate::frames::FrameShape;
 use crate::simd::SimdLevel;
 use crate::threads::for_chunks_with;
 

@@ -14,9 +14,13 @@ pub mod blocked;
 pub mod candidates;
 pub mod descriptors;
 pub mod differences;
+#[cfg(test)]
+mod end_to_end;
 pub mod enhance;
 pub mod error;
+pub mod frames;
 pub mod hog;
+pub mod job;
 pub mod online;
 pub mod params;
 pub mod patch;

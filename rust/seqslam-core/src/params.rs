@@ -14,6 +14,44 @@ pub const MAX_R_WINDOW: usize = 1000;
 /// must stay `0` in float32 (an `eps` that rounds to 0 would give NaN).
 pub const MIN_EPS: f64 = 1e-30;
 
+/// Checks the query window (`0` = off, else `1 ..= MAX_R_WINDOW` rows).
+pub fn check_q_window(q_window: usize) -> Result<()> {
+    if q_window > MAX_R_WINDOW {
+        return Err(Error::invalid(
+            "q_window",
+            format!("0 (off) or an integer from 1 to {MAX_R_WINDOW}, got {q_window}"),
+        ));
+    }
+    Ok(())
+}
+
+/// Most candidates per query accepted.
+pub const MAX_CANDIDATES: usize = 100_000;
+
+/// Checks `candidates = Some(k)` against the other parameters.
+pub fn check_candidates(k: usize, p: &Params) -> Result<()> {
+    if !(1..=MAX_CANDIDATES).contains(&k) {
+        return Err(Error::invalid(
+            "candidates",
+            format!("None or an integer from 1 to {MAX_CANDIDATES}, got {k}"),
+        ));
+    }
+    if p.enhance.needs_global_min() {
+        return Err(Error::invalid(
+            "candidates",
+            "None with enhance = 'openseqslam' (its global min-shift needs every cell)",
+        ));
+    }
+    if p.q_window > 0 {
+        return Err(Error::invalid(
+            "candidates",
+            "None with q_window > 0 (the normalisation across queries needs every \
+             query's cell of each reference)",
+        ));
+    }
+    Ok(())
+}
+
 /// Checks the neighbourhood normalisation's window and mode.
 pub fn check_enhance(r_window: usize, mode: EnhanceMode) -> Result<()> {
     if !(1..=MAX_R_WINDOW).contains(&r_window) {
@@ -243,7 +281,7 @@ impl Params {
             h.check()?;
         }
         check_enhance(self.r_window, self.enhance)?;
-        crate::across::check_q_window(self.q_window)?;
+        check_q_window(self.q_window)?;
         if self.q_window > 0 && self.enhance.needs_global_min() {
             return Err(Error::invalid(
                 "q_window",
@@ -252,7 +290,7 @@ impl Params {
             ));
         }
         if let Some(k) = self.candidates {
-            crate::candidates::check(k, self)?;
+            check_candidates(k, self)?;
         }
         if self.hog.is_none()
             && self.patch_mode == PatchMode::OpenSeqSlam

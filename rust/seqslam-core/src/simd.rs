@@ -37,7 +37,10 @@ impl Isa {
             "scalar" => Ok(Some(Isa::Scalar)),
             "avx2" => Ok(Some(Isa::Avx2)),
             "avx512" => Ok(Some(Isa::Avx512)),
-            other => Err(Error::invalid(what, format!("one of {:?}, got {other:?}", Isa::NAMES))),
+            other => Err(Error::invalid(
+                what,
+                format!("one of {:?}, got {other:?}", Isa::NAMES),
+            )),
         }
     }
 
@@ -47,7 +50,8 @@ impl Isa {
             Isa::Scalar => true,
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => {
-                std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
             }
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512 => {
@@ -125,7 +129,11 @@ impl SimdLevel {
                 "simd",
                 format!(
                     "an instruction set this CPU supports ({}), got {:?}",
-                    available.iter().map(|l| l.name()).collect::<Vec<_>>().join(", "),
+                    available
+                        .iter()
+                        .map(|l| l.name())
+                        .collect::<Vec<_>>()
+                        .join(", "),
                     isa.name()
                 ),
             )),

@@ -7,12 +7,13 @@
 
 use crate::across::Rows;
 use crate::alloc::{cells, try_filled, try_with_capacity, try_zeros};
-use crate::blocked::Progress;
 use crate::enhance::{finite_min, normalise_rows, shift_by_min, EnhanceMode, RowSpan};
 use crate::error::{Error, Result};
+use crate::frames::FrameShape;
 use crate::hog::{hog_f32_at, hog_u8_at};
+use crate::job::Progress;
 use crate::params::{FrontEnd, TemplateType};
-use crate::patch::{normalise_f32, normalise_u8_at, FrameShape, PatchMode, Pixel};
+use crate::patch::{normalise_f32, normalise_u8_at, PatchMode, Pixel};
 use crate::search::{query_rows, search, Matches, SearchOptions, Trajectories, NO_MATCH};
 use crate::simd::SimdLevel;
 use crate::templates::Templates;
@@ -172,7 +173,7 @@ pub fn normalise_queries(
     n_threads: usize,
     progress: Progress<'_>,
 ) -> Result<Vec<f32>> {
-    crate::across::check_q_window(q_window)?;
+    crate::params::check_q_window(q_window)?;
     if q_window == 0 {
         return Err(Error::invalid("q_window", "an integer >= 1, got 0"));
     }

@@ -14,8 +14,8 @@ pub fn noise(n: usize, seed: u64) -> Vec<u8> {
 }
 
 /// The shape of `n` frames of `h x w` pixels.
-pub fn shape(n: usize, h: usize, w: usize) -> crate::patch::FrameShape {
-    crate::patch::FrameShape {
+pub fn shape(n: usize, h: usize, w: usize) -> crate::frames::FrameShape {
+    crate::frames::FrameShape {
         n,
         height: h,
         width: w,

@@ -11,15 +11,17 @@ use pyo3::exceptions::{PyRuntimeError, PyTypeError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyDictMethods};
 use seqslam_core::alloc::try_collect;
-use seqslam_core::blocked::{self, Job, Progress};
+use seqslam_core::blocked;
 use seqslam_core::differences::{DescriptorDifferences, Differences, TemplateDifferences};
 use seqslam_core::enhance::EnhanceMode;
+use seqslam_core::frames::FrameShape;
 use seqslam_core::hog::HogParams;
+use seqslam_core::job::{Job, JobResult, Progress};
 use seqslam_core::online::{Mode, Online, Search, Tracking};
 use seqslam_core::params::{
     CriterionKind, EnhanceKind, FeatureKind, FrontEnd, Named, Params, SadScale, TemplateType,
 };
-use seqslam_core::patch::{FrameShape, PatchMode};
+use seqslam_core::patch::PatchMode;
 use seqslam_core::search::{Score, SearchOptions, Trajectories, Window};
 use seqslam_core::select::{Partial, ShardPart};
 use seqslam_core::stages;
@@ -599,7 +601,7 @@ fn with_job_source<'py, T>(
     f(&p, &src)
 }
 
-fn partials_to_py<'py>(py: Python<'py>, res: blocked::JobResult) -> PyResult<Bound<'py, PyDict>> {
+fn partials_to_py<'py>(py: Python<'py>, res: JobResult) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     let p = &res.partials;
     let col = |f: fn(&Partial) -> f32| p.iter().map(f).collect::<Vec<f32>>();
@@ -1677,7 +1679,7 @@ mod _core {
     #[pymodule_init]
     fn init(m: &Bound<'_, PyModule>) -> PyResult<()> {
         m.add("__version__", env!("CARGO_PKG_VERSION"))?;
-        m.add("MAX_CANDIDATES", seqslam_core::candidates::MAX_CANDIDATES)?;
+        m.add("MAX_CANDIDATES", seqslam_core::params::MAX_CANDIDATES)?;
         m.add("MAX_VALUE", MAX_VALUE)?;
         m.add("MAX_HOG_BINS", seqslam_core::hog::MAX_BINS)?;
         m.add("MAX_HOG_SIDE", seqslam_core::hog::MAX_CELL)?;

@@ -1,0 +1,260 @@
+//! Tests across stages: each path of the pipeline against another one, through the public
+//! entry points (kept here, above every module, so no module's tests reach up the graph).
+
+mod candidates {
+
+    use crate::blocked::match_source;
+    use crate::candidates::{check_lengths, run_job};
+    use crate::differences::TemplateDifferences;
+    use crate::enhance::EnhanceMode;
+    use crate::job::Job;
+    use crate::params::Params;
+    use crate::params::{SadScale, TemplateType};
+    use crate::patch::PatchMode;
+    use crate::search::Trajectories;
+    use crate::search::{Matches, Score, SearchOptions, Window};
+    use crate::select::Criterion;
+    use crate::simd::SimdLevel;
+    use crate::templates::TemplatesRef;
+    use crate::testutil::noise;
+
+    fn params(window: Window, ds_min: usize, candidates: Option<usize>) -> Params {
+        let enhance = EnhanceMode::Paper { eps: 1e-6 };
+        let traj = Trajectories::new(window, 6, 0.8, 1.25, 0.1, 1.0).unwrap();
+        let min_len = if ds_min == 0 { traj.len() } else { ds_min };
+        Params {
+            hog: None,
+            patch_size: 8,
+            patch_mode: PatchMode::Paper,
+            template_type: TemplateType::U8,
+            sad_scale: SadScale::PerPixel,
+            r_window: 10,
+            enhance,
+            q_window: 0,
+            trajectories: traj.with_min_len(min_len).unwrap(),
+            search: SearchOptions {
+                score: Score::Mean,
+                exclusion_half: 3,
+                floor_cell: enhance.cell_floor(10),
+                criterion: Criterion::Score(-0.5),
+            },
+            candidates,
+        }
+    }
+
+    fn run(src: &TemplateDifferences<'_>, p: &Params, level: SimdLevel, threads: usize) -> Matches {
+        match_source(
+            src,
+            p,
+            usize::MAX,
+            false,
+            level,
+            threads,
+            &mut |_, _| Ok(()),
+        )
+        .unwrap()
+        .matches
+    }
+
+    fn bits(m: &Matches) -> Vec<(i64, u32, u32, u32, bool)> {
+        (0..m.score.len())
+            .map(|i| {
+                (
+                    m.reference_index[i],
+                    m.score[i].to_bits(),
+                    m.ratio[i].to_bits(),
+                    m.velocity[i].to_bits(),
+                    m.matched[i],
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn as_many_candidates_as_references_is_the_exhaustive_search() {
+        // References from below to above a search chunk of 64 anchors, odd sizes, every
+        // level and window, whole and shortened sequences.
+        let d = 40;
+        for (n, m) in [(23usize, 30usize), (97, 41), (301, 37)] {
+            let (r, q) = (noise(n * d, 5), noise(m * d, 6));
+            for (window, ds_min) in [
+                (Window::Trailing, 0),
+                (Window::Trailing, 3),
+                (Window::Centred, 0),
+            ] {
+                let exhaustive = params(window, ds_min, None);
+                let src = TemplateDifferences::new(
+                    TemplatesRef::U8(&r),
+                    TemplatesRef::U8(&q),
+                    d,
+                    &exhaustive,
+                )
+                .unwrap();
+                let want = bits(&run(&src, &exhaustive, SimdLevel::SCALAR, 1));
+                for level in SimdLevel::available() {
+                    for k in [n, n + 1, 10 * n] {
+                        let got = run(&src, &params(window, ds_min, Some(k)), level, 2);
+                        assert_eq!(bits(&got), want, "n={n} k={k} {window:?} {level:?}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn results_do_not_depend_on_threads_or_level_and_stay_valid() {
+        let (n, m, d) = (301usize, 2100usize, 40usize);
+        let (r, q) = (noise(n * d, 7), noise(m * d, 8));
+        let p0 = params(Window::Trailing, 0, None);
+        let src =
+            TemplateDifferences::new(TemplatesRef::U8(&r), TemplatesRef::U8(&q), d, &p0).unwrap();
+        let exhaustive = run(&src, &p0, SimdLevel::best(), 2);
+        for k in [1, 4, 40] {
+            let p = params(Window::Trailing, 0, Some(k));
+            let want = bits(&run(&src, &p, SimdLevel::SCALAR, 1));
+            for level in SimdLevel::available() {
+                for threads in [1, 2, 3] {
+                    assert_eq!(
+                        bits(&run(&src, &p, level, threads)),
+                        want,
+                        "k={k} {level:?}"
+                    );
+                }
+            }
+            // A subset of the anchors: never a better score than the exhaustive best, the
+            // same score wherever the same anchor wins.
+            let got = run(&src, &p, SimdLevel::best(), 2);
+            for j in 0..m {
+                let (a, b) = (got.reference_index[j], exhaustive.reference_index[j]);
+                assert_eq!(a < 0, b < 0, "query {j}");
+                if a >= 0 {
+                    assert!(a < n as i64 && got.score[j] >= exhaustive.score[j]);
+                    if a == b {
+                        assert_eq!(got.score[j].to_bits(), exhaustive.score[j].to_bits());
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn refused_where_it_cannot_work() {
+        let (n, d) = (50usize, 16usize);
+        let r = noise(n * d, 9);
+        let p = params(Window::Trailing, 0, Some(5));
+        let src =
+            TemplateDifferences::new(TemplatesRef::U8(&r), TemplatesRef::U8(&r), d, &p).unwrap();
+        let shard = Job {
+            q0: 0,
+            q1: n,
+            a0: 0,
+            a1: n / 2,
+            budget: usize::MAX,
+        };
+        let refused = |job: &Job| {
+            let e = run_job(&src, &p, 5, job, SimdLevel::SCALAR, 1, &mut |_, _| Ok(()));
+            e.unwrap_err().to_string()
+        };
+        let e = refused(&shard);
+        assert!(e.contains("candidates"), "{e}");
+        let e = refused(&Job {
+            a1: n,
+            budget: 10,
+            ..shard
+        });
+        assert!(e.contains("max_memory"), "{e}");
+        let mut oss = p.clone();
+        oss.enhance = EnhanceMode::OpenSeqSlam;
+        assert!(oss
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("candidates"));
+        assert!(crate::params::check_candidates(0, &p).is_err());
+    }
+
+    #[test]
+    fn coarse_sums_stay_exact_or_are_refused() {
+        // 2048-value templates: any window up to about a million references.
+        assert!(check_lengths(2048, 10).is_ok());
+        assert!(check_lengths(2048, 1_000_000).is_ok());
+        assert!(check_lengths(2048, 1_200_000).is_err());
+        // The float32 SAD is exact below 2^24: 255 x 65,793 coarse values is, 65,794 not.
+        assert!(check_lengths(8 * 65_794, 0).is_err());
+        assert!(check_lengths(8 * 65_793, 0).is_ok());
+        let e = check_lengths(8 * 65_794, 10).unwrap_err().to_string();
+        assert!(
+            e.contains("candidates") && e.contains("526344 values"),
+            "{e}"
+        );
+    }
+}
+
+mod descriptors {
+    use crate::blocked::raw_matrix;
+    use crate::descriptors::Metric;
+    use crate::differences::DescriptorDifferences;
+    use crate::error::Result;
+    use crate::simd::SimdLevel;
+
+    /// Distances `[queries, references]` through the pipeline's own source.
+    fn distance_matrix(
+        q: &[f32],
+        r: &[f32],
+        dim: usize,
+        metric: Metric,
+        level: SimdLevel,
+        n_threads: usize,
+    ) -> Result<Vec<f32>> {
+        let src = DescriptorDifferences::new(r, q, dim, metric)?;
+        raw_matrix(&src, level, n_threads, &mut |_, _| Ok(()))
+    }
+
+    #[test]
+    fn metrics_on_known_vectors() {
+        let q = [1.0f32, 0.0, 0.0, 2.0];
+        let r = [0.0f32, 3.0, 1.0, 0.0];
+        let cos = distance_matrix(&q, &r, 2, Metric::Cosine, SimdLevel::SCALAR, 1).unwrap();
+        assert!(
+            (cos[0] - 1.0).abs() < 1e-6
+                && cos[1].abs() < 1e-6
+                && cos[2].abs() < 1e-6
+                && (cos[3] - 1.0).abs() < 1e-6
+        );
+        let l2 = distance_matrix(&q, &r, 2, Metric::Euclidean, SimdLevel::SCALAR, 2).unwrap();
+        assert!((l2[0] - 10f32.sqrt()).abs() < 1e-5 && l2[1].abs() < 1e-6);
+        let sad = distance_matrix(&q, &r, 2, Metric::Sad, SimdLevel::SCALAR, 1).unwrap();
+        assert_eq!(sad, vec![2.0, 0.0, 0.5, 1.5]);
+        assert_eq!(
+            distance_matrix(&[0.0, 0.0], &r, 2, Metric::Cosine, SimdLevel::SCALAR, 1)
+                .unwrap_err()
+                .name,
+            "query"
+        );
+    }
+}
+
+mod normalisation {
+    use crate::enhance::EnhanceMode;
+    use crate::simd::SimdLevel;
+    use crate::stages::normalise_neighbourhood;
+
+    #[test]
+    fn openseqslam_constant_window_is_inf_and_min_is_zero() {
+        let mut m = vec![1.0f32; 20];
+        m.extend((0..20).map(|i| i as f32));
+        normalise_neighbourhood(
+            &mut m,
+            20,
+            10,
+            EnhanceMode::OpenSeqSlam,
+            SimdLevel::SCALAR,
+            2,
+            &mut |_, _| Ok(()),
+        )
+        .unwrap();
+        assert!(m[..20].iter().all(|v| v.is_infinite()));
+        let min = m[20..].iter().copied().fold(f32::INFINITY, f32::min);
+        assert_eq!(min, 0.0);
+    }
+}
