@@ -122,7 +122,9 @@ def peak_rss_mb(code: str) -> float:
 
 def bench_sad(rt, qt, skip_numpy, cdist_rows=1000):
     """Rust at every SIMD level (all cores, and the best level on one thread) against each
-    exact numpy SAD of ``numpy_reference``; the ratio is against the fastest numpy."""
+    exact numpy SAD of ``numpy_reference``; the ratio is against the fastest numpy. A method
+    that cannot run here (``cdist`` without scipy) is recorded as ``{"not_run": reason}`` and
+    said so in the table."""
     n = len(rt)
     pairs = n * len(qt) * rt.shape[1]
     rec = {"workload": f"difference matrix {n}x{len(qt)}, {rt.shape[1]} px", "n": n,
@@ -141,7 +143,9 @@ def bench_sad(rt, qt, skip_numpy, cdist_rows=1000):
         numpy = {}
         for method in ref.SAD_METHODS:
             if method == "cdist" and importlib.util.find_spec("scipy") is None:
-                continue  # pip install ".[bench]"
+                # Said in the table: a listed baseline must not vanish (pip install ".[bench]").
+                numpy[method] = {"not_run": "scipy not installed"}
+                continue
             # cdist is the slowest and not the baseline: timed on a block of query rows.
             rows = cdist_rows if method == "cdist" and len(qt) > cdist_rows else len(qt)
             t, Dn = best_of(lambda m=method, q=qt[:rows]: ref.difference_matrix(rt, q, m))
@@ -150,7 +154,7 @@ def bench_sad(rt, qt, skip_numpy, cdist_rows=1000):
             numpy[method] = {"s": t * len(qt) / rows, "extrapolated_from_query_rows":
                              rows if rows < len(qt) else None}
         rec["numpy_methods"] = numpy
-        fastest = min(numpy, key=lambda m: numpy[m]["s"])
+        fastest = min((m for m in numpy if "s" in numpy[m]), key=lambda m: numpy[m]["s"])
         rec["numpy_method"] = fastest
         rec["numpy_s"] = numpy[fastest]["s"]
         rec["numpy_extrapolated_from_query_rows"] = numpy[fastest]["extrapolated_from_query_rows"]
@@ -417,6 +421,9 @@ def markdown(results) -> str:
                     g = r["pixel_pairs"] / v / 1e9
                     notes.append(f"{k[5:-2]} {v:.3f} s ({g:.0f} G pairs/s{of_peak(g, k[5:-2], all_t)})")
         for m, v in r.get("numpy_methods", {}).items():
+            if "not_run" in v:
+                notes.append(f"numpy {m} not run: {v['not_run']}")
+                continue
             ext = (f", *extrapolated* from {v['extrapolated_from_query_rows']} query rows"
                    if v["extrapolated_from_query_rows"] else "")
             notes.append(f"numpy {m} {v['s']:.2f} s ({r['rust_s'] and v['s'] / r['rust_s']:.0f}x{ext})")
