@@ -1,6 +1,7 @@
 """seqslam_rs.distributed on a real Dask cluster of worker processes: the same bits as
-seqslam_rs.match for every input kind, preset and sharding; a worker killed mid-run and a
-scheduler that is unreachable or disappears give the same result or a clear error."""
+seqslam_rs.match for every input kind, preset and sharding; a worker killed mid-run gives
+the same bits after Dask's retry; a scheduler that is unreachable or disappears, or a task
+whose worker died too often, is a clear error."""
 
 from __future__ import annotations
 
@@ -239,23 +240,36 @@ def _wait_processing(c, timeout=60.0):
     raise AssertionError("no task started")
 
 
-def test_a_worker_killed_mid_run_gives_the_same_result_or_a_clear_error():
+def test_a_worker_killed_mid_run_is_retried_to_the_same_bits():
+    # Tasks are pure and retried (sd.RETRIES) when their worker dies: killing a busy worker
+    # once must give exactly the undisturbed run's result, not an error.
     ref, qry = _route(6000, 1200, seed=15)
-    want = s.match(ref, qry)
     with _cluster() as cl, distributed.Client(cl) as c:
+        want = sd.match(ref, qry, client=c, block=60, progress=False)
         pids = c.run(os.getpid)
         th, box = _run_in_thread(lambda: sd.match(ref, qry, client=c, block=60, progress=False))
         victim = _wait_processing(c)
         assert th.is_alive()
         os.kill(pids[victim], signal.SIGKILL)
         th.join(300)
+        assert pids[victim] not in c.run(os.getpid).values()  # the run lost that worker
     assert not th.is_alive()
-    print("killed a worker mid-run:", "error" if "error" in box else "same result")
-    if "error" in box:
-        assert isinstance(box["error"], (RuntimeError, ConnectionError)), repr(box["error"])
-        assert "worker" in str(box["error"]) or "scheduler" in str(box["error"])
-    else:
-        assert_same_bits(box["result"], want)
+    assert "error" not in box, repr(box.get("error"))
+    assert box["result"] == want
+    assert_same_bits(box["result"], want)
+    assert_same_bits(want, s.match(ref, qry))
+
+
+def test_a_task_whose_worker_died_too_often_is_a_clear_error(client, monkeypatch):
+    ref, qry = _route(60, 40, seed=6)
+
+    def killed(*args, **kwargs):
+        worker = type("Worker", (), {"address": "tcp://127.0.0.1:1"})()
+        raise distributed.KilledWorker("key", worker, sd.RETRIES)
+
+    monkeypatch.setattr(sd, "_run", killed)
+    with pytest.raises(RuntimeError, match=rf"a task failed {sd.RETRIES + 1} times because its worker died"):
+        sd.match(ref, qry, client=client, progress=False)
 
 
 def test_a_scheduler_that_disappears_mid_run_is_a_clear_error():
