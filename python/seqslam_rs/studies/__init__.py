@@ -15,7 +15,9 @@ and the same from Python: :func:`blur`, :func:`daynight`, :func:`ranks`, :func:`
 :func:`compare` (keyword arguments named like the options). Each is
 ``render_<study>(run_<study>(...), out)``: ``run_<study>`` computes a plain
 ``<Study>Result`` (the numbers, testable without files), ``render_<study>`` writes the
-report. The command line is
+report by filling in one skeleton, :class:`~seqslam_rs.studies.report.Report` (the
+opening, the sections every study shares, ``results.json`` and the atomic folder are the
+skeleton's; the study adds its tables and figures). The command line is
 :mod:`seqslam_rs.cli.study` (exit status 0 = done, 1 = failure while processing, 2 = bad
 usage: invalid options or parameters, missing inputs). A report folder is written
 atomically: built in full, then put in place of any earlier one.

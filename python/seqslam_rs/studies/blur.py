@@ -6,7 +6,7 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -14,27 +14,22 @@ from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
 from .. import evaluate as ev
 from .. import groundtruth as gtm
+from .. import plots
 from ..errors import UsageError
 from ..formatting import number
 from ..io import VIDEO_EXTENSIONS
 from ..params import Params
 from ..result import MatchResult
 from .report import (
+    Report,
     _dataset_name,
-    _definitions,
     _error_elements,
     _eval_headers,
     _eval_json,
     _eval_row,
-    _header,
-    _inputs,
-    _meta,
     _num,
     _num_str,
-    _params_table,
-    _protocol,
     _render,
-    _Report,
 )
 from .settings import Settings, _settings
 from .specs import parse_chain, parse_overrides
@@ -271,23 +266,18 @@ def render_blur(
     v_desc, v_ok = r0.v_av
     runs, evals_end, evals_c, results_by_label, x_by_label, pages = (
         r0.runs, r0.evals_end, r0.evals_centre, r0.results, r0.exposure_ends, r0.pages)
-    exps, t0 = [float(e) for e in r0.options["exposures_ms"]], r0.started
-    opts = {**r0.options, **{f.name: getattr(st, f.name) for f in fields(Settings)}}
+    exps = [float(e) for e in r0.options["exposures_ms"]]
+    opts = {**r0.options, **st.options()}
     opts["overrides"] = dict(st.overrides)
-    cmd, py = _render("blur", [video, out], opts, _BLUR_DEFAULTS, command)
-    rep = _Report(out, "blur", f"Study 1 (blur): simulated long exposures, {name}")
-    _header(
-        rep,
-        "blur",
-        cmd,
-        py,
+    rep = Report(
+        out, "blur", st, _render("blur", [video, out], opts, _BLUR_DEFAULTS, command),
+        f"Study 1 (blur): simulated long exposures, {name}",
         "Long exposures simulated by averaging consecutive frames of a dense video, "
         "matched back to the plain video (the fixed-exposure reference).",
     )
     ref_rate = native / st.every
     lo, hi = min(exps), max(exps)
-    protocol = _protocol(
-        rep,
+    protocol = rep.protocol(
         [
             ("reference frames", f"1 every {st.every} video frames ({ref_rate:.3g} per second)",
              f"{PAPER_REFERENCE_FPS:g} frame/s", abs(ref_rate / PAPER_REFERENCE_FPS - 1) <= 0.05),
@@ -299,15 +289,13 @@ def render_blur(
         ],
     )
     p = p_run
-    rep.h("Inputs")
-    inputs = _inputs(
-        rep,
+    inputs = rep.inputs(
         [("reference", ref)] + loaded,
         f"the plain video frame at the same time (aligned, every {st.every}); "
         f"{st.every} video frame(s) per reference frame at {native:g} fps"
         + (f"; {mpf:g} m per reference frame" if mpf else ""),
     )
-    _params_table(rep, {"all": p})
+    rep.params_table({"all": p})
     rep.h("Results")
     ks = st.ks
     metres = mpf is not None or st.gt_positions is not None
@@ -356,8 +344,6 @@ def render_blur(
         "(k - 1)/2 frames back. *Inliers*: matches within the large-error bound "
         f"({st.large:g} reference frames) of the exposure centre.",
     )
-    from .. import plots
-
     rep.figure(
         plots.plot_pr_curves(
             {k: e.curve for k, e in evals_end.items()}, title=f"PR, truth at exposure end ({name})"
@@ -424,16 +410,10 @@ def render_blur(
             f"Difference matrices of the {longest} exposure, raw and normalised, with the "
             "matches (filled: correct against the centre truth).",
         )
-    _definitions(
-        rep,
-        st,
+    rep.definitions(
         "- Errors are in reference frames (one reference frame = "
-        f"{st.every} video frame(s)); lags in video frames.",
+        f"{st.every} video frame(s)); lags in video frames."
     )
-    rep.browser(pages, st)
-    res = _meta("blur", cmd, py, st, t0)
-    res.update(
-        {"inputs": inputs, "fps": native, "metres_per_frame": mpf, "params": p.to_dict(),
-         "protocol": protocol, "runs": runs}
-    )
-    return rep.write(res)
+    rep.browser(pages)
+    return rep.write(r0.started, {"inputs": inputs, "fps": native, "metres_per_frame": mpf,
+                                  "params": p.to_dict(), "protocol": protocol, "runs": runs})

@@ -5,34 +5,30 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
 from .. import evaluate as ev
 from .. import groundtruth as gtm
+from .. import plots
 from ..errors import UsageError
 from ..formatting import number
 from ..params import Params
 from ..result import MatchResult
 from .report import (
+    Report,
     _dataset_name,
-    _definitions,
     _eval_headers,
     _eval_json,
     _eval_row,
-    _header,
-    _inputs,
-    _meta,
-    _params_table,
     _render_two,
-    _Report,
+    accepted_at_no_large_errors,
 )
 from .settings import Settings, _settings
 from .specs import parse_variant
-from .traverses import _evaluate, _Loaded, _Loader, _match, _src, _truth, _truth_desc
+from .traverses import _evaluate, _Loaded, _Loader, _match, _truth_desc, sources
 
 # ---------------------------------------------------------------------------------------
 # Compare presets / parameter sets
@@ -103,8 +99,7 @@ def run_compare(
     """
     t0 = time.perf_counter()
     st = _settings(settings)
-    reference = _src(reference)
-    query = reference if query is None else _src(query)
+    reference, query = sources(reference, query)
     items: list[tuple[str | None, str | Params]]
     if isinstance(variants, Mapping):
         items = [(str(k), v) for k, v in variants.items()]
@@ -127,14 +122,11 @@ def run_compare(
         "variants": {k: t for k, (_, t) in cfgs.items()},
         "reference_sim": reference_sim,
         "query_sim": query_sim,
-        **{f.name: getattr(st, f.name) for f in fields(Settings)},
+        **st.options(),
     }
     opts.pop("preset")
-    loader = _Loader(st)
-    ref = loader.load(reference, reference_sim, "reference")
-    qry = loader.load(query, query_sim, "query")
-    gt = _truth(st, loader, ref, qry)
-    name = st.name or _dataset_name(st, reference)
+    ref, qry, gt = _Loader(st).pair(reference, query, reference_sim, query_sim)
+    name = _dataset_name(st, reference)
     evals: dict[str, ev.Evaluation] = {}
     results: dict[str, MatchResult] = {}
     runs = []
@@ -173,33 +165,21 @@ def render_compare(
 ) -> dict[str, Any]:
     """Writes the report of a :func:`run_compare` result into the folder ``out``; ``command``
     is the command line it records. Returns the dict written to ``results.json``."""
-    reference = result.reference
-    query = result.query
-    opts = result.opts
-    name = result.name
-    ref = result.ref
-    qry = result.qry
-    st = result.st
-    evals = result.evals
-    cfgs = result.cfgs
-    runs = result.runs
-    results = result.results
-    gt = result.gt
-    t0 = result.t0
-    cmd, py = _render_two("compare", reference, query, out, opts, _CMP_DEFAULTS, command)
-    rep = _Report(out, "compare", f"Comparison of parameter sets: {name}")
-    _header(rep, "compare", cmd, py, "Several presets or parameter sets on the same data.")
-    rep.h("Inputs")
-    inputs = _inputs(
-        rep,
-        [("reference", ref), ("query", qry)],
-        _truth_desc(st),
+    name, ref, qry, st, evals, cfgs, runs, results, gt = (
+        result.name, result.ref, result.qry, result.st, result.evals, result.cfgs, result.runs,
+        result.results, result.gt)
+    rep = Report(
+        out, "compare", st,
+        _render_two("compare", result.reference, result.query, out, result.opts, _CMP_DEFAULTS, command),
+        f"Comparison of parameter sets: {name}",
+        "Several presets or parameter sets on the same data.",
     )
+    inputs = rep.inputs([("reference", ref), ("query", qry)], _truth_desc(st))
     rep.table(
         ["label", "specification", "PR statistic"],
         [[k, f"`{t}`", evals[k].statistic] for k, (_, t) in cfgs.items()],
     )
-    _params_table(rep, {k: p for k, (p, _) in cfgs.items()})
+    rep.params_table({k: p for k, (p, _) in cfgs.items()})
     rep.h("Results")
     metres = st.metres_per_frame is not None or st.gt_positions is not None
     rows = [
@@ -207,8 +187,6 @@ def render_compare(
         for (lab, e), run in zip(evals.items(), runs, strict=True)
     ]
     rep.table(["configuration"] + _eval_headers(metres, st.ks) + ["match seconds"], rows, "compare")
-    from .. import plots
-
     rep.figure(
         plots.plot_pr_curves(
             {k: e.curve for k, e in evals.items()},
@@ -222,17 +200,14 @@ def render_compare(
     )
     for i, (lab, r) in enumerate(results.items()):
         e = evals[lab]
-        stat = np.nan_to_num(np.asarray(getattr(r, e.statistic), dtype=float), nan=np.inf)
-        acc = (np.asarray(r.reference_index) >= 0) & (stat < e.no_large_errors.threshold)
         rep.figure(
             plots.plot_matches(
-                r, gt, tolerance=st.tol, accepted=acc, correct=e.correct, title=f"{lab} ({name})"
+                r, gt, tolerance=st.tol, accepted=accepted_at_no_large_errors(r, e), correct=e.correct,
+                title=f"{lab} ({name})",
             ),
             f"matches_{i}",
             f"{lab}: matches over the ground truth at the max-recall-without-large-errors threshold.",
         )
-    _definitions(rep, st)
-    rep.browser([(lab, results[lab], ref, qry, gt) for lab in results], st)
-    res = _meta("compare", cmd, py, st, t0)
-    res.update({"inputs": inputs, "runs": runs})
-    return rep.write(res)
+    rep.definitions()
+    rep.browser([(lab, results[lab], ref, qry, gt) for lab in results])
+    return rep.write(result.t0, {"inputs": inputs, "runs": runs})

@@ -6,35 +6,30 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
 from .. import evaluate as ev
+from .. import plots
 from ..errors import UsageError
 from ..params import Params
 from ..result import MatchResult
 from .report import (
+    Report,
     _dataset_name,
-    _definitions,
     _error_elements,
     _eval_headers,
     _eval_json,
     _eval_row,
     _example_pairs,
-    _header,
-    _inputs,
-    _meta,
-    _params_table,
-    _protocol,
     _render_two,
-    _Report,
+    accepted_at_no_large_errors,
 )
 from .settings import Settings, _settings
 from .specs import parse_chain
-from .traverses import _calibrate, _evaluate, _Loaded, _Loader, _match, _src, _truth, _truth_desc
+from .traverses import _calibrate, _evaluate, _Loaded, _Loader, _match, _truth, _truth_desc, sources
 
 # ---------------------------------------------------------------------------------------
 # Studies 2-4: day/night (any combination of real and simulated conditions)
@@ -108,14 +103,13 @@ def run_daynight(
     """
     t0 = time.perf_counter()
     st = _settings(settings)
-    reference = _src(reference)
-    query = reference if query is None else _src(query)
+    reference, query = sources(reference, query)
     conds = _conditions(conditions)
     options = {"conditions": conds, "reference_sim": reference_sim, "pairs": pairs}
     p = st.params
     loader = _Loader(st)
     ref = loader.load(reference, reference_sim, "reference")
-    name = st.name or _dataset_name(st, reference)
+    name = _dataset_name(st, reference)
     keep = True
     evals: dict[str, ev.Evaluation] = {}
     runs, loaded, results = [], [], {}
@@ -156,37 +150,29 @@ def render_daynight(
     st, p, name, ref, loaded = r0.settings, r0.params, r0.name, r0.reference, r0.loaded
     results, evals, gts, run_params, v_avs, runs = (r0.results, r0.evaluations, r0.truths,
                                                     r0.run_params, r0.v_avs, r0.runs)
-    pairs, t0 = r0.options["pairs"], r0.started
-    opts = {"query": None, **r0.options, **{f.name: getattr(st, f.name) for f in fields(Settings)}}
-    cmd, py = _render_two("daynight", *r0.sources, out, opts, _DN_DEFAULTS, command)
-    rep = _Report(out, "daynight", f"Day/night study: {name}")
-    _header(
-        rep,
-        "daynight",
-        cmd,
-        py,
+    pairs = r0.options["pairs"]
+    rep = Report(
+        out, "daynight", st,
+        _render_two("daynight", *r0.sources, out, {**r0.options, **st.options()}, _DN_DEFAULTS, command),
+        f"Day/night study: {name}",
         "Templates learned from one traverse, localisation in other traverses, real or "
         "simulated (paper Studies 2-4).",
     )
-    protocol = _protocol(
-        rep,
+    protocol = rep.protocol(
         [
             ("V_av", "; ".join(d for d, _ in v_avs), "from the frame rates", all(ok for _, ok in v_avs)),
             *_error_elements(st),
         ],
     )
-    rep.h("Inputs")
     gt_desc = _truth_desc(st)
     if any(not q.chain.real for _, q in loaded) or not ref.chain.real:
         gt_desc += f", mapped to the simulated traverses by frame time (truth at the exposure {st.truth_at})"
-    inputs = _inputs(rep, [("reference", ref)] + loaded, gt_desc)
-    _params_table(rep, run_params)
+    inputs = rep.inputs([("reference", ref)] + loaded, gt_desc)
+    rep.params_table(run_params)
     rep.h("Results")
     metres = st.metres_per_frame is not None or st.gt_positions is not None
     rows = [[lab] + _eval_row(e, True, st.ks) for lab, e in evals.items()]
     rep.table(["condition"] + _eval_headers(metres, st.ks), rows, "conditions")
-    from .. import plots
-
     rep.figure(
         plots.plot_pr_curves(
             {k: e.curve for k, e in evals.items()},
@@ -198,11 +184,7 @@ def render_daynight(
     )
     for i, (lab, r) in enumerate(results.items()):
         e = evals[lab]
-        acc = np.zeros(len(r), dtype=bool)
-        acc[:] = (np.asarray(r.reference_index) >= 0) & (
-            np.nan_to_num(np.asarray(getattr(r, e.statistic), dtype=float), nan=np.inf)
-            < e.no_large_errors.threshold
-        )
+        acc = accepted_at_no_large_errors(r, e)
         fig = plots.plot_matches(
             r,
             gts[lab],
@@ -243,12 +225,11 @@ def render_daynight(
                 "frames, with the patch-normalised versions (cf. paper "
                 "Figs. 6-7).",
             )
-    _definitions(rep, st)
+    rep.definitions()
     rep.browser([(lab, results[lab], ref, q, gts[lab])
-                 for (lab, q) in zip(results, [q for _, q in loaded])], st)
-    res = _meta("daynight", cmd, py, st, t0)
-    res.update({"inputs": inputs, "params": p.to_dict(), "protocol": protocol, "runs": runs})
-    return rep.write(res)
+                 for (lab, q) in zip(results, [q for _, q in loaded])])
+    return rep.write(r0.started, {"inputs": inputs, "params": p.to_dict(), "protocol": protocol,
+                                  "runs": runs})
 
 
 def _conditions(conditions: Mapping[str, str] | Sequence[str] | None) -> dict[str, str]:

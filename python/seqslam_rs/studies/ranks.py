@@ -4,18 +4,19 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from .. import evaluate as ev
+from .. import plots
 from ..errors import UsageError
 from ..formatting import number
 from ..params import Params
-from .report import _dataset_name, _header, _inputs, _meta, _protocol, _render_two, _Report
+from .report import Report, _dataset_name, _render_two
 from .settings import Settings, _settings
-from .traverses import _Loaded, _Loader, _src, _truth, _truth_desc
+from .traverses import _Loaded, _Loader, _truth_desc, sources
 
 # ---------------------------------------------------------------------------------------
 # Frame-matching analysis (Section V.E)
@@ -87,17 +88,13 @@ def run_ranks(
     """
     t0 = time.perf_counter()
     st = _settings(settings)
-    reference = _src(reference)
-    query = reference if query is None else _src(query)
+    reference, query = sources(reference, query)
     if int(bins) < 1:
         raise UsageError(f"bins: expected an integer >= 1, got {bins!r}")
     options = {"reference_sim": reference_sim, "query_sim": query_sim, "bins": bins, "pairs": pairs}
     p = st.params
-    loader = _Loader(st)
-    ref = loader.load(reference, reference_sim, "reference")
-    qry = loader.load(query, query_sim, "query")
-    gt = _truth(st, loader, ref, qry)
-    name = st.name or _dataset_name(st, reference)
+    ref, qry, gt = _Loader(st).pair(reference, query, reference_sim, query_sim)
+    name = _dataset_name(st, reference)
     fm = ev.frame_matching_analysis(ref.frames, qry.frames, gt, params=p, tolerance=int(st.tol))
     return RanksResult(st, (reference, query), options, ref, qry, gt, fm, p, name, t0)
 
@@ -112,20 +109,15 @@ def render_ranks(
     st, ref, qry, gt, fm, p, name = (result.settings, result.reference, result.query, result.truth,
                                      result.analysis, result.params, result.name)
     bins, pairs = result.options["bins"], result.options["pairs"]
-    opts = {**result.options, **{f.name: getattr(st, f.name) for f in fields(Settings)}}
-    cmd, py = _render_two("ranks", *result.sources, out, opts, _RANKS_DEFAULTS, command)
-    t0 = result.started
-    rep = _Report(out, "ranks", f"Frame-matching analysis (paper Section V.E): {name}")
-    _header(
-        rep,
-        "ranks",
-        cmd,
-        py,
+    rep = Report(
+        out, "ranks", st,
+        _render_two("ranks", *result.sources, out, {**result.options, **st.options()}, _RANKS_DEFAULTS,
+                    command),
+        f"Frame-matching analysis (paper Section V.E): {name}",
         "For every query, the rank of its true reference among all references by "
         "single-image difference, under four conditions.",
     )
-    protocol = _protocol(
-        rep,
+    protocol = rep.protocol(
         [
             ("ranked", f"each query against all {len(ref)} references, single images",
              "all templates, single images", True),
@@ -136,12 +128,7 @@ def render_ranks(
              "frames or metres", True),
         ],
     )
-    rep.h("Inputs")
-    inputs = _inputs(
-        rep,
-        [("reference", ref), ("query", qry)],
-        _truth_desc(st),
-    )
+    inputs = rep.inputs([("reference", ref), ("query", qry)], _truth_desc(st))
     rep.p(
         "Conditions: **raw** = SAD of the raw grey frames as float32 / 255 (mean absolute grey "
         "difference per pixel, full scale = 1); **patch** = SAD of float32 patch-normalised "
@@ -169,8 +156,6 @@ def render_ranks(
         "ranks",
         f"Rank of the true reference among {n} references.",
     )
-    from .. import plots
-
     rep.figure(
         plots.plot_rank_histograms(fm, n, bins=bins, title=f"Rank histograms ({name})"),
         "rank_histograms",
@@ -205,13 +190,10 @@ def render_ranks(
         )
     rep.h("Definitions")
     rep.p(f"- Within the top f%: rank <= f x {n}.\n- Queries without ground truth are left out.")
-    res = _meta("ranks", cmd, py, st, t0)
-    res.update({"inputs": inputs, "params": fm.params.to_dict(), "protocol": protocol,
-                "analysis": fm.to_dict(bins)})
     cum = {}
     for c, r in fm.ranks.items():
         rk, frac = ev.cumulative_ranks(r, n)
         pts = np.unique(np.r_[np.geomspace(1, n, 60).round().astype(int), n])
         cum[c] = {"rank": pts.tolist(), "fraction": frac[pts - 1].tolist()}
-    res["cumulative"] = cum
-    return rep.write(res)
+    return rep.write(result.started, {"inputs": inputs, "params": fm.params.to_dict(), "protocol": protocol,
+                                      "analysis": fm.to_dict(bins), "cumulative": cum})

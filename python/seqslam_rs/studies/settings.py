@@ -126,6 +126,11 @@ class Settings:
         if any(k < 1 for k in self.ks):
             raise UsageError(f"ks: expected integers >= 1, got {self.ks}")
 
+    def options(self) -> dict[str, Any]:
+        """Every option by name, as the study functions take them (for the rendered command
+        and results.json)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
     @property
     def params(self) -> Params:
         return _params(self.preset, self.overrides)

@@ -6,7 +6,7 @@ import dataclasses
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -14,28 +14,24 @@ from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
 from .. import evaluate as ev
 from .. import groundtruth as gtm
+from .. import plots
 from ..errors import UsageError
 from ..formatting import number
 from ..matching import difference_matrix, match, normalise_neighbourhood, patch_normalise, search
 from ..params import Params, parse_frame_size
 from ..result import MatchResult
 from .report import (
+    Report,
     _dataset_name,
-    _definitions,
     _eval_headers,
     _eval_json,
     _eval_row,
-    _header,
-    _inputs,
-    _meta,
     _num_str,
-    _params_table,
     _render_two,
-    _Report,
 )
 from .settings import Settings, _settings
 from .specs import _FIELD_TYPES, _field_value
-from .traverses import _evaluate, _Loaded, _Loader, _src, _truth, _truth_desc
+from .traverses import _evaluate, _Loaded, _Loader, _truth_desc, sources
 
 _TEMPLATE_FIELDS = {"patch_size", "patch_mode", "template_dtype", "sad_scale", "n_threads", "simd"}
 #: Params fields of the neighbourhood normalisation (the difference matrix is reused).
@@ -124,8 +120,7 @@ def run_sweep(
     """
     t0 = time.perf_counter()
     st = _settings(settings)
-    reference = _src(reference)
-    query = reference if query is None else _src(query)
+    reference, query = sources(reference, query)
     if param != "size" and param not in _FIELD_TYPES:
         raise UsageError(f"param: expected 'size' or a Params field {sorted(_FIELD_TYPES)}, got {param!r}")
     if not values:
@@ -139,10 +134,10 @@ def run_sweep(
         "values": [f"{v[0]}x{v[1]}" for v in vals] if param == "size" else list(vals),
         "reference_sim": reference_sim,
         "query_sim": query_sim,
-        **{f.name: getattr(st, f.name) for f in fields(Settings)},
+        **st.options(),
     }
     base = st.params
-    name = st.name or _dataset_name(st, reference)
+    name = _dataset_name(st, reference)
     stage = (
         "size"
         if param == "size"
@@ -156,7 +151,7 @@ def run_sweep(
     evals: dict[str, ev.Evaluation] = {}
     pages: list[tuple[str, MatchResult, Any, Any, Any]] = []
     labels = [f"{v[0]}x{v[1]}" if param == "size" else _num_str(v) for v in vals]
-    cache: dict[tuple[int, int], tuple[_Loader, _Loaded, _Loaded, gtm.GroundTruth]] = {}
+    cache: dict[tuple[int, int], tuple[_Loaded, _Loaded, gtm.GroundTruth]] = {}
     mats: dict[str, np.ndarray] = {}
     loaded_inputs: list[tuple[str, _Loaded]] = []
     gt_first = None
@@ -172,11 +167,8 @@ def run_sweep(
                 raise UsageError(f"{param}={v!r}: {exc}") from None
         key = sst.size
         if key not in cache:
-            loader = _Loader(sst)
-            ref = loader.load(reference, reference_sim, "reference")
-            qry = loader.load(query, query_sim, "query")
-            cache[key] = (loader, ref, qry, _truth(sst, loader, ref, qry))
-        loader, ref, qry, gt = cache[key]
+            cache[key] = _Loader(sst).pair(reference, query, reference_sim, query_sim)
+        ref, qry, gt = cache[key]
         if gt_first is None:
             gt_first = gt
             loaded_inputs = [("reference", ref), ("query", qry)]
@@ -236,39 +228,17 @@ def render_sweep(
 ) -> dict[str, Any]:
     """Writes the report of a :func:`run_sweep` result into the folder ``out``; ``command``
     is the command line it records. Returns the dict written to ``results.json``."""
-    reference = result.reference
-    query = result.query
-    opts = result.opts
-    param = result.param
-    name = result.name
-    labels = result.labels
-    gt_first = result.gt_first
-    loaded_inputs = result.loaded_inputs
-    st = result.st
-    base = result.base
-    stage = result.stage
-    evals = result.evals
-    runs = result.runs
-    vals = result.vals
-    pages = result.pages
-    t0 = result.t0
-    cmd, py = _render_two("sweep", reference, query, out, opts, _SWEEP_DEFAULTS, command)
-    rep = _Report(out, "sweep", f"Parameter sweep: {param}, {name}")
-    _header(
-        rep,
-        "sweep",
-        cmd,
-        py,
+    param, name, labels, st, base, stage, evals, runs, vals = (
+        result.param, result.name, result.labels, result.st, result.base, result.stage, result.evals,
+        result.runs, result.vals)
+    rep = Report(
+        out, "sweep", st,
+        _render_two("sweep", result.reference, result.query, out, result.opts, _SWEEP_DEFAULTS, command),
+        f"Parameter sweep: {param}, {name}",
         f"SeqSLAM with `{param}` swept over {', '.join(labels)}; everything else fixed.",
     )
-    rep.h("Inputs")
-    assert gt_first is not None
-    inputs = _inputs(
-        rep,
-        loaded_inputs,
-        _truth_desc(st),
-    )
-    _params_table(rep, {"base": base})
+    inputs = rep.inputs(result.loaded_inputs, _truth_desc(st))
+    rep.params_table({"base": base})
     reuse = {
         "search": "one normalised matrix (match with keep_matrices=True), then `seqslam_rs.search` per value",
         "enhance": "one difference matrix, then `normalise_neighbourhood` and `search` per value",
@@ -286,8 +256,6 @@ def render_sweep(
         for (lab, e), run in zip(evals.items(), runs, strict=True)
     ]
     rep.table([param] + _eval_headers(metres, st.ks) + ["seconds"], rows, "sweep")
-    from .. import plots
-
     numeric = param != "size" and all(isinstance(v, (int, float)) for v in vals)
     xs = vals if numeric else labels
     panels: dict[str, dict[str, list[Any]]] = {
@@ -314,10 +282,7 @@ def render_sweep(
         "pr_curves",
         "Precision-recall for every value.",
     )
-    _definitions(rep, st)
-    rep.browser(pages, st)
-    res = _meta("sweep", cmd, py, st, t0)
-    res.update(
-        {"inputs": inputs, "param": param, "stage": stage, "base_params": base.to_dict(), "runs": runs}
-    )
-    return rep.write(res)
+    rep.definitions()
+    rep.browser(result.pages)
+    return rep.write(result.t0, {"inputs": inputs, "param": param, "stage": stage,
+                                 "base_params": base.to_dict(), "runs": runs})

@@ -75,6 +75,13 @@ def _src(source: Any) -> str:
     return os.fspath(source)
 
 
+def sources(reference: Any, query: Any) -> tuple[str, str]:
+    """The reference and the query source paths of a study; the query defaults to the
+    reference (e.g. to localise in simulated versions of it)."""
+    reference = _src(reference)
+    return reference, reference if query is None else _src(query)
+
+
 class _Loader:
     def __init__(self, st: Settings) -> None:
         self.st = st
@@ -131,6 +138,14 @@ class _Loader:
         out = _Loaded(label or chain.spec, src, chain, tr, end, shift / st.every, k, fps)
         self._cache[key] = out
         return out
+
+    def pair(self, reference: str, query: str, reference_sim: str = "real",
+             query_sim: str = "real") -> tuple[_Loaded, _Loaded, gtm.GroundTruth]:
+        """The reference and the query traverses (through their effect chains) and the
+        ground truth between them."""
+        ref = self.load(reference, reference_sim, "reference")
+        qry = self.load(query, query_sim, "query")
+        return ref, qry, _truth(self.st, self, ref, qry)
 
 
 def _round_half_up(x: np.ndarray) -> np.ndarray:
