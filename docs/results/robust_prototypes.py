@@ -26,8 +26,8 @@ import numpy as np
 
 import seqslam_rs as sr
 from seqslam_rs import evaluate as ev
-from seqslam_rs.studies.settings import _settings
-from seqslam_rs.studies.traverses import _Loader, _truth
+from seqslam_rs.studies.settings import Settings
+from seqslam_rs.studies.traverses import Loader
 
 D = Path(__file__).resolve().parents[3] / "shared" / "datasets"
 
@@ -50,10 +50,9 @@ def datasets(synthetic: Path) -> dict[str, tuple]:
     }
     out = {}
     for name, (kw, ref, qry, sim, tol) in specs.items():
-        st = _settings(dict(progress=False, **kw))
-        loader = _Loader(st)
+        loader = Loader(Settings(progress=False, **kw))
         r, q = loader.load(ref), loader.load(qry, sim)
-        out[name] = (r.frames, q.frames, _truth(st, loader, r, q), tol)
+        out[name] = (r.frames, q.frames, loader.truth(r, q), tol)
     return out
 
 

@@ -22,27 +22,25 @@ from ..params import Params
 from ..result import MatchResult
 from .report import (
     Report,
-    _dataset_name,
-    _error_elements,
-    _eval_headers,
-    _eval_json,
-    _eval_row,
-    _num,
-    _num_str,
-    _render,
+    commands,
+    dataset_name,
+    error_elements,
+    eval_headers,
+    eval_json,
+    eval_row,
+    number_text,
 )
-from .settings import Settings, _settings
+from .settings import Settings
 from .specs import parse_chain, parse_overrides
 from .traverses import (
-    _calibrate,
-    _evaluate,
-    _is_video,
-    _Loaded,
-    _Loader,
-    _match,
-    _src,
-    _truth,
-    _video_fps,
+    Loaded,
+    Loader,
+    calibrate_v_av,
+    evaluate_run,
+    is_video,
+    source_path,
+    timed_match,
+    video_fps,
 )
 
 # ---------------------------------------------------------------------------------------
@@ -62,6 +60,10 @@ _BLUR_DEFAULTS: dict[str, Any] = {
     "speed": None,
     "fps": None,
 }
+
+
+def _num(x: float) -> float | int:
+    return int(x) if float(x).is_integer() else float(x)
 
 
 def _positive(name: str, v: Any) -> float:
@@ -93,8 +95,8 @@ class BlurResult:
     run_params: Params
     v_av: tuple[str, bool]
     name: str
-    reference: _Loaded
-    loaded: list[tuple[str, _Loaded]]
+    reference: Loaded
+    loaded: list[tuple[str, Loaded]]
     runs: list[dict[str, Any]]
     evals_end: dict[str, ev.Evaluation]
     evals_centre: dict[str, ev.Evaluation]
@@ -160,12 +162,12 @@ def run_blur(
         A :class:`BlurResult`.
     """
     t0 = time.perf_counter()
-    video = _src(video)
+    video = source_path(video)
     if not os.path.exists(video):
         raise FileNotFoundError(f"blur: video file not found: {video}")
-    if not _is_video(video):
+    if not is_video(video):
         raise UsageError(f"blur: {video} is not a video file ({', '.join(VIDEO_EXTENSIONS)})")
-    native = _positive("fps", fps) if fps is not None else _video_fps(video)
+    native = _positive("fps", fps) if fps is not None else video_fps(video)
     if native is None:
         raise UsageError("blur: the video reports no frame rate; pass fps")
     if "every" in settings:
@@ -177,7 +179,7 @@ def run_blur(
             raise UsageError(f"reference_fps: {rate:g} exceeds the video's {native:g} frames/s")
         settings["every"] = max(1, int(round(native / rate)))
     settings["overrides"] = {"ds": PAPER_BLUR_DS, **parse_overrides(settings.get("overrides"))}
-    st = _settings(settings)
+    st = Settings.from_options(settings)
     exps = [float(e) for e in exposures_ms]
     if not exps or min(exps) <= 0:
         raise UsageError(f"exposures_ms: expected positive numbers, got {exposures_ms!r}")
@@ -186,7 +188,7 @@ def run_blur(
     if speed is not None:
         mpf = float(speed) * st.every / native
     p = st.params
-    loader = _Loader(st)
+    loader = Loader(st)
     ref = loader.load(video, "real", "reference")
     if len(ref) <= p.ds:
         raise UsageError(
@@ -195,7 +197,7 @@ def run_blur(
             "video, or a denser reference (--every N or --reference-fps HZ) and a shorter "
             "sequence (--set ds=K)"
         )
-    name = _dataset_name(st, video)
+    name = dataset_name(st, video)
     keep = bool(st.ks)
     runs = []
     evals_end: dict[str, ev.Evaluation] = {}
@@ -205,17 +207,17 @@ def run_blur(
     x_by_label: dict[str, np.ndarray] = {}
     loaded = []
     for ms in tqdm(exps, desc="exposures", disable=not st.progress):
-        chain = parse_chain(f"long:ms={_num_str(ms)},fps={_num_str(native)}")
-        q = loader.load(video, chain, f"{_num_str(ms)} ms")
-        loaded.append((f"query {_num_str(ms)} ms", q))
-        gt_end = _truth(st, loader, ref, q, "end", mpf)
-        gt_c = _truth(st, loader, ref, q, "centre", mpf)
-        p_run, v_desc, v_ok = _calibrate(st, p, ref, q)
-        r, secs = _match(ref.frames, q.frames, p_run, keep)
-        pages.append((f"{_num_str(ms)} ms", r, ref, q, gt_c))
-        e_end = _evaluate(r, gt_end, st, mpf)
-        e_c = _evaluate(r, gt_c, st, mpf)
-        lab = f"{_num_str(ms)} ms"
+        chain = parse_chain(f"long:ms={number_text(ms)},fps={number_text(native)}")
+        q = loader.load(video, chain, f"{number_text(ms)} ms")
+        loaded.append((f"query {number_text(ms)} ms", q))
+        gt_end = loader.truth(ref, q, "end", mpf)
+        gt_c = loader.truth(ref, q, "centre", mpf)
+        p_run, v_desc, v_ok = calibrate_v_av(st, p, ref, q)
+        r, secs = timed_match(ref.frames, q.frames, p_run, keep)
+        pages.append((f"{number_text(ms)} ms", r, ref, q, gt_c))
+        e_end = evaluate_run(r, gt_end, st, mpf)
+        e_c = evaluate_run(r, gt_c, st, mpf)
+        lab = f"{number_text(ms)} ms"
         evals_end[lab], evals_c[lab] = e_end, e_c
         results_by_label[lab] = r
         x_by_label[lab] = q.end_index
@@ -242,8 +244,8 @@ def run_blur(
                 "k": k,
                 "n_query": len(q),
                 "match_seconds": secs,
-                "truth_end": _eval_json(e_end),
-                "truth_centre": _eval_json(e_c),
+                "truth_end": eval_json(e_end),
+                "truth_centre": eval_json(e_c),
                 "lag": lag,
             }
         )
@@ -270,7 +272,7 @@ def render_blur(
     opts = {**r0.options, **st.options()}
     opts["overrides"] = dict(st.overrides)
     rep = Report(
-        out, "blur", st, _render("blur", [video, out], opts, _BLUR_DEFAULTS, command),
+        out, "blur", st, commands("blur", [video, out], opts, _BLUR_DEFAULTS, command),
         f"Study 1 (blur): simulated long exposures, {name}",
         "Long exposures simulated by averaging consecutive frames of a dense video, "
         "matched back to the plain video (the fixed-exposure reference).",
@@ -281,11 +283,11 @@ def render_blur(
         [
             ("reference frames", f"1 every {st.every} video frames ({ref_rate:.3g} per second)",
              f"{PAPER_REFERENCE_FPS:g} frame/s", abs(ref_rate / PAPER_REFERENCE_FPS - 1) <= 0.05),
-            ("exposures", f"{_num_str(lo)} ms to {_num_str(hi)} ms ({len(exps)})", "132 ms to 10 s",
+            ("exposures", f"{number_text(lo)} ms to {number_text(hi)} ms ({len(exps)})", "132 ms to 10 s",
              abs(lo / PAPER_EXPOSURES_MS[0] - 1) <= 0.05 and abs(hi / PAPER_EXPOSURES_MS[-1] - 1) <= 0.05),
             ("sequence length ds", str(p.ds), str(PAPER_BLUR_DS), p.ds == PAPER_BLUR_DS),
             ("V_av", v_desc, "from the frame rates", v_ok),
-            *_error_elements(st),
+            *error_elements(st),
         ],
     )
     p = p_run
@@ -306,10 +308,10 @@ def render_blur(
          "removed)."),
     ):
         rows = [
-            [lab, str(run["k"])] + _eval_row(evals[lab], True, ks)
+            [lab, str(run["k"])] + eval_row(evals[lab], ks)
             for lab, run in zip(evals, runs, strict=True)
         ]
-        rep.table(["exposure", "k frames"] + _eval_headers(metres, ks), rows, name, caption)
+        rep.table(["exposure", "k frames"] + eval_headers(metres, ks), rows, name, caption)
     rows = []
     for lab, run in zip(evals_end, runs, strict=True):
         lg = run["lag"]

@@ -19,16 +19,16 @@ from ..params import Params
 from ..result import MatchResult
 from .report import (
     Report,
-    _dataset_name,
-    _eval_headers,
-    _eval_json,
-    _eval_row,
-    _render_two,
     accepted_at_no_large_errors,
+    dataset_name,
+    eval_headers,
+    eval_json,
+    eval_row,
+    pair_commands,
 )
-from .settings import Settings, _settings
+from .settings import Settings
 from .specs import parse_variant
-from .traverses import _evaluate, _Loaded, _Loader, _match, _truth_desc, sources
+from .traverses import Loaded, Loader, evaluate_run, sources, timed_match, truth_description
 
 # ---------------------------------------------------------------------------------------
 # Compare presets / parameter sets
@@ -54,8 +54,8 @@ class CompareResult:
     query: str
     opts: dict[str, Any]
     name: str
-    ref: _Loaded
-    qry: _Loaded
+    ref: Loaded
+    qry: Loaded
     st: Settings
     evals: dict[str, ev.Evaluation]
     cfgs: dict[str, tuple[Params, str]]
@@ -98,7 +98,7 @@ def run_compare(
     Nothing is written: :func:`render_compare` writes the report.
     """
     t0 = time.perf_counter()
-    st = _settings(settings)
+    st = Settings.from_options(settings)
     reference, query = sources(reference, query)
     items: list[tuple[str | None, str | Params]]
     if isinstance(variants, Mapping):
@@ -125,14 +125,14 @@ def run_compare(
         **st.options(),
     }
     opts.pop("preset")
-    ref, qry, gt = _Loader(st).pair(reference, query, reference_sim, query_sim)
-    name = _dataset_name(st, reference)
+    ref, qry, gt = Loader(st).pair(reference, query, reference_sim, query_sim)
+    name = dataset_name(st, reference)
     evals: dict[str, ev.Evaluation] = {}
     results: dict[str, MatchResult] = {}
     runs = []
     for lab, (prm, text) in tqdm(list(cfgs.items()), desc="variants", disable=not st.progress):
-        r, secs = _match(ref.frames, qry.frames, prm, bool(st.ks))
-        e = _evaluate(r, gt, st)
+        r, secs = timed_match(ref.frames, qry.frames, prm, bool(st.ks))
+        e = evaluate_run(r, gt, st)
         evals[lab], results[lab] = e, r
         runs.append(
             {
@@ -140,7 +140,7 @@ def run_compare(
                 "spec": text,
                 "params": prm.to_dict(),
                 "match_seconds": secs,
-                "evaluation": _eval_json(e),
+                "evaluation": eval_json(e),
             }
         )
     return CompareResult(
@@ -170,11 +170,11 @@ def render_compare(
         result.results, result.gt)
     rep = Report(
         out, "compare", st,
-        _render_two("compare", result.reference, result.query, out, result.opts, _CMP_DEFAULTS, command),
+        pair_commands("compare", result.reference, result.query, out, result.opts, _CMP_DEFAULTS, command),
         f"Comparison of parameter sets: {name}",
         "Several presets or parameter sets on the same data.",
     )
-    inputs = rep.inputs([("reference", ref), ("query", qry)], _truth_desc(st))
+    inputs = rep.inputs([("reference", ref), ("query", qry)], truth_description(st))
     rep.table(
         ["label", "specification", "PR statistic"],
         [[k, f"`{t}`", evals[k].statistic] for k, (_, t) in cfgs.items()],
@@ -183,10 +183,10 @@ def render_compare(
     rep.h("Results")
     metres = st.metres_per_frame is not None or st.gt_positions is not None
     rows = [
-        [lab] + _eval_row(e, True, st.ks) + [number(run["match_seconds"], 3)]
+        [lab] + eval_row(e, st.ks) + [number(run["match_seconds"], 3)]
         for (lab, e), run in zip(evals.items(), runs, strict=True)
     ]
-    rep.table(["configuration"] + _eval_headers(metres, st.ks) + ["match seconds"], rows, "compare")
+    rep.table(["configuration"] + eval_headers(metres, st.ks) + ["match seconds"], rows, "compare")
     rep.figure(
         plots.plot_pr_curves(
             {k: e.curve for k, e in evals.items()},

@@ -9,6 +9,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
 from .. import evaluate as ev
@@ -18,18 +19,17 @@ from ..params import Params
 from ..result import MatchResult
 from .report import (
     Report,
-    _dataset_name,
-    _error_elements,
-    _eval_headers,
-    _eval_json,
-    _eval_row,
-    _example_pairs,
-    _render_two,
     accepted_at_no_large_errors,
+    dataset_name,
+    error_elements,
+    eval_headers,
+    eval_json,
+    eval_row,
+    pair_commands,
 )
-from .settings import Settings, _settings
+from .settings import Settings
 from .specs import parse_chain
-from .traverses import _calibrate, _evaluate, _Loaded, _Loader, _match, _truth, _truth_desc, sources
+from .traverses import Loaded, Loader, calibrate_v_av, evaluate_run, sources, timed_match, truth_description
 
 # ---------------------------------------------------------------------------------------
 # Studies 2-4: day/night (any combination of real and simulated conditions)
@@ -52,8 +52,8 @@ class DaynightResult:
     options: dict[str, Any]
     params: Params
     name: str
-    reference: _Loaded
-    loaded: list[tuple[str, _Loaded]]
+    reference: Loaded
+    loaded: list[tuple[str, Loaded]]
     results: dict[str, MatchResult]
     evaluations: dict[str, ev.Evaluation]
     truths: dict[str, Any]
@@ -102,14 +102,14 @@ def run_daynight(
         **settings: the common options of :class:`Settings`.
     """
     t0 = time.perf_counter()
-    st = _settings(settings)
+    st = Settings.from_options(settings)
     reference, query = sources(reference, query)
     conds = _conditions(conditions)
     options = {"conditions": conds, "reference_sim": reference_sim, "pairs": pairs}
     p = st.params
-    loader = _Loader(st)
+    loader = Loader(st)
     ref = loader.load(reference, reference_sim, "reference")
-    name = _dataset_name(st, reference)
+    name = dataset_name(st, reference)
     keep = True
     evals: dict[str, ev.Evaluation] = {}
     runs, loaded, results = [], [], {}
@@ -119,11 +119,11 @@ def run_daynight(
     for lab, spec in tqdm(list(conds.items()), desc="conditions", disable=not st.progress):
         q = loader.load(query, spec, lab)
         loaded.append((f"query: {lab}", q))
-        gt = _truth(st, loader, ref, q)
-        run_params[lab], v_desc, v_ok = _calibrate(st, p, ref, q)
+        gt = loader.truth(ref, q)
+        run_params[lab], v_desc, v_ok = calibrate_v_av(st, p, ref, q)
         v_avs.append((f"{lab}: {v_desc}", v_ok))
-        r, secs = _match(ref.frames, q.frames, run_params[lab], keep)
-        e = _evaluate(r, gt, st)
+        r, secs = timed_match(ref.frames, q.frames, run_params[lab], keep)
+        e = evaluate_run(r, gt, st)
         evals[lab], results[lab], gts[lab] = e, r, gt
         runs.append(
             {
@@ -132,7 +132,7 @@ def run_daynight(
                 "n_query": len(q),
                 "match_seconds": secs,
                 "v_av": run_params[lab].v_av,
-                "evaluation": _eval_json(e),
+                "evaluation": eval_json(e),
             }
         )
     return DaynightResult(st, (reference, query), options, p, name, ref, loaded, results, evals, gts,
@@ -153,7 +153,7 @@ def render_daynight(
     pairs = r0.options["pairs"]
     rep = Report(
         out, "daynight", st,
-        _render_two("daynight", *r0.sources, out, {**r0.options, **st.options()}, _DN_DEFAULTS, command),
+        pair_commands("daynight", *r0.sources, out, {**r0.options, **st.options()}, _DN_DEFAULTS, command),
         f"Day/night study: {name}",
         "Templates learned from one traverse, localisation in other traverses, real or "
         "simulated (paper Studies 2-4).",
@@ -161,18 +161,18 @@ def render_daynight(
     protocol = rep.protocol(
         [
             ("V_av", "; ".join(d for d, _ in v_avs), "from the frame rates", all(ok for _, ok in v_avs)),
-            *_error_elements(st),
+            *error_elements(st),
         ],
     )
-    gt_desc = _truth_desc(st)
+    gt_desc = truth_description(st)
     if any(not q.chain.real for _, q in loaded) or not ref.chain.real:
         gt_desc += f", mapped to the simulated traverses by frame time (truth at the exposure {st.truth_at})"
     inputs = rep.inputs([("reference", ref)] + loaded, gt_desc)
     rep.params_table(run_params)
     rep.h("Results")
     metres = st.metres_per_frame is not None or st.gt_positions is not None
-    rows = [[lab] + _eval_row(e, True, st.ks) for lab, e in evals.items()]
-    rep.table(["condition"] + _eval_headers(metres, st.ks), rows, "conditions")
+    rows = [[lab] + eval_row(e, st.ks) for lab, e in evals.items()]
+    rep.table(["condition"] + eval_headers(metres, st.ks), rows, "conditions")
     rep.figure(
         plots.plot_pr_curves(
             {k: e.curve for k, e in evals.items()},
@@ -248,4 +248,18 @@ def _conditions(conditions: Mapping[str, str] | Sequence[str] | None) -> dict[st
         raise UsageError("conditions: expected at least one condition")
     for spec in out.values():
         parse_chain(spec)
+    return out
+
+
+def _example_pairs(r: MatchResult, e: ev.Evaluation, n: int) -> list[tuple[int, int, str]]:
+    """Up to n (query, matched reference, label) pairs spread over the traverse."""
+    idx = r.reference_index
+    cand = np.flatnonzero(idx >= 0)
+    if n <= 0 or cand.size == 0:
+        return []
+    pick = cand[np.linspace(0, cand.size - 1, min(n, cand.size)).round().astype(int)]
+    out = []
+    for q in np.unique(pick):
+        lab = "correct" if e.correct[q] else "wrong"
+        out.append((int(q), int(idx[q]), f"({lab})"))
     return out

@@ -14,9 +14,9 @@ from .. import plots
 from ..errors import UsageError
 from ..formatting import number
 from ..params import Params
-from .report import Report, _dataset_name, _render_two
-from .settings import Settings, _settings
-from .traverses import _Loaded, _Loader, _truth_desc, sources
+from .report import Report, dataset_name, pair_commands
+from .settings import Settings
+from .traverses import Loaded, Loader, sources, truth_description
 
 # ---------------------------------------------------------------------------------------
 # Frame-matching analysis (Section V.E)
@@ -46,8 +46,8 @@ class RanksResult:
     settings: Settings
     sources: tuple[str, str]
     options: dict[str, Any]
-    reference: _Loaded
-    query: _Loaded
+    reference: Loaded
+    query: Loaded
     truth: Any
     analysis: ev.FrameMatching
     params: Params
@@ -87,14 +87,14 @@ def run_ranks(
     common options of :class:`Settings`. Nothing is written.
     """
     t0 = time.perf_counter()
-    st = _settings(settings)
+    st = Settings.from_options(settings)
     reference, query = sources(reference, query)
     if int(bins) < 1:
         raise UsageError(f"bins: expected an integer >= 1, got {bins!r}")
     options = {"reference_sim": reference_sim, "query_sim": query_sim, "bins": bins, "pairs": pairs}
     p = st.params
-    ref, qry, gt = _Loader(st).pair(reference, query, reference_sim, query_sim)
-    name = _dataset_name(st, reference)
+    ref, qry, gt = Loader(st).pair(reference, query, reference_sim, query_sim)
+    name = dataset_name(st, reference)
     fm = ev.frame_matching_analysis(ref.frames, qry.frames, gt, params=p, tolerance=int(st.tol))
     return RanksResult(st, (reference, query), options, ref, qry, gt, fm, p, name, t0)
 
@@ -111,8 +111,8 @@ def render_ranks(
     bins, pairs = result.options["bins"], result.options["pairs"]
     rep = Report(
         out, "ranks", st,
-        _render_two("ranks", *result.sources, out, {**result.options, **st.options()}, _RANKS_DEFAULTS,
-                    command),
+        pair_commands("ranks", *result.sources, out, {**result.options, **st.options()}, _RANKS_DEFAULTS,
+                      command),
         f"Frame-matching analysis (paper Section V.E): {name}",
         "For every query, the rank of its true reference among all references by "
         "single-image difference, under four conditions.",
@@ -128,7 +128,7 @@ def render_ranks(
              "frames or metres", True),
         ],
     )
-    inputs = rep.inputs([("reference", ref), ("query", qry)], _truth_desc(st))
+    inputs = rep.inputs([("reference", ref), ("query", qry)], truth_description(st))
     rep.p(
         "Conditions: **raw** = SAD of the raw grey frames as float32 / 255 (mean absolute grey "
         "difference per pixel, full scale = 1); **patch** = SAD of float32 patch-normalised "

@@ -5,7 +5,6 @@ study shares."""
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
 import os
 import platform
@@ -25,8 +24,8 @@ from ..files import clean_stale, fresh_dir, replace_dir
 from ..formatting import dumps_json, number, percent
 from ..params import PRESETS, Params
 from ..result import MatchResult
-from .settings import _SETTINGS_DEFAULTS, Settings
-from .traverses import _Loaded
+from .settings import Settings
+from .traverses import Loaded
 
 # ---------------------------------------------------------------------------------------
 # Command rendering (the exact command and the Python equivalent of every report)
@@ -34,38 +33,35 @@ from .traverses import _Loaded
 
 
 def _default_of(name: str, defaults: Mapping[str, Any]) -> Any:
-    if name in defaults:
-        return defaults[name]
-    f = _SETTINGS_DEFAULTS.get(name)
-    if f is None:
-        return None
-    if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-        return f.default_factory()  # type: ignore[misc]
-    return f.default
+    return defaults[name] if name in defaults else Settings.default_of(name)
 
 
 def _cli_value(name: str, v: Any) -> list[str]:
     if name in ("size", "effects_size"):
         return [f"{v[0]}x{v[1]}"]
     if isinstance(v, (list, tuple)):
-        return [_num_str(x) for x in v]
-    return [_num_str(v)]
+        return [number_text(x) for x in v]
+    return [number_text(v)]
 
 
-def _num_str(v: Any) -> str:
+def number_text(v: Any) -> str:
+    """``v`` as text, a float with an integer value without its ``.0`` (``2.0`` -> ``"2"``)."""
     if isinstance(v, float) and v.is_integer():
         return str(int(v))
     return str(v)
 
 
-def _render(
+def commands(
     study: str,
     positional: Sequence[Any],
     opts: Mapping[str, Any],
     defaults: Mapping[str, Any],
     command: str | None,
 ) -> tuple[str, str]:
-    """(shell command, Python equivalent) for the non-default options."""
+    """``(shell command, Python equivalent)`` that reproduce a study: ``python -m seqslam_rs
+    study STUDY POSITIONAL... --option...`` and ``studies.STUDY(...)`` with the options of
+    ``opts`` that differ from their defaults (``defaults``, else the :class:`Settings`
+    defaults); a given ``command`` is kept as the shell command."""
     changed = {}
     for k, v in opts.items():
         d = _default_of(k, defaults)
@@ -146,7 +142,7 @@ class Report:
         study: the study's name (``"blur"``, ...).
         settings: the common options of the run.
         command: ``(shell command, Python equivalent)`` that reproduce the run
-            (:func:`_render`).
+            (:func:`commands`).
         title: the report's title; ``intro``: one paragraph saying what the study is.
     """
 
@@ -248,7 +244,7 @@ class Report:
             "elements": [{"element": n, "used": u, "paper": pp, "follows": ok} for n, u, pp, ok in elements],
         }
 
-    def inputs(self, items: Sequence[tuple[str, _Loaded]], gt_desc: str) -> list[dict]:
+    def inputs(self, items: Sequence[tuple[str, Loaded]], gt_desc: str) -> list[dict]:
         """The Inputs section: per ``(role, traverse)`` its source, simulation, frames and size,
         then the ground truth ``gt_desc``; returns the rows for results.json."""
         self.h("Inputs")
@@ -365,7 +361,7 @@ class Report:
         return results
 
 
-def _error_elements(st: Settings) -> list[tuple[str, str, str, bool]]:
+def error_elements(st: Settings) -> list[tuple[str, str, str, bool]]:
     """The protocol elements of the evaluation shared by every study."""
     where = "centre of the matched sequence" if st.position == "centre" else "reported pair"
     if st.gt_positions is not None:
@@ -380,9 +376,8 @@ def _error_elements(st: Settings) -> list[tuple[str, str, str, bool]]:
     ]
 
 
-
-
-def _eval_row(e: ev.Evaluation, with_k: bool, ks: Sequence[int]) -> list[str]:
+def eval_row(e: ev.Evaluation, ks: Sequence[int]) -> list[str]:
+    """The cells of one run in a table of :func:`eval_headers` (recall@K for ``ks``)."""
     nle = e.no_large_errors
     row = [
         str(e.n_query),
@@ -396,7 +391,7 @@ def _eval_row(e: ev.Evaluation, with_k: bool, ks: Sequence[int]) -> list[str]:
     ]
     if e.metres_per_frame is not None or e.metres_from_positions:
         row += [number(nle.mean_error_m, 1), number(nle.max_error_m, 1)]
-    if with_k and e.recall_at_k is not None and e.recall_at_k_single is not None:
+    if e.recall_at_k is not None and e.recall_at_k_single is not None:
         row += [
             " / ".join(percent(e.recall_at_k[k]) for k in ks),
             " / ".join(percent(e.recall_at_k_single[k]) for k in ks),
@@ -404,7 +399,9 @@ def _eval_row(e: ev.Evaluation, with_k: bool, ks: Sequence[int]) -> list[str]:
     return row
 
 
-def _eval_headers(metres: bool, ks: Sequence[int]) -> list[str]:
+def eval_headers(metres: bool, ks: Sequence[int]) -> list[str]:
+    """The headers of an evaluation table: the metrics, the errors in metres when
+    ``metres``, recall@K for ``ks``."""
     h = [
         "queries",
         "max achievable recall",
@@ -423,8 +420,6 @@ def _eval_headers(metres: bool, ks: Sequence[int]) -> list[str]:
     return h
 
 
-
-
 def accepted_at_no_large_errors(r: MatchResult, e: ev.Evaluation) -> np.ndarray:
     """bool ``[M]``: the matches of ``r`` accepted at the threshold of ``e``'s maximum recall
     without large errors (a query without a sequence, or a NaN statistic, is rejected)."""
@@ -432,21 +427,9 @@ def accepted_at_no_large_errors(r: MatchResult, e: ev.Evaluation) -> np.ndarray:
     return (np.asarray(r.reference_index) >= 0) & (stat < e.no_large_errors.threshold)
 
 
-def _example_pairs(r: MatchResult, e: ev.Evaluation, n: int) -> list[tuple[int, int, str]]:
-    """Up to n (query, matched reference, label) pairs spread over the traverse."""
-    idx = r.reference_index
-    cand = np.flatnonzero(idx >= 0)
-    if n <= 0 or cand.size == 0:
-        return []
-    pick = cand[np.linspace(0, cand.size - 1, min(n, cand.size)).round().astype(int)]
-    out = []
-    for q in np.unique(pick):
-        lab = "correct" if e.correct[q] else "wrong"
-        out.append((int(q), int(idx[q]), f"({lab})"))
-    return out
-
-
-def _dataset_name(st: Settings, source: str) -> str:
+def dataset_name(st: Settings, source: str) -> str:
+    """The dataset name of a study's titles: ``st.name``, else from the source path (a
+    file's stem, or a folder with its parent)."""
     if st.name:
         return st.name
     p = Path(source)
@@ -457,19 +440,12 @@ def _dataset_name(st: Settings, source: str) -> str:
 CURVE_POINTS = 1000
 
 
-def _eval_json(e: ev.Evaluation) -> dict[str, Any]:
+def eval_json(e: ev.Evaluation) -> dict[str, Any]:
+    """One evaluation for results.json, its PR curve thinned to :data:`CURVE_POINTS`."""
     return e.to_dict(curve=True, max_points=CURVE_POINTS)
 
 
-
-
-def _num(x: float) -> float | int:
-    return int(x) if float(x).is_integer() else float(x)
-
-
-
-
-def _render_two(
+def pair_commands(
     study: str,
     reference: str,
     query: str | None,
@@ -478,12 +454,10 @@ def _render_two(
     defaults: dict[str, Any],
     command: str | None,
 ) -> tuple[str, str]:
-    """Renders the studies of a reference and a query traverse: ``REF [QUERY]``
+    """:func:`commands` of the studies of a reference and a query traverse: ``REF [QUERY]``
     positionals (the query left out when it is the reference), then ``--out``."""
-    opts = dict(opts)
-    opts.pop("query", None)
     positional = [reference] if query in (None, reference) else [reference, query]
     ordered = {"out": os.fspath(out)}
     ordered.update(opts)
     ordered["overrides"] = dict(opts.get("overrides") or {})
-    return _render(study, positional, ordered, defaults, command)
+    return commands(study, positional, ordered, defaults, command)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass, field, fields
@@ -11,7 +12,7 @@ from .. import evaluate as ev
 from ..errors import UsageError
 from ..params import PRESETS, Params, parse_frame_size
 from ..positions import FORMATS
-from .specs import _params, parse_overrides
+from .specs import parse_overrides, preset_params
 
 # ---------------------------------------------------------------------------------------
 # Settings shared by all studies
@@ -88,7 +89,7 @@ class Settings:
         self.overrides = parse_overrides(self.overrides)
         if self.preset not in PRESETS:
             raise UsageError(f"preset: expected one of {sorted(PRESETS)}, got {self.preset!r}")
-        loaded = _params(self.preset, self.overrides).load_size
+        loaded = preset_params(self.preset, self.overrides).load_size
         if self.size is None:  # the front end's size (docs: Params.load_size)
             self.size = loaded
         for name, opts in (
@@ -133,7 +134,7 @@ class Settings:
 
     @property
     def params(self) -> Params:
-        return _params(self.preset, self.overrides)
+        return preset_params(self.preset, self.overrides)
 
     @property
     def tol(self) -> float:
@@ -145,13 +146,22 @@ class Settings:
         """The large-error bound in frames (the tolerance unless ``large_error`` is set)."""
         return self.tol if self.large_error is None else float(self.large_error)
 
+    @classmethod
+    def from_options(cls, options: dict[str, Any]) -> Settings:
+        """The settings of a study function's common options (its ``**settings``); an option
+        that is not one is a TypeError listing those there are."""
+        names = {f.name for f in fields(cls)}
+        bad = sorted(set(options) - names)
+        if bad:
+            raise TypeError(f"unknown option(s) {bad}; the common options are {sorted(names)}")
+        return cls(**options)
 
-_SETTINGS_DEFAULTS = {f.name: Settings.__dataclass_fields__[f.name] for f in fields(Settings)}
-
-
-def _settings(kw: dict[str, Any]) -> Settings:
-    names = {f.name for f in fields(Settings)}
-    bad = sorted(set(kw) - names)
-    if bad:
-        raise TypeError(f"unknown option(s) {bad}; the common options are {sorted(names)}")
-    return Settings(**kw)
+    @staticmethod
+    def default_of(name: str) -> Any:
+        """The default of the option ``name``; None for a name that is not an option."""
+        option = {f.name: f for f in fields(Settings)}.get(name)
+        if option is None:
+            return None
+        if option.default_factory is not dataclasses.MISSING:
+            return option.default_factory()
+        return option.default

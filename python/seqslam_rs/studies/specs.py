@@ -17,16 +17,19 @@ from ..params import PRESETS, Params
 # ---------------------------------------------------------------------------------------
 
 
-_FIELD_TYPES = {f.name: type(getattr(Params(), f.name)) for f in fields(Params)}
-_FIELD_TYPES["n_threads"] = int
+#: The type of every :class:`Params` field, by name (``n_threads``: int, its default None).
+FIELD_TYPES = {f.name: type(getattr(Params(), f.name)) for f in fields(Params)}
+FIELD_TYPES["n_threads"] = int
 
 
-def _field_value(name: str, text: Any) -> Any:
-    if name not in _FIELD_TYPES:
-        raise UsageError(f"{name}: unknown parameter; expected one of {sorted(_FIELD_TYPES)}")
+def field_value(name: str, text: Any) -> Any:
+    """The value of the :class:`Params` field ``name`` given as ``text`` (``--set``, a sweep
+    value), converted to the field's int or float; a non-string is kept as it is."""
+    if name not in FIELD_TYPES:
+        raise UsageError(f"{name}: unknown parameter; expected one of {sorted(FIELD_TYPES)}")
     if not isinstance(text, str):
         return text
-    kind = _FIELD_TYPES[name]
+    kind = FIELD_TYPES[name]
     try:
         if kind is int:
             return int(text)
@@ -43,10 +46,11 @@ def parse_overrides(items: Sequence[str] | Mapping[str, Any] | None) -> dict[str
     if items is None:
         return {}
     pairs = items.items() if isinstance(items, Mapping) else (parse_set(item) for item in items)
-    return {k: _field_value(k, v) for k, v in pairs}
+    return {k: field_value(k, v) for k, v in pairs}
 
 
-def _params(preset: str, overrides: Mapping[str, Any]) -> Params:
+def preset_params(preset: str, overrides: Mapping[str, Any]) -> Params:
+    """The preset ``preset`` with ``overrides``; an invalid value is a UsageError."""
     try:
         return Params.preset(preset, **overrides)
     except (ValueError, TypeError) as exc:
@@ -71,7 +75,7 @@ def parse_variant(spec: str | Params, label: str | None = None) -> tuple[str, Pa
     preset, rest = parts[0], parts[1:]
     if preset not in PRESETS:
         raise UsageError(f"variant {spec!r}: unknown preset {preset!r}; expected one of {sorted(PRESETS)}")
-    params = _params(preset, parse_overrides(rest))
+    params = preset_params(preset, parse_overrides(rest))
     return (label or text), params, text
 
 
@@ -133,8 +137,9 @@ def parse_chain(spec: str) -> Chain:
     return Chain(source=source, effects=tuple(effects), spec=text)
 
 
-def _build_effects(chain: Chain, fps: float | None) -> tuple[list[Any], float]:
-    """Effect objects and the content shift ``sum (k - 1) / 2`` (source frames)."""
+def build_effects(chain: Chain, fps: float | None) -> tuple[list[Any], float]:
+    """The effect objects of ``chain`` (``fps``: the source video's frame rate, for
+    ``long:ms=``) and their content shift ``sum (k - 1) / 2``, source frames."""
     objs: list[Any] = []
     shift = 0.0
     for kind, items in chain.effects:

@@ -22,16 +22,16 @@ from ..params import Params, parse_frame_size
 from ..result import MatchResult
 from .report import (
     Report,
-    _dataset_name,
-    _eval_headers,
-    _eval_json,
-    _eval_row,
-    _num_str,
-    _render_two,
+    dataset_name,
+    eval_headers,
+    eval_json,
+    eval_row,
+    number_text,
+    pair_commands,
 )
-from .settings import Settings, _settings
-from .specs import _FIELD_TYPES, _field_value
-from .traverses import _evaluate, _Loaded, _Loader, _truth_desc, sources
+from .settings import Settings
+from .specs import FIELD_TYPES, field_value
+from .traverses import Loaded, Loader, evaluate_run, sources, truth_description
 
 _TEMPLATE_FIELDS = {"patch_size", "patch_mode", "template_dtype", "sad_scale", "n_threads", "simd"}
 #: Params fields of the neighbourhood normalisation (the difference matrix is reused).
@@ -72,7 +72,7 @@ class SweepResult:
     name: str
     labels: list[str]
     gt_first: gtm.GroundTruth
-    loaded_inputs: list[tuple[str, _Loaded]]
+    loaded_inputs: list[tuple[str, Loaded]]
     st: Settings
     base: Params
     stage: str
@@ -119,16 +119,16 @@ def run_sweep(
     Nothing is written: :func:`render_sweep` writes the report.
     """
     t0 = time.perf_counter()
-    st = _settings(settings)
+    st = Settings.from_options(settings)
     reference, query = sources(reference, query)
-    if param != "size" and param not in _FIELD_TYPES:
-        raise UsageError(f"param: expected 'size' or a Params field {sorted(_FIELD_TYPES)}, got {param!r}")
+    if param != "size" and param not in FIELD_TYPES:
+        raise UsageError(f"param: expected 'size' or a Params field {sorted(FIELD_TYPES)}, got {param!r}")
     if not values:
         raise UsageError("values: expected at least one value")
     if param == "size":
         vals: list[Any] = [parse_frame_size(v) for v in values]
     else:
-        vals = [_field_value(param, v) for v in values]
+        vals = [field_value(param, v) for v in values]
     opts = {
         "param": param,
         "values": [f"{v[0]}x{v[1]}" for v in vals] if param == "size" else list(vals),
@@ -137,7 +137,7 @@ def run_sweep(
         **st.options(),
     }
     base = st.params
-    name = _dataset_name(st, reference)
+    name = dataset_name(st, reference)
     stage = (
         "size"
         if param == "size"
@@ -150,10 +150,10 @@ def run_sweep(
     runs = []
     evals: dict[str, ev.Evaluation] = {}
     pages: list[tuple[str, MatchResult, Any, Any, Any]] = []
-    labels = [f"{v[0]}x{v[1]}" if param == "size" else _num_str(v) for v in vals]
-    cache: dict[tuple[int, int], tuple[_Loaded, _Loaded, gtm.GroundTruth]] = {}
+    labels = [f"{v[0]}x{v[1]}" if param == "size" else number_text(v) for v in vals]
+    cache: dict[tuple[int, int], tuple[Loaded, Loaded, gtm.GroundTruth]] = {}
     mats: dict[str, np.ndarray] = {}
-    loaded_inputs: list[tuple[str, _Loaded]] = []
+    loaded_inputs: list[tuple[str, Loaded]] = []
     gt_first = None
     for lab, v in tqdm(list(zip(labels, vals, strict=True)), desc=f"sweep {param}", disable=not st.progress):
         if param == "size":
@@ -167,7 +167,7 @@ def run_sweep(
                 raise UsageError(f"{param}={v!r}: {exc}") from None
         key = sst.size
         if key not in cache:
-            cache[key] = _Loader(sst).pair(reference, query, reference_sim, query_sim)
+            cache[key] = Loader(sst).pair(reference, query, reference_sim, query_sim)
         ref, qry, gt = cache[key]
         if gt_first is None:
             gt_first = gt
@@ -192,7 +192,7 @@ def run_sweep(
             r = match(ref.frames, qry.frames, params=p, keep_matrices=bool(st.ks))
         secs = time.perf_counter() - t1
         pages.append((str(lab), r, ref, qry, gt))
-        e = _evaluate(r, gt, st)
+        e = evaluate_run(r, gt, st)
         evals[lab] = e
         runs.append(
             {
@@ -200,7 +200,7 @@ def run_sweep(
                 "seconds": secs,
                 "params": p.to_dict(),
                 "size": list(sst.size),
-                "evaluation": _eval_json(e),
+                "evaluation": eval_json(e),
             }
         )
     return SweepResult(
@@ -233,11 +233,11 @@ def render_sweep(
         result.runs, result.vals)
     rep = Report(
         out, "sweep", st,
-        _render_two("sweep", result.reference, result.query, out, result.opts, _SWEEP_DEFAULTS, command),
+        pair_commands("sweep", result.reference, result.query, out, result.opts, _SWEEP_DEFAULTS, command),
         f"Parameter sweep: {param}, {name}",
         f"SeqSLAM with `{param}` swept over {', '.join(labels)}; everything else fixed.",
     )
-    inputs = rep.inputs(result.loaded_inputs, _truth_desc(st))
+    inputs = rep.inputs(result.loaded_inputs, truth_description(st))
     rep.params_table({"base": base})
     reuse = {
         "search": "one normalised matrix (match with keep_matrices=True), then `seqslam_rs.search` per value",
@@ -252,10 +252,10 @@ def render_sweep(
     rep.h("Results")
     metres = st.metres_per_frame is not None or st.gt_positions is not None
     rows = [
-        [lab] + _eval_row(e, True, st.ks) + [number(run["seconds"], 3)]
+        [lab] + eval_row(e, st.ks) + [number(run["seconds"], 3)]
         for (lab, e), run in zip(evals.items(), runs, strict=True)
     ]
-    rep.table([param] + _eval_headers(metres, st.ks) + ["seconds"], rows, "sweep")
+    rep.table([param] + eval_headers(metres, st.ks) + ["seconds"], rows, "sweep")
     numeric = param != "size" and all(isinstance(v, (int, float)) for v in vals)
     xs = vals if numeric else labels
     panels: dict[str, dict[str, list[Any]]] = {

@@ -11,11 +11,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 
 from .. import evaluate as ev
 from .. import groundtruth as gtm
-from ..camera import Preprocess
+from ..camera import Preprocess, frame_rate, velocity_ratio
 from ..errors import UsageError
 from ..io import VIDEO_EXTENSIONS, Traverse, list_images, load_traverse, read_image
 from ..matching import match
@@ -23,7 +24,7 @@ from ..params import Params
 from ..positions import load_pair
 from ..result import MatchResult
 from .settings import Settings
-from .specs import Chain, _build_effects, parse_chain
+from .specs import Chain, build_effects, parse_chain
 
 # ---------------------------------------------------------------------------------------
 # Loading traverses (plain and simulated) and their ground truth
@@ -31,7 +32,7 @@ from .specs import Chain, _build_effects, parse_chain
 
 
 @dataclass
-class _Loaded:
+class Loaded:
     """A loaded traverse and, per frame, its position in the plain traverse of its source."""
 
     label: str
@@ -48,19 +49,22 @@ class _Loaded:
 
     @property
     def frames(self) -> np.ndarray:
+        """uint8 ``[n, Ry, Rx]``: the frames as matched."""
         return self.traverse.frames
 
     def plain_index(self, at: str) -> np.ndarray:
+        """float64 ``[n]``: each frame's index in the plain traverse, at the ``"end"`` of its
+        exposure (its time stamp) or at its ``"centre"``."""
         return self.end_index - (self.shift if at == "centre" else 0.0)
 
 
-def _is_video(source: str) -> bool:
+def is_video(source: str) -> bool:
+    """Whether ``source`` is a video file (by its extension)."""
     return os.path.isfile(source) and os.path.splitext(source)[1].lower() in VIDEO_EXTENSIONS
 
 
-def _video_fps(path: str) -> float | None:
-    import cv2
-
+def video_fps(path: str) -> float | None:
+    """The frame rate the video ``path`` reports, frames/s; None when it reports none."""
     cap = cv2.VideoCapture(path)
     try:
         f = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
@@ -69,7 +73,8 @@ def _video_fps(path: str) -> float | None:
     return f if math.isfinite(f) and 0 < f < 10000 else None
 
 
-def _src(source: Any) -> str:
+def source_path(source: Any) -> str:
+    """One source (folder, glob pattern or video) as a path; a list is a UsageError."""
     if isinstance(source, (list, tuple)):
         raise UsageError("sources must be one folder, glob pattern or video path")
     return os.fspath(source)
@@ -78,15 +83,18 @@ def _src(source: Any) -> str:
 def sources(reference: Any, query: Any) -> tuple[str, str]:
     """The reference and the query source paths of a study; the query defaults to the
     reference (e.g. to localise in simulated versions of it)."""
-    reference = _src(reference)
-    return reference, reference if query is None else _src(query)
+    reference = source_path(reference)
+    return reference, reference if query is None else source_path(query)
 
 
-class _Loader:
+class Loader:
+    """Loads a study's traverses (each source and effect chain once) with the settings
+    ``st``, and the ground truth between them."""
+
     def __init__(self, st: Settings) -> None:
         self.st = st
         self.pre = Preprocess(size=st.size)
-        self._cache: dict[tuple[str, str], _Loaded] = {}
+        self._cache: dict[tuple[str, str], Loaded] = {}
         self._positions: tuple[np.ndarray, np.ndarray] | None = None
 
     def positions(self) -> tuple[np.ndarray, np.ndarray]:
@@ -99,7 +107,10 @@ class _Loader:
                 raise UsageError(f"positions: {e}") from e
         return self._positions
 
-    def load(self, source: str, chain: Chain | str = "real", label: str = "") -> _Loaded:
+    def load(self, source: str, chain: Chain | str = "real", label: str = "") -> Loaded:
+        """The traverse of ``source`` through the effect ``chain`` (a :class:`Chain` or its
+        specification), labelled ``label`` (default the chain); loaded once per source and
+        chain."""
         chain = parse_chain(chain) if isinstance(chain, str) else chain
         src = chain.source or source
         key = (src, chain.spec)
@@ -107,9 +118,9 @@ class _Loader:
             got = self._cache[key]
             return dataclasses.replace(got, label=label or got.label)
         st = self.st
-        video = _is_video(src)
-        fps = _video_fps(src) if video else None
-        objs, shift = _build_effects(chain, fps)
+        video = is_video(src)
+        fps = video_fps(src) if video else None
+        objs, shift = build_effects(chain, fps)
         k = int(round(2 * shift)) + 1
         if not objs:
             tr = load_traverse(src, self.pre, every=st.every, progress=st.progress)
@@ -135,24 +146,66 @@ class _Loader:
             tr = load_traverse(base.frames, self.pre, every=st.every, effects=objs, progress=st.progress)
             end = np.asarray(tr.names, dtype=np.float64) / st.every
             tr.source = base.source
-        out = _Loaded(label or chain.spec, src, chain, tr, end, shift / st.every, k, fps)
+        out = Loaded(label or chain.spec, src, chain, tr, end, shift / st.every, k, fps)
         self._cache[key] = out
         return out
 
     def pair(self, reference: str, query: str, reference_sim: str = "real",
-             query_sim: str = "real") -> tuple[_Loaded, _Loaded, gtm.GroundTruth]:
+             query_sim: str = "real") -> tuple[Loaded, Loaded, gtm.GroundTruth]:
         """The reference and the query traverses (through their effect chains) and the
         ground truth between them."""
         ref = self.load(reference, reference_sim, "reference")
         qry = self.load(query, query_sim, "query")
-        return ref, qry, _truth(self.st, self, ref, qry)
+        return ref, qry, self.truth(ref, qry)
+
+    def truth(self, ref: Loaded, qry: Loaded, at: str | None = None,
+              metres_per_frame: float | None = None) -> gtm.GroundTruth:
+        """Ground truth between two loaded (possibly simulated) traverses, from the truth of
+        their plain traverses; a long exposure's frame is placed at its ``at`` (``"centre"`` or
+        ``"end"``, default the settings' ``truth_at``). ``metres_per_frame`` replaces the
+        settings' for errors in metres."""
+        st = self.st
+        at = at or st.truth_at
+        if st.gt_positions is not None:
+            rxy, qxy = self.positions()
+            return gtm.from_positions(
+                _frame_positions(ref, rxy, st, at, st.gt_positions[0]),
+                _frame_positions(qry, qxy, st, at, st.gt_positions[1]),
+                radius=st.radius,
+            )
+        mpf = metres_per_frame if metres_per_frame is not None else st.metres_per_frame
+        n_r, n_q = len(ref), len(qry)
+        plain_both = ref.chain.real and qry.chain.real
+        if st.gt == "aligned" and plain_both:
+            return gtm.aligned(n_r, n_q, metres_per_frame=mpf)
+        qi = _round_half_up(qry.plain_index(at))
+        ri = _round_half_up(ref.plain_index(at))
+        if st.gt == "aligned":
+            plain_refs: Callable[[int], Sequence[int]] = lambda p: [p]  # noqa: E731
+            desc = "aligned (same plain frame index = same place)"
+        else:
+            n_pr = len(ref) if ref.chain.real else len(self.load(ref.source))
+            n_pq = len(qry) if qry.chain.real else len(self.load(qry.source))
+            plain = _truth_file(st, n_pr, n_pq)
+            if plain_both:
+                return gtm.GroundTruth(plain.references, n_r, n_q, mpf, plain.source)
+
+            def plain_refs(p: int) -> Sequence[int]:
+                return plain.references[p].tolist() if 0 <= p < plain.n_query else []
+
+            desc = plain.source
+        inverse: dict[int, list[int]] = {}
+        for i, p in enumerate(ri.tolist()):
+            inverse.setdefault(p, []).append(i)
+        lists = [[i for p in plain_refs(int(q)) for i in inverse.get(int(p), [])] for q in qi]
+        return gtm.GroundTruth(lists, n_r, n_q, mpf, f"{desc}, truth at exposure {at}")
 
 
 def _round_half_up(x: np.ndarray) -> np.ndarray:
     return np.floor(np.asarray(x, dtype=np.float64) + 0.5).astype(np.int64)
 
 
-def _truth_desc(st: Settings) -> str:
+def truth_description(st: Settings) -> str:
     """What the ground truth of a study is, for its report."""
     if st.gt_positions is not None:
         return (f"positions (`{st.gt_positions[0]}`, `{st.gt_positions[1]}`): every reference within "
@@ -160,7 +213,7 @@ def _truth_desc(st: Settings) -> str:
     return "aligned (the same frame index is the same place)" if st.gt == "aligned" else f"`{st.gt}`"
 
 
-def _frame_positions(t: _Loaded, xy: np.ndarray, st: Settings, at: str, path: str) -> np.ndarray:
+def _frame_positions(t: Loaded, xy: np.ndarray, st: Settings, at: str, path: str) -> np.ndarray:
     """float64 ``[len(t), 2]``: the position of every loaded frame, interpolated between
     the rows (source frames) of its position file at the frame's source index."""
     native = t.plain_index(at) * st.every
@@ -172,52 +225,6 @@ def _frame_positions(t: _Loaded, xy: np.ndarray, st: Settings, at: str, path: st
     rows = np.arange(len(xy), dtype=np.float64)
     c = np.clip(native, 0.0, len(xy) - 1.0)
     return np.column_stack([np.interp(c, rows, xy[:, 0]), np.interp(c, rows, xy[:, 1])])
-
-
-def _truth(
-    st: Settings,
-    loader: _Loader,
-    ref: _Loaded,
-    qry: _Loaded,
-    at: str | None = None,
-    metres_per_frame: float | None = None,
-) -> gtm.GroundTruth:
-    """Ground truth between two loaded (possibly simulated) traverses, from the truth of
-    their plain traverses."""
-    at = at or st.truth_at
-    if st.gt_positions is not None:
-        rxy, qxy = loader.positions()
-        return gtm.from_positions(
-            _frame_positions(ref, rxy, st, at, st.gt_positions[0]),
-            _frame_positions(qry, qxy, st, at, st.gt_positions[1]),
-            radius=st.radius,
-        )
-    mpf = metres_per_frame if metres_per_frame is not None else st.metres_per_frame
-    n_r, n_q = len(ref), len(qry)
-    plain_both = ref.chain.real and qry.chain.real
-    if st.gt == "aligned" and plain_both:
-        return gtm.aligned(n_r, n_q, metres_per_frame=mpf)
-    qi = _round_half_up(qry.plain_index(at))
-    ri = _round_half_up(ref.plain_index(at))
-    if st.gt == "aligned":
-        plain_refs: Callable[[int], Sequence[int]] = lambda p: [p]  # noqa: E731
-        desc = "aligned (same plain frame index = same place)"
-    else:
-        n_pr = len(ref) if ref.chain.real else len(loader.load(ref.source))
-        n_pq = len(qry) if qry.chain.real else len(loader.load(qry.source))
-        plain = _truth_file(st, n_pr, n_pq)
-        if plain_both:
-            return gtm.GroundTruth(plain.references, n_r, n_q, mpf, plain.source)
-
-        def plain_refs(p: int) -> Sequence[int]:
-            return plain.references[p].tolist() if 0 <= p < plain.n_query else []
-
-        desc = plain.source
-    inverse: dict[int, list[int]] = {}
-    for i, p in enumerate(ri.tolist()):
-        inverse.setdefault(p, []).append(i)
-    lists = [[i for p in plain_refs(int(q)) for i in inverse.get(int(p), [])] for q in qi]
-    return gtm.GroundTruth(lists, n_r, n_q, mpf, f"{desc}, truth at exposure {at}")
 
 
 def _truth_file(st: Settings, n_r: int, n_q: int) -> gtm.GroundTruth:
@@ -235,14 +242,10 @@ def _truth_file(st: Settings, n_r: int, n_q: int) -> gtm.GroundTruth:
         raise UsageError(f"gt: {e}") from e
 
 
-
-
-def _calibrate(st: Settings, p: Params, ref: _Loaded, qry: _Loaded) -> tuple[Params, str, bool]:
+def calibrate_v_av(st: Settings, p: Params, ref: Loaded, qry: Loaded) -> tuple[Params, str, bool]:
     """``p`` with ``v_av`` from the frame rates of the two traverses as loaded (their frame
     timestamps: videos), unless ``--set v_av`` gave it; with a description of where ``v_av``
     came from and whether that follows the paper (the frame-rate calibration)."""
-    from ..camera import frame_rate, velocity_ratio
-
     if "v_av" in st.overrides:
         return p, f"{p.v_av:g} (set)", False
     fr, fq = frame_rate(ref.traverse.timestamps), frame_rate(qry.traverse.timestamps)
@@ -252,11 +255,12 @@ def _calibrate(st: Settings, p: Params, ref: _Loaded, qry: _Loaded) -> tuple[Par
     return p.replace(v_av=v), f"{v:.3g} from the frame rates ({fr:.3g} / {fq:.3g} frames/s)", True
 
 
-
-
-def _evaluate(
+def evaluate_run(
     r: MatchResult, gt: gtm.GroundTruth, st: Settings, metres_per_frame: float | None = None
 ) -> ev.Evaluation:
+    """The evaluation of one run as the study's settings ``st`` define it (tolerance,
+    large errors, statistic, denominator, position, recall@K); ``metres_per_frame`` for
+    errors in metres."""
     return ev.evaluate(
         r,
         gt,
@@ -271,7 +275,9 @@ def _evaluate(
     )
 
 
-def _match(ref: np.ndarray, qry: np.ndarray, p: Params, keep: bool) -> tuple[MatchResult, float]:
+def timed_match(ref: np.ndarray, qry: np.ndarray, p: Params, keep: bool) -> tuple[MatchResult, float]:
+    """:func:`seqslam_rs.match` of the uint8 frames ``ref`` / ``qry`` with ``p`` (the matrices
+    kept when ``keep``), and the seconds it took."""
     t0 = time.perf_counter()
     r = match(ref, qry, params=p, keep_matrices=keep)
     return r, time.perf_counter() - t0
