@@ -143,6 +143,22 @@ def test_blur_end_to_end(video, tmp_path):
         assert (out / name).is_file()
 
 
+def test_blur_figures_are_titled_with_the_dataset(video, tmp_path, monkeypatch):
+    # The loop over the two exposure tables once rebound the dataset name to a table name.
+    from seqslam_rs import plots
+
+    titles, real = [], plots.plot_pr_curves
+
+    def spy(*a, title=None, **k):
+        titles.append(title)
+        return real(*a, title=title, **k)
+
+    monkeypatch.setattr(plots, "plot_pr_curves", spy)
+    studies.blur(video, tmp_path / "b", exposures_ms=[40, 200], every=1, size=(32, 16),
+                 overrides={"ds": 5}, ks=(), progress=False, name="the drive")
+    assert titles and all(t.endswith("(the drive)") for t in titles), titles
+
+
 @pytest.fixture(scope="module")
 def long_video(tmp_path_factory):
     """A dense MJPG video of two minutes: 1200 frames at 10 fps, the scene moving 1 px per

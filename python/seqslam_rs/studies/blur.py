@@ -301,7 +301,7 @@ def render_blur(
     rep.h("Results")
     ks = st.ks
     metres = mpf is not None or st.gt_positions is not None
-    for evals, name, caption in (
+    for evals, table, caption in (
         (evals_end, "exposures_truth_end", "**Ground truth at the exposure end** (the frame's "
          "time stamp; includes the lag). Errors in reference frames."),
         (evals_c, "exposures_truth_centre", "**Ground truth at the exposure centre** (the lag "
@@ -311,7 +311,7 @@ def render_blur(
             [lab, str(run["k"])] + eval_row(evals[lab], ks)
             for lab, run in zip(evals, runs, strict=True)
         ]
-        rep.table(["exposure", "k frames"] + eval_headers(metres, ks), rows, name, caption)
+        rep.table(["exposure", "k frames"] + eval_headers(metres, ks), rows, table, caption)
     rows = []
     for lab, run in zip(evals_end, runs, strict=True):
         lg = run["lag"]
