@@ -99,6 +99,7 @@ def _frames(x: Any, name: str, p: Params) -> Any:
     """Arrays go to the core as they are; paths and lists are loaded as traverses, resized
     to the front end's :attr:`Params.load_size`."""
     if isinstance(x, (str, os.PathLike, list, tuple)):
+        # Here, not at the top: io and camera load OpenCV, which `import seqslam_rs` does not need.
         from .camera import Preprocess
         from .io import load_traverse
 
