@@ -31,7 +31,7 @@ def assert_same_bits(a: s.MatchResult, b: s.MatchResult) -> None:
 def budget_for(p: s.Params, n: int, m: int, rows: int, n_threads: int) -> int:
     """The documented working set for ``rows`` queries per block: 4 (B + H + 2 Q) W
     (+ 4 (B + H) W with the normalisation across queries, Q = q_window // 2) + T (4 W + 8 A)."""
-    lay = _core.job_layout(p.compiled, n, m, 0, m, 0, n, 1 << 62, n_threads)
+    lay = _core.job_layout(p.compiled, n, m, (0, m, 0, n, 1 << 62), n_threads)
     w = lay["c1"] - lay["c0"]
     searched, q = rows + lay["before"] + lay["after"], lay["across"]
     second = searched if q else 0
@@ -82,7 +82,7 @@ def test_every_block_size_gives_the_whole_bits(n, m, ds, kind, rows, threads, r_
         assert "reference" in str(e)
         return
     budget = budget_for(p, n, m, rows, threads)
-    assert _core.job_layout(p.compiled, n, m, 0, m, 0, n, budget, threads)["block"] == min(rows, m)
+    assert _core.job_layout(p.compiled, n, m, (0, m, 0, n, budget), threads)["block"] == min(rows, m)
     assert_same_bits(s.match_templates(rt, qt, params=p, max_memory=budget), want)
     assert_same_bits(s.match(ref, qry, params=p, max_memory=budget), want)
     D = s.difference_matrix(rt, qt, params=p)
@@ -224,7 +224,7 @@ def test_a_huge_exclusion_equals_the_map_width():
     assert np.all(want.ratio[want.reference_index >= 0] == 0)
     core = p.compiled
     parts = [
-        (a0, a1, _core.run_job(rt[c0:c1], c0, 60, qt, 0, 30, core, 0, 30, a0, a1, None, 1 << 30, "auto", 1))
+        (a0, a1, _core.run_job(rt[c0:c1], qt, (c0, 60, 0, 30), core, (0, 30, a0, a1, 1 << 30), None, "auto", 1))
         for (a0, a1), (c0, c1) in (((0, 25), (0, 30)), ((25, 60), (0, 60)))
     ]
     assert parts[0][2]["edges"].shape == (30, 120)

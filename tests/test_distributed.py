@@ -154,7 +154,7 @@ def test_a_missing_file_is_the_workers_error_not_a_lost_scheduler(client, tmp_pa
 def _core_layout(n, m):
     from seqslam_rs import _core
 
-    return _core.job_layout(s.Params().compiled, n, m, 0, m, 0, n, 1 << 30, 1)
+    return _core.job_layout(s.Params().compiled, n, m, (0, m, 0, n, 1 << 30), 1)
 
 
 def test_bad_arguments_are_named(client):

@@ -367,7 +367,7 @@ def test_robust_pipeline_matches_the_chained_oracles(n, m, seed, q, ds, budget):
         # block: the filled rows with the query window's halo, the searched rows, per thread.
         searched, w = budget + ds - 1, n
         bytes_ = 4 * (searched + 2 * (q // 2)) * w + 4 * searched * w + 2 * (4 * w + 8 * n)
-        lay = _core.job_layout(p.compiled, n, m, 0, m, 0, n, bytes_, 2)
+        lay = _core.job_layout(p.compiled, n, m, (0, m, 0, n, bytes_), 2)
         assert lay["across"] == q // 2 and lay["block"] == min(budget, m)
         if budget == 1:
             with pytest.raises(ValueError, match=f"max_memory: expected at least {bytes_} bytes"):

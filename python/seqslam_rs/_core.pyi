@@ -103,36 +103,27 @@ def match_descriptors(
     n_threads: int,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, np.ndarray]: ...
+#: ``(r_offset, n_ref, q_offset, n_query)``: where a task's templates sit in the map and traverse.
+Windows = tuple[int, int, int, int]
+#: ``(q0, q1, a0, a1, max_memory)``: a task's queries, its reference shard and its budget.
+Job = tuple[int, int, int, int, int]
+
 def normalised_min_job(
     reference: np.ndarray,
-    r_offset: int,
-    n_ref: int,
     query: np.ndarray,
-    q_offset: int,
-    n_query: int,
+    windows: Windows,
     params: CompiledParams,
-    q0: int,
-    q1: int,
-    a0: int,
-    a1: int,
-    max_memory: int,
+    job: Job,
     simd: str,
     n_threads: int,
 ) -> float: ...
 def run_job(
     reference: np.ndarray,
-    r_offset: int,
-    n_ref: int,
     query: np.ndarray,
-    q_offset: int,
-    n_query: int,
+    windows: Windows,
     params: CompiledParams,
-    q0: int,
-    q1: int,
-    a0: int,
-    a1: int,
+    job: Job,
     shift: float | None,
-    max_memory: int,
     simd: str,
     n_threads: int,
 ) -> dict[str, np.ndarray]: ...
@@ -140,11 +131,7 @@ def job_layout(
     params: CompiledParams,
     n_ref: int,
     n_query: int,
-    q0: int,
-    q1: int,
-    a0: int,
-    a1: int,
-    max_memory: int,
+    job: Job,
     n_threads: int,
 ) -> dict[str, int]: ...
 def merge_jobs(

@@ -263,13 +263,10 @@ def _task_body(
     q0, q1, a0, a1 = job
     core = params.compiled
     n_threads = params.n_threads or 1
+    windows, task = (r_offset, n_ref, w0, n_query), (q0, q1, a0, a1, budget)
     if kind == "min":
-        return _core.normalised_min_job(
-            ref, r_offset, n_ref, qt, w0, n_query, core, q0, q1, a0, a1, budget, params.simd, n_threads
-        )
-    return _core.run_job(
-        ref, r_offset, n_ref, qt, w0, n_query, core, q0, q1, a0, a1, shift, budget, params.simd, n_threads
-    )
+        return _core.normalised_min_job(ref, qt, windows, core, task, params.simd, n_threads)
+    return _core.run_job(ref, qt, windows, core, task, shift, params.simd, n_threads)
 
 
 def _why_cancelled(c: Any) -> str:
@@ -367,7 +364,7 @@ def match(
     # Validates the traverses, and the budget against each shard's own working set,
     # before anything is sent.
     layouts = [
-        _core.job_layout(core, n_ref, n_query, 0, n_query, a0, a1, budget, n_threads) for a0, a1 in parts
+        _core.job_layout(core, n_ref, n_query, (0, n_query, a0, a1, budget), n_threads) for a0, a1 in parts
     ]
     halo = layouts[0]["before"] + layouts[0]["after"] + 2 * layouts[0]["across"]
     ref_t = make_templates(ref_frames, p)

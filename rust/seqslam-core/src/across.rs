@@ -137,7 +137,7 @@ pub struct Rows<'a> {
 /// `src` (which must hold every row of their windows), the first `cols` values of each,
 /// into `out` (row stride `src.stride`; the values beyond `cols` are left as they are).
 /// `eps` is added to each column's std, as in the paper's normalisation.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // the rows, their span and window, the output, where it runs
 pub fn normalise_rows(
     src: Rows<'_>,
     o0: usize,

@@ -15,7 +15,7 @@
 
 use crate::across::{self, Rows};
 use crate::alloc::{cells, try_filled, try_zeros};
-use crate::differences::{Differences, TemplateDifferences};
+use crate::differences::{Block, Differences, TemplateDifferences};
 use crate::enhance::{finite_min, normalise_rows, shift_by_min, RowSpan, Segment};
 use crate::error::{fmt_bytes, Error, Result};
 use crate::job::{Job, JobResult, Progress};
@@ -137,7 +137,7 @@ fn fill_step(values: usize) -> usize {
 /// read, and each row then holds its normalised columns `n0 .. n1` from its start (row
 /// stride `c1 - c0`), shifted by `shift`. `raw_copy` receives the raw rows first.
 /// `check` is called between steps (an error from it stops the fill).
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // the job's source, rows and geometry, the output, where it runs
 fn normalised_rows(
     src: &dyn Differences,
     params: &Params,
@@ -164,7 +164,13 @@ fn normalised_rows(
     for s0 in (r0..r1).step_by(step) {
         let s1 = (s0 + step).min(r1);
         let rows = &mut buf[(s0 - r0) * w..(s1 - r0) * w];
-        src.fill(s0, s1, l.c0, l.c1, rows, level, n_threads)?;
+        let block = Block {
+            q0: s0,
+            q1: s1,
+            c0: l.c0,
+            c1: l.c1,
+        };
+        src.fill(block, rows, level, n_threads)?;
         if let Some(dst) = raw_copy.as_deref_mut() {
             dst[(s0 - r0) * w..(s1 - r0) * w].copy_from_slice(rows);
         }
@@ -195,15 +201,13 @@ pub fn raw_matrix(
     let step = fill_step(n_ref * src.cost());
     for q0 in (0..n_query).step_by(step) {
         let q1 = (q0 + step).min(n_query);
-        src.fill(
+        let block = Block {
             q0,
             q1,
-            0,
-            n_ref,
-            &mut out[q0 * n_ref..q1 * n_ref],
-            level,
-            n_threads,
-        )?;
+            c0: 0,
+            c1: n_ref,
+        };
+        src.fill(block, &mut out[q0 * n_ref..q1 * n_ref], level, n_threads)?;
         progress(q1, n_query)?;
     }
     Ok(out)
@@ -291,7 +295,7 @@ pub enum Shift {
 /// `shift` says how OpenSeqSLAM's global minimum is applied;
 /// `edges` asks for the edge scores a merge of several shards needs; `kept` (a job over all
 /// queries and all anchors only) receives the matrices.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // a job, how it shifts and what it returns, where it runs
 pub fn run_job(
     src: &dyn Differences,
     params: &Params,
@@ -543,7 +547,7 @@ pub struct Output {
 
 /// The whole pipeline from templates `[n, d]`, in blocks that fit `budget` bytes
 /// (see `crate::blocked`); `keep` returns the full matrices as well.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // the templates, parameters, budget, what is kept, where it runs
 pub fn match_templates(
     refs: &Templates,
     queries: &Templates,
@@ -605,7 +609,13 @@ mod tests {
     fn whole(src: &dyn Differences, p: &Params) -> Matches {
         let (n, m) = (src.n_ref(), src.n_query());
         let mut dt = vec![0f32; n * m];
-        src.fill(0, m, 0, n, &mut dt, SimdLevel::best(), 2).unwrap();
+        let all = crate::differences::Block {
+            q0: 0,
+            q1: m,
+            c0: 0,
+            c1: n,
+        };
+        src.fill(all, &mut dt, SimdLevel::best(), 2).unwrap();
         normalise_neighbourhood(
             &mut dt,
             n,

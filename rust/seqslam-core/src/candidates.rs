@@ -27,7 +27,7 @@ use std::borrow::Cow;
 use std::sync::Mutex;
 
 use crate::alloc::{try_filled, try_zeros};
-use crate::differences::{Differences, TemplateDifferences};
+use crate::differences::{Block, Differences, TemplateDifferences};
 use crate::enhance::{normalise_rows, RowSpan, Segment};
 use crate::error::{fmt_bytes, Error, Result};
 use crate::job::{Job, JobResult, Progress};
@@ -477,7 +477,17 @@ fn exact_cells(
         let w = c1 - c0;
         raw.clear();
         raw.resize((r1 - r0) * w, 0.0);
-        src.fill(r0, r1, c0, c1, &mut raw, level, 1)?;
+        src.fill(
+            Block {
+                q0: r0,
+                q1: r1,
+                c0,
+                c1,
+            },
+            &mut raw,
+            level,
+            1,
+        )?;
         let span = RowSpan {
             w,
             c0,
@@ -594,7 +604,7 @@ impl Worker {
 
 /// One thread's share of a step: coarse rows, shortlists and exact scores of the queries
 /// `q0 .. q0 + out.len()`.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // one chunk's inputs and output, where it runs
 fn run_chunk(
     src: &TemplateDifferences<'_>,
     c: &Coarse<'_>,

@@ -110,7 +110,7 @@ impl<'a> Prepared<'a> {
 /// Distances of the descriptors `r0 .. r1` of `rows` to the descriptors `c0 .. c1` of
 /// `cols`, row-major into `out` (`(r1 - r0) * (c1 - c0)` values). Query rows are taken in
 /// blocks of `GEMM_ROWS` from `r0`; each cell depends only on its two descriptors.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // two operand ranges, the metric, the output, where it runs
 pub fn distances_into(
     rows: &Prepared<'_>,
     (r0, r1): (usize, usize),

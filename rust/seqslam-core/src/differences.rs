@@ -1,6 +1,6 @@
 //! Sources of raw differences (lower = more similar) that the blocked pipeline reads block
-//! by block: SAD between templates and distances between descriptors (a user's matrix is
-//! read in place by the bindings).
+//! by block: SAD between templates, distances between descriptors, and a caller's own
+//! matrix read in place.
 
 use crate::descriptors::{distances_into, Metric, Prepared};
 use crate::error::{Error, Result};
@@ -8,6 +8,7 @@ use crate::params::Params;
 use crate::sad::{sad_f32_into, sad_u8_into};
 use crate::simd::SimdLevel;
 use crate::templates::TemplatesRef;
+use crate::values::limit_text;
 
 /// A source of raw differences (lower = more similar), read block by block.
 pub trait Differences: Sync {
@@ -25,19 +26,23 @@ pub trait Differences: Sync {
     fn templates(&self) -> Option<TemplateDifferences<'_>> {
         None
     }
-    /// Writes the differences of queries `q0 .. q1` to references `c0 .. c1` into `out`,
+    /// Writes the differences of the block's queries to its references into `out`,
     /// query-major (`(q1 - q0) * (c1 - c0)` values).
-    #[allow(clippy::too_many_arguments)]
-    fn fill(
-        &self,
-        q0: usize,
-        q1: usize,
-        c0: usize,
-        c1: usize,
-        out: &mut [f32],
-        level: SimdLevel,
-        n_threads: usize,
-    ) -> Result<()>;
+    fn fill(&self, b: Block, out: &mut [f32], level: SimdLevel, n_threads: usize) -> Result<()>;
+}
+
+/// A block of the query-major matrix: queries `q0 .. q1` (rows) by references `c0 .. c1`
+/// (columns).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Block {
+    /// First query.
+    pub q0: usize,
+    /// One past the last query.
+    pub q1: usize,
+    /// First reference.
+    pub c0: usize,
+    /// One past the last reference.
+    pub c1: usize,
 }
 
 /// SAD between templates (`[n, d]` row-major, the same dtype), scaled by `divisor`.
@@ -155,16 +160,8 @@ impl Differences for TemplateDifferences<'_> {
         Some(*self)
     }
 
-    fn fill(
-        &self,
-        q0: usize,
-        q1: usize,
-        c0: usize,
-        c1: usize,
-        out: &mut [f32],
-        level: SimdLevel,
-        n_threads: usize,
-    ) -> Result<()> {
+    fn fill(&self, b: Block, out: &mut [f32], level: SimdLevel, n_threads: usize) -> Result<()> {
+        let Block { q0, q1, c0, c1 } = b;
         let d = self.d;
         let held = self.queries.len() / d;
         if q0 < self.q_offset || q1 > self.q_offset + held {
@@ -253,16 +250,8 @@ impl Differences for DescriptorDifferences<'_> {
         self.refs.dim
     }
 
-    fn fill(
-        &self,
-        q0: usize,
-        q1: usize,
-        c0: usize,
-        c1: usize,
-        out: &mut [f32],
-        level: SimdLevel,
-        n_threads: usize,
-    ) -> Result<()> {
+    fn fill(&self, b: Block, out: &mut [f32], level: SimdLevel, n_threads: usize) -> Result<()> {
+        let Block { q0, q1, c0, c1 } = b;
         distances_into(
             &self.queries,
             (q0, q1),
@@ -273,5 +262,134 @@ impl Differences for DescriptorDifferences<'_> {
             n_threads,
             out,
         )
+    }
+}
+
+/// Read access to a caller's difference matrix `[n_ref, n_query]` in its own memory layout
+/// (the bindings implement it over a numpy view; no copy of the matrix is made).
+pub trait Cells: Sync {
+    /// `(n_ref, n_query)`.
+    fn shape(&self) -> (usize, usize);
+    /// The cell of reference `r` and query `q`, widened to float64.
+    fn cell(&self, r: usize, q: usize) -> f64;
+}
+
+/// A caller's difference matrix read block by block in place: cells that are not finite
+/// float32 values, or beyond `limit` in magnitude (what the normalisation computes right,
+/// `EnhanceMode::max_input`), are errors naming `matrix` and their position.
+pub struct MatrixDifferences<'a, C: Cells> {
+    /// The matrix.
+    pub cells: &'a C,
+    /// Largest magnitude accepted.
+    pub limit: f32,
+}
+
+impl<C: Cells> Differences for MatrixDifferences<'_, C> {
+    fn n_ref(&self) -> usize {
+        self.cells.shape().0
+    }
+
+    fn n_query(&self) -> usize {
+        self.cells.shape().1
+    }
+
+    fn fill(&self, b: Block, out: &mut [f32], _: SimdLevel, _: usize) -> Result<()> {
+        let Block { q0, q1, c0, c1 } = b;
+        let w = c1 - c0;
+        for (q, dst) in (q0..q1).zip(out.chunks_mut(w)) {
+            for (c, o) in (c0..c1).zip(dst.iter_mut()) {
+                let v = self.cells.cell(c, q);
+                // Checked after the cast: float64 values beyond float32's range are errors.
+                if !(v as f32).is_finite() || (v as f32).abs() > self.limit {
+                    return Err(Error::invalid(
+                        "matrix",
+                        format!(
+                            "finite float32 values{}, found {v} at [reference, query] = [{c}, {q}]",
+                            limit_text(self.limit)
+                        ),
+                    ));
+                }
+                *o = v as f32;
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Rows(Vec<Vec<f64>>);
+
+    impl Cells for Rows {
+        fn shape(&self) -> (usize, usize) {
+            (self.0.len(), self.0[0].len())
+        }
+        fn cell(&self, r: usize, q: usize) -> f64 {
+            self.0[r][q]
+        }
+    }
+
+    #[test]
+    fn a_matrix_is_read_query_major_and_bad_cells_are_named() {
+        let m = Rows(vec![vec![1.0, 2.0, 3.0], vec![4.0, 5.0, 6.0]]);
+        let src = MatrixDifferences {
+            cells: &m,
+            limit: f32::MAX,
+        };
+        assert_eq!((src.n_ref(), src.n_query()), (2, 3));
+        let mut out = vec![0.0; 4];
+        src.fill(
+            Block {
+                q0: 1,
+                q1: 3,
+                c0: 0,
+                c1: 2,
+            },
+            &mut out,
+            SimdLevel::SCALAR,
+            1,
+        )
+        .unwrap();
+        assert_eq!(out, vec![2.0, 5.0, 3.0, 6.0]);
+        let wide = Rows(vec![vec![1.0, 1e39]]);
+        let e = MatrixDifferences {
+            cells: &wide,
+            limit: f32::MAX,
+        }
+        .fill(
+            Block {
+                q0: 0,
+                q1: 2,
+                c0: 0,
+                c1: 1,
+            },
+            &mut out[..2],
+            SimdLevel::SCALAR,
+            1,
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string().ends_with("at [reference, query] = [0, 1]"),
+            "{e}"
+        );
+        let e = MatrixDifferences {
+            cells: &m,
+            limit: 4.5,
+        }
+        .fill(
+            Block {
+                q0: 0,
+                q1: 3,
+                c0: 0,
+                c1: 2,
+            },
+            &mut [0.0; 6],
+            SimdLevel::SCALAR,
+            1,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("of magnitude <= 4.5e0"), "{e}");
     }
 }

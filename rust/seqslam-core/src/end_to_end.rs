@@ -258,3 +258,84 @@ mod normalisation {
         assert_eq!(min, 0.0);
     }
 }
+
+mod shards {
+    use crate::blocked::{run_job, Shift};
+    use crate::differences::TemplateDifferences;
+    use crate::job::{merge_shards, Job, ShardPartials};
+    use crate::params::tests_support::paper_settings;
+    use crate::search::Matches;
+    use crate::simd::SimdLevel;
+    use crate::templates::TemplatesRef;
+    use crate::testutil::noise;
+
+    fn bits(m: &Matches) -> Vec<(i64, u32, u32, bool)> {
+        (0..m.score.len())
+            .map(|i| {
+                (
+                    m.reference_index[i],
+                    m.score[i].to_bits(),
+                    m.ratio[i].to_bits(),
+                    m.matched[i],
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn shards_merge_to_the_whole_search_and_bad_shards_are_refused() {
+        let (n, m, d) = (90usize, 40usize, 24usize);
+        let (r, q) = (noise(n * d, 11), noise(m * d, 12));
+        let p = paper_settings().compile().unwrap();
+        let src =
+            TemplateDifferences::new(TemplatesRef::U8(&r), TemplatesRef::U8(&q), d, &p).unwrap();
+        let run = |a0, a1, edges| {
+            let job = Job {
+                q0: 0,
+                q1: m,
+                a0,
+                a1,
+                budget: usize::MAX,
+            };
+            let res = run_job(
+                &src,
+                &p,
+                &job,
+                Shift::Off,
+                edges,
+                None,
+                SimdLevel::SCALAR,
+                1,
+                &mut |_, _| Ok(()),
+            );
+            ShardPartials::of_job(a0, a1, &res.unwrap())
+        };
+        let whole = run(0, n, false);
+        let want = merge_shards(&[whole.columns()], &p).unwrap();
+        let (left, right) = (run(0, 37, true), run(37, n, true));
+        let got = merge_shards(&[left.columns(), right.columns()], &p).unwrap();
+        assert_eq!(bits(&got), bits(&want));
+        // Not consecutive from 0, edges missing, partials from another shard.
+        let e = merge_shards(&[right.columns()], &p).unwrap_err();
+        assert!(e.name == "shards" && e.expected.contains("after 0"), "{e}");
+        let no_edges = ShardPartials {
+            a0: 37,
+            a1: n,
+            ..whole.clone()
+        };
+        let e = merge_shards(&[left.columns(), no_edges.columns()], &p).unwrap_err();
+        assert_eq!(e.name, "shards");
+        let swapped = ShardPartials {
+            a0: 0,
+            a1: 37,
+            ..right.clone()
+        };
+        let moved = ShardPartials {
+            a0: 37,
+            a1: n,
+            ..left.clone()
+        };
+        let e = merge_shards(&[swapped.columns(), moved.columns()], &p).unwrap_err();
+        assert!(e.expected.contains("is not"), "{e}");
+    }
+}

@@ -298,7 +298,7 @@ impl Scratch {
 
 /// The normalised HOG values of one frame (`h x w` pixels) into `out` (the template's
 /// length, `p.len(h, w)`), each in `[0, 1)`, through `store`.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // a kernel: one frame, its shape, settings, scratch and output
 fn frame_hog(
     frame: &[u8],
     h: usize,

@@ -33,6 +33,7 @@ pub mod templates;
 #[cfg(test)]
 mod testutil;
 pub mod threads;
+pub mod values;
 
 pub use error::{Error, ErrorKind, Result};
 pub use simd::{Isa, SimdLevel};

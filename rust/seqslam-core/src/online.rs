@@ -338,7 +338,7 @@ impl Online {
     /// The tracked search of the newest frame over the anchors `p` allows plus `margin`
     /// on each side; `None` when its match cannot be trusted (rejected by the criterion,
     /// on an edge of the window that is not an end of the map, or no window left).
-    #[allow(clippy::too_many_arguments)]
+    #[allow(clippy::too_many_arguments)] // one step's state, inputs and output
     fn tracked(
         &mut self,
         map: Option<TemplatesRef<'_>>,
@@ -668,7 +668,7 @@ mod tests {
 
     /// Streams `stream` (templates of `d`) with and without tracking; returns both match
     /// lists and how each tracked step searched.
-    #[allow(clippy::too_many_arguments)]
+    #[allow(clippy::too_many_arguments)] // a test helper running both paths on the same inputs
     fn both(
         p: Params,
         mode: Mode,

@@ -271,6 +271,119 @@ pub struct Params {
     pub candidates: Option<usize>,
 }
 
+/// The parameters as the caller states them (the fields of `seqslam_rs.Params.to_core()`),
+/// before the meanings derived from them: [`Settings::compile`] makes the core's [`Params`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    /// Front end: patch normalisation or HOG.
+    pub features: FeatureKind,
+    /// HOG cell side, pixels.
+    pub hog_cell: usize,
+    /// HOG orientation bins.
+    pub hog_bins: usize,
+    /// HOG block side, cells.
+    pub hog_block: usize,
+    /// Side of the square patches.
+    pub patch_size: usize,
+    /// Patch normalisation definition.
+    pub patch_mode: PatchMode,
+    /// Template storage.
+    pub template_type: TemplateType,
+    /// SAD normalisation.
+    pub sad_scale: SadScale,
+    /// Neighbourhood of the normalisation, frames.
+    pub r_window: usize,
+    /// Neighbourhood normalisation definition, with `eps`.
+    pub enhance: EnhanceKind,
+    /// The paper normalisation's `eps`.
+    pub eps: f64,
+    /// Query window of the normalisation across queries (0 = off).
+    pub q_window: usize,
+    /// Where a sequence lies relative to its query.
+    pub window: Window,
+    /// Sequence length, frames.
+    pub ds: usize,
+    /// Shortest sequence searched near the traverse ends (0 = `ds`: every sequence whole).
+    pub ds_min: usize,
+    /// Lowest speed ratio.
+    pub vmin: f64,
+    /// Highest speed ratio.
+    pub vmax: f64,
+    /// Speed ratio step.
+    pub vstep: f64,
+    /// Average speed ratio the velocities are scaled by.
+    pub v_av: f64,
+    /// Trajectory score.
+    pub score: Score,
+    /// Acceptance rule, with `threshold`.
+    pub criterion: CriterionKind,
+    /// The acceptance rule's threshold.
+    pub threshold: f32,
+    /// Exclusion window of the second-best score, frames (half on each side).
+    pub r_exclude: usize,
+    /// Candidate search: `Some(K)`, or `None` for the exhaustive search.
+    pub candidates: Option<usize>,
+}
+
+impl Settings {
+    /// The validated [`Params`] these settings mean: the trajectory set, the exclusion
+    /// half-width, the cell floor of the last normalisation, HOG's settings.
+    pub fn compile(&self) -> Result<Params> {
+        let enhance = self.enhance.with_eps(self.eps);
+        let trajectories = Trajectories::new(
+            self.window,
+            self.ds,
+            self.vmin,
+            self.vmax,
+            self.vstep,
+            self.v_av,
+        )
+        .and_then(|t| {
+            let min_len = if self.ds_min == 0 {
+                t.len()
+            } else {
+                self.ds_min
+            };
+            t.with_min_len(min_len)
+        })?;
+        let hog = match self.features {
+            FeatureKind::Patch => None,
+            FeatureKind::Hog => Some(HogParams {
+                cell: self.hog_cell,
+                bins: self.hog_bins,
+                block: self.hog_block,
+            }),
+        };
+        let params = Params {
+            hog,
+            patch_size: self.patch_size,
+            patch_mode: self.patch_mode,
+            template_type: self.template_type,
+            sad_scale: self.sad_scale,
+            r_window: self.r_window,
+            enhance,
+            q_window: self.q_window,
+            trajectories,
+            search: SearchOptions {
+                score: self.score,
+                exclusion_half: self.r_exclude / 2,
+                // The search reads the cells of the last normalisation.
+                floor_cell: if self.q_window > 0 {
+                    crate::across::cell_floor(self.q_window)
+                } else {
+                    enhance.cell_floor(self.r_window)
+                },
+                criterion: self
+                    .criterion
+                    .with_threshold(self.threshold, self.ds, self.score),
+            },
+            candidates: self.candidates,
+        };
+        params.validate()?;
+        Ok(params)
+    }
+}
+
 impl Params {
     /// Checks the combinations the stages rely on.
     pub fn validate(&self) -> Result<()> {
@@ -348,5 +461,116 @@ impl Params {
             SadScale::PerReference => n_ref as f32,
             SadScale::PerPixel => z_unit * d as f32,
         }
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests_support {
+    use super::*;
+
+    /// The paper's settings, for tests.
+    pub(crate) fn paper_settings() -> Settings {
+        Settings {
+            features: FeatureKind::Patch,
+            hog_cell: 8,
+            hog_bins: 9,
+            hog_block: 2,
+            patch_size: 8,
+            patch_mode: PatchMode::Paper,
+            template_type: TemplateType::U8,
+            sad_scale: SadScale::PerPixel,
+            r_window: 10,
+            enhance: EnhanceKind::Paper,
+            eps: 1e-6,
+            q_window: 0,
+            window: Window::Trailing,
+            ds: 10,
+            ds_min: 0,
+            vmin: 0.8,
+            vmax: 1.2,
+            vstep: 0.1,
+            v_av: 1.0,
+            score: Score::Mean,
+            criterion: CriterionKind::Score,
+            threshold: -0.5,
+            r_exclude: 10,
+            candidates: None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tests_support::paper_settings as paper;
+    use super::*;
+
+    #[test]
+    fn settings_compile_to_their_derived_meanings() {
+        let p = paper().compile().unwrap();
+        // ds_min = 0: every sequence whole.
+        assert_eq!(p.trajectories.min_len, p.trajectories.len());
+        assert_eq!(p.search.exclusion_half, 5);
+        assert_eq!(
+            p.search.floor_cell,
+            EnhanceMode::Paper { eps: 1e-6 }.cell_floor(10)
+        );
+        assert!(p.hog.is_none());
+        let short = Settings {
+            ds_min: 4,
+            ..paper()
+        }
+        .compile()
+        .unwrap();
+        assert_eq!(short.trajectories.min_len, 4);
+        // The floor of the last normalisation: across queries when it is on.
+        let across = Settings {
+            q_window: 20,
+            ..paper()
+        }
+        .compile()
+        .unwrap();
+        assert_eq!(across.search.floor_cell, crate::across::cell_floor(20));
+        let hog = Settings {
+            features: FeatureKind::Hog,
+            hog_cell: 4,
+            ..paper()
+        }
+        .compile()
+        .unwrap();
+        assert_eq!(
+            hog.hog,
+            Some(HogParams {
+                cell: 4,
+                bins: 9,
+                block: 2
+            })
+        );
+        // z: the score threshold scaled by sqrt(ds).
+        let z = Settings {
+            criterion: CriterionKind::Z,
+            threshold: -2.0,
+            ..paper()
+        }
+        .compile()
+        .unwrap();
+        assert_eq!(
+            z.search.criterion,
+            CriterionKind::Z.with_threshold(-2.0, 10, Score::Mean)
+        );
+        // Invalid settings are refused by the same validation as Params.
+        let e = Settings {
+            q_window: MAX_R_WINDOW + 1,
+            ..paper()
+        }
+        .compile()
+        .unwrap_err();
+        assert_eq!(e.name, "q_window");
+        let e = Settings {
+            candidates: Some(0),
+            ..paper()
+        }
+        .compile()
+        .unwrap_err();
+        assert_eq!(e.name, "candidates");
     }
 }

@@ -155,7 +155,7 @@ impl Stored for f32 {
 
 /// Normalises one patch into `out` (the frame's layout), writing `emit(z)` for every pixel
 /// of a normalised patch and `flat` for every pixel of a zero-variance patch.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // a kernel: one patch's operands and output
 #[inline(always)]
 fn normalise_patch<T: Pixel, O: Stored>(
     frame: &[T],

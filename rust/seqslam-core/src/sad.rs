@@ -50,7 +50,7 @@ fn template<T>(set: &[T], d: usize, i: usize) -> &[T] {
 /// Runs `tile_r` over every `R` x 4 block of (row, column) templates, cache-blocked over
 /// columns, rows split across threads; pads partial tiles with repeated templates.
 /// A single row (the online case) is split across threads by columns instead.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // a kernel driver: operands, tile kernels, output, where it runs
 fn drive<T: Sync, const R: usize>(
     rows: &[T],
     cols: &[T],
@@ -464,7 +464,7 @@ pub fn sad_u8(
 }
 
 /// [`sad_u8`] into `out` (`n_rows * n_cols` values).
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // a kernel: operands, divisor, output, where it runs
 pub fn sad_u8_into(
     rows: &[u8],
     cols: &[u8],
@@ -521,7 +521,7 @@ pub fn sad_f32(
 }
 
 /// [`sad_f32`] into `out` (`n_rows * n_cols` values).
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // a kernel: operands, divisor, output, where it runs
 pub fn sad_f32_into(
     rows: &[f32],
     cols: &[f32],

@@ -550,7 +550,7 @@ fn best_over_velocities_body(
 
 /// The best score per anchor over the velocities, finished (divided by `L` for the mean)
 /// and selected: all of it at the caller's instruction set.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // a kernel: the rows, span, trajectories, scratch and output
 #[inline(always)]
 fn span_body(
     rows: &[&[f32]],
@@ -574,7 +574,7 @@ fn span_body(
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // a kernel: as span_body
 fn span_avx512(
     rows: &[&[f32]],
     span: Span,
@@ -598,7 +598,7 @@ fn span_avx512(
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // a kernel: as span_body
 fn span_avx2(
     rows: &[&[f32]],
     span: Span,
@@ -625,7 +625,7 @@ fn span_avx2(
 /// reach. Scores are final (divided by `L` for the mean). `allowed` restricts the
 /// velocities (an odometry hint); `edges` (length `2 * exclusion_half`) receives the edge
 /// scores a merge of several shards needs.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // a kernel: as span_body, with the velocity mask
 pub(crate) fn search_span(
     rows: &[&[f32]],
     span: Span,

@@ -31,7 +31,7 @@ pub fn items_per_step(work: usize, min: usize) -> usize {
 /// Templates of frames `[n, H, W]` by the front end `front`, stored as `template_type`
 /// (see `crate::patch` and `crate::hog`; HOG needs uint8 frames), `progress(done frames,
 /// n)` between steps of frames; the same bits at every instruction set `level`.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // the frames, their shape, the front end, where it runs
 pub fn make_templates<T: Pixel>(
     frames: &[T],
     shape: FrameShape,
@@ -109,7 +109,7 @@ pub fn make_templates<T: Pixel>(
 /// row over the window of `r_window // 2` references on each side (see `crate::enhance`),
 /// then OpenSeqSLAM's global shift; `progress(done rows, n_query)` between steps of rows.
 /// Input must be finite.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // the matrix, its shape, the normalisation, where it runs
 pub fn normalise_neighbourhood(
     dt: &mut [f32],
     n_ref: usize,
@@ -124,7 +124,7 @@ pub fn normalise_neighbourhood(
     normalise_in_steps(dt, n_ref, r_window, mode, level, n_threads, step, progress)
 }
 
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // as normalise_neighbourhood
 fn normalise_in_steps(
     dt: &mut [f32],
     n_ref: usize,
@@ -163,7 +163,7 @@ fn normalise_in_steps(
 /// The normalisation across queries (`crate::across`) of a whole query-major matrix
 /// `[n_query, n_ref]` (normally the output of [`normalise_neighbourhood`]) over `q_window`
 /// query rows, into a new matrix, in steps of queries with `progress(done, n_query)`.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // the matrix, its shape, the normalisation, where it runs
 pub fn normalise_queries(
     dt: &[f32],
     n_ref: usize,
@@ -199,7 +199,7 @@ pub fn normalise_queries(
 /// The search of a normalised query-major matrix `[n_query, n_ref]` (see
 /// `crate::search::search`), in steps of queries, each with the halo rows its sequences
 /// read, and `progress(done queries, n_query)` between steps.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // the matrix, its shape, the search, where it runs
 pub fn search_matrix(
     dd: &[f32],
     n_ref: usize,
@@ -214,7 +214,7 @@ pub fn search_matrix(
     search_in_steps(dd, n_ref, traj, opts, level, n_threads, step, progress)
 }
 
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments)] // as search_matrix
 fn search_in_steps(
     dd: &[f32],
     n_ref: usize,
