@@ -18,10 +18,13 @@ import pytest
 distributed = pytest.importorskip("distributed", reason="needs the extra seqslam_rs[distributed]")
 da = pytest.importorskip("dask.array")
 
+from conftest import DATASETS  # noqa: E402
+
 import seqslam_rs as s  # noqa: E402
 from seqslam_rs import cli  # noqa: E402
 from seqslam_rs import distributed as sd  # noqa: E402
 from seqslam_rs.camera import Preprocess  # noqa: E402
+from seqslam_rs.io import load_video  # noqa: E402
 
 FIELDS = ("reference_index", "velocity", "score", "ratio", "matched")
 
@@ -109,6 +112,19 @@ def test_workers_read_query_folders_and_videos(client, tmp_path):
     writer.release()
     assert_same_bits(sd.match(ref, str(video), client=client, block=25, progress=False),
                      s.match(ref, str(video)))
+
+
+def test_a_real_video_query_decoded_by_the_workers_equals_match(client):
+    # H.264 with sparse keyframes; tasks of 16 queries seek to their first frame (checked
+    # by its time) instead of decoding from frame 0 each.
+    clip = DATASETS / "dashcam-solidwhiteright" / "solidWhiteRight.mp4"
+    if not clip.is_file():
+        pytest.skip(f"real dataset not available: {clip} is absent (../shared/datasets)")
+    ref = load_video(clip, fps=5, progress=False).frames  # a map at 5 frames/s
+    want = s.match(ref, str(clip))
+    got = sd.match(ref, str(clip), client=client, block=16, progress=False)
+    assert got == want
+    assert_same_bits(got, want)
 
 
 def test_a_bad_file_read_by_a_worker_is_named(client, tmp_path):

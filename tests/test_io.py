@@ -541,3 +541,95 @@ def test_a_huge_file_behind_a_small_header_is_not_read(tmp_path):
     bad.write_bytes(buf.tobytes()[:40] + bytes(200))
     with pytest.raises(ValueError, match="bad.png"):
         read_image(bad)
+
+
+# ---------------------------------------------------------------------------------------
+# A range of video frames (the Dask workers' reads): seek, verified, or decode up to it
+# ---------------------------------------------------------------------------------------
+
+
+def _demo_video(path: Path, fourcc: str) -> Path:
+    """120 frames of the demo route (128x64), 10 frames/s."""
+    from seqslam_rs.demo import make_demo
+
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), 10.0, (128, 64))
+    if not w.isOpened():
+        pytest.skip(f"this OpenCV build cannot write {fourcc} into {path.suffix}")
+    for f in make_demo(120, seed=4).reference:
+        w.write(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
+    w.release()
+    return path
+
+
+def _ranges_equal_the_decode_from_the_start(path: Path, starts, length: int) -> None:
+    """Every range ``start .. start + length`` read by seeking equals those frames of
+    :func:`load_video` (a decode from the start)."""
+    from seqslam_rs.io.video import decode_range, frame_times
+
+    pre = Preprocess(size=(64, 32))
+    whole = load_video(path, pre, progress=False).frames
+    times = frame_times(str(path))
+    assert len(times) == len(whole) and (np.diff(times) > 0).all()
+    for start in starts:
+        stop = min(start + length, len(whole))
+        got = np.stack(list(decode_range(str(path), pre, start, times[start:stop], seek=True)))
+        np.testing.assert_array_equal(got, whole[start:stop], err_msg=f"start {start}")
+
+
+def test_ranges_are_read_by_seeking_and_a_seek_that_lands_elsewhere_is_undone(tmp_path, monkeypatch):
+    import seqslam_rs.io.video as video
+
+    path = _demo_video(tmp_path / "v.mp4", "mp4v")  # a keyframe every 12 frames
+    landed = []
+    seek = video._seek
+
+    def spy(*args):
+        frame = seek(*args)
+        landed.append(frame is not None)
+        return frame
+
+    monkeypatch.setattr(video, "_seek", spy)
+    _ranges_equal_the_decode_from_the_start(path, [1, 5, 30, 57, 119], 10)
+    assert landed == [True] * 5
+    landed.clear()
+    seeks = []
+
+    capture = cv2.VideoCapture
+
+    class EarlySeek:
+        """A capture whose seek lands 3 frames early and reports the frame asked for (a
+        wrapper: a Python subclass of cv2.VideoCapture crashes the interpreter later)."""
+
+        def __init__(self, path):
+            self.cap = capture(path)
+
+        def set(self, prop, value):
+            if prop == cv2.CAP_PROP_POS_FRAMES:
+                seeks.append(value)
+                value = max(0, value - 3)
+            return self.cap.set(prop, value)
+
+        def get(self, prop):
+            if prop == cv2.CAP_PROP_POS_FRAMES and seeks:
+                return float(seeks[-1])
+            return self.cap.get(prop)
+
+        def __getattr__(self, name):
+            return getattr(self.cap, name)
+
+    monkeypatch.setattr(video.cv2, "VideoCapture", EarlySeek)
+    _ranges_equal_the_decode_from_the_start(path, [5, 30, 57], 10)
+    assert seeks == [5, 30, 57] and landed == [False] * 3  # each tried, found wrong, undone
+
+
+def test_a_range_whose_frames_are_not_the_ones_timed_is_an_error(tmp_path):
+    from seqslam_rs.io.video import decode_range, frame_times
+
+    path = _demo_video(tmp_path / "v.avi", "MJPG")
+    times = frame_times(str(path))
+    with pytest.raises(ValueError, match=r"v.avi: frame 10 is missing or not the frame timed before"):
+        list(decode_range(str(path), Preprocess(size=(64, 32)), 10, times[11:15], seek=False))
+    with pytest.raises(ValueError, match=r"v.avi: frame 120 is missing"):
+        list(decode_range(str(path), Preprocess(size=(64, 32)), 118, np.append(times[118:], 1e6), seek=True))
+    with pytest.raises(ValueError, match="cannot open video file"):
+        frame_times(str(tmp_path / "none.avi"))

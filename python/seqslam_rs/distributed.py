@@ -129,38 +129,51 @@ class _DaskFrames:
 
 @dataclass(frozen=True)
 class _Files:
-    """Query frames that workers read themselves: image files, or a video's frames."""
+    """Query frames that workers read themselves from image files."""
 
     paths: tuple[str, ...]
-    video: str | None
-    n: int
     preprocess: Preprocess
 
     def __len__(self) -> int:
-        return self.n
+        return len(self.paths)
 
 
-def _query_source(query: Any, preprocess: Preprocess) -> _Frames | _DaskFrames | _Files:
+@dataclass(frozen=True, eq=False)
+class _Video:
+    """Query frames ``start .. start + len(times) - 1`` that workers decode themselves from
+    a video: ``times`` float64 are their timestamps (ms, :func:`seqslam_rs.io.video.frame_times`),
+    ``seek`` whether those name one frame each, so that a worker may seek to ``start``."""
+
+    path: str
+    start: int
+    times: np.ndarray
+    seek: bool
+    preprocess: Preprocess
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+    def window(self, w0: int, w1: int) -> _Video:
+        """The frames ``w0 .. w1 - 1`` of this range (what one task is sent)."""
+        return _Video(self.path, self.start + w0, self.times[w0:w1], self.seek, self.preprocess)
+
+
+def _query_source(query: Any, preprocess: Preprocess) -> _Frames | _DaskFrames | _Files | _Video:
     from .io import VIDEO_EXTENSIONS, Traverse, list_images
+    from .io.video import frame_times
 
     if isinstance(query, Traverse):
         return _Frames(query.frames)
     if isinstance(query, (str, os.PathLike, list, tuple)):
         p = os.fspath(query) if isinstance(query, (str, os.PathLike)) else None
         if p is not None and os.path.isfile(p) and os.path.splitext(p)[1].lower() in VIDEO_EXTENSIONS:
-            import cv2
-
-            cap = cv2.VideoCapture(p)
-            if not cap.isOpened():
-                raise ValueError(f"query: cannot open video file {p}")
-            # Counted by decoding: container frame counts are estimates.
-            n = 0
-            while cap.grab():
-                n += 1
-            cap.release()
-            return _Files((), p, n, preprocess)
+            try:
+                times = frame_times(p)
+            except ValueError as e:
+                raise ValueError(f"query: {e}") from None
+            return _Video(p, 0, times, bool(np.all(np.diff(times) > 0)), preprocess)
         paths, _, _ = list_images(query)
-        return _Files(tuple(paths), None, len(paths), preprocess)
+        return _Files(tuple(paths), preprocess)
     if type(query).__module__.startswith("dask"):
         if query.ndim != 3 or query.dtype != np.uint8:
             raise TypeError(
@@ -190,16 +203,16 @@ def _reference_frames(reference: Any, p: Params) -> np.ndarray:
     return r
 
 
-def _load_files(src: _Files, w0: int, w1: int, shape: tuple[int, int]) -> np.ndarray:
-    """Worker: the preprocessed frames ``w0 .. w1`` of a file source, checked against the
-    reference's frame ``shape`` (H, W)."""
-    from .io import iter_frames, read_image
+def _load_files(src: _Files | _Video, w0: int, w1: int, shape: tuple[int, int]) -> np.ndarray:
+    """Worker: the preprocessed frames ``w0 .. w1`` of a file source (a video source is sent
+    as that window already, :meth:`_Video.window`), checked against the reference's frame
+    ``shape`` (H, W)."""
+    from .io import read_image
+    from .io.video import decode_range
 
-    if src.video is not None:
-        frames = iter_frames(src.video, src.preprocess, start=w0, stop=w1)
-        items = [(f"{src.video} frame {name}", f) for name, _, f in frames]
-        if len(items) != w1 - w0:
-            raise ValueError(f"query: {src.video} has fewer than {w1} frames")
+    if isinstance(src, _Video):
+        frames = decode_range(src.path, src.preprocess, src.start, src.times, src.seek)
+        items = [(f"{src.path} frame {src.start + k}", f) for k, f in enumerate(frames)]
     else:
         items = []
         for path in src.paths[w0:w1]:
@@ -251,7 +264,7 @@ def _task_body(
     """One task on a worker: the query templates of ``window`` (``q_offset``, end), then
     the job's share of the global minimum (``kind="min"``) or its partials (``"run"``)."""
     w0, w1 = window
-    if isinstance(query, _Files):
+    if isinstance(query, (_Files, _Video)):
         frames = _load_files(query, w0, w1, query.preprocess.shape)
     else:
         frames = query
@@ -339,7 +352,7 @@ def match(
     n_ref, h, w = (int(x) for x in ref_frames.shape)
     src = _query_source(query, preprocess or Preprocess(size=p.load_size))
     n_query = len(src)
-    if isinstance(src, _Files) and tuple(src.preprocess.shape) != (h, w):
+    if isinstance(src, (_Files, _Video)) and tuple(src.preprocess.shape) != (h, w):
         ph, pw = src.preprocess.shape
         raise ValueError(
             f"query: frames of {pw}x{ph} (the preprocess size) do not match the reference's {w}x{h}"
@@ -411,7 +424,7 @@ def _run(
     c: Any,
     p: Params,
     ref_t: np.ndarray,
-    src: _Frames | _DaskFrames | _Files,
+    src: _Frames | _DaskFrames | _Files | _Video,
     n_ref: int,
     n_query: int,
     parts: list[tuple[int, int]],
@@ -444,6 +457,8 @@ def _run(
             f = c.compute(src.frames[w0:w1])
             futures.append(f)
             return (w0, w1), f
+        if isinstance(src, _Video):
+            return (w0, w1), src.window(w0, w1)  # the task decodes only its own frames
         return (w0, w1), src
 
     def submit(kind: str, shift: float | None) -> dict[Any, Any]:

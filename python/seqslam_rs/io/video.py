@@ -126,6 +126,81 @@ def read_frames(
         i += 1
 
 
+def _open(path: str) -> Any:
+    cap = cv2.VideoCapture(path)
+    if not cap.isOpened():
+        cap.release()
+        raise ValueError(f"cannot open video file {path}")
+    return cap
+
+
+def frame_times(path: str) -> np.ndarray:
+    """float64 ``[F]``: each frame's timestamp in ms (``CAP_PROP_POS_MSEC``) in a decode of
+    the video ``path`` from its first frame, ``F`` the frames decoded before the first that
+    fails (container frame counts are estimates). They identify the frames for
+    :func:`decode_range` when they are strictly increasing.
+
+    Raises:
+        ValueError: the file cannot be opened as a video (the message names it).
+    """
+    cap = _open(path)
+    try:
+        times = []
+        while cap.grab():  # decodes without the conversion to BGR
+            times.append(cap.get(cv2.CAP_PROP_POS_MSEC))
+    finally:
+        cap.release()
+    return np.asarray(times, dtype=np.float64)
+
+
+def _seek(cap: Any, start: int, time_ms: float) -> np.ndarray | None:
+    """Frame ``start`` (BGR) read after a seek, or None when the capture did not land on the
+    frame of that number and timestamp (OpenCV's seek is inexact in some codecs)."""
+    if not cap.set(cv2.CAP_PROP_POS_FRAMES, start) or cap.get(cv2.CAP_PROP_POS_FRAMES) != start:
+        return None
+    ok, frame = cap.read()
+    if not ok or frame is None or cap.get(cv2.CAP_PROP_POS_MSEC) != time_ms:
+        return None
+    return frame
+
+
+def decode_range(
+    path: str, preprocess: Preprocess, start: int, times: np.ndarray, seek: bool
+) -> Iterator[np.ndarray]:
+    """The frames ``start .. start + len(times) - 1`` of the video ``path`` through
+    ``preprocess`` (uint8 ``[Ry, Rx]`` each, as :func:`load_video` makes them), each checked
+    to be the frame of a decode from the start: ``times`` float64 ``[len]`` are their
+    :func:`frame_times` (ms).
+
+    With ``seek`` (allowed when every frame's time is distinct, so that a time names one
+    frame), the capture seeks to ``start``, which costs the frames from the keyframe before
+    it; when it does not land on frame ``start`` (number and time), or without ``seek``, the
+    frames before ``start`` are decoded instead: slower, never a wrong frame.
+
+    Raises:
+        ValueError: the file cannot be opened, or a frame is missing or not the one timed
+            (the file changed since :func:`frame_times`); the message names the file.
+    """
+    cap = _open(path)
+    try:
+        frame = _seek(cap, start, times[0]) if start and seek and len(times) else None
+        if start and frame is None:
+            cap.release()
+            cap = _open(path)
+            for _ in range(start):
+                if not cap.grab():
+                    break
+        for k, t in enumerate(times):
+            if k or frame is None:
+                ok, frame = cap.read()
+                if not ok or frame is None or cap.get(cv2.CAP_PROP_POS_MSEC) != t:
+                    raise ValueError(f"video {path}: frame {start + k} is missing or not the frame "
+                                     "timed before (was the file changed?)")
+            yield preprocess(_bgr_to_rgb(frame))
+    finally:
+        cap.release()
+
+
 def warn_skipped(path: str, skipped: list[int], decoded: int) -> None:
     """Warns that frames of the video ``path`` could not be decoded (none: no warning)."""
     if skipped:
