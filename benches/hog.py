@@ -1,6 +1,7 @@
 """The HOG front end's speed, in one run: against skimage.feature.hog, in frames per second,
 the SAD of HOG templates against patch templates as a fraction of the vpsadbw roofline, and
-Nordland frames -> matches with the HOG robust preset against the patch one, stage by stage.
+Nordland frames -> matches with robust (patch+hog) and its search on HOG alone against patch
+templates, stage by stage.
 
 Usage::
 
@@ -71,18 +72,21 @@ def bench_sad_lengths(roof, n=3000):
 
 
 def bench_nordland_stages(data):
-    """Frames -> matches on Nordland, the patch robust preset against the HOG one; each stage
-    (templates of both traverses, the rest of the pipeline) timed in the same run."""
+    """Frames -> matches on Nordland: robust's search on patch templates (its front end before
+    2026-12-20), on HOG templates, and robust itself (patch+hog); each stage (templates of both
+    traverses, the rest of the pipeline) timed in the same run."""
     summer, winter = data
     out = {}
     for label, p in (("robust (patch)", s.Params.preset("robust", features="patch")),
-                     ("robust (hog)", s.Params.preset("robust", features="hog"))):
+                     ("robust (hog)", s.Params.preset("robust", features="hog")),
+                     ("robust (patch+hog)", s.Params.preset("robust"))):
         t_t, (rt, qt) = bench.best_of(lambda p=p: (s.make_templates(summer, p), s.make_templates(winter, p)))
         t_m, _ = bench.best_of(lambda p=p, rt=rt, qt=qt: s.match_templates(rt, qt, params=p))
         t_all, _ = bench.best_of(lambda p=p: s.match(summer, winter, params=p))
         out[label] = {"templates_s": t_t, "match_templates_s": t_m, "frames_to_matches_s": t_all}
-    out["ratio_hog_over_patch"] = out["robust (hog)"]["frames_to_matches_s"] / out["robust (patch)"][
-        "frames_to_matches_s"]
+    for key, label in (("ratio_hog_over_patch", "robust (hog)"),
+                       ("ratio_patch_hog_over_patch", "robust (patch+hog)")):
+        out[key] = out[label]["frames_to_matches_s"] / out["robust (patch)"]["frames_to_matches_s"]
     return out
 
 

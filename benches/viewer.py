@@ -103,8 +103,8 @@ def main() -> int:
         args.report.write_text(
             "# The match browser\n\n"
             "`seqslam-rs view RESULT_DIR` (any output folder of `match`, `demo` or "
-            "`localise`), `seqslam-rs match ... --html`, `MatchResult.to_html(path, "
-            "reference=..., query=..., ground_truth=...)` and every study (`pages/`, linked "
+            "`localise`), `seqslam-rs match ... --html`, `seqslam_rs.viewer.write_html(path, "
+            "result, reference=..., query=..., ground_truth=...)` and every study (`pages/`, linked "
             "from its report) write one HTML page that opens from disk, without a server or "
             "the internet: the difference and normalised matrices with the matches coloured "
             "correct / wrong / not matched (block means with their value under the pointer "

@@ -53,8 +53,8 @@ PRESETS = {
     "paper-float32": dict(preset="paper", template_dtype="float32"),
     "openseqslam": dict(preset="openseqslam"),
     "openseqslam-trailing": dict(preset="openseqslam", window="trailing", score="mean"),
-    "robust": dict(preset="robust", ds_min=2),
-    "robust-q3": dict(preset="robust", q_window=3, ds_min=0),
+    "robust": dict(preset="robust", features="patch", ds_min=2),
+    "robust-q3": dict(preset="robust", features="patch", q_window=3, ds_min=0),
 }
 
 
@@ -96,7 +96,8 @@ def test_kept_matrices_equal_the_stages(preset):
     rng = np.random.default_rng(1)
     ref = rng.integers(0, 256, (90, 16, 32), dtype=np.uint8)
     qry = rng.integers(0, 256, (70, 16, 32), dtype=np.uint8)
-    p = s.Params.preset(preset, ds=8, **({"ds_min": 4} if preset == "robust" else {}))
+    # robust's search on patch templates (the chained stages are one front end's).
+    p = s.Params.preset(preset, ds=8, **({"ds_min": 4, "features": "patch"} if preset == "robust" else {}))
     rt, qt = s.patch_normalise(ref, p), s.patch_normalise(qry, p)
     D = s.difference_matrix(rt, qt, params=p)
     DD = s.normalise_neighbourhood(D, params=p)
@@ -124,7 +125,8 @@ def test_nordland_blocks_equal_the_whole_matrix(nordland):
     summer, winter = nordland
     ref, qry = summer[:1500], winter[:1200]
     for preset in ("paper", "openseqslam", "robust"):
-        p = s.Params.preset(preset, ds=10, **({"ds_min": 5} if preset == "robust" else {}))
+        extra = {"ds_min": 5, "features": "patch"} if preset == "robust" else {}
+        p = s.Params.preset(preset, ds=10, **extra)
         rt, qt = s.patch_normalise(ref, p), s.patch_normalise(qry, p)
         want = whole_stages(rt, qt, p)
         for budget in ("1MiB", "3MiB", None):
@@ -224,7 +226,8 @@ def test_a_huge_exclusion_equals_the_map_width():
     assert np.all(want.ratio[want.reference_index >= 0] == 0)
     core = p.compiled
     parts = [
-        (a0, a1, _core.run_job(rt[c0:c1], qt, (c0, 60, 0, 30), core, (0, 30, a0, a1, 1 << 30), None, "auto", 1))
+        (a0, a1,
+         _core.run_job(rt[c0:c1], qt, (c0, 60, 0, 30), core, (0, 30, a0, a1, 1 << 30), None, "auto", 1))
         for (a0, a1), (c0, c1) in (((0, 25), (0, 30)), ((25, 60), (0, 60)))
     ]
     assert parts[0][2]["edges"].shape == (30, 120)

@@ -57,7 +57,8 @@ def test_an_unsupported_instruction_set():
         "assert len(s.match(f, f, simd='scalar')) == 30\n"
     )
     env = {**os.environ, "SEQSLAM_RS_SIMD_MAX": "scalar"}
-    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          timeout=120)
     assert done.returncode == 0, done.stderr
 
 
@@ -68,8 +69,10 @@ def test_an_unknown_simd_cap_names_the_variable():
         "s.match(f, f)\n"
     )
     env = {**os.environ, "SEQSLAM_RS_SIMD_MAX": "sse9"}
-    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 1 and "SEQSLAM_RS_SIMD_MAX" in done.stderr and "sse9" in done.stderr, done.stderr
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 1, done.stderr
+    assert "SEQSLAM_RS_SIMD_MAX" in done.stderr and "sse9" in done.stderr, done.stderr
 
 
 def test_an_allocation_that_fails_is_out_of_memory():

@@ -301,9 +301,10 @@ def test_compare_puts_the_two_front_ends_side_by_side(route, tmp_path):
         for i, f in enumerate(frames):
             cv2.imwrite(str(tmp_path / name / f"f{i:03d}.png"), f)
     res = run_compare(tmp_path / "ref", tmp_path / "qry",
-                      variants=["patch=robust", "hog=robust,features=hog"], progress=False, ks=())
-    assert res.results["hog"].params.features == "hog" and res.results["patch"].params.features == "patch"
-    for label in ("patch", "hog"):
+                      variants=["patch=robust,features=patch", "hog=robust,features=hog", "both=robust"],
+                      progress=False, ks=())
+    assert [res.results[k].params.features for k in ("patch", "hog", "both")] == ["patch", "hog", "patch+hog"]
+    for label in ("patch", "hog", "both"):
         want = s.match(res.ref.frames, res.qry.frames, params=res.cfgs[label][0])
         _equal(res.results[label], want)
 

@@ -4,13 +4,9 @@ Usage (from the repository root, with ../shared/datasets beside it)::
 
     python docs/results/presets.py [--out docs/results]
 
-Writes ``presets.md`` and ``presets.json``. Besides the core's parameter sets, one
-prototype is measured: per query, the sequence of whichever of two candidates has the lower
-``z`` (``PROTOTYPES``; merged here in numpy from the library's two results). It takes part in
-the protocol, but it cannot be shipped until the core runs it, so the shipped ``robust`` is
-the best of the ``CANDIDATES``. For every dataset left out, the candidate with
+Writes ``presets.md`` and ``presets.json``. For every dataset left out, the candidate with
 the highest mean AUC on the *other* datasets is chosen, its ``z`` threshold is fitted on
-the other datasets (precision 0.95, each dataset weighted equally), and AUC, R@1 and
+the other datasets (precision 0.95 over their queries pooled), and AUC, R@1 and
 precision / recall at that threshold are reported on the dataset left out: only those
 figures are results. The transfer of the threshold across ``ds`` is shown for the ``score``
 and the ``z`` statistic. Every number comes from ``seqslam_rs.studies.run_compare`` and
@@ -20,7 +16,6 @@ and the ``z`` statistic. Every number comes from ``seqslam_rs.studies.run_compar
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import subprocess
 import sys
@@ -37,9 +32,12 @@ DATA = ROOT.parent / "shared" / "datasets"
 TARGET = 0.95  # precision the threshold is fitted for
 COMMAND = "python docs/results/presets.py"
 
-#: The candidates: today's robust (patch templates) and HOG front ends on its search.
+#: The candidates: robust's search on patch templates (its front end before 2026-12-20),
+#: on HOG front ends, and on both (per query the part with the lower score).
 CANDIDATES: dict[str, Params] = {
-    "robust (patch, 2026-12)": Params.preset("robust", criterion="z", threshold=0.0),
+    "robust (patch, 2026-12)": Params.preset("robust", features="patch", criterion="z", threshold=0.0),
+    "patch + hog 64x32, ds 20": Params.preset(
+        "robust", features="patch+hog", criterion="z", threshold=0.0),
     "hog 64x32 cell 8, ds 20": Params.preset(
         "robust", features="hog", criterion="z", threshold=0.0),
     "hog 128x64 cell 16, ds 20": Params.preset(
@@ -50,12 +48,6 @@ CANDIDATES: dict[str, Params] = {
         "robust", features="hog", hog_cell=16, hog_size="128x64", ds=10, ds_min=5,
         criterion="z", threshold=0.0),
 }
-
-#: Prototypes: label -> the two candidates whose per-query results are merged by lower z.
-PROTOTYPES: dict[str, tuple[str, str]] = {
-    "patch + hog 64x32, lower z (prototype)": ("robust (patch, 2026-12)", "hog 64x32 cell 8, ds 20"),
-}
-
 
 def datasets(synthetic: Path) -> dict[str, dict]:
     """Each dataset as the `run_compare` arguments of docs/results/robust.sh (the frame size
@@ -95,27 +87,9 @@ def measure(spec: dict, params: dict[str, Params]) -> dict[str, dict]:
                 "auc": e.auc, "r_at_1": e.accept_all.recall, "z": r.z.astype(np.float64), "score":
                 r.score.astype(np.float64), "correct": ok, "has": r.reference_index >= 0,
                 "denominator": ev.recall_denominator(res.gt), "result": r, "gt": res.gt,
-                "tolerance": res.st.tolerance, "st": res.st,
+                "tolerance": res.st.tolerance,
             }
     return out
-
-
-def lower_z(a: dict, b: dict) -> dict:
-    """The measurement of a prototype: per query, the result of ``a`` or ``b`` with the
-    lower z (ties: ``a``), evaluated as `run_compare` evaluates a candidate."""
-    ra, rb = a["result"], b["result"]
-    pick = rb.z < ra.z
-    merged = dataclasses.replace(ra, difference=None, normalised=None, **{
-        k: np.where(pick, getattr(rb, k), getattr(ra, k))
-        for k in ("reference_index", "velocity", "score", "ratio", "matched")})
-    st = a["st"]
-    e = ev.evaluate(merged, a["gt"], tolerance=st.tol, large_error=st.large,
-                    large_error_m=st.large_error_m, statistic=st.statistic,
-                    denominator=st.denominator, position=st.position)
-    return {**a, "auc": e.auc, "r_at_1": e.accept_all.recall, "z": merged.z.astype(np.float64),
-            "score": merged.score.astype(np.float64),
-            "correct": ev.correct_matches(merged, a["gt"], a["tolerance"]),
-            "has": merged.reference_index >= 0, "result": merged, "pick_b": float(pick.mean())}
 
 
 def operating(m: dict, t: float, stat: str = "z") -> tuple[float, float, int]:
@@ -126,16 +100,14 @@ def operating(m: dict, t: float, stat: str = "z") -> tuple[float, float, int]:
 
 
 def fit(ms: list[dict], stat: str = "z") -> float:
-    """The largest threshold on ``stat`` whose precision, each dataset weighted equally
-    (mean of the per-dataset precision of the accepted queries), is at least TARGET."""
-    values = np.unique(np.concatenate([m[stat][m["has"]] for m in ms]))
-    best = -np.inf
-    for t in np.concatenate([values[::max(1, len(values) // 4000)], values[-1:]]):
-        t = float(np.nextafter(t, np.inf))
-        prec = [operating(m, t, stat)[0] for m in ms]
-        if np.mean(prec) >= TARGET:
-            best = t
-    return best
+    """The largest threshold on ``stat`` at which the accepted queries of the datasets
+    ``ms``, pooled, are correct at precision TARGET or more (``-inf`` if none is)."""
+    z = np.concatenate([m[stat][m["has"]] for m in ms])
+    ok = np.concatenate([m["correct"][m["has"]] for m in ms])
+    order = np.argsort(z, kind="stable")
+    precision = np.cumsum(ok[order]) / np.arange(1, len(z) + 1)
+    good = np.nonzero(precision >= TARGET)[0]
+    return float(np.nextafter(z[order][good[-1]], np.inf)) if len(good) else -np.inf
 
 
 def main() -> int:
@@ -153,19 +125,14 @@ def main() -> int:
         subprocess.run([sys.executable, "-m", "seqslam_rs", "demo", "--out", str(synthetic), "--quiet"],
                        check=True)
         data = {name: measure(spec, CANDIDATES) for name, spec in datasets(synthetic).items()}
-        for per in data.values():
-            for label, (a, b) in PROTOTYPES.items():
-                per[label] = lower_z(per[a], per[b])
         names = list(data)
-        every = [*CANDIDATES, *PROTOTYPES]
-        all_auc = {c: float(np.mean([data[n][c]["auc"] for n in names])) for c in every}
-        winner = max(CANDIDATES, key=all_auc.get)
-        protocol_winner = max(every, key=all_auc.get)
+        all_auc = {c: float(np.mean([data[n][c]["auc"] for n in names])) for c in CANDIDATES}
+        winner = max(all_auc, key=all_auc.get)
         transfer = ds_transfer(datasets(synthetic), CANDIDATES[winner])
     rows = []
     for held in names:
         train = [n for n in names if n != held]
-        mean_auc = {c: float(np.mean([data[n][c]["auc"] for n in train])) for c in every}
+        mean_auc = {c: float(np.mean([data[n][c]["auc"] for n in train])) for c in CANDIDATES}
         pick = max(mean_auc, key=mean_auc.get)
         t = fit([data[n][pick] for n in train])
         m = data[held][pick]
@@ -180,12 +147,10 @@ def main() -> int:
                      "baseline_threshold_z": t_base})
     t_all = fit([data[n][winner] for n in names])
     out = {"command": COMMAND, "target_precision": TARGET, "leave_one_out": rows,
-           "protocol_winner": protocol_winner, "winner": winner, "winner_params": CANDIDATES[winner].to_dict(),
+           "winner": winner, "winner_params": CANDIDATES[winner].to_dict(),
            "winner_threshold_z": t_all, "ds_transfer": transfer,
            "in_sample": {n: {c: {"auc": data[n][c]["auc"], "r_at_1": data[n][c]["r_at_1"]}
-                             for c in every} for n in names},
-           "prototype_share_of_second": {n: {p: data[n][p]["pick_b"] for p in PROTOTYPES}
-                                         for n in names}}
+                             for c in CANDIDATES} for n in names}}
     folder = Path(args.out)
     (folder / "presets.json").write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
     (folder / "presets.md").write_text(render(out), encoding="utf-8")
@@ -228,7 +193,8 @@ def render(out: dict) -> str:
         "For each dataset left out: the candidate with the highest mean AUC over the **other** "
         "datasets is chosen; its acceptance threshold on the z statistic (`criterion = \"z\"`, "
         f"`score * sqrt(ds)`) is fitted on the other datasets for precision {out['target_precision']} "
-        "(each dataset weighted equally); then AUC, R@1 (every query's best sequence accepted) and "
+        "(over their queries pooled: the largest threshold at which the accepted ones are that "
+        "precise); then AUC, R@1 (every query's best sequence accepted) and "
         "precision / recall at the fitted threshold are measured on the dataset left out. The "
         "baseline is today's `robust` (patch templates) through the same protocol.",
         "",
@@ -244,25 +210,11 @@ def render(out: dict) -> str:
             f"{r['threshold_z']:.2f} | {f3(r['precision'])} | {f3(r['recall'])} | "
             f"{f3(r['baseline_auc'])} | {f3(r['baseline_r_at_1'])} | {f3(r['baseline_precision'])} | "
             f"{f3(r['baseline_recall'])} |")
-    if out["protocol_winner"] == out["winner"]:
-        ship = (f"The shipped `robust` is the protocol's choice on all datasets: **{out['winner']}**, "
-                f"threshold z < {out['winner_threshold_z']:.2f} (fitted on all of them: in-sample as a "
-                "figure; its out-of-sample evidence is the table above).")
-    else:
-        ship = (f"The protocol's choice on all datasets is **{out['protocol_winner']}**, a prototype "
-                "the core does not run yet; the shipped `robust` is the best candidate the core runs, "
-                f"**{out['winner']}**, threshold z < {out['winner_threshold_z']:.2f} (fitted on all "
-                "datasets: in-sample as a figure; the baseline columns above are its out-of-sample "
-                "evidence).")
-    share = "; ".join(f"{n} {v:.3f}" for n, per in out["prototype_share_of_second"].items()
-                      for v in per.values())
     lines += [
         "",
-        ship,
-        "",
-        "Prototypes: " + "; ".join(f"*{p}* takes, per query, the sequence of *{a}* or of *{b}*, "
-                                   "whichever has the lower z" for p, (a, b) in PROTOTYPES.items())
-        + f". Share of queries taken from the second: {share}.",
+        f"The shipped `robust` is the protocol's choice on all datasets: **{out['winner']}**, "
+        f"threshold z < {out['winner_threshold_z']:.2f} (fitted on all of them: in-sample as a "
+        "figure; its out-of-sample evidence is the table above).",
         "",
         "## The threshold across sequence lengths",
         "",
@@ -284,7 +236,7 @@ def render(out: dict) -> str:
         "| candidate | " + " | ".join(out["in_sample"]) + " |",
         "|---|" + "---|" * len(out["in_sample"]),
     ]
-    for c in [*CANDIDATES, *PROTOTYPES]:
+    for c in CANDIDATES:
         cells = [f"{f3(v[c]['auc'])} / {f3(v[c]['r_at_1'])}" for v in out["in_sample"].values()]
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
     lines += ["", "Cells: AUC / R@1.", ""]

@@ -10,6 +10,8 @@ __all__ = [
     "CompiledParams",
     "difference_matrix",
     "distance_matrix",
+    "lower",
+    "lower_step",
     "OnlineState",
     "match_descriptors",
     "match_frames",
@@ -104,25 +106,25 @@ def match_descriptors(
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, np.ndarray]: ...
 #: ``(r_offset, n_ref, q_offset, n_query)``: where a task's templates sit in the map and traverse.
-Windows = tuple[int, int, int, int]
+_Windows = tuple[int, int, int, int]
 #: ``(q0, q1, a0, a1, max_memory)``: a task's queries, its reference shard and its budget.
-Job = tuple[int, int, int, int, int]
+_Job = tuple[int, int, int, int, int]
 
 def normalised_min_job(
     reference: np.ndarray,
     query: np.ndarray,
-    windows: Windows,
+    windows: _Windows,
     params: CompiledParams,
-    job: Job,
+    job: _Job,
     simd: str,
     n_threads: int,
 ) -> float: ...
 def run_job(
     reference: np.ndarray,
     query: np.ndarray,
-    windows: Windows,
+    windows: _Windows,
     params: CompiledParams,
-    job: Job,
+    job: _Job,
     shift: float | None,
     simd: str,
     n_threads: int,
@@ -131,12 +133,17 @@ def job_layout(
     params: CompiledParams,
     n_ref: int,
     n_query: int,
-    job: Job,
+    job: _Job,
     n_threads: int,
 ) -> dict[str, int]: ...
 def merge_jobs(
     shards: list[tuple[int, int, dict[str, np.ndarray]]], params: CompiledParams
 ) -> dict[str, np.ndarray]: ...
+#: One online step's result: ``(reference_index, velocity, score, ratio, matched)``.
+_Step = tuple[int, float, float, float, bool]
+
+def lower(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, np.ndarray]: ...
+def lower_step(a: _Step | None, b: _Step | None) -> _Step | None: ...
 def distance_matrix(
     reference: np.ndarray, query: np.ndarray, metric: str, simd: str, n_threads: int
 ) -> np.ndarray: ...

@@ -24,7 +24,7 @@ import numpy as np
 
 from . import _core
 from .camera import Preprocess
-from .matching import _params, make_templates, progress_bar
+from .matching import _params, lower_of, make_templates, progress_bar
 from .memory import resolve_budget
 from .params import Params
 from .result import MatchResult
@@ -349,6 +349,15 @@ def match(
     distributed = _import_distributed()
     p = _params(params, preset, overrides)
     ref_frames = _reference_frames(reference, p)
+    p = p.at_frame_size(int(ref_frames.shape[1]), int(ref_frames.shape[2]))
+    if p.features == "patch+hog":
+        # Each part runs the whole protocol on one client; per query the lower score wins.
+        pre = preprocess or Preprocess(size=p.load_size)
+        with _client(client, workers, timeout) as c:
+            a, b = (match(ref_frames, query, params=part, client=c, max_memory=max_memory, block=block,
+                          shards=shards, preprocess=pre, progress=progress)
+                    for part, _ in p.parts())
+        return lower_of(a, b, p)
     n_ref, h, w = (int(x) for x in ref_frames.shape)
     src = _query_source(query, preprocess or Preprocess(size=p.load_size))
     n_query = len(src)

@@ -109,6 +109,13 @@ def _frames(x: Any, name: str, p: Params) -> Any:
     return x
 
 
+def _at_frames(p: Params, frames: Any) -> Params:
+    """``p`` for the frame size of ``frames [N, H, W]`` (:meth:`Params.at_frame_size`; other
+    shapes are left for the core to name)."""
+    shape = getattr(frames, "shape", ())
+    return p.at_frame_size(int(shape[1]), int(shape[2])) if len(shape) == 3 and 0 not in shape[1:] else p
+
+
 def match(
     reference: Any,
     query: Any,
@@ -154,9 +161,19 @@ def match(
     budget = resolve_budget(max_memory)
     ref, qry = _frames(reference, "reference", p), _frames(query, "query", p)
     n, m = _rows(ref, "reference"), _rows(qry, "query")
+    p = _at_frames(p, ref)
     args = (ref, qry, p.compiled, bool(keep_matrices), budget, simd, n_threads)
     d = _run(_core.match_frames, *args, keep=keep_matrices, shape=(n, m), progress=progress)
     return MatchResult.from_core(d, p, n)
+
+
+def lower_of(a: MatchResult, b: MatchResult, params: Params) -> MatchResult:
+    """Per query, of two results of the same queries under the same search (the two parts
+    of ``features="patch+hog"``, :meth:`Params.parts`): ``b``'s where its score is lower,
+    else ``a``'s (the core's rule, ``_core.lower``); no matrices are kept."""
+    cols = ("reference_index", "velocity", "score", "ratio", "matched")
+    d = _core.lower({k: getattr(a, k) for k in cols}, {k: getattr(b, k) for k in cols})
+    return MatchResult.from_core(d, params, a.n_reference)
 
 
 def match_templates(
@@ -260,10 +277,12 @@ def make_templates(frames: np.ndarray, params: Params | None = None, **overrides
     ``D = H*W``). ``features="hog"``: HOG of uint8 frames with ``hog_cell``, ``hog_bins``
     and ``hog_block`` (``D = (H//cell - block + 1) (W//cell - block + 1) block^2 bins``;
     uint8 templates hold ``round(255 v)``, float32 ones ``v`` in ``[0, 1)``;
-    docs/algorithm.md, section 1b). Stored as ``params.template_dtype``; honours
+    docs/algorithm.md, section 1b). ``features="patch+hog"``: both, the patch values first,
+    for frames of any size (``hog_size`` is theirs: :meth:`Params.at_frame_size`; match such
+    templates with that ``hog_size``). Stored as ``params.template_dtype``; honours
     ``params.simd`` and ``params.n_threads`` (the same bits at every instruction set).
     """
-    p = _params(params, "paper", overrides)
+    p = _at_frames(_params(params, "paper", overrides), frames)
     simd, n_threads = _exec(p)
     return _core.templates(frames, p.compiled, simd, n_threads)
 
@@ -274,6 +293,9 @@ def difference_matrix(
     """SAD difference matrix float32 ``[N, M]`` (rows = reference) of templates ``[N, D]``
     and ``[M, D]`` (both uint8 or both float32), scaled as ``params.sad_scale`` says."""
     p = _params(params, "paper", overrides)
+    if p.features == "patch+hog":
+        raise ValueError("features: expected 'patch' or 'hog' (features='patch+hog' has one matrix "
+                         "per part: Params.parts() gives each part's params and template columns)")
     simd, n_threads = _exec(p)
     ref = np.asarray(reference)
     if ref.ndim != 2:

@@ -181,6 +181,7 @@ class Map:
         frames = np.asarray(getattr(frames, "frames", frames))
         if frames.ndim != 3 or frames.dtype != np.uint8 or frames.shape[0] == 0:
             raise ValueError(f"frames: expected non-empty uint8 [N, H, W], got {frames.dtype} {frames.shape}")
+        p = p.at_frame_size(int(frames.shape[1]), int(frames.shape[2]))
         t = make_templates(frames, p)
         return cls(t, p, (int(frames.shape[1]), int(frames.shape[2])),
                    None if timestamps is None else np.asarray(timestamps, np.float64),
@@ -274,6 +275,7 @@ class Localizer:
                 raise ValueError("map: expected a non-empty map in localise mode")
         p = params or (map.params if map is not None else Params())
         if map is not None:
+            p = p.at_frame_size(*map.frame_shape)
             if p.front_end() != map.params.front_end():
                 raise ValueError(
                     f"params: the front end ({_front_text(p.front_end())}) is incompatible "
@@ -296,7 +298,12 @@ class Localizer:
         traj = _core.trajectories(p.compiled)
         self._velocities = np.asarray(traj["velocities"])
         self._hint_tol = hint_tolerance
-        self._state: _core.OnlineState | None = None
+        # One state per front end matched on its own (two for features="patch+hog"), each
+        # with the map columns it owns (copied once when they are not the whole template).
+        self._parts = p.parts()
+        self._states: list[_core.OnlineState] = []
+        self._map_parts: list[np.ndarray] | None = None
+        self._last_part = 0
         self._simd, self._threads = resolve_simd(p.simd), resolve_threads(p.n_threads)
         self._count = 0
         self._busy = threading.Lock()
@@ -331,6 +338,9 @@ class Localizer:
             )
         if self._frame_shape is None:
             self._frame_shape = (int(frame.shape[0]), int(frame.shape[1]))
+            # The first frame of a slam stream sets the frame size (and patch+hog's templates).
+            self.params = p = p.at_frame_size(*self._frame_shape)
+            self._parts = p.parts()
         if tuple(frame.shape) != self._frame_shape:
             raise ValueError(
                 f"frame: expected {self._frame_shape[0]}x{self._frame_shape[1]} (H x W) like the "
@@ -372,12 +382,23 @@ class Localizer:
             raise OutOfMemory(
                 f"Localizer: {self._count} templates learned; the difference rows of ds frames "
                 f"against more would not fit in the available memory (use a shorter ds)")
-        if self._state is None:
-            d = _core.template_length(self.params.compiled, *self._frame_shape)
-            self._state = _core.OnlineState(self.params.compiled, d, self.mode, self.r_recent,
-                                            self._tracking)
-        map_t = self._map.templates if self.mode == "localise" else None
-        out = self._state.step(map_t, t, self._allowed(velocity_hint), self._simd, self._threads)
+        if not self._states:
+            for part, _ in self._parts:
+                d = _core.template_length(part.compiled, *self._frame_shape)
+                self._states.append(_core.OnlineState(part.compiled, d, self.mode, self.r_recent,
+                                                      self._tracking))
+        if self.mode == "localise" and self._map_parts is None:
+            whole = self._map.templates
+            self._map_parts = [whole if cols == slice(None) else np.ascontiguousarray(whole[:, cols])
+                               for _, cols in self._parts]
+        allowed = self._allowed(velocity_hint)
+        outs = [
+            state.step(None if self._map_parts is None else self._map_parts[k],
+                       np.ascontiguousarray(t[cols]), allowed, self._simd, self._threads)
+            for k, (state, (_, cols)) in enumerate(zip(self._states, self._parts))
+        ]
+        out = outs[0] if len(outs) == 1 else _core.lower_step(outs[0], outs[1])
+        self._last_part = 1 if len(outs) > 1 and out is not None and out == outs[1] != outs[0] else 0
         q = self._count
         self._count += 1
         if out is None:
@@ -401,15 +422,15 @@ class Localizer:
         """How the last :meth:`step` searched: ``"full"`` (every map template),
         ``"tracked"`` (the tracking window), or ``None`` when it returned no match or
         searched nothing."""
-        return None if self._state is None else self._state.last_search
+        return self._states[self._last_part].last_search if self._states else None
 
     @property
     def map(self) -> Map | None:
         """The map: the given one, or in slam mode the templates learned so far."""
         if self.mode == "localise":
             return self._map
-        if self._state is None or self._frame_shape is None:
+        if not self._states or self._frame_shape is None:
             return None
         with self._busy:  # not while another thread is inside step()
-            learned = self._state.learned()
-        return Map(learned, self.params, self._frame_shape)
+            learned = [state.learned() for state in self._states]
+        return Map(learned[0] if len(learned) == 1 else np.hstack(learned), self.params, self._frame_shape)

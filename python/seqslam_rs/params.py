@@ -58,14 +58,18 @@ class Params:
         features: the front end that makes templates of frames: ``"patch"`` (the paper's
             patch normalisation, ``patch_size``/``patch_mode``; ``D = H*W`` values) or
             ``"hog"`` (histograms of oriented gradients of uint8 frames, ``hog_cell``,
-            ``hog_bins``, ``hog_block``; docs/algorithm.md, section 1b).
+            ``hog_bins``, ``hog_block``; docs/algorithm.md, section 1b) or ``"patch+hog"``
+            (both, of uint8 frames of exactly ``hog_size``: a template is the patch template
+            followed by the HOG template, each part is matched on its own and, per query,
+            the result with the lower score is kept; :meth:`parts`, section 1c).
         hog_cell: side of a HOG cell, pixels (1 ..= 1024).
         hog_bins: unsigned orientation bins over 0..180 degrees (1 ..= 180).
         hog_block: side of a HOG block, cells (1 ..= 1024); blocks step by one cell, so a
             template has ``(H//cell - block + 1) (W//cell - block + 1) block^2 bins`` values.
         hog_size: ``"WxH"``, pixels: the size frames are resized to when they are loaded
-            from files (folders, videos) with ``features="hog"`` and no size is given;
-            arrays are used at their own size.
+            from files (folders, videos) with ``features="hog"`` or ``"patch+hog"`` and no
+            size is given; arrays are used at their own size (``"patch+hog"``: they must be
+            of this size).
         patch_size: side P of the square patches of the patch normalisation, pixels.
         patch_mode: ``"paper"`` (population std, flat patch -> 0, remainder strip as a
             smaller patch) or ``"openseqslam"`` (sample std, ``127 + round(z)``, flat -> 0,
@@ -181,7 +185,7 @@ class Params:
         _num(self, "v_av", lo=0.0, strict=True)
         _num(self, "eps", lo=MIN_EPS, strict=False)
         _num(self, "threshold")
-        if self.features == "patch" and self.patch_mode == "openseqslam" and self.template_dtype != "uint8":
+        if self.features != "hog" and self.patch_mode == "openseqslam" and self.template_dtype != "uint8":
             raise InvalidParameter("template_dtype: expected 'uint8' with patch_mode='openseqslam'")
         # Compiled by the core once (every check of its own, the trajectory set built and
         # bounded): a bad combination is an error at construction, and every call gets
@@ -236,22 +240,44 @@ class Params:
         loading size)."""
         d = dataclasses.asdict(self)
         del d["n_threads"], d["simd"], d["hog_size"]
+        w, h = parse_frame_size(self.hog_size, "hog_size")
+        d["patch_hog_frame"] = (h, w) if self.features == "patch+hog" else None
         return d
 
     @property
     def load_size(self) -> tuple[int, int]:
         """``(width, height)`` that frames loaded from files are resized to when no size is
-        given: ``hog_size`` with ``features="hog"``, 64x32 otherwise."""
-        return parse_frame_size(self.hog_size, "hog_size") if self.features == "hog" else (64, 32)
+        given: ``hog_size`` with ``features="hog"`` or ``"patch+hog"``, 64x32 otherwise."""
+        return parse_frame_size(self.hog_size, "hog_size") if self.features != "patch" else (64, 32)
+
+    def at_frame_size(self, height: int, width: int) -> Params:
+        """These parameters for frames of ``height x width`` pixels: with
+        ``features="patch+hog"``, whose templates depend on the frame size, ``hog_size``
+        becomes that size; otherwise ``self``."""
+        if self.features != "patch+hog" or parse_frame_size(self.hog_size, "hog_size") == (width, height):
+            return self
+        return self.replace(hog_size=f"{width}x{height}")
+
+    def parts(self) -> list[tuple[Params, slice]]:
+        """The front ends matched on their own, each with the columns of a template it
+        owns: ``[(self, slice(None))]``, or for ``features="patch+hog"`` the patch part
+        (``features="patch"``, the first ``W*H`` values of ``hog_size``) and the HOG part
+        (``features="hog"``, the rest), with every other setting the same."""
+        if self.features != "patch+hog":
+            return [(self, slice(None))]
+        w, h = parse_frame_size(self.hog_size, "hog_size")
+        return [(self.replace(features="patch"), slice(0, w * h)),
+                (self.replace(features="hog"), slice(w * h, None))]
 
     def front_end(self) -> dict[str, Any]:
         """The front end and its settings, as recorded with templates (map files, reports):
         ``{"features": "patch", "patch_size", "patch_mode", "template_dtype"}`` or
-        ``{"features": "hog", "hog_cell", "hog_bins", "hog_block", "template_dtype"}``."""
-        if self.features == "patch":
-            keys: tuple[str, ...] = ("patch_size", "patch_mode")
-        else:
-            keys = ("hog_cell", "hog_bins", "hog_block")
+        ``{"features": "hog", "hog_cell", "hog_bins", "hog_block", "template_dtype"}``, or
+        for ``"patch+hog"`` both sets with ``hog_size``."""
+        keys: tuple[str, ...] = {
+            "patch": ("patch_size", "patch_mode"),
+            "hog": ("hog_cell", "hog_bins", "hog_block"),
+        }.get(self.features, ("patch_size", "patch_mode", "hog_cell", "hog_bins", "hog_block", "hog_size"))
         return {"features": self.features, **{k: getattr(self, k) for k in keys},
                 "template_dtype": self.template_dtype}
 
@@ -357,11 +383,12 @@ PRESETS: dict[str, Params] = {
     # shortened to at least 10 at the start of the query traverse (docs/results/robust.md).
     # Offline only (q_window reaches 10 frames after each query). Its front end and its
     # threshold are the choice of the leave-one-dataset-out protocol of
-    # docs/results/presets.md (`python docs/results/presets.py`): patch templates won against
-    # HOG there (HOG fails on the simulated dark-camera dash-cam); the acceptance rule is the
-    # z statistic, z < -4.06, fitted on all shared datasets for precision 0.95 (the
-    # out-of-sample precision of the protocol's fits is in that table).
-    "robust": Params(q_window=20, ds=20, ds_min=10, criterion="z", threshold=-4.06),
+    # docs/results/presets.md (`python docs/results/presets.py`): patch and HOG templates of
+    # the same 64x32 frames, per query the part with the lower score (HOG alone fails on the
+    # simulated dark-camera dash-cam, patch alone on Corridor's changes); the acceptance rule
+    # is the z statistic, z < -3.27, fitted on all shared datasets for precision 0.95 over
+    # their queries pooled (the out-of-sample precision of the protocol's fits is in that table).
+    "robust": Params(features="patch+hog", q_window=20, ds=20, ds_min=10, criterion="z", threshold=-3.27),
 }
 
 

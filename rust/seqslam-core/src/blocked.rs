@@ -24,7 +24,7 @@ use crate::search::{search_span, Matches, Scratch, Span};
 use crate::select::EMPTY;
 use crate::simd::SimdLevel;
 use crate::stages::items_per_step;
-use crate::templates::Templates;
+use crate::templates::{Templates, TemplatesRef};
 use crate::threads::{for_row_chunks, for_split_chunks};
 
 /// The geometry of a job.
@@ -239,6 +239,7 @@ pub fn normalised_min(
     n_threads: usize,
     progress: Progress<'_>,
 ) -> Result<f32> {
+    params.check_one_front_end("normalised_min")?;
     check_source(src, params)?;
     let mut l = layout(job, src.n_ref(), src.n_query(), params, n_threads)?;
     // Only the job's own rows: no halo.
@@ -307,6 +308,7 @@ pub fn run_job(
     n_threads: usize,
     progress: Progress<'_>,
 ) -> Result<JobResult> {
+    params.check_one_front_end("run_job")?;
     check_source(src, params)?;
     if let Some(k) = params.candidates {
         check_keep(params, kept.is_some())?;
@@ -459,7 +461,90 @@ pub fn run_job(
 /// and anchors, preceded by a pass for OpenSeqSLAM's global minimum when the parameters
 /// need it and the matrix does not fit one block. With `keep`, the full matrices are
 /// returned too.
+///
+/// With `features = "patch+hog"` ([`Params::parts`]) and templates, each part runs on its
+/// own columns of the templates (copied once, `(N + M) D` values beyond the budget) and,
+/// per query, the result with the lower score is kept; the kept matrices are then the patch
+/// part's raw differences and the cell-wise lower of the two normalised matrices. Other
+/// sources have no front end: they run with the patch part's parameters.
 pub fn match_source(
+    src: &dyn Differences,
+    params: &Params,
+    budget: usize,
+    keep: bool,
+    level: SimdLevel,
+    n_threads: usize,
+    progress: Progress<'_>,
+) -> Result<Output> {
+    let Some((patch, hog, dp)) = params.parts() else {
+        return match_one(src, params, budget, keep, level, n_threads, progress);
+    };
+    let Some(t) = src.templates() else {
+        return match_one(src, &patch, budget, keep, level, n_threads, progress);
+    };
+    let (h, w) = params.patch_hog_frame.unwrap_or_default();
+    let want = params.front_end().template_len(h, w)?;
+    if t.d != want {
+        return Err(Error::shape(
+            "templates",
+            format!(
+                "{want} values per template (features = 'patch+hog' of {w}x{h} frames, hog_size), \
+                 got {}",
+                t.d
+            ),
+        ));
+    }
+    let (ra, rb) = split_columns(t.refs, t.d, dp)?;
+    let (qa, qb) = split_columns(t.queries, t.d, dp)?;
+    let sa = TemplateDifferences::new(ra.as_ref(), qa.as_ref(), dp, &patch)?;
+    let sb = TemplateDifferences::new(rb.as_ref(), qb.as_ref(), t.d - dp, &hog)?;
+    let mut first = |d: usize, total: usize| progress(d, 2 * total);
+    let a = match_one(&sa, &patch, budget, keep, level, n_threads, &mut first)?;
+    let mut second = |d: usize, total: usize| progress(total + d, 2 * total);
+    let b = match_one(&sb, &hog, budget, keep, level, n_threads, &mut second)?;
+    let normalised = match (a.normalised, b.normalised) {
+        (Some(x), Some(y)) => Some(x.iter().zip(&y).map(|(u, v)| u.min(*v)).collect()),
+        _ => None,
+    };
+    Ok(Output {
+        matches: Matches::lower(&a.matches, &b.matches)?,
+        difference: a.difference,
+        normalised,
+    })
+}
+
+/// The columns `0 .. dp` and `dp .. d` of templates `[n, d]`, each contiguous.
+fn split_columns(t: TemplatesRef<'_>, d: usize, dp: usize) -> Result<(Templates, Templates)> {
+    fn split<T: Copy>(v: &[T], d: usize, dp: usize) -> Result<(Vec<T>, Vec<T>)> {
+        let n = v.len() / d;
+        let mut a = crate::alloc::try_with_capacity(cells(n, dp, "templates")?, "templates")?;
+        let mut b = crate::alloc::try_with_capacity(cells(n, d - dp, "templates")?, "templates")?;
+        for row in v.chunks(d) {
+            a.extend_from_slice(&row[..dp]);
+            b.extend_from_slice(&row[dp..]);
+        }
+        Ok((a, b))
+    }
+    if dp == 0 || dp >= d {
+        return Err(Error::shape(
+            "templates",
+            format!("templates of more than the patch part's {dp} values (features = 'patch+hog'), got {d}"),
+        ));
+    }
+    Ok(match t {
+        TemplatesRef::U8(v) => {
+            let (a, b) = split(v, d, dp)?;
+            (Templates::U8(a), Templates::U8(b))
+        }
+        TemplatesRef::F32(v) => {
+            let (a, b) = split(v, d, dp)?;
+            (Templates::F32(a), Templates::F32(b))
+        }
+    })
+}
+
+/// [`match_source`] with one front end.
+fn match_one(
     src: &dyn Differences,
     params: &Params,
     budget: usize,
@@ -583,6 +668,7 @@ mod tests {
         };
         Params {
             hog: None,
+            patch_hog_frame: None,
             patch_size: 8,
             patch_mode: PatchMode::Paper,
             template_type: TemplateType::U8,

@@ -24,6 +24,7 @@ mod candidates {
         let min_len = if ds_min == 0 { traj.len() } else { ds_min };
         Params {
             hog: None,
+            patch_hog_frame: None,
             patch_size: 8,
             patch_mode: PatchMode::Paper,
             template_type: TemplateType::U8,
@@ -337,5 +338,127 @@ mod shards {
         };
         let e = merge_shards(&[swapped.columns(), moved.columns()], &p).unwrap_err();
         assert!(e.expected.contains("is not"), "{e}");
+    }
+}
+
+mod patch_hog {
+    use crate::blocked::match_source;
+    use crate::differences::TemplateDifferences;
+    use crate::frames::FrameShape;
+    use crate::params::tests_support::paper_settings;
+    use crate::params::{FeatureKind, Settings};
+    use crate::search::Matches;
+    use crate::simd::SimdLevel;
+    use crate::stages::make_templates;
+    use crate::templates::Templates;
+    use crate::testutil::noise;
+
+    fn templates(frames: &[u8], n: usize, p: &crate::params::Params) -> Templates {
+        let shape = FrameShape {
+            n,
+            height: 16,
+            width: 24,
+        };
+        make_templates(
+            frames,
+            shape,
+            p.front_end(),
+            p.template_type,
+            SimdLevel::best(),
+            2,
+            &mut |_, _| Ok(()),
+        )
+        .unwrap()
+    }
+
+    fn run(
+        r: &Templates,
+        q: &Templates,
+        d: usize,
+        p: &crate::params::Params,
+        keep: bool,
+    ) -> crate::blocked::Output {
+        let src = TemplateDifferences::new(r.as_ref(), q.as_ref(), d, p).unwrap();
+        match_source(&src, p, 1 << 16, keep, SimdLevel::best(), 2, &mut |_, _| {
+            Ok(())
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn patch_hog_keeps_per_query_the_lower_part() {
+        let (n, m) = (70usize, 50usize);
+        let (fr, fq) = (noise(n * 16 * 24, 21), noise(m * 16 * 24, 22));
+        let s = Settings {
+            features: FeatureKind::PatchHog,
+            patch_hog_frame: Some((16, 24)),
+            hog_cell: 4,
+            ..paper_settings()
+        };
+        let p = s.compile().unwrap();
+        let (pa, pb, dp) = p.parts().unwrap();
+        assert_eq!(dp, 16 * 24);
+        let (rt, qt) = (templates(&fr, n, &p), templates(&fq, m, &p));
+        let d = rt.len() / n;
+        // The template is the patch template followed by the HOG template.
+        let (ra, rb) = (templates(&fr, n, &pa), templates(&fr, n, &pb));
+        let (Templates::U8(all), Templates::U8(a), Templates::U8(b)) = (&rt, &ra, &rb) else {
+            panic!()
+        };
+        assert_eq!(d, dp + b.len() / n);
+        assert_eq!(&all[..d], &[&a[..dp], &b[..d - dp]].concat()[..]);
+        let got = run(&rt, &qt, d, &p, true);
+        let oa = run(&ra, &templates(&fq, m, &pa), dp, &pa, true);
+        let ob = run(&rb, &templates(&fq, m, &pb), d - dp, &pb, true);
+        // Debug text: the NaN of queries without a sequence compare equal.
+        let want = Matches::lower(&oa.matches, &ob.matches).unwrap();
+        assert_eq!(format!("{:?}", got.matches), format!("{want:?}"));
+        assert!(oa.matches.score != ob.matches.score, "both parts differ");
+        let min: Vec<f32> = oa
+            .normalised
+            .unwrap()
+            .iter()
+            .zip(ob.normalised.unwrap())
+            .map(|(x, y)| x.min(y))
+            .collect();
+        assert_eq!(got.normalised.unwrap(), min);
+        assert_eq!(got.difference, oa.difference);
+        // Frames of another size than the declared one are refused, naming frames.
+        let other = FrameShape {
+            n,
+            height: 24,
+            width: 16,
+        };
+        let e = make_templates(
+            &fr,
+            other,
+            p.front_end(),
+            p.template_type,
+            SimdLevel::SCALAR,
+            1,
+            &mut |_, _| Ok(()),
+        );
+        assert_eq!(e.unwrap_err().name, "frames");
+        // Jobs and localiser states take one front end: the callers run the parts.
+        let src = TemplateDifferences::new(rt.as_ref(), qt.as_ref(), d, &p).unwrap();
+        let job = crate::job::Job {
+            q0: 0,
+            q1: m,
+            a0: 0,
+            a1: n,
+            budget: usize::MAX,
+        };
+        let e = crate::blocked::run_job(
+            &src,
+            &p,
+            &job,
+            crate::blocked::Shift::Off,
+            false,
+            None,
+            SimdLevel::SCALAR,
+            1,
+            &mut |_, _| Ok(()),
+        );
+        assert_eq!(e.unwrap_err().name, "features");
     }
 }

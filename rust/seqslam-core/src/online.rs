@@ -93,6 +93,7 @@ impl Online {
     /// only causal combination).
     pub fn new(params: Params, d: usize, mode: Mode, tracking: Option<Tracking>) -> Result<Self> {
         params.validate()?;
+        params.check_one_front_end("a localiser state")?;
         let EnhanceMode::Paper { eps } = params.enhance else {
             return Err(Error::invalid(
                 "enhance",
@@ -553,6 +554,7 @@ mod tests {
     fn params() -> Params {
         Params {
             hog: None,
+            patch_hog_frame: None,
             patch_size: 8,
             patch_mode: PatchMode::Paper,
             template_type: TemplateType::U8,

@@ -157,7 +157,7 @@ macro_rules! named {
     };
 }
 
-named!(FeatureKind, "features", ["patch" => FeatureKind::Patch, "hog" => FeatureKind::Hog]);
+named!(FeatureKind, "features", ["patch" => FeatureKind::Patch, "hog" => FeatureKind::Hog, "patch+hog" => FeatureKind::PatchHog]);
 named!(PatchMode, "patch_mode", ["paper" => PatchMode::Paper, "openseqslam" => PatchMode::OpenSeqSlam]);
 named!(TemplateType, "template_dtype", ["uint8" => TemplateType::U8, "float32" => TemplateType::F32]);
 named!(SadScale, "sad_scale", ["pixel" => SadScale::PerPixel, "reference" => SadScale::PerReference]);
@@ -197,6 +197,10 @@ pub enum FeatureKind {
     Patch,
     /// Histograms of oriented gradients (`crate::hog`).
     Hog,
+    /// Both, on the same frames: templates are the patch template followed by the HOG
+    /// template, each part matched on its own and, per query, the result with the lower
+    /// score kept ([`Params::parts`], `crate::select::lower`).
+    PatchHog,
 }
 
 /// What makes templates of frames: the front end with its settings.
@@ -211,15 +215,49 @@ pub enum FrontEnd {
     },
     /// HOG.
     Hog(HogParams),
+    /// Patch normalisation and HOG of frames of exactly `height x width` pixels, one template
+    /// (patch values first).
+    PatchHog {
+        /// Side of the patches.
+        size: usize,
+        /// Patch normalisation's definition.
+        mode: PatchMode,
+        /// HOG's settings.
+        hog: HogParams,
+        /// Rows per frame.
+        height: usize,
+        /// Columns per frame.
+        width: usize,
+    },
 }
 
 impl FrontEnd {
     /// Values per template of `height x width` frames (an error naming `frames` when a
     /// frame holds less than one HOG block).
     pub fn template_len(&self, height: usize, width: usize) -> Result<usize> {
-        match self {
+        match *self {
             FrontEnd::Patch { .. } => crate::alloc::cells(height, width, "frames"),
             FrontEnd::Hog(h) => h.len(height, width),
+            FrontEnd::PatchHog {
+                hog,
+                height: fh,
+                width: fw,
+                ..
+            } => {
+                if (height, width) != (fh, fw) {
+                    return Err(Error::shape(
+                        "frames",
+                        format!(
+                            "frames of {fw}x{fh} (hog_size) with features = 'patch+hog', got \
+                             {width}x{height}"
+                        ),
+                    ));
+                }
+                let patch = crate::alloc::cells(height, width, "frames")?;
+                patch
+                    .checked_add(hog.len(height, width)?)
+                    .ok_or_else(|| Error::invalid("frames", "frames of a size whose templates fit"))
+            }
         }
     }
 }
@@ -248,6 +286,9 @@ pub struct Params {
     /// HOG's settings when the front end is HOG (`features = "hog"`); `None`: patch
     /// normalisation with `patch_size` and `patch_mode`.
     pub hog: Option<HogParams>,
+    /// `features = "patch+hog"`: the frame size `(height, width)` both parts see (`hog`
+    /// holds HOG's settings); `None` for one front end.
+    pub patch_hog_frame: Option<(usize, usize)>,
     /// Side of the square patches.
     pub patch_size: usize,
     /// Patch normalisation definition.
@@ -283,6 +324,8 @@ pub struct Settings {
     pub hog_bins: usize,
     /// HOG block side, cells.
     pub hog_block: usize,
+    /// Frame size `(height, width)` of `features = "patch+hog"` (its `hog_size`).
+    pub patch_hog_frame: Option<(usize, usize)>,
     /// Side of the square patches.
     pub patch_size: usize,
     /// Patch normalisation definition.
@@ -346,16 +389,24 @@ impl Settings {
             };
             t.with_min_len(min_len)
         })?;
-        let hog = match self.features {
-            FeatureKind::Patch => None,
-            FeatureKind::Hog => Some(HogParams {
-                cell: self.hog_cell,
-                bins: self.hog_bins,
-                block: self.hog_block,
-            }),
+        let hog_params = HogParams {
+            cell: self.hog_cell,
+            bins: self.hog_bins,
+            block: self.hog_block,
+        };
+        let (hog, patch_hog_frame) = match self.features {
+            FeatureKind::Patch => (None, None),
+            FeatureKind::Hog => (Some(hog_params), None),
+            FeatureKind::PatchHog => {
+                let frame = self.patch_hog_frame.ok_or_else(|| {
+                    Error::invalid("hog_size", "the frame size of features = 'patch+hog'")
+                })?;
+                (Some(hog_params), Some(frame))
+            }
         };
         let params = Params {
             hog,
+            patch_hog_frame,
             patch_size: self.patch_size,
             patch_mode: self.patch_mode,
             template_type: self.template_type,
@@ -393,6 +444,20 @@ impl Params {
         if let Some(h) = self.hog {
             h.check()?;
         }
+        if let Some((height, width)) = self.patch_hog_frame {
+            if self.hog.is_none() || height == 0 || width == 0 {
+                return Err(Error::invalid(
+                    "hog_size",
+                    "a frame size of at least one pixel, with HOG settings, for features = 'patch+hog'",
+                ));
+            }
+            self.front_end().template_len(height, width).map_err(|e| {
+                Error::invalid(
+                    "hog_size",
+                    format!("a frame holding one HOG block ({})", e.expected),
+                )
+            })?;
+        }
         check_enhance(self.r_window, self.enhance)?;
         check_q_window(self.q_window)?;
         if self.q_window > 0 && self.enhance.needs_global_min() {
@@ -405,7 +470,7 @@ impl Params {
         if let Some(k) = self.candidates {
             check_candidates(k, self)?;
         }
-        if self.hog.is_none()
+        if (self.hog.is_none() || self.patch_hog_frame.is_some())
             && self.patch_mode == PatchMode::OpenSeqSlam
             && self.template_type == TemplateType::F32
         {
@@ -419,13 +484,52 @@ impl Params {
 
     /// The front end and its settings.
     pub fn front_end(&self) -> FrontEnd {
-        match self.hog {
-            None => FrontEnd::Patch {
+        match (self.hog, self.patch_hog_frame) {
+            (None, _) => FrontEnd::Patch {
                 size: self.patch_size,
                 mode: self.patch_mode,
             },
-            Some(h) => FrontEnd::Hog(h),
+            (Some(h), None) => FrontEnd::Hog(h),
+            (Some(hog), Some((height, width))) => FrontEnd::PatchHog {
+                size: self.patch_size,
+                mode: self.patch_mode,
+                hog,
+                height,
+                width,
+            },
         }
+    }
+
+    /// With `features = "patch+hog"`: the parameters of the patch part and of the HOG part
+    /// (the same search), and the patch part's values per template (the first ones).
+    pub fn parts(&self) -> Option<(Params, Params, usize)> {
+        let (h, w) = self.patch_hog_frame?;
+        let one = Params {
+            patch_hog_frame: None,
+            ..self.clone()
+        };
+        Some((
+            Params {
+                hog: None,
+                ..one.clone()
+            },
+            one,
+            h * w,
+        ))
+    }
+
+    /// Refuses `features = "patch+hog"` where a caller must run its parts itself (`what`
+    /// names the entry point).
+    pub fn check_one_front_end(&self, what: &str) -> Result<()> {
+        if self.patch_hog_frame.is_some() {
+            return Err(Error::invalid(
+                "features",
+                format!(
+                    "'patch' or 'hog' in {what} (features = 'patch+hog' runs as its two parts)"
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// The uint8 value of a float32 template value (the quantisation of uint8 templates).
@@ -452,6 +556,8 @@ impl Params {
         let z_unit = match (self.template_type, self.front_end()) {
             (TemplateType::F32, _) => 1.0,
             (TemplateType::U8, FrontEnd::Hog(_)) => crate::hog::HOG_SCALE,
+            // Each part is divided by its own unit (`Params::parts`); this one is never used.
+            (TemplateType::U8, FrontEnd::PatchHog { .. }) => 1.0,
             (TemplateType::U8, FrontEnd::Patch { mode, .. }) => match mode {
                 PatchMode::Paper => crate::patch::Z_SCALE as f32,
                 PatchMode::OpenSeqSlam => 1.0,
@@ -475,6 +581,7 @@ pub(crate) mod tests_support {
             hog_cell: 8,
             hog_bins: 9,
             hog_block: 2,
+            patch_hog_frame: None,
             patch_size: 8,
             patch_mode: PatchMode::Paper,
             template_type: TemplateType::U8,

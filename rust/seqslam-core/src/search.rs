@@ -707,7 +707,47 @@ pub(crate) fn search_query(
     opts.finish_one(p, n_ref, traj)
 }
 
+impl QueryMatch {
+    /// Of two results of the same query under the same search (so the same sequence
+    /// lengths, where the score's order is the z-statistic's): `b` if its score is lower,
+    /// else `a` (ties, and `b` without a match, keep `a`).
+    pub fn lower(a: QueryMatch, b: QueryMatch) -> QueryMatch {
+        if b.score < a.score {
+            b
+        } else {
+            a
+        }
+    }
+}
+
 impl Matches {
+    /// Per query, [`QueryMatch::lower`] of `a` and `b` (results of the same queries); an
+    /// error naming `matches` when their lengths differ.
+    pub fn lower(a: &Matches, b: &Matches) -> Result<Matches> {
+        let n = a.score.len();
+        if b.score.len() != n {
+            return Err(Error::shape(
+                "matches",
+                format!("results of the same {n} queries, got {}", b.score.len()),
+            ));
+        }
+        let results: Vec<QueryMatch> = (0..n)
+            .map(|i| QueryMatch::lower(a.get(i), b.get(i)))
+            .collect();
+        Ok(Matches::from_results(&results))
+    }
+
+    /// The result of query `i`.
+    pub fn get(&self, i: usize) -> QueryMatch {
+        QueryMatch {
+            reference_index: self.reference_index[i],
+            velocity: self.velocity[i],
+            score: self.score[i],
+            ratio: self.ratio[i],
+            matched: self.matched[i],
+        }
+    }
+
     /// Columns of per-query results.
     pub fn from_results(out: &[QueryMatch]) -> Matches {
         Matches {

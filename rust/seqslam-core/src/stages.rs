@@ -56,6 +56,33 @@ pub fn make_templates<T: Pixel>(
     fn bytes<T: Pixel>(chunk: &[T]) -> Result<&[u8]> {
         T::bytes(chunk).ok_or_else(|| Error::shape("frames", "uint8 frames with features = 'hog'"))
     }
+    if let FrontEnd::PatchHog {
+        size, mode, hog, ..
+    } = front
+    {
+        // Checks the frame size first, then each part, then interleaves the rows.
+        let d = front.template_len(shape.height, shape.width)?;
+        let patch = FrontEnd::Patch { size, mode };
+        let a = make_templates(
+            frames,
+            shape,
+            patch,
+            template_type,
+            level,
+            n_threads,
+            progress,
+        )?;
+        let b = make_templates(
+            frames,
+            shape,
+            FrontEnd::Hog(hog),
+            template_type,
+            level,
+            n_threads,
+            progress,
+        )?;
+        return concat_rows(&a, &b, shape.n, d);
+    }
     let run = |chunk: &[T], part: FrameShape| -> Result<Templates> {
         Ok(match (front, template_type) {
             (FrontEnd::Patch { size, mode }, TemplateType::U8) => {
@@ -70,6 +97,7 @@ pub fn make_templates<T: Pixel>(
             (FrontEnd::Hog(h), TemplateType::F32) => {
                 Templates::F32(hog_f32_at(bytes(chunk)?, part, &h, n_threads, level)?)
             }
+            (FrontEnd::PatchHog { .. }, _) => unreachable!("made from its parts above"),
         })
     };
     let d = shape.height * shape.width;
@@ -81,6 +109,7 @@ pub fn make_templates<T: Pixel>(
         FrontEnd::Patch { .. } => 16 * d,
         // About 4 per boundary per pixel (the bins), and the blocks.
         FrontEnd::Hog(h) => (4 * h.bins + 16) * d,
+        FrontEnd::PatchHog { .. } => unreachable!("made from its parts above"),
     };
     let len = front.template_len(shape.height, shape.width)?;
     let values = cells(shape.n, len, "frames")?;
@@ -103,6 +132,24 @@ pub fn make_templates<T: Pixel>(
         progress(f1, shape.n)?;
     }
     Ok(out)
+}
+
+/// Row `i` of `a` (`[n, da]`) followed by row `i` of `b`: `[n, d]` templates, `d = da + db`.
+fn concat_rows(a: &Templates, b: &Templates, n: usize, d: usize) -> Result<Templates> {
+    fn cat<T: Copy>(a: &[T], b: &[T], n: usize, d: usize) -> Result<Vec<T>> {
+        let (da, db) = (a.len() / n, b.len() / n);
+        let mut out = try_with_capacity(cells(n, d, "frames")?, "frames")?;
+        for (ra, rb) in a.chunks(da).zip(b.chunks(db)) {
+            out.extend_from_slice(ra);
+            out.extend_from_slice(rb);
+        }
+        Ok(out)
+    }
+    Ok(match (a, b) {
+        (Templates::U8(a), Templates::U8(b)) => Templates::U8(cat(a, b, n, d)?),
+        (Templates::F32(a), Templates::F32(b)) => Templates::F32(cat(a, b, n, d)?),
+        _ => unreachable!("both parts of one template type"),
+    })
 }
 
 /// Neighbourhood normalisation of a query-major matrix `[n_query, n_ref]` in place, every

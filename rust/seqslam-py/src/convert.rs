@@ -1,5 +1,6 @@
 //! Core results as Python objects.
 
+use numpy::PyReadonlyArray1;
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyDictMethods};
@@ -70,4 +71,26 @@ pub fn partials_to_py(py: Python<'_>, res: JobResult) -> PyResult<Bound<'_, PyDi
         PyArray1::from_vec(py, res.edges).reshape([p.len(), per_query])?,
     )?;
     Ok(d)
+}
+
+/// The per-query arrays of a match function's dict as the core's [`Matches`].
+pub fn matches_of(d: &Bound<'_, PyDict>, name: &str) -> PyResult<Matches> {
+    fn col<'py, T: numpy::Element + Copy>(
+        d: &Bound<'py, PyDict>,
+        name: &str,
+        key: &str,
+    ) -> PyResult<Vec<T>> {
+        let a: PyReadonlyArray1<'py, T> = d
+            .get_item(key)?
+            .ok_or_else(|| crate::errors::shape_error(format!("{name}: a result without {key:?}")))?
+            .extract()?;
+        Ok(a.as_array().to_vec())
+    }
+    Ok(Matches {
+        reference_index: col(d, name, "reference_index")?,
+        velocity: col(d, name, "velocity")?,
+        score: col(d, name, "score")?,
+        ratio: col(d, name, "ratio")?,
+        matched: col(d, name, "matched")?,
+    })
 }

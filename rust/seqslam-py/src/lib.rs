@@ -29,8 +29,9 @@ mod _core {
     use crate::pipeline::{match_descriptors, match_frames, match_matrix, match_templates};
     #[pymodule_export]
     use crate::stages::{
-        choices, difference_matrix, distance_matrix, normalise_neighbourhood, normalise_queries,
-        patch_normalise, search, simd_levels, template_length, templates, trajectories,
+        choices, difference_matrix, distance_matrix, lower, lower_step, normalise_neighbourhood,
+        normalise_queries, patch_normalise, search, simd_levels, template_length, templates,
+        trajectories,
     };
 
     #[pymodule_init]

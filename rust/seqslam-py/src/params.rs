@@ -31,6 +31,7 @@ fn settings(d: &Bound<'_, PyDict>) -> PyResult<Settings> {
         hog_cell: get(d, "hog_cell")?,
         hog_bins: get(d, "hog_bins")?,
         hog_block: get(d, "hog_block")?,
+        patch_hog_frame: get(d, "patch_hog_frame")?,
         patch_size: get(d, "patch_size")?,
         patch_mode: named(d, "patch_mode")?,
         template_type: named(d, "template_dtype")?,

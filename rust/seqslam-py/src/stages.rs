@@ -2,7 +2,7 @@
 //! normalisations, the search, descriptor distances, and what the parameters realise.
 
 use crate::args::{describe, user_matrix, with_descriptors};
-use crate::convert::{matches_to_py, matrix_to_py};
+use crate::convert::{matches_of, matches_to_py, matrix_to_py};
 use crate::errors::{core, invalid_error, shape_error};
 use crate::params::CompiledParams;
 use crate::run::{compute_blocked, Exec};
@@ -16,6 +16,7 @@ use seqslam_core::differences::TemplateDifferences;
 use seqslam_core::enhance::EnhanceMode;
 use seqslam_core::params::{check_enhance, EnhanceKind, FrontEnd, Named, TemplateType};
 use seqslam_core::patch::PatchMode;
+use seqslam_core::search::{Matches, QueryMatch};
 use seqslam_core::stages;
 use seqslam_core::values::{check_matrix, check_searchable};
 use seqslam_core::SimdLevel;
@@ -299,4 +300,49 @@ pub fn trajectories<'py>(
     d.set_item("report_offset", t.report_offset)?;
     d.set_item("min_len", t.min_len)?;
     Ok(d)
+}
+
+/// lower(a, b)
+/// --
+///
+/// Per query, of two results of the same queries under the same search (dicts of per-query
+/// arrays, as the match functions return them): ``b``'s where its score is lower, else
+/// ``a``'s. How ``features="patch+hog"`` keeps one of its two parts' results.
+#[pyfunction]
+pub fn lower<'py>(
+    py: Python<'py>,
+    a: &Bound<'py, PyDict>,
+    b: &Bound<'py, PyDict>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let m = core(Matches::lower(&matches_of(a, "a")?, &matches_of(b, "b")?))?;
+    matches_to_py(py, m)
+}
+
+/// One online step's result, ``(reference_index, velocity, score, ratio, matched)``.
+type Step = (i64, f32, f32, f32, bool);
+
+/// lower_step(a, b)
+/// --
+///
+/// ``lower`` of two online steps' results (``None`` until a sequence fits: then both are).
+#[pyfunction]
+pub fn lower_step(a: Option<Step>, b: Option<Step>) -> Option<Step> {
+    let q = |(reference_index, velocity, score, ratio, matched): Step| QueryMatch {
+        reference_index,
+        velocity,
+        score,
+        ratio,
+        matched,
+    };
+    let pick = match (a, b) {
+        (Some(x), Some(y)) => QueryMatch::lower(q(x), q(y)),
+        (x, y) => return x.or(y),
+    };
+    Some((
+        pick.reference_index,
+        pick.velocity,
+        pick.score,
+        pick.ratio,
+        pick.matched,
+    ))
 }
