@@ -67,6 +67,47 @@ def route(n, seed):
     return (s.patch_normalise(ref, OPENSEQSLAM), s.patch_normalise(qry, OPENSEQSLAM))
 
 
+def host() -> dict:
+    """The CPU every result was measured on: model name, family / model / stepping numbers
+    (/proc/cpuinfo) and the caches of core 0 (/sys: level, type, size, the cores sharing
+    it), so a figure can be read against its core type."""
+    out: dict = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
+                 "simd": s.simd_levels()}
+    keys = {"model name": "cpu", "cpu family": "family", "model": "model", "stepping": "stepping"}
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if not line.strip():
+                    break  # the first processor only
+                k, _, v = (x.strip() for x in line.partition(":"))
+                if k in keys:
+                    out[keys[k]] = int(v) if v.isdigit() else v
+    except OSError:
+        pass
+    caches = []
+    for d in sorted(Path("/sys/devices/system/cpu/cpu0/cache").glob("index*")):
+        try:
+            fields = ("level", "type", "size", "shared_cpu_list")
+            caches.append({f: (d / f).read_text().strip() for f in fields})
+        except OSError:
+            continue
+    out["caches"] = caches
+    return out
+
+
+def host_text(h: dict) -> str:
+    """One line of :func:`host` for reports, e.g. ``AMD EPYC (family 23, model 49), L1d 32K,
+    L2 512K, L3 16384K shared by 0-1``."""
+    ident = ", ".join(f"{k} {h[k]}" for k in ("family", "model") if k in h)
+    def one(c: dict) -> str:
+        shared = c["shared_cpu_list"]
+        by = f" shared by {shared}" if "-" in shared or "," in shared else ""
+        return f"L{c['level']}{'d' if c['type'] == 'Data' else ''} {c['size']}{by}"
+
+    caches = ", ".join(one(c) for c in h.get("caches", []) if c["type"] != "Instruction")
+    return f"{h['cpu']}" + (f" ({ident})" if ident else "") + (f", {caches}" if caches else "")
+
+
 def roofline():
     """The machine's ceilings, measured now by the Rust microbenchmark
     ``rust/seqslam-core/examples/roofline.rs``: register-only ``vpsadbw`` throughput per
@@ -375,7 +416,7 @@ def markdown(results) -> str:
     lines = [
         "# Benchmarks",
         "",
-        f"Made by `{results['command']}` on {results['machine']['cpu']} "
+        f"Made by `{results['command']}` on {host_text(results['machine'])} "
         f"({results['machine']['cores']} cores), SIMD levels {results['machine']['simd']}, "
         f"{results['date']}, commit {results['machine']['commit']}. Every time is the best of "
         f"{REPEAT} wall times on both sides. numpy = the fastest numpy pipeline we could write "
@@ -556,8 +597,7 @@ def main() -> None:
     n = 1000 if a.quick else 5000
     results = {
         "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
-                    "simd": s.simd_levels(), "python": platform.python_version(),
+        "machine": {**host(), "python": platform.python_version(),
                     "numpy": np.__version__, "seqslam_rs": s.__version__,
                     # OpenBLAS's default is one thread per core.
                     "blas_threads": int(os.environ.get("OPENBLAS_NUM_THREADS", os.cpu_count() or 1)),
@@ -570,12 +610,6 @@ def main() -> None:
         "tracking_nordland": [],
         "cli": [],
     }
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line for line in f if line.startswith("model name"))
-            results["machine"]["cpu"] = cpu.split(":", 1)[1].strip()
-    except (OSError, StopIteration):
-        pass
     results["roofline"] = roofline()
     print(json.dumps({"roofline": results["roofline"]}), flush=True)
     rt, qt = route(n, 1)

@@ -24,12 +24,11 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
-import platform
 from pathlib import Path
 
 import cv2
 import numpy as np
-from bench import best_of, peak_rss_mb  # the harness's helpers (benches/ is on sys.path)
+from bench import best_of, host, host_text, peak_rss_mb  # the harness's helpers (benches/ is on sys.path)
 
 import seqslam_rs as s
 from seqslam_rs.camera import Preprocess
@@ -111,7 +110,7 @@ def main() -> int:
         large.append({"candidates": k, "seconds": sec, "peak_MiB": mib})
         print(n, large[-1], flush=True)
     meta = {"date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-            "machine": platform.machine(), "threads": resolve_threads(None),
+            "machine": host(), "threads": resolve_threads(None),
             "version": s.__version__, "repeats": args.repeats, "large": n}
     out_json = ROOT / "benches" / "results" / "candidates.json"
     out_json.write_text(json.dumps({"meta": meta, "curves": rows, "large": large}, indent=1))
@@ -123,7 +122,8 @@ def _report(meta: dict, rows: list[dict], large: list[dict]) -> str:
     lines = [
         "# Candidate search: recall and speed over K",
         "",
-        f"Measured by `python benches/candidates.py --large {meta['large']}` on {meta['machine']} "
+        f"Measured by `python benches/candidates.py --large {meta['large']}` on "
+        f"{host_text(meta['machine']) if isinstance(meta['machine'], dict) else meta['machine']} "
         f"({meta['threads']} threads), "
         f"seqslam_rs {meta['version']}, {meta['date']}. Times are on templates (patch normalisation "
         f"excluded), best of {meta['repeats']} on both sides; recall from `seqslam_rs.evaluate` "

@@ -96,7 +96,8 @@ def main() -> int:
     ap.add_argument("--out", default=str(HERE / "results" / "hog.json"))
     args = ap.parse_args()
     roof = bench.roofline()
-    res = {"command": f"python benches/hog.py --frames {args.frames}", "roofline": roof,
+    res = {"command": f"python benches/hog.py --frames {args.frames}", "host": bench.host(),
+           "roofline": roof,
            "hog": bench_hog(args.frames), "sad": bench_sad_lengths(roof)}
     data = bench.nordland()
     if data is not None:

@@ -27,7 +27,6 @@ import datetime as dt
 import json
 import math
 import os
-import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -132,12 +131,15 @@ def main() -> int:
         (ROOT / "docs" / "scaling.md").write_text(report(json.loads(args.report.read_text())))
         return 0
     f = 10 if args.quick else 1
+    from bench import host, host_text  # benches/ is on sys.path
+
     import seqslam_rs as s
 
     meta = {
         "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "command": "python benches/scaling.py" + (" --quick" if args.quick else ""),
-        "cpu": platform.processor() or platform.machine(),
+        "cpu": host_text(host()),
+        "host": host(),
         "cores": os.cpu_count(),
         "simd": s.simd_levels(),
         "version": s.__version__,
