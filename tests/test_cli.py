@@ -258,6 +258,28 @@ def test_gt_pairs_of_the_varying_speed_route(tmp_path, folders, route, capsys):
     assert m["recall"] >= 0.6
 
 
+def test_gt_prints_and_records_the_threshold_free_figures(tmp_path, folders, route, capsys):
+    from seqslam_rs import evaluate as ev
+    from seqslam_rs import groundtruth as G
+
+    ref, qry = folders
+    gt_file = tmp_path / "gt.csv"
+    gt_file.write_text("query,reference\n" + "".join(f"{q},{r}\n" for q, r in route.truth_pairs()))
+    out = tmp_path / "out"
+    rc, stdout, _ = _run(["match", ref, qry, "--gt", gt_file, "--out", out], capsys)
+    assert rc == 0
+    m = _summary(out)["metrics"]
+    # the same numbers as evaluate() with its defaults on the run's result
+    e = ev.evaluate(MatchResult.load(out / "result.npz"), G.from_csv(gt_file, N, N))
+    assert m["statistic"] == e.statistic and m["position"] == e.position == "reported"
+    assert m["auc"] == e.auc and m["recall_at_100p"] == e.recall_at_100p.recall
+    assert m["r_at_1"] == e.accept_all.recall
+    assert 0 < m["recall_at_100p"] <= m["r_at_1"] <= 1 and 0 < m["auc"] <= m["r_at_1"]
+    assert (f"AUC {m['auc']:.3f}, recall at 100% precision {m['recall_at_100p']:.3f}, "
+            f"R@1 {m['r_at_1']:.3f}") in stdout
+    assert "error at the reported frame" in stdout
+
+
 def test_gt_with_every_maps_source_indices(tmp_path, folders):
     ref, qry = folders
     gt = tmp_path / "aligned.csv"

@@ -30,7 +30,16 @@ from .common import (
     _size,
 )
 from .inputs import _load, _load_ground_truth, _resolve_params, _source_kind
-from .output import _check_out, _names, _skipped, _summary, _traverse_info, summary_metrics, write_output
+from .output import (
+    _check_out,
+    _names,
+    _skipped,
+    _summary,
+    _traverse_info,
+    metrics_lines,
+    summary_metrics,
+    write_output,
+)
 
 _MATCH_EPILOG = f"""\
 REF and QUERY are each a folder of images (sorted naturally: img2 < img10), a quoted glob
@@ -61,7 +70,10 @@ correct reference (default 2 frames, 0 with --gt-positions: the radius is the to
 seqslam_rs.evaluate.DEFAULT_TOLERANCE is the one default). precision = correct matches /
 matches; recall = correct matches / queries with ground truth;
 fraction_correct_with_sequence = correct best matches / queries with a sequence (ds frames,
-or a shortened one of at least ds_min; ignores the threshold). With --every or --skip-bad,
+or a shortened one of at least ds_min; ignores the threshold). Threshold-free, as
+seqslam_rs.evaluate.evaluate gives them (the error at the reported frame): auc (area under
+the precision-recall curve of the criterion's statistic), recall_at_100p (the largest recall
+at precision 1) and r_at_1 (recall with every match accepted). With --every or --skip-bad,
 the indices of the file refer to the source frames and are mapped onto the loaded ones.
 
 examples:
@@ -321,12 +333,7 @@ def _report_match(out: Path, ref: Any, qry: Any, summary: dict, t_match: float) 
           f"in {t_match:.2f} s{approx}")
     m = summary.get("metrics")
     if m:
-        print(f"ground truth (+-{m['tolerance']:g} frames, {m['queries_with_truth']} queries): "
-              f"precision {fraction(m['precision'])}, recall {fraction(m['recall'])}, "
-              f"correct with a sequence {fraction(m['fraction_correct_with_sequence'])}")
-        if m.get("mean_error_m") is not None:
-            print(f"errors of the matches: mean {m['mean_error_m']:.1f} m, median "
-                  f"{m['median_error_m']:.1f} m, max {m['max_error_m']:.1f} m")
+        print("\n".join(metrics_lines(m)))
     c = summary.get("calibration")
     if c:
         print(f"calibrated on this ground truth (in-sample): {c['criterion']} threshold "

@@ -14,7 +14,7 @@ import numpy as np
 from ..camera import Preprocess
 from ..errors import UsageError
 from ..files import clean_stale, fresh_dir
-from ..formatting import fraction, write_json
+from ..formatting import write_json
 from ..online import FULL_EVERY, TRACK_MARGIN, Localizer, Map, check_online, stream_result
 from .common import (
     PROG,
@@ -30,7 +30,15 @@ from .common import (
     _warn,
 )
 from .inputs import _load_ground_truth, _resolve_params, _source_kind
-from .output import MatchesCsv, _check_creatable, _check_out, _commit, _summary
+from .output import (
+    MatchesCsv,
+    _check_creatable,
+    _check_out,
+    _commit,
+    _summary,
+    metrics_lines,
+    summary_metrics,
+)
 
 _LEARN_EPILOG = f"""\
 SOURCE is a folder of images, a quoted glob pattern or a video. Every frame is converted to
@@ -317,16 +325,13 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
               f"{n / elapsed:.0f} frames/s including decoding -> {out}")
         mt = summary["metrics"]
         if mt:
-            print(f"ground truth (+-{mt['tolerance']:g} frames, {mt['queries_with_truth']} frames): "
-                  f"precision {fraction(mt['precision'])}, recall {fraction(mt['recall'])}")
+            print("\n".join(metrics_lines(mt, "frames")))
     return 0
 
 
 def _metrics(args: argparse.Namespace, m: Map, params: Any, names: list[Any],
              steps: list[Any]) -> tuple[dict, dict]:
     """The ground truth's description and the single-match metrics of the stream."""
-    from .output import summary_metrics
-
     gt_args = argparse.Namespace(**vars(args))
     gt_args.reference, gt_args.query = None, args.source
     (gt, tol), info = _load_ground_truth(gt_args, _Stream(list(range(len(m)))), _Stream(names))

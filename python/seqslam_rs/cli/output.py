@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import UsageError
-from ..evaluate import correct_matches, localisation_error, resolve_tolerance
+from ..evaluate import correct_matches, evaluate, localisation_error, resolve_tolerance
 from ..files import clean_stale, fresh_dir, replace_dir
-from ..formatting import write_json
+from ..formatting import fraction, write_json
 from ..params import Params, resolve_simd, resolve_threads
 from ..result import MatchResult
 from .common import PROG, _mark_completed
@@ -47,6 +47,12 @@ def summary_metrics(result: MatchResult, gt: Any, tolerance: float | None = None
     positions in ``gt`` also ``mean_error_m``, ``median_error_m`` and ``max_error_m``:
     distances between the query's and its matched reference's positions over the matched
     queries with truth (``None`` when there are none).
+
+    The threshold-free figures of :func:`seqslam_rs.evaluate.evaluate` (with its defaults,
+    so a study of the same run gives the same numbers): ``statistic`` (the one swept),
+    ``position`` (where the error is measured), ``auc``, ``recall_at_100p`` (the largest
+    recall at precision 1) and ``r_at_1`` (the recall with every match accepted, whatever
+    the threshold).
     """
     idx = np.asarray(result.reference_index)
     matched = np.asarray(result.matched, dtype=bool)
@@ -64,6 +70,7 @@ def summary_metrics(result: MatchResult, gt: Any, tolerance: float | None = None
     n_truth = int(has_truth.sum())
     n_seq = int(has_seq.sum())
     tp = int((correct & matched).sum())
+    e = evaluate(result, gt, tolerance=tolerance)
     metres: dict[str, float | None] = {}
     if gt.has_positions:
         err = localisation_error(idx, gt, metres=True)[matched & has_truth & has_seq]
@@ -81,8 +88,31 @@ def summary_metrics(result: MatchResult, gt: Any, tolerance: float | None = None
         "recall": tp / n_truth if n_truth else None,
         "correct_with_sequence": int(correct.sum()),
         "fraction_correct_with_sequence": int(correct.sum()) / n_seq if n_seq else None,
+        "statistic": e.statistic,
+        "position": e.position,
+        "auc": e.auc,
+        "recall_at_100p": e.recall_at_100p.recall,
+        "r_at_1": e.accept_all.recall,
         **metres,
     }
+
+
+def metrics_lines(m: dict[str, Any], what: str = "queries") -> list[str]:
+    """The lines a command prints for the :func:`summary_metrics` ``m``: precision and
+    recall at the run's threshold, then the threshold-free figures; ``what`` names the
+    queries (``"frames"`` for a stream)."""
+    lines = [
+        f"ground truth (+-{m['tolerance']:g} frames, {m['queries_with_truth']} {what}): "
+        f"precision {fraction(m['precision'])}, recall {fraction(m['recall'])}, "
+        f"correct with a sequence {fraction(m['fraction_correct_with_sequence'])}",
+        f"threshold-free ({m['statistic']} swept, error at the {m['position']} frame): "
+        f"AUC {fraction(m['auc'])}, recall at 100% precision {fraction(m['recall_at_100p'])}, "
+        f"R@1 {fraction(m['r_at_1'])} (every match accepted)",
+    ]
+    if m.get("mean_error_m") is not None:
+        lines.append(f"errors of the matches: mean {m['mean_error_m']:.1f} m, median "
+                     f"{m['median_error_m']:.1f} m, max {m['max_error_m']:.1f} m")
+    return lines
 
 
 #: The columns of ``matches.csv``, the one table of matches that ``match``, ``demo`` and
