@@ -127,6 +127,22 @@ def test_broken_map_files_are_clear_errors(tmp_path):
             Map.load(p)
 
 
+def test_the_map_is_the_first_argument_and_the_rest_are_keywords():
+    ref = _route(40)
+    m = Map.from_frames(ref, Params(ds=8))
+    qry = _noisy(ref[5:30])
+    positional = Localizer(m)
+    assert positional.mode == "localise" and positional.params == m.params
+    np.testing.assert_array_equal(_indices(positional.extend(qry)),
+                                  _indices(Localizer(map=m).extend(qry)))
+    with pytest.raises(TypeError, match=r"map: expected a Map, got Params .*params=\.\.\."):
+        Localizer(Params(ds=8))
+    with pytest.raises(TypeError, match="map: expected a Map"):
+        Localizer("x.map")
+    with pytest.raises(TypeError, match="positional"):
+        Localizer(m, Params(ds=8))
+
+
 def test_bad_input():
     ref = _route(40)
     m = Map.from_frames(ref)

@@ -98,7 +98,7 @@ def test_tracking_equals_the_oracle_of_the_rule(n, m, ds, start, margin, full_ev
     qry = _noisy(ref[idx], seed + 1)
     qry[2 * m // 3:] = _route(m - 2 * m // 3, seed + 2)
     p = Params(template_dtype=dtype, ds=ds, vmin=0.8, vmax=1.2, vstep=0.1, threshold=-1.0)
-    loc = Localizer(p, Map.from_frames(ref, p), tracking=True, track_margin=margin,
+    loc = Localizer(Map.from_frames(ref, p), params=p, tracking=True, track_margin=margin,
                     full_every=full_every)
     allowed = None
     if hint is not None:  # the documented rule: within hint_tolerance = 0.1, and the nearest
@@ -127,8 +127,8 @@ def test_a_window_over_the_whole_map_is_exhaustive_bit_for_bit(simd, dtype):
     qry = _noisy(ref[20:120], seed=4)
     p = Params(template_dtype=dtype, ds=8, simd=simd)
     m = Map.from_frames(ref, p)
-    ex = _stream(Localizer(p, m), qry)[0]
-    tr, how = _stream(Localizer(p, m, tracking=True, track_margin=10**6, full_every=10**6), qry)
+    ex = _stream(Localizer(m, params=p), qry)[0]
+    tr, how = _stream(Localizer(m, params=p, tracking=True, track_margin=10**6, full_every=10**6), qry)
     assert how.count("tracked") > 50
     for a, b in zip(ex, tr):
         assert a == b
@@ -138,8 +138,8 @@ def test_slam_tracking_over_two_drives_follows_the_revisit():
     ref = _route(200, seed=5)
     qry = _noisy(ref[:150], seed=6)
     frames = np.concatenate([ref, qry])
-    ex = _stream(Localizer(Params(ds=10), r_recent=30), frames)[0]
-    tr, how = _stream(Localizer(Params(ds=10), r_recent=30, tracking=True), frames)
+    ex = _stream(Localizer(params=Params(ds=10), r_recent=30), frames)[0]
+    tr, how = _stream(Localizer(params=Params(ds=10), r_recent=30, tracking=True), frames)
     assert how[200:].count("tracked") > 100
     same = [a == b if a is None else (a.reference_index, a.matched) == (b.reference_index, b.matched)
             for a, b in zip(ex, tr)]

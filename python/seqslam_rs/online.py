@@ -225,10 +225,12 @@ class Map:
 class Localizer:
     """Streaming SeqSLAM localiser.
 
+    ``Localizer(my_map)`` localises against a map; every other argument is keyword-only.
+
     Args:
+        map: a :class:`Map` to localise against (``mode="localise"``), or ``None``.
         params: parameters (default: the map's, else the ``paper`` preset). Must use
             ``window="trailing"`` and ``enhance="paper"`` (the causal combination).
-        map: a :class:`Map` to localise against (``mode="localise"``).
         mode: ``"localise"`` (default with a map; the stream never extends the map) or
             ``"slam"`` (default without one; every frame is learned and matched against
             earlier ones except the ``r_recent`` newest: loop closure within one drive).
@@ -251,8 +253,9 @@ class Localizer:
 
     def __init__(
         self,
-        params: Params | None = None,
         map: Map | None = None,
+        *,
+        params: Params | None = None,
         mode: str | None = None,
         r_recent: int | None = None,
         hint_tolerance: float = 0.1,
@@ -260,11 +263,14 @@ class Localizer:
         track_margin: int = TRACK_MARGIN,
         full_every: int = FULL_EVERY,
     ) -> None:
-        if params is not None and not isinstance(params, Params):
-            raise TypeError(f"params: expected a Params, got {type(params).__name__}")
+        if isinstance(map, Params):
+            raise TypeError("map: expected a Map, got Params (the first argument is the map; "
+                            "pass parameters as params=...)")
         if map is not None and not isinstance(map, Map):
             raise TypeError(f"map: expected a Map (Map.load(path) reads a file), got "
                             f"{type(map).__name__}")
+        if params is not None and not isinstance(params, Params):
+            raise TypeError(f"params: expected a Params, got {type(params).__name__}")
         mode = mode or ("localise" if map is not None else "slam")
         if mode not in ("localise", "slam"):
             raise ValueError(f"mode: expected 'localise' or 'slam', got {mode!r}")
