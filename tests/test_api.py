@@ -147,8 +147,15 @@ def test_match_matrix_and_descriptors_find_a_shifted_route():
     want = np.linalg.norm(ref[:, None] - qry[None], axis=2)
     np.testing.assert_allclose(dist, want, rtol=1e-4, atol=1e-4)
     r2 = match_matrix(dist.astype(np.float64))
-    direct = match_descriptors(ref, qry, "euclidean")
+    direct = match_descriptors(ref, qry, metric="euclidean")
     np.testing.assert_array_equal(r2.reference_index, direct.reference_index)
+    # The preset is the third positional argument, as in match.
+    robust = match_descriptors(ref, qry, "robust", metric="euclidean")
+    want = match_matrix(dist.astype(np.float64), "robust")
+    np.testing.assert_array_equal(robust.reference_index, want.reference_index)
+    assert robust.params == want.params != direct.params
+    with pytest.raises(ValueError, match=r"preset: 'euclidean' is a metric.*metric='euclidean'"):
+        match_descriptors(ref, qry, "euclidean")
     with pytest.raises(ValueError, match="metric"):
         match_descriptors(ref, qry, metric="manhattan")
     with pytest.raises(ValueError, match="query: expected descriptors of dimension 32"):

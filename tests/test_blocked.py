@@ -117,7 +117,7 @@ def test_descriptor_blocks_equal_the_whole_matrix(metric):
     p = s.Params(ds=6)
     want = s.match_matrix(s.distance_matrix(R, Q, metric), params=p)
     for rows in (1, 7, 64, 97):
-        got = s.match_descriptors(R, Q, metric, params=p, max_memory=budget_for(p, 150, 97, rows, 2))
+        got = s.match_descriptors(R, Q, metric=metric, params=p, max_memory=budget_for(p, 150, 97, rows, 2))
         assert_same_bits(got, want)
 
 
@@ -180,7 +180,7 @@ def test_bad_sizes_are_named(bad):
 def test_kept_matrices_that_cannot_fit_say_how_much():
     R = np.ones((10**6, 1), np.float32)
     with pytest.raises(MemoryError, match=r"keep_matrices: .*\[1000000, 1000000\] .* need 7450.58 GiB"):
-        s.match_descriptors(R, R, "sad", keep_matrices=True)
+        s.match_descriptors(R, R, metric="sad", keep_matrices=True)
 
 
 def _recorder(out: list):
@@ -240,7 +240,7 @@ def test_descriptor_blocks_stay_within_the_budget_and_name_zero_descriptors():
     Q = rng.standard_normal((200, 64)).astype(np.float32)
     Q[150] = 0
     with pytest.raises(ValueError, match="query: expected non-zero descriptors .* descriptor 150"):
-        s.match_descriptors(R, Q, "cosine", ds=5, max_memory="64kB")
+        s.match_descriptors(R, Q, metric="cosine", ds=5, max_memory="64kB")
 
 
 @pytest.mark.parametrize("bad", [2**64, "99999999TiB", "1" * 400, np.int64(-3)])

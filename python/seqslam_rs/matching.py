@@ -232,12 +232,16 @@ def match_matrix(
     return MatchResult.from_core(d, p, n)
 
 
+# The distances match_descriptors computes.
+_METRICS = ("cosine", "euclidean", "sad")
+
+
 def match_descriptors(
     reference: np.ndarray,
     query: np.ndarray,
-    metric: str = "cosine",
     preset: str = "paper",
     *,
+    metric: str = "cosine",
     params: Params | None = None,
     keep_matrices: bool = False,
     max_memory: int | str | None = None,
@@ -246,10 +250,21 @@ def match_descriptors(
 ) -> MatchResult:
     """SeqSLAM on float descriptors ``reference [N, K]`` and ``query [M, K]``.
 
-    The distances are computed in Rust block by block (``metric`` = ``"cosine"``: 1 - cos,
-    ``"euclidean"``: L2, ``"sad"``: mean absolute difference), then matched as in
-    :func:`match_matrix`; ``max_memory`` and ``progress`` as in :func:`match`.
+    The distances are computed in Rust block by block (``metric``, keyword-only:
+    ``"cosine"``: 1 - cos, ``"euclidean"``: L2, ``"sad"``: mean absolute difference), then
+    matched as in :func:`match_matrix`. ``preset`` (positional third, as in :func:`match`),
+    ``params``, ``keep_matrices``, ``max_memory``, ``progress`` and ``overrides`` as in
+    :func:`match`.
+
+    Raises:
+        ValueError: ``preset`` is a metric name (``metric`` is keyword-only), an unknown
+            ``metric``, or as in :func:`match`.
     """
+    if preset in _METRICS:
+        # The metric used to be the third positional argument: say so rather than
+        # "unknown preset".
+        raise ValueError(f"preset: {preset!r} is a metric, not a preset; pass "
+                         f"metric={preset!r} (metric is keyword-only)")
     p = _params(params, preset, overrides)
     simd, n_threads = _exec(p)
     budget = resolve_budget(max_memory)
