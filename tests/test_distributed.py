@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
+import textwrap
 import threading
 import time
 from pathlib import Path
@@ -183,6 +186,38 @@ def test_bad_arguments_are_named(client):
         sd.match(ref, qry, client=42, progress=False)
     with pytest.raises(ValueError, match="workers"):
         sd.match(ref, qry, workers=0, progress=False)
+
+
+SCRIPT = """
+import numpy as np
+from seqslam_rs import distributed
+
+def run():
+    ref = np.random.default_rng(0).integers(0, 256, (60, 16, 32), dtype=np.uint8)
+    print("matched", len(distributed.match(ref, ref, ds=5, workers=1, progress=False)))
+"""
+
+
+@pytest.mark.parametrize("guarded", [False, True])
+def test_a_script_without_the_main_guard_is_told_to_add_it(tmp_path, guarded):
+    # Issue 24, section 6: each spawned worker of the local cluster re-imports the script.
+    script = tmp_path / "script.py"
+    call = 'if __name__ == "__main__":\n    run()\n' if guarded else "run()\n"
+    script.write_text(textwrap.dedent(SCRIPT) + call)
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)
+    if guarded:
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.split() == ["matched", "60"]
+        return
+    assert done.returncode != 0 and "matched" not in done.stdout
+    advice = 'put the call under `if __name__ == "__main__":`'
+    # The parent's error, and the worker's own, which names the script it was re-importing.
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith("RuntimeError: workers: the local cluster's worker processes failed "
+                           "to start") and advice in last
+    assert (f"RuntimeError: distributed.match: called while a spawned worker re-imports the "
+            f"script {script}; {advice}") in done.stderr
 
 
 def test_an_unreachable_scheduler_is_a_clear_error_within_the_timeout():

@@ -13,7 +13,9 @@ Partial results merge exactly (``docs/algorithm.md``, section 6). Needs the extr
 from __future__ import annotations
 
 import contextlib
+import inspect
 import math
+import multiprocessing
 import os
 import sys
 from collections.abc import Iterator
@@ -47,6 +49,25 @@ def _import_distributed() -> Any:
     return distributed
 
 
+#: What to do about a script that starts a local cluster outside a ``__main__`` guard.
+GUARD_ADVICE = ('put the call under `if __name__ == "__main__":` (a local cluster\'s '
+                "workers are spawned processes, and each re-imports the script that started it)")
+
+
+def _check_not_rerun_by_a_worker() -> None:
+    """RuntimeError when called from the top level of a script that a spawned child process
+    is re-importing: multiprocessing names the re-imported script ``__mp_main__``, so such
+    a call would start a cluster inside every worker of the one being started."""
+    if multiprocessing.current_process().name == "MainProcess":
+        return
+    frame = inspect.currentframe()
+    while frame is not None:
+        if frame.f_code.co_name == "<module>" and frame.f_globals.get("__name__") == "__mp_main__":
+            raise RuntimeError(f"distributed.match: called while a spawned worker re-imports the "
+                               f"script {frame.f_code.co_filename}; {GUARD_ADVICE}")
+        frame = frame.f_back
+
+
 @contextlib.contextmanager
 def _client(client: Any, workers: int | None, timeout: float) -> Iterator[Any]:
     """The client to use: the one given, one connected to an address, or a local cluster
@@ -59,9 +80,16 @@ def _client(client: Any, workers: int | None, timeout: float) -> Iterator[Any]:
         n = workers if workers is not None else (os.cpu_count() or 1)
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ValueError(f"workers: expected an integer >= 1, got {workers!r}")
-        with distributed.LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
-        ) as cluster, distributed.Client(cluster) as c:
+        try:
+            cluster = distributed.LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
+            )
+        except RuntimeError as e:
+            # The workers' own errors stay in their stderr; the usual cause of a start that
+            # fails is a script without the guard (each worker then fails the check above).
+            raise RuntimeError(f"workers: the local cluster's worker processes failed to start "
+                               f"({e}); in a script, {GUARD_ADVICE}") from e
+        with cluster, distributed.Client(cluster) as c:
             yield c
         return
     if not isinstance(client, str):
@@ -318,6 +346,11 @@ def match(
 ) -> MatchResult:
     """:func:`seqslam_rs.match` on a Dask cluster, with the same result bit for bit.
 
+    With a local cluster (``client=None``), a script must make the call under
+    ``if __name__ == "__main__":``: the workers are spawned processes that re-import the
+    script, and without the guard each would run it again (the workers then fail to start,
+    and a RuntimeError says to add the guard).
+
     Args:
         reference: uint8 frames ``[N, H, W]`` (numpy or dask), a ``Traverse``, or a folder /
             video path (loaded on the client: the map is made once).
@@ -342,10 +375,13 @@ def match(
     Raises:
         ConnectionError: the scheduler cannot be reached, or the connection is lost mid-run
             (nothing partial is returned).
-        RuntimeError: tasks kept failing because their workers died.
+        RuntimeError: tasks kept failing because their workers died; the local cluster's
+            workers failed to start (the message names the missing ``__main__`` guard), or
+            the call comes from a spawned worker re-importing a script without the guard.
         ValueError / TypeError: as :func:`seqslam_rs.match`; a file a worker reads that gives
             frames of another size is named.
     """
+    _check_not_rerun_by_a_worker()
     distributed = _import_distributed()
     p = _params(params, preset, overrides)
     ref_frames = _reference_frames(reference, p)
