@@ -122,7 +122,8 @@ def test_blur_end_to_end(video, tmp_path):
     assert res["metres_per_frame"] == pytest.approx(20 / 25)
     proto = res["protocol"]
     assert proto["name"] == "custom"
-    assert proto["differences"] == ["reference frames", "exposures", "sequence length ds"]
+    assert proto["differences"] == ["reference frames", "exposures", "sequence length ds",
+                                    "localisation error measured at"]
     assert "**Custom protocol**" in (out / "report.md").read_text()
     runs = res["runs"]
     assert [r["k"] for r in runs] == [1, 5, 10]
@@ -171,7 +172,10 @@ def test_blur_defaults_follow_the_paper_protocol(long_video, video, tmp_path, ca
     out = tmp_path / "blur"
     assert cli_main(["study", "blur", str(long_video), "--out", str(out), "--quiet", "--ks"]) == 0
     res = json.loads((out / "results.json").read_text())
-    assert res["protocol"]["name"] == "paper" and res["protocol"]["differences"] == []
+    # the paper's protocol but for where the error is measured: the reported pair, the one
+    # default of every evaluation (ev.DEFAULT_POSITION), stated as the only difference
+    assert res["settings"]["position"] == ev.DEFAULT_POSITION == "reported"
+    assert res["protocol"]["differences"] == ["localisation error measured at"]
     # the reference at 1 frame/s, ds = 50, v_av = 1 from the two frame rates (both 1/s)
     assert res["settings"]["every"] == 10 and res["params"]["ds"] == 50
     assert res["params"]["v_av"] == pytest.approx(1.0)
@@ -181,7 +185,9 @@ def test_blur_defaults_follow_the_paper_protocol(long_video, video, tmp_path, ca
     assert res["settings"]["tolerance"] is None
     assert runs[0]["truth_centre"]["tolerance"] == ev.DEFAULT_TOLERANCE
     report = (out / "report.md").read_text()
-    assert "**The paper's protocol** (Section IV)." in report
+    assert "differs from the paper's (Section IV) in localisation error measured at" in report
+    row = "| localisation error measured at | reported pair | centre of the matched sequence | **no** |"
+    assert row in report
     # 132 ms: every query with a full sequence is localised at 100% precision
     c0 = runs[0]["truth_centre"]
     assert c0["recall_at_100p"]["recall"] == pytest.approx(c0["max_achievable_recall"])
@@ -240,10 +246,13 @@ def test_daynight_calibrates_v_av_from_the_frame_rates(tmp_path):
              "qry": _write_video(tmp_path / "qry.avi", frames[::2], 10.0)}
     gt = tmp_path / "gt.csv"  # query q is reference 2q
     gt.write_text("query,reference\n" + "".join(f"{q},{2 * q}\n" for q in range(120)))
-    kw = dict(size=(32, 16), overrides={"ds": 8}, gt=str(gt), progress=False, ks=(), pairs=0)
+    # the paper's protocol, with its error at the sequence centre when asked for
+    kw = dict(size=(32, 16), overrides={"ds": 8}, gt=str(gt), progress=False, ks=(), pairs=0,
+              position="centre")
     res = studies.daynight(paths["ref"], paths["qry"], tmp_path / "cal", **kw)
     assert res["runs"][0]["v_av"] == pytest.approx(2.0)
     assert res["protocol"]["name"] == "paper"
+    assert res["runs"][0]["evaluation"]["position"] == "centre"
     e = res["runs"][0]["evaluation"]
     assert e["recall_at_100p"]["recall"] == pytest.approx(e["max_achievable_recall"])
     # v_av set by hand is a deviation from the protocol, and recorded as one
@@ -392,6 +401,32 @@ def test_compare_end_to_end(folders, tmp_path):
     report = (out / "report.md").read_text()
     for page in res["files"]["pages"]:
         assert (out / page).is_file() and f"]({page})" in report
+
+
+def test_compare_and_evaluate_give_the_same_numbers_by_default(folders, tmp_path):
+    """One default position everywhere: a study, evaluate() and match --gt score the same
+    run identically (they once measured the error at different pairs)."""
+    ref, qry, gt_csv = folders
+    res = studies.run_compare(ref, qry, variants=["paper", "robust"], gt=str(gt_csv),
+                              size=(32, 16), progress=False, ks=())
+    for lab, r in res.results.items():
+        e = ev.evaluate(r, res.gt)
+        assert res.evals[lab].position == e.position == ev.DEFAULT_POSITION
+        assert res.evals[lab].auc == e.auc
+        assert res.evals[lab].recall_at_100p.recall == e.recall_at_100p.recall
+        assert res.runs[[x["label"] for x in res.runs].index(lab)]["evaluation"]["auc"] == e.auc
+    # the centre of the sequence only when asked for, and it scores other pairs
+    paper = res.results["paper"]
+    centre = studies.run_compare(ref, qry, variants=["paper"], gt=str(gt_csv), size=(32, 16),
+                                 progress=False, ks=(), position="centre")
+    assert centre.evals["paper"].auc == ev.evaluate(paper, res.gt, position="centre").auc
+    # match --gt on the same frames: the same AUC and recall at 100% precision
+    out = tmp_path / "m"
+    assert cli_main(["match", str(ref), str(qry), "--gt", str(gt_csv), "--size", "32x16",
+                     "--out", str(out), "-q"]) == 0
+    m = json.loads((out / "summary.json").read_text())["metrics"]
+    assert m["position"] == "reported" and m["auc"] == res.evals["paper"].auc
+    assert m["recall_at_100p"] == res.evals["paper"].recall_at_100p.recall
 
 
 def test_exit_codes(folders, tmp_path, capsys):

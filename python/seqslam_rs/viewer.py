@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from . import _core
-from .evaluate import correct_matches, precision_recall
+from .evaluate import DEFAULT_POSITION, correct_matches, precision_recall
 from .files import atomic_write
 from .groundtruth import GroundTruth
 from .plots import colour_limits, pool_blocks
@@ -180,7 +180,7 @@ def write_html(
     reference_names: list[Any] | None = None,
     query_names: list[Any] | None = None,
     max_side: int = 600,
-    position: str = "reported",
+    position: str = DEFAULT_POSITION,
     reference_templates: np.ndarray | None = None,
 ) -> Path:
     """Writes the page ``path`` (and its folder ``<stem>_files/``) for ``result``.
@@ -197,8 +197,8 @@ def write_html(
             indices (default: the Traverses' names, if any).
         max_side: matrices with a side above this many cells are shown as block means.
         position: where a match's error is measured for correct / wrong: ``"reported"``
-            (the reported pair) or ``"centre"`` (the sequence's centre, as the studies do);
-            see :func:`seqslam_rs.evaluate.localisation_error`.
+            (the reported pair, the default of every evaluation) or ``"centre"`` (the
+            sequence's centre); see :func:`seqslam_rs.evaluate.localisation_error`.
         reference_templates: uint8 ``[N, H, W]`` template images to show when the reference
             frames are not available (e.g. a map's templates), or None.
 

@@ -71,8 +71,10 @@ def _add_common(p: argparse.ArgumentParser, sources: bool = True) -> None:
                    help="recall denominator (default with_truth)")
     e.add_argument("--statistic", default=None, choices=ev.STATISTICS,
                    help="statistic swept for precision-recall (default: the criterion's)")
-    e.add_argument("--position", default="centre", choices=ev.POSITIONS,
-                   help="where the error is measured (default: the centre of the sequence)")
+    e.add_argument("--position", default=ev.DEFAULT_POSITION, choices=ev.POSITIONS,
+                   help="where the error is measured: the reported pair (default, as match "
+                   "and seqslam_rs.evaluate) or the centre of the matched sequence (the ICRA "
+                   "2013 protocol)")
     e.add_argument("--metres-per-frame", type=float, default=None, metavar="M",
                    help="mean reference frame spacing, for errors in metres")
     e.add_argument("--ks", type=int, nargs="*", default=[1, 5, 10], metavar="K",

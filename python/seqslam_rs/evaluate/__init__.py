@@ -20,8 +20,10 @@ Per query ``j`` with a match (``reference_index[j] >= 0``):
   spacing, from the ground truth or given explicitly), an approximation that is wrong
   wherever the spacing is uneven. ``inf`` when the query has no truth, NaN when it has no
   match.
-  The functions here default to ``position="reported"`` (they also take plain index
-  arrays); the studies (:mod:`seqslam_rs.studies`) default to ``"centre"``.
+  Every function here, every command, every study and the match browser default to
+  ``position="reported"`` (:data:`DEFAULT_POSITION`, which says why): the error of the
+  reported pair, query ``j`` and ``reference_index[j]``; ``"centre"`` only when asked for.
+  Every summary and report records the position it used.
 * **correct**: error ``<= tolerance`` frames (or ``<= tolerance_m`` metres). Every function
   here, every command and every study defaults to :data:`DEFAULT_TOLERANCE` (2 frames), or
   0 for ground truth from positions (:func:`resolve_tolerance`).
@@ -53,6 +55,7 @@ difference, under four conditions (see :data:`RANK_CONDITIONS`).
 from __future__ import annotations
 
 from .common import (
+    DEFAULT_POSITION,
     DEFAULT_TOLERANCE,
     DENOMINATORS,
     POSITIONS,
@@ -91,6 +94,7 @@ from .ranking import (
 from .summary import Evaluation, evaluate
 
 __all__ = [
+    "DEFAULT_POSITION",
     "DEFAULT_TOLERANCE",
     "DENOMINATORS",
     "STATISTICS",

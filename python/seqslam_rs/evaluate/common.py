@@ -33,6 +33,19 @@ STATISTICS: tuple[str, ...] = ("score", "ratio", "z")
 POSITIONS: tuple[str, ...] = ("reported", "centre")
 
 
+#: Where every function, command, study and page of seqslam_rs measures the localisation
+#: error unless asked otherwise (``position=`` / ``--position``): at the **reported** pair,
+#: query ``j`` and ``reference_index[j]``. That pair is the match the matcher outputs (the
+#: ``reference`` column of ``matches.csv``, the :class:`~seqslam_rs.online.Localizer`'s
+#: answer) and, in the paper's ``trailing`` search, the reference of the current query
+#: frame: the place the robot is told it is at, so the evaluation scores what is used and
+#: anyone can recompute it from ``matches.csv`` and the ground truth. ``"centre"`` (the
+#: middle of the matched sequence, the protocol of Milford, Turner and Corke, ICRA 2013)
+#: scores a pair that is never reported (``ds / 2`` frames back in ``trailing`` mode); it
+#: stays available for reproducing that protocol.
+DEFAULT_POSITION: str = "reported"
+
+
 #: The four conditions of the frame-matching analysis (paper Section V.E), key -> label.
 RANK_CONDITIONS: dict[str, str] = {
     "raw": "raw grey SAD",

@@ -12,7 +12,16 @@ import numpy as np
 
 from ..groundtruth import GroundTruth
 from ..result import MatchResult
-from .common import STATISTICS, _check_gt, _choice, _f, _nonneg, _reference_index, recall_denominator
+from .common import (
+    DEFAULT_POSITION,
+    STATISTICS,
+    _check_gt,
+    _choice,
+    _f,
+    _nonneg,
+    _reference_index,
+    recall_denominator,
+)
 from .localisation import correct_matches
 
 
@@ -184,7 +193,7 @@ def precision_recall(
     tolerance: float | None = None,
     statistic: str | None = None,
     denominator: str = "with_truth",
-    position: str = "reported",
+    position: str = DEFAULT_POSITION,
     tolerance_m: float | None = None,
     metres_per_frame: float | None = None,
 ) -> PRCurve:
@@ -225,7 +234,7 @@ def calibrate_threshold(
     *,
     statistic: str | None = None,
     tolerance: float | None = None,
-    position: str = "reported",
+    position: str = DEFAULT_POSITION,
 ) -> OperatingPoint:
     """The acceptance threshold for a target ``precision`` on your own ground truth.
 

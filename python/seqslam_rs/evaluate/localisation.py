@@ -11,7 +11,16 @@ import numpy as np
 from ..groundtruth import GroundTruth
 from ..matching import trajectories
 from ..result import MatchResult
-from .common import POSITIONS, _check_gt, _choice, _mpf, _nonneg, _reference_index, resolve_tolerance
+from .common import (
+    DEFAULT_POSITION,
+    POSITIONS,
+    _check_gt,
+    _choice,
+    _mpf,
+    _nonneg,
+    _reference_index,
+    resolve_tolerance,
+)
 
 
 def signed_offsets(gt: GroundTruth, queries: Any, references: Any) -> np.ndarray:
@@ -87,7 +96,7 @@ def _centre_pairs(result: MatchResult) -> list[tuple[np.ndarray, np.ndarray]]:
 def match_offsets(
     result: MatchResult | np.ndarray | Sequence[int],
     gt: GroundTruth,
-    position: str = "reported",
+    position: str = DEFAULT_POSITION,
 ) -> np.ndarray:
     """Signed localisation offset of every query's match, reference frames (float64
     ``[M]``): matched reference minus the closest correct one (see :func:`signed_offsets`).
@@ -112,7 +121,7 @@ def match_offsets(
 def localisation_error(
     result: MatchResult | np.ndarray | Sequence[int],
     gt: GroundTruth,
-    position: str = "reported",
+    position: str = DEFAULT_POSITION,
     *,
     metres: bool = False,
     metres_per_frame: float | None = None,
@@ -160,7 +169,7 @@ def correct_matches(
     *,
     tolerance_m: float | None = None,
     metres_per_frame: float | None = None,
-    position: str = "reported",
+    position: str = DEFAULT_POSITION,
 ) -> np.ndarray:
     """bool ``[M]``: the query has a match whose localisation error is ``<= tolerance``
     frames, or ``<= tolerance_m`` metres when that is given (then ``tolerance`` is ignored;

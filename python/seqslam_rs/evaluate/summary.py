@@ -11,7 +11,17 @@ import numpy as np
 
 from ..groundtruth import GroundTruth
 from ..result import MatchResult
-from .common import DENOMINATORS, _check_gt, _choice, _f, _mpf, _nonneg, recall_denominator, resolve_tolerance
+from .common import (
+    DEFAULT_POSITION,
+    DENOMINATORS,
+    _check_gt,
+    _choice,
+    _f,
+    _mpf,
+    _nonneg,
+    recall_denominator,
+    resolve_tolerance,
+)
 from .curves import (
     OperatingPoint,
     PRCurve,
@@ -114,7 +124,7 @@ def evaluate(
     large_error_m: float | None = None,
     statistic: str | None = None,
     denominator: str = "with_truth",
-    position: str = "reported",
+    position: str = DEFAULT_POSITION,
     metres_per_frame: float | None = None,
     ks: Sequence[int] | None = None,
 ) -> Evaluation:
@@ -130,7 +140,8 @@ def evaluate(
             metres (needs positions in ``gt`` or ``metres_per_frame``).
         statistic: ``"score"`` or ``"ratio"`` (default ``result.params.criterion``).
         denominator: ``"with_truth"`` or ``"all"`` (see the module docstring).
-        position: ``"reported"`` or ``"centre"`` (where the error is measured).
+        position: ``"reported"`` (default, :data:`DEFAULT_POSITION`) or ``"centre"``
+            (where the error is measured).
         metres_per_frame: overrides ``gt.metres_per_frame`` for the errors in metres; not
             used when the ground truth has positions (errors in metres come from them).
         ks: recall@K for these K: ``recall_at_k`` over the K best distinct sequence

@@ -65,8 +65,11 @@ above ``--large-error`` frames (default the tolerance) or ``--large-error-m`` me
 Protocol: the defaults follow the paper's (Section IV). ``blur`` samples the reference at
 1 frame/s (``--reference-fps``), simulates exposures from 132 ms to 10 s and searches
 sequences of ``ds = 50``; every study takes ``v_av`` from the frame rates of the traverses
-(their timestamps: videos) unless ``--set v_av=`` gives it, and measures the localisation
-error at the centre of the matched sequence. Each report has a Protocol section listing
+(their timestamps: videos) unless ``--set v_av=`` gives it. The localisation error is
+measured at the reported pair, as ``match`` and :func:`seqslam_rs.evaluate.evaluate` measure
+it (:data:`seqslam_rs.evaluate.DEFAULT_POSITION`; the paper's centre of the matched sequence
+with ``--position centre``), so a study and ``match --gt`` give the same numbers on the same
+run. Each report has a Protocol section listing
 every element, what the run used and whether that follows the paper (``results.json``:
 ``protocol``, ``"paper"`` or ``"custom"`` with the differences).
 """

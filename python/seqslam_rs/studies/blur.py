@@ -140,8 +140,8 @@ def run_blur(
     end (expected ``-(k - 1) / 2`` video frames).
 
     The defaults are the paper's protocol (Section IV): the reference at 1 frame/s,
-    exposures from 132 ms to 10 s, ``ds = 50``, ``v_av`` from the frame rates, errors at
-    the centre of the matched sequence, correct within the tolerance
+    exposures from 132 ms to 10 s, ``ds = 50``, ``v_av`` from the frame rates, correct
+    within the tolerance
     (:data:`seqslam_rs.evaluate.DEFAULT_TOLERANCE` frames); the report's Protocol section
     lists each element and whether the run follows it. ``every`` (in ``settings``) instead
     of ``reference_fps`` keeps every ``every``-th video frame; ``overrides`` (``--set``)

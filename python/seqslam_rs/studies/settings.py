@@ -39,8 +39,10 @@ class Settings:
             ``metres_per_frame`` or the blur study's ``speed``).
         denominator: recall denominator, ``"with_truth"`` or ``"all"``.
         statistic: ``"score"`` or ``"ratio"`` swept for PR (default the criterion).
-        position: error measured at the ``"centre"`` of the matched sequence (the paper)
-            or at the ``"reported"`` pair.
+        position: error measured at the ``"reported"`` pair (default, as every command
+            and :func:`seqslam_rs.evaluate.evaluate`: :data:`seqslam_rs.evaluate.DEFAULT_POSITION`
+            says why) or at the ``"centre"`` of the matched sequence (the ICRA 2013
+            protocol).
         metres_per_frame: mean reference frame spacing, for errors in metres.
         gt_positions: ``(reference_file, query_file)``: positions of every source frame of
             the reference and the query source (KITTI poses, GPS or x,y CSV,
@@ -67,7 +69,7 @@ class Settings:
     large_error_m: float | None = None
     denominator: str = "with_truth"
     statistic: str | None = None
-    position: str = "centre"
+    position: str = ev.DEFAULT_POSITION
     metres_per_frame: float | None = None
     gt_positions: tuple[str, str] | None = None
     positions_format: str = "auto"
