@@ -147,6 +147,25 @@ def test_view_errors_and_localise_output(outputs, tmp_path, capsys):
     assert set(d["sheets"]) >= {"query_frames", "query_templates", "reference_templates"}
 
 
+def test_view_of_a_localise_output_uses_its_ground_truth(outputs, tmp_path):
+    t, _ = outputs
+    # queries 40.. are said to be 20 references further on: their matches are wrong
+    gt = tmp_path / "gt.csv"
+    gt.write_text("query,reference\n" + "".join(f"{i},{i if i < 40 else i - 20}\n" for i in range(70)))
+    assert main(["learn", str(t / "ref"), "--out", str(tmp_path / "r.map"), "-q"]) == 0
+    assert main(["localise", "--map", str(tmp_path / "r.map"), str(t / "qry"), "--out",
+                 str(tmp_path / "loc"), "--gt", str(gt), "--tolerance", "1", "-q"]) == 0
+    m = json.loads((tmp_path / "loc" / "summary.json").read_text())["metrics"]
+    assert main(["view", str(tmp_path / "loc"), "-q"]) == 0
+    d = _data((tmp_path / "loc" / "index.html").read_text())
+    assert len(d["correct"]) == 70 and all(c is not None for c in d["correct"])
+    assert d["truth"][45] == 25
+    accepted = [c for c, ok in zip(d["correct"], d["matched"], strict=True) if ok]
+    # the page's correct / wrong counts are the run's
+    assert sum(accepted) == m["correct_matches"]
+    assert accepted.count(False) == m["matched"] - m["correct_matches"] > 0
+
+
 def test_view_finds_relative_sources_from_elsewhere(outputs, tmp_path, monkeypatch):
     t, _ = outputs
     monkeypatch.chdir(t)

@@ -97,6 +97,10 @@ def _frames(folder: Path, summary: dict, name: str, expected: int, quiet: bool) 
 
 
 def _ground_truth(folder: Path, summary: dict, ref: Any, qry: Any) -> tuple[Any, float]:
+    """The ground truth and tolerance the run recorded in its summary (``ground_truth``),
+    mapped onto the frames ``ref`` / ``qry`` as the run mapped it; ``(None, 0)`` when it
+    has none or it cannot be rebuilt (with a warning). A localise run has no reference
+    traverse: its references are the map's templates."""
     from .inputs import _load_ground_truth
 
     info = summary.get("ground_truth")
@@ -115,7 +119,7 @@ def _ground_truth(folder: Path, summary: dict, ref: Any, qry: Any) -> tuple[Any,
                            positions_format=info.get("positions_format", "auto"),
                            radius=info.get("radius_m"),
                            tolerance=info.get("tolerance"), gt_one_based=info.get("one_based", False),
-                           reference=summary["inputs"]["reference"].get("source"),
+                           reference=summary["inputs"].get("reference", {}).get("source"),
                            query=summary["inputs"]["query"].get("source"),
                            every=int((summary.get("preprocess") or {}).get("every", 1)))
     if summary["command"] == "demo":
@@ -161,7 +165,10 @@ def write_page(folder: Path, out: Path, quiet: bool = True) -> Path:
                     templates = np.clip(np.round(128 + 16 * templates), 0, 255)
         except (OSError, ValueError) as e:
             _warn(f"the map's templates are not shown: {e}")
-        return write_html(out, result, None, qry, title=_title(summary, folder),
+        from .online import _Stream
+
+        gt, tol = _ground_truth(folder, summary, _Stream(list(range(result.n_reference))), qry)
+        return write_html(out, result, None, qry, gt, tol, title=_title(summary, folder),
                           query_names=names, reference_templates=templates)
     try:
         result = MatchResult.load(folder / "result.npz")
