@@ -188,6 +188,16 @@ def test_bad_arguments_are_named(client):
         sd.match(ref, qry, workers=0, progress=False)
 
 
+def test_progress_is_off_by_default_as_in_match(client, capsys):
+    ref, qry = _route(80, 60, seed=15)
+    want = s.match(ref, qry)
+    assert_same_bits(sd.match(ref, qry, client=client), want)
+    assert capsys.readouterr().err == ""
+    assert_same_bits(sd.match(ref, qry, client=client, progress=True), want)
+    err = capsys.readouterr().err
+    assert "matching on Dask" in err and "Dask dashboard: " in err
+
+
 SCRIPT = """
 import numpy as np
 from seqslam_rs import distributed

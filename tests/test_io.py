@@ -115,8 +115,28 @@ def test_load_folder_every(tmp_path):
 
 def test_load_folder_default_preprocess_and_progress(tmp_path, capsys):
     grey_frames(tmp_path, 3, size=(128, 64))
-    tr = load_folder(tmp_path, progress=True)
+    tr = load_folder(tmp_path)
     assert tr.frames.shape == (3, 32, 64)
+    assert capsys.readouterr().err == ""  # no bar unless asked, as everywhere in the API
+    load_folder(tmp_path, progress=True)
+    assert "loading" in capsys.readouterr().err
+
+
+def test_loading_is_silent_by_default_for_every_source(tmp_path, capsys):
+    import seqslam_rs
+
+    grey_frames(tmp_path / "f", 12, size=(64, 32))
+    write_video(tmp_path / "v.avi", 12, 10.0, "MJPG")
+    for src, bar in ((tmp_path / "f", "loading"), (tmp_path / "v.avi", "decoding v.avi")):
+        assert len(load_traverse(src)) == 12
+        assert capsys.readouterr().err == "", src
+        load_traverse(src, progress=True)
+        assert bar in capsys.readouterr().err
+    # match loads paths quietly too, and with progress=True draws the loading bar.
+    seqslam_rs.match(tmp_path / "f", tmp_path / "f", ds=3)
+    assert capsys.readouterr().err == ""
+    seqslam_rs.match(tmp_path / "f", tmp_path / "f", ds=3, progress=True)
+    assert "loading" in capsys.readouterr().err
 
 
 def test_load_folder_workers_give_same_result(tmp_path):

@@ -216,12 +216,12 @@ def _query_source(query: Any, preprocess: Preprocess) -> _Frames | _DaskFrames |
     return _Frames(a)
 
 
-def _reference_frames(reference: Any, p: Params) -> np.ndarray:
+def _reference_frames(reference: Any, p: Params, progress: bool) -> np.ndarray:
     from .matching import _frames
 
     if type(reference).__module__.startswith("dask"):
         reference = reference.compute()
-    r = np.asarray(_frames(reference, "reference", p))
+    r = np.asarray(_frames(reference, "reference", p, progress))
     if r.ndim != 3 or r.dtype != np.uint8:
         raise TypeError(
             f"reference: expected a 3-D uint8 array [N, H, W] of grey frames, got {r.ndim}-D {r.dtype}"
@@ -340,7 +340,7 @@ def match(
     block: int | None = None,
     shards: int | None = None,
     preprocess: Preprocess | None = None,
-    progress: bool = True,
+    progress: bool = False,
     timeout: float = 30.0,
     **overrides: Any,
 ) -> MatchResult:
@@ -369,7 +369,9 @@ def match(
             ``params.candidates`` (the candidate search needs the whole map).
         preprocess: how workers turn image files into frames (default: the front end's
             size, :attr:`Params.load_size`, as :func:`seqslam_rs.match` loads files).
-        progress: a progress bar over the tasks, and the dashboard link when there is one.
+        progress: a progress bar over the tasks (and over the files of a reference path),
+            and the dashboard link when there is one (default False, as in
+            :func:`seqslam_rs.match`).
         timeout: seconds to wait for a scheduler given by address.
 
     Raises:
@@ -384,7 +386,7 @@ def match(
     _check_not_rerun_by_a_worker()
     distributed = _import_distributed()
     p = _params(params, preset, overrides)
-    ref_frames = _reference_frames(reference, p)
+    ref_frames = _reference_frames(reference, p, progress)
     p = p.at_frame_size(int(ref_frames.shape[1]), int(ref_frames.shape[2]))
     if p.features == "patch+hog":
         # Each part runs the whole protocol on one client; per query the lower score wins.

@@ -95,15 +95,15 @@ def _run(core_fn: Callable[..., Any], *args: Any, keep: bool, shape: tuple[int, 
         return core_fn(*args, tick)
 
 
-def _frames(x: Any, name: str, p: Params) -> Any:
+def _frames(x: Any, name: str, p: Params, progress: bool = False) -> Any:
     """Arrays go to the core as they are; paths and lists are loaded as traverses, resized
-    to the front end's :attr:`Params.load_size`."""
+    to the front end's :attr:`Params.load_size` (with a loading bar when ``progress``)."""
     if isinstance(x, (str, os.PathLike, list, tuple)):
         # Here, not at the top: io and camera load OpenCV, which `import seqslam_rs` does not need.
         from .camera import Preprocess
         from .io import load_traverse
 
-        return load_traverse(x, Preprocess(size=p.load_size)).frames
+        return load_traverse(x, Preprocess(size=p.load_size), progress=progress).frames
     if hasattr(x, "frames") and isinstance(x.frames, np.ndarray):
         return x.frames
     return x
@@ -135,7 +135,10 @@ def match(
             preprocessing at the front end's size, :attr:`Params.load_size`: 64x32, or
             ``hog_size`` with ``features="hog"``).
         query: the same for the query traverse, frames of the reference's size.
-        preset: ``"paper"`` or ``"openseqslam"``, used when ``params`` is not given.
+        preset: used when ``params`` is not given: ``"paper"`` (the paper's settings),
+            ``"openseqslam"`` (OpenSeqSLAM's) or ``"robust"`` (patch and HOG templates,
+            ``features="patch+hog"``, normalised across queries, accepted below a z-score
+            threshold fitted out of sample; docs/algorithm.md, section 1c).
         params: a full :class:`Params` (``overrides`` still apply).
         keep_matrices: also return the raw and normalised ``[N, M]`` matrices (8 N M bytes;
             a ``MemoryError`` says so up front when they cannot fit).
@@ -143,7 +146,9 @@ def match(
             blocked pipeline besides the templates; the query block size follows from it.
             Default: a quarter of the available memory, at most 1 GiB. Results do not depend
             on it (docs/algorithm.md, section 6).
-        progress: draw a progress bar over the queries (tqdm).
+        progress: draw tqdm progress bars over the queries, and over the files when a
+            path is loaded (default False, as everywhere in the Python API: ``io.load_*``,
+            ``distributed.match``; the CLI draws them unless ``--quiet``).
         **overrides: any :class:`Params` field, e.g. ``ds=20``.
 
     Returns:
@@ -159,7 +164,7 @@ def match(
     p = _params(params, preset, overrides)
     simd, n_threads = _exec(p)
     budget = resolve_budget(max_memory)
-    ref, qry = _frames(reference, "reference", p), _frames(query, "query", p)
+    ref, qry = (_frames(x, name, p, progress) for x, name in ((reference, "reference"), (query, "query")))
     n, m = _rows(ref, "reference"), _rows(qry, "query")
     p = _at_frames(p, ref)
     args = (ref, qry, p.compiled, bool(keep_matrices), budget, simd, n_threads)

@@ -312,7 +312,7 @@ def load_folder(
     preprocess: Preprocess | None = None,
     every: int = 1,
     skip_bad: bool = False,
-    progress: bool = True,
+    progress: bool = False,
     n_workers: int | None = None,
     max_pixels: int | None = MAX_IMAGE_PIXELS,
 ) -> Traverse:
@@ -334,7 +334,8 @@ def load_folder(
             :attr:`Traverse.skipped`; the following frames move up (the frame index is then
             not the file position: use :attr:`Traverse.names`).
         progress (bool):
-            Show a tqdm progress bar (default True).
+            Show a tqdm progress bar over the files (default False, as everywhere
+            in the Python API; the CLI draws bars unless ``--quiet``).
         n_workers (int, optional):
             Decoding threads (default ``os.cpu_count()``). OpenCV releases the GIL while
             decoding and resizing, so threads use all cores.

@@ -104,7 +104,7 @@ def load_traverse(source, preprocess: Preprocess | None = None, **kw) -> Travers
     * a numpy array ``[N, H, W]`` (grey) or ``[N, H, W, 3|4]`` (RGB/RGBA order), or a
       list of such frames: every frame goes through ``preprocess``. Keywords: ``every``,
       ``timestamps`` (float seconds ``[N]``), ``effects``, ``effects_size`` (as in
-      :func:`load_video`), ``progress`` (default False). ``names`` are the 0-based
+      :func:`load_video`), ``progress`` (default False, as for every source). ``names`` are the 0-based
       input indices. A 3-D array is always N grey frames, never one colour image.
     * a folder, glob pattern, list/tuple of paths, or one image file ->
       :func:`load_folder` (keywords ``every``, ``skip_bad``, ``progress``,

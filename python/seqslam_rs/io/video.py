@@ -222,7 +222,7 @@ def load_video(
     preprocess: Preprocess | None = None,
     every: int = 1,
     fps: float | None = None,
-    progress: bool = True,
+    progress: bool = False,
     effects: Sequence[Any] | None = None,
     effects_size: tuple[int, int] | None = None,
 ) -> Traverse:
@@ -244,7 +244,8 @@ def load_video(
             once). Must not exceed the native frame rate. Cannot be combined with
             ``every != 1``.
         progress (bool):
-            Show a tqdm progress bar (default True).
+            Show a tqdm progress bar over the frames (default False, as everywhere
+            in the Python API; the CLI draws bars unless ``--quiet``).
         effects (sequence, optional):
             Simulated camera effects applied in order to EVERY decoded frame (before the
             ``every``/``fps`` selection, because a long exposure integrates consecutive
