@@ -280,6 +280,20 @@ def test_gt_prints_and_records_the_threshold_free_figures(tmp_path, folders, rou
     assert "error at the reported frame" in stdout
 
 
+def test_gt_aligned_warns_when_the_lengths_differ(tmp_path, route, capsys):
+    ref = _write_folder(tmp_path / "ref", route.reference)
+    short = _write_folder(tmp_path / "short", route.query[:30])
+    rc, _, err = _run(["match", ref, short, "--gt", "aligned", "--out", tmp_path / "a"], capsys)
+    assert rc == 0
+    assert ("warning: --gt aligned: aligned ground truth pairs query i with reference i, but "
+            "the reference has 40 frames and the query 30 (25% apart): references 30..39 are "
+            "never correct") in err
+    # a frame short of the reference is within the slack: no warning
+    near = _write_folder(tmp_path / "near", route.query[:39])
+    rc, _, err = _run(["match", ref, near, "--gt", "aligned", "--out", tmp_path / "b"], capsys)
+    assert rc == 0 and "warning" not in err
+
+
 def test_gt_with_every_maps_source_indices(tmp_path, folders):
     ref, qry = folders
     gt = tmp_path / "aligned.csv"

@@ -102,6 +102,20 @@ def test_aligned():
         aligned(5, 5, velocity=0)
 
 
+def test_aligned_lengths_that_differ_are_warned_about():
+    import warnings
+
+    with pytest.warns(UserWarning, match=r"200 frames and the query 1001 \(80% apart\): "
+                      r"queries 200\.\.1000 have no truth"):
+        G.warn_aligned_lengths(200, 1001)
+    with pytest.warns(UserWarning, match=r"references 90\.\.99 are never correct"):
+        G.warn_aligned_lengths(100, 90)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        G.warn_aligned_lengths(100, 95)  # 5%: a few frames lost at an end
+        G.warn_aligned_lengths(100, 100)
+
+
 # ---------------------------------------------------------------------------------------
 # from_correspondences
 # ---------------------------------------------------------------------------------------

@@ -429,6 +429,18 @@ def test_compare_and_evaluate_give_the_same_numbers_by_default(folders, tmp_path
     assert m["recall_at_100p"] == res.evals["paper"].recall_at_100p.recall
 
 
+def test_a_study_warns_when_aligned_truth_pairs_traverses_of_other_lengths(folders, tmp_path):
+    import shutil
+
+    ref, qry, _ = folders
+    short = tmp_path / "short"
+    short.mkdir()
+    for i in range(30):
+        shutil.copy(qry / f"img{i}.png", short)
+    with pytest.warns(UserWarning, match=r"the reference has 40 frames and the query 30"):
+        studies.run_compare(ref, short, variants=["paper"], size=(32, 16), progress=False, ks=())
+
+
 def test_exit_codes(folders, tmp_path, capsys):
     ref, qry, _ = folders
     base = [str(ref), str(qry), "--out", str(tmp_path / "x"), "--quiet"]

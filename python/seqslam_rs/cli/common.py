@@ -17,6 +17,7 @@ from typing import Any
 
 from ..errors import UsageError
 from ..evaluate import DEFAULT_TOLERANCE
+from ..groundtruth.truth import ALIGNED_LENGTH_SLACK
 from ..params import _CHOICES, DEFAULT_CANDIDATES, MAX_INT, PRESETS, parse_frame_size
 from ..positions import FORMATS
 
@@ -109,7 +110,9 @@ def _gt_arguments(p: argparse.ArgumentParser) -> None:
     """The ground-truth options, the same for every command that takes them."""
     gt = p.add_argument_group("ground truth")
     gt.add_argument("--gt", metavar="FILE",
-                    help='ground-truth file, or "aligned" for index-aligned traverses')
+                    help='ground-truth file, or "aligned" for index-aligned traverses (query '
+                    "source frame i is reference source frame i; a warning when the lengths "
+                    f"differ by more than {100 * ALIGNED_LENGTH_SLACK:g}%%)")
     gt.add_argument("--gt-format", choices=GT_FORMATS, default="auto",
                     help="auto (default): aligned for the word aligned, matrix for "
                     ".npy/.npz, else csv")

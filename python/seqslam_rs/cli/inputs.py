@@ -133,6 +133,11 @@ def _load_ground_truth(args: argparse.Namespace, ref: Any, qry: Any) -> tuple[An
     pos_q, n_q = _source_positions(args.query, qry, args.every)
     try:
         if fmt == "aligned":
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                G.warn_aligned_lengths(n_r, n_q)
+            for w in caught:
+                _warn(f"--gt aligned: {w.message}")
             src = G.aligned(n_r, n_q)
         elif fmt == "csv":
             src = G.from_csv(spec, n_r, n_q, one_based=args.gt_one_based)

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..errors import UsageError
 from ..formatting import fraction
+from ..groundtruth.truth import ALIGNED_LENGTH_SLACK
 from ..params import MAX_THREADS, Params
 from ..result import MatchResult
 from .common import (
@@ -59,22 +60,25 @@ parameters: the preset, then --config FILE (flat TOML: Params fields plus an opt
 "preset" key), then every --set key=value in order. --dump-config prints the result as
 TOML and exits; docs/algorithm.md defines every field.
 
-ground truth (--gt): "aligned" (query i is reference i, e.g. Nordland), a CSV of
-query,reference pairs (e.g. VPR-Bench Corridor) or OpenSeqSLAM2 query,reference,tolerance
-rows, sparse correspondences (--gt-format correspondences, interpolated) or a .npy/.npz
-matrix [n_reference, n_query]; or positions (--gt-positions REF_FILE QUERY_FILE: KITTI
-poses, GPS latitude/longitude or x,y metres, one row per source frame), where the correct
-references of a query lie within --radius metres (default 25) and errors are reported in
-metres too. A match is correct when it lies within --tolerance reference frames of a
-correct reference (default 2 frames, 0 with --gt-positions: the radius is the tolerance;
-seqslam_rs.evaluate.DEFAULT_TOLERANCE is the one default). precision = correct matches /
-matches; recall = correct matches / queries with ground truth;
-fraction_correct_with_sequence = correct best matches / queries with a sequence (ds frames,
-or a shortened one of at least ds_min; ignores the threshold). Threshold-free, as
-seqslam_rs.evaluate.evaluate gives them (the error at the reported frame): auc (area under
-the precision-recall curve of the criterion's statistic), recall_at_100p (the largest recall
-at precision 1) and r_at_1 (recall with every match accepted). With --every or --skip-bad,
-the indices of the file refer to the source frames and are mapped onto the loaded ones.
+ground truth (--gt): "aligned" (query source frame i is reference source frame i, e.g.
+Nordland; queries beyond the reference have no truth, and a warning says so when the
+lengths differ by more than {100 * ALIGNED_LENGTH_SLACK:g}%: give such routes' truth as a file
+or positions), a CSV of query,reference pairs (e.g. VPR-Bench Corridor) or
+OpenSeqSLAM2 query,reference,tolerance rows, sparse correspondences (--gt-format
+correspondences, interpolated) or a .npy/.npz matrix [n_reference, n_query]; or positions
+(--gt-positions REF_FILE QUERY_FILE: KITTI poses, GPS latitude/longitude or x,y metres,
+one row per source frame), where the correct references of a query lie within --radius
+metres (default 25) and errors are reported in metres too. A match is correct when it lies
+within --tolerance reference frames of a correct reference (default 2 frames, 0 with
+--gt-positions: the radius is the tolerance; seqslam_rs.evaluate.DEFAULT_TOLERANCE is the
+one default). precision = correct matches / matches; recall = correct matches / queries
+with ground truth; fraction_correct_with_sequence = correct best matches / queries with a
+sequence (ds frames, or a shortened one of at least ds_min; ignores the threshold).
+Threshold-free, as seqslam_rs.evaluate.evaluate gives them (the error at the reported
+frame): auc (area under the precision-recall curve of the criterion's statistic),
+recall_at_100p (the largest recall at precision 1) and r_at_1 (recall with every match
+accepted). With --every or --skip-bad, the indices of the file refer to the source frames
+and are mapped onto the loaded ones.
 
 examples:
   {PROG} match summer/ winter/ --gt aligned --tolerance 2 --out nordland

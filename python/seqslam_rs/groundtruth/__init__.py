@@ -26,7 +26,9 @@ Loaders (all validate indices against the traverse lengths; errors from files na
 file and line):
 
 * :func:`aligned` - index-aligned traverses (query ``i`` ~ reference ``i``, optionally
-  with a constant velocity ratio / offset);
+  with a constant velocity ratio / offset); the commands' and studies' ``--gt aligned``
+  warn (:func:`warn_aligned_lengths`) when the traverses' lengths differ by more than
+  :data:`~seqslam_rs.groundtruth.truth.ALIGNED_LENGTH_SLACK` (5%);
 * :func:`from_correspondences` - sparse hand-picked ``(query, reference)`` pairs,
   linearly interpolated in between (paper section IV.D);
 * :func:`from_csv` - OpenSeqSLAM2 ``query,reference,tolerance`` rows or a list of all
@@ -45,7 +47,7 @@ from __future__ import annotations
 
 from .radius import from_positions
 from .tables import from_correspondences, from_csv
-from .truth import GroundTruth, aligned, from_lists, from_matrix
+from .truth import GroundTruth, aligned, from_lists, from_matrix, warn_aligned_lengths
 
 __all__ = [
     "GroundTruth",
@@ -55,4 +57,5 @@ __all__ = [
     "from_matrix",
     "from_lists",
     "from_positions",
+    "warn_aligned_lengths",
 ]

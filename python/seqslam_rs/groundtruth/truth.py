@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Union
 
@@ -373,6 +374,10 @@ def aligned(
     constant velocity ratio (``velocity`` reference frames per query frame, see
     :func:`seqslam_rs.camera.velocity_ratio`; > 0) starting ``offset`` reference frames
     in. This is OpenSeqSLAM2's "velocity" ground truth, 0-based.
+
+    Traverses of different lengths are accepted as they are (a query beyond the reference
+    has no truth); ``--gt aligned`` of the commands and studies first warns when their
+    lengths differ by more than a few percent (:func:`warn_aligned_lengths`).
     """
     n_reference = _check_count("n_reference", n_reference)
     n_query = _check_count("n_query", n_query)
@@ -389,6 +394,32 @@ def aligned(
         ((q, c, c) for q, c in enumerate(centres)),
         _check_mpf(metres_per_frame),
         f"aligned(velocity={v:g}, offset={off:g})",
+    )
+
+
+#: Fraction by which the lengths of two traverses given index-aligned truth (``--gt
+#: aligned``) may differ before :func:`warn_aligned_lengths` warns: a few frames lost at
+#: either end are usual, a different length means another frame rate or another stretch of
+#: the route, where "query i is reference i" is wrong.
+ALIGNED_LENGTH_SLACK = 0.05
+
+
+def warn_aligned_lengths(n_reference: int, n_query: int) -> None:
+    """Warns (``UserWarning``) when truth that maps query ``i`` onto reference ``i`` is
+    used between traverses whose lengths differ by more than :data:`ALIGNED_LENGTH_SLACK`
+    of the longer: only the first ``min(n_reference, n_query)`` frames of each are paired."""
+    longer, shorter = max(n_reference, n_query), min(n_reference, n_query)
+    if longer - shorter <= ALIGNED_LENGTH_SLACK * longer:
+        return
+    unpaired = (f"queries {shorter}..{n_query - 1} have no truth" if n_query > n_reference
+                else f"references {shorter}..{n_reference - 1} are never correct")
+    warnings.warn(
+        f"aligned ground truth pairs query i with reference i, but the reference has "
+        f"{n_reference} frames and the query {n_query} ({(longer - shorter) / longer:.0%} "
+        f"apart): {unpaired}. For traverses of the same route at other speeds or frame rates, "
+        "give the truth as a file (pairs or correspondences) or from positions",
+        UserWarning,
+        stacklevel=2,
     )
 
 

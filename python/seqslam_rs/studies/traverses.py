@@ -177,6 +177,7 @@ class Loader:
         n_r, n_q = len(ref), len(qry)
         plain_both = ref.chain.real and qry.chain.real
         if st.gt == "aligned" and plain_both:
+            gtm.warn_aligned_lengths(n_r, n_q)
             return gtm.aligned(n_r, n_q, metres_per_frame=mpf)
         qi = _round_half_up(qry.plain_index(at))
         ri = _round_half_up(ref.plain_index(at))
