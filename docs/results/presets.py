@@ -196,7 +196,9 @@ def render(out: dict) -> str:
         "(over their queries pooled: the largest threshold at which the accepted ones are that "
         "precise); then AUC, R@1 (every query's best sequence accepted) and "
         "precision / recall at the fitted threshold are measured on the dataset left out. The "
-        "baseline is today's `robust` (patch templates) through the same protocol.",
+        "baseline is `robust`'s search on patch templates (its front end before 2026-12-20) through "
+        f"the same protocol. A match is correct when its reported pair is within the dataset's "
+        f"tolerance (the error at the {ev.DEFAULT_POSITION} pair, `evaluate.DEFAULT_POSITION`).",
         "",
         "## Results (out of sample)",
         "",
