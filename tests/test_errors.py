@@ -40,6 +40,14 @@ def test_each_failure_raises_the_class_of_its_kind(call, cls):
     assert type(info.value) is cls
 
 
+def _with_simd_cap(cap: str, code: str) -> subprocess.CompletedProcess:
+    """Runs ``code`` in a fresh interpreter with ``$SEQSLAM_RS_SIMD_MAX=cap`` (read once per
+    process, so it cannot be set in this one)."""
+    env = {**os.environ, "SEQSLAM_RS_SIMD_MAX": cap}
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          timeout=120)
+
+
 def test_an_unsupported_instruction_set():
     # $SEQSLAM_RS_SIMD_MAX makes any CPU lack the levels above it, so this runs everywhere.
     code = (
@@ -56,9 +64,7 @@ def test_an_unsupported_instruction_set():
         "        raise SystemExit(level + ' ran on a scalar-only process')\n"
         "assert len(s.match(f, f, simd='scalar')) == 30\n"
     )
-    env = {**os.environ, "SEQSLAM_RS_SIMD_MAX": "scalar"}
-    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                          timeout=120)
+    done = _with_simd_cap("scalar", code)
     assert done.returncode == 0, done.stderr
 
 
@@ -68,9 +74,7 @@ def test_an_unknown_simd_cap_names_the_variable():
         "f = np.zeros((30, 32, 64), np.uint8)\n"
         "s.match(f, f)\n"
     )
-    env = {**os.environ, "SEQSLAM_RS_SIMD_MAX": "sse9"}
-    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                          timeout=120)
+    done = _with_simd_cap("sse9", code)
     assert done.returncode == 1, done.stderr
     assert "SEQSLAM_RS_SIMD_MAX" in done.stderr and "sse9" in done.stderr, done.stderr
 

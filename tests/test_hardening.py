@@ -22,13 +22,26 @@ import seqslam_rs
 from seqslam_rs import Localizer, Map, MatchResult, Params, _core, match, match_matrix
 from seqslam_rs.cli import main
 
+#: Prepended to every child's code: ``sigint_after(s)`` sends the child SIGINT ``s`` seconds
+#: later from a thread and records when in ``sent`` (the latest is ``sent[-1]``).
+_SIGINT_AFTER = """
+import os, signal, threading, time
+sent = []
+def sigint_after(delay):
+    def fire():
+        time.sleep(delay)
+        sent.append(time.perf_counter())
+        os.kill(os.getpid(), signal.SIGINT)
+    threading.Thread(target=fire, daemon=True).start()
+"""
+
 
 def _child(code: str, timeout: float = 120) -> subprocess.CompletedProcess:
     # SIGINT at its default in the child, so that Python installs its KeyboardInterrupt
     # handler even when the tests run in the background (a shell ignores SIGINT there, and
     # an ignored SIGINT is inherited: the Ctrl-C tests would see no interruption).
-    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True,
-                          text=True, timeout=timeout,
+    return subprocess.run([sys.executable, "-c", _SIGINT_AFTER + textwrap.dedent(code)],
+                          capture_output=True, text=True, timeout=timeout,
                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
@@ -96,17 +109,11 @@ def test_sigint_during_a_long_match_stops_within_half_a_second(preset):
     # The child measures the time from its own SIGINT to the KeyboardInterrupt (robust: the
     # normalisation across queries of a block runs in steps too).
     proc = _child(f"""
-        import os, signal, threading, time
         import numpy as np
         from seqslam_rs import match
         rng = np.random.default_rng(0)
         R = rng.integers(0, 256, (16000, 32, 64), dtype=np.uint8)
-        sent = []
-        def fire():
-            time.sleep(0.5)
-            sent.append(time.perf_counter())
-            os.kill(os.getpid(), signal.SIGINT)
-        threading.Thread(target=fire, daemon=True).start()
+        sigint_after(0.5)
         try:
             match(R, R, {preset!r}, progress=False)
             print("finished before the signal")
@@ -367,7 +374,6 @@ def test_version_is_exposed():
 
 def test_sigint_stops_every_long_stage_call_within_half_a_second():
     proc = _child("""
-        import os, signal, threading, time
         import numpy as np
         import seqslam_rs as s
         from seqslam_rs import _core
@@ -387,17 +393,12 @@ def test_sigint_stops_every_long_stage_call_within_half_a_second():
             "match_matrix_q_window": lambda: s.match_matrix(M, q_window=999, progress=False),
         }
         for name, call in calls.items():
-            sent = []
-            def fire():
-                time.sleep(1.0)
-                sent.append(time.perf_counter())
-                os.kill(os.getpid(), signal.SIGINT)
-            threading.Thread(target=fire, daemon=True).start()
+            sigint_after(1.0)
             try:
                 call()
                 print(name, "finished")
             except KeyboardInterrupt:
-                print(name, f"{time.perf_counter() - sent[0]:.3f}")
+                print(name, f"{time.perf_counter() - sent[-1]:.3f}")
     """, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     lines = proc.stdout.splitlines()
@@ -570,17 +571,11 @@ def test_ctrl_c_does_not_wait_for_image_decodes_in_flight(tmp_path):
     for i in range(4):
         cv2.imwrite(str(tmp_path / f"f{i}.png"), np.zeros((8, 8), np.uint8))
     proc = _child(f"""
-        import os, signal, threading, time
         import seqslam_rs.io.images as images
         from seqslam_rs.io import load_folder
         slow = images._decode
         images._decode = lambda buf, p: (time.sleep(5), slow(buf, p))[1]  # a decode of 5 s
-        sent = []
-        def fire():
-            time.sleep(0.5)
-            sent.append(time.perf_counter())
-            os.kill(os.getpid(), signal.SIGINT)
-        threading.Thread(target=fire, daemon=True).start()
+        sigint_after(0.5)
         try:
             load_folder({str(tmp_path)!r}, progress=False, n_workers=2)
             print("finished")

@@ -26,6 +26,7 @@ __all__ = [
     "patch_normalise",
     "templates",
     "template_length",
+    "sad_divisor",
     "search",
     "simd_levels",
     "trajectories",
@@ -144,6 +145,7 @@ _Step = tuple[int, float, float, float, bool]
 
 def lower(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, np.ndarray]: ...
 def lower_step(a: _Step | None, b: _Step | None) -> _Step | None: ...
+def sad_divisor(params: CompiledParams, template_dtype: str, d: int, n_ref: int) -> float: ...
 def distance_matrix(
     reference: np.ndarray, query: np.ndarray, metric: str, simd: str, n_threads: int
 ) -> np.ndarray: ...

@@ -323,21 +323,11 @@ def difference_matrix(
     if ref.shape[0] == 0 or ref.shape[1] == 0:
         raise ValueError(f"reference: expected non-empty templates [N, D], got shape {ref.shape}")
     n, d = ref.shape
-    if p.sad_scale == "reference":
-        divisor = float(n)
-    else:
-        divisor = float(d * _value_unit(p, ref.dtype))
+    # The divisor follows the templates' own dtype (the core's rule, Params::sad_divisor):
+    # uint8 ones hold the front end's quantised values, any other dtype its values.
+    stored = "uint8" if ref.dtype == np.uint8 else "float32"
+    divisor = _core.sad_divisor(p.compiled, stored, d, n)
     return _core.difference_matrix(ref, query, divisor, simd, n_threads)
-
-
-def _value_unit(p: Params, dtype: np.dtype) -> int:
-    """What one unit of the front end's value is in stored templates: 16 for paper uint8
-    patch templates (``round(16 z) + 128``), 255 for uint8 HOG (``round(255 v)``), else 1."""
-    if dtype != np.uint8:
-        return 1
-    if p.features == "hog":
-        return 255
-    return 16 if p.patch_mode == "paper" else 1
 
 
 def normalise_neighbourhood(matrix: np.ndarray, params: Params | None = None, **overrides: Any) -> np.ndarray:

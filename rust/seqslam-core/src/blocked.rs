@@ -651,44 +651,37 @@ pub fn match_templates(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::enhance::EnhanceMode;
-    use crate::params::{SadScale, TemplateType};
-    use crate::patch::PatchMode;
-    use crate::search::{search, Score, SearchOptions, Trajectories, Window};
-    use crate::select::{merge, Criterion, ShardPart};
+
+    use crate::params::tests_support::paper_settings;
+    use crate::params::{EnhanceKind, SadScale, Settings};
+
+    use crate::search::{search, Score, Window};
+    use crate::select::{merge, ShardPart};
     use crate::stages::normalise_neighbourhood;
     use crate::templates::TemplatesRef;
     use crate::testutil::noise;
 
     fn params(window: Window, ds: usize, oss: bool) -> Params {
-        let enhance = if oss {
-            EnhanceMode::OpenSeqSlam
-        } else {
-            EnhanceMode::Paper { eps: 1e-6 }
+        let s = Settings {
+            window,
+            ds,
+            vmax: 1.25,
+            r_exclude: 6,
+            ..paper_settings()
         };
-        Params {
-            hog: None,
-            patch_hog_frame: None,
-            patch_size: 8,
-            patch_mode: PatchMode::Paper,
-            template_type: TemplateType::U8,
-            sad_scale: if oss {
-                SadScale::PerReference
-            } else {
-                SadScale::PerPixel
-            },
-            r_window: 10,
-            enhance,
-            q_window: 0,
-            trajectories: Trajectories::new(window, ds, 0.8, 1.25, 0.1, 1.0).unwrap(),
-            search: SearchOptions {
-                score: if oss { Score::Sum } else { Score::Mean },
-                exclusion_half: 3,
-                floor_cell: enhance.cell_floor(10),
-                criterion: Criterion::Score(-0.5),
-            },
-            candidates: None,
-        }
+        let s = if oss {
+            let (enhance, sad_scale, score) =
+                (EnhanceKind::OpenSeqSlam, SadScale::PerReference, Score::Sum);
+            Settings {
+                enhance,
+                sad_scale,
+                score,
+                ..s
+            }
+        } else {
+            s
+        };
+        s.compile().unwrap()
     }
 
     /// The unblocked reference: whole matrix, whole-matrix normalisation, whole search.

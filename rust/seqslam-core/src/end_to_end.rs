@@ -8,39 +8,26 @@ mod candidates {
     use crate::differences::TemplateDifferences;
     use crate::enhance::EnhanceMode;
     use crate::job::Job;
-    use crate::params::Params;
-    use crate::params::{SadScale, TemplateType};
-    use crate::patch::PatchMode;
-    use crate::search::Trajectories;
-    use crate::search::{Matches, Score, SearchOptions, Window};
-    use crate::select::Criterion;
+    use crate::params::tests_support::paper_settings;
+    use crate::params::{Params, Settings};
+
+    use crate::search::{Matches, Window};
+
     use crate::simd::SimdLevel;
     use crate::templates::TemplatesRef;
     use crate::testutil::noise;
 
     fn params(window: Window, ds_min: usize, candidates: Option<usize>) -> Params {
-        let enhance = EnhanceMode::Paper { eps: 1e-6 };
-        let traj = Trajectories::new(window, 6, 0.8, 1.25, 0.1, 1.0).unwrap();
-        let min_len = if ds_min == 0 { traj.len() } else { ds_min };
-        Params {
-            hog: None,
-            patch_hog_frame: None,
-            patch_size: 8,
-            patch_mode: PatchMode::Paper,
-            template_type: TemplateType::U8,
-            sad_scale: SadScale::PerPixel,
-            r_window: 10,
-            enhance,
-            q_window: 0,
-            trajectories: traj.with_min_len(min_len).unwrap(),
-            search: SearchOptions {
-                score: Score::Mean,
-                exclusion_half: 3,
-                floor_cell: enhance.cell_floor(10),
-                criterion: Criterion::Score(-0.5),
-            },
+        let s = Settings {
+            window,
+            ds: 6,
+            ds_min,
+            vmax: 1.25,
+            r_exclude: 6,
             candidates,
-        }
+            ..paper_settings()
+        };
+        s.compile().unwrap()
     }
 
     fn run(src: &TemplateDifferences<'_>, p: &Params, level: SimdLevel, threads: usize) -> Matches {

@@ -545,32 +545,20 @@ fn at(q: QueryMatch) -> Predicted {
 mod tests {
     use super::*;
     use crate::blocked::match_templates;
-    use crate::patch::PatchMode;
-    use crate::search::{Score, SearchOptions, Trajectories, Window};
+    use crate::params::tests_support::paper_settings;
+    use crate::params::Settings;
     use crate::select::Criterion;
     use crate::templates::{Templates, TemplatesRef};
     use crate::testutil::noise;
 
     fn params() -> Params {
-        Params {
-            hog: None,
-            patch_hog_frame: None,
-            patch_size: 8,
-            patch_mode: PatchMode::Paper,
-            template_type: TemplateType::U8,
-            sad_scale: crate::params::SadScale::PerPixel,
-            r_window: 10,
-            enhance: EnhanceMode::Paper { eps: 1e-6 },
-            q_window: 0,
-            trajectories: Trajectories::new(Window::Trailing, 6, 0.8, 1.2, 0.1, 1.0).unwrap(),
-            search: SearchOptions {
-                score: Score::Mean,
-                exclusion_half: 5,
-                floor_cell: -(10f32).sqrt(),
-                criterion: Criterion::Score(-1.0),
-            },
-            candidates: None,
+        Settings {
+            ds: 6,
+            threshold: -1.0,
+            ..paper_settings()
         }
+        .compile()
+        .unwrap()
     }
 
     #[test]

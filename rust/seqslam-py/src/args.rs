@@ -3,7 +3,7 @@
 
 use crate::errors::{core, invalid_error, shape_error};
 use numpy::ndarray::{ArrayView2, ArrayView3};
-use numpy::{PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use seqslam_core::alloc::try_collect;
@@ -32,6 +32,16 @@ pub fn contiguous2<'a, T: Clone>(a: &'a ArrayView2<'a, T>, name: &str) -> PyResu
         Some(s) => Cow::Borrowed(s),
         None => Cow::Owned(core(try_collect(a.iter().cloned(), a.len(), name))?),
     })
+}
+
+/// A 1-D array as a vector (any memory order), allocated fallibly (`MemoryError` naming
+/// `name`).
+pub fn column<T: numpy::Element + Copy>(
+    a: &PyReadonlyArray1<'_, T>,
+    name: &str,
+) -> PyResult<Vec<T>> {
+    let v = a.as_array();
+    core(try_collect(v.iter().copied(), v.len(), name))
 }
 
 /// As [`contiguous2`] for a 3-D view.

@@ -1,5 +1,6 @@
 //! Core results as Python objects.
 
+use crate::args::column;
 use numpy::PyReadonlyArray1;
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
@@ -73,7 +74,8 @@ pub fn partials_to_py(py: Python<'_>, res: JobResult) -> PyResult<Bound<'_, PyDi
     Ok(d)
 }
 
-/// The per-query arrays of a match function's dict as the core's [`Matches`].
+/// The per-query arrays of a match function's dict as the core's [`Matches`] (`name` names
+/// the dict in errors).
 pub fn matches_of(d: &Bound<'_, PyDict>, name: &str) -> PyResult<Matches> {
     fn col<'py, T: numpy::Element + Copy>(
         d: &Bound<'py, PyDict>,
@@ -84,7 +86,7 @@ pub fn matches_of(d: &Bound<'_, PyDict>, name: &str) -> PyResult<Matches> {
             .get_item(key)?
             .ok_or_else(|| crate::errors::shape_error(format!("{name}: a result without {key:?}")))?
             .extract()?;
-        Ok(a.as_array().to_vec())
+        column(&a, key)
     }
     Ok(Matches {
         reference_index: col(d, name, "reference_index")?,

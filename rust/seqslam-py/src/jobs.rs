@@ -2,16 +2,15 @@
 //! task's work (`normalised_min_job`, `run_job`) and the exact merge of the shards' partials
 //! (`merge_jobs`, computed by the core).
 
-use crate::args::contiguous2;
+use crate::args::{column, contiguous2};
 use crate::convert::{matches_to_py, partials_to_py};
 use crate::errors::{core, shape_error};
 use crate::params::CompiledParams;
 use crate::run::{compute_blocked, Exec};
 use crate::templates::{same_width, TemplatesArg};
-use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyDictMethods};
-use seqslam_core::alloc::try_collect;
 use seqslam_core::blocked;
 use seqslam_core::differences::TemplateDifferences;
 use seqslam_core::job::{merge_shards, Job, ShardPartials};
@@ -154,12 +153,6 @@ pub fn job_layout<'py>(
     d.set_item("block", l.block)?;
     d.set_item("across", l.across)?;
     Ok(d)
-}
-
-/// A 1-D column as a vector (any memory order), allocated fallibly.
-fn column<T: numpy::Element + Copy>(a: &PyReadonlyArray1<'_, T>, name: &str) -> PyResult<Vec<T>> {
-    let v = a.as_array();
-    core(try_collect(v.iter().copied(), v.len(), name))
 }
 
 /// merge_jobs(shards, params)

@@ -14,7 +14,7 @@ use seqslam_core::blocked;
 use seqslam_core::descriptors::Metric;
 use seqslam_core::differences::TemplateDifferences;
 use seqslam_core::enhance::EnhanceMode;
-use seqslam_core::params::{check_enhance, EnhanceKind, FrontEnd, Named, TemplateType};
+use seqslam_core::params::{check_enhance, EnhanceKind, FrontEnd, Named, Params, TemplateType};
 use seqslam_core::patch::PatchMode;
 use seqslam_core::search::{Matches, QueryMatch};
 use seqslam_core::stages;
@@ -106,6 +106,26 @@ pub fn template_length(
             .front_end()
             .template_len(height, width),
     )
+}
+
+/// sad_divisor(params, template_dtype, d, n_ref)
+/// --
+///
+/// What the SAD of ``d``-value templates stored as ``template_dtype`` is divided by under
+/// ``params`` (its ``sad_scale`` and front end; ``n_ref`` references for ``"reference"``).
+#[pyfunction]
+pub fn sad_divisor(
+    params: &Bound<'_, CompiledParams>,
+    template_dtype: &str,
+    d: usize,
+    n_ref: usize,
+) -> PyResult<f32> {
+    let template_type = core(TemplateType::parse(template_dtype))?;
+    let p = Params {
+        template_type,
+        ..params.get().params().clone()
+    };
+    Ok(p.sad_divisor(d, n_ref))
 }
 
 /// difference_matrix(reference, query, divisor, simd, n_threads)
