@@ -162,7 +162,7 @@ def test_difference_matrix_refuses_non_finite_templates():
     T = np.random.default_rng(3).random((5, 16), dtype=np.float32)
     T[2, 3] = np.inf
     with pytest.raises(ValueError, match=r"finite.*\[2, 3\]"):
-        _core.difference_matrix(T, T, 1.0, "auto", 1)
+        _core.difference_matrix(T, T, Params(template_dtype="float32").compiled, "auto", 1)
 
 
 # --- API strictness -------------------------------------------------------------------------
@@ -429,7 +429,7 @@ def test_values_beyond_what_sums_can_hold_are_refused():
     with pytest.raises(ValueError, match="magnitude"):
         seqslam_rs.match_templates(T * np.float32(1e37), T, params=Params(template_dtype="float32"))
     with pytest.raises(ValueError, match="magnitude"):
-        _core.difference_matrix(T * np.float32(1e34), T, 1.0, "auto", 1)
+        _core.difference_matrix(T * np.float32(1e34), T, Params(template_dtype="float32").compiled, "auto", 1)
     with pytest.raises(ValueError, match="float32's range"):
         seqslam_rs.search(np.full((30, 30), 1e300))
     with pytest.raises(ValueError, match="magnitude"):

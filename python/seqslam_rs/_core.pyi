@@ -26,7 +26,6 @@ __all__ = [
     "patch_normalise",
     "templates",
     "template_length",
-    "sad_divisor",
     "search",
     "simd_levels",
     "trajectories",
@@ -55,7 +54,7 @@ def patch_normalise(
 def templates(frames: np.ndarray, params: CompiledParams, simd: str, n_threads: int) -> np.ndarray: ...
 def template_length(params: CompiledParams, height: int, width: int) -> int: ...
 def difference_matrix(
-    reference: np.ndarray, query: np.ndarray, divisor: float, simd: str, n_threads: int
+    reference: np.ndarray, query: np.ndarray, params: CompiledParams, simd: str, n_threads: int
 ) -> np.ndarray: ...
 def normalise_neighbourhood(
     matrix: np.ndarray, r_window: int, mode: str, eps: float, simd: str, n_threads: int
@@ -145,7 +144,6 @@ _Step = tuple[int, float, float, float, bool]
 
 def lower(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, np.ndarray]: ...
 def lower_step(a: _Step | None, b: _Step | None) -> _Step | None: ...
-def sad_divisor(params: CompiledParams, template_dtype: str, d: int, n_ref: int) -> float: ...
 def distance_matrix(
     reference: np.ndarray, query: np.ndarray, metric: str, simd: str, n_threads: int
 ) -> np.ndarray: ...

@@ -333,7 +333,9 @@ def difference_matrix(
     reference: np.ndarray, query: np.ndarray, params: Params | None = None, **overrides: Any
 ) -> np.ndarray:
     """SAD difference matrix float32 ``[N, M]`` (rows = reference) of templates ``[N, D]``
-    and ``[M, D]`` (both uint8 or both float32), scaled as ``params.sad_scale`` says."""
+    and ``[M, D]`` (both uint8 or both float32), scaled as ``params.sad_scale`` says for
+    templates of their dtype; with ``params.max_shift > 0`` the lowest over the lateral
+    shifts (docs/algorithm.md, section 2c)."""
     p = _params(params, "paper", overrides)
     if p.features == "patch+hog":
         raise ValueError("features: expected 'patch' or 'hog' (features='patch+hog' has one matrix "
@@ -344,12 +346,7 @@ def difference_matrix(
         raise TypeError(f"reference: expected a 2-D array of templates [N, D], got shape {ref.shape}")
     if ref.shape[0] == 0 or ref.shape[1] == 0:
         raise ValueError(f"reference: expected non-empty templates [N, D], got shape {ref.shape}")
-    n, d = ref.shape
-    # The divisor follows the templates' own dtype (the core's rule, Params::sad_divisor):
-    # uint8 ones hold the front end's quantised values, any other dtype its values.
-    stored = "uint8" if ref.dtype == np.uint8 else "float32"
-    divisor = _core.sad_divisor(p.compiled, stored, d, n)
-    return _core.difference_matrix(ref, query, divisor, simd, n_threads)
+    return _core.difference_matrix(ref, query, p.compiled, simd, n_threads)
 
 
 def normalise_neighbourhood(matrix: np.ndarray, params: Params | None = None, **overrides: Any) -> np.ndarray:

@@ -67,9 +67,17 @@ class Params:
         hog_block: side of a HOG block, cells (1 ..= 1024); blocks step by one cell, so a
             template has ``(H//cell - block + 1) (W//cell - block + 1) block^2 bins`` values.
         hog_size: ``"WxH"``, pixels: the size frames are resized to when they are loaded
-            from files (folders, videos) with ``features="hog"`` or ``"patch+hog"`` and no
-            size is given; arrays are used at their own size (``"patch+hog"``: they must be
-            of this size).
+            from files (folders, videos) with ``features="hog"`` or ``"patch+hog"``, or with
+            any front end and ``max_shift > 0``, and no size is given; arrays are used at
+            their own size (``"patch+hog"`` and ``max_shift > 0``: templates are of this size).
+        max_shift: largest lateral shift compared, pixels of the frame the front end works
+            on (0 = none, the default). Each (reference, query) difference is then the lowest,
+            over horizontal shifts of whole patches (``patch_size`` px) or whole HOG block
+            columns (``hog_cell`` px) up to ``max_shift`` each way, of the mean absolute
+            difference over the part of the two templates that overlaps after the shift;
+            templates are laid out column-major for it. For a route driven on another line
+            (the other side of a path); needs ``sad_scale="pixel"``; docs/algorithm.md,
+            section 2c.
         patch_size: side P of the square patches of the patch normalisation, pixels.
         patch_mode: ``"paper"`` (population std, flat patch -> 0, remainder strip as a
             smaller patch) or ``"openseqslam"`` (sample std, ``127 + round(z)``, flat -> 0,
@@ -131,6 +139,7 @@ class Params:
     hog_bins: int = 9
     hog_block: int = 2
     hog_size: str = "64x32"
+    max_shift: int = 0
     patch_size: int = 8
     patch_mode: str = "paper"
     template_dtype: str = "uint8"
@@ -164,6 +173,7 @@ class Params:
         _int(self, "hog_bins", 1, MAX_HOG_BINS)
         _int(self, "hog_block", 1, MAX_HOG_SIDE)
         object.__setattr__(self, "hog_size", _frame_size_text(self.hog_size))
+        _int(self, "max_shift", 0, MAX_FRAME_PIXELS)
         _int(self, "r_window", 1, MAX_R_WINDOW)
         _int(self, "ds", 2, MAX_DS)
         _int(self, "q_window", 0, MAX_R_WINDOW)
@@ -242,19 +252,24 @@ class Params:
         del d["n_threads"], d["simd"], d["hog_size"]
         w, h = parse_frame_size(self.hog_size, "hog_size")
         d["patch_hog_frame"] = (h, w) if self.features == "patch+hog" else None
+        d["shift_frame"] = (h, w) if self.max_shift > 0 else None
         return d
 
     @property
     def load_size(self) -> tuple[int, int]:
         """``(width, height)`` that frames loaded from files are resized to when no size is
-        given: ``hog_size`` with ``features="hog"`` or ``"patch+hog"``, 64x32 otherwise."""
-        return parse_frame_size(self.hog_size, "hog_size") if self.features != "patch" else (64, 32)
+        given: ``hog_size`` with ``features="hog"`` or ``"patch+hog"`` or ``max_shift > 0``,
+        64x32 otherwise."""
+        if self.features == "patch" and self.max_shift == 0:
+            return (64, 32)
+        return parse_frame_size(self.hog_size, "hog_size")
 
     def at_frame_size(self, height: int, width: int) -> Params:
         """These parameters for frames of ``height x width`` pixels: with
-        ``features="patch+hog"``, whose templates depend on the frame size, ``hog_size``
-        becomes that size; otherwise ``self``."""
-        if self.features != "patch+hog" or parse_frame_size(self.hog_size, "hog_size") == (width, height):
+        ``features="patch+hog"`` or ``max_shift > 0``, whose templates depend on the frame
+        size, ``hog_size`` becomes that size; otherwise ``self``."""
+        sized = self.features == "patch+hog" or self.max_shift > 0
+        if not sized or parse_frame_size(self.hog_size, "hog_size") == (width, height):
             return self
         return self.replace(hog_size=f"{width}x{height}")
 
@@ -273,13 +288,18 @@ class Params:
         """The front end and its settings, as recorded with templates (map files, reports):
         ``{"features": "patch", "patch_size", "patch_mode", "template_dtype"}`` or
         ``{"features": "hog", "hog_cell", "hog_bins", "hog_block", "template_dtype"}``, or
-        for ``"patch+hog"`` both sets with ``hog_size``."""
+        for ``"patch+hog"`` both sets with ``hog_size``; with ``max_shift > 0`` also
+        ``hog_size`` and ``"layout": "columns"`` (shifted templates are column-major grids of
+        one frame size, whatever ``max_shift``)."""
         keys: tuple[str, ...] = {
             "patch": ("patch_size", "patch_mode"),
             "hog": ("hog_cell", "hog_bins", "hog_block"),
         }.get(self.features, ("patch_size", "patch_mode", "hog_cell", "hog_bins", "hog_block", "hog_size"))
+        columns = self.max_shift > 0
+        if columns:
+            keys = tuple(dict.fromkeys(keys + ("hog_size",)))
         return {"features": self.features, **{k: getattr(self, k) for k in keys},
-                "template_dtype": self.template_dtype}
+                "template_dtype": self.template_dtype, **({"layout": "columns"} if columns else {})}
 
 
 def _known(values: dict[str, Any], what: str) -> dict[str, Any]:

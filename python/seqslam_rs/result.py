@@ -45,6 +45,11 @@ class MatchResult:
         difference: float32 ``[N, M]`` raw difference matrix (rows = reference, columns =
             query) when ``keep_matrices=True``, else ``None``.
         normalised: float32 ``[N, M]`` neighbourhood-normalised matrix, or ``None``.
+        shift: int32 ``[M]``, with ``params.max_shift > 0``: the lateral shift in pixels
+            whose overlap gave the matched cell (query column ``x`` against reference
+            column ``x + shift``; 0 where no match; docs/algorithm.md, section 2c); ``None``
+            without shifts, and for runs that hold no templates on one machine
+            (``distributed.match``, the online ``Localizer``).
         n_reference: number of reference frames N.
     """
 
@@ -57,6 +62,7 @@ class MatchResult:
     n_reference: int
     difference: np.ndarray | None = None
     normalised: np.ndarray | None = None
+    shift: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -77,7 +83,8 @@ class MatchResult:
         """Equal arrays (NaN equal to NaN), parameters, sizes and extras."""
         if not isinstance(other, MatchResult):
             return NotImplemented
-        for k in ("reference_index", "velocity", "score", "ratio", "matched", "difference", "normalised"):
+        for k in ("reference_index", "velocity", "score", "ratio", "matched", "difference", "normalised",
+                  "shift"):
             a, b = getattr(self, k), getattr(other, k)
             if (a is None) != (b is None):
                 return False
@@ -109,6 +116,7 @@ class MatchResult:
             n_reference=n_reference,
             difference=d.get("difference"),
             normalised=d.get("normalised"),
+            shift=d.get("shift"),
         )
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -129,7 +137,7 @@ class MatchResult:
             k: getattr(self, k)
             for k in ("reference_index", "velocity", "score", "ratio", "matched")
         }
-        for k in ("difference", "normalised"):
+        for k in ("difference", "normalised", "shift"):
             if getattr(self, k) is not None:
                 arrays[k] = np.asarray(getattr(self, k))
         return atomic_write(path, lambda f: np.savez(f, meta=np.array(json.dumps(meta)), **arrays))
@@ -188,6 +196,7 @@ class MatchResult:
             extra=extra,
             difference=data.pop("difference", None),
             normalised=data.pop("normalised", None),
+            shift=data.pop("shift", None),
             **data,
         )
 
@@ -214,7 +223,7 @@ def _check_arrays(path: Path, arrays: dict[str, Any], n_ref: int) -> None:
     """ValueError naming ``path`` unless ``arrays`` (arrays, or ``(shape, dtype)`` from the
     members' headers) are exactly the arrays of a result, and fit in the available memory."""
     heads = {k: (tuple(a.shape), a.dtype) if isinstance(a, np.ndarray) else a for k, a in arrays.items()}
-    allowed = set(_PER_QUERY) | {"difference", "normalised"}
+    allowed = set(_PER_QUERY) | {"difference", "normalised", "shift"}
     if not set(_PER_QUERY) <= set(heads) <= allowed:
         raise ValueError(f"{path}: corrupted result file (arrays {sorted(heads)})")
     shape0 = heads["reference_index"][0]
@@ -223,6 +232,8 @@ def _check_arrays(path: Path, arrays: dict[str, Any], n_ref: int) -> None:
         shape, dt = heads[k]
         if shape != (m,) or dt != np.dtype(dtype):
             raise ValueError(f"{path}: corrupted result file ({k}: {dt} {shape})")
+    if "shift" in heads and heads["shift"] != ((m,), np.dtype("<i4")):
+        raise ValueError(f"{path}: corrupted result file (shift: {heads['shift'][1]} {heads['shift'][0]})")
     for k in ("difference", "normalised"):
         if k in heads and heads[k] != ((n_ref, m), np.dtype(np.float32)):
             raise ValueError(f"{path}: corrupted result file ({k}: {heads[k][1]} {heads[k][0]})")

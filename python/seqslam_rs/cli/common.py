@@ -174,11 +174,16 @@ class _SetParam(argparse.Action):
 
 
 def _features_argument(g: Any) -> None:
-    """``--features patch|hog``: the front end (the same as ``--set features=...``)."""
+    """``--features patch|hog`` and ``--max-shift PX``: the front end and its lateral
+    shifts (the same as ``--set features=...``, ``--set max_shift=...``)."""
     g.add_argument("--features", dest="sets", choices=_CHOICES["features"], action=_SetParam,
                    help="front end that makes templates: patch (the paper's patch normalisation) "
                         "or hog (gradient histograms; settings --set hog_cell=8, hog_bins=9, "
                         "hog_block=2, hog_size=64x32; docs/algorithm.md, section 1b)")
+    g.add_argument("--max-shift", dest="sets", metavar="PX", action=_SetParam,
+                   help="compare templates under lateral shifts of up to PX pixels of the frame "
+                        "the front end works on (whole patches or HOG block columns; default 0; "
+                        "the same as --set max_shift=PX; docs/algorithm.md, section 2c)")
 
 
 def _frame_options(g: Any, skip_bad: bool = True) -> None:

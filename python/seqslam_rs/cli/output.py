@@ -119,8 +119,11 @@ def metrics_lines(m: dict[str, Any], what: str = "queries") -> list[str]:
 #: ``localise`` and ``loops`` write: the 0-based query index, the query frame's name (its
 #: file name, or its frame number in a video), the matched reference (0-based; -1 before
 #: the first full sequence, with empty velocity, score and ratio; ``loops``: empty where no
-#: closure is accepted) and ``matched`` 0/1.
+#: closure is accepted) and ``matched`` 0/1. A run with lateral shifts (``max_shift > 0``)
+#: adds :data:`SHIFT_COLUMN`, the shift in pixels of the matched pair (empty without a match).
 MATCHES_COLUMNS = ("query", "name", "reference", "velocity", "score", "ratio", "matched")
+#: The extra column of ``matches.csv`` with lateral shifts (``MatchResult.shift``).
+SHIFT_COLUMN = "shift_px"
 
 
 def _cell(v: Any) -> str:
@@ -134,20 +137,23 @@ class MatchesCsv:
     :meth:`flush` after each row so that it can be followed while it runs. A context
     manager."""
 
-    def __init__(self, path: str | os.PathLike) -> None:
+    def __init__(self, path: str | os.PathLike, shift: bool = False) -> None:
         # surrogateescape: a file name that is not UTF-8 (legal on Linux) is written as its
         # own bytes, as the file system has it, instead of failing after the whole run.
         self._fh = open(path, "w", encoding="utf-8", errors="surrogateescape", newline="")
         self._csv = csv.writer(self._fh)
-        self._csv.writerow(MATCHES_COLUMNS)
+        self._shift = shift
+        self._csv.writerow(MATCHES_COLUMNS + ((SHIFT_COLUMN,) if shift else ()))
 
     def row(self, query: int, name: Any, reference: int, velocity: float, score: float,
-            ratio: float, matched: bool, accepted_only: bool = False) -> None:
-        """One query's row; ``reference < 0`` writes empty velocity, score and ratio;
-        ``accepted_only`` (loop closures) writes the reference only where ``matched``."""
+            ratio: float, matched: bool, accepted_only: bool = False, shift: int = 0) -> None:
+        """One query's row; ``reference < 0`` writes empty velocity, score and ratio (and
+        shift); ``accepted_only`` (loop closures) writes the reference only where
+        ``matched``; ``shift`` (pixels) goes in :data:`SHIFT_COLUMN` when the file has it."""
         cells = ("", "", "") if reference < 0 else (_cell(velocity), _cell(score), _cell(ratio))
         shown = "" if accepted_only and (reference < 0 or not matched) else int(reference)
-        self._csv.writerow([int(query), name, shown, *cells, 1 if matched else 0])
+        tail = (["" if reference < 0 else int(shift)] if self._shift else [])
+        self._csv.writerow([int(query), name, shown, *cells, 1 if matched else 0, *tail])
 
     def flush(self) -> None:
         """Makes the rows written so far visible to readers of the file."""
@@ -162,13 +168,15 @@ class MatchesCsv:
 
 def write_matches_csv(path: str | os.PathLike, result: MatchResult,
                       names: Sequence[Any] | None = None, accepted_only: bool = False) -> None:
-    """``matches.csv`` of ``result`` (:data:`MATCHES_COLUMNS`); ``names`` of the query
+    """``matches.csv`` of ``result`` (:data:`MATCHES_COLUMNS`, and :data:`SHIFT_COLUMN` when
+    it has shifts); ``names`` of the query
     frames default to their indices; ``accepted_only``: see :meth:`MatchesCsv.row`."""
-    with MatchesCsv(path) as out:
+    shift = result.shift
+    with MatchesCsv(path, shift=shift is not None) as out:
         for j in range(len(result)):
             out.row(j, j if names is None else names[j], int(result.reference_index[j]),
                     result.velocity[j], result.score[j], result.ratio[j], bool(result.matched[j]),
-                    accepted_only)
+                    accepted_only, 0 if shift is None else int(shift[j]))
 
 
 def read_matches_csv(path: str | os.PathLike) -> list[dict[str, str]]:

@@ -20,7 +20,7 @@ use crate::enhance::{finite_min, normalise_rows, shift_by_min, RowSpan, Segment}
 use crate::error::{fmt_bytes, Error, Result};
 use crate::job::{Job, JobResult, Progress};
 use crate::params::Params;
-use crate::search::{search_span, Matches, Scratch, Span};
+use crate::search::{search_span, Matches, QueryMatch, Scratch, Span};
 use crate::select::EMPTY;
 use crate::simd::SimdLevel;
 use crate::stages::items_per_step;
@@ -506,10 +506,25 @@ pub fn match_source(
         (Some(x), Some(y)) => Some(x.iter().zip(&y).map(|(u, v)| u.min(*v)).collect()),
         _ => None,
     };
+    // The shift of the part whose result was kept.
+    let shift = match (a.shift, b.shift) {
+        (Some(x), Some(y)) => Some(
+            (0..x.len())
+                .map(
+                    |q| match QueryMatch::second_is_lower(a.matches.get(q), b.matches.get(q)) {
+                        true => y[q],
+                        false => x[q],
+                    },
+                )
+                .collect(),
+        ),
+        _ => None,
+    };
     Ok(Output {
         matches: Matches::lower(&a.matches, &b.matches)?,
         difference: a.difference,
         normalised,
+        shift,
     })
 }
 
@@ -612,11 +627,63 @@ fn match_one(
         .iter()
         .map(|&p| params.search.finish_one(p, n_ref, &params.trajectories))
         .collect();
+    let matches = Matches::from_results(&results);
+    let shift = match src.templates() {
+        Some(t) => chosen_shifts(&t, &matches, level)?,
+        None => None,
+    };
     Ok(Output {
-        matches: Matches::from_results(&results),
+        matches,
         difference: keep.then_some(raw),
         normalised: keep.then_some(normalised),
+        shift,
     })
+}
+
+/// The lateral shift, pixels, whose overlap gave the cell of each query's match (0 for a
+/// query without one), when `t` compares under shifts (`crate::shift::best_shifts`).
+fn chosen_shifts(
+    t: &TemplateDifferences<'_>,
+    matches: &Matches,
+    level: SimdLevel,
+) -> Result<Option<Vec<i32>>> {
+    let Some((shifts, unit)) = &t.shifts else {
+        return Ok(None);
+    };
+    // Global indices (`matches` covers the whole traverse) to the held templates.
+    let pairs = matches
+        .reference_index
+        .iter()
+        .enumerate()
+        .filter(|(_, &r)| r >= 0)
+        .map(|(q, &r)| {
+            let held = (
+                q.checked_sub(t.q_offset),
+                (r as usize).checked_sub(t.r_offset),
+            );
+            match held {
+                (Some(q), Some(r)) => Ok((q, r)),
+                _ => Err(Error::shape(
+                    "templates",
+                    "the templates of every matched pair",
+                )),
+            }
+        })
+        .collect::<Result<Vec<(usize, usize)>>>()?;
+    let mut px =
+        crate::shift::best_shifts(t.queries, t.refs, shifts, *unit, &pairs, level)?.into_iter();
+    let out = matches
+        .reference_index
+        .iter()
+        .map(|&r| {
+            if r >= 0 {
+                px.next().unwrap_or(0) as i32
+            } else {
+                0
+            }
+        })
+        .collect();
+    Ok(Some(out))
 }
 
 /// What a match run returns: the matches and, on request, the matrices (query-major).
@@ -628,6 +695,9 @@ pub struct Output {
     pub difference: Option<Vec<f32>>,
     /// The normalised matrix `[n_query, n_ref]`, if kept.
     pub normalised: Option<Vec<f32>>,
+    /// With lateral shifts (`max_shift > 0`) and templates: per query, the shift in pixels
+    /// of its match's cell (`crate::shift`), 0 for a query without a match.
+    pub shift: Option<Vec<i32>>,
 }
 
 /// The whole pipeline from templates `[n, d]`, in blocks that fit `budget` bytes

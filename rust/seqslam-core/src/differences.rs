@@ -6,6 +6,7 @@ use crate::descriptors::{distances_into, Metric, Prepared};
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::sad::{sad_f32_into, sad_u8_into};
+use crate::shift::Shifts;
 use crate::simd::SimdLevel;
 use crate::templates::TemplatesRef;
 use crate::values::limit_text;
@@ -67,6 +68,9 @@ pub struct TemplateDifferences<'a> {
     pub d: usize,
     /// What the SAD is divided by (`Params::sad_divisor` of the whole reference set).
     pub divisor: f32,
+    /// Lateral shifts (column-major templates): each cell the lowest over the shifts of
+    /// its overlap's SAD over `Params::sad_unit` times the overlap's length.
+    pub shifts: Option<(Shifts, f32)>,
 }
 
 impl<'a> TemplateDifferences<'a> {
@@ -97,6 +101,20 @@ impl<'a> TemplateDifferences<'a> {
                 "reference and query templates of the same dtype",
             ));
         }
+        let shifts = params.shifts()?;
+        if let Some(s) = shifts {
+            if s.grid.len() != d {
+                return Err(Error::shape(
+                    "templates",
+                    format!(
+                        "{} values per template with max_shift > 0 (the grid of {}x{} frames), got {d}",
+                        s.grid.len(),
+                        params.shift_frame.map_or(0, |f| f.1),
+                        params.shift_frame.map_or(0, |f| f.0),
+                    ),
+                ));
+            }
+        }
         Ok(TemplateDifferences {
             refs,
             r_offset: 0,
@@ -106,6 +124,7 @@ impl<'a> TemplateDifferences<'a> {
             n_query: queries.len() / d,
             d,
             divisor: params.sad_divisor(d, refs.len() / d),
+            shifts: shifts.map(|s| (s, params.sad_unit())),
         })
     }
 
@@ -187,25 +206,20 @@ impl Differences for TemplateDifferences<'_> {
         }
         let (q0, q1) = (q0 - self.q_offset, q1 - self.q_offset);
         let (c0, c1) = (c0 - self.r_offset, c1 - self.r_offset);
-        match (self.queries, self.refs) {
-            (TemplatesRef::U8(q), TemplatesRef::U8(r)) => sad_u8_into(
-                &q[q0 * d..q1 * d],
-                &r[c0 * d..c1 * d],
-                d,
-                self.divisor,
-                level,
-                n_threads,
-                out,
-            ),
-            (TemplatesRef::F32(q), TemplatesRef::F32(r)) => sad_f32_into(
-                &q[q0 * d..q1 * d],
-                &r[c0 * d..c1 * d],
-                d,
-                self.divisor,
-                level,
-                n_threads,
-                out,
-            ),
+        let (qs, rs) = (
+            self.queries.slice(q0 * d..q1 * d),
+            self.refs.slice(c0 * d..c1 * d),
+        );
+        if let Some((shifts, unit)) = &self.shifts {
+            return crate::shift::sad_into(qs, rs, shifts, *unit, level, n_threads, out);
+        }
+        match (qs, rs) {
+            (TemplatesRef::U8(q), TemplatesRef::U8(r)) => {
+                sad_u8_into(q, r, d, self.divisor, level, n_threads, out)
+            }
+            (TemplatesRef::F32(q), TemplatesRef::F32(r)) => {
+                sad_f32_into(q, r, d, self.divisor, level, n_threads, out)
+            }
             _ => Err(Error::shape(
                 "templates",
                 "reference and query templates of the same dtype",

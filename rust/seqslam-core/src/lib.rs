@@ -27,6 +27,7 @@ pub mod patch;
 pub mod sad;
 pub mod search;
 pub mod select;
+pub mod shift;
 pub mod simd;
 pub mod stages;
 pub mod templates;

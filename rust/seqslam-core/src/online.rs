@@ -13,7 +13,7 @@
 //! to start from, every `full_every` frames, and whenever the tracked match is rejected or
 //! lies on the edge of its window (re-localisation).
 
-use crate::alloc::{try_collect, try_grow};
+use crate::alloc::{cells, try_collect, try_grow, try_zeros};
 use crate::enhance::{normalise_row, normalise_rows, EnhanceMode, RowSpan, Segment};
 use crate::error::{Error, Result};
 use crate::params::{Params, TemplateType};
@@ -124,6 +124,17 @@ impl Online {
                 "template",
                 "templates with at least one value",
             ));
+        }
+        if let Some(s) = params.shifts()? {
+            if s.grid.len() != d {
+                return Err(Error::invalid(
+                    "template",
+                    format!(
+                        "{} values with max_shift > 0 (the grid of the frame size), got {d}",
+                        s.grid.len()
+                    ),
+                ));
+            }
         }
         if let Some(t) = tracking {
             if t.full_every == 0 {
@@ -511,6 +522,15 @@ impl Online {
         level: SimdLevel,
         n_threads: usize,
     ) -> Result<Vec<f32>> {
+        if let Some(shifts) = self.params.shifts()? {
+            let mut out = try_zeros(
+                cells(template.len() / self.d, refs.len() / self.d, "map")?,
+                "map",
+            )?;
+            let unit = self.params.sad_unit();
+            crate::shift::sad_into(template, refs, &shifts, unit, level, n_threads, &mut out)?;
+            return Ok(out);
+        }
         match (refs, template) {
             (TemplatesRef::U8(m), TemplatesRef::U8(t)) => {
                 sad_u8(t, m, self.d, divisor, level, n_threads)

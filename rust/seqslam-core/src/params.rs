@@ -6,6 +6,7 @@ use crate::hog::HogParams;
 use crate::patch::PatchMode;
 use crate::search::{Score, SearchOptions, Trajectories, Window};
 use crate::select::Criterion;
+use crate::shift::{Grid, Shifts};
 
 /// Widest neighbourhood of the normalisation accepted, frames: a cell costs `O(r_window)`
 /// (each is computed from its own window), so a huge window is refused rather than run.
@@ -232,6 +233,33 @@ pub enum FrontEnd {
 }
 
 impl FrontEnd {
+    /// The grid of a template of `height x width` frames that lateral shifts move
+    /// (`crate::shift`): pixels in patch columns, HOG blocks one block column at a time;
+    /// `None` for `PatchHog`, whose parts have their own.
+    pub fn grid(&self, height: usize, width: usize) -> Result<Option<Grid>> {
+        Ok(Some(match *self {
+            FrontEnd::Patch { size, .. } => Grid {
+                rows: height,
+                cols: width,
+                unit: 1,
+                step: size,
+                step_px: size,
+            },
+            FrontEnd::Hog(h) => {
+                h.len(height, width)?;
+                let (cr, cc) = h.cells(height, width);
+                Grid {
+                    rows: cr + 1 - h.block,
+                    cols: cc + 1 - h.block,
+                    unit: h.block * h.block * h.bins,
+                    step: 1,
+                    step_px: h.cell,
+                }
+            }
+            FrontEnd::PatchHog { .. } => return Ok(None),
+        }))
+    }
+
     /// Values per template of `height x width` frames (an error naming `frames` when a
     /// frame holds less than one HOG block).
     pub fn template_len(&self, height: usize, width: usize) -> Result<usize> {
@@ -310,6 +338,10 @@ pub struct Params {
     /// Candidate search: `Some(K)` scores exactly only the trajectories near the `K` best
     /// anchors of a coarse search per query (`crate::candidates`); `None` = exhaustive.
     pub candidates: Option<usize>,
+    /// Largest lateral shift compared, frame pixels (0 = none; `crate::shift`).
+    pub max_shift: usize,
+    /// The frame size `(height, width)` of shifted templates (`Some` iff `max_shift > 0`).
+    pub shift_frame: Option<(usize, usize)>,
 }
 
 /// The parameters as the caller states them (the fields of `seqslam_rs.Params.to_core()`),
@@ -366,6 +398,11 @@ pub struct Settings {
     pub r_exclude: usize,
     /// Candidate search: `Some(K)`, or `None` for the exhaustive search.
     pub candidates: Option<usize>,
+    /// Largest lateral shift compared, frame pixels (0 = none).
+    pub max_shift: usize,
+    /// The frame size `(height, width)` the templates are made of: required with
+    /// `max_shift > 0` (the grid of a template), else `None`.
+    pub shift_frame: Option<(usize, usize)>,
 }
 
 impl Settings {
@@ -429,6 +466,8 @@ impl Settings {
                     .with_threshold(self.threshold, self.ds, self.score),
             },
             candidates: self.candidates,
+            max_shift: self.max_shift,
+            shift_frame: self.shift_frame,
         };
         params.validate()?;
         Ok(params)
@@ -470,6 +509,7 @@ impl Params {
         if let Some(k) = self.candidates {
             check_candidates(k, self)?;
         }
+        self.check_shift()?;
         if (self.hog.is_none() || self.patch_hog_frame.is_some())
             && self.patch_mode == PatchMode::OpenSeqSlam
             && self.template_type == TemplateType::F32
@@ -480,6 +520,58 @@ impl Params {
             ));
         }
         Ok(())
+    }
+
+    /// Checks `max_shift` with its frame size, SAD scale and front end.
+    fn check_shift(&self) -> Result<()> {
+        match (self.max_shift, self.shift_frame) {
+            (0, None) => return Ok(()),
+            (0, Some(_)) => {
+                return Err(Error::invalid("shift_frame", "None with max_shift = 0"));
+            }
+            (_, None) => {
+                return Err(Error::invalid(
+                    "shift_frame",
+                    "the frame size (height, width) of the templates with max_shift > 0",
+                ));
+            }
+            _ => {}
+        }
+        if self.sad_scale != SadScale::PerPixel {
+            return Err(Error::invalid(
+                "sad_scale",
+                "'pixel' with max_shift > 0 (overlaps of different lengths are compared by \
+                 their mean difference)",
+            ));
+        }
+        match self.parts() {
+            Some((a, b, _)) => {
+                a.shifts()?;
+                b.shifts()?;
+            }
+            None => {
+                self.shifts()?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether templates are laid out column-major for lateral shifts (`max_shift > 0`:
+    /// grid column outermost, `crate::shift`), not in the front end's row-major order.
+    pub fn columns(&self) -> bool {
+        self.max_shift > 0
+    }
+
+    /// The lateral shifts of a single front end (`None` with `max_shift = 0`; with
+    /// `features = "patch+hog"` each of [`Params::parts`] has its own).
+    pub fn shifts(&self) -> Result<Option<Shifts>> {
+        let Some((height, width)) = self.shift_frame.filter(|_| self.max_shift > 0) else {
+            return Ok(None);
+        };
+        let Some(grid) = self.front_end().grid(height, width)? else {
+            return Ok(None);
+        };
+        Shifts::new(grid, self.max_shift).map(Some)
     }
 
     /// The front end and its settings.
@@ -549,11 +641,11 @@ impl Params {
         }
     }
 
-    /// The SAD divisor for `d` pixels per template and `n_ref` references.
-    pub fn sad_divisor(&self, d: usize, n_ref: usize) -> f32 {
-        // Paper uint8 templates hold 16 z, HOG ones 255 v; OpenSeqSLAM's and float32 ones
-        // hold z (or v).
-        let z_unit = match (self.template_type, self.front_end()) {
+    /// What one value's absolute difference is divided by in a per-pixel SAD: the unit of
+    /// a template value (paper uint8 templates hold 16 z, HOG ones 255 v; OpenSeqSLAM's
+    /// and float32 ones hold z or v).
+    pub fn sad_unit(&self) -> f32 {
+        match (self.template_type, self.front_end()) {
             (TemplateType::F32, _) => 1.0,
             (TemplateType::U8, FrontEnd::Hog(_)) => crate::hog::HOG_SCALE,
             // Each part is divided by its own unit (`Params::parts`); this one is never used.
@@ -562,10 +654,14 @@ impl Params {
                 PatchMode::Paper => crate::patch::Z_SCALE as f32,
                 PatchMode::OpenSeqSlam => 1.0,
             },
-        };
+        }
+    }
+
+    /// The SAD divisor for `d` pixels per template and `n_ref` references.
+    pub fn sad_divisor(&self, d: usize, n_ref: usize) -> f32 {
         match self.sad_scale {
             SadScale::PerReference => n_ref as f32,
-            SadScale::PerPixel => z_unit * d as f32,
+            SadScale::PerPixel => self.sad_unit() * d as f32,
         }
     }
 }
@@ -602,6 +698,8 @@ pub(crate) mod tests_support {
             threshold: -0.5,
             r_exclude: 10,
             candidates: None,
+            max_shift: 0,
+            shift_frame: None,
         }
     }
 }

@@ -43,8 +43,44 @@ fn check_sets(rows: usize, cols: usize, d: usize) -> Result<()> {
     Ok(())
 }
 
-fn template<T>(set: &[T], d: usize, i: usize) -> &[T] {
-    &set[i * d..(i + 1) * d]
+/// The values of each template that a SAD compares: `len` values from `row_offset` of every
+/// row template and from `col_offset` of every column template (the whole templates, or
+/// the overlap of a lateral shift, `crate::shift`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Overlap {
+    /// First value compared of each row template.
+    pub row_offset: usize,
+    /// First value compared of each column template.
+    pub col_offset: usize,
+    /// Values compared.
+    pub len: usize,
+}
+
+impl Overlap {
+    /// The whole templates of `d` values.
+    pub fn whole(d: usize) -> Overlap {
+        Overlap {
+            row_offset: 0,
+            col_offset: 0,
+            len: d,
+        }
+    }
+
+    fn check(&self, d: usize) -> Result<()> {
+        let fits = |off: usize| off.checked_add(self.len).is_some_and(|end| end <= d);
+        if self.len == 0 || !fits(self.row_offset) || !fits(self.col_offset) {
+            return Err(Error::shape(
+                "overlap",
+                format!("a non-empty range of the templates' {d} values"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Values `off .. off + len` of template `i` of a set of templates of `d` values.
+fn template<T>(set: &[T], d: usize, off: usize, len: usize, i: usize) -> &[T] {
+    &set[i * d + off..][..len]
 }
 
 /// Runs `tile_r` over every `R` x 4 block of (row, column) templates, cache-blocked over
@@ -55,6 +91,7 @@ fn drive<T: Sync, const R: usize>(
     rows: &[T],
     cols: &[T],
     d: usize,
+    o: Overlap,
     divisor: f64,
     n_threads: usize,
     tile_r: Kernel<T, R>,
@@ -66,8 +103,9 @@ fn drive<T: Sync, const R: usize>(
         |row_set: &[&[T]], out_rows: &mut [f32], c_lo: usize, c_hi: usize, out_c0: usize| {
             for ct0 in (c_lo..c_hi).step_by(TILE) {
                 let nc = TILE.min(c_hi - ct0);
-                let ctile: Tile<T> =
-                    std::array::from_fn(|i| template(cols, d, ct0 + i.min(nc - 1)));
+                let ctile: Tile<T> = std::array::from_fn(|i| {
+                    template(cols, d, o.col_offset, o.len, ct0 + i.min(nc - 1))
+                });
                 let stride = out_rows.len() / row_set.len();
                 let mut put = |i: usize, values: &[f32; TILE]| {
                     out_rows[i * stride + ct0 - out_c0..][..nc].copy_from_slice(&values[..nc]);
@@ -84,7 +122,7 @@ fn drive<T: Sync, const R: usize>(
             }
         };
     if n_rows == 1 {
-        let row = [template(rows, d, 0)];
+        let row = [template(rows, d, o.row_offset, o.len, 0)];
         for_row_chunks(out, 1, n_threads, |c0, chunk| {
             col_tiles(&row, chunk, c0, c0 + chunk.len(), c0)
         });
@@ -97,7 +135,7 @@ fn drive<T: Sync, const R: usize>(
             for r0 in (0..chunk_rows).step_by(R) {
                 let nr = R.min(chunk_rows - r0);
                 let row_set: Vec<&[T]> = (0..nr)
-                    .map(|i| template(rows, d, first_row + r0 + i))
+                    .map(|i| template(rows, d, o.row_offset, o.len, first_row + r0 + i))
                     .collect();
                 col_tiles(
                     &row_set,
@@ -474,7 +512,24 @@ pub fn sad_u8_into(
     n_threads: usize,
     out: &mut [f32],
 ) -> Result<()> {
+    let whole = Overlap::whole(d);
+    sad_u8_overlap_into(rows, cols, d, whole, divisor, level, n_threads, out)
+}
+
+/// [`sad_u8_into`] over the values `overlap` of each template (`d` values each).
+#[allow(clippy::too_many_arguments)] // a kernel: operands, divisor, output, where it runs
+pub fn sad_u8_overlap_into(
+    rows: &[u8],
+    cols: &[u8],
+    d: usize,
+    overlap: Overlap,
+    divisor: f32,
+    level: SimdLevel,
+    n_threads: usize,
+    out: &mut [f32],
+) -> Result<()> {
     check_out(rows.len(), cols.len(), d, out.len())?;
+    overlap.check(d)?;
     let one = kernels_u8::<1>(level);
     match level.isa() {
         // 6 x 4 tiles: 24 accumulators + 5 loads of the 32 zmm registers, fewer loads per SAD.
@@ -482,6 +537,7 @@ pub fn sad_u8_into(
             rows,
             cols,
             d,
+            overlap,
             divisor as f64,
             n_threads,
             kernels_u8::<6>(level),
@@ -492,6 +548,7 @@ pub fn sad_u8_into(
             rows,
             cols,
             d,
+            overlap,
             divisor as f64,
             n_threads,
             kernels_u8::<TILE>(level),
@@ -531,11 +588,29 @@ pub fn sad_f32_into(
     n_threads: usize,
     out: &mut [f32],
 ) -> Result<()> {
+    let whole = Overlap::whole(d);
+    sad_f32_overlap_into(rows, cols, d, whole, divisor, level, n_threads, out)
+}
+
+/// [`sad_f32_into`] over the values `overlap` of each template (`d` values each).
+#[allow(clippy::too_many_arguments)] // a kernel: operands, divisor, output, where it runs
+pub fn sad_f32_overlap_into(
+    rows: &[f32],
+    cols: &[f32],
+    d: usize,
+    overlap: Overlap,
+    divisor: f32,
+    level: SimdLevel,
+    n_threads: usize,
+    out: &mut [f32],
+) -> Result<()> {
     check_out(rows.len(), cols.len(), d, out.len())?;
+    overlap.check(d)?;
     drive(
         rows,
         cols,
         d,
+        overlap,
         divisor as f64,
         n_threads,
         kernels_f32::<TILE>(level),

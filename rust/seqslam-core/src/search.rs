@@ -835,11 +835,16 @@ impl QueryMatch {
     /// lengths, where the score's order is the z-statistic's): `b` if its score is lower,
     /// else `a` (ties, and `b` without a match, keep `a`).
     pub fn lower(a: QueryMatch, b: QueryMatch) -> QueryMatch {
-        if b.score < a.score {
+        if QueryMatch::second_is_lower(a, b) {
             b
         } else {
             a
         }
+    }
+
+    /// Whether [`QueryMatch::lower`] keeps `b`.
+    pub fn second_is_lower(a: QueryMatch, b: QueryMatch) -> bool {
+        b.score < a.score
     }
 }
 

@@ -15,6 +15,7 @@ use crate::job::Progress;
 use crate::params::{FrontEnd, TemplateType};
 use crate::patch::{normalise_f32, normalise_u8_at, PatchMode, Pixel};
 use crate::search::{query_rows, search, Matches, SearchOptions, Trajectories, NO_MATCH};
+use crate::shift::append_columns;
 use crate::simd::SimdLevel;
 use crate::templates::Templates;
 use crate::threads::for_row_chunks;
@@ -30,13 +31,16 @@ pub fn items_per_step(work: usize, min: usize) -> usize {
 
 /// Templates of frames `[n, H, W]` by the front end `front`, stored as `template_type`
 /// (see `crate::patch` and `crate::hog`; HOG needs uint8 frames), `progress(done frames,
-/// n)` between steps of frames; the same bits at every instruction set `level`.
+/// n)` between steps of frames; the same bits at every instruction set `level`. With
+/// `columns` (`Params::columns`) each front end's template is laid out column-major for
+/// lateral shifts (`crate::shift::to_columns`).
 #[allow(clippy::too_many_arguments)] // the frames, their shape, the front end, where it runs
 pub fn make_templates<T: Pixel>(
     frames: &[T],
     shape: FrameShape,
     front: FrontEnd,
     template_type: TemplateType,
+    columns: bool,
     level: SimdLevel,
     n_threads: usize,
     progress: Progress<'_>,
@@ -68,6 +72,7 @@ pub fn make_templates<T: Pixel>(
             shape,
             patch,
             template_type,
+            columns,
             level,
             n_threads,
             progress,
@@ -77,6 +82,7 @@ pub fn make_templates<T: Pixel>(
             shape,
             FrontEnd::Hog(hog),
             template_type,
+            columns,
             level,
             n_threads,
             progress,
@@ -117,6 +123,17 @@ pub fn make_templates<T: Pixel>(
         TemplateType::U8 => Templates::U8(try_with_capacity(values, "frames")?),
         TemplateType::F32 => Templates::F32(try_with_capacity(values, "frames")?),
     };
+    // Each step's templates appended in the front end's order, or column-major.
+    let grid = match columns {
+        true => front.grid(shape.height, shape.width)?,
+        false => None,
+    };
+    fn append<T: Copy>(all: &mut Vec<T>, t: &[T], grid: Option<crate::shift::Grid>) {
+        match grid {
+            Some(g) => append_columns(all, t, g),
+            None => all.extend_from_slice(t),
+        }
+    }
     let step = items_per_step(work, 1);
     for f0 in (0..shape.n).step_by(step) {
         let f1 = (f0 + step).min(shape.n);
@@ -125,8 +142,8 @@ pub fn make_templates<T: Pixel>(
             ..shape
         };
         match (&mut out, run(&frames[f0 * d..f1 * d], part)?) {
-            (Templates::U8(all), Templates::U8(t)) => all.extend_from_slice(&t),
-            (Templates::F32(all), Templates::F32(t)) => all.extend_from_slice(&t),
+            (Templates::U8(all), Templates::U8(t)) => append(all, &t, grid),
+            (Templates::F32(all), Templates::F32(t)) => append(all, &t, grid),
             _ => unreachable!("one template type throughout"),
         }
         progress(f1, shape.n)?;

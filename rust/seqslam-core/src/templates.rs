@@ -36,7 +36,15 @@ pub enum TemplatesRef<'a> {
     F32(&'a [f32]),
 }
 
-impl TemplatesRef<'_> {
+impl<'a> TemplatesRef<'a> {
+    /// The values `range` (whole templates when it starts and ends at multiples of `d`).
+    pub fn slice(self, range: std::ops::Range<usize>) -> TemplatesRef<'a> {
+        match self {
+            TemplatesRef::U8(v) => TemplatesRef::U8(&v[range]),
+            TemplatesRef::F32(v) => TemplatesRef::F32(&v[range]),
+        }
+    }
+
     /// Number of values.
     pub fn len(&self) -> usize {
         match self {

@@ -36,6 +36,9 @@ pub fn output_to_py<'py>(
     if let Some(dd) = out.normalised {
         d.set_item("normalised", matrix_to_py(py, dd, n_query, n_ref)?)?;
     }
+    if let Some(shift) = out.shift {
+        d.set_item("shift", PyArray1::from_vec(py, shift))?;
+    }
     Ok(d)
 }
 

@@ -52,6 +52,8 @@ fn settings(d: &Bound<'_, PyDict>) -> PyResult<Settings> {
         threshold: get(d, "threshold")?,
         r_exclude: get(d, "r_exclude")?,
         candidates: get(d, "candidates")?,
+        max_shift: get(d, "max_shift")?,
+        shift_frame: get(d, "shift_frame")?,
     })
 }
 

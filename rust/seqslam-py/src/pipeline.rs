@@ -110,8 +110,8 @@ pub fn match_frames<'py>(
     }
     core(p.trajectories.check_fits(rs[0], qs[0]))?;
     let (front, ttype) = (p.front_end(), p.template_type);
-    let rt = make(py, &r, front, ttype, ex)?;
-    let qt = make(py, &q, front, ttype, ex)?;
+    let rt = make(py, &r, front, ttype, p.columns(), ex)?;
+    let qt = make(py, &q, front, ttype, p.columns(), ex)?;
     let d = rt.len() / rs[0];
     let src = core(TemplateDifferences::new(rt.as_ref(), qt.as_ref(), d, p))?;
     Run::new(p, keep_matrices, max_memory, ex, progress).on(py, &src)

@@ -3,7 +3,7 @@
 
 use crate::args::{describe, user_matrix, with_descriptors};
 use crate::convert::{matches_of, matches_to_py, matrix_to_py};
-use crate::errors::{core, invalid_error, shape_error};
+use crate::errors::{core, shape_error};
 use crate::params::CompiledParams;
 use crate::run::{compute_blocked, Exec};
 use crate::templates::{make_array, TemplatesArg};
@@ -64,6 +64,7 @@ pub fn patch_normalise<'py>(
             mode,
         },
         ttype,
+        false,
         ex,
     )
 }
@@ -85,7 +86,7 @@ pub fn templates<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let ex = Exec::new(simd, n_threads)?;
     let p = params.get().params();
-    make_array(py, frames, p.front_end(), p.template_type, ex)
+    make_array(py, frames, p.front_end(), p.template_type, p.columns(), ex)
 }
 
 /// template_length(params, height, width)
@@ -108,46 +109,23 @@ pub fn template_length(
     )
 }
 
-/// sad_divisor(params, template_dtype, d, n_ref)
-/// --
-///
-/// What the SAD of ``d``-value templates stored as ``template_dtype`` is divided by under
-/// ``params`` (its ``sad_scale`` and front end; ``n_ref`` references for ``"reference"``).
-#[pyfunction]
-pub fn sad_divisor(
-    params: &Bound<'_, CompiledParams>,
-    template_dtype: &str,
-    d: usize,
-    n_ref: usize,
-) -> PyResult<f32> {
-    let template_type = core(TemplateType::parse(template_dtype))?;
-    let p = Params {
-        template_type,
-        ..params.get().params().clone()
-    };
-    Ok(p.sad_divisor(d, n_ref))
-}
-
-/// difference_matrix(reference, query, divisor, simd, n_threads)
+/// difference_matrix(reference, query, params, simd, n_threads)
 /// --
 ///
 /// SAD between templates ``reference [N, D]`` and ``query [M, D]`` (both uint8 or both
-/// float32) divided by ``divisor``: float32 ``[N, M]``, rows = reference.
+/// float32) scaled as ``params`` says for templates of their dtype (``sad_scale``, the
+/// front end's unit; the lowest over the lateral shifts of ``max_shift``): float32
+/// ``[N, M]``, rows = reference.
 #[pyfunction]
 pub fn difference_matrix<'py>(
     py: Python<'py>,
     reference: &Bound<'py, PyAny>,
     query: &Bound<'py, PyAny>,
-    divisor: f32,
+    params: &Bound<'py, CompiledParams>,
     simd: &str,
     n_threads: usize,
 ) -> PyResult<Bound<'py, PyAny>> {
     let ex = Exec::new(simd, n_threads)?;
-    if !(divisor.is_finite() && divisor > 0.0) {
-        return Err(invalid_error(format!(
-            "divisor: expected a finite number > 0, got {divisor}"
-        )));
-    }
     let bad = || {
         PyTypeError::new_err(format!(
             "reference, query: expected two 2-D numpy arrays [N, D] of the same dtype, uint8 or \
@@ -174,18 +152,15 @@ pub fn difference_matrix<'py>(
             "reference, query: expected non-empty templates, got [{n}, {d}] and [{m}, {d}]"
         )));
     }
+    // The divisor follows the templates' own dtype (uint8 ones hold the front end's
+    // quantised values, float32 ones its values).
+    let p = Params {
+        template_type: r.template_type(),
+        ..params.get().params().clone()
+    };
     r.with("reference", true, |refs| {
         q.with("query", true, |queries| {
-            let src = TemplateDifferences {
-                refs,
-                r_offset: 0,
-                n_ref: n,
-                queries,
-                q_offset: 0,
-                n_query: m,
-                d,
-                divisor,
-            };
+            let src = core(TemplateDifferences::new(refs, queries, d, &p))?;
             let out = compute_blocked(py, None, |tick| {
                 blocked::raw_matrix(&src, ex.level, ex.threads, tick)
             })?;

@@ -71,6 +71,14 @@ impl<'py> TemplatesArg<'py> {
         (s[0], s[1])
     }
 
+    /// The storage of these templates.
+    pub fn template_type(&self) -> TemplateType {
+        match self {
+            TemplatesArg::U8(_) => TemplateType::U8,
+            TemplatesArg::F32(_) => TemplateType::F32,
+        }
+    }
+
     /// Whether both are of the same dtype.
     pub fn same_dtype(&self, other: &TemplatesArg<'_>) -> bool {
         matches!(
@@ -152,12 +160,14 @@ pub fn one_template(obj: &Bound<'_, PyAny>) -> PyResult<Templates> {
     })
 }
 
-/// Templates of `frames` (any accepted pixel dtype) by `front`, stored as `ttype`.
+/// Templates of `frames` (any accepted pixel dtype) by `front`, stored as `ttype`,
+/// column-major with `columns` (`Params::columns`).
 pub fn make<T: Pixel + numpy::Element + Into<f64>>(
     py: Python<'_>,
     a: &PyReadonlyArray3<'_, T>,
     front: FrontEnd,
     ttype: TemplateType,
+    columns: bool,
     ex: Exec,
 ) -> PyResult<Templates> {
     let shape = frame_shape(a.shape());
@@ -174,7 +184,9 @@ pub fn make<T: Pixel + numpy::Element + Into<f64>>(
         ))?;
     }
     compute_blocked(py, None, |tick| {
-        stages::make_templates(&data, shape, front, ttype, ex.level, ex.threads, tick)
+        stages::make_templates(
+            &data, shape, front, ttype, columns, ex.level, ex.threads, tick,
+        )
     })
 }
 
@@ -184,12 +196,13 @@ pub fn make_array<'py>(
     frames: &Bound<'py, PyAny>,
     front: FrontEnd,
     ttype: TemplateType,
+    columns: bool,
     ex: Exec,
 ) -> PyResult<Bound<'py, PyAny>> {
     let (out, n) = match &FramesArg::of(frames)? {
-        FramesArg::U8(a) => (make(py, a, front, ttype, ex)?, a.shape()[0]),
-        FramesArg::F32(a) => (make(py, a, front, ttype, ex)?, a.shape()[0]),
-        FramesArg::F64(a) => (make(py, a, front, ttype, ex)?, a.shape()[0]),
+        FramesArg::U8(a) => (make(py, a, front, ttype, columns, ex)?, a.shape()[0]),
+        FramesArg::F32(a) => (make(py, a, front, ttype, columns, ex)?, a.shape()[0]),
+        FramesArg::F64(a) => (make(py, a, front, ttype, columns, ex)?, a.shape()[0]),
     };
     let d = out.len().checked_div(n).unwrap_or(0);
     Ok(match out {

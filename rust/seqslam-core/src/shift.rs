@@ -1,0 +1,367 @@
+//! Lateral shifts: templates compared under small horizontal shifts of the frame, the
+//! minimum per cell (see `docs/algorithm.md`, section 2c).
+//!
+//! A template is a grid of `rows x cols` cells of `unit` values (a patch template: pixels,
+//! `unit = 1`; a HOG template: blocks, `unit = block^2 bins`). With shifts the front end
+//! lays it out **column-major** (grid column outermost), so the overlap of a reference and
+//! a query shifted by whole columns is one contiguous range of each template, and the SAD
+//! kernels run unchanged on those ranges ([`crate::sad::Overlap`]).
+
+use crate::alloc::try_zeros;
+use crate::error::{Error, Result};
+use crate::sad::{sad_f32_overlap_into, sad_u8_overlap_into, Overlap};
+use crate::simd::SimdLevel;
+use crate::templates::TemplatesRef;
+
+/// A template's grid: `rows x cols` cells of `unit` consecutive values, `px` frame pixels
+/// per grid column, shifted by `step` grid columns at a time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Grid {
+    /// Cell rows.
+    pub rows: usize,
+    /// Cell columns (the shifted axis).
+    pub cols: usize,
+    /// Values per cell.
+    pub unit: usize,
+    /// Grid columns per shift step (a patch's width in pixel columns; one HOG block column).
+    pub step: usize,
+    /// Frame pixels per shift step.
+    pub step_px: usize,
+}
+
+impl Grid {
+    /// Values per template.
+    pub fn len(&self) -> usize {
+        self.rows * self.cols * self.unit
+    }
+
+    /// Always false for a grid of a valid front end.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Values per grid column.
+    pub fn col_len(&self) -> usize {
+        self.rows * self.unit
+    }
+}
+
+/// The shifts searched for one front end: `-steps ..= steps` steps of its grid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shifts {
+    /// The template grid.
+    pub grid: Grid,
+    /// Steps each way (`max_shift / step_px`).
+    pub steps: usize,
+}
+
+impl Shifts {
+    /// The shifts of `max_shift` pixels on `grid` (an error naming `max_shift` when no
+    /// column would overlap).
+    pub fn new(grid: Grid, max_shift: usize) -> Result<Self> {
+        let steps = max_shift / grid.step_px.max(1);
+        if steps * grid.step >= grid.cols {
+            return Err(Error::invalid(
+                "max_shift",
+                format!(
+                    "less than the template's {} pixels of width ({} steps of {} px), got {max_shift}",
+                    grid.cols / grid.step.max(1) * grid.step_px,
+                    grid.cols / grid.step.max(1),
+                    grid.step_px
+                ),
+            ));
+        }
+        Ok(Shifts { grid, steps })
+    }
+
+    /// The shifts in the order they are tried (`0, -1, 1, -2, 2, ...` steps; the first of
+    /// equal differences is kept), each as its signed steps and its overlap: query grid
+    /// column `x` against reference column `x + s step`.
+    pub fn overlaps(&self) -> impl Iterator<Item = (isize, Overlap)> + '_ {
+        let g = self.grid;
+        (0..=2 * self.steps).map(move |i| {
+            let s = if i % 2 == 1 {
+                -((i as isize + 1) / 2)
+            } else {
+                i as isize / 2
+            };
+            let c = s.unsigned_abs() * g.step;
+            let off = c * g.col_len();
+            let len = (g.cols - c) * g.col_len();
+            let (row_offset, col_offset) = if s >= 0 { (0, off) } else { (off, 0) };
+            // Rows are queries, columns references (the pipeline's query-major layout).
+            (
+                s,
+                Overlap {
+                    row_offset,
+                    col_offset,
+                    len,
+                },
+            )
+        })
+    }
+
+    /// Pixels of a shift of `s` steps.
+    pub fn pixels(&self, s: isize) -> isize {
+        s * self.grid.step_px as isize
+    }
+}
+
+/// The SAD of each overlap of `overlap` between `rows` and `cols` (templates of `d`
+/// values, the same dtype) into `out`, divided by `unit * overlap.len`.
+#[allow(clippy::too_many_arguments)] // a kernel: operands, overlap, scale, output, where it runs
+fn overlap_into(
+    rows: TemplatesRef<'_>,
+    cols: TemplatesRef<'_>,
+    d: usize,
+    overlap: Overlap,
+    unit: f32,
+    level: SimdLevel,
+    n_threads: usize,
+    out: &mut [f32],
+) -> Result<()> {
+    // The expression of `Params::sad_divisor` for `overlap.len` values.
+    let divisor = unit * overlap.len as f32;
+    match (rows, cols) {
+        (TemplatesRef::U8(r), TemplatesRef::U8(c)) => {
+            sad_u8_overlap_into(r, c, d, overlap, divisor, level, n_threads, out)
+        }
+        (TemplatesRef::F32(r), TemplatesRef::F32(c)) => {
+            sad_f32_overlap_into(r, c, d, overlap, divisor, level, n_threads, out)
+        }
+        _ => Err(Error::shape(
+            "templates",
+            "reference and query templates of the same dtype",
+        )),
+    }
+}
+
+/// The shifted differences of `rows` (queries) against `cols` (references), both
+/// column-major templates of `shifts.grid`, query-major into `out`: per cell the lowest
+/// over the shifts of the SAD of the overlap divided by `unit` times its length (the mean
+/// difference per value, in the units of `Params::sad_divisor`).
+#[allow(clippy::too_many_arguments)] // a kernel: operands, shifts, scale, output, where it runs
+pub fn sad_into(
+    rows: TemplatesRef<'_>,
+    cols: TemplatesRef<'_>,
+    shifts: &Shifts,
+    unit: f32,
+    level: SimdLevel,
+    n_threads: usize,
+    out: &mut [f32],
+) -> Result<()> {
+    let d = shifts.grid.len();
+    let mut tmp: Vec<f32> = Vec::new();
+    for (s, o) in shifts.overlaps() {
+        if s == 0 {
+            overlap_into(rows, cols, d, o, unit, level, n_threads, out)?;
+            continue;
+        }
+        if tmp.is_empty() {
+            tmp = try_zeros(out.len(), "matrix")?;
+        }
+        overlap_into(rows, cols, d, o, unit, level, n_threads, &mut tmp)?;
+        // Strict `<`: the first shift tried keeps a tie.
+        for (x, &y) in out.iter_mut().zip(&tmp) {
+            if y < *x {
+                *x = y;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The shift, in pixels, of the lowest difference of each pair `(query q, reference r)`
+/// of `pairs` (indices into `rows` and `cols`), the first tried on ties: the shift that
+/// [`sad_into`] chose for that cell.
+pub fn best_shifts(
+    rows: TemplatesRef<'_>,
+    cols: TemplatesRef<'_>,
+    shifts: &Shifts,
+    unit: f32,
+    pairs: &[(usize, usize)],
+    level: SimdLevel,
+) -> Result<Vec<isize>> {
+    let d = shifts.grid.len();
+    fn one<'a>(t: TemplatesRef<'a>, d: usize, i: usize) -> Result<TemplatesRef<'a>> {
+        let range = i.checked_mul(d).and_then(|a| Some(a..a.checked_add(d)?));
+        let bad = || Error::invalid("pairs", format!("indices of the templates held, got {i}"));
+        let range = range.ok_or_else(bad)?;
+        match t {
+            TemplatesRef::U8(v) if range.end <= v.len() => Ok(TemplatesRef::U8(&v[range])),
+            TemplatesRef::F32(v) if range.end <= v.len() => Ok(TemplatesRef::F32(&v[range])),
+            _ => Err(bad()),
+        }
+    }
+    let mut out = Vec::with_capacity(pairs.len());
+    for &(q, r) in pairs {
+        let (a, b) = (one(rows, d, q)?, one(cols, d, r)?);
+        let (mut best, mut at) = (f32::INFINITY, 0isize);
+        for (s, o) in shifts.overlaps() {
+            let mut v = [0f32];
+            overlap_into(a, b, d, o, unit, level, 1, &mut v)?;
+            if v[0] < best {
+                (best, at) = (v[0], s);
+            }
+        }
+        out.push(shifts.pixels(at));
+    }
+    Ok(out)
+}
+
+/// Appends templates `[n, grid.len()]` to `out`, each from row-major grid order (row,
+/// column, value) to the column-major order (column, row, value) that shifts need (`out`
+/// has room for them: the caller reserved it fallibly).
+pub fn append_columns<T: Copy>(out: &mut Vec<T>, templates: &[T], grid: Grid) {
+    let (d, u) = (grid.len(), grid.unit);
+    for t in templates.chunks_exact(d) {
+        for c in 0..grid.cols {
+            for r in 0..grid.rows {
+                out.extend_from_slice(&t[(r * grid.cols + c) * u..][..u]);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::noise;
+
+    fn grid(rows: usize, cols: usize, unit: usize, step: usize) -> Grid {
+        Grid {
+            rows,
+            cols,
+            unit,
+            step,
+            step_px: 8,
+        }
+    }
+
+    #[test]
+    fn overlaps_in_order() {
+        let s = Shifts::new(grid(2, 5, 3, 1), 16).unwrap();
+        let got: Vec<(isize, Overlap)> = s.overlaps().collect();
+        let col = 6;
+        let want = [
+            (0, 0, 0, 5 * col),
+            (-1, col, 0, 4 * col),
+            (1, 0, col, 4 * col),
+            (-2, 2 * col, 0, 3 * col),
+            (2, 0, 2 * col, 3 * col),
+        ];
+        for ((s, o), (ws, r, c, l)) in got.iter().zip(want) {
+            assert_eq!((*s, o.row_offset, o.col_offset, o.len), (ws, r, c, l));
+        }
+        assert_eq!(got.len(), 5);
+    }
+
+    #[test]
+    fn too_wide_a_shift_is_an_error() {
+        assert!(Shifts::new(grid(2, 3, 1, 1), 16).is_ok());
+        let e = Shifts::new(grid(2, 3, 1, 1), 24).unwrap_err();
+        assert_eq!(e.name, "max_shift");
+    }
+
+    /// The shifted SAD of every instruction set against a naive loop: grids whose overlaps
+    /// run past the vector blocks with odd remainders, more than one tile of queries and
+    /// references, uint8 and float32.
+    #[test]
+    fn every_level_matches_the_naive_minimum() {
+        for (rows, cols, unit, step) in [(3, 7, 36, 1), (32, 13, 1, 4), (5, 9, 3, 2)] {
+            let g = Grid {
+                rows,
+                cols,
+                unit,
+                step,
+                step_px: 8,
+            };
+            let d = g.len();
+            let (nq, nr) = (9, 13);
+            let q = noise(nq * d, 1 + d as u64);
+            let r = noise(nr * d, 2 + d as u64);
+            let qf: Vec<f32> = q.iter().map(|&v| v as f32 / 7.0).collect();
+            let rf: Vec<f32> = r.iter().map(|&v| v as f32 / 7.0).collect();
+            let shifts = Shifts::new(g, 8 * ((cols - 1) / step)).unwrap();
+            let naive = |a: &[u8], b: &[u8]| -> f32 {
+                let mut best = f32::INFINITY;
+                for (s, o) in shifts.overlaps() {
+                    let c = s.unsigned_abs() * step * rows * unit;
+                    let len = d - c;
+                    assert_eq!(o.len, len);
+                    let (qa, rb) = if s >= 0 {
+                        (&a[..len], &b[c..])
+                    } else {
+                        (&a[c..], &b[..len])
+                    };
+                    let sum: u64 = qa.iter().zip(rb).map(|(x, y)| x.abs_diff(*y) as u64).sum();
+                    best = best.min((sum as f64 / (16.0 * len as f32) as f64) as f32);
+                }
+                best
+            };
+            let mut want = vec![0f32; nq * nr];
+            for i in 0..nq {
+                for j in 0..nr {
+                    want[i * nr + j] = naive(&q[i * d..][..d], &r[j * d..][..d]);
+                }
+            }
+            let mut scalar_f32 = vec![0f32; nq * nr];
+            for level in SimdLevel::available() {
+                let mut got = vec![0f32; nq * nr];
+                let (tq, tr) = (TemplatesRef::U8(&q), TemplatesRef::U8(&r));
+                sad_into(tq, tr, &shifts, 16.0, level, 2, &mut got).unwrap();
+                assert_eq!(got, want, "{level:?} {rows}x{cols}x{unit}");
+                let mut gf = vec![0f32; nq * nr];
+                let (tq, tr) = (TemplatesRef::F32(&qf), TemplatesRef::F32(&rf));
+                sad_into(tq, tr, &shifts, 1.0, level, 1, &mut gf).unwrap();
+                if level == SimdLevel::SCALAR {
+                    scalar_f32 = gf;
+                } else {
+                    assert_eq!(gf, scalar_f32, "{level:?} float32");
+                }
+            }
+            // The chosen shift of a pair is the one whose overlap gave the cell.
+            let pairs: Vec<(usize, usize)> = (0..nq).map(|i| (i, (3 * i) % nr)).collect();
+            let got = best_shifts(
+                TemplatesRef::U8(&q),
+                TemplatesRef::U8(&r),
+                &shifts,
+                16.0,
+                &pairs,
+                SimdLevel::best(),
+            )
+            .unwrap();
+            for (&(i, j), &px) in pairs.iter().zip(&got) {
+                let o = shifts
+                    .overlaps()
+                    .find(|(s, _)| shifts.pixels(*s) == px)
+                    .unwrap()
+                    .1;
+                let mut v = [0f32];
+                overlap_into(
+                    TemplatesRef::U8(&q[i * d..][..d]),
+                    TemplatesRef::U8(&r[j * d..][..d]),
+                    d,
+                    o,
+                    16.0,
+                    SimdLevel::SCALAR,
+                    1,
+                    &mut v,
+                )
+                .unwrap();
+                assert_eq!(v[0], want[i * nr + j]);
+            }
+        }
+    }
+
+    #[test]
+    fn columns_outermost() {
+        // 2 rows x 3 columns of 2 values: (r, c, k) -> value 10 (r * 3 + c) + k.
+        let t: Vec<u8> = (0..2)
+            .flat_map(|r| (0..3).flat_map(move |c| (0..2).map(move |k| 10 * (r * 3 + c) + k)))
+            .collect();
+        let mut got = Vec::new();
+        append_columns(&mut got, &t, grid(2, 3, 2, 1));
+        assert_eq!(got, [0, 1, 30, 31, 10, 11, 40, 41, 20, 21, 50, 51]);
+    }
+}

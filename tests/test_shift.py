@@ -1,0 +1,378 @@
+"""Lateral shifts (``Params.max_shift``): column-major template layout, the shifted SAD
+against a slow numpy oracle, bit-identical results at every SIMD level and on every route
+(whole, blocked, Dask, Localizer), real behaviour on sideways-shifted routes (synthetic and
+Nordland), errors, and the front end recorded with maps."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, event, given, settings
+from hypothesis import strategies as st
+
+import seqslam_rs as s
+from seqslam_rs import Localizer, Map, Params, _core
+from seqslam_rs.errors import InvalidParameter
+from seqslam_rs.evaluate import correct_matches
+from seqslam_rs.groundtruth import aligned
+from seqslam_rs.online import stream_result
+
+LEVELS = s.simd_levels()
+FIELDS = ("reference_index", "velocity", "score", "ratio", "matched")
+
+
+# --- the oracle ---------------------------------------------------------------------------
+
+def _grid(p: Params, h: int, w: int) -> tuple[int, int, int, int, int]:
+    """(rows, cols, unit, step in grid columns, step in pixels) of one front end's template."""
+    if p.features == "patch":
+        return h, w, 1, p.patch_size, p.patch_size
+    b = p.hog_block
+    return h // p.hog_cell - b + 1, w // p.hog_cell - b + 1, b * b * p.hog_bins, 1, p.hog_cell
+
+
+def _parts(p: Params) -> list[tuple[Params, slice]]:
+    """The single front end, or the two parts of features="patch+hog", with their columns."""
+    return p.parts() if p.features == "patch+hog" else [(p, slice(None))]
+
+
+def _fits(p: Params, max_shift: int, h: int, w: int) -> bool:
+    """Whether every part keeps a grid column under its largest shift, K = max_shift // step_px."""
+    return all(max_shift // g[4] * g[3] < g[1] for g in (_grid(q, h, w) for q, _ in _parts(p)))
+
+
+def _columns(t: np.ndarray, p: Params, h: int, w: int) -> np.ndarray:
+    """Row-major (r, c, k) templates [n, D] to column-major (c, r, k), each part on its grid."""
+    out = []
+    for q, cols in _parts(p):
+        rows, ncol, unit, _, _ = _grid(q, h, w)
+        out.append(t[:, cols].reshape(len(t), rows, ncol, unit).transpose(0, 2, 1, 3).reshape(len(t), -1))
+    return np.concatenate(out, axis=1)
+
+
+def _unit(p: Params) -> float:
+    """The per-value divisor of Params.sad_divisor for one front end."""
+    if p.template_dtype == "float32":
+        return 1.0
+    return 255.0 if p.features == "hog" else (16.0 if p.patch_mode == "paper" else 1.0)
+
+
+def _oracle(rt: np.ndarray, qt: np.ndarray, p: Params, h: int, w: int) -> np.ndarray:
+    """Shifted differences [N, M] (rows = reference) of one front end's row-major templates
+    (made with max_shift=0): per cell the lowest, over s in -K..K, of the mean absolute
+    difference of query grid columns x against reference columns x + s step, overlap only."""
+    rows, cols, unit, step, step_px = _grid(p, h, w)
+    k = p.max_shift // step_px
+    exact = rt.dtype == np.uint8
+    R = rt.reshape(len(rt), rows, cols, unit).astype(np.int64 if exact else np.float64)
+    Q = qt.reshape(len(qt), rows, cols, unit).astype(R.dtype)
+    best = np.full((len(rt), len(qt)), np.inf)
+    for shift in range(-k, k + 1):
+        c = abs(shift) * step
+        q = Q[:, :, : cols - c] if shift >= 0 else Q[:, :, c:]
+        r = R[:, :, c:] if shift >= 0 else R[:, :, : cols - c]
+        sad = np.abs(r[:, None] - q[None]).reshape(len(rt), len(qt), -1).sum(-1)
+        value = (sad / (_unit(p) * q[0].size)).astype(np.float32)
+        best = np.minimum(best, value)
+    return best.astype(np.float32)
+
+
+def _assert_oracle(got: np.ndarray, want: np.ndarray) -> None:
+    if got.dtype == want.dtype and np.array_equal(got, want):
+        return  # bit-equal (always, for uint8 templates: exact sums, one rounding)
+    np.testing.assert_allclose(got, want, rtol=2e-6, atol=1e-7)
+
+
+def _same(a: s.MatchResult, b: s.MatchResult) -> None:
+    """The match fields bit for bit (NaN bits included)."""
+    for f in FIELDS:
+        x, y = getattr(a, f), getattr(b, f)
+        assert x.dtype == y.dtype and x.shape == y.shape, f
+        np.testing.assert_array_equal(x.view(np.uint8), y.view(np.uint8), err_msg=f)
+
+
+def _lower(a: s.MatchResult, b: s.MatchResult) -> dict:
+    pick = b.score < a.score
+    return {f: np.where(pick, getattr(b, f), getattr(a, f)) for f in FIELDS}
+
+
+def _random(n: int, h: int, w: int, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 256, (n, h, w), dtype=np.uint8)
+
+
+# --- a sideways-shifted synthetic route -----------------------------------------------------
+
+PAD = 8
+
+
+def _scene(n: int, h: int = 32, w: int = 64, seed: int = 0) -> np.ndarray:
+    """Places along a route, float [n, h, w + 2 PAD]: smooth random scenes (features of
+    about 4 px), each blended from its neighbours so consecutive places are related."""
+    rng = np.random.default_rng(seed)
+    key = rng.random((n // 4 + 2, h // 4, (w + 2 * PAD) // 4)).astype(np.float32)
+    t = np.arange(n) / 4
+    i, a = t.astype(int), (t - t.astype(int))[:, None, None].astype(np.float32)
+    coarse = (1 - a) * key[i] + a * key[i + 1]
+    return np.stack([cv2.resize(c, (w + 2 * PAD, h), interpolation=cv2.INTER_CUBIC) for c in coarse])
+
+
+def _view(scene: np.ndarray, x: int, seed: int, w: int = 64) -> np.ndarray:
+    """uint8 frames of the scene from column x (a camera moved sideways), with noise."""
+    crop = scene[:, :, x : x + w]
+    noise = np.random.default_rng(seed).normal(0, 8, crop.shape)
+    return np.clip(crop * 200 + 28 + noise, 0, 255).astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def route():
+    """120 places; the query camera 8 px to the side of the reference's."""
+    scene = _scene(120)
+    return _view(scene, PAD, seed=1), _view(scene, 2 * PAD, seed=2)
+
+
+def _recall(index: np.ndarray, skip: int = 0) -> float:
+    """Recall@1 within +-2 frames, same index = same place, after the first `skip` queries
+    (those before a full sequence)."""
+    n = len(index)
+    return float(correct_matches(index, aligned(n, n), tolerance=2)[skip:].mean())
+
+
+# --- 1. layout and 3. the shifted differences ----------------------------------------------
+
+@pytest.mark.parametrize("h, w", [(32, 64), (24, 40), (20, 37)])
+@pytest.mark.parametrize("features", ["patch", "hog", "patch+hog"])
+def test_templates_are_the_column_major_permutation(h, w, features):
+    """make_templates with max_shift > 0 is make_templates with 0, each part's grid
+    transposed to column-major (sizes not divisible by the cell included)."""
+    f = _random(5, h, w, seed=h + w)
+    p = Params(features=features, max_shift=8).at_frame_size(h, w)
+    got = s.make_templates(f, p)
+    want = _columns(s.make_templates(f, p.replace(max_shift=0)), p, h, w)
+    assert got.dtype == want.dtype
+    np.testing.assert_array_equal(got, want)
+
+
+SIZES = st.tuples(st.integers(8, 40), st.integers(8, 72))
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(hw=SIZES, features=st.sampled_from(["patch", "hog", "patch+hog"]), side=st.integers(2, 9),
+       block=st.integers(1, 2), bins=st.sampled_from([4, 9]), max_shift=st.integers(1, 40),
+       dtype=st.sampled_from(["uint8", "float32"]), mode=st.sampled_from(["paper", "openseqslam"]),
+       seed=st.integers(0, 2**31 - 1))
+def test_differences_equal_the_oracle(hw, features, side, block, bins, max_shift, dtype, mode, seed):
+    """On random frames, sizes, patch sizes, HOG cells and shifts: the layout is the
+    permutation, each part's raw difference matrix is the oracle's (bit-equal for uint8),
+    and a shift that leaves no column is a ValueError naming max_shift."""
+    h, w = hw
+    assume(not (mode == "openseqslam" and dtype == "float32"))
+    assume(features == "patch" or (h // side >= block and w // side >= block))
+    base = Params(features=features, patch_size=side, hog_cell=side, hog_block=block, hog_bins=bins,
+                  template_dtype=dtype, patch_mode=mode, ds=4, hog_size=f"{w}x{h}")
+    if not _fits(base, max_shift, h, w):
+        event("refused: no column left")
+        with pytest.raises(ValueError, match="max_shift"):
+            base.replace(max_shift=max_shift)
+        return
+    p = base.replace(max_shift=max_shift)
+    event(f"compared: K = {max(max_shift // _grid(q, h, w)[4] for q, _ in _parts(p))}")
+    ref, qry = _random(20, h, w, seed), _random(14, h, w, seed + 1)
+    rt, qt = s.make_templates(ref, p), s.make_templates(qry, p)
+    r0, q0 = s.make_templates(ref, base), s.make_templates(qry, base)
+    np.testing.assert_array_equal(rt, _columns(r0, p, h, w))
+    for part, cols in _parts(p):
+        got = s.match_templates(rt[:, cols], qt[:, cols], params=part, keep_matrices=True).difference
+        _assert_oracle(got, _oracle(r0[:, cols], q0[:, cols], part, h, w))
+
+
+# --- 4a. max_shift = 0, and shifts of less than one step --------------------------------
+
+@pytest.mark.parametrize("features", ["patch", "hog", "patch+hog"])
+def test_no_shift_is_todays_result(route, features):
+    """max_shift=0 is the default and gives today's bits; a max_shift below one step
+    (K = 0: only the layout changes) gives the same uint8 matches too."""
+    ref, qry = route
+    today = s.match(ref, qry, features=features, keep_matrices=True)
+    assert Params().max_shift == 0 and "layout" not in Params(features=features).front_end()
+    zero = s.match(ref, qry, features=features, max_shift=0, keep_matrices=True)
+    assert zero == today
+    under = s.match(ref, qry, features=features, max_shift=7, keep_matrices=True)
+    _same(under, today)
+    np.testing.assert_array_equal(under.difference, today.difference)
+
+
+# --- 4b. SIMD levels and threads -------------------------------------------------------------
+
+@pytest.mark.parametrize("h, w", [(32, 64), (24, 40)])
+@pytest.mark.parametrize("features", ["patch", "hog"])
+@pytest.mark.parametrize("dtype", ["uint8", "float32"])
+def test_every_simd_level_gives_the_same_bits(h, w, features, dtype):
+    """37 references x 23 queries (full tiles and remainders), templates of 64x32 and
+    40x24 frames: templates, raw matrices and matches are the same bits at every SIMD
+    level and thread count, and the matrix is the oracle's."""
+    ref, qry = _random(37, h, w, 5), _random(23, h, w, 6)
+    p = Params(features=features, max_shift=16, ds=5, template_dtype=dtype).at_frame_size(h, w)
+    runs = {(lv, nt): s.match(ref, qry, params=p.replace(simd=lv, n_threads=nt), keep_matrices=True)
+            for lv in LEVELS for nt in (1, 2)}
+    first = runs[("scalar", 1)]
+    for key, r in runs.items():
+        _same(r, first)
+        np.testing.assert_array_equal(r.difference.view(np.uint32), first.difference.view(np.uint32),
+                                      err_msg=str(key))
+        np.testing.assert_array_equal(s.make_templates(ref, p.replace(simd=key[0])), s.make_templates(ref, p))
+    p0 = p.replace(max_shift=0)
+    _assert_oracle(first.difference, _oracle(s.make_templates(ref, p0), s.make_templates(qry, p0), p, h, w))
+
+
+# --- 4d. routes ------------------------------------------------------------------------------
+
+def _budget(p: Params, n: int, m: int, rows: int) -> int:
+    """The documented working set of `rows` queries per block (tests/test_blocked.py)."""
+    lay = _core.job_layout(p.compiled, n, m, (0, m, 0, n, 1 << 62), 1)
+    width, q = lay["c1"] - lay["c0"], lay["across"]
+    searched = rows + lay["before"] + lay["after"]
+    return 4 * (searched + 2 * q + (searched if q else 0)) * width + 4 * width + 8 * n
+
+
+@pytest.mark.parametrize("features", ["patch", "hog", "patch+hog"])
+def test_routes_agree_bit_for_bit(route, features):
+    """On the shifted route ("paper", trailing window, max_shift=8): match, match_templates
+    whole and blocked (3 queries per block) and the online Localizer give the same bits;
+    patch+hog is the lower of its parts, each shifted by its own step."""
+    ref, qry = route
+    p = Params.preset("paper", features=features, max_shift=8, n_threads=1)
+    want = s.match(ref, qry, params=p, keep_matrices=True)
+    rt, qt = s.make_templates(ref, p), s.make_templates(qry, p)
+    whole = s.match_templates(rt, qt, params=p, keep_matrices=True)
+    blocked = s.match_templates(rt, qt, params=p, keep_matrices=True,
+                                max_memory=_budget(_parts(p)[0][0], len(ref), len(qry), 3))
+    for r in (whole, blocked):
+        _same(r, want)
+        np.testing.assert_array_equal(r.difference, want.difference)
+        np.testing.assert_array_equal(r.normalised, want.normalised)
+    online = stream_result(Localizer(map=Map.from_frames(ref, p)).extend(list(qry)), p, len(ref))
+    _same(online, want)
+    if features == "patch+hog":
+        a, b = (s.match(ref, qry, params=part) for part, _ in p.parts())
+        for f, v in _lower(a, b).items():
+            np.testing.assert_array_equal(getattr(want, f), v, err_msg=f)
+
+
+def test_distributed_equals_match(route):
+    """seqslam_rs.distributed.match on a one-worker local cluster (two shards, blocks of
+    30 queries) gives match's bits with max_shift=8, for every front end."""
+    distributed = pytest.importorskip("distributed", reason="needs the extra seqslam_rs[distributed]")
+    from seqslam_rs import distributed as sd
+
+    ref, qry = route
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=":0") as cl, distributed.Client(cl) as client:
+        for features in ("patch", "hog", "patch+hog"):
+            p = Params(features=features, max_shift=8, n_threads=1)
+            got = sd.match(ref, qry, params=p, client=client, block=30, shards=2, progress=False)
+            _same(got, s.match(ref, qry, params=p))
+
+
+@pytest.mark.parametrize("features", ["patch", "hog", "patch+hog"])
+def test_candidates_score_their_anchors_shifted(route, features):
+    """Candidate search with max_shift > 0 (docs/algorithm.md, section 2c: an unshifted
+    coarse shortlist, shifted exact scores): a shortlist that covers the map gives the
+    exhaustive shifted search's bits."""
+    ref, qry = route
+    p = Params(features=features, max_shift=8)
+    _same(s.match(ref, qry, params=p.replace(candidates=len(ref))), s.match(ref, qry, params=p))
+
+
+# --- 4e. real behaviour ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("x", [0, 2 * PAD], ids=["left", "right"])
+@pytest.mark.parametrize("features", ["patch", "hog"])
+def test_a_sideways_shifted_route_is_matched_with_shifts(features, x):
+    """The query camera 8 px to either side: matched with max_shift=8 (measured recall 1.0),
+    poorly without (patch 0.0, hog 0.27)."""
+    scene = _scene(120)
+    ref, qry = _view(scene, PAD, seed=1), _view(scene, x, seed=2)
+    shifted = s.match(ref, qry, features=features, max_shift=8)
+    plain = s.match(ref, qry, features=features)
+    assert _recall(shifted.reference_index, skip=9) >= 0.95
+    assert _recall(plain.reference_index, skip=9) <= 0.5
+
+
+def test_nordland_queries_shifted_sideways(nordland):
+    """Real data: 200 Nordland places, winter queries seen 6 px (about 10% of the width)
+    to the side of the summer references: HOG recall@1 (+-2 frames) with max_shift=8 beats
+    max_shift=0 and is that of unshifted crops (measured 0.915 / 0.68 / 0.89)."""
+    summer, winter = nordland
+    sl, d = slice(2000, 2200), 6
+    ref = np.ascontiguousarray(summer[sl, :, : 64 - d])
+    qry = np.ascontiguousarray(winter[sl, :, d:])
+    aligned_qry = np.ascontiguousarray(winter[sl, :, : 64 - d])
+    shifted = _recall(s.match(ref, qry, features="hog", max_shift=8).reference_index)
+    plain = _recall(s.match(ref, qry, features="hog").reference_index)
+    same_view = _recall(s.match(ref, aligned_qry, features="hog").reference_index)
+    assert shifted > plain + 0.15, (shifted, plain)
+    assert shifted > 0.85 and shifted >= same_view - 0.03, (shifted, same_view)
+
+
+# --- 4f. errors ------------------------------------------------------------------------------
+
+def test_errors_name_the_parameter():
+    """Negative or non-int max_shift, a shift leaving no column (per part for patch+hog),
+    sad_scale="reference" with shifts, and templates of another frame size than hog_size
+    are clear errors naming what is wrong."""
+    for bad in (-1, 1.5, 8.0, "8", True, None):
+        with pytest.raises(InvalidParameter, match="^max_shift"):
+            Params(max_shift=bad)
+    assert Params(max_shift=np.int64(8)).max_shift == 8
+    with pytest.raises(ValueError, match="^max_shift"):
+        Params(max_shift=64)  # 64x32: 8 steps of 8 px leave no patch column
+    Params(max_shift=56)
+    with pytest.raises(ValueError, match="^max_shift"):
+        Params(features="hog", max_shift=56)  # 7 block columns
+    with pytest.raises(ValueError, match="^max_shift"):
+        Params(features="patch+hog", hog_cell=16, max_shift=48)  # the HOG part: 3 block columns
+    f = _random(20, 24, 40, 0)
+    with pytest.raises(ValueError, match="^max_shift"):
+        s.match(f, f, ds=5, max_shift=40)
+    with pytest.raises(InvalidParameter, match="^sad_scale"):
+        Params(max_shift=8, sad_scale="reference")
+    for features in ("patch", "hog"):
+        t = s.make_templates(f, features=features, max_shift=8)
+        with pytest.raises(ValueError, match=r"^templates: .*max_shift > 0 .*64x32"):
+            s.match_templates(t, t, features=features, max_shift=8, ds=5)
+
+
+# --- 4g. parameters and maps -----------------------------------------------------------------
+
+def test_params_and_maps_keep_the_layout(route, tmp_path):
+    """max_shift survives to_dict/from_dict and map files; the front end records the
+    column layout (not max_shift), so a map learned without shifts refuses shifted params
+    (and back), while a shifted map serves any max_shift with the batch bits."""
+    p = Params(features="hog", max_shift=8)
+    assert Params.from_dict(p.to_dict()) == p and p.to_dict()["max_shift"] == 8
+    assert p.front_end()["layout"] == "columns" and p.front_end()["hog_size"] == "64x32"
+    assert p.front_end() == p.replace(max_shift=16).front_end()
+    assert "layout" not in p.replace(max_shift=0).front_end()
+    ref, qry = route
+    plain = Map.from_frames(ref, p.replace(max_shift=0))
+    shifted = Map.load(Map.from_frames(ref, p).save(tmp_path / "shift.map"))
+    assert shifted.params.max_shift == 8 and shifted.params.front_end() == p.front_end()
+    for params, m in ((p, plain), (p.replace(max_shift=0), shifted)):
+        with pytest.raises(ValueError, match=r"^params: the front end \(features='hog'") as e:
+            Localizer(params=params, map=m)
+        mine, theirs = str(e.value).split("map's")
+        assert ("layout='columns'" in mine, "layout='columns'" in theirs) == (m is plain, m is shifted)
+    wider = p.replace(max_shift=16)
+    got = stream_result(Localizer(params=wider, map=shifted).extend(list(qry)), wider, len(ref))
+    _same(got, s.match(ref, qry, params=wider))
+
+
+def test_difference_matrix_honours_shifts(route):
+    """difference_matrix with max_shift > 0 is the matrix match keeps (the shifted SAD),
+    not the unshifted SAD of the column-major templates."""
+    ref, qry = route
+    p = Params(max_shift=8)
+    rt, qt = s.make_templates(ref, p), s.make_templates(qry, p)
+    got = s.difference_matrix(rt, qt, p)
+    np.testing.assert_array_equal(got, s.match(ref, qry, params=p, keep_matrices=True).difference)
