@@ -276,12 +276,15 @@ def test_distributed_equals_match(route):
 
 @pytest.mark.parametrize("features", ["patch", "hog", "patch+hog"])
 def test_candidates_score_their_anchors_shifted(route, features):
-    """Candidate search with max_shift > 0 (docs/algorithm.md, section 2c: an unshifted
-    coarse shortlist, shifted exact scores): a shortlist that covers the map gives the
-    exhaustive shifted search's bits."""
+    """Candidate search with max_shift > 0 (docs/algorithm.md, section 2c: a shifted coarse
+    shortlist, shifted exact scores): a shortlist that covers the map gives the exhaustive
+    shifted search's bits, and a short one still finds the sideways-shifted places."""
     ref, qry = route
     p = Params(features=features, max_shift=8)
-    _same(s.match(ref, qry, params=p.replace(candidates=len(ref))), s.match(ref, qry, params=p))
+    exhaustive = s.match(ref, qry, params=p)
+    _same(s.match(ref, qry, params=p.replace(candidates=len(ref))), exhaustive)
+    short = s.match(ref, qry, params=p.replace(candidates=5))
+    assert _recall(short.reference_index, skip=10) >= _recall(exhaustive.reference_index, skip=10) - 0.02
 
 
 # --- 4e. real behaviour ----------------------------------------------------------------------
@@ -376,3 +379,33 @@ def test_difference_matrix_honours_shifts(route):
     rt, qt = s.make_templates(ref, p), s.make_templates(qry, p)
     got = s.difference_matrix(rt, qt, p)
     np.testing.assert_array_equal(got, s.match(ref, qry, params=p, keep_matrices=True).difference)
+
+
+# --- the command line ---------------------------------------------------------------------------
+
+def test_cli_max_shift_writes_the_shift_of_each_match(tmp_path, route):
+    """`seqslam-rs match --max-shift 8` on image folders of a sideways-shifted route:
+    matches.csv gains shift_px (+8 for the matched queries, the query camera 8 px to the
+    side), result.npz keeps it, and a run without --max-shift has no such column."""
+    import csv
+
+    from seqslam_rs import cli
+
+    ref, qry = route
+    for name, frames in (("ref", ref), ("qry", qry)):
+        (tmp_path / name).mkdir()
+        for i, f in enumerate(frames):
+            assert cv2.imwrite(str(tmp_path / name / f"{i:04d}.png"), f)
+    out = tmp_path / "run"
+    args = ["match", tmp_path / "ref", tmp_path / "qry", "--preset", "paper", "--quiet"]
+    assert cli.main([str(a) for a in [*args, "--max-shift", "8", "--out", out]]) == 0
+    with open(out / "matches.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    shifts = [int(r["shift_px"]) for r in rows if r["reference"] != "-1"]
+    assert shifts and np.mean(np.array(shifts) == 8) > 0.9
+    assert all(r["shift_px"] == "" for r in rows if r["reference"] == "-1")
+    assert s.MatchResult.load(out / "result.npz").shift is not None
+    plain = tmp_path / "plain"
+    assert cli.main([str(a) for a in [*args, "--out", plain]]) == 0
+    with open(plain / "matches.csv", newline="") as fh:
+        assert "shift_px" not in next(csv.reader(fh))

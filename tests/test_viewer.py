@@ -179,6 +179,50 @@ def test_view_finds_relative_sources_from_elsewhere(outputs, tmp_path, monkeypat
     assert d["title"] == "ref vs qry"
 
 
+# --- lateral shifts (docs/algorithm.md, section 2c) ------------------------------------------
+
+@pytest.fixture(scope="module")
+def shifted():
+    """Frames and the query seen 8 px to the left (query column x = reference column x + 8)."""
+    rng = np.random.default_rng(0)
+    ref = rng.integers(0, 256, (60, 32, 64), dtype=np.uint8)
+    return ref, np.roll(ref, -8, axis=2)
+
+
+def test_page_shift(shifted, run, tmp_path):
+    ref, qry = shifted
+    r = match(ref, qry, max_shift=8, keep_matrices=True)
+    assert (r.shift[r.reference_index >= 0] == 8).all()
+    d = _data(write_html(tmp_path / "s.html", r, ref, qry).read_text())
+    assert d["shift"] == r.shift.tolist() and d["params"]["max_shift"] == 8
+    ref0, qry0, r0, gt = run
+    d = _data(write_html(tmp_path / "u.html", r0, ref0, qry0, gt).read_text())
+    assert d["shift"] is None and d["params"]["max_shift"] == 0
+
+
+def test_view_shows_the_shift(shifted, tmp_path):
+    """match --max-shift: its page and view's (from result.npz, with or without the matrices
+    kept) give each match the shift of matches.csv."""
+    ref, qry = shifted
+    for name, frames in (("ref", ref), ("qry", qry)):
+        (tmp_path / name).mkdir()
+        for i, f in enumerate(frames):
+            cv2.imwrite(str(tmp_path / name / f"img{i}.png"), f)
+    for out, html in (("run", ["--html"]), ("bare", [])):
+        assert main(["match", str(tmp_path / "ref"), str(tmp_path / "qry"), "--max-shift", "8",
+                     "--out", str(tmp_path / out), "-q", *html]) == 0
+    assert main(["view", str(tmp_path / "run"), "--out", str(tmp_path / "viewed.html"), "-q"]) == 0
+    assert main(["view", str(tmp_path / "bare"), "-q"]) == 0
+    with open(tmp_path / "run" / "matches.csv") as fh:
+        want = [int(r["shift_px"] or 0) for r in csv.DictReader(fh)]
+    assert want.count(8) > 40
+    for page in (tmp_path / "run" / "index.html", tmp_path / "viewed.html",
+                 tmp_path / "bare" / "index.html"):
+        d = _data(page.read_text())
+        assert d["shift"] == want and d["params"]["max_shift"] == 8, page
+        assert len(d["matrices"]) == 2 and "query_frames" in d["sheets"], page
+
+
 # --- in a real browser -----------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -495,3 +539,68 @@ def test_browser_nordland(nordland, browser, tmp_path):
     data = _data(page.read_text())
     assert data["matrices"][0]["step_r"] == 6
     _check_page(browser, page.as_uri(), data, min_px=590)
+
+
+_HOVER = """
+const c = document.getElementById(arguments[0]), rect = c.getBoundingClientRect();
+const mat = D.matrices.find(m => "matrix-" + m.name === arguments[0]);
+const j = arguments[1], r = D.reference_index[j];
+c.dispatchEvent(new MouseEvent("mousemove", {bubbles: true,
+  clientX: rect.left + (j + 0.5) / mat.cols * rect.width,
+  clientY: rect.bottom - (r + 0.5) / mat.rows * rect.height}));
+return document.getElementById("tip").textContent;
+"""
+
+
+@pytest.mark.parametrize("roll", [-8, 8])
+def test_browser_shows_the_shift(shifted, browser, tmp_path, roll):
+    """The selection line, the matrices' tooltip, the counts line and boxes on the query and
+    matched frames: the columns compared, query x with reference x + shift."""
+    from selenium.webdriver.common.by import By
+
+    ref = shifted[0]
+    qry = np.roll(ref, roll, axis=2)
+    r = match(ref, qry, max_shift=8, keep_matrices=True)
+    s = -roll
+    assert r.shift[30] == s and r.reference_index[30] == 30
+    page = write_html(tmp_path / "s.html", r, ref, qry, groundtruth.aligned(60, 60), tolerance=1)
+    d = browser
+    _loaded(d, page.as_uri() + "#q=30")
+    sel = d.find_element(By.ID, "selection")
+    text = f"shift {s:+d} px"
+    assert text in sel.text and sel.get_attribute("data-shift") == str(s)
+    assert "shifts up to \u00b18 px compared" in d.find_element(By.ID, "counts").text
+    assert text in d.execute_script(_HOVER, "matrix-normalised", 30)
+    # the boxes: the query's columns max(0, -s) .. 64 + min(0, -s), the reference's shifted by s
+    boxes = d.execute_script("""
+        return Array.from(document.querySelectorAll(".overlap")).map(o => {
+          const a = o.getBoundingClientRect(), b = o.parentElement.getBoundingClientRect();
+          return [o.parentElement.nextSibling.textContent, (a.left - b.left - 1) / 3,
+                  (a.right - b.left - 1) / 3];
+        });""")
+    q0, r0 = max(0, -s), max(0, s)
+    assert boxes == [["query 30", q0, q0 + 56], [f"matched reference 30, {text}", r0, r0 + 56],
+                     ["query template 30", q0, q0 + 56],
+                     [f"matched template 30, {text}", r0, r0 + 56]]
+    # drawn: the yellow border along the compared columns of the matched reference, not beyond
+    el = d.find_elements(By.CSS_SELECTOR, ".sprite")[1]
+    img = cv2.imdecode(np.frombuffer(el.screenshot_as_png, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1]
+    yellow = np.all(img == (255, 255, 0), axis=2)
+    cols = np.flatnonzero(yellow.sum(axis=0) > img.shape[0] // 2)
+    assert cols.min() == 1 + 3 * r0 and cols.max() == 3 * (r0 + 56), cols
+    _check_controls(d, 60)
+    errors = [e for e in d.get_log("browser") if e["level"] in ("SEVERE", "WARNING")]
+    assert not errors, errors
+
+
+def test_browser_without_shift_shows_none(run, browser, tmp_path):
+    from selenium.webdriver.common.by import By
+
+    ref, qry, r, gt = run
+    page = write_html(tmp_path / "u.html", r, ref, qry, gt, tolerance=1)
+    d = browser
+    _loaded(d, page.as_uri() + "#q=30")
+    assert "shift" not in d.find_element(By.TAG_NAME, "body").text.lower()
+    assert "shift" not in d.execute_script(_HOVER, "matrix-normalised", 30)
+    assert d.find_element(By.ID, "selection").get_attribute("data-shift") is None
+    assert not d.find_elements(By.CSS_SELECTOR, ".overlap")

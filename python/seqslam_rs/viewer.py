@@ -15,6 +15,12 @@ The selection is the URL fragment ``#q=J`` (0-based query index), so a view can 
 the element ``#selection`` carries ``data-query``, ``data-reference`` and ``data-correct``
 (``true``, ``false``, or empty without truth for that query). Keys: left/right = previous /
 next query (within the filter), n/p = next / previous wrong match.
+
+A run with lateral shifts (``params.max_shift > 0``) says so in the counts line; with
+``result.shift`` the selection line and the matrices' tooltip give the shift of the match
+(``shift +8 px``: query column x compared with reference column x + 8), ``#selection`` has
+``data-shift`` (empty without a match), and the compared columns are outlined on the query
+and matched frames and templates.
 """
 
 from __future__ import annotations
@@ -200,7 +206,8 @@ def write_html(
 
     Args:
         path: the HTML file to write (its parent must exist).
-        result: the run; with ``keep_matrices=True`` the page shows the matrices too.
+        result: the run; with ``keep_matrices=True`` the page shows the matrices too, with
+            ``result.shift`` the lateral shift of each match.
         reference, query: the grey uint8 frames ``[N, H, W]`` / ``[M, H, W]`` that were
             matched (arrays or :class:`~seqslam_rs.io.Traverse`), or None to leave them out.
         ground_truth: per-query truth (0-based), or None.
@@ -269,6 +276,7 @@ def write_html(
         "ratio": _nullable(result.ratio),
         "velocity": _nullable(result.velocity),
         "matched": [bool(x) for x in result.matched],
+        "shift": None if result.shift is None else [int(x) for x in result.shift],
         "truth": near,
         "correct": correct,
         "pr": pr,

@@ -32,9 +32,10 @@ use crate::enhance::{normalise_rows, RowSpan, Segment};
 use crate::error::{fmt_bytes, Error, Result};
 use crate::job::{Job, JobResult, Progress};
 use crate::params::Params;
-use crate::sad::sad_u8_into;
+use crate::sad::{sad_u8_into, sad_u8_overlaps_into};
 use crate::search::{search_span, Scratch, Span, Trajectories};
 use crate::select::{combine, Partial, ShardPart, EMPTY};
+use crate::shift::{Grid, Shifts};
 use crate::simd::SimdLevel;
 use crate::templates::TemplatesRef;
 use crate::threads::for_chunks_with;
@@ -81,18 +82,25 @@ pub(crate) fn check_lengths(d: usize, r_window: usize) -> Result<()> {
 /// mean of the first [`AVERAGED`] values of the `g`-th run of `STRIDE` (fewer in a short
 /// last run), rounded half up; float32 values are quantised to uint8 first by `quantise`
 /// (the quantisation of uint8 templates, `Params::quantise`). The mean of a few neighbours keeps more of a template than one sample of
-/// each run (docs/shortlists.md measures both).
+/// each run (docs/shortlists.md measures both). With lateral shifts the runs stay within
+/// each grid column of `seg` values (`seg` = the column's length; `d` without shifts), so
+/// coarse templates shift by whole coarse columns: `d / seg` columns of `ceil(seg /
+/// STRIDE)` values.
 pub fn coarse_templates(
     t: TemplatesRef<'_>,
     d: usize,
+    seg: usize,
     quantise: impl Fn(f32) -> u8,
 ) -> Result<(Vec<u8>, usize)> {
-    let dc = d.div_ceil(STRIDE);
+    let per_seg = seg.div_ceil(STRIDE);
+    let dc = d / seg * per_seg;
     let n = t.len() / d;
     let mut out = try_zeros::<u8>(n * dc, "candidates")?;
     for (i, o) in out.chunks_exact_mut(dc).enumerate() {
         for (g, y) in o.iter_mut().enumerate() {
-            let (b0, b1) = (i * d + g * STRIDE, i * d + (g * STRIDE + AVERAGED).min(d));
+            let start = i * d + g / per_seg * seg + g % per_seg * STRIDE;
+            let end = i * d + (g / per_seg + 1) * seg;
+            let (b0, b1) = (start, (start + AVERAGED).min(end));
             let s: u32 = match t {
                 TemplatesRef::U8(v) => v[b0..b1].iter().map(|&x| x as u32).sum(),
                 TemplatesRef::F32(v) => v[b0..b1].iter().map(|&z| quantise(z) as u32).sum(),
@@ -102,6 +110,20 @@ pub fn coarse_templates(
         }
     }
     Ok((out, dc))
+}
+
+/// The lateral shifts of the coarse templates of `shifts`' grid: the same steps over coarse
+/// columns of `ceil(col_len / STRIDE)` values.
+fn coarse_shifts(shifts: &Shifts) -> Shifts {
+    let g = shifts.grid;
+    Shifts {
+        grid: Grid {
+            rows: 1,
+            unit: g.col_len().div_ceil(STRIDE),
+            ..g
+        },
+        steps: shifts.steps,
+    }
 }
 
 /// The coarse data of a job: coarse templates of every reference and of the held queries.
@@ -116,6 +138,8 @@ struct Coarse<'a> {
     n_ref: usize,
     /// Half-width of the normalisation window.
     h: usize,
+    /// Lateral shifts of the coarse templates (`coarse_shifts`).
+    shifts: Option<Shifts>,
 }
 
 /// One thread's ring of normalised coarse rows: row `r` at slot `r % cap`, rows
@@ -125,6 +149,8 @@ struct Ring {
     z: Vec<f32>,
     next: usize,
     sad: Vec<f32>,
+    /// One shift's SADs of a batch (with lateral shifts).
+    shifted: Vec<f32>,
     /// Prefix sums of a coarse row and of its squares (`2 (n_ref + 1)`).
     prefix: Vec<u64>,
 }
@@ -132,8 +158,8 @@ struct Ring {
 /// Bytes of one thread's coarse buffers for a sequence spanning `span + 1` query rows.
 fn ring_bytes(span: usize, n_ref: usize) -> u128 {
     let n = n_ref as u128;
-    // The ring and a batch of SAD rows, the score, the two prefix sums.
-    4 * (span + 2 * COARSE_ROWS) as u128 * n + 4 * n + 16 * (n + 1)
+    // The ring and two batches of SAD rows, the score, the two prefix sums.
+    4 * (span + 3 * COARSE_ROWS) as u128 * n + 4 * n + 16 * (n + 1)
 }
 
 impl Ring {
@@ -144,6 +170,7 @@ impl Ring {
             z: try_zeros(cap * n_ref, "max_memory")?,
             next: 0,
             sad: try_zeros(COARSE_ROWS * n_ref, "max_memory")?,
+            shifted: Vec::new(),
             prefix: try_zeros(2 * (n_ref + 1), "max_memory")?,
         })
     }
@@ -169,7 +196,16 @@ impl Ring {
             let b1 = (b0 + COARSE_ROWS).min(c.q_end);
             let rows = &c.queries[(b0 - c.q_base) * c.dc..(b1 - c.q_base) * c.dc];
             let sad = &mut self.sad[..(b1 - b0) * n];
-            sad_u8_into(rows, c.refs, c.dc, 1.0, level, 1, sad)?;
+            match &c.shifts {
+                None => sad_u8_into(rows, c.refs, c.dc, 1.0, level, 1, sad)?,
+                Some(shifts) => {
+                    if self.shifted.is_empty() {
+                        self.shifted = try_zeros(COARSE_ROWS * n, "max_memory")?;
+                    }
+                    let tmp = &mut self.shifted[..(b1 - b0) * n];
+                    shifted_sad(rows, c.refs, c.dc, shifts, sad, tmp, level)?;
+                }
+            }
             for (r, x) in (b0..b1).zip(sad.chunks_exact(n)) {
                 let slot = r % self.cap;
                 let z = &mut self.z[slot * n..(slot + 1) * n];
@@ -184,6 +220,31 @@ impl Ring {
         let slot = r % self.cap;
         &self.z[slot * n_ref..(slot + 1) * n_ref]
     }
+}
+
+/// The coarse SADs of `rows` against `refs` under `shifts`: per cell the lowest over the
+/// shifts of the overlap's SAD scaled to the whole template's length and rounded to an
+/// integer (`round(SAD dc / len)`, at most `255 dc`: the bounds of [`check_lengths`] hold).
+fn shifted_sad(
+    rows: &[u8],
+    refs: &[u8],
+    dc: usize,
+    shifts: &Shifts,
+    out: &mut [f32],
+    tmp: &mut [f32],
+    level: SimdLevel,
+) -> Result<()> {
+    for (i, (_, o)) in shifts.overlaps().enumerate() {
+        sad_u8_overlaps_into(rows, refs, dc, &[(o, 1.0)], level, 1, tmp)?;
+        let scale = dc as f64 / o.len as f64;
+        for (x, &v) in out.iter_mut().zip(tmp.iter()) {
+            let v = (v as f64 * scale).round() as f32;
+            if i == 0 || v < *x {
+                *x = v;
+            }
+        }
+    }
+    Ok(())
 }
 
 /// `z[a] = (x[a] - mean) / (std + 1)` over the window `a - h ..= a + h` clipped to the row,
@@ -702,8 +763,10 @@ pub fn run_job(
     }
     check_lengths(t.d, params.r_window)?;
     let quantise = |v: f32| params.quantise(v);
-    let (refs_c, dc) = coarse_templates(t.refs, t.d, quantise)?;
-    let (queries_c, _) = coarse_templates(t.queries, t.d, quantise)?;
+    // With shifts the coarse runs stay within the grid's columns.
+    let seg = t.shifts.map_or(t.d, |(s, _)| s.grid.col_len());
+    let (refs_c, dc) = coarse_templates(t.refs, t.d, seg, quantise)?;
+    let (queries_c, _) = coarse_templates(t.queries, t.d, seg, quantise)?;
     let coarse = Coarse {
         refs: &refs_c,
         queries: &queries_c,
@@ -712,6 +775,7 @@ pub fn run_job(
         dc,
         n_ref,
         h: params.r_window / 2,
+        shifts: t.shifts.map(|(s, _)| coarse_shifts(&s)),
     };
     let mut clamped = params.clone();
     clamped.search.exclusion_half = params.search.exclusion_half.min(n_ref);

@@ -78,21 +78,23 @@ impl Overlap {
     }
 }
 
-/// Values `off .. off + len` of template `i` of a set of templates of `d` values.
-fn template<T>(set: &[T], d: usize, off: usize, len: usize, i: usize) -> &[T] {
-    &set[i * d + off..][..len]
+/// Template `i` of a set of templates of `d` values.
+fn template<T>(set: &[T], d: usize, i: usize) -> &[T] {
+    &set[i * d..(i + 1) * d]
 }
 
 /// Runs `tile_r` over every `R` x 4 block of (row, column) templates, cache-blocked over
 /// columns, rows split across threads; pads partial tiles with repeated templates.
-/// A single row (the online case) is split across threads by columns instead.
+/// A single row (the online case) is split across threads by columns instead. Each cell is
+/// the lowest over `overlaps` (each with its divisor) of the SAD of that overlap, the
+/// first on ties: lateral shifts (`crate::shift`) reuse each tile's templates while they
+/// are in cache, with no pass over the output per shift.
 #[allow(clippy::too_many_arguments)] // a kernel driver: operands, tile kernels, output, where it runs
 fn drive<T: Sync, const R: usize>(
     rows: &[T],
     cols: &[T],
     d: usize,
-    o: Overlap,
-    divisor: f64,
+    overlaps: &[(Overlap, f64)],
     n_threads: usize,
     tile_r: Kernel<T, R>,
     tile1: Kernel<T, 1>,
@@ -103,26 +105,42 @@ fn drive<T: Sync, const R: usize>(
         |row_set: &[&[T]], out_rows: &mut [f32], c_lo: usize, c_hi: usize, out_c0: usize| {
             for ct0 in (c_lo..c_hi).step_by(TILE) {
                 let nc = TILE.min(c_hi - ct0);
-                let ctile: Tile<T> = std::array::from_fn(|i| {
-                    template(cols, d, o.col_offset, o.len, ct0 + i.min(nc - 1))
-                });
+                let whole: Tile<T> =
+                    std::array::from_fn(|i| template(cols, d, ct0 + i.min(nc - 1)));
                 let stride = out_rows.len() / row_set.len();
                 let mut put = |i: usize, values: &[f32; TILE]| {
                     out_rows[i * stride + ct0 - out_c0..][..nc].copy_from_slice(&values[..nc]);
                 };
-                if row_set.len() == 1 {
-                    put(0, &tile1(&[row_set[0]], &ctile, divisor)[0]);
-                } else {
-                    let rt: Rows<T, R> = std::array::from_fn(|i| row_set[i.min(row_set.len() - 1)]);
-                    let values = tile_r(&rt, &ctile, divisor);
-                    for (i, v) in values.iter().enumerate().take(row_set.len()) {
-                        put(i, v);
+                let mut best = [[0f32; TILE]; R];
+                for (k, &(o, divisor)) in overlaps.iter().enumerate() {
+                    let ctile: Tile<T> = whole.map(|t| &t[o.col_offset..][..o.len]);
+                    let values: [[f32; TILE]; R] = if row_set.len() == 1 {
+                        let r = &row_set[0][o.row_offset..][..o.len];
+                        let mut v = [[f32::INFINITY; TILE]; R];
+                        v[0] = tile1(&[r], &ctile, divisor)[0];
+                        v
+                    } else {
+                        let rt: Rows<T, R> = std::array::from_fn(|i| {
+                            &row_set[i.min(row_set.len() - 1)][o.row_offset..][..o.len]
+                        });
+                        tile_r(&rt, &ctile, divisor)
+                    };
+                    for (b, v) in best.iter_mut().zip(&values) {
+                        for (x, &y) in b.iter_mut().zip(v) {
+                            // Strict: the first overlap keeps a tie.
+                            if k == 0 || y < *x {
+                                *x = y;
+                            }
+                        }
                     }
+                }
+                for (i, v) in best.iter().enumerate().take(row_set.len()) {
+                    put(i, v);
                 }
             }
         };
     if n_rows == 1 {
-        let row = [template(rows, d, o.row_offset, o.len, 0)];
+        let row = [template(rows, d, 0)];
         for_row_chunks(out, 1, n_threads, |c0, chunk| {
             col_tiles(&row, chunk, c0, c0 + chunk.len(), c0)
         });
@@ -135,7 +153,7 @@ fn drive<T: Sync, const R: usize>(
             for r0 in (0..chunk_rows).step_by(R) {
                 let nr = R.min(chunk_rows - r0);
                 let row_set: Vec<&[T]> = (0..nr)
-                    .map(|i| template(rows, d, o.row_offset, o.len, first_row + r0 + i))
+                    .map(|i| template(rows, d, first_row + r0 + i))
                     .collect();
                 col_tiles(
                     &row_set,
@@ -512,24 +530,25 @@ pub fn sad_u8_into(
     n_threads: usize,
     out: &mut [f32],
 ) -> Result<()> {
-    let whole = Overlap::whole(d);
-    sad_u8_overlap_into(rows, cols, d, whole, divisor, level, n_threads, out)
+    let whole = [(Overlap::whole(d), divisor)];
+    sad_u8_overlaps_into(rows, cols, d, &whole, level, n_threads, out)
 }
 
-/// [`sad_u8_into`] over the values `overlap` of each template (`d` values each).
+/// [`sad_u8_into`] where each cell is the lowest over `overlaps` of the SAD of the values
+/// of that overlap of each template (`d` values each) over its divisor, the first on ties
+/// (lateral shifts, `crate::shift`); `[(Overlap::whole(d), divisor)]` is [`sad_u8_into`].
 #[allow(clippy::too_many_arguments)] // a kernel: operands, divisor, output, where it runs
-pub fn sad_u8_overlap_into(
+pub fn sad_u8_overlaps_into(
     rows: &[u8],
     cols: &[u8],
     d: usize,
-    overlap: Overlap,
-    divisor: f32,
+    overlaps: &[(Overlap, f32)],
     level: SimdLevel,
     n_threads: usize,
     out: &mut [f32],
 ) -> Result<()> {
     check_out(rows.len(), cols.len(), d, out.len())?;
-    overlap.check(d)?;
+    let overlaps = check_overlaps(overlaps, d)?;
     let one = kernels_u8::<1>(level);
     match level.isa() {
         // 6 x 4 tiles: 24 accumulators + 5 loads of the 32 zmm registers, fewer loads per SAD.
@@ -537,8 +556,7 @@ pub fn sad_u8_overlap_into(
             rows,
             cols,
             d,
-            overlap,
-            divisor as f64,
+            &overlaps,
             n_threads,
             kernels_u8::<6>(level),
             one,
@@ -548,8 +566,7 @@ pub fn sad_u8_overlap_into(
             rows,
             cols,
             d,
-            overlap,
-            divisor as f64,
+            &overlaps,
             n_threads,
             kernels_u8::<TILE>(level),
             one,
@@ -557,6 +574,20 @@ pub fn sad_u8_overlap_into(
         ),
     }
     Ok(())
+}
+
+/// The overlaps checked against templates of `d` values, with float64 divisors.
+fn check_overlaps(overlaps: &[(Overlap, f32)], d: usize) -> Result<Vec<(Overlap, f64)>> {
+    if overlaps.is_empty() {
+        return Err(Error::shape(
+            "overlap",
+            "at least one range of the templates",
+        ));
+    }
+    overlaps
+        .iter()
+        .map(|&(o, div)| o.check(d).map(|()| (o, div as f64)))
+        .collect()
 }
 
 /// SAD of float32 templates, as [`sad_u8`]; accumulated in float32 lanes.
@@ -588,30 +619,28 @@ pub fn sad_f32_into(
     n_threads: usize,
     out: &mut [f32],
 ) -> Result<()> {
-    let whole = Overlap::whole(d);
-    sad_f32_overlap_into(rows, cols, d, whole, divisor, level, n_threads, out)
+    let whole = [(Overlap::whole(d), divisor)];
+    sad_f32_overlaps_into(rows, cols, d, &whole, level, n_threads, out)
 }
 
-/// [`sad_f32_into`] over the values `overlap` of each template (`d` values each).
+/// [`sad_f32_into`] under `overlaps`, as [`sad_u8_overlaps_into`].
 #[allow(clippy::too_many_arguments)] // a kernel: operands, divisor, output, where it runs
-pub fn sad_f32_overlap_into(
+pub fn sad_f32_overlaps_into(
     rows: &[f32],
     cols: &[f32],
     d: usize,
-    overlap: Overlap,
-    divisor: f32,
+    overlaps: &[(Overlap, f32)],
     level: SimdLevel,
     n_threads: usize,
     out: &mut [f32],
 ) -> Result<()> {
     check_out(rows.len(), cols.len(), d, out.len())?;
-    overlap.check(d)?;
+    let overlaps = check_overlaps(overlaps, d)?;
     drive(
         rows,
         cols,
         d,
-        overlap,
-        divisor as f64,
+        &overlaps,
         n_threads,
         kernels_f32::<TILE>(level),
         kernels_f32::<1>(level),

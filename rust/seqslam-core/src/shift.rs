@@ -7,9 +7,8 @@
 //! a query shifted by whole columns is one contiguous range of each template, and the SAD
 //! kernels run unchanged on those ranges ([`crate::sad::Overlap`]).
 
-use crate::alloc::try_zeros;
 use crate::error::{Error, Result};
-use crate::sad::{sad_f32_overlap_into, sad_u8_overlap_into, Overlap};
+use crate::sad::{sad_f32_overlaps_into, sad_u8_overlaps_into, Overlap};
 use crate::simd::SimdLevel;
 use crate::templates::TemplatesRef;
 
@@ -107,27 +106,23 @@ impl Shifts {
     }
 }
 
-/// The SAD of each overlap of `overlap` between `rows` and `cols` (templates of `d`
-/// values, the same dtype) into `out`, divided by `unit * overlap.len`.
-#[allow(clippy::too_many_arguments)] // a kernel: operands, overlap, scale, output, where it runs
-fn overlap_into(
+/// The lowest over `overlaps` (each with its divisor) of the SAD between `rows` and
+/// `cols` (templates of `d` values, the same dtype) into `out`.
+fn overlaps_into(
     rows: TemplatesRef<'_>,
     cols: TemplatesRef<'_>,
     d: usize,
-    overlap: Overlap,
-    unit: f32,
+    overlaps: &[(Overlap, f32)],
     level: SimdLevel,
     n_threads: usize,
     out: &mut [f32],
 ) -> Result<()> {
-    // The expression of `Params::sad_divisor` for `overlap.len` values.
-    let divisor = unit * overlap.len as f32;
     match (rows, cols) {
         (TemplatesRef::U8(r), TemplatesRef::U8(c)) => {
-            sad_u8_overlap_into(r, c, d, overlap, divisor, level, n_threads, out)
+            sad_u8_overlaps_into(r, c, d, overlaps, level, n_threads, out)
         }
         (TemplatesRef::F32(r), TemplatesRef::F32(c)) => {
-            sad_f32_overlap_into(r, c, d, overlap, divisor, level, n_threads, out)
+            sad_f32_overlaps_into(r, c, d, overlaps, level, n_threads, out)
         }
         _ => Err(Error::shape(
             "templates",
@@ -136,11 +131,19 @@ fn overlap_into(
     }
 }
 
+/// Each overlap of `shifts` with its divisor: `unit` times its length (the expression of
+/// `Params::sad_divisor` for that many values), in the order they are tried.
+fn with_divisors(shifts: &Shifts, unit: f32) -> Vec<(Overlap, f32)> {
+    shifts
+        .overlaps()
+        .map(|(_, o)| (o, unit * o.len as f32))
+        .collect()
+}
+
 /// The shifted differences of `rows` (queries) against `cols` (references), both
 /// column-major templates of `shifts.grid`, query-major into `out`: per cell the lowest
 /// over the shifts of the SAD of the overlap divided by `unit` times its length (the mean
-/// difference per value, in the units of `Params::sad_divisor`).
-#[allow(clippy::too_many_arguments)] // a kernel: operands, shifts, scale, output, where it runs
+/// difference per value, in the units of `Params::sad_divisor`), the first tried on ties.
 pub fn sad_into(
     rows: TemplatesRef<'_>,
     cols: TemplatesRef<'_>,
@@ -150,25 +153,16 @@ pub fn sad_into(
     n_threads: usize,
     out: &mut [f32],
 ) -> Result<()> {
-    let d = shifts.grid.len();
-    let mut tmp: Vec<f32> = Vec::new();
-    for (s, o) in shifts.overlaps() {
-        if s == 0 {
-            overlap_into(rows, cols, d, o, unit, level, n_threads, out)?;
-            continue;
-        }
-        if tmp.is_empty() {
-            tmp = try_zeros(out.len(), "matrix")?;
-        }
-        overlap_into(rows, cols, d, o, unit, level, n_threads, &mut tmp)?;
-        // Strict `<`: the first shift tried keeps a tie.
-        for (x, &y) in out.iter_mut().zip(&tmp) {
-            if y < *x {
-                *x = y;
-            }
-        }
-    }
-    Ok(())
+    let overlaps = with_divisors(shifts, unit);
+    overlaps_into(
+        rows,
+        cols,
+        shifts.grid.len(),
+        &overlaps,
+        level,
+        n_threads,
+        out,
+    )
 }
 
 /// The shift, in pixels, of the lowest difference of each pair `(query q, reference r)`
@@ -193,13 +187,15 @@ pub fn best_shifts(
             _ => Err(bad()),
         }
     }
+    let overlaps = with_divisors(shifts, unit);
+    let steps: Vec<isize> = shifts.overlaps().map(|(s, _)| s).collect();
     let mut out = Vec::with_capacity(pairs.len());
     for &(q, r) in pairs {
         let (a, b) = (one(rows, d, q)?, one(cols, d, r)?);
         let (mut best, mut at) = (f32::INFINITY, 0isize);
-        for (s, o) in shifts.overlaps() {
+        for (&o, &s) in overlaps.iter().zip(&steps) {
             let mut v = [0f32];
-            overlap_into(a, b, d, o, unit, level, 1, &mut v)?;
+            overlaps_into(a, b, d, &[o], level, 1, &mut v)?;
             if v[0] < best {
                 (best, at) = (v[0], s);
             }
@@ -338,12 +334,11 @@ mod tests {
                     .unwrap()
                     .1;
                 let mut v = [0f32];
-                overlap_into(
+                overlaps_into(
                     TemplatesRef::U8(&q[i * d..][..d]),
                     TemplatesRef::U8(&r[j * d..][..d]),
                     d,
-                    o,
-                    16.0,
+                    &[(o, 16.0 * o.len as f32)],
                     SimdLevel::SCALAR,
                     1,
                     &mut v,
