@@ -409,3 +409,23 @@ def test_cli_max_shift_writes_the_shift_of_each_match(tmp_path, route):
     assert cli.main([str(a) for a in [*args, "--out", plain]]) == 0
     with open(plain / "matches.csv", newline="") as fh:
         assert "shift_px" not in next(csv.reader(fh))
+
+
+@pytest.mark.parametrize("features", ["patch", "patch+hog"])
+def test_the_localizer_reports_the_batch_shift(route, features):
+    """Localizer.step gives each match's shift (Match.shift), the batch's bit for bit in
+    localise mode, and the stream's MatchResult carries it; slam mode reports it too."""
+    from seqslam_rs.online import stream_result
+
+    ref, qry = route
+    p = Params(features=features, max_shift=8)
+    loc = Localizer(Map.from_frames(ref, p), params=p)
+    got = stream_result([loc.step(f) for f in qry], p, len(ref))
+    want = s.match(ref, qry, params=p)
+    np.testing.assert_array_equal(got.reference_index, want.reference_index)
+    np.testing.assert_array_equal(got.shift, want.shift)
+    slam = Localizer(params=p, mode="slam")
+    steps = [slam.step(f) for f in np.concatenate([ref, qry])]
+    assert {m.shift for m in steps[-20:] if m is not None and m.matched} == {8}
+    plain = Localizer(Map.from_frames(ref, Params(features=features)), params=Params(features=features))
+    assert all(m is None or m.shift is None for m in (plain.step(f) for f in qry))

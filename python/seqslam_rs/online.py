@@ -86,6 +86,9 @@ class Match:
         score: mean normalised difference along it (lower = better).
         ratio: uniqueness ratio in [0, 1] (lower = more unique).
         matched: accepted by the parameters' criterion.
+        shift: with ``max_shift > 0``, the lateral shift in pixels whose overlap gave the
+            matched cell (query column ``x`` against map column ``x + shift``;
+            docs/algorithm.md, section 2c); ``None`` without shifts or without a match.
     """
 
     query: int
@@ -94,6 +97,7 @@ class Match:
     score: float
     ratio: float
     matched: bool
+    shift: int | None = None
 
 
 def stream_result(matches: Sequence[Match | None], params: Params, n_reference: int) -> MatchResult:
@@ -102,10 +106,13 @@ def stream_result(matches: Sequence[Match | None], params: Params, n_reference: 
     rows = [(-1, np.nan, np.nan, np.nan, False) if m is None else
             (m.reference_index, m.velocity, m.score, m.ratio, m.matched) for m in matches]
     cols = list(zip(*rows)) if rows else [()] * 5
+    shift = None
+    if params.max_shift > 0:
+        shift = np.asarray([0 if m is None or m.shift is None else m.shift for m in matches], np.int32)
     return MatchResult(
         reference_index=np.asarray(cols[0], np.int64), velocity=np.asarray(cols[1], np.float32),
         score=np.asarray(cols[2], np.float32), ratio=np.asarray(cols[3], np.float32),
-        matched=np.asarray(cols[4], bool), params=params, n_reference=n_reference)
+        matched=np.asarray(cols[4], bool), params=params, n_reference=n_reference, shift=shift)
 
 
 #: Loop closure in slam mode, the defaults of ``seqslam-rs loops``: the acceptance rule chosen
@@ -458,7 +465,12 @@ class Localizer:
         self._count += 1
         if out is None:
             return None
-        return Match(q, int(out[0]), float(out[1]), float(out[2]), float(out[3]), bool(out[4]))
+        shift = None
+        if self.params.max_shift > 0 and out[0] >= 0:
+            k = self._last_part
+            shift = self._states[k].shift(None if self._map_parts is None else self._map_parts[k],
+                                          int(out[0]), self._simd)
+        return Match(q, int(out[0]), float(out[1]), float(out[2]), float(out[3]), bool(out[4]), shift)
 
     def extend(
         self, frames: Iterable[np.ndarray], velocity_hints: Iterable[float] | None = None

@@ -269,7 +269,9 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
     names: list[Any] = []
     steps: list[Any] = []
     try:
-        with MatchesCsv(tmp / "matches.csv") as table, _progress(args.quiet, None, "localise") as bar:
+        shifted = params.max_shift > 0
+        with MatchesCsv(tmp / "matches.csv", shift=shifted) as table, \
+                _progress(args.quiet, None, "localise") as bar:
             for name, _, frame in stream:
                 r = loc.step(frame)
                 if loc.last_search is not None:
@@ -279,7 +281,8 @@ def _localise(args: argparse.Namespace, argv: list[str]) -> int:
                 if r is None:
                     table.row(n, name, -1, math.nan, math.nan, math.nan, False)
                 else:
-                    table.row(n, name, r.reference_index, r.velocity, r.score, r.ratio, r.matched)
+                    table.row(n, name, r.reference_index, r.velocity, r.score, r.ratio, r.matched,
+                              shift=r.shift or 0)
                     matched += int(r.matched)
                     bar.set_postfix_str(
                         f"ref {r.reference_index} {'match' if r.matched else '-'}", refresh=False)

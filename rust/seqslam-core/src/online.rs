@@ -175,6 +175,35 @@ impl Online {
         self.last
     }
 
+    /// With lateral shifts (`max_shift > 0`): the shift, pixels, whose overlap gave the
+    /// cell of the newest frame against reference `r` of the map (`Localise`) or of the
+    /// learned templates (`Slam`), `crate::shift::best_shifts`; `None` without shifts.
+    pub fn shift_of(
+        &self,
+        map: Option<TemplatesRef<'_>>,
+        r: usize,
+        level: SimdLevel,
+    ) -> Result<Option<isize>> {
+        let (Some(shifts), Some(f)) = (self.params.shifts()?, self.ring.back()) else {
+            return Ok(None);
+        };
+        let held = match (self.mode, map) {
+            (Mode::Localise, Some(m)) => m.len() / self.d,
+            _ => self.n_learned(),
+        };
+        if r >= held {
+            return Err(Error::invalid(
+                "reference",
+                format!("a reference of the {held} held, got {r}"),
+            ));
+        }
+        let refs = self.references(map, r, r + 1);
+        let unit = self.params.sad_unit();
+        let px =
+            crate::shift::best_shifts(f.template.as_ref(), refs, &shifts, unit, &[(0, 0)], level)?;
+        Ok(px.first().copied())
+    }
+
     fn check(&self, t: &TemplatesRef<'_>, name: &str) -> Result<()> {
         let ok_type = matches!(
             (t, self.params.template_type),

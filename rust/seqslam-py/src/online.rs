@@ -68,6 +68,32 @@ impl OnlineState {
         })
     }
 
+    /// shift(map, reference, simd)
+    /// --
+    ///
+    /// With ``max_shift > 0``: the lateral shift in pixels whose overlap gave the cell of
+    /// the newest frame against ``reference`` (of ``map`` in localise mode, of the learned
+    /// templates in slam mode); ``None`` without shifts.
+    #[pyo3(signature = (map, reference, simd))]
+    fn shift(
+        &self,
+        py: Python<'_>,
+        map: Option<&Bound<'_, PyAny>>,
+        reference: usize,
+        simd: &str,
+    ) -> PyResult<Option<i64>> {
+        let ex = Exec::new(simd, 1)?;
+        let map = map.map(|m| TemplatesArg::of(m, "map", None)).transpose()?;
+        let inner = &self.inner;
+        let run =
+            |m: Option<TemplatesRef<'_>>| compute(py, || inner.shift_of(m, reference, ex.level));
+        let px = match &map {
+            Some(m) => m.with("map", false, |r| run(Some(r)))?,
+            None => run(None)?,
+        };
+        Ok(px.map(|v| v as i64))
+    }
+
     /// step(map, template, allowed, simd, n_threads)
     /// --
     ///
