@@ -271,7 +271,10 @@ def test_distributed_equals_match(route):
         for features in ("patch", "hog", "patch+hog"):
             p = Params(features=features, max_shift=8, n_threads=1)
             got = sd.match(ref, qry, params=p, client=client, block=30, shards=2, progress=False)
-            _same(got, s.match(ref, qry, params=p))
+            want = s.match(ref, qry, params=p)
+            _same(got, want)
+            # Each query's shift from the shard that found its match.
+            np.testing.assert_array_equal(got.shift, want.shift)
 
 
 @pytest.mark.parametrize("features", ["patch", "hog", "patch+hog"])

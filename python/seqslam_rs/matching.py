@@ -197,9 +197,10 @@ def match(
 def lower_of(a: MatchResult, b: MatchResult, params: Params) -> MatchResult:
     """Per query, of two results of the same queries under the same search (the two parts
     of ``features="patch+hog"``, :meth:`Params.parts`): ``b``'s where its score is lower,
-    else ``a``'s (the core's rule, ``_core.lower``); no matrices are kept."""
-    cols = ("reference_index", "velocity", "score", "ratio", "matched")
-    d = _core.lower({k: getattr(a, k) for k in cols}, {k: getattr(b, k) for k in cols})
+    else ``a``'s (the core's rule, ``_core.lower``; the kept part's ``shift`` when both
+    have one); no matrices are kept."""
+    cols = ("reference_index", "velocity", "score", "ratio", "matched", "shift")
+    d = _core.lower(*({k: getattr(r, k) for k in cols if getattr(r, k) is not None} for r in (a, b)))
     return MatchResult.from_core(d, params, a.n_reference)
 
 

@@ -48,8 +48,7 @@ class MatchResult:
         shift: int32 ``[M]``, with ``params.max_shift > 0``: the lateral shift in pixels
             whose overlap gave the matched cell (query column ``x`` against reference
             column ``x + shift``; 0 where no match; docs/algorithm.md, section 2c); ``None``
-            without shifts, and for ``distributed.match`` (no one machine holds every
-            template; the online ``Localizer`` reports it per step, ``Match.shift``).
+            without shifts (the online ``Localizer`` reports it per step, ``Match.shift``).
         n_reference: number of reference frames N.
     """
 

@@ -647,18 +647,28 @@ fn chosen_shifts(
     matches: &Matches,
     level: SimdLevel,
 ) -> Result<Option<Vec<i32>>> {
+    pair_shifts(t, 0, &matches.reference_index, level)
+}
+
+/// With lateral shifts in `t`: the shift, pixels, of the cell of each global query
+/// `q0 + i` against the global reference `refs[i]` (0 where `refs[i] < 0`); `None`
+/// without shifts. The templates of every pair must be held (`t`'s windows).
+pub fn pair_shifts(
+    t: &TemplateDifferences<'_>,
+    q0: usize,
+    refs: &[i64],
+    level: SimdLevel,
+) -> Result<Option<Vec<i32>>> {
     let Some((shifts, unit)) = &t.shifts else {
         return Ok(None);
     };
-    // Global indices (`matches` covers the whole traverse) to the held templates.
-    let pairs = matches
-        .reference_index
+    let pairs = refs
         .iter()
         .enumerate()
         .filter(|(_, &r)| r >= 0)
-        .map(|(q, &r)| {
+        .map(|(i, &r)| {
             let held = (
-                q.checked_sub(t.q_offset),
+                (q0 + i).checked_sub(t.q_offset),
                 (r as usize).checked_sub(t.r_offset),
             );
             match held {
@@ -672,8 +682,7 @@ fn chosen_shifts(
         .collect::<Result<Vec<(usize, usize)>>>()?;
     let mut px =
         crate::shift::best_shifts(t.queries, t.refs, shifts, *unit, &pairs, level)?.into_iter();
-    let out = matches
-        .reference_index
+    let out = refs
         .iter()
         .map(|&r| {
             if r >= 0 {

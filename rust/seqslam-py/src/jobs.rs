@@ -8,7 +8,7 @@ use crate::errors::{core, shape_error};
 use crate::params::CompiledParams;
 use crate::run::{compute_blocked, Exec};
 use crate::templates::{same_width, TemplatesArg};
-use numpy::{PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyDictMethods};
 use seqslam_core::blocked;
@@ -103,11 +103,28 @@ pub fn run_job<'py>(
     // One shard over the whole map needs no edges to merge.
     let edges = (job.a0, job.a1) != (0, windows.1);
     with_job_source(reference, query, &windows, params, |p, src| {
-        let res = compute_blocked(py, None, |tick| {
+        let (res, lateral) = compute_blocked(py, None, |tick| {
             let shift = shift.map_or(blocked::Shift::Off, blocked::Shift::By);
-            blocked::run_job(src, p, &job, shift, edges, None, ex.level, ex.threads, tick)
+            let res =
+                blocked::run_job(src, p, &job, shift, edges, None, ex.level, ex.threads, tick)?;
+            // The lateral shift of each query's best anchor in this shard (its reported
+            // reference), so the merge can keep the winning shard's.
+            let refs: Vec<i64> = res
+                .partials
+                .iter()
+                .map(|x| match x.score.is_finite() {
+                    true => (x.anchor + p.trajectories.report_offset) as i64,
+                    false => -1,
+                })
+                .collect();
+            let lateral = blocked::pair_shifts(src, job.q0, &refs, ex.level)?;
+            Ok((res, lateral))
         })?;
-        partials_to_py(py, res)
+        let d = partials_to_py(py, res)?;
+        if let Some(v) = lateral {
+            d.set_item("shift", PyArray1::from_vec(py, v))?;
+        }
+        Ok(d)
     })
 }
 
@@ -188,6 +205,37 @@ pub fn merge_jobs<'py>(
             })
         })
         .collect::<PyResult<Vec<ShardPartials>>>()?;
-    let shards: Vec<_> = parts.iter().map(ShardPartials::columns).collect();
-    matches_to_py(py, core(merge_shards(&shards, params.get().params()))?)
+    // With lateral shifts, each shard's shift of its best anchor per query.
+    let lateral = shards
+        .iter()
+        .map(|(_, _, d)| match d.get_item("shift")? {
+            Some(v) => Ok(Some(column::<i32>(&v.extract()?, "shift")?)),
+            None => Ok(None),
+        })
+        .collect::<PyResult<Option<Vec<Vec<i32>>>>>()?;
+    let columns: Vec<_> = parts.iter().map(ShardPartials::columns).collect();
+    let p = params.get().params();
+    let merged = core(merge_shards(&columns, p))?;
+    let shift = lateral.map(|lat| {
+        let off = p.trajectories.report_offset as i64;
+        merged
+            .reference_index
+            .iter()
+            .enumerate()
+            .map(|(q, &r)| {
+                // The shard that holds the merged best anchor found it as its own best.
+                let a = (r - off).max(0) as usize;
+                let si = parts.iter().position(|x| x.a0 <= a && a < x.a1);
+                match (r >= 0, si) {
+                    (true, Some(si)) => lat[si].get(q).copied().unwrap_or(0),
+                    _ => 0,
+                }
+            })
+            .collect::<Vec<i32>>()
+    });
+    let d = matches_to_py(py, merged)?;
+    if let Some(v) = shift {
+        d.set_item("shift", PyArray1::from_vec(py, v))?;
+    }
+    Ok(d)
 }

@@ -1,12 +1,13 @@
 //! The stages one at a time on numpy arrays: templates, the difference matrix, the two
 //! normalisations, the search, descriptor distances, and what the parameters realise.
 
-use crate::args::{describe, user_matrix, with_descriptors};
+use crate::args::{column, describe, user_matrix, with_descriptors};
 use crate::convert::{matches_of, matches_to_py, matrix_to_py};
 use crate::errors::{core, shape_error};
 use crate::params::CompiledParams;
 use crate::run::{compute_blocked, Exec};
 use crate::templates::{make_array, TemplatesArg};
+use numpy::PyArray1;
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyDictMethods};
@@ -302,15 +303,40 @@ pub fn trajectories<'py>(
 ///
 /// Per query, of two results of the same queries under the same search (dicts of per-query
 /// arrays, as the match functions return them): ``b``'s where its score is lower, else
-/// ``a``'s. How ``features="patch+hog"`` keeps one of its two parts' results.
+/// ``a``'s (with the kept part's ``shift`` when both have one). How
+/// ``features="patch+hog"`` keeps one of its two parts' results.
 #[pyfunction]
 pub fn lower<'py>(
     py: Python<'py>,
     a: &Bound<'py, PyDict>,
     b: &Bound<'py, PyDict>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let m = core(Matches::lower(&matches_of(a, "a")?, &matches_of(b, "b")?))?;
-    matches_to_py(py, m)
+    let (ma, mb) = (matches_of(a, "a")?, matches_of(b, "b")?);
+    let m = core(Matches::lower(&ma, &mb))?;
+    // With lateral shifts in both: the kept part's shift.
+    let shift = |d: &Bound<'py, PyDict>| -> PyResult<Option<Vec<i32>>> {
+        d.get_item("shift")?
+            .map(|v| column::<i32>(&v.extract()?, "shift"))
+            .transpose()
+    };
+    let kept = match (shift(a)?, shift(b)?) {
+        (Some(x), Some(y)) if x.len() == m.score.len() && y.len() == x.len() => Some(
+            (0..x.len())
+                .map(
+                    |q| match QueryMatch::second_is_lower(ma.get(q), mb.get(q)) {
+                        true => y[q],
+                        false => x[q],
+                    },
+                )
+                .collect::<Vec<i32>>(),
+        ),
+        _ => None,
+    };
+    let d = matches_to_py(py, m)?;
+    if let Some(v) = kept {
+        d.set_item("shift", PyArray1::from_vec(py, v))?;
+    }
+    Ok(d)
 }
 
 /// One online step's result, ``(reference_index, velocity, score, ratio, matched)``.
