@@ -61,7 +61,8 @@ def _unit(p: Params) -> float:
 def _oracle(rt: np.ndarray, qt: np.ndarray, p: Params, h: int, w: int) -> np.ndarray:
     """Shifted differences [N, M] (rows = reference) of one front end's row-major templates
     (made with max_shift=0): per cell the lowest, over s in -K..K, of the mean absolute
-    difference of query grid columns x against reference columns x + s step, overlap only."""
+    difference of query grid columns x against reference columns x + s step, overlap only,
+    times 1 + shift_penalty |s| (folded into the float32 divisor, as the core does)."""
     rows, cols, unit, step, step_px = _grid(p, h, w)
     k = p.max_shift // step_px
     exact = rt.dtype == np.uint8
@@ -73,7 +74,10 @@ def _oracle(rt: np.ndarray, qt: np.ndarray, p: Params, h: int, w: int) -> np.nda
         q = Q[:, :, : cols - c] if shift >= 0 else Q[:, :, c:]
         r = R[:, :, c:] if shift >= 0 else R[:, :, : cols - c]
         sad = np.abs(r[:, None] - q[None]).reshape(len(rt), len(qt), -1).sum(-1)
-        value = (sad / (_unit(p) * q[0].size)).astype(np.float32)
+        divisor = np.float32(_unit(p) * q[0].size)
+        if shift:
+            divisor = np.float32(np.float64(divisor) / (1 + p.shift_penalty * abs(shift)))
+        value = (sad / np.float64(divisor)).astype(np.float32)
         best = np.minimum(best, value)
     return best.astype(np.float32)
 
@@ -160,11 +164,12 @@ SIZES = st.tuples(st.integers(8, 40), st.integers(8, 72))
 @given(hw=SIZES, features=st.sampled_from(["patch", "hog", "patch+hog"]), side=st.integers(2, 9),
        block=st.integers(1, 2), bins=st.sampled_from([4, 9]), max_shift=st.integers(1, 40),
        dtype=st.sampled_from(["uint8", "float32"]), mode=st.sampled_from(["paper", "openseqslam"]),
-       seed=st.integers(0, 2**31 - 1))
-def test_differences_equal_the_oracle(hw, features, side, block, bins, max_shift, dtype, mode, seed):
-    """On random frames, sizes, patch sizes, HOG cells and shifts: the layout is the
-    permutation, each part's raw difference matrix is the oracle's (bit-equal for uint8),
-    and a shift that leaves no column is a ValueError naming max_shift."""
+       penalty=st.sampled_from([0.0, 0.05, 0.3]), seed=st.integers(0, 2**31 - 1))
+def test_differences_equal_the_oracle(hw, features, side, block, bins, max_shift, dtype, mode,
+                                      penalty, seed):
+    """On random frames, sizes, patch sizes, HOG cells, shifts and penalties: the layout is
+    the permutation, each part's raw difference matrix is the oracle's (bit-equal for
+    uint8), and a shift that leaves no column is a ValueError naming max_shift."""
     h, w = hw
     assume(not (mode == "openseqslam" and dtype == "float32"))
     assume(features == "patch" or (h // side >= block and w // side >= block))
@@ -175,7 +180,7 @@ def test_differences_equal_the_oracle(hw, features, side, block, bins, max_shift
         with pytest.raises(ValueError, match="max_shift"):
             base.replace(max_shift=max_shift)
         return
-    p = base.replace(max_shift=max_shift)
+    p = base.replace(max_shift=max_shift, shift_penalty=penalty)
     event(f"compared: K = {max(max_shift // _grid(q, h, w)[4] for q, _ in _parts(p))}")
     ref, qry = _random(20, h, w, seed), _random(14, h, w, seed + 1)
     rt, qt = s.make_templates(ref, p), s.make_templates(qry, p)
@@ -432,3 +437,14 @@ def test_the_localizer_reports_the_batch_shift(route, features):
     assert {m.shift for m in steps[-20:] if m is not None and m.matched} == {8}
     plain = Localizer(Map.from_frames(ref, Params(features=features)), params=Params(features=features))
     assert all(m is None or m.shift is None for m in (plain.step(f) for f in qry))
+
+
+def test_a_penalty_keeps_real_shifts_and_is_refused_when_negative(route):
+    """shift_penalty: a sideways route is still matched at its shift with a penalty of 0.1
+    per step; a negative or non-finite penalty is an InvalidParameter naming it."""
+    ref, qry = route
+    r = s.match(ref, qry, "paper", max_shift=8, shift_penalty=0.1)
+    assert _recall(r.reference_index, skip=10) > 0.95 and np.mean(r.shift[10:] == 8) > 0.9
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(InvalidParameter, match="shift_penalty"):
+            Params(max_shift=8, shift_penalty=bad)

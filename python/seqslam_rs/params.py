@@ -78,6 +78,11 @@ class Params:
             templates are laid out column-major for it. For a route driven on another line
             (the other side of a path); needs ``sad_scale="pixel"``; docs/algorithm.md,
             section 2c.
+        shift_penalty: the cost of a shift: a shift of ``s`` steps (patches or HOG block
+            columns) multiplies its overlap's mean difference by ``1 + shift_penalty |s|``
+            before the minimum (>= 0; 0 = none), so that a shift must be worth it: where
+            templates are mostly noise, the lowest of several noisy comparisons would
+            otherwise favour wrong places.
         patch_size: side P of the square patches of the patch normalisation, pixels.
         patch_mode: ``"paper"`` (population std, flat patch -> 0, remainder strip as a
             smaller patch) or ``"openseqslam"`` (sample std, ``127 + round(z)``, flat -> 0,
@@ -140,6 +145,7 @@ class Params:
     hog_block: int = 2
     hog_size: str = "64x32"
     max_shift: int = 0
+    shift_penalty: float = 0.0
     patch_size: int = 8
     patch_mode: str = "paper"
     template_dtype: str = "uint8"
@@ -194,6 +200,7 @@ class Params:
         _num(self, "vstep", lo=0.0, strict=True)
         _num(self, "v_av", lo=0.0, strict=True)
         _num(self, "eps", lo=MIN_EPS, strict=False)
+        _num(self, "shift_penalty", lo=0.0, strict=False)
         _num(self, "threshold")
         if self.features != "hog" and self.patch_mode == "openseqslam" and self.template_dtype != "uint8":
             raise InvalidParameter("template_dtype: expected 'uint8' with patch_mode='openseqslam'")

@@ -123,6 +123,7 @@ fn coarse_shifts(shifts: &Shifts) -> Shifts {
             ..g
         },
         steps: shifts.steps,
+        penalty: shifts.penalty,
     }
 }
 
@@ -223,8 +224,10 @@ impl Ring {
 }
 
 /// The coarse SADs of `rows` against `refs` under `shifts`: per cell the lowest over the
-/// shifts of the overlap's SAD scaled to the whole template's length and rounded to an
-/// integer (`round(SAD dc / len)`, at most `255 dc`: the bounds of [`check_lengths`] hold).
+/// shifts of the overlap's SAD scaled to the whole template's length and by the shift's
+/// penalty factor, rounded to an integer (`round(SAD dc / len (1 + penalty |s|))`; a cell
+/// above `255 dc` is never the lowest, the unshifted one is at most that, so the bounds of
+/// [`check_lengths`] hold).
 fn shifted_sad(
     rows: &[u8],
     refs: &[u8],
@@ -234,9 +237,9 @@ fn shifted_sad(
     tmp: &mut [f32],
     level: SimdLevel,
 ) -> Result<()> {
-    for (i, (_, o)) in shifts.overlaps().enumerate() {
+    for (i, (s, o)) in shifts.overlaps().enumerate() {
         sad_u8_overlaps_into(rows, refs, dc, &[(o, 1.0)], level, 1, tmp)?;
-        let scale = dc as f64 / o.len as f64;
+        let scale = dc as f64 / o.len as f64 * shifts.factor(s);
         for (x, &v) in out.iter_mut().zip(tmp.iter()) {
             let v = (v as f64 * scale).round() as f32;
             if i == 0 || v < *x {

@@ -340,6 +340,8 @@ pub struct Params {
     pub candidates: Option<usize>,
     /// Largest lateral shift compared, frame pixels (0 = none; `crate::shift`).
     pub max_shift: usize,
+    /// Relative cost of a shift step (`crate::shift::Shifts::penalty`).
+    pub shift_penalty: f64,
     /// The frame size `(height, width)` of shifted templates (`Some` iff `max_shift > 0`).
     pub shift_frame: Option<(usize, usize)>,
 }
@@ -400,6 +402,8 @@ pub struct Settings {
     pub candidates: Option<usize>,
     /// Largest lateral shift compared, frame pixels (0 = none).
     pub max_shift: usize,
+    /// A shift of `s` steps multiplies its mean difference by `1 + shift_penalty |s|`.
+    pub shift_penalty: f64,
     /// The frame size `(height, width)` the templates are made of: required with
     /// `max_shift > 0` (the grid of a template), else `None`.
     pub shift_frame: Option<(usize, usize)>,
@@ -467,6 +471,7 @@ impl Settings {
             },
             candidates: self.candidates,
             max_shift: self.max_shift,
+            shift_penalty: self.shift_penalty,
             shift_frame: self.shift_frame,
         };
         params.validate()?;
@@ -571,7 +576,7 @@ impl Params {
         let Some(grid) = self.front_end().grid(height, width)? else {
             return Ok(None);
         };
-        Shifts::new(grid, self.max_shift).map(Some)
+        Shifts::new(grid, self.max_shift, self.shift_penalty).map(Some)
     }
 
     /// The front end and its settings.
@@ -699,6 +704,7 @@ pub(crate) mod tests_support {
             r_exclude: 10,
             candidates: None,
             max_shift: 0,
+            shift_penalty: 0.0,
             shift_frame: None,
         }
     }

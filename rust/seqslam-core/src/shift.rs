@@ -46,18 +46,28 @@ impl Grid {
 }
 
 /// The shifts searched for one front end: `-steps ..= steps` steps of its grid.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Shifts {
     /// The template grid.
     pub grid: Grid,
     /// Steps each way (`max_shift / step_px`).
     pub steps: usize,
+    /// A shift of `s` steps multiplies its overlap's mean difference by
+    /// `1 + penalty |s|` (`Params::shift_penalty`): a shift must pay for itself.
+    pub penalty: f64,
 }
 
 impl Shifts {
-    /// The shifts of `max_shift` pixels on `grid` (an error naming `max_shift` when no
-    /// column would overlap).
-    pub fn new(grid: Grid, max_shift: usize) -> Result<Self> {
+    /// The shifts of `max_shift` pixels on `grid` with `penalty` (an error naming
+    /// `max_shift` when no column would overlap, `shift_penalty` when it is not finite
+    /// and >= 0).
+    pub fn new(grid: Grid, max_shift: usize, penalty: f64) -> Result<Self> {
+        if !(penalty.is_finite() && penalty >= 0.0) {
+            return Err(Error::invalid(
+                "shift_penalty",
+                format!("a finite number >= 0, got {penalty}"),
+            ));
+        }
         let steps = max_shift / grid.step_px.max(1);
         if steps * grid.step >= grid.cols {
             return Err(Error::invalid(
@@ -70,7 +80,11 @@ impl Shifts {
                 ),
             ));
         }
-        Ok(Shifts { grid, steps })
+        Ok(Shifts {
+            grid,
+            steps,
+            penalty,
+        })
     }
 
     /// The shifts in the order they are tried (`0, -1, 1, -2, 2, ...` steps; the first of
@@ -98,6 +112,11 @@ impl Shifts {
                 },
             )
         })
+    }
+
+    /// The factor of a shift of `s` steps' mean difference, `1 + penalty |s|`.
+    pub fn factor(&self, s: isize) -> f64 {
+        1.0 + self.penalty * s.unsigned_abs() as f64
     }
 
     /// Pixels of a shift of `s` steps.
@@ -131,19 +150,27 @@ fn overlaps_into(
     }
 }
 
-/// Each overlap of `shifts` with its divisor: `unit` times its length (the expression of
-/// `Params::sad_divisor` for that many values), in the order they are tried.
+/// Each overlap of `shifts` with its divisor, in the order they are tried: `unit` times its
+/// length (the expression of `Params::sad_divisor` for that many values), over the
+/// shift's penalty factor (1 for the unshifted overlap: its divisor is the plain SAD's).
 fn with_divisors(shifts: &Shifts, unit: f32) -> Vec<(Overlap, f32)> {
     shifts
         .overlaps()
-        .map(|(_, o)| (o, unit * o.len as f32))
+        .map(|(s, o)| {
+            let plain = unit * o.len as f32;
+            match s {
+                0 => (o, plain),
+                _ => (o, (plain as f64 / shifts.factor(s)) as f32),
+            }
+        })
         .collect()
 }
 
 /// The shifted differences of `rows` (queries) against `cols` (references), both
 /// column-major templates of `shifts.grid`, query-major into `out`: per cell the lowest
 /// over the shifts of the SAD of the overlap divided by `unit` times its length (the mean
-/// difference per value, in the units of `Params::sad_divisor`), the first tried on ties.
+/// difference per value, in the units of `Params::sad_divisor`) times the shift's penalty
+/// factor, the first tried on ties.
 pub fn sad_into(
     rows: TemplatesRef<'_>,
     cols: TemplatesRef<'_>,
@@ -236,7 +263,7 @@ mod tests {
 
     #[test]
     fn overlaps_in_order() {
-        let s = Shifts::new(grid(2, 5, 3, 1), 16).unwrap();
+        let s = Shifts::new(grid(2, 5, 3, 1), 16, 0.0).unwrap();
         let got: Vec<(isize, Overlap)> = s.overlaps().collect();
         let col = 6;
         let want = [
@@ -254,8 +281,8 @@ mod tests {
 
     #[test]
     fn too_wide_a_shift_is_an_error() {
-        assert!(Shifts::new(grid(2, 3, 1, 1), 16).is_ok());
-        let e = Shifts::new(grid(2, 3, 1, 1), 24).unwrap_err();
+        assert!(Shifts::new(grid(2, 3, 1, 1), 16, 0.0).is_ok());
+        let e = Shifts::new(grid(2, 3, 1, 1), 24, 0.0).unwrap_err();
         assert_eq!(e.name, "max_shift");
     }
 
@@ -278,7 +305,7 @@ mod tests {
             let r = noise(nr * d, 2 + d as u64);
             let qf: Vec<f32> = q.iter().map(|&v| v as f32 / 7.0).collect();
             let rf: Vec<f32> = r.iter().map(|&v| v as f32 / 7.0).collect();
-            let shifts = Shifts::new(g, 8 * ((cols - 1) / step)).unwrap();
+            let shifts = Shifts::new(g, 8 * ((cols - 1) / step), 0.0).unwrap();
             let naive = |a: &[u8], b: &[u8]| -> f32 {
                 let mut best = f32::INFINITY;
                 for (s, o) in shifts.overlaps() {

@@ -53,6 +53,7 @@ fn settings(d: &Bound<'_, PyDict>) -> PyResult<Settings> {
         r_exclude: get(d, "r_exclude")?,
         candidates: get(d, "candidates")?,
         max_shift: get(d, "max_shift")?,
+        shift_penalty: get(d, "shift_penalty")?,
         shift_frame: get(d, "shift_frame")?,
     })
 }
