@@ -44,12 +44,16 @@ TARGET = 1.0  # precision the threshold is fitted for: a false closure corrupts 
 COMMAND = "python docs/results/loops.py"
 SIZE = (64, 32)  # every search below loads 64x32 frames (Params.load_size)
 
+#: robust run online as the loop rule was chosen: without lateral shifts (a loop revisits
+#: the same drive, and the rule was fitted before robust had them; online.LOOP_PARAMS).
+ROBUST_ONLINE = {"q_window": 0, "max_shift": 0, "shift_penalty": 0.0}
+
 #: Search configurations: the parameters and the exclusion of recent frames (in ds).
 SEARCHES: dict[str, tuple[Params, int]] = {
     "paper, exclude 2 ds": (Params(), 2),
     "paper, exclude 4 ds": (Params(), 4),
-    "robust online, exclude 2 ds": (Params.preset("robust", q_window=0), 2),
-    "robust online, exclude 4 ds": (Params.preset("robust", q_window=0), 4),
+    "robust online, exclude 2 ds": (Params.preset("robust", **ROBUST_ONLINE), 2),
+    "robust online, exclude 4 ds": (Params.preset("robust", **ROBUST_ONLINE), 4),
 }
 STATISTICS = ("z", "ratio")
 EDGES = (0, 1)  # edge margin in ds
@@ -298,7 +302,7 @@ def render(out: dict) -> str:
         "`margin` newest searchable frames, nor without a second-best anchor "
         "(`seqslam_rs.online.closure_eligible`). Searches: "
         + "; ".join(SEARCHES)
-        + " (`robust online` = `Params.preset('robust', q_window=0)`: patch + HOG templates, "
+        + " (`robust online` = `Params.preset('robust', q_window=0, max_shift=0, shift_penalty=0.0)`: patch + HOG templates without lateral shifts, "
         f"ds 20, ds_min 10); statistics z and ratio; edge margins 0 and 1 ds: {len(rules())} rules. "
         "For each traverse left out, as [`presets.py`](presets.py) does: the rule with the "
         "highest mean AUC over the other three traverses is chosen, its threshold is fitted on "

@@ -124,8 +124,9 @@ def stream_result(matches: Sequence[Match | None], params: Params, n_reference: 
 #: ``robust`` preset does online (patch + HOG templates, ds 20, ds_min 10), excludes
 #: ``LOOP_EXCLUDE_DS * ds`` recent frames, accepts a closure when its uniqueness ratio is at
 #: most the threshold, and only where :func:`closure_eligible` allows with an edge margin of
-#: ``LOOP_EDGE_DS * ds``.
-LOOP_PARAMS: Params = Params.preset("robust", q_window=0, criterion="ratio", threshold=0.76)
+#: ``LOOP_EDGE_DS * ds``. Without lateral shifts (``max_shift=0``): the rule was chosen so.
+LOOP_PARAMS: Params = Params.preset("robust", q_window=0, max_shift=0, shift_penalty=0.0,
+                                    criterion="ratio", threshold=0.76)
 #: Recent frames the loop search excludes (``Localizer(r_recent=...)``), in sequence lengths.
 LOOP_EXCLUDE_DS: int = 4
 #: Newest searchable frames a closure may not land on (:func:`closure_eligible`), in ds.
