@@ -89,11 +89,14 @@ def _assert_oracle(got: np.ndarray, want: np.ndarray) -> None:
 
 
 def _same(a: s.MatchResult, b: s.MatchResult) -> None:
-    """The match fields bit for bit (NaN bits included)."""
+    """The match fields bit for bit (NaN bits included), and the shifts."""
     for f in FIELDS:
         x, y = getattr(a, f), getattr(b, f)
         assert x.dtype == y.dtype and x.shape == y.shape, f
         np.testing.assert_array_equal(x.view(np.uint8), y.view(np.uint8), err_msg=f)
+    assert (a.shift is None) == (b.shift is None)
+    if a.shift is not None:
+        np.testing.assert_array_equal(a.shift, b.shift)
 
 
 def _lower(a: s.MatchResult, b: s.MatchResult) -> dict:
@@ -203,7 +206,8 @@ def test_no_shift_is_todays_result(route, features):
     zero = s.match(ref, qry, features=features, max_shift=0, keep_matrices=True)
     assert zero == today
     under = s.match(ref, qry, features=features, max_shift=7, keep_matrices=True)
-    _same(under, today)
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(under, f).view(np.uint8), getattr(today, f).view(np.uint8))
     np.testing.assert_array_equal(under.difference, today.difference)
 
 
@@ -308,6 +312,8 @@ def test_a_sideways_shifted_route_is_matched_with_shifts(features, x):
     plain = s.match(ref, qry, features=features)
     assert _recall(shifted.reference_index, skip=9) >= 0.95
     assert _recall(plain.reference_index, skip=9) <= 0.5
+    # The query camera to the left sees the reference's column x at x + 8: shift -8.
+    assert np.mean(shifted.shift[9:] == (8 if x > PAD else -8)) > 0.9
 
 
 def test_nordland_queries_shifted_sideways(nordland):
@@ -448,3 +454,81 @@ def test_a_penalty_keeps_real_shifts_and_is_refused_when_negative(route):
     for bad in (-0.1, float("nan"), float("inf")):
         with pytest.raises(InvalidParameter, match="shift_penalty"):
             Params(max_shift=8, shift_penalty=bad)
+
+
+
+def test_patch_hog_reports_the_kept_parts_shift(route):
+    """patch+hog where the parts shift differently (patches of 4 px shift by 4, HOG blocks
+    of 8-px cells not at all with max_shift=4): each query's shift is that of the part whose
+    result was kept (the lower score), batch and Dask alike."""
+    ref, qry = route
+    p = Params(features="patch+hog", patch_size=4, max_shift=4, ds=10)
+    got = s.match(ref, qry, params=p)
+    a, b = (s.match(ref, qry, params=part) for part, _ in p.parts())
+    assert b.shift is not None and not b.shift.any()  # HOG: K = 0 for this part
+    # K = 0 changes only the layout: the HOG part's matches are the unshifted HOG's bits.
+    plain = s.match(ref, qry, params=p.parts()[1][0].replace(max_shift=0, hog_size="64x32"))
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(b, f).view(np.uint8), getattr(plain, f).view(np.uint8))
+    want = np.where(b.score < a.score, b.shift, a.shift)
+    np.testing.assert_array_equal(got.shift, want)
+    assert (want != 0).any() and (b.score < a.score).any()
+
+
+def test_distributed_shift_with_a_report_offset_beyond_the_trajectories():
+    """OpenSeqSLAM's window reports start + ds/2, beyond the slowest trajectory's reach:
+    with several shards each task holds that reference too, and Dask gives match's shift."""
+    distributed = pytest.importorskip("distributed")
+    import seqslam_rs.distributed as sd
+
+    scene = _scene(120)
+    ref, qry = _view(scene, PAD, seed=1), _view(scene, 2 * PAD, seed=2)
+    p = Params(max_shift=8, window="openseqslam", ds=10, vmin=0.1, vmax=0.3, vstep=0.1, r_window=3,
+               n_threads=1)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=":0") as cl, distributed.Client(cl) as client:
+        got = sd.match(ref, qry, params=p, client=client, block=30, shards=3, progress=False)
+    _same(got, s.match(ref, qry, params=p))
+
+
+def test_what_shifts_nothing_is_refused(route):
+    """patch_normalise with shifts is an error naming max_shift (its templates are
+    row-major); difference_matrix of patch+hog names features; a matrix's run, where
+    max_shift is unused like the patch fields, reports no shift."""
+    ref, qry = route
+    p = Params(max_shift=8)
+    m = s.match_matrix(np.random.default_rng(0).random((60, 60), dtype=np.float32), params=p)
+    assert m.shift is None
+    with pytest.raises(InvalidParameter, match="max_shift"):
+        s.patch_normalise(ref, p)
+    with pytest.raises(ValueError, match="features"):
+        _core.difference_matrix(s.make_templates(ref, p.replace(features="patch+hog")),
+                                s.make_templates(qry, p.replace(features="patch+hog")),
+                                p.replace(features="patch+hog").compiled, "auto", 1)
+
+
+def test_view_of_a_localise_run_shows_its_shifts(tmp_path, route):
+    """learn --max-shift 8, localise, view: the page has matches.csv's shifts (not zeros),
+    and the map's column-major templates are shown as the frames' patch templates."""
+    import csv
+    import json
+    import re
+
+    from seqslam_rs import cli
+    from seqslam_rs.cli.view import write_page
+
+    ref, qry = route
+    for name, frames in (("ref", ref), ("qry", qry)):
+        (tmp_path / name).mkdir()
+        for i, f in enumerate(frames):
+            assert cv2.imwrite(str(tmp_path / name / f"{i:04d}.png"), f)
+    run = lambda *a: cli.main([str(x) for x in a])  # noqa: E731
+    assert run("learn", tmp_path / "ref", "--max-shift", "8", "--out", tmp_path / "r.map", "--quiet") == 0
+    assert run("localise", "--map", tmp_path / "r.map", tmp_path / "qry", "--out", tmp_path / "loc",
+               "--quiet") == 0
+    with open(tmp_path / "loc" / "matches.csv", newline="") as fh:
+        csv_shift = [int(r["shift_px"]) if r["shift_px"] else 0 for r in csv.DictReader(fh)]
+    assert csv_shift.count(8) > len(csv_shift) // 2
+    page = write_page(tmp_path / "loc", tmp_path / "page.html").read_text(encoding="utf-8")
+    block = re.search(r'<script id="data" type="application/json">(.*?)</script>', page, re.S)
+    assert block and json.loads(block.group(1))["shift"] == csv_shift

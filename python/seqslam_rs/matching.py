@@ -218,7 +218,9 @@ def match_templates(
     """:func:`match` from templates already made by :func:`make_templates` (or
     :func:`patch_normalise`): ``reference [N, D]``, ``query [M, D]``, of
     ``params.template_dtype`` and made by ``params.features``; ``max_memory`` and
-    ``progress`` as in :func:`match`."""
+    ``progress`` as in :func:`match`. With ``max_shift > 0`` they must be
+    :func:`make_templates`' column-major templates of frames of ``params.hog_size`` (a
+    templates array does not record its layout or frame size: only its length is checked)."""
     p = _params(params, preset, overrides)
     simd, n_threads = _exec(p)
     budget = resolve_budget(max_memory)
@@ -306,9 +308,13 @@ def patch_normalise(frames: np.ndarray, params: Params | None = None, **override
     """Patch-normalised templates ``[N, H*W]`` of frames ``[N, H, W]`` (uint8/float32/float64).
 
     Uses ``params.patch_size``, ``patch_mode`` and ``template_dtype``; returns uint8 or
-    float32 templates (row-major flatten of each frame).
+    float32 templates (row-major flatten of each frame). Parameters with ``max_shift > 0``
+    are refused: shifts need column-major templates, which :func:`make_templates` makes.
     """
     p = _params(params, "paper", overrides)
+    if p.max_shift > 0:
+        raise InvalidParameter("max_shift: expected 0 for patch_normalise (row-major templates); "
+                               "make_templates makes the column-major templates shifts need")
     _, n_threads = _exec(p)
     return _core.patch_normalise(frames, p.patch_size, p.patch_mode, p.template_dtype, n_threads)
 
@@ -322,7 +328,9 @@ def make_templates(frames: np.ndarray, params: Params | None = None, **overrides
     uint8 templates hold ``round(255 v)``, float32 ones ``v`` in ``[0, 1)``;
     docs/algorithm.md, section 1b). ``features="patch+hog"``: both, the patch values first,
     for frames of any size (``hog_size`` is theirs: :meth:`Params.at_frame_size`; match such
-    templates with that ``hog_size``). Stored as ``params.template_dtype``; honours
+    templates with that ``hog_size``). With ``max_shift > 0`` each front end's template is
+    laid out column-major over its grid, for frames of ``hog_size`` (arrays set it to
+    theirs; docs/algorithm.md, section 2c). Stored as ``params.template_dtype``; honours
     ``params.simd`` and ``params.n_threads`` (the same bits at every instruction set).
     """
     p = _at_frames(_params(params, "paper", overrides), frames)

@@ -48,7 +48,8 @@ class MatchResult:
         shift: int32 ``[M]``, with ``params.max_shift > 0``: the lateral shift in pixels
             whose overlap gave the matched cell (query column ``x`` against reference
             column ``x + shift``; 0 where no match; docs/algorithm.md, section 2c); ``None``
-            without shifts (the online ``Localizer`` reports it per step, ``Match.shift``).
+            without shifts and for ``match_matrix``/``match_descriptors`` runs (no templates;
+            the online ``Localizer`` reports it per step, ``Match.shift``).
         n_reference: number of reference frames N.
     """
 

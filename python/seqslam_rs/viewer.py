@@ -16,7 +16,7 @@ the element ``#selection`` carries ``data-query``, ``data-reference`` and ``data
 (``true``, ``false``, or empty without truth for that query). Keys: left/right = previous /
 next query (within the filter), n/p = next / previous wrong match.
 
-A run with lateral shifts (``params.max_shift > 0``) says so in the counts line; with
+A run with lateral shifts (``result.shift``, ``params.max_shift > 0``) says so in the counts line; with
 ``result.shift`` the selection line and the matrices' tooltip give the shift of the match
 (``shift +8 px``: query column x compared with reference column x + 8), ``#selection`` has
 ``data-shift`` (empty without a match), and the compared columns are outlined on the query

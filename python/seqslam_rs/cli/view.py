@@ -13,7 +13,7 @@ import numpy as np
 
 from ..errors import UsageError
 from .common import PROG, _common, _warn
-from .output import read_matches_csv
+from .output import SHIFT_COLUMN, read_matches_csv
 
 _EPILOG = f"""\
 RESULT_DIR is an output folder of `{PROG} match`, `{PROG} demo` or `{PROG} localise`. The
@@ -175,7 +175,8 @@ def _localise_result(folder: Path, summary: dict) -> Any:
     # A row with no velocity is a frame before the first full sequence.
     steps = [None if r["velocity"] == "" else
              Match(int(r["query"]), int(r["reference"]), float(r["velocity"]), float(r["score"]),
-                   float(r["ratio"]), r["matched"] == "1") for r in rows]
+                   float(r["ratio"]), r["matched"] == "1",
+                   int(r[SHIFT_COLUMN]) if r.get(SHIFT_COLUMN) else None) for r in rows]
     params = Params.from_dict(summary["parameters"])
     return stream_result(steps, params, int(summary["map"]["templates"])), [r["name"] for r in rows]
 
@@ -195,7 +196,11 @@ def write_page(folder: Path, out: Path, quiet: bool = True) -> Path:
 
             m = Map.load(summary["map"].get("abspath") or summary["map"]["path"])
             if len(m) == result.n_reference and m.params.features == "patch":  # HOG: not images
-                templates = np.asarray(m.templates).reshape(len(m), *m.frame_shape)
+                h, w = m.frame_shape
+                templates = np.asarray(m.templates)
+                # Shifted templates are column-major (docs/algorithm.md, section 2c).
+                templates = (templates.reshape(len(m), w, h).transpose(0, 2, 1) if m.params.max_shift > 0
+                             else templates.reshape(len(m), h, w))
                 if m.templates.dtype == np.float32:  # z-scores shown like uint8 templates
                     templates = np.clip(np.round(128 + 16 * templates), 0, 255)
         except (OSError, ValueError) as e:

@@ -20,7 +20,7 @@ use crate::enhance::{finite_min, normalise_rows, shift_by_min, RowSpan, Segment}
 use crate::error::{fmt_bytes, Error, Result};
 use crate::job::{Job, JobResult, Progress};
 use crate::params::Params;
-use crate::search::{search_span, Matches, QueryMatch, Scratch, Span};
+use crate::search::{search_span, Matches, Scratch, Span};
 use crate::select::EMPTY;
 use crate::simd::SimdLevel;
 use crate::stages::items_per_step;
@@ -87,7 +87,11 @@ pub fn layout(
     }
     let traj = &params.trajectories;
     let offs = traj.ref_offsets.iter().flatten().copied();
-    let (lo, hi) = offs.fold((0isize, 0isize), |(a, b), o| (a.min(o), b.max(o)));
+    // The reported reference too (OpenSeqSLAM's window reports start + ds / 2): its cell's
+    // lateral shift is read from the held templates.
+    let (lo, hi) = offs.fold((0isize, traj.report_offset as isize), |(a, b), o| {
+        (a.min(o), b.max(o))
+    });
     let clamp = |x: isize| x.clamp(0, n_ref as isize) as usize;
     let n0 = clamp(job.a0 as isize + lo).min(job.a0);
     let n1 = clamp(job.a1 as isize + hi).max(job.a1);
@@ -507,17 +511,8 @@ pub fn match_source(
         _ => None,
     };
     // The shift of the part whose result was kept.
-    let shift = match (a.shift, b.shift) {
-        (Some(x), Some(y)) => Some(
-            (0..x.len())
-                .map(
-                    |q| match QueryMatch::second_is_lower(a.matches.get(q), b.matches.get(q)) {
-                        true => y[q],
-                        false => x[q],
-                    },
-                )
-                .collect(),
-        ),
+    let shift = match (&a.shift, &b.shift) {
+        (Some(x), Some(y)) => Some(Matches::lower_values(&a.matches, &b.matches, x, y)?),
         _ => None,
     };
     Ok(Output {

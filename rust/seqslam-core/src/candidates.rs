@@ -59,13 +59,14 @@ const MAX_COARSE_SAD: u64 = 1 << 24;
 
 /// Checks that the coarse z-score is exact for templates of `d` values and `r_window`: a
 /// coarse SAD below [`MAX_COARSE_SAD`] and a window's sum of squared SADs below 2^52 (so
-/// that its float64 is exact).
-pub(crate) fn check_lengths(d: usize, r_window: usize) -> Result<()> {
+/// that its float64 is exact). The coarse length is that of runs within segments of `seg`
+/// values ([`coarse_templates`]: `seg = d` without lateral shifts).
+pub(crate) fn check_lengths(d: usize, seg: usize, r_window: usize) -> Result<()> {
     let h = r_window / 2;
     // The largest coarse SAD that keeps both bounds, and so the most coarse values.
     let by_squares = (((1u128 << 52) - 1) / (2 * h as u128 + 1)).isqrt();
     let max_dc = (MAX_COARSE_SAD as u128 - 1).min(by_squares) / 255;
-    if d.div_ceil(STRIDE) as u128 > max_dc {
+    if (d / seg.max(1) * seg.div_ceil(STRIDE)) as u128 > max_dc {
         return Err(Error::invalid(
             "candidates",
             format!(
@@ -764,10 +765,11 @@ pub fn run_job(
             ),
         ));
     }
-    check_lengths(t.d, params.r_window)?;
-    let quantise = |v: f32| params.quantise(v);
-    // With shifts the coarse runs stay within the grid's columns.
+    // With shifts the coarse runs stay within the grid's columns: the coarse length
+    // checked is theirs.
     let seg = t.shifts.map_or(t.d, |(s, _)| s.grid.col_len());
+    check_lengths(t.d, seg, params.r_window)?;
+    let quantise = |v: f32| params.quantise(v);
     let (refs_c, dc) = coarse_templates(t.refs, t.d, seg, quantise)?;
     let (queries_c, _) = coarse_templates(t.queries, t.d, seg, quantise)?;
     let coarse = Coarse {

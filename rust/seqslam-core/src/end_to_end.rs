@@ -164,13 +164,19 @@ mod candidates {
     #[test]
     fn coarse_sums_stay_exact_or_are_refused() {
         // 2048-value templates: any window up to about a million references.
-        assert!(check_lengths(2048, 10).is_ok());
-        assert!(check_lengths(2048, 1_000_000).is_ok());
-        assert!(check_lengths(2048, 1_200_000).is_err());
+        assert!(check_lengths(2048, 2048, 10).is_ok());
+        assert!(check_lengths(2048, 2048, 1_000_000).is_ok());
+        assert!(check_lengths(2048, 2048, 1_200_000).is_err());
         // The float32 SAD is exact below 2^24: 255 x 65,793 coarse values is, 65,794 not.
-        assert!(check_lengths(8 * 65_794, 0).is_err());
-        assert!(check_lengths(8 * 65_793, 0).is_ok());
-        let e = check_lengths(8 * 65_794, 10).unwrap_err().to_string();
+        assert!(check_lengths(8 * 65_794, 8 * 65_794, 0).is_err());
+        assert!(check_lengths(8 * 65_793, 8 * 65_793, 0).is_ok());
+        // With lateral shifts runs stay within grid columns: columns of 9 values make two
+        // coarse values each (80,000 for 360,000 values, where whole templates make 45,000).
+        assert!(check_lengths(9 * 40_000, 9 * 40_000, 0).is_ok());
+        assert!(check_lengths(9 * 40_000, 9, 0).is_err());
+        let e = check_lengths(8 * 65_794, 8 * 65_794, 10)
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("candidates") && e.contains("526344 values"),
             "{e}"

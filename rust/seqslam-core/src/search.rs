@@ -865,6 +865,30 @@ impl Matches {
         Ok(Matches::from_results(&results))
     }
 
+    /// Per query, `vb[q]` where [`Matches::lower`] keeps `b`'s result, else `va[q]`: a
+    /// value that goes with each result (a lateral shift); an error naming `matches` when
+    /// the lengths differ.
+    pub fn lower_values<T: Copy>(a: &Matches, b: &Matches, va: &[T], vb: &[T]) -> Result<Vec<T>> {
+        let n = a.score.len();
+        if b.score.len() != n || va.len() != n || vb.len() != n {
+            return Err(Error::shape(
+                "matches",
+                format!(
+                    "results and values of the same {n} queries, got {}, {} and {}",
+                    b.score.len(),
+                    va.len(),
+                    vb.len()
+                ),
+            ));
+        }
+        Ok((0..n)
+            .map(|q| match QueryMatch::second_is_lower(a.get(q), b.get(q)) {
+                true => vb[q],
+                false => va[q],
+            })
+            .collect())
+    }
+
     /// The result of query `i`.
     pub fn get(&self, i: usize) -> QueryMatch {
         QueryMatch {

@@ -70,13 +70,14 @@ impl Shifts {
         }
         let steps = max_shift / grid.step_px.max(1);
         if steps * grid.step >= grid.cols {
+            // At most (cols - 1) / step steps leave a column to compare.
+            let most = (grid.cols.saturating_sub(1) / grid.step.max(1) + 1) * grid.step_px;
             return Err(Error::invalid(
                 "max_shift",
                 format!(
-                    "less than the template's {} pixels of width ({} steps of {} px), got {max_shift}",
-                    grid.cols / grid.step.max(1) * grid.step_px,
-                    grid.cols / grid.step.max(1),
-                    grid.step_px
+                    "less than {most} px for these templates (steps of {} px that leave a \
+                     column of the {}-column grid to compare), got {max_shift}",
+                    grid.step_px, grid.cols
                 ),
             ));
         }

@@ -33,7 +33,7 @@ pub fn items_per_step(work: usize, min: usize) -> usize {
 /// (see `crate::patch` and `crate::hog`; HOG needs uint8 frames), `progress(done frames,
 /// n)` between steps of frames; the same bits at every instruction set `level`. With
 /// `columns` (`Params::columns`) each front end's template is laid out column-major for
-/// lateral shifts (`crate::shift::to_columns`).
+/// lateral shifts (`crate::shift::append_columns`).
 #[allow(clippy::too_many_arguments)] // the frames, their shape, the front end, where it runs
 pub fn make_templates<T: Pixel>(
     frames: &[T],

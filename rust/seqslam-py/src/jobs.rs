@@ -206,33 +206,49 @@ pub fn merge_jobs<'py>(
         })
         .collect::<PyResult<Vec<ShardPartials>>>()?;
     // With lateral shifts, each shard's shift of its best anchor per query.
-    let lateral = shards
+    let each = shards
         .iter()
         .map(|(_, _, d)| match d.get_item("shift")? {
             Some(v) => Ok(Some(column::<i32>(&v.extract()?, "shift")?)),
             None => Ok(None),
         })
-        .collect::<PyResult<Option<Vec<Vec<i32>>>>>()?;
+        .collect::<PyResult<Vec<Option<Vec<i32>>>>>()?;
+    let lateral = match each.iter().filter(|x| x.is_some()).count() {
+        0 => None,
+        n if n == each.len() => Some(each.into_iter().flatten().collect::<Vec<_>>()),
+        _ => {
+            return Err(shape_error(
+                "shards: a shift in every shard's partials or in none",
+            ))
+        }
+    };
     let columns: Vec<_> = parts.iter().map(ShardPartials::columns).collect();
     let p = params.get().params();
     let merged = core(merge_shards(&columns, p))?;
-    let shift = lateral.map(|lat| {
-        let off = p.trajectories.report_offset as i64;
-        merged
-            .reference_index
-            .iter()
-            .enumerate()
-            .map(|(q, &r)| {
+    let shift = match lateral {
+        Some(lat) => {
+            let off = p.trajectories.report_offset as i64;
+            let pick = |(q, &r): (usize, &i64)| -> PyResult<i32> {
+                if r < 0 {
+                    return Ok(0);
+                }
                 // The shard that holds the merged best anchor found it as its own best.
                 let a = (r - off).max(0) as usize;
                 let si = parts.iter().position(|x| x.a0 <= a && a < x.a1);
-                match (r >= 0, si) {
-                    (true, Some(si)) => lat[si].get(q).copied().unwrap_or(0),
-                    _ => 0,
-                }
-            })
-            .collect::<Vec<i32>>()
-    });
+                si.and_then(|si| lat[si].get(q).copied()).ok_or_else(|| {
+                    shape_error(format!("shards: no shift of query {q}'s anchor {a}"))
+                })
+            };
+            let v: Vec<i32> = merged
+                .reference_index
+                .iter()
+                .enumerate()
+                .map(pick)
+                .collect::<PyResult<_>>()?;
+            Some(v)
+        }
+        None => None,
+    };
     let d = matches_to_py(py, merged)?;
     if let Some(v) = shift {
         d.set_item("shift", PyArray1::from_vec(py, v))?;

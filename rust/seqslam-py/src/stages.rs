@@ -159,6 +159,7 @@ pub fn difference_matrix<'py>(
         template_type: r.template_type(),
         ..params.get().params().clone()
     };
+    core(p.check_one_front_end("difference_matrix"))?;
     r.with("reference", true, |refs| {
         q.with("query", true, |queries| {
             let src = core(TemplateDifferences::new(refs, queries, d, &p))?;
@@ -320,17 +321,13 @@ pub fn lower<'py>(
             .transpose()
     };
     let kept = match (shift(a)?, shift(b)?) {
-        (Some(x), Some(y)) if x.len() == m.score.len() && y.len() == x.len() => Some(
-            (0..x.len())
-                .map(
-                    |q| match QueryMatch::second_is_lower(ma.get(q), mb.get(q)) {
-                        true => y[q],
-                        false => x[q],
-                    },
-                )
-                .collect::<Vec<i32>>(),
-        ),
-        _ => None,
+        (Some(x), Some(y)) => Some(core(Matches::lower_values(&ma, &mb, &x, &y))?),
+        (None, None) => None,
+        _ => {
+            return Err(shape_error(
+                "a, b: expected a shift in both results or in neither",
+            ))
+        }
     };
     let d = matches_to_py(py, m)?;
     if let Some(v) = kept {
