@@ -160,7 +160,10 @@ class Map:
     """Templates learned from one traverse, with the parameters that made them.
 
     Attributes:
-        templates: ``[N, D]`` uint8 or float32 templates (row-major flatten of each frame).
+        templates: ``[N, D]`` uint8 or float32 templates as :func:`~seqslam_rs.make_templates`
+            makes them (a patch template is the row-major flatten of its frame; with
+            ``params.max_shift > 0`` every template is column-major over its grid,
+            docs/algorithm.md section 2c).
         params: the parameters (the template fields must match any Localizer using it).
         frame_shape: ``(H, W)`` of the frames the templates came from.
         timestamps: float64 ``[N]`` seconds, or ``None``.
