@@ -53,8 +53,8 @@ PRESETS = {
     "paper-float32": dict(preset="paper", template_dtype="float32"),
     "openseqslam": dict(preset="openseqslam"),
     "openseqslam-trailing": dict(preset="openseqslam", window="trailing", score="mean"),
-    "robust": dict(preset="robust", features="patch", ds_min=2),
-    "robust-q3": dict(preset="robust", features="patch", q_window=3, ds_min=0),
+    "robust": dict(preset="robust", features="patch", max_shift=0, ds_min=2),
+    "robust-q3": dict(preset="robust", features="patch", max_shift=0, q_window=3, ds_min=0),
 }
 
 
@@ -96,8 +96,10 @@ def test_kept_matrices_equal_the_stages(preset):
     rng = np.random.default_rng(1)
     ref = rng.integers(0, 256, (90, 16, 32), dtype=np.uint8)
     qry = rng.integers(0, 256, (70, 16, 32), dtype=np.uint8)
-    # robust's search on patch templates (the chained stages are one front end's).
-    p = s.Params.preset(preset, ds=8, **({"ds_min": 4, "features": "patch"} if preset == "robust" else {}))
+    # robust's search on patch templates without lateral shifts (the chained stages are one
+    # front end's, unshifted).
+    p = s.Params.preset(preset, ds=8, **({"ds_min": 4, "features": "patch", "max_shift": 0}
+                                         if preset == "robust" else {}))
     rt, qt = s.patch_normalise(ref, p), s.patch_normalise(qry, p)
     D = s.difference_matrix(rt, qt, params=p)
     DD = s.normalise_neighbourhood(D, params=p)
@@ -125,7 +127,7 @@ def test_nordland_blocks_equal_the_whole_matrix(nordland):
     summer, winter = nordland
     ref, qry = summer[:1500], winter[:1200]
     for preset in ("paper", "openseqslam", "robust"):
-        extra = {"ds_min": 5, "features": "patch"} if preset == "robust" else {}
+        extra = {"ds_min": 5, "features": "patch", "max_shift": 0} if preset == "robust" else {}
         p = s.Params.preset(preset, ds=10, **extra)
         rt, qt = s.patch_normalise(ref, p), s.patch_normalise(qry, p)
         want = whole_stages(rt, qt, p)

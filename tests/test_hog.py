@@ -140,7 +140,9 @@ def _equal(a, b):
 
 @pytest.mark.parametrize("dtype", ["uint8", "float32"])
 def test_match_equals_match_templates_and_blocked(route, dtype):
-    p = Params.preset("robust", features="hog", template_dtype=dtype)
+    # robust's search on HOG templates without lateral shifts (with them, templates are of
+    # hog_size frames: tests/test_shift.py covers every route with shifts).
+    p = Params.preset("robust", features="hog", template_dtype=dtype, max_shift=0)
     r = s.match(route.reference, route.query, params=p)
     rt, qt = s.make_templates(route.reference, p), s.make_templates(route.query, p)
     assert rt.shape[1] == s._core.template_length(p.compiled, *route.reference.shape[1:])

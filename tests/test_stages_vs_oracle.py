@@ -342,7 +342,8 @@ def test_robust_pipeline_matches_the_chained_oracles(n, m, seed, q, ds, budget):
     ref = rng.integers(0, 256, (n, 16, 24), dtype=np.uint8)
     qry = np.clip(ref[rng.integers(0, n, m)].astype(int) + rng.integers(-30, 30, (m, 16, 24)),
                   0, 255).astype(np.uint8)
-    p = s.Params.preset("robust", features="patch", ds=ds, ds_min=(ds + 1) // 2, q_window=q, n_threads=2)
+    p = s.Params.preset("robust", features="patch", max_shift=0, ds=ds, ds_min=(ds + 1) // 2, q_window=q,
+                        n_threads=2)
     whole = s.match(ref, qry, params=p, keep_matrices=True)
     rt = oracle.patch_normalise(ref, 8, "paper", "uint8")
     qt = oracle.patch_normalise(qry, 8, "paper", "uint8")

@@ -412,10 +412,18 @@ PRESETS: dict[str, Params] = {
     # threshold are the choice of the leave-one-dataset-out protocol of
     # docs/results/presets.md (`python docs/results/presets.py`): patch and HOG templates of
     # the same 64x32 frames, per query the part with the lower score (HOG alone fails on the
-    # simulated dark-camera dash-cam, patch alone on Corridor's changes); the acceptance rule
-    # is the z statistic, z < -3.27, fitted on all shared datasets for precision 0.95 over
-    # their queries pooled (the out-of-sample precision of the protocol's fits is in that table).
-    "robust": Params(features="patch+hog", q_window=20, ds=20, ds_min=10, criterion="z", threshold=-3.27),
+    # simulated dark-camera dash-cam, patch alone on Corridor's changes), each pair compared
+    # under lateral shifts of up to 8 px (max_shift, one patch / HOG block column each way)
+    # at a cost of 5% of the difference per column shifted (shift_penalty 0.05; issue 26:
+    # chosen with shifted validation traverses built from the shared data, eligible only
+    # where it loses at most 0.01 AUC against max_shift 0 on every unshifted dataset; without
+    # the cost, shifts lose 0.26 AUC on the simulated 40 ms dash-cam night, whose templates
+    # are mostly noise; with it, the shifted night pairs are lost: see that page); the
+    # acceptance rule is the z statistic, z < -3.61, fitted on all of those datasets for
+    # precision 0.95 over their queries pooled (the out-of-sample precision of the protocol's
+    # fits is in that table).
+    "robust": Params(features="patch+hog", max_shift=8, shift_penalty=0.05, q_window=20, ds=20, ds_min=10,
+                     criterion="z", threshold=-3.61),
 }
 
 
