@@ -624,7 +624,7 @@ fn match_one(
         .collect();
     let matches = Matches::from_results(&results);
     let shift = match src.templates() {
-        Some(t) => chosen_shifts(&t, &matches, level)?,
+        Some(t) => pair_shifts(&t, 0, &matches.reference_index, level)?,
         None => None,
     };
     Ok(Output {
@@ -633,16 +633,6 @@ fn match_one(
         normalised: keep.then_some(normalised),
         shift,
     })
-}
-
-/// The lateral shift, pixels, whose overlap gave the cell of each query's match (0 for a
-/// query without one), when `t` compares under shifts (`crate::shift::best_shifts`).
-fn chosen_shifts(
-    t: &TemplateDifferences<'_>,
-    matches: &Matches,
-    level: SimdLevel,
-) -> Result<Option<Vec<i32>>> {
-    pair_shifts(t, 0, &matches.reference_index, level)
 }
 
 /// With lateral shifts in `t`: the shift, pixels, of the cell of each global query

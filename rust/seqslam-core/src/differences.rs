@@ -5,7 +5,7 @@
 use crate::descriptors::{distances_into, Metric, Prepared};
 use crate::error::{Error, Result};
 use crate::params::Params;
-use crate::sad::{sad_f32_into, sad_u8_into};
+use crate::sad::{sad_templates_into, Overlap};
 use crate::shift::Shifts;
 use crate::simd::SimdLevel;
 use crate::templates::TemplatesRef;
@@ -210,20 +210,14 @@ impl Differences for TemplateDifferences<'_> {
             self.queries.slice(q0 * d..q1 * d),
             self.refs.slice(c0 * d..c1 * d),
         );
-        if let Some((shifts, unit)) = &self.shifts {
-            return crate::shift::sad_into(qs, rs, shifts, *unit, level, n_threads, out);
-        }
-        match (qs, rs) {
-            (TemplatesRef::U8(q), TemplatesRef::U8(r)) => {
-                sad_u8_into(q, r, d, self.divisor, level, n_threads, out)
+        match &self.shifts {
+            Some((shifts, unit)) => {
+                crate::shift::sad_into(qs, rs, shifts, *unit, level, n_threads, out)
             }
-            (TemplatesRef::F32(q), TemplatesRef::F32(r)) => {
-                sad_f32_into(q, r, d, self.divisor, level, n_threads, out)
+            None => {
+                let whole = [(Overlap::whole(d), self.divisor)];
+                sad_templates_into(qs, rs, d, &whole, level, n_threads, out)
             }
-            _ => Err(Error::shape(
-                "templates",
-                "reference and query templates of the same dtype",
-            )),
         }
     }
 }

@@ -17,7 +17,7 @@ use crate::alloc::{cells, try_collect, try_grow, try_zeros};
 use crate::enhance::{normalise_row, normalise_rows, EnhanceMode, RowSpan, Segment};
 use crate::error::{Error, Result};
 use crate::params::{Params, TemplateType};
-use crate::sad::{sad_f32, sad_u8};
+use crate::sad::{sad_templates_into, Overlap};
 use crate::search::{search_query, search_span, QueryMatch, Scratch, Span, NO_MATCH};
 use crate::select::{merge, ShardPart};
 use crate::simd::SimdLevel;
@@ -551,24 +551,21 @@ impl Online {
         level: SimdLevel,
         n_threads: usize,
     ) -> Result<Vec<f32>> {
-        if let Some(shifts) = self.params.shifts()? {
-            let mut out = try_zeros(
-                cells(template.len() / self.d, refs.len() / self.d, "map")?,
-                "map",
-            )?;
-            let unit = self.params.sad_unit();
-            crate::shift::sad_into(template, refs, &shifts, unit, level, n_threads, &mut out)?;
-            return Ok(out);
-        }
-        match (refs, template) {
-            (TemplatesRef::U8(m), TemplatesRef::U8(t)) => {
-                sad_u8(t, m, self.d, divisor, level, n_threads)
+        let mut out = try_zeros(
+            cells(template.len() / self.d, refs.len() / self.d, "map")?,
+            "map",
+        )?;
+        match self.params.shifts()? {
+            Some(shifts) => {
+                let unit = self.params.sad_unit();
+                crate::shift::sad_into(template, refs, &shifts, unit, level, n_threads, &mut out)?
             }
-            (TemplatesRef::F32(m), TemplatesRef::F32(t)) => {
-                sad_f32(t, m, self.d, divisor, level, n_threads)
+            None => {
+                let whole = [(Overlap::whole(self.d), divisor)];
+                sad_templates_into(template, refs, self.d, &whole, level, n_threads, &mut out)?
             }
-            _ => Err(Error::invalid("template", "the map's dtype")),
         }
+        Ok(out)
     }
 }
 

@@ -666,9 +666,16 @@ impl Params {
     pub fn sad_divisor(&self, d: usize, n_ref: usize) -> f32 {
         match self.sad_scale {
             SadScale::PerReference => n_ref as f32,
-            SadScale::PerPixel => self.sad_unit() * d as f32,
+            SadScale::PerPixel => per_value_divisor(self.sad_unit(), d),
         }
     }
+}
+
+/// The divisor of a per-pixel SAD over `len` values of templates whose values are in units
+/// of `unit` (`Params::sad_unit`): the one expression of it, for whole templates and for
+/// the overlaps of lateral shifts alike (so an unshifted overlap has the plain SAD's bits).
+pub fn per_value_divisor(unit: f32, len: usize) -> f32 {
+    unit * len as f32
 }
 
 #[cfg(test)]

@@ -5,9 +5,9 @@
 //! divided in float64 so the uint8 result is the correctly rounded float32 of the exact ratio.
 //! The pipeline passes queries as `rows` and references as `cols` (query-major layout).
 
-use crate::alloc::{cells, try_zeros};
 use crate::error::{Error, Result};
 use crate::simd::{Isa, SimdLevel};
+use crate::templates::TemplatesRef;
 use crate::threads::for_row_chunks;
 
 /// Templates per side of the register tile.
@@ -500,26 +500,8 @@ fn kernels_f32<const R: usize>(level: SimdLevel) -> Kernel<f32, R> {
     )
 }
 
-/// SAD of uint8 templates: `rows` `[n_rows, d]` against `cols` `[n_cols, d]`, row-major.
-/// Returns float32 `[n_rows, n_cols]`; sums are exact integers before the division.
-pub fn sad_u8(
-    rows: &[u8],
-    cols: &[u8],
-    d: usize,
-    divisor: f32,
-    level: SimdLevel,
-    n_threads: usize,
-) -> Result<Vec<f32>> {
-    check_sets(rows.len(), cols.len(), d)?;
-    let mut out = try_zeros(
-        cells(rows.len() / d, cols.len() / d, "reference")?,
-        "reference",
-    )?;
-    sad_u8_into(rows, cols, d, divisor, level, n_threads, &mut out)?;
-    Ok(out)
-}
-
-/// [`sad_u8`] into `out` (`n_rows * n_cols` values).
+/// SAD of uint8 templates: `rows` `[n_rows, d]` against `cols` `[n_cols, d]`, row-major,
+/// into `out`, float32 `[n_rows, n_cols]`; sums are exact integers before the division.
 #[allow(clippy::too_many_arguments)] // a kernel: operands, divisor, output, where it runs
 pub fn sad_u8_into(
     rows: &[u8],
@@ -576,6 +558,33 @@ pub fn sad_u8_overlaps_into(
     Ok(())
 }
 
+/// [`sad_u8_overlaps_into`] or [`sad_f32_overlaps_into`] by the templates' dtype (both
+/// sides of one dtype, else an error naming `templates`): the one dtype dispatch of every
+/// caller that holds templates of either.
+#[allow(clippy::too_many_arguments)] // a kernel: operands, overlaps, output, where it runs
+pub fn sad_templates_into(
+    rows: TemplatesRef<'_>,
+    cols: TemplatesRef<'_>,
+    d: usize,
+    overlaps: &[(Overlap, f32)],
+    level: SimdLevel,
+    n_threads: usize,
+    out: &mut [f32],
+) -> Result<()> {
+    match (rows, cols) {
+        (TemplatesRef::U8(r), TemplatesRef::U8(c)) => {
+            sad_u8_overlaps_into(r, c, d, overlaps, level, n_threads, out)
+        }
+        (TemplatesRef::F32(r), TemplatesRef::F32(c)) => {
+            sad_f32_overlaps_into(r, c, d, overlaps, level, n_threads, out)
+        }
+        _ => Err(Error::shape(
+            "templates",
+            "reference and query templates of the same dtype",
+        )),
+    }
+}
+
 /// The overlaps checked against templates of `d` values, with float64 divisors.
 fn check_overlaps(overlaps: &[(Overlap, f32)], d: usize) -> Result<Vec<(Overlap, f64)>> {
     if overlaps.is_empty() {
@@ -590,25 +599,7 @@ fn check_overlaps(overlaps: &[(Overlap, f32)], d: usize) -> Result<Vec<(Overlap,
         .collect()
 }
 
-/// SAD of float32 templates, as [`sad_u8`]; accumulated in float32 lanes.
-pub fn sad_f32(
-    rows: &[f32],
-    cols: &[f32],
-    d: usize,
-    divisor: f32,
-    level: SimdLevel,
-    n_threads: usize,
-) -> Result<Vec<f32>> {
-    check_sets(rows.len(), cols.len(), d)?;
-    let mut out = try_zeros(
-        cells(rows.len() / d, cols.len() / d, "reference")?,
-        "reference",
-    )?;
-    sad_f32_into(rows, cols, d, divisor, level, n_threads, &mut out)?;
-    Ok(out)
-}
-
-/// [`sad_f32`] into `out` (`n_rows * n_cols` values).
+/// SAD of float32 templates, as [`sad_u8_into`]; accumulated in float32 lanes.
 #[allow(clippy::too_many_arguments)] // a kernel: operands, divisor, output, where it runs
 pub fn sad_f32_into(
     rows: &[f32],
@@ -663,6 +654,32 @@ fn check_out(rows: usize, cols: usize, d: usize, out: usize) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The SAD matrix of uint8 templates, allocated.
+    fn sad_u8(
+        r: &[u8],
+        c: &[u8],
+        d: usize,
+        div: f32,
+        level: SimdLevel,
+        t: usize,
+    ) -> Result<Vec<f32>> {
+        let mut out = vec![0f32; (r.len() / d) * (c.len() / d)];
+        sad_u8_into(r, c, d, div, level, t, &mut out).map(|()| out)
+    }
+
+    /// The SAD matrix of float32 templates, allocated.
+    fn sad_f32(
+        r: &[f32],
+        c: &[f32],
+        d: usize,
+        div: f32,
+        level: SimdLevel,
+        t: usize,
+    ) -> Result<Vec<f32>> {
+        let mut out = vec![0f32; (r.len() / d) * (c.len() / d)];
+        sad_f32_into(r, c, d, div, level, t, &mut out).map(|()| out)
+    }
     use crate::testutil::noise;
 
     #[test]

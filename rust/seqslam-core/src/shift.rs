@@ -8,7 +8,7 @@
 //! kernels run unchanged on those ranges ([`crate::sad::Overlap`]).
 
 use crate::error::{Error, Result};
-use crate::sad::{sad_f32_overlaps_into, sad_u8_overlaps_into, Overlap};
+use crate::sad::{sad_templates_into, Overlap};
 use crate::simd::SimdLevel;
 use crate::templates::TemplatesRef;
 
@@ -126,39 +126,14 @@ impl Shifts {
     }
 }
 
-/// The lowest over `overlaps` (each with its divisor) of the SAD between `rows` and
-/// `cols` (templates of `d` values, the same dtype) into `out`.
-fn overlaps_into(
-    rows: TemplatesRef<'_>,
-    cols: TemplatesRef<'_>,
-    d: usize,
-    overlaps: &[(Overlap, f32)],
-    level: SimdLevel,
-    n_threads: usize,
-    out: &mut [f32],
-) -> Result<()> {
-    match (rows, cols) {
-        (TemplatesRef::U8(r), TemplatesRef::U8(c)) => {
-            sad_u8_overlaps_into(r, c, d, overlaps, level, n_threads, out)
-        }
-        (TemplatesRef::F32(r), TemplatesRef::F32(c)) => {
-            sad_f32_overlaps_into(r, c, d, overlaps, level, n_threads, out)
-        }
-        _ => Err(Error::shape(
-            "templates",
-            "reference and query templates of the same dtype",
-        )),
-    }
-}
-
-/// Each overlap of `shifts` with its divisor, in the order they are tried: `unit` times its
-/// length (the expression of `Params::sad_divisor` for that many values), over the
-/// shift's penalty factor (1 for the unshifted overlap: its divisor is the plain SAD's).
+/// Each overlap of `shifts` with its divisor, in the order they are tried: the per-pixel
+/// divisor of its length (`params::per_value_divisor`), over the shift's penalty factor
+/// (none for the unshifted overlap: its divisor is the plain SAD's).
 fn with_divisors(shifts: &Shifts, unit: f32) -> Vec<(Overlap, f32)> {
     shifts
         .overlaps()
         .map(|(s, o)| {
-            let plain = unit * o.len as f32;
+            let plain = crate::params::per_value_divisor(unit, o.len);
             match s {
                 0 => (o, plain),
                 _ => (o, (plain as f64 / shifts.factor(s)) as f32),
@@ -182,7 +157,7 @@ pub fn sad_into(
     out: &mut [f32],
 ) -> Result<()> {
     let overlaps = with_divisors(shifts, unit);
-    overlaps_into(
+    sad_templates_into(
         rows,
         cols,
         shifts.grid.len(),
@@ -223,7 +198,7 @@ pub fn best_shifts(
         let (mut best, mut at) = (f32::INFINITY, 0isize);
         for (&o, &s) in overlaps.iter().zip(&steps) {
             let mut v = [0f32];
-            overlaps_into(a, b, d, &[o], level, 1, &mut v)?;
+            sad_templates_into(a, b, d, &[o], level, 1, &mut v)?;
             if v[0] < best {
                 (best, at) = (v[0], s);
             }
@@ -362,7 +337,7 @@ mod tests {
                     .unwrap()
                     .1;
                 let mut v = [0f32];
-                overlaps_into(
+                sad_templates_into(
                     TemplatesRef::U8(&q[i * d..][..d]),
                     TemplatesRef::U8(&r[j * d..][..d]),
                     d,
