@@ -3,15 +3,21 @@ search, over K, in one run.
 
 Usage::
 
-    python benches/candidates.py [--repeats 3] [--large 30000] [--out docs/candidates.md]
+    python benches/candidates.py [--repeats 3] [--large 30000] [--sizes 2000,5000,10000,20000]
+                                 [--out docs/candidates.md]
     python benches/candidates.py --report benches/results/candidates.json
 
-Three workloads, each timed on the templates (patch normalisation excluded, the same on
-both sides), best of ``--repeats`` for every configuration on both sides, all cores:
+Four workloads, each timed on the templates (making them excluded, the same on both
+sides), best of ``--repeats`` for every configuration on both sides, all cores:
 
 * Nordland summer -> winter (3576 x 3576, 64x32), recall from ``seqslam_rs.evaluate``
-  (index-aligned truth, +-2 frames);
-* the synthetic route of ``seqslam-rs demo`` with 2000 frames (seed 0), exact truth;
+  (index-aligned truth, +-2 frames), on patch and on HOG templates (each front end's
+  default parameters);
+* the synthetic route of ``seqslam-rs demo`` with 2000 frames (seed 0), exact truth, the
+  same two front ends;
+* ``--sizes``: random templates of N = M frames of both front ends' lengths (2048 and 756
+  values), the exhaustive search against the default K, to find the size from which the
+  candidate search pays (``seqslam_rs.params.CANDIDATES_PAY_FROM``);
 * ``--large`` random templates on both sides (no truth: time, and the peak resident memory
   beyond the templates from ``bench.peak_rss_mb``, a second run in a fresh interpreter;
   one timed run of each side, as the exhaustive side takes minutes).
@@ -43,34 +49,36 @@ NORDLAND = ROOT.parent / "shared" / "datasets" / "nordland-trimmed"
 KS = [None, 1, 5, 10, 20, 40, 80]
 
 
-def routes() -> list[tuple[str, np.ndarray, np.ndarray, GroundTruth]]:
-    """The routes with a truth, as default-parameter templates: ``(name, reference [N, D],
-    query [M, D], truth)``: Nordland summer -> winter (when ``../shared`` has it) and the
-    synthetic route of ``seqslam-rs demo`` with 2000 frames (seed 0), both 64x32."""
-    p = s.Params()
+def routes(p: s.Params | None = None) -> list[tuple[str, np.ndarray, np.ndarray, GroundTruth]]:
+    """The routes with a truth, as templates of ``p`` (default parameters: patch
+    templates): ``(name, reference [N, D], query [M, D], truth)``: Nordland summer -> winter
+    (when ``../shared`` has it) and the synthetic route of ``seqslam-rs demo`` with 2000
+    frames (seed 0), both at ``p.load_size`` (64x32 for both front ends' defaults)."""
+    p = p or s.Params()
+    size = p.load_size
     out = []
     if NORDLAND.is_dir():
-        pre = Preprocess(size=(64, 32))
+        pre = Preprocess(size=size)
         summer = load_folder(NORDLAND / "summer", pre, progress=False).frames
         winter = load_folder(NORDLAND / "winter", pre, progress=False).frames
-        out.append(("Nordland", s.patch_normalise(summer, p), s.patch_normalise(winter, p),
+        out.append(("Nordland", s.make_templates(summer, params=p), s.make_templates(winter, params=p),
                     aligned(len(summer), len(winter))))
     route = make_demo(2000, seed=0)
 
     def small(frames: np.ndarray) -> np.ndarray:
-        return np.stack([cv2.resize(f, (64, 32), interpolation=cv2.INTER_AREA) for f in frames])
+        return np.stack([cv2.resize(f, size, interpolation=cv2.INTER_AREA) for f in frames])
 
     truth = {int(j): [int(t)] for j, t in enumerate(route.truth) if t >= 0}
     gt = from_lists(truth, n_reference=len(route.reference), n_query=len(route.query))
-    out.append(("synthetic 2000", s.patch_normalise(small(route.reference), p),
-                s.patch_normalise(small(route.query), p), gt))
+    out.append(("synthetic 2000", s.make_templates(small(route.reference), params=p),
+                s.make_templates(small(route.query), params=p), gt))
     return out
 
 
-def _curve(name: str, rt: np.ndarray, qt: np.ndarray, gt, repeats: int) -> list[dict]:
+def _curve(name: str, rt: np.ndarray, qt: np.ndarray, gt, repeats: int, base: s.Params) -> list[dict]:
     rows = []
     for k in KS:
-        p = s.Params(candidates=k)
+        p = base.replace(candidates=k)
         sec, res = best_of(lambda p=p: s.match_templates(rt, qt, params=p), repeats)
         e = evaluate(res, gt)
         rows.append({"dataset": name, "candidates": k, "seconds": sec,
@@ -83,16 +91,21 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--large", type=int, default=30000)
+    ap.add_argument("--sizes", default="2000,5000,10000,20000",
+                    help="comma-separated N = M of the break-even sweep")
     ap.add_argument("--out", default=str(ROOT / "docs" / "candidates.md"))
     ap.add_argument("--report", metavar="JSON", help="only write the page from a results file")
     args = ap.parse_args()
     if args.report:
         data = json.loads(Path(args.report).read_text())
-        Path(args.out).write_text(_report(data["meta"], data["curves"], data["large"]))
+        Path(args.out).write_text(_report(data["meta"], data["curves"], data["large"], data["sweep"]))
         return 0
     rows: list[dict] = []
-    for name, rt, qt, gt in routes():
-        rows += _curve(name, rt, qt, gt, args.repeats)
+    for features in ("patch", "hog"):
+        p = s.Params(features=features)
+        for name, rt, qt, gt in routes(p):
+            rows += _curve(f"{name}, {features}", rt, qt, gt, args.repeats, p)
+    sweep = _sweep([int(x) for x in args.sizes.split(",")], args.repeats)
     rng = np.random.default_rng(0)
     n = args.large
     rt = rng.integers(0, 256, (n, 2048), dtype=np.uint8)
@@ -113,12 +126,31 @@ def main() -> int:
             "machine": host(), "threads": resolve_threads(None),
             "version": s.__version__, "repeats": args.repeats, "large": n}
     out_json = ROOT / "benches" / "results" / "candidates.json"
-    out_json.write_text(json.dumps({"meta": meta, "curves": rows, "large": large}, indent=1))
-    Path(args.out).write_text(_report(meta, rows, large))
+    out_json.write_text(json.dumps({"meta": meta, "curves": rows, "large": large, "sweep": sweep}, indent=1))
+    Path(args.out).write_text(_report(meta, rows, large, sweep))
     return 0
 
 
-def _report(meta: dict, rows: list[dict], large: list[dict]) -> str:
+def _sweep(sizes: list[int], repeats: int) -> list[dict]:
+    """Exhaustive and default-K times on random templates of ``n`` x ``n`` frames for each
+    size and template length (best of ``repeats`` below 10,000 frames, else one run)."""
+    out = []
+    rng = np.random.default_rng(1)
+    for d in (2048, 756):
+        for n in sizes:
+            rt = rng.integers(0, 256, (n, d), dtype=np.uint8)
+            qt = rng.integers(0, 256, (n, d), dtype=np.uint8)
+            reps = repeats if n < 10000 else 1
+            t = {}
+            for k in (None, DEFAULT_CANDIDATES):
+                t[k], _ = best_of(lambda k=k: s.match_templates(rt, qt, params=s.Params(candidates=k)), reps)
+            out.append({"values": d, "n": n, "exhaustive_s": t[None], "candidates_s": t[DEFAULT_CANDIDATES],
+                        "repeats": reps})
+            print(out[-1], flush=True)
+    return out
+
+
+def _report(meta: dict, rows: list[dict], large: list[dict], sweep: list[dict]) -> str:
     lines = [
         "# Candidate search: recall and speed over K",
         "",
@@ -147,6 +179,22 @@ def _report(meta: dict, rows: list[dict], large: list[dict]) -> str:
             lines.append(f"- {r['dataset']}: {r['recall'] - base['recall']:+.4f}, "
                          f"time {r['seconds'] / base['seconds']:.2f}x the exhaustive search's;")
     lines[-1] = lines[-1][:-1] + "."
+    lines += ["", f"## Where it pays: random templates, the exhaustive search against K = {DEFAULT_CANDIDATES}",
+              "", f"N = M frames of random templates of each front end's length (patch 2048 values, HOG 756); "
+              "best of the run count given; the candidate search's cost per query grows with N like a "
+              "coarse row (an eighth of the SAD's bytes per cell) plus the exact cells of its K "
+              "intervals, which do not grow with N, so it pays from some N on.",
+              "", "| values | N = M | exhaustive (s) | candidates (s) | candidates / exhaustive | runs |",
+              "|---|---|---|---|---|---|"]
+    for r in sweep:
+        lines.append(f"| {r['values']} | {r['n']:,} | {r['exhaustive_s']:.3f} | {r['candidates_s']:.3f} | "
+                     f"{r['candidates_s'] / r['exhaustive_s']:.2f} | {r['repeats']} |")
+    pays = [r["n"] for r in sweep if r["candidates_s"] < r["exhaustive_s"]]
+    slower = [r["n"] for r in sweep if r["candidates_s"] >= r["exhaustive_s"]]
+    lines += ["", f"Slower than the exhaustive search at N = {', '.join(f'{n:,}' for n in sorted(set(slower))) or 'none'}; "
+              f"faster at N = {', '.join(f'{n:,}' for n in sorted(set(pays))) or 'none'} (either template length "
+              "counted). `seqslam_rs.params.CANDIDATES_PAY_FROM` is set from this table: below it, `candidates` "
+              "warns (`seqslam_rs.PerformanceWarning`) that the exhaustive search is faster."]
     base = next(x for x in large if x["candidates"] is None)
     lines += [
         "",

@@ -23,6 +23,24 @@ approximate index (kd-tree, IVF, HNSW) keeps at most as much.
 The cost column is the coarse stage's bytes per cell over the full SAD's: the candidate
 search's coarse stage touches every (query, reference) cell, so the speed-up over the
 exhaustive search cannot exceed its inverse (less the z-score and sum per cell).
+
+A second table measures, on both front ends (patch and HOG templates, default parameters
+of each), the sub-linear routes of issue 25 against the library's coarse sequence
+shortlist:
+
+* coarse in time (MRS-VPR's coarse-to-fine): the means of ``step`` consecutive coarse
+  templates on both sides, so the coarse stage visits 1 / step^2 of the cells, z-scored over
+  ``max(1, round(h / step))`` pooled references, summed along the middle velocity over
+  ``span / step`` pooled rows ending at the query (``span`` = ds, or 2 ds for a longer
+  coarse sequence); a pooled anchor keeps the match when the exhaustive anchor is within
+  ``step + 1`` of its centre (what an exact stage widened by a step would score);
+* frame top-K: the K_f references of lowest full SAD for each frame of the query's
+  sequence (exact k-NN: an index keeps at most as much), either all of their anchors
+  (``ds K_f`` intervals to score exactly) or the K anchors with most votes (each frame's
+  hits vote for the anchor of the middle velocity through them, counted within +-1);
+* sequence descriptors: the coarse templates of a sequence concatenated along the middle
+  velocity and compared by L1 with no neighbourhood normalisation (the distance an index
+  over sequences could serve), K lowest local minima.
 """
 
 from __future__ import annotations
@@ -65,6 +83,13 @@ DESIGNS: dict[str, tuple[int, Callable[[np.ndarray, np.ndarray], tuple[np.ndarra
     "PCA 64 (of the reference)": (64, lambda r, q: _pca(r, q, 64)),
     "PCA 32 (of the reference)": (32, lambda r, q: _pca(r, q, 32)),
 }
+
+
+def _coarse(t: np.ndarray) -> np.ndarray:
+    """The library's coarse templates of templates of any length, ``[n, ceil(d / 8)]``: the
+    mean of the first 4 values of each run of 8 (fewer in a short last run), unrounded."""
+    d = t.shape[1]
+    return np.stack([t[:, a:min(a + 4, d)].astype(np.float64).mean(1) for a in range(0, d, 8)], 1)
 
 
 def _sad(q: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -123,6 +148,123 @@ def _frame_kept(full: np.ndarray, p: s.Params, best, correct, k: int) -> float:
     return _kept(anchors, best, correct)
 
 
+def _pooled(t: np.ndarray, step: int) -> np.ndarray:
+    """Means of ``step`` consecutive rows (a short last group dropped), ``[n // step, d]``."""
+    n = len(t) // step * step
+    return t[:n].reshape(-1, step, t.shape[1]).mean(1)
+
+
+def _minima(score: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the ``k`` lowest local minima of ``score`` (``<=`` left, ``<`` right)."""
+    pad = np.concatenate([[np.inf], score, [np.inf]])
+    m = np.nonzero((score <= pad[:-2]) & (score < pad[2:]))[0]
+    return m[np.argsort(score[m], kind="stable")[:k]]
+
+
+def _in_time_kept(c_r, c_q, p: s.Params, best, correct, k: int, step: int, span: int) -> float:
+    """Coarse in time (module docstring): kept fraction of the correct matches."""
+    v = s.trajectories(p)["velocities"]
+    v = v[len(v) // 2]
+    z = _zscore(_sad(_pooled(c_q, step), _pooled(c_r, step)), max(1, round(p.r_window // 2 / step)))
+    n = z.shape[1]
+    rows = span // step
+    kept = []
+    for j in np.nonzero(correct)[0]:
+        last = (j + 1) // step - 1  # the last pooled row wholly at or before query j
+        terms = [(last - i, -round(i * v)) for i in range(rows) if last - i >= 0]
+        if not terms:
+            kept.append(False)
+            continue
+        lo, hi = -min(o for _, o in terms), n - 1
+        score = sum(z[r, lo + o:hi + 1 + o] for r, o in terms)
+        centre = (_minima(score, k) + lo) * step + (step - 1) / 2 + (j - (last * step + (step - 1) / 2)) * v
+        kept.append(np.abs(centre - best[j]).min(initial=np.inf) <= step + 1)
+    return float(np.mean(kept))
+
+
+def _voted_kept(full: np.ndarray, p: s.Params, best, correct, per_frame: int, k: int) -> float:
+    """Frame top-K voted to K anchors (module docstring)."""
+    tq, tr = _middle(p)
+    top = np.argpartition(full, per_frame, axis=1)[:, :per_frame]
+    n = full.shape[1]
+
+    def anchors(j: int) -> np.ndarray:
+        votes = np.zeros(n + 2)
+        for a, b in zip(tq, tr):
+            hit = top[j + a] - b
+            np.add.at(votes, hit[(hit >= 0) & (hit < n)] + 1, 1.0)
+        # Votes within +-1, the anchor's own counted half again so that a peak is unique.
+        near = votes[:-2] + 1.5 * votes[1:-1] + votes[2:]
+        return _minima(np.where(near > 0, -near, np.inf), k)
+
+    return _kept(anchors, best, correct)
+
+
+def _descriptor_kept(c_r, c_q, p: s.Params, best, correct, k: int) -> float:
+    """Sequence descriptors compared by L1, no neighbourhood normalisation (docstring)."""
+    tq, tr = _middle(p)
+    n = len(c_r)
+    lo, hi = -min(tr), n - 1 - max(tr)
+    ref = np.concatenate([c_r[lo + b:hi + 1 + b] for b in tr], 1).astype(np.float32)
+
+    def anchors(j: int) -> np.ndarray:
+        q = np.concatenate([c_q[j + a] for a in tq]).astype(np.float32)
+        return _minima(np.abs(ref - q).sum(1), k) + lo
+
+    return _kept(anchors, best, correct)
+
+
+def _routes_table() -> list[str]:
+    """Issue 25's sub-linear routes on both front ends (module docstring), as markdown."""
+    kept: dict[tuple[str, str, int], dict[str, float]] = {}
+    cols = []
+    for features in ("patch", "hog"):
+        p = s.Params(features=features)
+        for name, rt, qt, gt in routes(p):
+            col = f"{name}, {features}"
+            cols.append(col)
+            res = s.match_templates(rt, qt, params=p)
+            best, correct = res.reference_index, correct_matches(res, gt)
+            c_r, c_q = _coarse(rt), _coarse(qt)
+            z = _zscore(_sad(c_q, c_r), p.r_window // 2)
+
+            def put(route: str, cells: str, k: int, value: float) -> None:
+                kept.setdefault((route, cells, k), {})[col] = value
+                print(col, route, k, round(value, 4), flush=True)
+
+            for k in (10, 20, 40):
+                put("coarse sequence (the library's)", "1", k, _sequence_kept(z, p, best, correct, k))
+            for step in (2, 4):
+                for span in (p.ds, 2 * p.ds):
+                    for k in (10, 20, 40):
+                        put(f"coarse in time, step {step}, span {span // p.ds} ds", f"1/{step * step}", k,
+                            _in_time_kept(c_r, c_q, p, best, correct, k, step, span))
+            full = s.difference_matrix(rt, qt, params=p).T.astype(np.float64)  # [M, N]
+            for per_frame in (5, 20):
+                put(f"frame top-{per_frame}, every anchor", "index", per_frame * p.ds,
+                    _frame_kept(full, p, best, correct, per_frame))
+            for k in (10, 20, 40):
+                put("frame top-20, voted", "index", k, _voted_kept(full, p, best, correct, 20, k))
+            for k in (10, 20, 40):
+                put("sequence descriptors, L1", "index", k, _descriptor_kept(c_r, c_q, p, best, correct, k))
+    lines = [
+        "## Sub-linear routes (issue 25), both front ends",
+        "",
+        "The routes of the module docstring of `benches/shortlists.py`, on the patch and HOG "
+        "templates of each front end's default parameters (ds 10). Cells visited: the coarse "
+        "stage's share of the (query, reference) cells; `index`: what a nearest-neighbour "
+        "index over frames or sequences would serve (sub-linear), here computed exactly so "
+        "that an approximate index keeps at most as much. K: anchors (intervals) scored "
+        "exactly per query; for `every anchor` that is ds K_f.",
+        "",
+        "| route | cells visited | K | " + " | ".join(f"kept, {c}" for c in cols) + " |",
+        "|---|---|---|" + "---|" * len(cols),
+    ]
+    for (route, cells, k), row in kept.items():
+        lines.append(f"| {route} | {cells} | {k} | " + " | ".join(f"{row[c]:.4f}" for c in cols) + " |")
+    return lines
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "docs" / "shortlists.md"))
@@ -169,7 +311,8 @@ def main() -> int:
               "patch-normalised frames do not retrieve their place well enough across seasons, so an "
               "index (sub-linear) cannot feed the exact stage without losing matches. Sequence "
               "shortlists keep more, but visit every cell, so their cost per cell sets the speed-up: "
-              "docs/candidates.md measures it."]
+              "docs/candidates.md measures it.", ""]
+    lines += _routes_table()
     Path(args.out).write_text("\n".join(lines) + "\n")
     return 0
 
