@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
+import warnings
 from pathlib import Path
 
 import cv2
@@ -39,6 +40,7 @@ from bench import best_of, host, host_text, peak_rss_mb  # the harness's helpers
 import seqslam_rs as s
 from seqslam_rs.camera import Preprocess
 from seqslam_rs.demo import make_demo
+from seqslam_rs.errors import PerformanceWarning
 from seqslam_rs.evaluate import evaluate
 from seqslam_rs.groundtruth import GroundTruth, aligned, from_lists
 from seqslam_rs.io import load_folder
@@ -96,6 +98,8 @@ def main() -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "candidates.md"))
     ap.add_argument("--report", metavar="JSON", help="only write the page from a results file")
     args = ap.parse_args()
+    # The small workloads run the candidate search where it does not pay, on purpose.
+    warnings.simplefilter("ignore", PerformanceWarning)
     if args.report:
         data = json.loads(Path(args.report).read_text())
         Path(args.out).write_text(_report(data["meta"], data["curves"], data["large"], data["sweep"]))
@@ -143,7 +147,8 @@ def _sweep(sizes: list[int], repeats: int) -> list[dict]:
             reps = repeats if n < 10000 else 1
             t = {}
             for k in (None, DEFAULT_CANDIDATES):
-                t[k], _ = best_of(lambda k=k: s.match_templates(rt, qt, params=s.Params(candidates=k)), reps)
+                p = s.Params(candidates=k)
+                t[k], _ = best_of(lambda p=p, rt=rt, qt=qt: s.match_templates(rt, qt, params=p), reps)
             out.append({"values": d, "n": n, "exhaustive_s": t[None], "candidates_s": t[DEFAULT_CANDIDATES],
                         "repeats": reps})
             print(out[-1], flush=True)
@@ -179,8 +184,9 @@ def _report(meta: dict, rows: list[dict], large: list[dict], sweep: list[dict]) 
             lines.append(f"- {r['dataset']}: {r['recall'] - base['recall']:+.4f}, "
                          f"time {r['seconds'] / base['seconds']:.2f}x the exhaustive search's;")
     lines[-1] = lines[-1][:-1] + "."
-    lines += ["", f"## Where it pays: random templates, the exhaustive search against K = {DEFAULT_CANDIDATES}",
-              "", f"N = M frames of random templates of each front end's length (patch 2048 values, HOG 756); "
+    lines += ["", "## Where it pays: random templates, the exhaustive search against "
+              f"K = {DEFAULT_CANDIDATES}",
+              "", "N = M frames of random templates of each front end's length (patch 2048 values, HOG 756); "
               "best of the run count given; the candidate search's cost per query grows with N like a "
               "coarse row (an eighth of the SAD's bytes per cell) plus the exact cells of its K "
               "intervals, which do not grow with N, so it pays from some N on.",
@@ -189,12 +195,17 @@ def _report(meta: dict, rows: list[dict], large: list[dict], sweep: list[dict]) 
     for r in sweep:
         lines.append(f"| {r['values']} | {r['n']:,} | {r['exhaustive_s']:.3f} | {r['candidates_s']:.3f} | "
                      f"{r['candidates_s'] / r['exhaustive_s']:.2f} | {r['repeats']} |")
-    pays = [r["n"] for r in sweep if r["candidates_s"] < r["exhaustive_s"]]
-    slower = [r["n"] for r in sweep if r["candidates_s"] >= r["exhaustive_s"]]
-    lines += ["", f"Slower than the exhaustive search at N = {', '.join(f'{n:,}' for n in sorted(set(slower))) or 'none'}; "
-              f"faster at N = {', '.join(f'{n:,}' for n in sorted(set(pays))) or 'none'} (either template length "
-              "counted). `seqslam_rs.params.CANDIDATES_PAY_FROM` is set from this table: below it, `candidates` "
-              "warns (`seqslam_rs.PerformanceWarning`) that the exhaustive search is faster."]
+    pays = []
+    for d in sorted({r["values"] for r in sweep}, reverse=True):
+        rs = sorted((r for r in sweep if r["values"] == d), key=lambda r: r["n"])
+        # The smallest size from which every larger measured size is faster too.
+        first = next((r["n"] for i, r in enumerate(rs)
+                      if all(x["candidates_s"] < x["exhaustive_s"] for x in rs[i:])), None)
+        pays.append(f"{d} values: " + (f"from N = {first:,}" if first else "at none of the sizes measured"))
+    lines += ["", f"Where it pays (faster than exhaustive at that size and every larger one measured): "
+              f"{'; '.join(pays)}. `seqslam_rs.params.CANDIDATES_PAY_FROM` is set from this table: below it, "
+              "`candidates` warns (`seqslam_rs.errors.PerformanceWarning`) that the exhaustive search is "
+              "faster."]
     base = next(x for x in large if x["candidates"] is None)
     lines += [
         "",
@@ -216,7 +227,10 @@ def _report(meta: dict, rows: list[dict], large: list[dict], sweep: list[dict]) 
     lines += ["", "The coarse stage is quadratic (docs/algorithm.md, section 10): one coarse row of every "
               "reference per query, with an eighth of the SAD's bytes per cell, so the speed-up is bounded "
               "by the exhaustive cost per cell over the coarse cost per cell, whatever N. Random templates "
-              "have no route, so the timings at this size say nothing about recall.",
+              "have no route, so the timings at this size say nothing about recall. The sub-linear "
+              "shortlists that would lift that bound (a coarse search in time, per-frame or sequence "
+              "nearest-neighbour indexes) are measured in [shortlists.md](shortlists.md), second table: "
+              "what each keeps of the exhaustive correct matches on both front ends.",
               "", "Regenerate the page from the last measurement: `python benches/candidates.py --report "
               "benches/results/candidates.json`."]
     return "\n".join(lines) + "\n"

@@ -228,7 +228,7 @@ def _routes_table() -> list[str]:
             c_r, c_q = _coarse(rt), _coarse(qt)
             z = _zscore(_sad(c_q, c_r), p.r_window // 2)
 
-            def put(route: str, cells: str, k: int, value: float) -> None:
+            def put(route: str, cells: str, k: int, value: float, col: str = col) -> None:
                 kept.setdefault((route, cells, k), {})[col] = value
                 print(col, route, k, round(value, 4), flush=True)
 

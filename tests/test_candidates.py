@@ -158,7 +158,7 @@ def test_parameters_round_trip_through_toml(tmp_path):
         assert resolve_params(None, path)[0] == p
 
 
-def test_cli_candidates(tmp_path):
+def test_cli_candidates(tmp_path, capsys):
     import cv2
 
     from seqslam_rs.cli import main
@@ -175,6 +175,9 @@ def test_cli_candidates(tmp_path):
         assert code == 0
         summary = json.loads((out / "summary.json").read_text())
         assert summary["parameters"]["candidates"] == k
+        # 120 references: the command says the exhaustive search would be faster, in one line.
+        err = capsys.readouterr().err
+        assert f"seqslam-rs: warning: candidates={k}: on 120 references the exhaustive" in err
 
 
 def test_nordland_recall_within_001_of_exhaustive(nordland):
@@ -184,3 +187,24 @@ def test_nordland_recall_within_001_of_exhaustive(nordland):
     got = evaluate(s.match(summer, winter, candidates=DEFAULT_CANDIDATES), gt)
     assert got.accept_all.recall >= exhaustive.accept_all.recall - 0.01
     assert got.recall_at_100p.recall >= exhaustive.recall_at_100p.recall - 0.01
+
+
+def test_warns_where_the_exhaustive_search_is_faster(monkeypatch):
+    import warnings
+
+    from seqslam_rs import params
+    from seqslam_rs.errors import PerformanceWarning
+
+    # distributed.match: tests/test_distributed.py.
+    ref, qry = _route(60, 30, seed=11, shape=(32, 64))
+    rt, qt = s.patch_normalise(ref), s.patch_normalise(qry)
+    for call in (lambda: s.match(ref, qry, candidates=4), lambda: s.match_templates(rt, qt, candidates=4)):
+        with pytest.warns(PerformanceWarning, match=r"candidates=4: on 60 references .*candidates=None"):
+            call()
+    # No warning for the exhaustive search, nor from the size on which the candidate search pays.
+    monkeypatch.setattr(params, "CANDIDATES_PAY_FROM", 60)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PerformanceWarning)
+        s.match_templates(rt, qt, candidates=4)
+        monkeypatch.setattr(params, "CANDIDATES_PAY_FROM", 61)
+        s.match_templates(rt, qt)

@@ -27,6 +27,7 @@ import seqslam_rs as s  # noqa: E402
 from seqslam_rs import cli  # noqa: E402
 from seqslam_rs import distributed as sd  # noqa: E402
 from seqslam_rs.camera import Preprocess  # noqa: E402
+from seqslam_rs.errors import PerformanceWarning  # noqa: E402
 from seqslam_rs.io import load_video  # noqa: E402
 
 FIELDS = ("reference_index", "velocity", "score", "ratio", "matched")
@@ -375,7 +376,9 @@ def test_cli_workers_equal_a_local_run_and_unreachable_scheduler_writes_nothing(
 def test_candidate_search_equal_to_match(client, block):
     ref, qry = _route(230, 170, seed=11)
     want = s.match(ref, qry, candidates=6)
-    got = sd.match(ref, qry, client=client, block=block, progress=False, candidates=6)
+    # 230 references: the exhaustive search would be faster, which it says.
+    with pytest.warns(PerformanceWarning, match="candidates=6: on 230 references"):
+        got = sd.match(ref, qry, client=client, block=block, progress=False, candidates=6)
     assert_same_bits(got, want)
     assert got.approximate
     with pytest.raises(ValueError, match="shards"):

@@ -29,7 +29,7 @@ from . import _core
 from .camera import Preprocess
 from .matching import _check_topic, _params, lower_of, make_templates, progress_bar
 from .memory import resolve_budget
-from .params import Params
+from .params import Params, warn_slow_candidates
 from .result import MatchResult
 
 __all__ = ["match"]
@@ -439,6 +439,7 @@ def match(
                     for part, _ in p.parts())
         return lower_of(a, b, p)
     n_ref, h, w = (int(x) for x in ref_frames.shape)
+    warn_slow_candidates(p, n_ref)
     src = _query_source(query, preprocess or Preprocess(size=p.load_size), topic)
     n_query = len(src)
     if isinstance(src, (_Files, _Video, _Bag)) and tuple(src.preprocess.shape) != (h, w):

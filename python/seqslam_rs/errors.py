@@ -13,6 +13,9 @@ message text.
   allocated.
 * :class:`Interrupted` (a ``KeyboardInterrupt``).
 
+One warning class: :class:`PerformanceWarning` (a ``UserWarning``), for a run that works
+but is slower than another setting would be.
+
 The core's error kinds map to these classes in one place (``error_of_kind`` in the
 bindings); :class:`~seqslam_rs.Params` raises :class:`InvalidParameter`.
 """
@@ -27,6 +30,7 @@ __all__ = [
     "UnsupportedInstructionSet",
     "OutOfMemory",
     "Interrupted",
+    "PerformanceWarning",
 ]
 
 
@@ -61,3 +65,9 @@ class OutOfMemory(MemoryError):
 
 class Interrupted(KeyboardInterrupt):
     """A long call stopped by Ctrl-C."""
+
+
+class PerformanceWarning(UserWarning):
+    """A setting that gives a correct result more slowly than another would (for example
+    the candidate search on a map too small for it to pay); the message names the setting
+    and the faster one."""

@@ -19,7 +19,7 @@ import numpy as np
 from . import _core
 from .errors import InvalidParameter, OutOfMemory
 from .memory import available_memory, format_size, resolve_budget
-from .params import Params, resolve_simd, resolve_threads
+from .params import Params, resolve_simd, resolve_threads, warn_slow_candidates
 from .result import MatchResult
 
 __all__ = [
@@ -188,6 +188,7 @@ def match(
     ref, qry = (_frames(x, name, p, progress, topic)
                 for x, name in ((reference, "reference"), (query, "query")))
     n, m = _rows(ref, "reference"), _rows(qry, "query")
+    warn_slow_candidates(p, n)
     p = _at_frames(p, ref)
     args = (ref, qry, p.compiled, bool(keep_matrices), budget, simd, n_threads)
     d = _run(_core.match_frames, *args, keep=keep_matrices, shape=(n, m), progress=progress)
@@ -225,6 +226,7 @@ def match_templates(
     simd, n_threads = _exec(p)
     budget = resolve_budget(max_memory)
     n, m = _rows(reference, "reference"), _rows(query, "query")
+    warn_slow_candidates(p, n)
     args = (reference, query, p.compiled, bool(keep_matrices), budget, simd, n_threads)
     d = _run(_core.match_templates, *args, keep=keep_matrices, shape=(n, m), progress=progress)
     return MatchResult.from_core(d, p, n)

@@ -7,14 +7,16 @@ import math
 import numbers
 import os
 import re
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
 from . import _core
-from .errors import InvalidParameter, UsageError
+from .errors import InvalidParameter, PerformanceWarning, UsageError
 
 __all__ = ["Params", "PRESETS", "MAX_THREADS", "MAX_INT", "MAX_FRAME_PIXELS", "DEFAULT_CANDIDATES",
+           "CANDIDATES_PAY_FROM", "warn_slow_candidates",
            "check_int", "parse_frame_size", "resolve_threads", "resolve_simd"]
 
 #: Most worker threads accepted (each stage spawns up to this many OS threads).
@@ -32,6 +34,12 @@ MAX_CANDIDATES: int = _core.MAX_CANDIDATES
 #: synthetic route, with a margin (K = 10 is at +0.0098 on Nordland; docs/candidates.md,
 #: ``python benches/candidates.py``).
 DEFAULT_CANDIDATES = 20
+#: References from which the candidate search at :data:`DEFAULT_CANDIDATES` is faster than
+#: the exhaustive search: its coarse row costs a fixed share of the exhaustive cost per
+#: reference, its exact cells a fixed cost per query, so it pays from some map size on
+#: (measured on random templates of both front ends' lengths; docs/candidates.md, ``python
+#: benches/candidates.py``).
+CANDIDATES_PAY_FROM = 10_000
 #: Largest HOG cell and block side accepted (the core's limit).
 MAX_HOG_SIDE: int = _core.MAX_HOG_SIDE
 #: Most HOG orientation bins accepted (the core's limit: one per degree).
@@ -425,6 +433,20 @@ PRESETS: dict[str, Params] = {
     "robust": Params(features="patch+hog", max_shift=8, shift_penalty=0.05, q_window=20, ds=20, ds_min=10,
                      criterion="z", threshold=-3.61),
 }
+
+
+def warn_slow_candidates(params: Params, n_reference: int) -> None:
+    """Warns (:class:`~seqslam_rs.errors.PerformanceWarning`) when ``params.candidates`` is
+    set for a map of fewer than :data:`CANDIDATES_PAY_FROM` references, where the exhaustive
+    search (``candidates=None``) is faster and exact."""
+    if params.candidates is not None and n_reference < CANDIDATES_PAY_FROM:
+        warnings.warn(
+            f"candidates={params.candidates}: on {n_reference} references the exhaustive search "
+            f"(candidates=None) is faster and exact; the candidate search pays from about "
+            f"{CANDIDATES_PAY_FROM} references (docs/candidates.md)",
+            PerformanceWarning,
+            stacklevel=3,
+        )
 
 
 def resolve_threads(n_threads: int | None) -> int:

@@ -11,11 +11,12 @@ import signal
 import sys
 import threading
 import traceback
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..errors import UsageError
+from ..errors import PerformanceWarning, UsageError
 from ..evaluate import DEFAULT_TOLERANCE
 from ..groundtruth.truth import ALIGNED_LENGTH_SLACK
 from ..params import _CHOICES, DEFAULT_CANDIDATES, MAX_INT, PRESETS, parse_frame_size
@@ -302,9 +303,20 @@ def _mark_completed(out: Path) -> None:
 def run_command(command: Callable[[], int], debug: bool) -> int:
     """Runs ``command`` and maps its outcome to an exit code with a one-line message:
     :class:`UsageError` -> 2, interruption (Ctrl-C, SIGTERM) -> 130, any other error -> 1
-    (the traceback too with ``debug``)."""
+    (the traceback too with ``debug``). A :class:`PerformanceWarning` on the way is one
+    warning line."""
     try:
-        with _terminate_as_interrupt():
+        with _terminate_as_interrupt(), warnings.catch_warnings():
+            warnings.simplefilter("always", PerformanceWarning)
+            default = warnings.showwarning
+
+            def show(message, category, *rest, **kw):  # type: ignore[no-untyped-def]
+                if issubclass(category, PerformanceWarning):
+                    _warn(str(message))
+                else:
+                    default(message, category, *rest, **kw)
+
+            warnings.showwarning = show
             return int(command())
     except UsageError as e:
         if debug:
