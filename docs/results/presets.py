@@ -541,7 +541,10 @@ def render(out: dict) -> str:
                      f"{d4(c['d_r_at_1'])} | {c['target']} | {'yes' if c['met'] else '**no**'} | "
                      f"{'yes' if c['fold_chose_winner'] else '**no**'} | {f4(c['winner_auc'])} / "
                      f"{f4(c['winner_r_at_1'])}, {'met' if c['winner_met_in_sample'] else 'missed'} |")
-    lines += ["", targets_text(out)]
+    lines += ["", targets_text(out), "",
+              "Why the night target is missed, and what other rules for choosing the shifts give on "
+              "those pairs (the true shift alone as a bound): [shift_rules.md](shift_rules.md) "
+              "(`python docs/results/shift_rules.py`)."]
     lines += [
         "",
         "## robust at max_shift 0, 8 and 16 (comparison figures, in-sample)",
