@@ -262,6 +262,19 @@ def _routes_table() -> list[str]:
     ]
     for (route, cells, k), row in kept.items():
         lines.append(f"| {route} | {cells} | {k} | " + " | ".join(f"{row[c]:.4f}" for c in cols) + " |")
+    # Per sub-linear route, its best K: the one whose worst column keeps most.
+    worst: dict[str, tuple[float, int, str]] = {}
+    for (route, cells, k), row in kept.items():
+        if cells != "1":
+            low = min(row, key=lambda c: row[c])
+            worst[route] = max(worst.get(route, (-1.0, 0, "")), (row[low], k, low))
+    lines += ["", "Each sub-linear route at its best K above, the lowest share it keeps over the four "
+              "columns (where): "
+              + "; ".join(f"{r} (K = {k}): {v:.4f} ({c})" for r, (v, k, c) in worst.items())
+              + ". A shortlist that keeps less than about 0.99 of the correct matches loses more than "
+              "0.01 of recall wherever it misses them, so none of these can replace the coarse "
+              "sequence shortlist, which visits every cell, at the recall the candidate search "
+              "promises."]
     return lines
 
 
