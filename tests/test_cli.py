@@ -455,7 +455,7 @@ def test_dump_config_round_trips_through_config(tmp_path, folders, capsys):
     assert rc == 0
     want = Params.preset("openseqslam", ds=12, vmax=1.3)
     data = tomllib.loads(text)
-    assert set(data) == {f for f in Params.__dataclass_fields__} - {"n_threads", "candidates"}
+    assert set(data) == {f for f in Params.__dataclass_fields__} - {"n_threads", "candidates", "shift_step"}
     assert Params.from_dict(data) == want
     path = tmp_path / "params.toml"
     path.write_text(text, encoding="utf-8")

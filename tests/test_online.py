@@ -48,7 +48,9 @@ def test_localise_with_shortened_sequences_equals_batch():
     bits of the offline search (the robust preset without its offline-only q_window)."""
     ref = _route(80)
     qry = _noisy(ref[10:70])
-    p = Params.preset("robust", q_window=0, ds=8, ds_min=3)
+    from seqslam_rs.online import ROBUST_ONLINE
+
+    p = ROBUST_ONLINE.replace(ds=8, ds_min=3)
     batch = s.match(ref, qry, params=p)
     out = Localizer(map=Map.from_frames(ref, p)).extend(qry)
     assert all(m is None for m in out[:2]) and all(m is not None for m in out[2:])

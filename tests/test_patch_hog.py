@@ -86,7 +86,9 @@ def test_match_is_the_lower_part_per_query(seed, noise, ds, dtype, keep):
 
 
 def test_every_route_equals_match(route):
-    p = Params.preset("robust")
+    # The parts' own results combined: the per-cell shift rule (one shift for the whole
+    # traverse is chosen on the combined result: tests/test_shift.py).
+    p = Params.preset("robust", shift_rule="cell")
     want = s.match(route.reference, route.query, params=p)
     _same(want, _lower(*_parts(route.reference, route.query, p)))
     rt, qt = s.make_templates(route.reference, p), s.make_templates(route.query, p)
@@ -133,7 +135,8 @@ def test_distributed_equals_match(route):
 
 
 def test_localizer_and_map(route, tmp_path):
-    p = Params.preset("robust", q_window=0)
+    from seqslam_rs.online import ROBUST_ONLINE as p  # the robust preset as it runs online
+
     batch = s.match(route.reference, route.query, params=p)
     m = Map.from_frames(route.reference, p)
     loaded = Map.load(m.save(tmp_path / "both.map"))

@@ -16,6 +16,7 @@ from seqslam_rs import Localizer, Map, Params, _core
 from seqslam_rs.errors import InvalidParameter
 from seqslam_rs.evaluate import correct_matches
 from seqslam_rs.groundtruth import aligned
+from seqslam_rs.matching import lower_of
 from seqslam_rs.online import stream_result
 
 LEVELS = s.simd_levels()
@@ -330,6 +331,114 @@ def test_nordland_queries_shifted_sideways(nordland):
     same_view = _recall(s.match(ref, aligned_qry, features="hog").reference_index)
     assert shifted > plain + 0.15, (shifted, plain)
     assert shifted > 0.85 and shifted >= same_view - 0.03, (shifted, same_view)
+
+
+# --- 4e'. one shift per traverse (shift_rule="traverse") -------------------------------------
+
+def _one_shift(rt: np.ndarray, qt: np.ndarray, p: Params, k: int, h: int, w: int) -> s.MatchResult:
+    """The oracle of one shift of k steps for the whole traverse: per part, the search on
+    the values of the column-major templates that overlap under it (this file's grid), no
+    penalty, parts combined by the lower score, shift = k steps in pixels (0 without a
+    match)."""
+    results = []
+    for part, cols in _parts(p):
+        rows, ncol, unit, step, step_px = _grid(part, h, w)
+        kk = int(np.sign(k)) * min(abs(k), (ncol - 1) // step, p.max_shift // step_px)
+        c = abs(kk) * step * rows * unit  # values of the columns shifted out
+        r_t, q_t = rt[:, cols], qt[:, cols]
+        n = r_t.shape[1] - c
+        # Query column x against reference column x + shift (docs/algorithm.md, 2c).
+        r_sub, q_sub = (r_t[:, c:], q_t[:, :n]) if kk > 0 else (r_t[:, :n], q_t[:, c:])
+        plain = part.replace(max_shift=0, shift_penalty=0.0, shift_rule="cell", shift_step=None)
+        got = s.match_templates(np.ascontiguousarray(r_sub), np.ascontiguousarray(q_sub), params=plain)
+        results.append((got, kk * step_px))
+    if len(results) == 1:
+        r, shift = results[0][0], np.full(len(qt), results[0][1])
+    else:
+        (a, sa), (b, sb) = results
+        r, shift = lower_of(a, b, p), np.where(b.score < a.score, sb, sa)
+    return r, np.where(r.reference_index >= 0, shift, 0)  # 0 for a query without a match
+
+
+@pytest.mark.parametrize("features", ["patch", "hog", "patch+hog"])
+@pytest.mark.parametrize("x", [0, PAD, 2 * PAD])
+def test_one_shift_per_traverse_is_the_oracles_lowest_median(features, x):
+    """shift_rule="traverse": the result of the single shift (0, -1, +1 columns) whose
+    search gives the lowest median score, bit for bit the oracle's; the camera 8 px to
+    either side or not at all is found as that shift for every query."""
+    scene = _scene(120)
+    ref, qry = _view(scene, PAD, seed=1), _view(scene, x, seed=2)
+    p = Params(features=features, max_shift=8, shift_rule="traverse").at_frame_size(32, 64)
+    rt, qt = s.make_templates(ref, p), s.make_templates(qry, p)
+    runs = [_one_shift(rt, qt, p, k, 32, 64) for k in (0, -1, 1)]
+    medians = [np.median(r.score[np.isfinite(r.score)]) for r, _ in runs]
+    want, want_shift = runs[int(np.argmin(medians))]
+    for got in (s.match(ref, qry, params=p), s.match_templates(rt, qt, params=p)):
+        for f in FIELDS:
+            np.testing.assert_array_equal(getattr(got, f).view(np.uint8), getattr(want, f).view(np.uint8))
+        np.testing.assert_array_equal(got.shift, want_shift)
+        assert got.params.shift_rule == "traverse"
+    assert set(np.unique(got.shift[got.reference_index >= 0])) == {x - PAD}  # the camera's (as 4e)
+    assert _recall(got.reference_index, skip=9) >= 0.95
+
+
+@pytest.mark.parametrize("features", ["patch", "hog", "patch+hog"])
+def test_one_known_shift_is_the_oracles_and_runs_online(route, features):
+    """shift_step=k compares only the shift of k steps (a part with fewer steps its largest
+    of that sign): batch and blocked bit for bit the oracle's, the Localizer's stream the
+    batch result; without max_shift it is an error naming shift_step."""
+    ref, qry = route
+    for k in (-2, -1, 0, 1):
+        p = Params(features=features, max_shift=8, shift_step=k).at_frame_size(32, 64)
+        want, want_shift = _one_shift(s.make_templates(ref, p), s.make_templates(qry, p), p, k, 32, 64)
+        for got in (s.match(ref, qry, params=p), s.match(ref, qry, params=p, max_memory="256KiB")):
+            for f in FIELDS:
+                np.testing.assert_array_equal(getattr(got, f).view(np.uint8), getattr(want, f).view(np.uint8))
+            np.testing.assert_array_equal(got.shift, want_shift)
+        online = Localizer(params=p, map=Map.from_frames(ref, p))
+        _same(stream_result(online.extend(list(qry)), p, len(ref)), got)
+    with pytest.raises(InvalidParameter, match="^shift_step"):
+        Params(shift_step=1)
+
+
+def test_one_shift_per_traverse_where_it_runs(tmp_path):
+    """shift_rule is validated, survives dict / TOML / the command line, is the unshifted
+    search with max_shift=0, and with shifts is refused where there is no whole query
+    traverse (the Localizer) and for templates of the wrong length, each naming what is
+    wrong (Dask: tests/test_distributed.py and test_patch_hog.py, robust's default)."""
+    from seqslam_rs import cli
+    from seqslam_rs.config import dumps_params, resolve_params
+
+    p = Params(max_shift=8, shift_rule="traverse")
+    assert Params.from_dict(p.to_dict()) == p
+    (tmp_path / "p.toml").write_text(dumps_params(p))
+    assert resolve_params(None, tmp_path / "p.toml")[0] == p
+    # Without shifts there is nothing to choose: both rules are the unshifted search, online too.
+    unshifted = _random(40, 32, 64, 4)
+    _same(s.match(unshifted, unshifted, shift_rule="traverse"), s.match(unshifted, unshifted))
+    Localizer(params=Params(shift_rule="traverse"))
+    with pytest.raises(InvalidParameter, match=r"^shift_rule: expected one of \['cell', 'traverse'\]"):
+        Params(max_shift=8, shift_rule="sequence")
+    frames = _random(40, 32, 64, 3)
+    with pytest.raises(ValueError, match=r"^shift_rule: expected 'cell' for online localisation"):
+        Localizer(params=p, map=Map.from_frames(frames, p.replace(shift_rule="cell")))
+    with pytest.raises(ValueError, match=r"^templates: expected 2048 values per template"):
+        s.match_templates(frames.reshape(40, -1)[:, :960], frames.reshape(40, -1)[:, :960], params=p)
+    scene = _scene(60)
+    for name, x in (("ref", PAD), ("qry", 2 * PAD)):
+        (tmp_path / name).mkdir()
+        for i, fr in enumerate(_view(scene, x, seed=len(name))):
+            assert cv2.imwrite(str(tmp_path / name / f"{i:04d}.png"), fr)
+    out = tmp_path / "run"
+    assert cli.main(["match", str(tmp_path / "ref"), str(tmp_path / "qry"), "--out", str(out), "--quiet",
+                     "--max-shift", "8", "--shift-rule", "traverse"]) == 0
+    import csv
+    import json
+
+    assert json.loads((out / "summary.json").read_text())["parameters"]["shift_rule"] == "traverse"
+    with open(out / "matches.csv", newline="") as fh:
+        shifts = {r["shift_px"] for r in csv.DictReader(fh) if r["shift_px"]}
+    assert shifts == {"8"}  # the query camera 8 px to the right
 
 
 # --- 4f. errors ------------------------------------------------------------------------------

@@ -29,6 +29,7 @@ __all__ = [
     "search",
     "simd_levels",
     "trajectories",
+    "shift_overlaps",
     "__version__",
     "MAX_CANDIDATES",
     "MAX_VALUE",
@@ -148,6 +149,7 @@ def distance_matrix(
     reference: np.ndarray, query: np.ndarray, metric: str, simd: str, n_threads: int
 ) -> np.ndarray: ...
 def trajectories(params: CompiledParams) -> dict[str, Any]: ...
+def shift_overlaps(params: CompiledParams) -> list[list[tuple[int, int, int, int, int]]]: ...
 
 @final
 class OnlineState:

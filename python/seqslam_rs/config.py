@@ -117,13 +117,14 @@ _UNSET = {
     "n_threads": "# n_threads = 8   # unset: $SEQSLAM_RS_THREADS or all cores",
     "candidates": f"# candidates = {DEFAULT_CANDIDATES}   # unset: exhaustive search "
                   "(docs/algorithm.md, section 10)",
+    "shift_step": "# shift_step = 1   # unset: every shift up to max_shift (docs/algorithm.md, section 2c)",
 }
 
 
 def dumps_params(params: Params, preset: str | None = None) -> str:
     """The full parameter set as flat TOML text, one ``key = value`` per field.
 
-    ``n_threads`` and ``candidates`` are written as comments when they are ``None`` (TOML
+    ``n_threads``, ``candidates`` and ``shift_step`` are written as comments when they are ``None`` (TOML
     has no null). Reading
     the text back with :func:`resolve_params` (or ``Params.from_dict(tomllib.loads(text))``)
     gives parameters equal to ``params``. ``preset`` only names the starting point in the

@@ -27,7 +27,7 @@ import numpy as np
 
 from . import _core
 from .camera import Preprocess
-from .matching import _check_topic, _params, lower_of, make_templates, progress_bar
+from .matching import _check_topic, _params, by_traverse_shift, lower_of, make_templates, progress_bar
 from .memory import resolve_budget
 from .params import Params, warn_slow_candidates
 from .result import MatchResult
@@ -427,12 +427,15 @@ def match(
     _check_topic(topic, reference, query)
     ref_frames = _reference_frames(reference, p, progress, topic)
     p = p.at_frame_size(int(ref_frames.shape[1]), int(ref_frames.shape[2]))
+    from .io import is_bag
+    # One client runs the protocol once per shift, or per part (the lower score wins per query).
+    pre, q_topic = preprocess or Preprocess(size=p.load_size), topic if is_bag(query) else None
+    if p.shift_rule == "traverse" and p.max_shift > 0:
+        with _client(client, workers, timeout) as c:
+            return by_traverse_shift(lambda q: match(
+                ref_frames, query, params=q, client=c, max_memory=max_memory, block=block,
+                shards=shards, preprocess=pre, progress=progress, topic=q_topic), p)
     if p.features == "patch+hog":
-        # Each part runs the whole protocol on one client; per query the lower score wins.
-        from .io import is_bag
-
-        pre = preprocess or Preprocess(size=p.load_size)
-        q_topic = topic if is_bag(query) else None  # the reference is loaded: a bag query's only
         with _client(client, workers, timeout) as c:
             a, b = (match(ref_frames, query, params=part, client=c, max_memory=max_memory, block=block,
                           shards=shards, preprocess=pre, progress=progress, topic=q_topic)
@@ -440,7 +443,7 @@ def match(
         return lower_of(a, b, p)
     n_ref, h, w = (int(x) for x in ref_frames.shape)
     warn_slow_candidates(p, n_ref)
-    src = _query_source(query, preprocess or Preprocess(size=p.load_size), topic)
+    src = _query_source(query, pre, topic)
     n_query = len(src)
     if isinstance(src, (_Files, _Video, _Bag)) and tuple(src.preprocess.shape) != (h, w):
         ph, pw = src.preprocess.shape

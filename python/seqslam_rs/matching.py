@@ -10,6 +10,7 @@ do not modify an array from another thread while a call that was given it is run
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -190,9 +191,29 @@ def match(
     n, m = _rows(ref, "reference"), _rows(qry, "query")
     warn_slow_candidates(p, n)
     p = _at_frames(p, ref)
+    if p.shift_rule == "traverse" and p.max_shift > 0:
+        rt, qt = make_templates(ref, p), make_templates(qry, p)  # made once for every shift
+        return by_traverse_shift(lambda q: match_templates(rt, qt, params=q, keep_matrices=keep_matrices,
+                                                           max_memory=budget, progress=progress), p)
     args = (ref, qry, p.compiled, bool(keep_matrices), budget, simd, n_threads)
     d = _run(_core.match_frames, *args, keep=keep_matrices, shape=(n, m), progress=progress)
     return MatchResult.from_core(d, p, n)
+
+
+def by_traverse_shift(run: Callable[[Params], MatchResult], p: Params) -> MatchResult:
+    """``shift_rule="traverse"``: ``run`` (a whole match of the query traverse) once per
+    shift of ``p``, in the order the core tries them (0, -1, 1, ... steps), each comparing
+    only that shift (``shift_step``, no penalty); the result whose median score over the
+    queries with a finite one is lowest, the first on ties (docs/algorithm.md, section 2c)."""
+    best: tuple[float, MatchResult] | None = None
+    for k, *_ in max(_core.shift_overlaps(p.compiled), key=len):
+        r = run(p.replace(shift_rule="cell", shift_penalty=0.0, shift_step=k))
+        scores = r.score[np.isfinite(r.score)]
+        median = float(np.median(scores)) if len(scores) else np.inf
+        if best is None or median < best[0]:
+            best = (median, r)
+    assert best is not None  # max_shift > 0: at least the unshifted overlap
+    return dataclasses.replace(best[1], params=p)
 
 
 def lower_of(a: MatchResult, b: MatchResult, params: Params) -> MatchResult:
@@ -227,6 +248,10 @@ def match_templates(
     budget = resolve_budget(max_memory)
     n, m = _rows(reference, "reference"), _rows(query, "query")
     warn_slow_candidates(p, n)
+    if p.shift_rule == "traverse" and p.max_shift > 0:
+        return by_traverse_shift(lambda q: match_templates(reference, query, params=q,
+                                                           keep_matrices=keep_matrices,
+                                                           max_memory=budget, progress=progress), p)
     args = (reference, query, p.compiled, bool(keep_matrices), budget, simd, n_threads)
     d = _run(_core.match_templates, *args, keep=keep_matrices, shape=(n, m), progress=progress)
     return MatchResult.from_core(d, p, n)

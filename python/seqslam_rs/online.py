@@ -24,6 +24,7 @@ import threading
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -56,6 +57,16 @@ TRACK_MARGIN = 20
 FULL_EVERY = 100
 
 
+#: What the offline-only ``robust`` preset changes to run online: no normalisation across
+#: queries, and shifts chosen per cell with the cost the protocol chose for that rule before
+#: ``shift_rule="traverse"`` (docs/results/presets.md, issue 26).
+_ONLINE_CHANGES: dict[str, Any] = {"q_window": 0, "shift_rule": "cell", "shift_penalty": 0.05}
+#: The ``robust`` preset as it runs online (:data:`_ONLINE_CHANGES`).
+ROBUST_ONLINE: Params = Params.preset("robust", **_ONLINE_CHANGES)
+_ROBUST_ONLINE_TEXT = ("Params.preset('robust', "
+                       + ", ".join(f"{k}={v!r}" for k, v in _ONLINE_CHANGES.items()) + ")")
+
+
 def check_online(params: Params) -> None:
     """Raises ``ValueError`` unless ``params`` can run online: the causal combination
     ``window="trailing"`` with ``enhance="paper"`` and no normalisation across queries (a
@@ -66,8 +77,13 @@ def check_online(params: Params) -> None:
         raise ValueError(
             f"q_window: expected 0 for online localisation, got {params.q_window}: its window "
             f"reaches {params.q_window // 2} frames after each query, which have not arrived "
-            f"when the query is matched (the robust preset online: "
-            f"Params.preset('robust', q_window=0))"
+            f"when the query is matched (the robust preset online: {_ROBUST_ONLINE_TEXT})"
+        )
+    if params.shift_rule != "cell" and params.max_shift > 0:
+        raise ValueError(
+            f"shift_rule: expected 'cell' for online localisation, got {params.shift_rule!r}: one "
+            f"shift for the whole traverse needs the whole query traverse, which has not arrived "
+            f"(the robust preset online: {_ROBUST_ONLINE_TEXT})"
         )
     if params.window != "trailing":
         raise ValueError(f"window: expected 'trailing' for online localisation, got {params.window!r}")
@@ -126,7 +142,7 @@ def stream_result(matches: Sequence[Match | None], params: Params, n_reference: 
 #: most the threshold, and only where :func:`closure_eligible` allows with an edge margin of
 #: ``LOOP_EDGE_DS * ds``. Without lateral shifts (``max_shift=0``): the rule was chosen so.
 LOOP_PARAMS: Params = Params.preset("robust", q_window=0, max_shift=0, shift_penalty=0.0,
-                                    criterion="ratio", threshold=0.76)
+                                    shift_rule="cell", criterion="ratio", threshold=0.76)
 #: Recent frames the loop search excludes (``Localizer(r_recent=...)``), in sequence lengths.
 LOOP_EXCLUDE_DS: int = 4
 #: Newest searchable frames a closure may not land on (:func:`closure_eligible`), in ds.

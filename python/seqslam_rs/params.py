@@ -52,6 +52,9 @@ MIN_EPS = 1e-30
 
 #: The names of every named parameter, from the core's own enums (one definition).
 _CHOICES: dict[str, tuple[str, ...]] = {name: tuple(names) for name, names in _core.choices()}
+# How the lateral shifts are chosen is decided above the core (matching.py runs one search
+# per shift for "traverse"), so its choices are the Python layer's.
+_CHOICES["shift_rule"] = ("cell", "traverse")
 
 
 @dataclass(frozen=True)
@@ -86,6 +89,19 @@ class Params:
             templates are laid out column-major for it. For a route driven on another line
             (the other side of a path); needs ``sad_scale="pixel"``; docs/algorithm.md,
             section 2c.
+        shift_rule: how the shifts of ``max_shift`` are chosen: ``"cell"`` (the default)
+            per (reference, query) cell, the lowest difference over the shifts as above;
+            ``"traverse"`` one shift for the whole query traverse, as a camera driven on
+            another line is shifted: the whole match runs once per shift (``shift_step``, no
+            penalty), and the shift whose result has the lowest median score over the
+            queries wins, the unshifted one on ties (``match``, ``match_templates``,
+            ``distributed.match``; not online; docs/algorithm.md, section 2c). With
+            ``max_shift=0`` both rules are the unshifted search.
+        shift_step: ``None`` (the default) compares every shift up to ``max_shift``; an
+            integer ``s`` only the shift of ``s`` steps (patches or HOG block columns; a
+            front end with fewer steps its largest of that sign), for a camera whose
+            sideways offset is known (``max_shift > 0``). ``shift_rule="traverse"`` runs one
+            search per step this way.
         shift_penalty: the cost of a shift: a shift of ``s`` steps (patches or HOG block
             columns) multiplies its overlap's mean difference by ``1 + shift_penalty |s|``
             before the minimum (>= 0; 0 = none), so that a shift must be worth it: where
@@ -154,6 +170,8 @@ class Params:
     hog_size: str = "64x32"
     max_shift: int = 0
     shift_penalty: float = 0.0
+    shift_rule: str = "cell"
+    shift_step: int | None = None
     patch_size: int = 8
     patch_mode: str = "paper"
     template_dtype: str = "uint8"
@@ -188,6 +206,8 @@ class Params:
         _int(self, "hog_block", 1, MAX_HOG_SIDE)
         object.__setattr__(self, "hog_size", _frame_size_text(self.hog_size))
         _int(self, "max_shift", 0, MAX_FRAME_PIXELS)
+        if self.shift_step is not None:
+            _int(self, "shift_step", -MAX_FRAME_PIXELS, MAX_FRAME_PIXELS)
         _int(self, "r_window", 1, MAX_R_WINDOW)
         _int(self, "ds", 2, MAX_DS)
         _int(self, "q_window", 0, MAX_R_WINDOW)
@@ -245,7 +265,7 @@ class Params:
         return dataclasses.replace(self, **_known(changes, "override"))
 
     def to_dict(self) -> dict[str, Any]:
-        """All fields as a plain dict (``n_threads`` and ``candidates`` omitted when ``None``,
+        """All fields as a plain dict (``n_threads``, ``candidates`` and ``shift_step`` omitted when ``None``,
         as TOML has no null)."""
         return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
 
@@ -261,10 +281,10 @@ class Params:
         return start.replace(**_known(data, "key"))
 
     def to_core(self) -> dict[str, Any]:
-        """The dict the Rust core takes (everything but the execution settings and the
-        loading size)."""
+        """The dict the Rust core takes (everything but the execution settings, the
+        loading size and ``shift_rule``, which the Python layer carries out)."""
         d = dataclasses.asdict(self)
-        del d["n_threads"], d["simd"], d["hog_size"]
+        del d["n_threads"], d["simd"], d["hog_size"], d["shift_rule"]
         w, h = parse_frame_size(self.hog_size, "hog_size")
         d["patch_hog_frame"] = (h, w) if self.features == "patch+hog" else None
         d["shift_frame"] = (h, w) if self.max_shift > 0 else None
@@ -420,18 +440,20 @@ PRESETS: dict[str, Params] = {
     # threshold are the choice of the leave-one-dataset-out protocol of
     # docs/results/presets.md (`python docs/results/presets.py`): patch and HOG templates of
     # the same 64x32 frames, per query the part with the lower score (HOG alone fails on the
-    # simulated dark-camera dash-cam, patch alone on Corridor's changes), each pair compared
-    # under lateral shifts of up to 8 px (max_shift, one patch / HOG block column each way)
-    # at a cost of 5% of the difference per column shifted (shift_penalty 0.05; issue 26:
-    # chosen with shifted validation traverses built from the shared data, eligible only
-    # where it loses at most 0.01 AUC against max_shift 0 on every unshifted dataset; without
-    # the cost, shifts lose 0.26 AUC on the simulated 40 ms dash-cam night, whose templates
-    # are mostly noise; with it, the shifted night pairs are lost: see that page); the
-    # acceptance rule is the z statistic, z < -3.61, fitted on all of those datasets for
-    # precision 0.95 over their queries pooled (the out-of-sample precision of the protocol's
-    # fits is in that table).
-    "robust": Params(features="patch+hog", max_shift=8, shift_penalty=0.05, q_window=20, ds=20, ds_min=10,
-                     criterion="z", threshold=-3.61),
+    # simulated dark-camera dash-cam, patch alone on Corridor's changes), compared under
+    # lateral shifts of up to 8 px (max_shift, one patch / HOG block column each way) with
+    # one shift for the whole query traverse (shift_rule "traverse": the shift whose result
+    # has the lowest median score; issue 26: chosen in every fold with shifted validation
+    # traverses built from the shared data, eligible only where it loses at most 0.01 AUC
+    # against max_shift 0 on every unshifted dataset; the per-cell rule needed a cost of 5%
+    # per column to keep the simulated 40 ms night, whose templates are mostly noise, and
+    # then lost the shifted night pairs: docs/results/shift_rules.md); the acceptance rule is
+    # the z statistic, z < -3.48, fitted on all of those datasets for precision 0.95 over
+    # their queries pooled (the out-of-sample precision of the protocol's fits is in that
+    # table). Online it is Params.preset("robust", q_window=0, shift_rule="cell",
+    # shift_penalty=0.05) (online.ROBUST_ONLINE).
+    "robust": Params(features="patch+hog", max_shift=8, shift_rule="traverse", q_window=20, ds=20, ds_min=10,
+                     criterion="z", threshold=-3.48),
 }
 
 

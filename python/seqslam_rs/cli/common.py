@@ -175,8 +175,9 @@ class _SetParam(argparse.Action):
 
 
 def _features_argument(g: Any) -> None:
-    """``--features patch|hog`` and ``--max-shift PX``: the front end and its lateral
-    shifts (the same as ``--set features=...``, ``--set max_shift=...``)."""
+    """``--features patch|hog``, ``--max-shift PX`` and ``--shift-rule cell|traverse``: the
+    front end and its lateral shifts (the same as ``--set features=...``, ``--set
+    max_shift=...``, ``--set shift_rule=...``)."""
     g.add_argument("--features", dest="sets", choices=_CHOICES["features"], action=_SetParam,
                    help="front end that makes templates: patch (the paper's patch normalisation) "
                         "or hog (gradient histograms; settings --set hog_cell=8, hog_bins=9, "
@@ -185,6 +186,10 @@ def _features_argument(g: Any) -> None:
                    help="compare templates under lateral shifts of up to PX pixels of the frame "
                         "the front end works on (whole patches or HOG block columns; default 0; "
                         "the same as --set max_shift=PX; docs/algorithm.md, section 2c)")
+    g.add_argument("--shift-rule", dest="sets", choices=_CHOICES["shift_rule"], action=_SetParam,
+                   help="how those shifts are chosen: cell (per pair of frames) or traverse (one "
+                        "shift for the whole query traverse, robust's; match only; the same as "
+                        "--set shift_rule=...)")
 
 
 def _frame_options(g: Any, skip_bad: bool = True) -> None:

@@ -125,6 +125,7 @@ fn coarse_shifts(shifts: &Shifts) -> Shifts {
         },
         steps: shifts.steps,
         penalty: shifts.penalty,
+        only: shifts.only,
     }
 }
 

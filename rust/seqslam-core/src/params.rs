@@ -342,6 +342,8 @@ pub struct Params {
     pub max_shift: usize,
     /// Relative cost of a shift step (`crate::shift::Shifts::penalty`).
     pub shift_penalty: f64,
+    /// `Some(s)`: only the shift of `s` steps is compared (`crate::shift::Shifts::only`).
+    pub shift_step: Option<isize>,
     /// The frame size `(height, width)` of shifted templates (`Some` iff `max_shift > 0`).
     pub shift_frame: Option<(usize, usize)>,
 }
@@ -404,6 +406,9 @@ pub struct Settings {
     pub max_shift: usize,
     /// A shift of `s` steps multiplies its mean difference by `1 + shift_penalty |s|`.
     pub shift_penalty: f64,
+    /// `Some(s)`: compare only the shift of `s` steps of each front end's grid (clamped to
+    /// its `-K ..= K`), with `max_shift > 0`; `None`: every shift up to `max_shift`.
+    pub shift_step: Option<isize>,
     /// The frame size `(height, width)` the templates are made of: required with
     /// `max_shift > 0` (the grid of a template), else `None`.
     pub shift_frame: Option<(usize, usize)>,
@@ -472,6 +477,7 @@ impl Settings {
             candidates: self.candidates,
             max_shift: self.max_shift,
             shift_penalty: self.shift_penalty,
+            shift_step: self.shift_step,
             shift_frame: self.shift_frame,
         };
         params.validate()?;
@@ -529,6 +535,9 @@ impl Params {
 
     /// Checks `max_shift` with its frame size, SAD scale and front end.
     fn check_shift(&self) -> Result<()> {
+        if self.shift_step.is_some() && self.max_shift == 0 {
+            return Err(Error::invalid("shift_step", "None with max_shift = 0"));
+        }
         match (self.max_shift, self.shift_frame) {
             (0, None) => return Ok(()),
             (0, Some(_)) => {
@@ -576,7 +585,11 @@ impl Params {
         let Some(grid) = self.front_end().grid(height, width)? else {
             return Ok(None);
         };
-        Shifts::new(grid, self.max_shift, self.shift_penalty).map(Some)
+        let all = Shifts::new(grid, self.max_shift, self.shift_penalty)?;
+        Ok(Some(match self.shift_step {
+            Some(s) => all.only(s),
+            None => all,
+        }))
     }
 
     /// The front end and its settings.
@@ -712,6 +725,7 @@ pub(crate) mod tests_support {
             candidates: None,
             max_shift: 0,
             shift_penalty: 0.0,
+            shift_step: None,
             shift_frame: None,
         }
     }

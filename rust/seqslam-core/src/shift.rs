@@ -55,6 +55,8 @@ pub struct Shifts {
     /// A shift of `s` steps multiplies its overlap's mean difference by
     /// `1 + penalty |s|` (`Params::shift_penalty`): a shift must pay for itself.
     pub penalty: f64,
+    /// `Some(s)`: only the shift of `s` steps is compared (`Params::shift_step`).
+    pub only: Option<isize>,
 }
 
 impl Shifts {
@@ -85,33 +87,47 @@ impl Shifts {
             grid,
             steps,
             penalty,
+            only: None,
         })
+    }
+
+    /// These shifts restricted to the one of `s` steps, clamped to `-steps ..= steps` (a
+    /// front end with fewer steps than asked compares its largest of that sign).
+    pub fn only(self, s: isize) -> Shifts {
+        let k = self.steps as isize;
+        Shifts {
+            only: Some(s.clamp(-k, k)),
+            ..self
+        }
     }
 
     /// The shifts in the order they are tried (`0, -1, 1, -2, 2, ...` steps; the first of
     /// equal differences is kept), each as its signed steps and its overlap: query grid
     /// column `x` against reference column `x + s step`.
     pub fn overlaps(&self) -> impl Iterator<Item = (isize, Overlap)> + '_ {
-        let g = self.grid;
-        (0..=2 * self.steps).map(move |i| {
+        let (g, only) = (self.grid, self.only);
+        (0..=2 * self.steps).filter_map(move |i| {
             let s = if i % 2 == 1 {
                 -((i as isize + 1) / 2)
             } else {
                 i as isize / 2
             };
+            if only.is_some_and(|o| o != s) {
+                return None;
+            }
             let c = s.unsigned_abs() * g.step;
             let off = c * g.col_len();
             let len = (g.cols - c) * g.col_len();
             let (row_offset, col_offset) = if s >= 0 { (0, off) } else { (off, 0) };
             // Rows are queries, columns references (the pipeline's query-major layout).
-            (
+            Some((
                 s,
                 Overlap {
                     row_offset,
                     col_offset,
                     len,
                 },
-            )
+            ))
         })
     }
 

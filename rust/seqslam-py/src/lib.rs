@@ -30,8 +30,8 @@ mod _core {
     #[pymodule_export]
     use crate::stages::{
         choices, difference_matrix, distance_matrix, lower, lower_step, normalise_neighbourhood,
-        normalise_queries, patch_normalise, search, simd_levels, template_length, templates,
-        trajectories,
+        normalise_queries, patch_normalise, search, shift_overlaps, simd_levels, template_length,
+        templates, trajectories,
     };
 
     #[pymodule_init]

@@ -54,6 +54,7 @@ fn settings(d: &Bound<'_, PyDict>) -> PyResult<Settings> {
         candidates: get(d, "candidates")?,
         max_shift: get(d, "max_shift")?,
         shift_penalty: get(d, "shift_penalty")?,
+        shift_step: get(d, "shift_step")?,
         shift_frame: get(d, "shift_frame")?,
     })
 }

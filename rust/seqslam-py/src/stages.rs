@@ -299,6 +299,38 @@ pub fn trajectories<'py>(
     Ok(d)
 }
 
+/// shift_overlaps(params)
+/// --
+///
+/// The lateral shifts ``params`` compares (``max_shift > 0``), per part of its templates
+/// (one, or the patch and the HOG part of ``features="patch+hog"``, in template order): per
+/// part a list of ``(steps, pixels, query_offset, reference_offset, length)`` in the order
+/// the shifts are tried, the shift ``steps`` comparing the ``length`` values of the part's
+/// column-major query template from ``query_offset`` with those of the reference template
+/// from ``reference_offset`` (docs/algorithm.md, section 2c). An empty list per part
+/// without shifts.
+#[pyfunction]
+#[allow(clippy::type_complexity)] // the documented tuples
+pub fn shift_overlaps(
+    params: &Bound<'_, CompiledParams>,
+) -> PyResult<Vec<Vec<(isize, isize, usize, usize, usize)>>> {
+    let p = params.get().params();
+    let parts = match p.parts() {
+        Some((a, b, _)) => vec![a, b],
+        None => vec![p.clone()],
+    };
+    parts
+        .iter()
+        .map(|part| {
+            Ok(core(part.shifts())?.map_or_else(Vec::new, |s| {
+                s.overlaps()
+                    .map(|(k, o)| (k, s.pixels(k), o.row_offset, o.col_offset, o.len))
+                    .collect()
+            }))
+        })
+        .collect()
+}
+
 /// lower(a, b)
 /// --
 ///
