@@ -50,8 +50,8 @@ COMMAND = "python docs/results/presets.py"
 #: shifts (``max_shift = 0``: robust before issue 26) and with them (issue 26: at 64x32
 #: frames 8 px is one patch and one HOG block column, 16 px two), the shifts of 8 px also
 #: with a cost (``shift_penalty``: a shift of s columns multiplies its difference by
-#: 1 + penalty |s|).
-_ROBUST = {"criterion": "z", "threshold": 0.0, "max_shift": 0, "shift_penalty": 0.0}
+#: 1 + penalty |s|) or chosen once per traverse (``shift_rule = "traverse"``).
+_ROBUST = {"criterion": "z", "threshold": 0.0, "max_shift": 0, "shift_penalty": 0.0, "shift_rule": "cell"}
 #: The penalties of the patch + hog shift-8 candidates besides 0.
 PENALTIES = (0.02, 0.05, 0.1, 0.2)
 CANDIDATES: dict[str, Params] = {
@@ -72,6 +72,10 @@ CANDIDATES: dict[str, Params] = {
         "robust", features="patch+hog", **{**_ROBUST, "max_shift": 16}),
     "hog 64x32 cell 8, ds 20, shift 8": Params.preset(
         "robust", features="hog", **{**_ROBUST, "max_shift": 8}),
+    # One shift for the whole traverse (shift_rule="traverse"): the shift whose result has
+    # the lowest median score (docs/results/shift_rules.md).
+    "patch + hog 64x32, ds 20, shift 8 per traverse": Params.preset(
+        "robust", features="patch+hog", **{**_ROBUST, "max_shift": 8, "shift_rule": "traverse"}),
 }
 #: The baseline of the out-of-sample table: robust before issue 26 (no lateral shift).
 BASELINE = "patch + hog 64x32, ds 20"
@@ -406,6 +410,11 @@ def choice_text(out: dict) -> str:
     if shift == 0:
         text = ("Its `max_shift` is 0: the protocol does not choose lateral shifts, so `robust` "
                 "keeps `max_shift = 0` (robust before issue 26, python/seqslam_rs/params.py).")
+    elif out["winner_params"].get("shift_rule") == "traverse":
+        text = (f"Its `max_shift` is {shift} with `shift_rule = \"traverse\"`: `robust` compares "
+                f"lateral shifts up to {shift} px and keeps one for the whole query traverse, the "
+                "one whose result has the lowest median score (python/seqslam_rs/params.py; "
+                "docs/algorithm.md, section 2c).")
     else:
         text = (f"Its `max_shift` is {shift} and its `shift_penalty` {pen:g}: `robust` compares "
                 f"lateral shifts up to {shift} px, a shift of s columns multiplying its difference "

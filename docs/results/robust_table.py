@@ -156,7 +156,8 @@ def main() -> None:
         "What each component computes: `docs/algorithm.md`, section 3b (`q_window`) and "
         "section 4 (`ds_min`). Online: `ds_min` runs in the `Localizer` with the offline "
         "bits; `q_window` cannot (its window reaches 10 frames after each query), so the "
-        "online form of the preset is `Params.preset(\"robust\", q_window=0)`.",
+        "online form of the preset is `seqslam_rs.online.ROBUST_ONLINE` (`q_window=0`, and shifts "
+        "chosen per cell: `shift_rule=\"cell\", shift_penalty=0.05`).",
         "",
         "The match-browser pages (`pages/`) of these reports are not committed (about "
         "300 MB for Nordland); `robust.sh` writes them.",

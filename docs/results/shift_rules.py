@@ -1,5 +1,6 @@
 """How the lateral shifts of ``robust`` could be chosen, on the dash-cam night pairs with and
-without a sideways shift: the rules behind issue 26's missed night target, side by side.
+without a sideways shift (and on Nordland, its shifted traverses and Corridor): the rules
+behind issue 26's missed night target, side by side.
 
 Usage (from the repository root, with ../shared/datasets beside it)::
 
@@ -7,7 +8,8 @@ Usage (from the repository root, with ../shared/datasets beside it)::
 
 Writes ``shift_rules.md``. The four dash-cam night pairs of ``presets.md`` (40 ms and 200 ms
 simulated exposures, unshifted and with the query camera 10% of the width to the left; built
-by ``presets.build_shifted``) are loaded as the protocol loads them (``run_compare``, 64x32).
+by ``presets.build_shifted``), Nordland with its two shifted traverses and Corridor are loaded
+as the protocol loads them (``run_compare``, 64x32).
 For each part of ``robust`` (patch and HOG templates, column-major with ``max_shift = 8``:
 one patch or HOG block column each way, docs/algorithm.md section 2c) the raw difference
 matrix of each single shift ``s`` in -1, 0, +1 columns is ``difference_matrix`` of the
@@ -17,8 +19,10 @@ below turns those three matrices into what robust's search then runs on
 ``matching.lower_of``), evaluated by ``seqslam_rs.evaluate`` (AUC / R@1):
 
 * the library's runs: ``max_shift = 0``; the shipped ``robust`` (per cell the lowest of the
-  three, shifted ones multiplied by 1.05); the same without the penalty. The first two
-  columns of the table are also recomputed from the per-shift matrices, which checks them;
+  three, shifted ones multiplied by 1.05); the same without the penalty; one shift for the
+  whole traverse (``shift_rule = "traverse"``: the shift whose result has the lowest median
+  score). The per-cell ones are also recomputed from the per-shift matrices, which checks
+  them;
 * one shift for every cell (0, -1 or +1 columns): with the true one this bounds what any
   choice of whole-column shifts can reach;
 * per cell, the shifted differences plus ``lam`` times the local standard deviation of the
@@ -29,7 +33,7 @@ below turns those three matrices into what robust's search then runs on
 * each shift's matrix normalised on its own, then per cell the lowest of the normalised
   values, the shifted ones plus ``lam``.
 
-In-sample comparison figures on the simulated pairs only (no rule is chosen here).
+In-sample comparison figures (no rule is chosen here).
 """
 
 from __future__ import annotations
@@ -53,9 +57,13 @@ from seqslam_rs.matching import lower_of  # noqa: E402
 from seqslam_rs.studies.compare import run_compare  # noqa: E402
 
 COMMAND = "python docs/results/shift_rules.py"
+ROBUST_ROW = "per cell lowest, shifted x 1.05 (the library; robust before shift_rule)"
 NAMES = ("dash-cam night 40 ms", "dash-cam night 200 ms", "dash-cam night 40 ms shifted 10%",
-         "dash-cam night 200 ms shifted 10%")
-ROBUST = s.Params.preset("robust")
+         "dash-cam night 200 ms shifted 10%", "Nordland", "Nordland shifted 10%", "Nordland shifted 5-15%",
+         "Corridor")
+#: robust's search with the per-cell rule and its cost of 5% per column: the preset before
+#: shift_rule="traverse" (docs/results/presets.md chose between them).
+ROBUST = s.Params.preset("robust", shift_rule="cell", shift_penalty=0.05)
 SHIFTS = (0, -1, 1)
 
 
@@ -113,7 +121,7 @@ def _normalised(lam: float) -> Callable[[Matrices, Matrices], np.ndarray]:
 
 #: Rules that make one matrix of a part's per-shift raw (``d``) and normalised (``z``) ones.
 CELL_RULES: dict[str, Callable[[Matrices, Matrices], np.ndarray]] = {
-    "per cell lowest, shifted x 1.05 (robust, recomputed)":
+    "per cell lowest, shifted x 1.05 (recomputed)":
         lambda d, z: np.minimum(d[0], np.minimum(d[-1], d[1]) * 1.05),
     "per cell lowest, no penalty (recomputed)": lambda d, z: np.minimum(d[0], np.minimum(d[-1], d[1])),
     "one shift: 0": lambda d, z: d[0],
@@ -139,8 +147,10 @@ def measure(name: str, spec: dict) -> dict[str, tuple[float, float]]:
     """AUC and R@1 of every rule on one dataset."""
     spec = dict(spec)
     variants = {"max_shift 0 (the library)": ROBUST.replace(max_shift=0),
-                "robust: per cell lowest, shifted x 1.05 (the library)": ROBUST,
-                "per cell lowest, no penalty (the library)": ROBUST.replace(shift_penalty=0.0)}
+                "per cell lowest, shifted x 1.05 (the library; robust before shift_rule)": ROBUST,
+                "per cell lowest, no penalty (the library)": ROBUST.replace(shift_penalty=0.0),
+                "one shift per traverse, the lowest median score (the library, shift_rule='traverse')":
+                    ROBUST.replace(shift_penalty=0.0, shift_rule="traverse")}
     res = run_compare(spec.pop("reference"), spec.pop("query"), variants=variants, size=ROBUST.load_size,
                       progress=False, ks=(), **spec)
     tol = res.st.tolerance
@@ -181,20 +191,22 @@ def main() -> int:
              f"Generated by `{COMMAND}` ([`shift_rules.py`](shift_rules.py)); the method is in its "
              "docstring. Cells: AUC / R@1 of `robust`'s search (patch + hog 64x32, ds 20) on each "
              "pair, the parts combined per query by the lower score. The pairs are those of "
-             "[presets.md](presets.md) (simulated nights of the shared dash-cam clip; the shifted "
+             "[presets.md](presets.md) (simulated nights of the shared dash-cam clip, the shifted "
              "ones cropped with the query camera 10% of the width to the left, about one 8-px "
-             "column at 64x32). In-sample comparison figures: no rule is chosen on them.", "",
+             "column at 64x32; Nordland and its traverses shifted 10% and 5-15% to the right; "
+             "Corridor as it is). In-sample comparison figures: no rule is chosen on them.", "",
              "| rule | " + " | ".join(NAMES) + " |", "|---|" + "---|" * len(NAMES)]
     for rule in rules:
         lines.append(f"| {rule} | " + " | ".join(f"{table[n][rule][0]:.3f} / {table[n][rule][1]:.3f}"
                                                  for n in NAMES) + " |")
-    checks = {"per cell lowest, shifted x 1.05 (robust, recomputed)":
-              "robust: per cell lowest, shifted x 1.05 (the library)",
+    checks = {"per cell lowest, shifted x 1.05 (recomputed)":
+              "per cell lowest, shifted x 1.05 (the library; robust before shift_rule)",
               "per cell lowest, no penalty (recomputed)": "per cell lowest, no penalty (the library)"}
     same = all(table[n][a] == table[n][b] for n in NAMES for a, b in checks.items())
     base, night, shifted = "max_shift 0 (the library)", NAMES[0], NAMES[3]
     keeps = [r for r in rules if table[night][r][0] >= table[night][base][0] - 0.01]
     best = max(keeps, key=lambda r: table[shifted][r][1])
+    better = [r for r in rules if table[shifted][r][1] > table[shifted][best][1]]
     lines += ["", f"The recomputed rows {'equal' if same else 'DIFFER FROM'} the library's runs of the "
               "same rule (a check of the per-shift matrices). `one shift: -1` on the shifted pairs is "
               "the true shift for every cell: an upper bound for any choice among whole-column "
@@ -204,9 +216,17 @@ def main() -> int:
               "frame of the unshifted pair, under the heavier noise). Of the rules that keep the "
               "unshifted 40 ms night within 0.01 AUC of "
               f"max_shift 0 ({len(keeps)} of {len(rules)}), the best on the shifted 200 ms night is "
-              f"`{best}`: R@1 {table[shifted][best][1]:.3f} there; the rules that do better there "
-              "(no penalty, small ones) lose the unshifted 40 ms night, whose templates are mostly "
-              "noise, where the lowest of several noisy comparisons favours wrong places."]
+              f"`{best}`: R@1 {table[shifted][best][1]:.3f} there; "
+              + (f"the {len(better)} rules that do better there lose the unshifted 40 ms night, "
+                 "whose templates are mostly noise, where the lowest of several noisy "
+                 "comparisons favours wrong places." if better else "no rule does better there.")]
+    trav = "one shift per traverse, the lowest median score (the library, shift_rule='traverse')"
+    lines += ["", "One shift per traverse (`shift_rule = \"traverse\"`), against the per-cell rule "
+              "with its 5% cost (robust before `shift_rule`): "
+              + "; ".join(f"{n} {table[n][trav][0]:.3f} / {table[n][trav][1]:.3f} "
+                          f"({table[n][trav][0] - table[n][ROBUST_ROW][0]:+.3f} AUC)" for n in NAMES)
+              + ". Which of them `robust` ships is the leave-one-out protocol's choice "
+              "([presets.md](presets.md))."]
     Path(args.out, "shift_rules.md").write_text("\n".join(lines) + "\n")
     return 0
 
