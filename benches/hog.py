@@ -73,9 +73,10 @@ def bench_sad_lengths(roof, n=3000):
 
 def bench_nordland_stages(data):
     """Frames -> matches on Nordland: robust's search on patch templates (its front end before
-    2026-12-20), on HOG templates and on both, without lateral shifts, and robust itself
-    (patch+hog with its max_shift); each stage (templates of both traverses, the rest of the
-    pipeline) timed in the same run."""
+    2026-12-20), on HOG templates and on both, without lateral shifts, with shifts chosen per
+    cell at a 5% cost (robust before shift_rule="traverse"), and robust itself (one shift
+    per traverse); each stage (templates of both traverses, the rest of the pipeline) timed
+    in the same run."""
     summer, winter = data
     out = {}
     # robust's search on one front end without lateral shifts (the front-end issue's
@@ -84,6 +85,8 @@ def bench_nordland_stages(data):
     for label, p in (("robust (patch)", s.Params.preset("robust", features="patch", **unshifted)),
                      ("robust (hog)", s.Params.preset("robust", features="hog", **unshifted)),
                      ("robust (patch+hog, no shifts)", s.Params.preset("robust", **unshifted)),
+                     ("robust (patch+hog, shifts per cell)",
+                      s.Params.preset("robust", shift_rule="cell", shift_penalty=0.05)),
                      ("robust (patch+hog)", s.Params.preset("robust"))):
         t_t, (rt, qt) = bench.best_of(lambda p=p: (s.make_templates(summer, p), s.make_templates(winter, p)))
         t_m, _ = bench.best_of(lambda p=p, rt=rt, qt=qt: s.match_templates(rt, qt, params=p))
@@ -91,6 +94,7 @@ def bench_nordland_stages(data):
         out[label] = {"templates_s": t_t, "match_templates_s": t_m, "frames_to_matches_s": t_all}
     for key, label in (("ratio_hog_over_patch", "robust (hog)"),
                        ("ratio_patch_hog_unshifted_over_patch", "robust (patch+hog, no shifts)"),
+                       ("ratio_patch_hog_per_cell_over_patch", "robust (patch+hog, shifts per cell)"),
                        ("ratio_patch_hog_over_patch", "robust (patch+hog)")):
         out[key] = out[label]["frames_to_matches_s"] / out["robust (patch)"]["frames_to_matches_s"]
     return out
