@@ -397,6 +397,12 @@ def test_one_known_shift_is_the_oracles_and_runs_online(route, features):
             np.testing.assert_array_equal(got.shift, want_shift)
         online = Localizer(params=p, map=Map.from_frames(ref, p))
         _same(stream_result(online.extend(list(qry)), p, len(ref)), got)
+    # A huge penalty on the one shift compared (the camera's, k = 1): the candidate search's
+    # coarse values stay in range (it drops the constant factor) and it finds the exhaustive
+    # matches.
+    heavy = p.replace(shift_step=1, shift_penalty=1e6)
+    short, full = (s.match(ref, qry, params=heavy.replace(candidates=c)) for c in (4, None))
+    assert np.mean(short.reference_index == full.reference_index) >= 0.9
     with pytest.raises(InvalidParameter, match="^shift_step"):
         Params(shift_step=1)
 
@@ -422,6 +428,9 @@ def test_one_shift_per_traverse_where_it_runs(tmp_path):
     frames = _random(40, 32, 64, 3)
     with pytest.raises(ValueError, match=r"^shift_rule: expected 'cell' for online localisation"):
         Localizer(params=p, map=Map.from_frames(frames, p.replace(shift_rule="cell")))
+    # Frames are checked as for the per-cell rule (the same core call per shift).
+    with pytest.raises(ValueError, match="^query"):
+        s.match(frames, np.ascontiguousarray(frames[:, :, :32]), params=p)
     with pytest.raises(ValueError, match=r"^templates: expected 2048 values per template"):
         s.match_templates(frames.reshape(40, -1)[:, :960], frames.reshape(40, -1)[:, :960], params=p)
     scene = _scene(60)

@@ -191,13 +191,13 @@ def match(
     n, m = _rows(ref, "reference"), _rows(qry, "query")
     warn_slow_candidates(p, n)
     p = _at_frames(p, ref)
-    if p.shift_rule == "traverse" and p.max_shift > 0:
-        rt, qt = make_templates(ref, p), make_templates(qry, p)  # made once for every shift
-        return by_traverse_shift(lambda q: match_templates(rt, qt, params=q, keep_matrices=keep_matrices,
-                                                           max_memory=budget, progress=progress), p)
-    args = (ref, qry, p.compiled, bool(keep_matrices), budget, simd, n_threads)
-    d = _run(_core.match_frames, *args, keep=keep_matrices, shape=(n, m), progress=progress)
-    return MatchResult.from_core(d, p, n)
+
+    def run(q: Params) -> MatchResult:
+        args = (ref, qry, q.compiled, bool(keep_matrices), budget, simd, n_threads)
+        d = _run(_core.match_frames, *args, keep=keep_matrices, shape=(n, m), progress=progress)
+        return MatchResult.from_core(d, q, n)
+
+    return by_traverse_shift(run, p) if p.shift_rule == "traverse" and p.max_shift > 0 else run(p)
 
 
 def by_traverse_shift(run: Callable[[Params], MatchResult], p: Params) -> MatchResult:
@@ -248,13 +248,13 @@ def match_templates(
     budget = resolve_budget(max_memory)
     n, m = _rows(reference, "reference"), _rows(query, "query")
     warn_slow_candidates(p, n)
-    if p.shift_rule == "traverse" and p.max_shift > 0:
-        return by_traverse_shift(lambda q: match_templates(reference, query, params=q,
-                                                           keep_matrices=keep_matrices,
-                                                           max_memory=budget, progress=progress), p)
-    args = (reference, query, p.compiled, bool(keep_matrices), budget, simd, n_threads)
-    d = _run(_core.match_templates, *args, keep=keep_matrices, shape=(n, m), progress=progress)
-    return MatchResult.from_core(d, p, n)
+
+    def run(q: Params) -> MatchResult:
+        args = (reference, query, q.compiled, bool(keep_matrices), budget, simd, n_threads)
+        d = _run(_core.match_templates, *args, keep=keep_matrices, shape=(n, m), progress=progress)
+        return MatchResult.from_core(d, q, n)
+
+    return by_traverse_shift(run, p) if p.shift_rule == "traverse" and p.max_shift > 0 else run(p)
 
 
 def match_matrix(

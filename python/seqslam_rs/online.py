@@ -58,9 +58,10 @@ FULL_EVERY = 100
 
 
 #: What the offline-only ``robust`` preset changes to run online: no normalisation across
-#: queries, and shifts chosen per cell with the cost the protocol chose for that rule before
-#: ``shift_rule="traverse"`` (docs/results/presets.md, issue 26).
-_ONLINE_CHANGES: dict[str, Any] = {"q_window": 0, "shift_rule": "cell", "shift_penalty": 0.05}
+#: queries, and shifts chosen per cell with the cost and the z threshold the protocol chose
+#: for that rule before ``shift_rule="traverse"`` (docs/results/presets.md, issue 26).
+_ONLINE_CHANGES: dict[str, Any] = {"q_window": 0, "shift_rule": "cell", "shift_penalty": 0.05,
+                                   "threshold": -3.61}
 #: The ``robust`` preset as it runs online (:data:`_ONLINE_CHANGES`).
 ROBUST_ONLINE: Params = Params.preset("robust", **_ONLINE_CHANGES)
 _ROBUST_ONLINE_TEXT = ("Params.preset('robust', "

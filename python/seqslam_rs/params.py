@@ -94,7 +94,7 @@ class Params:
             ``"traverse"`` one shift for the whole query traverse, as a camera driven on
             another line is shifted: the whole match runs once per shift (``shift_step``, no
             penalty), and the shift whose result has the lowest median score over the
-            queries wins, the unshifted one on ties (``match``, ``match_templates``,
+            queries wins, the first tried on ties (0, -1, +1, ... steps; ``match``, ``match_templates``,
             ``distributed.match``; not online; docs/algorithm.md, section 2c). With
             ``max_shift=0`` both rules are the unshifted search.
         shift_step: ``None`` (the default) compares every shift up to ``max_shift``; an
@@ -450,8 +450,7 @@ PRESETS: dict[str, Params] = {
     # then lost the shifted night pairs: docs/results/shift_rules.md); the acceptance rule is
     # the z statistic, z < -3.48, fitted on all of those datasets for precision 0.95 over
     # their queries pooled (the out-of-sample precision of the protocol's fits is in that
-    # table). Online it is Params.preset("robust", q_window=0, shift_rule="cell",
-    # shift_penalty=0.05) (online.ROBUST_ONLINE).
+    # table). Online it runs with shifts per cell, as before shift_rule (online.ROBUST_ONLINE).
     "robust": Params(features="patch+hog", max_shift=8, shift_rule="traverse", q_window=20, ds=20, ds_min=10,
                      criterion="z", threshold=-3.48),
 }

@@ -124,7 +124,13 @@ fn coarse_shifts(shifts: &Shifts) -> Shifts {
             ..g
         },
         steps: shifts.steps,
-        penalty: shifts.penalty,
+        // One shift compared (`Params::shift_step`): its factor is a constant, and without it
+        // every coarse value stays within `check_lengths`' bound.
+        penalty: if shifts.only.is_some() {
+            0.0
+        } else {
+            shifts.penalty
+        },
         only: shifts.only,
     }
 }
