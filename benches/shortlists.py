@@ -61,8 +61,11 @@ KS = (10, 20, 80)
 
 
 def _runs(t: np.ndarray, run: int, take: int) -> np.ndarray:
-    """Mean of the first ``take`` values of each run of ``run`` values, ``[n, d / run]``."""
-    return t.reshape(len(t), -1, run)[:, :, :take].astype(np.float64).mean(2)
+    """Mean of the first ``take`` values of each run of ``run`` values (fewer in a short last
+    run), ``[n, ceil(d / run)]``, unrounded: ``_runs(t, 8, 4)`` is the library's coarse
+    template of templates of any length."""
+    d = t.shape[1]
+    return np.stack([t[:, a:min(a + take, d)].astype(np.float64).mean(1) for a in range(0, d, run)], 1)
 
 
 def _pca(rt: np.ndarray, qt: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
@@ -83,13 +86,6 @@ DESIGNS: dict[str, tuple[int, Callable[[np.ndarray, np.ndarray], tuple[np.ndarra
     "PCA 64 (of the reference)": (64, lambda r, q: _pca(r, q, 64)),
     "PCA 32 (of the reference)": (32, lambda r, q: _pca(r, q, 32)),
 }
-
-
-def _coarse(t: np.ndarray) -> np.ndarray:
-    """The library's coarse templates of templates of any length, ``[n, ceil(d / 8)]``: the
-    mean of the first 4 values of each run of 8 (fewer in a short last run), unrounded."""
-    d = t.shape[1]
-    return np.stack([t[:, a:min(a + 4, d)].astype(np.float64).mean(1) for a in range(0, d, 8)], 1)
 
 
 def _sad(q: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -225,7 +221,7 @@ def _routes_table() -> list[str]:
             cols.append(col)
             res = s.match_templates(rt, qt, params=p)
             best, correct = res.reference_index, correct_matches(res, gt)
-            c_r, c_q = _coarse(rt), _coarse(qt)
+            c_r, c_q = _runs(rt, 8, 4), _runs(qt, 8, 4)
             z = _zscore(_sad(c_q, c_r), p.r_window // 2)
 
             def put(route: str, cells: str, k: int, value: float, col: str = col) -> None:

@@ -12,8 +12,8 @@ by ``presets.build_shifted``), Nordland with its two shifted traverses and Corri
 as the protocol loads them (``run_compare``, 64x32).
 For each part of ``robust`` (patch and HOG templates, column-major with ``max_shift = 8``:
 one patch or HOG block column each way, docs/algorithm.md section 2c) the raw difference
-matrix of each single shift ``s`` in -1, 0, +1 columns is ``difference_matrix`` of the
-overlapping columns of the two templates (mean absolute difference per value). Each rule
+matrix of each single shift ``s`` in -1, 0, +1 columns is ``difference_matrix`` with
+``shift_step = s`` (mean absolute difference per value of the overlapping columns). Each rule
 below turns those three matrices into what robust's search then runs on
 (``match_matrix`` with robust's settings, the parts combined per query by the lower score,
 ``matching.lower_of``), evaluated by ``seqslam_rs.evaluate`` (AUC / R@1):
@@ -67,28 +67,12 @@ ROBUST = s.Params.preset("robust", shift_rule="cell", shift_penalty=0.05)
 SHIFTS = (0, -1, 1)
 
 
-def grid(p: s.Params, h: int, w: int) -> tuple[int, int, int]:
-    """(values per grid column, grid columns, grid columns per step) of one front end's
-    column-major template of an ``h x w`` frame (docs/algorithm.md, section 2c)."""
-    if p.features == "patch":
-        return h, w, p.patch_size
-    b = p.hog_block
-    return (h // p.hog_cell - b + 1) * b * b * p.hog_bins, w // p.hog_cell - b + 1, 1
-
-
 def per_shift(ref: np.ndarray, qry: np.ndarray, part: s.Params) -> dict[int, np.ndarray]:
-    """Raw ``[N, M]`` difference matrices of the overlap of each shift of ``SHIFTS`` (steps)."""
-    h, w = ref.shape[1:]
-    col, cols, step = grid(part, h, w)
+    """Raw ``[N, M]`` difference matrices of each shift of ``SHIFTS`` (steps) alone: the
+    library's ``shift_step``, no penalty."""
     rt, qt = s.make_templates(ref, part), s.make_templates(qry, part)
-    plain = part.replace(max_shift=0)
-    out = {}
-    for k in SHIFTS:
-        o = k * step
-        r0, q0, n = max(0, o), max(0, -o), cols - abs(o)
-        out[k] = s.difference_matrix(rt[:, r0 * col:(r0 + n) * col], qt[:, q0 * col:(q0 + n) * col],
-                                     params=plain)
-    return out
+    return {k: s.difference_matrix(rt, qt, params=part.replace(shift_step=k, shift_penalty=0.0))
+            for k in SHIFTS}
 
 
 def local_std(d: np.ndarray, h: int) -> np.ndarray:

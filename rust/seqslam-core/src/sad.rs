@@ -655,17 +655,20 @@ fn check_out(rows: usize, cols: usize, d: usize, out: usize) -> Result<()> {
 mod tests {
     use super::*;
 
-    /// The SAD matrix of uint8 templates, allocated.
-    fn sad_u8(
-        r: &[u8],
-        c: &[u8],
+    /// The `[rows / d, cols / d]` matrix that `into` writes, allocated.
+    fn allocated(
+        rows: usize,
+        cols: usize,
         d: usize,
-        div: f32,
-        level: SimdLevel,
-        t: usize,
+        into: impl FnOnce(&mut [f32]) -> Result<()>,
     ) -> Result<Vec<f32>> {
-        let mut out = vec![0f32; (r.len() / d) * (c.len() / d)];
-        sad_u8_into(r, c, d, div, level, t, &mut out).map(|()| out)
+        let mut out = vec![0f32; (rows / d) * (cols / d)];
+        into(&mut out).map(|()| out)
+    }
+
+    /// The SAD matrix of uint8 templates, allocated.
+    fn sad_u8(r: &[u8], c: &[u8], d: usize, div: f32, l: SimdLevel, t: usize) -> Result<Vec<f32>> {
+        allocated(r.len(), c.len(), d, |o| sad_u8_into(r, c, d, div, l, t, o))
     }
 
     /// The SAD matrix of float32 templates, allocated.
@@ -674,11 +677,10 @@ mod tests {
         c: &[f32],
         d: usize,
         div: f32,
-        level: SimdLevel,
+        l: SimdLevel,
         t: usize,
     ) -> Result<Vec<f32>> {
-        let mut out = vec![0f32; (r.len() / d) * (c.len() / d)];
-        sad_f32_into(r, c, d, div, level, t, &mut out).map(|()| out)
+        allocated(r.len(), c.len(), d, |o| sad_f32_into(r, c, d, div, l, t, o))
     }
     use crate::testutil::noise;
 
